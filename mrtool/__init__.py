@@ -1,0 +1,7 @@
+"""mrtool: asset-baking toolchain for relief and meta-relief textures.
+
+Importing this package is cheap on purpose: nothing heavy (numpy, numba,
+OpenImageIO) is imported here, so ``mrtool --help`` stays instant.
+"""
+
+__version__ = "0.1.0"
