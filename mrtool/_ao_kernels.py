@@ -1,0 +1,316 @@
+"""Numba kernels behind :mod:`mrtool.ao` (never the API: call ``mrtool.ao``).
+
+All kernels and their ``@njit`` callees live here, in one module, so that the
+numba cache is invalidated together (see NOTES.md).
+
+Frame used by the sweep kernel ("oriented frame"): a 2-D array ``A`` (h, w)
+of surface heights; the view direction moves one column per step (towards
+increasing columns, or decreasing ones when ``flip`` is set) and ``k / w``
+rows per step, ``|k| <= w``.  After ``w`` steps the line has moved exactly
+``k`` rows, so it closes on the torus.  The map's rows stay rows; for
+y-major azimuths the caller passes the transposed map.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+# Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
+# rounded to a multiple of 2**-40 and summed in int64.  Integer addition is
+# associative, so partial sums over any split of the azimuths add up to
+# exactly the local bake, whatever the thread count.  Resolution 9e-13; the
+# sum of the weights is <= 2 pi, far below 2**63 / 2**40.
+FIXED_SCALE = float(2**40)
+
+
+@njit(cache=True)
+def _gcd(a, b):
+    a = abs(a)
+    b = abs(b)
+    while b:
+        a, b = b, a % b
+    return a
+
+
+@njit(cache=True, inline="always")
+def _u(i):
+    """An index known to be >= 0, as unsigned: numba then skips its
+    negative-index wraparound test (which sat on the hull's critical path)."""
+    return np.uintp(i)
+
+
+@njit(cache=True, inline="always")
+def _better(sx, sz, n, P, z0):
+    """Slope from the observer (P, z0) to hull point n-1 beats that to point n."""
+    a = _u(n - 1)
+    b = _u(n)
+    return (sz[a] - z0) * (sx[b] - P) > (sz[b] - z0) * (sx[a] - P)
+
+
+@njit(cache=True)
+def _sweep_one(A, k, flip, kfar, sx, sz, far):
+    """Far-field horizon slope of every texel for one azimuth.
+
+    A: (h, w) heights (texture units), float32.  k: rows moved per w steps.
+    flip: view towards decreasing columns.  kfar: the far field is the upper
+    hull of the ideal line from ``kfar`` steps ahead on (nearer than that,
+    :func:`_near` reads the texel's own line exactly).  sx, sz: hull stack
+    storage.  far: (h, w) float32, receives max (z - z0) / steps over the far
+    field.  Returns False (and must be called again with a larger stack) when
+    the hull outgrew sx, sz.
+
+    Each closed line (cycle of C steps) is swept once, backwards, starting at
+    its highest point M with the hull holding M alone.  That is exact over
+    the whole torus: from an observer lower than M, any point beyond the
+    first M ahead is no higher and farther, so it cannot set the horizon;
+    from an observer as high as M every far slope is <= 0, and elevations
+    below 0 count as 0.  No integer division or modulo in the loops (they
+    dominated the cost): positions step back as (line row, column) pairs.
+    """
+    h, w = A.shape
+    cap = sx.shape[0]
+    g = _gcd(k, h) if k != 0 else h
+    nlines = h // g
+    C = nlines * w  # the line closes after C steps
+    kmod = k % h  # rows gained per line (w steps), wrapped
+    # the ideal line through row r at column 0 passes column c at row r + c k / w
+    flm = np.empty(w, np.int64)  # floor(c k / w), wrapped to [0, h)
+    fr = np.empty(w, np.float64)  # its fraction
+    rnm = np.empty(w, np.int64)  # nearest row offset, wrapped: which texel observes
+    for c in range(w):
+        q = (c * k) // w
+        flm[c] = q % h
+        fr[c] = (c * k - q * w) / w
+        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+    for c0 in range(g):
+        # 1. the highest point of this closed line
+        qr = c0
+        zbest = -np.inf
+        M = 0
+        pos = 0
+        for m in range(nlines):
+            for qc in range(w):
+                row0 = qr + flm[qc]
+                if row0 >= h:
+                    row0 -= h
+                row1 = row0 + 1
+                if row1 == h:
+                    row1 = 0
+                cc = w - 1 - qc if flip else qc
+                f = fr[qc]
+                z = (1.0 - f) * A[row0, cc] + f * A[row1, cc]
+                if z > zbest:
+                    zbest = z
+                    M = pos
+                pos += 1
+            qr += kmod
+            if qr >= h:
+                qr -= h
+        # 2. sweep back one period from M: push q, then observe P = q - kfar
+        q = M
+        qm = M // w
+        qc = M - qm * w
+        qr = (c0 + qm * kmod) % h
+        P0 = (M - kfar) % C
+        pm = P0 // w
+        pc = P0 - pm * w
+        pr = (c0 + pm * kmod) % h
+        top = -1
+        for _ in range(C):
+            row0 = qr + flm[qc]
+            if row0 >= h:
+                row0 -= h
+            row1 = row0 + 1
+            if row1 == h:
+                row1 = 0
+            cc = w - 1 - qc if flip else qc
+            f = fr[qc]
+            z = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+            # keep the upper convex hull of the points ahead (Andrew's chain,
+            # right to left): drop the top while it lies on or below q -> next
+            while top >= 1:
+                t0 = _u(top)
+                t1 = _u(top - 1)
+                if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
+                    top -= 1
+                else:
+                    break
+            top += 1
+            if top == cap:
+                return False
+            sx[_u(top)] = q
+            sz[_u(top)] = z
+            _observe(A, h, w, flip, q - kfar, pc, pr, rnm, sx, sz, top, far)
+            # step both positions one back along the line
+            q -= 1
+            qc -= 1
+            if qc < 0:
+                qc = w - 1
+                qr -= kmod
+                if qr < 0:
+                    qr += h
+            pc -= 1
+            if pc < 0:
+                pc = w - 1
+                pr -= kmod
+                if pr < 0:
+                    pr += h
+    return True
+
+
+@njit(cache=True, inline="always")
+def _observe(A, h, w, flip, P, pc, pr, rnm, sx, sz, top, far):
+    """Horizon of the texel that observes at position P (column pc, line row pr)."""
+    j = pr + rnm[pc]
+    if j >= h:
+        j -= h
+    ci = w - 1 - pc if flip else pc
+    z0 = np.float64(A[_u(j), _u(ci)])
+    # far field: tangent from the observer to the hull (slopes along the hull
+    # are unimodal): gallop from the nearest hull point, then bisect
+    n = top
+    if n >= 1 and _better(sx, sz, n, P, z0):
+        hi = n  # better(hi): the answer lies below hi
+        step = 1
+        lo = n - 1
+        while lo >= 1 and _better(sx, sz, lo, P, z0):
+            hi = lo
+            step *= 2
+            lo = hi - step
+        if lo < 0:
+            lo = 0
+        a = lo
+        b = hi - 1
+        while a < b:
+            mid = (a + b + 1) // 2
+            if _better(sx, sz, mid, P, z0):
+                b = mid - 1
+            else:
+                a = mid
+        n = a
+    best = (sz[_u(n)] - z0) / (sx[_u(n)] - P)
+    far[_u(j), _u(ci)] = best
+
+
+@njit(cache=True)
+def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
+    """Near field, combined with the far field; writes r = cos(elevation).
+
+    Ap: heights padded toroidally by ``pad`` on every side, texel (y, x) at
+    Ap[y + pad, x + pad].  The texel's own line, within the near field, is
+    read exactly from the bilinear surface: the slope at t -> 0+ inside its
+    own cell (there the slope from the texel is linear in t, so the cell's
+    two ends bound it), then every stencil point (st_t: distance in steps,
+    st_c >= 0 / st_r signed: the cell corner's offset in steps along / rows
+    across, st_fx, st_fy: bilinear fractions).  far: (h, w) far slopes from
+    :func:`_sweep_one`; out may be the same array.  Inner loops run along
+    rows over contiguous memory (SIMD).
+    """
+    h, w = far.shape
+    ns = st_t.shape[0]
+    dx = -1 if flip else 1
+    sgn = 1 if k > 0 else (-1 if k < 0 else 0)
+    sig = np.float32(abs(k) / w)
+    best = np.empty(w, np.float32)
+    # slices so that every inner-loop index is a plain range variable (no
+    # negative-index wraparound checks: the loops vectorise)
+    for y in range(h):
+        z0 = Ap[y + pad, pad:pad + w]
+        zx = Ap[y + pad, pad + dx:pad + dx + w]
+        zy = Ap[y + pad + sgn, pad:pad + w]
+        fy0 = far[y]
+        for x in range(w):
+            s0 = (zx[x] - z0[x]) + sig * (zy[x] - z0[x])
+            best[x] = max(s0, fy0[x])
+        for s in range(ns):
+            ca = pad + dx * st_c[s]
+            cb = ca + dx
+            r = y + pad + st_r[s]
+            a0 = Ap[r, ca:ca + w]
+            a1 = Ap[r, cb:cb + w]
+            b0 = Ap[r + 1, ca:ca + w]
+            b1 = Ap[r + 1, cb:cb + w]
+            fx = st_fx[s]
+            fy = st_fy[s]
+            it = np.float32(1.0 / st_t[s])
+            w00 = np.float32((1.0 - fx) * (1.0 - fy))
+            w01 = np.float32(fx * (1.0 - fy))
+            w10 = np.float32((1.0 - fx) * fy)
+            w11 = np.float32(fx * fy)
+            for x in range(w):
+                zs = w00 * a0[x] + w01 * a1[x] + w10 * b0[x] + w11 * b1[x]
+                best[x] = max(best[x], (zs - z0[x]) * it)
+        for x in range(w):
+            b = best[x]
+            if b > 0.0:
+                tn = b * inv_len
+                out[y, x] = 1.0 / np.sqrt(1.0 + tn * tn)
+            else:
+                out[y, x] = 1.0
+
+
+@njit(cache=True, parallel=True)
+def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, out):
+    """cos(horizon elevation) for several azimuths of one frame, in parallel.
+
+    Each azimuth is computed entirely by one thread into its own slab of
+    ``out`` (n, h, w), so the result does not depend on the thread count.
+    Stencils are padded rows of the st_* arrays; st_n gives their lengths.
+    """
+    nb = ks.shape[0]
+    h, w = A.shape
+    for b in prange(nb):
+        ns = st_n[b]
+        cap = 1 << 14
+        while True:
+            sx = np.empty(cap, np.int64)
+            sz = np.empty(cap, np.float64)
+            if _sweep_one(A, ks[b], flips[b], kfar, sx, sz, out[b]):
+                break
+            # the hull outgrew the stack (rare: long concave profiles); redo
+            # this azimuth with room for every point of the longest line
+            cap = h * w + kfar + 2
+        _near(Ap, pad, flips[b], ks[b], st_t[b, :ns], st_c[b, :ns], st_r[b, :ns],
+              st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out[b], out[b])
+
+
+@njit(cache=True, parallel=True)
+def accumulate(acc, wt, ra, rb):
+    """acc += round(wt * ra * rb * 2**40), texel by texel (int64, exact)."""
+    h, w = acc.shape
+    for y in prange(h):
+        for x in range(w):
+            acc[y, x] += np.int64(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
+
+
+@njit(cache=True, parallel=True)
+def finish(acc, norm, out):
+    """out = acc / norm as float32 in [0, 1]."""
+    h, w = acc.shape
+    for y in prange(h):
+        for x in range(w):
+            v = acc[y, x] / norm
+            if v > 1.0:
+                v = 1.0
+            elif v < 0.0:
+                v = 0.0
+            out[y, x] = v
+
+
+@njit(cache=True, parallel=True)
+def lowpass_occluded(ao, out):
+    """3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where ao < 1."""
+    h, w = ao.shape
+    for y in prange(h):
+        ym = y - 1 if y > 0 else h - 1
+        yp = y + 1 if y < h - 1 else 0
+        for x in range(w):
+            v = ao[y, x]
+            if v >= 1.0:
+                out[y, x] = 1.0
+                continue
+            xm = x - 1 if x > 0 else w - 1
+            xp = x + 1 if x < w - 1 else 0
+            s = (4.0 * v
+                 + 2.0 * (np.float64(ao[ym, x]) + ao[yp, x] + ao[y, xm] + ao[y, xp])
+                 + np.float64(ao[ym, xm]) + ao[ym, xp] + ao[yp, xm] + ao[yp, xp])
+            out[y, x] = s / 16.0

@@ -1,0 +1,407 @@
+"""Texture-space ambient occlusion (paper Section IV) and its depth rescaling (Eq. 6).
+
+Public API::
+
+    bake_ao(depth, depth_scale, *, directions=50, filtered=True) -> (H, W) float32 in [0, 1]
+    rescale_ao(ao, k) -> (H, W) float32 in [0, 1]          # Eq. 6, k = new / old depth scale
+    bake_ao_partial(depth, depth_scale, directions, azimuth_indices) -> AOPartial
+    finish_ao(*partials, filtered=True) -> (H, W) float32 in [0, 1]
+
+Conventions (docs/conventions.md): depth d in [0, 1], 0 = top; the surface is
+z = depth_scale * (1 - d) in tile widths, the bilinear interpolation of z over
+texel centres, repeated toroidally.  AO is visibility in [0, 1], 1 = open sky.
+
+Method (docs/ao.md has the details and the measurements):
+
+* D azimuths phi_j = 2 pi j / D, each rounded to the nearest direction that
+  closes on the torus (k / W rows per column, or k / H columns per row).
+* Along each direction the horizon of every texel is exact over the whole
+  torus: a line sweep keeps the upper convex hull of the profile ahead
+  (Dozier et al. 1981; Timonen and Westerholm 2010), warmed up over one full
+  period of the closed line.  The texel's own line is read from the bilinear
+  surface: within ``NEAR_STEPS`` steps exactly (every grid-line crossing, the
+  slope at t -> 0+, and midpoints between crossings); beyond that from the
+  parallel line of the family, at most half a texel away.
+* The horizon points, projected to the texture plane, form a polygon with
+  vertices r_j = cos(elevation_j) at angles phi_j.  AO is its area divided by
+  the area of the polygon inscribed in the unit circle at the same angles, so
+  a flat map gives exactly 1 (dividing by pi, as the paper does, gives
+  D / (2 pi) sin(2 pi / D) = 0.9974 for D = 50).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrtool.errors import UsageError
+
+#: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
+DEFAULT_DIRECTIONS = 50
+#: Fewest azimuths that still enclose a polygon.
+MIN_DIRECTIONS = 3
+#: More directions than this buys nothing measurable (docs/ao.md) and costs linearly.
+MAX_DIRECTIONS = 4096
+#: Steps (texels along the major axis) read exactly on the texel's own line
+#: before the sweep's parallel line takes over; chosen by measurement (docs/ao.md).
+NEAR_STEPS = 3
+#: Sample the bilinear surface between grid-line crossings in the near field too
+#: (the surface is quadratic along a line inside a cell; this catches most of
+#: the interior maxima).
+NEAR_MIDPOINTS = True
+
+
+def _kernels():
+    # mrtool.threads sets NUMBA_CACHE_DIR before numba is first imported
+    try:
+        import mrtool.threads  # noqa: F401
+    except ImportError:  # foundation not present (early development)
+        pass
+    from mrtool import _ao_kernels
+
+    return _ao_kernels
+
+
+def _check_depth(depth):
+    d = np.asarray(depth)
+    if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
+        raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")
+    if not np.issubdtype(d.dtype, np.number) or np.iscomplexobj(d):
+        raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
+    d = d.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(d)):
+        bad = np.argwhere(~np.isfinite(d))[0]
+        raise UsageError(
+            f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
+        )
+    return d
+
+
+def _check_scale(depth_scale):
+    try:
+        s = float(depth_scale)
+    except (TypeError, ValueError):
+        raise UsageError(f"depth scale must be a number >= 0, got {depth_scale!r}") from None
+    if not math.isfinite(s) or s < 0:
+        raise UsageError(f"depth scale must be a finite number >= 0 (typically 0.02 to 0.2), got {depth_scale!r}")
+    return s
+
+
+def _check_directions(directions):
+    if isinstance(directions, bool) or not isinstance(directions, (int, np.integer)):
+        raise UsageError(f"directions must be an integer from {MIN_DIRECTIONS} to {MAX_DIRECTIONS}, got {directions!r}")
+    n = int(directions)
+    if not MIN_DIRECTIONS <= n <= MAX_DIRECTIONS:
+        raise UsageError(f"directions must be from {MIN_DIRECTIONS} to {MAX_DIRECTIONS}, got {n}")
+    return n
+
+
+@dataclass(frozen=True)
+class _Azimuth:
+    frame: str  # "x": sweep along rows of the map; "y": along rows of its transpose
+    k: int  # rows (of the swept array) moved per w steps; the line closes after w steps
+    flip: bool  # view towards decreasing columns of the swept array
+    inv_len: float  # 1 / texture-space length of one step
+    phi: float  # the direction actually swept, radians in [0, 2 pi)
+
+
+def _plan(h, w, directions):
+    """The swept direction for each azimuth index (rounded so lines close)."""
+    plan = []
+    for j in range(directions):
+        phi = 2.0 * math.pi * j / directions
+        dc = w * math.cos(phi)  # texels along columns (s) per unit of texture space
+        dr = -h * math.sin(phi)  # rows grow downwards, t upwards
+        if abs(dc) >= abs(dr):
+            k = int(math.floor(dr / abs(dc) * w + 0.5))
+            k = max(-w, min(w, k))
+            flip = dc < 0
+            ds, dt = (-1.0 if flip else 1.0) / w, -(k / w) / h
+            plan.append(_Azimuth("x", k, flip, 0.0, 0.0))
+        else:
+            k = int(math.floor(dc / abs(dr) * h + 0.5))
+            k = max(-h, min(h, k))
+            flip = dr < 0
+            ds, dt = (k / h) / w, -(-1.0 if flip else 1.0) / h
+            plan.append(_Azimuth("y", k, flip, 0.0, 0.0))
+        a = plan[-1]
+        plan[-1] = _Azimuth(a.frame, a.k, a.flip, 1.0 / math.hypot(ds, dt),
+                            math.atan2(dt, ds) % (2.0 * math.pi))
+    return plan
+
+
+def _weights(plan):
+    """Twice the area of each polygon triangle per unit radius: sin(phi_{j+1} - phi_j)."""
+    n = len(plan)
+    out = []
+    for j in range(n):
+        dphi = (plan[(j + 1) % n].phi - plan[j].phi) % (2.0 * math.pi)
+        out.append(math.sin(dphi) if dphi < math.pi else 0.0)
+    return out
+
+
+def _stencil(k, w, h, near):
+    """Exact bilinear sample points on the texel's own line within ``near`` steps.
+
+    Returns (t, col0, row0, fx, fy): step distance, the cell's corner offset
+    (steps along, signed rows across) and the bilinear fractions.  Points: every
+    column crossing, every row crossing, and the midpoints between consecutive
+    crossings after the first (inside the first cell the slope from the texel
+    is linear in t, so its ends suffice; the t -> 0+ end is done in the kernel).
+    """
+    sgn = (k > 0) - (k < 0)
+    ak = abs(k)
+    pts = {}  # t -> (c0, fx, r0, fy)
+    for m in range(1, near + 1):
+        r0, rem = divmod(k * m, w)
+        pts[float(m)] = (m, 0.0, r0, rem / w)
+    if ak:
+        n = 1
+        while n * w <= near * ak:
+            c0, rem = divmod(n * w, ak)
+            t = n * w / ak
+            if t not in pts:
+                r0 = n * sgn if sgn > 0 else -n
+                pts[t] = (c0, rem / ak, r0, 0.0)
+            n += 1
+    ts = sorted(pts)
+    if NEAR_MIDPOINTS:
+        for a, b in zip(ts[:-1], ts[1:], strict=True):
+            t = 0.5 * (a + b)
+            x = t
+            y = t * k / w
+            c0 = math.floor(x)
+            r0 = math.floor(y)
+            pts[t] = (c0, x - c0, r0, y - r0)
+    ts = sorted(pts)
+    arr_t = np.array(ts, np.float64)
+    arr_c = np.array([pts[t][0] for t in ts], np.int64)
+    arr_fx = np.array([pts[t][1] for t in ts], np.float64)
+    arr_r = np.array([pts[t][2] for t in ts], np.int64)
+    arr_fy = np.array([pts[t][3] for t in ts], np.float64)
+    return arr_t, arr_c, arr_r, arr_fx, arr_fy
+
+
+def _batch_size(h, w):
+    from numba import get_num_threads
+
+    nthreads = max(1, get_num_threads())
+    # each slab is h * w float32; keep the batch within ~256 MiB
+    cap = max(1, (256 << 20) // max(1, 4 * h * w))
+    return max(1, min(nthreads, cap))
+
+
+def _radii(kern, frames, items, near):
+    """cos(horizon elevation) for the azimuths ``items`` [(j, _Azimuth)] of one frame."""
+    A, Ap, pad = frames[items[0][1].frame]
+    h, w = A.shape
+    sts = [_stencil(a.k, w, h, near) for _, a in items]
+    nmax = max(1, max(len(s[0]) for s in sts))
+    nb = len(items)
+    st_t = np.ones((nb, nmax), np.float64)
+    st_c = np.zeros((nb, nmax), np.int64)
+    st_r = np.zeros((nb, nmax), np.int64)
+    st_fx = np.zeros((nb, nmax), np.float64)
+    st_fy = np.zeros((nb, nmax), np.float64)
+    st_n = np.zeros(nb, np.int64)
+    for b, s in enumerate(sts):
+        n = len(s[0])
+        st_n[b] = n
+        st_t[b, :n], st_c[b, :n], st_r[b, :n], st_fx[b, :n], st_fy[b, :n] = s
+    ks = np.array([a.k for _, a in items], np.int64)
+    flips = np.array([a.flip for _, a in items], np.bool_)
+    inv = np.array([a.inv_len for _, a in items], np.float64)
+    out = np.empty((nb, h, w), np.float32)
+    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, out)
+    return [out[b] for b in range(nb)]
+
+
+@dataclass(frozen=True)
+class AOPartial:
+    """Polygon sums of one subset of azimuths, to be added by :func:`finish_ao`.
+
+    ``sums`` is (H, W) int64: sum over j in ``indices`` of
+    round(2**40 * sin(phi_{j+1} - phi_j) * r_j * r_{j+1}), r = cos(horizon
+    elevation).  Integer sums add exactly, so any split of the azimuths gives
+    bit-identical results.  Picklable, for farming azimuths out.
+    """
+
+    sums: np.ndarray
+    directions: int
+    indices: tuple
+    depth_scale: float
+
+
+def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None):
+    """Partial polygon sums over the azimuths ``azimuth_indices`` (each in [0, directions)).
+
+    depth: (H, W) depth in [0, 1] (any finite values are accepted; only
+    differences matter).  depth_scale >= 0 in tile widths.  The sum over a
+    partition of range(directions), through :func:`finish_ao`, is
+    bit-identical to :func:`bake_ao`.
+    """
+    d = _check_depth(depth)
+    s = _check_scale(depth_scale)
+    n = _check_directions(directions)
+    try:
+        idx = sorted({int(i) for i in azimuth_indices})
+    except (TypeError, ValueError):
+        raise UsageError(f"azimuth indices must be integers in [0, {n}), got {azimuth_indices!r}") from None
+    if any(i < 0 or i >= n for i in idx):
+        raise UsageError(f"azimuth indices must be in [0, {n}), got {idx}")
+    near = NEAR_STEPS if near_steps is None else int(near_steps)
+    if near < 1:
+        raise UsageError(f"near_steps must be >= 1, got {near_steps!r}")
+    h, w = d.shape
+    sums = np.zeros((h, w), np.int64)
+    if not idx:
+        return AOPartial(sums, n, (), s)
+    kern = _kernels()
+    plan = _plan(h, w, n)
+    wts = _weights(plan)
+    # heights relative to the top, float32 (differences are what matter)
+    z = (s * (d.max() - d)).astype(np.float32)
+    pad = near + 2  # the stencil reaches near + 1 cells along and across
+    frames = {"x": (z, np.pad(z, pad, mode="wrap"), pad)}
+    if any(a.frame == "y" for a in plan):
+        zt = np.ascontiguousarray(z.T)
+        frames["y"] = (zt, np.pad(zt, pad, mode="wrap"), pad)
+    sums_y = np.zeros((w, h), np.int64) if "y" in frames else None
+    sel = set(idx)
+    needed = sorted(sel | {(i + 1) % n for i in sel})
+    done = set()
+    pending = {}  # j -> r_j (in its frame), while a pair with it is still open
+
+    def add(a, b):
+        # one polygon triangle: w_a r_a r_b, accumulated in r_a's frame
+        ra, rb = pending[a], pending[b]
+        fa, fb = plan[a].frame, plan[b].frame
+        if fa == fb:
+            acc = sums if fa == "x" else sums_y
+            kern.accumulate(acc, wts[a], ra, rb)
+        else:
+            rb_in_a = rb.T  # strided view, only at the four frame changes
+            acc = sums if fa == "x" else sums_y
+            kern.accumulate(acc, wts[a], ra, rb_in_a)
+
+    bsize = _batch_size(h, w)
+    pos = 0
+    while pos < len(needed):
+        frame = plan[needed[pos]].frame
+        batch = [needed[pos]]
+        pos += 1
+        while pos < len(needed) and len(batch) < bsize and plan[needed[pos]].frame == frame:
+            batch.append(needed[pos])
+            pos += 1
+        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near)
+        for j, r in zip(batch, radii, strict=True):
+            pending[j] = r
+            done.add(j)
+            prv, nxt = (j - 1) % n, (j + 1) % n
+            if prv in sel and prv in done and prv in pending:
+                add(prv, j)
+            if j in sel and nxt in done and nxt in pending:
+                add(j, nxt)
+            # forget radii whose triangles are all added
+            for q in list(pending):
+                qp, qn = (q - 1) % n, (q + 1) % n
+                open_prev = qp in sel and qp not in done
+                open_next = q in sel and qn not in done
+                if not (open_prev or open_next):
+                    del pending[q]
+            if j == 0 and 0 in pending:
+                pending[0] = pending[0].copy()  # do not pin the whole batch until the end
+    if sums_y is not None:
+        sums += sums_y.T
+        del sums_y
+    return AOPartial(sums, n, tuple(idx), s)
+
+
+def _norm(h, w, directions):
+    wts = _weights(_plan(h, w, directions))
+    from mrtool._ao_kernels import FIXED_SCALE
+
+    return float(sum(int(wt * 1.0 * 1.0 * FIXED_SCALE + 0.5) for wt in wts))
+
+
+def finish_ao(*partials, filtered=True):
+    """AO from partial sums that together cover every azimuth exactly once.
+
+    Returns (H, W) float32 visibility in [0, 1]; flat regions give exactly 1.
+    ``filtered`` applies the low-pass filter (3x3 binomial, wrapped) at
+    texels with some occlusion only, so unoccluded texels stay exactly 1.
+    """
+    if not partials:
+        raise UsageError("finish_ao needs at least one AOPartial")
+    for p in partials:
+        if not isinstance(p, AOPartial):
+            raise UsageError(f"finish_ao takes AOPartial values from bake_ao_partial, got {type(p).__name__}")
+    p0 = partials[0]
+    n = p0.directions
+    seen = []
+    for p in partials:
+        if p.directions != n or p.sums.shape != p0.sums.shape or p.depth_scale != p0.depth_scale:
+            raise UsageError(
+                "partials disagree: all must come from the same map, depth scale and direction count "
+                f"(got directions {n} and {p.directions}, shapes {p0.sums.shape} and {p.sums.shape}, "
+                f"depth scales {p0.depth_scale} and {p.depth_scale})"
+            )
+        seen.extend(p.indices)
+    if sorted(seen) != list(range(n)):
+        missing = sorted(set(range(n)) - set(seen))
+        dup = sorted({i for i in seen if seen.count(i) > 1})
+        raise UsageError(
+            f"partials must cover azimuths 0..{n - 1} exactly once (missing {missing[:10]}, repeated {dup[:10]})"
+        )
+    kern = _kernels()
+    total = p0.sums.copy() if len(partials) == 1 else np.sum([p.sums for p in partials], axis=0)
+    h, w = total.shape
+    ao = np.empty((h, w), np.float32)
+    kern.finish(total, _norm(h, w, n), ao)
+    if filtered:
+        out = np.empty_like(ao)
+        kern.lowpass_occluded(ao, out)
+        ao = out
+    return ao
+
+
+def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, near_steps=None):
+    """Ambient occlusion of a toroidal depth map (paper Section IV).
+
+    depth: (H, W) depth in [0, 1], 0 = top (any finite values work: only
+    differences matter).  depth_scale: physical depth of d = 1 in tile widths
+    (>= 0).  directions: azimuth count D (paper: 50).  filtered: the paper's
+    low-pass filter at occluded texels only.  Returns (H, W) float32
+    visibility in [0, 1]; a flat map (or depth_scale 0) gives exactly 1.
+    Output is byte-identical for any thread count.
+    """
+    n = _check_directions(directions)
+    part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps)
+    return finish_ao(part, filtered=filtered)
+
+
+def rescale_ao(ao, k):
+    """Update AO baked at one depth scale for depth scaled by ``k`` (paper Eq. 6).
+
+    AO' = AO / (k^2 (1 - AO) + AO), from r^2 = AO (Eq. 4) and R'^2 = (k H)^2 + r^2
+    with H^2 = 1 - r^2 (Eq. 5).  ao: array of visibility in [0, 1]; k =
+    new_depth_scale / old_depth_scale >= 0.  AO = 1 stays 1; k = 0 gives 1
+    everywhere (no relief).  Returns float32 of ao's shape, in [0, 1].
+    """
+    try:
+        kk = float(k)
+    except (TypeError, ValueError):
+        raise UsageError(f"scale must be a number >= 0, got {k!r}") from None
+    if not math.isfinite(kk) or kk < 0:
+        raise UsageError(f"scale must be a finite number >= 0, got {k!r}")
+    a = np.asarray(ao, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise UsageError("AO holds NaN/Inf values")
+    if a.size and (a.min() < 0.0 or a.max() > 1.0):
+        raise UsageError(f"AO values must be in [0, 1], got [{a.min():.6g}, {a.max():.6g}]")
+    den = kk * kk * (1.0 - a) + a
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)

@@ -1,0 +1,86 @@
+"""Slow, obviously right ground truth for ambient occlusion (tests only).
+
+The definition in docs/conventions.md, evaluated by brute force:
+
+    AO(p) = (1 / 2 pi) * integral over azimuth of cos^2(max(0, horizon elevation))
+
+seen from the surface point above each texel centre, where the surface is
+the bilinear interpolation of z = depth_scale * (1 - d) over texel centres,
+repeated toroidally.  For each of ``azimuths`` equally spaced directions the
+ray from every texel is marched in texture space: at every grid-line crossing
+(where the bilinear surface changes cell), at ``substeps`` evenly spaced
+points inside each cell piece, and just after the start (the slope at t -> 0+).
+Marching stops once no point of the surface could still rise above the best
+horizon found (max z minus own z, over the distance, is below it) or after
+``max_tiles`` tile widths.  Pure numpy, no shortcuts shared with mrtool.ao.
+"""
+
+import math
+
+import numpy as np
+
+
+def bilinear_wrapped(z, rows, cols):
+    """The bilinear surface through texel centres, toroidal: z at fractional (row, col)."""
+    h, w = z.shape
+    r0 = np.floor(rows)
+    c0 = np.floor(cols)
+    fr = rows - r0
+    fc = cols - c0
+    r0 = r0.astype(np.int64) % h
+    c0 = c0.astype(np.int64) % w
+    r1 = (r0 + 1) % h
+    c1 = (c0 + 1) % w
+    return ((1 - fr) * ((1 - fc) * z[r0, c0] + fc * z[r0, c1])
+            + fr * ((1 - fc) * z[r1, c0] + fc * z[r1, c1]))
+
+
+def horizon_tangents(z, phi, *, substeps=3, max_tiles=8.0):
+    """tan(horizon elevation) of every texel for one azimuth phi (radians, from +s towards +t)."""
+    h, w = z.shape
+    dcol = w * math.cos(phi)  # texels per texture unit along columns
+    drow = -h * math.sin(phi)  # rows grow downwards, t upwards
+    # texture-space distances of grid-line crossings along the ray, up to max_tiles
+    cross = [0.0]
+    if abs(dcol) > 1e-12:
+        n = np.arange(1, int(max_tiles * abs(dcol)) + 2)
+        cross.extend((n / abs(dcol)).tolist())
+    if abs(drow) > 1e-12:
+        n = np.arange(1, int(max_tiles * abs(drow)) + 2)
+        cross.extend((n / abs(drow)).tolist())
+    cross = np.unique(np.array(cross))
+    cross = cross[cross <= max_tiles + 1e-9]
+    taus = [cross[:1] + 1e-6 * (cross[1] - cross[0]) if len(cross) > 1 else np.array([1e-6 / max(h, w)])]
+    for a, b in zip(cross[:-1], cross[1:], strict=True):
+        taus.append(a + (b - a) * np.arange(1, substeps + 1) / (substeps + 1))
+        taus.append(np.array([b]))
+    taus = np.concatenate(taus)
+
+    rows0, cols0 = np.mgrid[0:h, 0:w]
+    rows0 = rows0.ravel().astype(np.float64)
+    cols0 = cols0.ravel().astype(np.float64)
+    z0 = z.ravel().astype(np.float64)
+    zmax = float(z.max())
+    best = np.full(z0.shape, -np.inf)
+    active = np.arange(z0.size)
+    for tau in taus:
+        if active.size == 0:
+            break
+        zs = bilinear_wrapped(z, rows0[active] + tau * drow, cols0[active] + tau * dcol)
+        slope = (zs - z0[active]) / tau
+        best[active] = np.maximum(best[active], slope)
+        # nothing farther than tau can beat max(best, 0) once (zmax - z0) / tau <= it
+        still = (zmax - z0[active]) / tau > np.maximum(best[active], 0.0)
+        active = active[still]
+    return best.reshape(h, w)
+
+
+def naive_ao(depth, depth_scale, *, azimuths=256, substeps=3, max_tiles=8.0):
+    """Ground-truth AO, (H, W) float64 in [0, 1]: mean over azimuth of cos^2(max(0, elevation))."""
+    z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
+    acc = np.zeros(z.shape)
+    for a in range(azimuths):
+        phi = 2.0 * math.pi * (a + 0.5) / azimuths
+        t = np.maximum(horizon_tangents(z, phi, substeps=substeps, max_tiles=max_tiles), 0.0)
+        acc += 1.0 / (1.0 + t * t)  # cos^2(atan t)
+    return acc / azimuths
