@@ -1,0 +1,236 @@
+"""mrtool's command line: the only module that imports click.
+
+Each command parses its options, calls one task function (``mrtool.tasks``) and prints a short result.
+Heavy modules (numpy, numba, OpenImageIO) are imported inside command bodies, so ``mrtool --help``
+and ``mrtool --version`` stay instant (guarded by tests/test_startup.py).
+
+Errors: library exceptions (``mrtool.errors``) become one line on stderr, ``mrtool: error: ...``, and
+their exit code (2 for a bad option value, 1 for failed work); click's own usage errors exit 2. No
+traceback unless ``--debug``. SIGTERM is turned into an orderly exit so that atomic writes clean up.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+
+import click
+
+from . import __version__
+from .errors import MrtoolError, UsageError
+
+_DEBUG = False
+
+BITS_CHOICES = ("8", "16", "half", "float")
+
+
+def bits_option(f):
+    return click.option(
+        "--bits", type=click.Choice(BITS_CHOICES), default=None,
+        help="Pixel type of the output: 8 or 16 (PNG, TIFF), half (EXR), float (TIFF, EXR). "
+             "Default: the input's, or the nearest the output format holds.",
+    )(f)
+
+
+def green_option(f):
+    return click.option(
+        "--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+        help="Normal map green channel: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal).",
+    )(f)
+
+
+def output_option(f):
+    return click.option("-o", "--output", "output", required=True, metavar="FILE",
+                        help="Output file; its extension chooses the format (.png .tif .exr).")(f)
+
+
+def _say(message: str) -> None:
+    click.echo(message, err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="mrtool", message="%(prog)s %(version)s")
+@click.option("--threads", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Threads to use (default: $MRTOOL_THREADS, else 1 under make -j, else all cores).")
+@click.option("--debug", is_flag=True, help="Show Python tracebacks on errors.")
+def cli(threads, debug):
+    """Bake relief and meta-relief textures (Limberger, Schetinger and Oliveira 2015).
+
+    Maps follow docs/conventions.md: depth 0 = top, 1 = deepest; OpenGL (Y+) normals unless
+    --green directx; packed textures hold RG = normal XY, B = AO, A = depth.
+    """
+    global _DEBUG
+    _DEBUG = debug
+    from . import threads as thread_rule
+
+    try:
+        thread_rule.configure(threads)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+# ----------------------------------------------------------------------------------------------
+# info
+
+
+def _fmt(x: float) -> str:
+    if isinstance(x, float) and (math.isnan(x) or math.isinf(x)):
+        return str(x)
+    return f"{x:.6g}"
+
+
+def _print_info(d: dict) -> None:
+    click.echo(f"{d['path']}: {d['width']}x{d['height']}, {len(d['channels'])} channel"
+               f"{'s' if len(d['channels']) != 1 else ''} ({', '.join(d['channels'])}), {d['pixel_type']}"
+               f", colour space {d['colorspace'] or '(none)'}")
+    click.echo(f"  looks like: {d['kind']}")
+    for s in d["stats"]:
+        click.echo(f"  {s['channel']:>6}: min {_fmt(s['min'])}  max {_fmt(s['max'])}  mean {_fmt(s['mean'])}"
+                   + (f"  NaN {s['nan']}" if s["nan"] else "") + (f"  Inf {s['inf']}" if s["inf"] else ""))
+    click.echo(f"  NaN: {d['nan']}  Inf: {d['inf']}")
+    seam = d["seam"]
+    click.echo(f"  tiles: {'yes' if seam['tiles'] else 'no'} (seam score {_fmt(seam['score'])}: "
+               f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
+    if d["quantisation_error"]:
+        click.echo(f"  quantisation error: up to {_fmt(d['quantisation_error'])} per value ({d['pixel_type']})")
+    for key in ("against",):
+        if key in d:
+            click.echo(f"  {key}: {json.dumps(d[key], sort_keys=True)}")
+    if d["metadata"]:
+        for key, value in d["metadata"].items():
+            shown = json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
+            click.echo(f"  mrtool:{key} = {shown}")
+    else:
+        click.echo("  mrtool metadata: none")
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, metavar="FILE...")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON list instead of text.")
+def info(files, as_json):
+    """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
+    from .tasks import info as task
+
+    results = task.info(files, as_json=as_json)
+    if as_json:
+        click.echo(json.dumps(results, indent=2, sort_keys=True, default=_json_default))
+    else:
+        for d in results:
+            _print_info(d)
+
+
+def _json_default(value):
+    if isinstance(value, float):
+        return None
+    return str(value)
+
+
+# ----------------------------------------------------------------------------------------------
+# synth
+
+
+@cli.command()
+@click.argument("kind", type=click.Choice(("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")))
+@output_option
+@click.option("--size", type=click.IntRange(1, 16384), default=256, show_default=True, help="Width and height in texels.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
+@bits_option
+def synth(kind, output, size, seed, bits):
+    """Write a tileable synthetic depth map with exactly known depth."""
+    from .tasks import synth as task
+
+    r = task.synth(kind, output, size=size, seed=seed, bits=bits)
+    _say(f"wrote {output} ({kind}, {size}x{size}, {r['bits']}-bit depth)")
+
+
+# ----------------------------------------------------------------------------------------------
+# bench
+
+
+def _bench_names():
+    from . import bench
+
+    return bench.names()
+
+
+@cli.command()
+@click.argument("names", nargs=-1, metavar="[NAME]...")
+@click.option("--quick", is_flag=True, help="Smaller inputs and fewer repeats (a smoke test).")
+@click.option("--write", is_flag=True, help="Also update the benchmark's section in the --doc file.")
+@click.option("--doc", default="docs/benchmarks.md", show_default=True, help="Markdown file --write updates.")
+def bench(names, quick, write, doc):
+    """Benchmarks: time and error against a reference. NAME: one of the modules in mrtool/bench
+    (default: all)."""
+    from . import bench as benchmarks
+
+    known = _bench_names()
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise UsageError(f"bench {', '.join(unknown)}: unknown; available: {', '.join(known)}")
+    for name in names or known:
+        _say(f"mrtool bench {name} ...")
+        section = benchmarks.run(name, quick=quick)
+        click.echo(section)
+        if write:
+            benchmarks.write_section(doc, name, section)
+            _say(f"updated {doc} ({name})")
+
+
+# ----------------------------------------------------------------------------------------------
+# Entry point
+
+
+def _on_sigterm(signum, frame):
+    # Unwind like Ctrl-C so that atomic writes remove their temporary files.
+    raise SystemExit(128 + signum)
+
+
+def main(argv=None) -> None:
+    """Console-script entry point: run the group and turn errors into one line and an exit code."""
+    if threading_main():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Abort:
+        _say("mrtool: interrupted")
+        sys.exit(130)
+    except MrtoolError as exc:
+        if _DEBUG:
+            raise
+        _say(f"mrtool: error: {exc}")
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        _say("mrtool: interrupted")
+        sys.exit(130)
+    except BrokenPipeError:
+        # Output piped into `head` and closed: not an error worth a traceback.
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), sys.stdout.fileno())
+        sys.exit(1)
+    except MemoryError:
+        _say("mrtool: error: out of memory (try a smaller --size or fewer threads)")
+        sys.exit(1)
+    except Exception as exc:  # a bug: still one line, with a way to see more
+        if _DEBUG:
+            raise
+        _say(f"mrtool: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)")
+        sys.exit(1)
+    sys.exit(0)
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,500 @@
+"""File formats: the one module that reads and writes images (and, later, meshes and recipes).
+
+Everything else in mrtool works on float32 numpy arrays. This module turns files into arrays and back,
+following ``docs/conventions.md``:
+
+* pixels come back as float32, shape (H, W, C); 8- and 16-bit files are scaled to [0, 1], float files
+  are returned as stored (no colour conversion ever: data maps are linear data, colour maps keep their
+  sRGB encoding and the ``colorspace`` says so);
+* alpha is unassociated on read and write (OpenImageIO would otherwise premultiply and silently destroy
+  the depth stored in a packed texture's alpha channel);
+* mrtool's metadata (``mrtool:kind``, ``mrtool:depth_scale``, ...) travels as PNG text chunks, EXR header
+  attributes, and, because TIFF has no free-form tags, as a JSON object in the TIFF ImageDescription;
+* writes are atomic (temporary file in the same folder, then a rename), deterministic (no timestamps)
+  and never leave a half-written file behind, also on SIGINT and SIGTERM (see ``mrtool.cli``).
+
+OpenImageIO reports most failures through return values and ``geterror()``, not exceptions: every call
+here is checked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, OutputError, UsageError
+
+# ----------------------------------------------------------------------------------------------
+# Names
+
+#: Prefix of every metadata key mrtool writes.
+META_PREFIX = "mrtool:"
+#: Keys understood in ``Image.metadata`` / ``write_image(metadata=...)`` (without the prefix).
+META_KEYS = ("kind", "depth_scale", "normal_convention", "version", "params")
+#: Values of ``mrtool:kind`` (CONVENTIONS.md, Metadata) plus ``height`` for height maps we wrote.
+KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov")
+
+#: ``--bits`` values and the pixel type each one means.
+BITS = ("8", "16", "half", "float")
+_BITS_TO_TYPE = {"8": "uint8", "16": "uint16", "half": "half", "float": "float"}
+_TYPE_TO_BITS = {v: k for k, v in _BITS_TO_TYPE.items()}
+
+#: What each writable format can hold, and the extensions that select it.
+_WRITERS = {
+    ".png": ("png", ("8", "16")),
+    ".tif": ("tiff", ("8", "16", "float")),
+    ".tiff": ("tiff", ("8", "16", "float")),
+    ".exr": ("openexr", ("half", "float")),
+    ".jpg": ("jpeg", ("8",)),
+    ".jpeg": ("jpeg", ("8",)),
+}
+#: When the pixel type is only implied by the input (no ``--bits``) and the output format cannot
+#: hold it, the closest type it can hold without losing precision the input had.
+_IMPLIED_FALLBACK = {
+    "png": {"half": "16", "float": "16"},
+    "tiff": {"half": "float"},
+    "openexr": {"8": "half", "16": "float"},
+    "jpeg": {"16": "8", "half": "8", "float": "8"},
+}
+
+#: Default channel names by channel count for formats without named channels.
+_DEFAULT_CHANNELS = {1: ("Y",), 2: ("Y", "A"), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}
+
+#: TIFF keeps mrtool's metadata as JSON in ImageDescription, prefixed by this marker.
+_TIFF_MARKER = "mrtool-metadata:"
+
+#: OpenImageIO's names for the two colour spaces mrtool cares about.
+SRGB = "srgb_rec709_scene"
+LINEAR = "lin_rec709_scene"
+
+
+# ----------------------------------------------------------------------------------------------
+# The image record
+
+
+@dataclass
+class Image:
+    """An image read from a file.
+
+    ``pixels``: float32 (H, W, C), C >= 1; 8/16-bit data scaled to [0, 1]; float data as stored.
+    ``channels``: one name per channel (``Y``; ``R G B``; ``R G B A``; EXR names as stored).
+    ``pixel_type``: the file's ``uint8`` | ``uint16`` | ``half`` | ``float``.
+    ``colorspace``: OpenImageIO's colour-space name, or "" when the file carries none.
+    ``metadata``: mrtool's keys without the prefix (only those present): ``kind`` (str),
+    ``depth_scale`` (float), ``normal_convention`` (str), ``version`` (str), ``params`` (dict).
+    """
+
+    pixels: np.ndarray
+    channels: tuple[str, ...]
+    pixel_type: str
+    colorspace: str
+    metadata: dict = field(default_factory=dict)
+    path: str = ""
+
+    @property
+    def height(self) -> int:
+        return int(self.pixels.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.pixels.shape[1])
+
+    @property
+    def bits(self) -> str:
+        """The ``--bits`` value that reproduces this file's pixel type."""
+        return _TYPE_TO_BITS[self.pixel_type]
+
+    def channel(self, name: str) -> np.ndarray:
+        """One channel as an (H, W) float32 array; InputError naming the file and what it has."""
+        if name not in self.channels:
+            raise InputError(
+                f"{self.path}: no channel {name!r}; it has {', '.join(self.channels)}"
+            )
+        return self.pixels[:, :, self.channels.index(name)]
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Collect what C libraries (libpng, libjpeg) print on file descriptor 2 during a call.
+
+    Their warnings would otherwise reach the user's terminal beside our own one-line error; we fold
+    them into the message instead. Yields a list that receives the captured text.
+    """
+    captured: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all: nothing to capture
+        yield captured
+        return
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            captured.append(sink.read().decode("utf-8", "replace").strip())
+
+
+def _oiio():
+    import OpenImageIO as oiio
+
+    from . import threads
+
+    oiio.attribute("threads", threads.current())
+    return oiio
+
+
+def _pixel_type(fmt) -> str:
+    name = str(fmt)
+    if name == "uint8" or name == "int8":
+        return "uint8"
+    if name in ("uint16", "int16"):
+        return "uint16"
+    if name == "half":
+        return "half"
+    return "float"
+
+
+def _parse_metadata(attribs: dict, path: str) -> dict:
+    """mrtool's metadata from a file's attributes, typed; bad values are an InputError."""
+    raw = {}
+    desc = attribs.get("ImageDescription")
+    if isinstance(desc, str) and desc.startswith(_TIFF_MARKER):
+        try:
+            raw.update(json.loads(desc[len(_TIFF_MARKER):]))
+        except ValueError as exc:
+            raise InputError(f"{path}: unreadable mrtool metadata in ImageDescription ({exc})") from None
+    for key, value in attribs.items():
+        if key.startswith(META_PREFIX):
+            raw[key[len(META_PREFIX):]] = value
+    meta: dict = {}
+    for key, value in raw.items():
+        if key not in META_KEYS:
+            continue
+        if key == "depth_scale":
+            try:
+                meta[key] = float(value)
+            except (TypeError, ValueError):
+                raise InputError(f"{path}: mrtool:depth_scale is {value!r}, not a number") from None
+        elif key == "params":
+            if isinstance(value, dict):
+                meta[key] = value
+            else:
+                try:
+                    meta[key] = json.loads(value)
+                except (TypeError, ValueError):
+                    raise InputError(f"{path}: mrtool:params is not JSON") from None
+        else:
+            meta[key] = str(value)
+    return meta
+
+
+def _check_readable(path: str) -> None:
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, not an image file")
+    if not os.access(path, os.R_OK):
+        raise InputError(f"{path}: permission denied")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"{path}: empty file (0 bytes)")
+
+
+def read_image(path) -> Image:
+    """Read any image OpenImageIO reads (PNG, JPEG, TIFF, EXR, TGA, DDS, HDR, ...).
+
+    Returns an :class:`Image` with float32 (H, W, C) pixels, unassociated alpha. Raises InputError
+    naming the file for anything wrong: missing, a directory, empty, not an image, truncated.
+    """
+    path = os.fspath(path)
+    _check_readable(path)
+    oiio = _oiio()
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    with _captured_stderr() as noise:
+        inp = oiio.ImageInput.open(path, config)
+        if inp is None:
+            err = oiio.geterror()
+            pixels = spec = None
+        else:
+            spec = inp.spec()
+            pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+            err = inp.geterror() if pixels is None or inp.has_error else ""
+            inp.close()
+    if inp is None:
+        detail = _first_line(err) or _first_line(noise[0] if noise else "")
+        raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
+    if pixels is None or err:
+        detail = _first_line(err) or _first_line(noise[0] if noise else "")
+        raise InputError(f"{path}: truncated or corrupt image data ({detail or 'read failed'})")
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    attribs = {a.name: a.value for a in spec.extra_attribs}
+    channels = tuple(spec.channelnames) or _DEFAULT_CHANNELS.get(pixels.shape[2], ())
+    if len(channels) != pixels.shape[2]:
+        channels = tuple(f"C{i}" for i in range(pixels.shape[2]))
+    colorspace = str(attribs.get("oiio:ColorSpace", "") or "")
+    return Image(
+        pixels=pixels,
+        channels=channels,
+        pixel_type=_pixel_type(spec.format),
+        colorspace=colorspace,
+        metadata=_parse_metadata(attribs, path),
+        path=path,
+    )
+
+
+def _first_line(text: str) -> str:
+    for line in (text or "").splitlines():
+        line = line.strip()
+        if line:
+            return line
+    return ""
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+
+
+def output_format(path) -> tuple[str, tuple[str, ...]]:
+    """(format name, the --bits values it can hold) for an output path; UsageError if unknown."""
+    ext = Path(os.fspath(path)).suffix.lower()
+    if ext not in _WRITERS:
+        allowed = ", ".join(sorted(set(_WRITERS)))
+        raise UsageError(f"{os.fspath(path)}: cannot write '{ext or '(no extension)'}' files; use {allowed}")
+    return _WRITERS[ext]
+
+
+def resolve_bits(requested: str | None, like: Image | None, path, default: str = "16") -> str:
+    """The pixel type to write ``path`` with.
+
+    ``requested`` (the command's ``--bits``) wins and must be one the format holds (else UsageError).
+    Otherwise the input's type (``like``) when the format holds it, else the nearest type the format
+    holds without losing what the input had (an 8-bit PNG input written to EXR becomes half, a float
+    EXR written to PNG becomes 16-bit); with no input, ``default`` likewise.
+    """
+    fmt, holds = output_format(path)
+    if requested is not None:
+        requested = str(requested)
+        if requested not in BITS:
+            raise UsageError(f"--bits {requested}: use one of {', '.join(BITS)}")
+        if requested not in holds:
+            raise UsageError(
+                f"--bits {requested}: {os.fspath(path)} is {fmt.upper()}, which holds {' or '.join(holds)}; "
+                f"choose one of those or another file extension"
+            )
+        return requested
+    implied = like.bits if like is not None else default
+    if implied in holds:
+        return implied
+    return _IMPLIED_FALLBACK[fmt].get(implied, holds[-1])
+
+
+def check_finite(pixels: np.ndarray, what: str) -> None:
+    """Refuse NaN and Inf: InputError with the count and the first position (row, column)."""
+    bad = ~np.isfinite(pixels)
+    count = int(bad.sum())
+    if count:
+        first = np.argwhere(bad)[0]
+        where = f"row {first[0]}, column {first[1]}" if len(first) >= 2 else f"index {first[0]}"
+        if len(first) >= 3:
+            where += f", channel {first[2]}"
+        raise InputError(f"{what}: holds {count} NaN/Inf value{'s' if count > 1 else ''}, first at {where}")
+
+
+def _as_hwc(pixels) -> np.ndarray:
+    arr = np.asarray(pixels)
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    if arr.ndim != 3 or arr.shape[0] < 1 or arr.shape[1] < 1 or arr.shape[2] < 1:
+        raise OutputError(f"cannot write an array of shape {np.asarray(pixels).shape}; expected (H, W) or (H, W, C)")
+    return arr
+
+
+def _quantise(arr: np.ndarray, bits: str, path: str) -> np.ndarray:
+    """float -> the stored type. Integer types round to nearest after clipping to [0, 1]."""
+    if bits in ("8", "16"):
+        if not np.all(np.isfinite(arr)):
+            raise OutputError(f"{path}: refusing to write NaN/Inf into a {bits}-bit file")
+        top = 255.0 if bits == "8" else 65535.0
+        dtype = np.uint8 if bits == "8" else np.uint16
+        return np.ascontiguousarray(np.rint(np.clip(arr.astype(np.float64), 0.0, 1.0) * top).astype(dtype))
+    if bits == "half":
+        big = np.abs(arr[np.isfinite(arr)]) > 65504.0
+        if big.any():
+            raise OutputError(f"{path}: {int(big.sum())} values exceed half float's range (65504); use --bits float")
+        return np.ascontiguousarray(arr.astype(np.float16))
+    return np.ascontiguousarray(arr.astype(np.float32))
+
+
+def _metadata_strings(metadata: dict | None) -> dict[str, str]:
+    """Typed metadata -> the string attributes stored in files (version always added)."""
+    meta = dict(metadata or {})
+    unknown = set(meta) - set(META_KEYS)
+    if unknown:
+        raise ValueError(f"unknown metadata keys {sorted(unknown)}")
+    meta.setdefault("version", __version__)
+    out = {}
+    for key in META_KEYS:
+        if key not in meta or meta[key] is None:
+            continue
+        value = meta[key]
+        if key == "params":
+            value = json.dumps(value, sort_keys=True, separators=(",", ":"))
+        elif key == "depth_scale":
+            value = repr(float(value))
+        out[key] = str(value)
+    return out
+
+
+@contextlib.contextmanager
+def atomic_output(path):
+    """Yield a temporary path beside ``path`` (same extension); rename it over ``path`` on success.
+
+    The temporary file is removed on any error or interruption, so ``path`` is either its old content
+    or the complete new one. Permissions follow the umask (mkstemp's 0600 is widened first).
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{path}: folder {folder} is not writable")
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: is a directory")
+    base = os.path.basename(path)
+    stem, ext = os.path.splitext(base)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
+    os.close(fd)
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None = None,
+                colorspace: str | None = None) -> Path:
+    """Write ``pixels`` ((H, W) or (H, W, C) float, [0, 1] for 8/16 bits) atomically to ``path``.
+
+    ``bits``: "8" | "16" | "half" | "float" (see :func:`resolve_bits`). ``channels``: names (EXR keeps
+    them; PNG/TIFF/JPEG store 1-4 channels as Y, YA, RGB, RGBA). ``metadata``: mrtool's keys without
+    prefix (``kind``, ``depth_scale``, ``normal_convention``, ``params``; ``version`` is added).
+    ``colorspace``: OpenImageIO's name to record; default none for data (8/16-bit data are stored as
+    plain numbers, as every engine expects), linear for EXR.
+    Raises OutputError when the format cannot hold ``bits`` or the file cannot be written.
+    """
+    path = os.fspath(path)
+    fmt, holds = output_format(path)
+    bits = str(bits)
+    if bits not in holds:
+        raise OutputError(f"{path}: {fmt.upper()} cannot hold {bits}-bit pixels; it holds {' or '.join(holds)}")
+    arr = _as_hwc(pixels)
+    nch = arr.shape[2]
+    if channels is None:
+        channels = _DEFAULT_CHANNELS.get(nch) or tuple(f"C{i}" for i in range(nch))
+    channels = tuple(str(c) for c in channels)
+    if len(channels) != nch:
+        raise OutputError(f"{path}: {nch} channels but {len(channels)} channel names")
+    if len(set(channels)) != nch:
+        raise OutputError(f"{path}: duplicate channel names {channels}")
+    if fmt != "openexr" and nch > 4:
+        raise OutputError(f"{path}: {fmt.upper()} holds at most 4 channels, not {nch}; use .exr")
+    if fmt == "jpeg" and nch not in (1, 3):
+        raise OutputError(f"{path}: JPEG holds 1 or 3 channels, not {nch}; use .png")
+    data = _quantise(arr, bits, path)
+    meta = _metadata_strings(metadata)
+    with atomic_output(path) as tmp:
+        if fmt == "openexr":
+            _write_exr(tmp, data, channels, meta, colorspace)
+        else:
+            _write_oiio(tmp, path, fmt, data, meta, colorspace)
+    return Path(path)
+
+
+def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, colorspace) -> None:
+    oiio = _oiio()
+    h, w, nch = data.shape
+    typedesc = {np.dtype(np.uint8): oiio.UINT8, np.dtype(np.uint16): oiio.UINT16,
+                np.dtype(np.float32): oiio.FLOAT}[data.dtype]
+    spec = oiio.ImageSpec(w, h, nch, typedesc)
+    spec.channelnames = _DEFAULT_CHANNELS[nch]
+    if nch in (2, 4):
+        spec.alpha_channel = nch - 1
+    spec.attribute("oiio:UnassociatedAlpha", 1)
+    spec.attribute("DateTime", "")  # OIIO would stamp the current time: bytes must be deterministic
+    if colorspace:
+        spec.attribute("oiio:ColorSpace", colorspace)
+    if fmt == "tiff":
+        spec.attribute("ImageDescription", _TIFF_MARKER + json.dumps(meta, sort_keys=True))
+        spec.attribute("compression", "zip")
+    elif fmt == "jpeg":
+        spec.attribute("Compression", "jpeg:95")
+    else:
+        for key, value in meta.items():
+            spec.attribute(META_PREFIX + key, value)
+    out = oiio.ImageOutput.create(tmp)
+    if out is None:
+        raise OutputError(f"{path}: no writer ({_first_line(oiio.geterror())})")
+    try:
+        if not out.open(tmp, spec):
+            raise OutputError(f"{path}: cannot open for writing ({_first_line(out.geterror())})")
+        # Always (H, W, C): a 2-D array is silently scrambled by write_image (NOTES.md).
+        if not out.write_image(data):
+            raise OutputError(f"{path}: write failed ({_first_line(out.geterror())})")
+    finally:
+        if not out.close():
+            raise OutputError(f"{path}: write failed on close ({_first_line(out.geterror())})")
+
+
+def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> None:
+    import OpenEXR
+
+    header = {
+        "compression": OpenEXR.ZIP_COMPRESSION,
+        "type": OpenEXR.scanlineimage,
+    }
+    for key, value in meta.items():
+        header[META_PREFIX + key] = value
+    if colorspace:
+        header["oiio:ColorSpace"] = colorspace
+    # Contiguous 2-D planes: OpenEXR writes non-contiguous arrays wrongly (NOTES.md).
+    planes = {name: np.ascontiguousarray(data[:, :, i]) for i, name in enumerate(channels)}
+    try:
+        with OpenEXR.File(header, planes) as exr:
+            exr.write(tmp)
+    except Exception as exc:  # OpenEXR raises plain RuntimeError/TypeError
+        raise OutputError(f"{tmp}: EXR write failed ({exc})") from None
+
+
+def image_bytes_digest(path) -> str:
+    """SHA-256 of a file's bytes (used for layer hashes and caches)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(os.fspath(path), "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

@@ -1,0 +1,198 @@
+"""The conventions in code (see docs/conventions.md).
+
+* Texture space: s to the right (columns), t upwards (rows decrease); texel (row, col) has its centre
+  at s = (col + 0.5) / W, t = 1 - (row + 0.5) / H. Every map tiles (toroidal).
+* Depth d in [0, 1]: 0 at the polygon's surface, 1 deepest. Height h = 1 - d. The surface is
+  z(s, t) = depth_scale * (1 - d(s, t)) in texture units (one tile is one unit wide).
+* Normals: unit (x, y, z), z > 0, x along +s, y along +t (OpenGL, "Y+"). DirectX ("Y-") flips y and is
+  converted at the file boundary. Files store each component as (c + 1) / 2.
+* Packed relief texture: R = encoded x, G = encoded y, B = AO, A = depth; z = sqrt(max(0, 1 - x^2 - y^2)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError, UsageError
+
+KIND_COLOR = "color"
+KIND_DEPTH = "depth"
+KIND_HEIGHT = "height"
+KIND_NORMAL = "normal"
+KIND_AO = "ao"
+KIND_RELIEF = "relief"
+KIND_META_RELIEF = "meta-relief"
+
+OPENGL = "opengl"
+DIRECTX = "directx"
+CONVENTIONS = (OPENGL, DIRECTX)
+
+#: Channel names of a packed relief texture, in order (CONVENTIONS.md, Packed relief textures).
+RELIEF_CHANNELS = ("R", "G", "B", "A")
+
+
+#: A 3-channel image whose channels never differ by more than this is a grey map saved as RGB
+#: (JPEG chroma noise stays within a few 8-bit steps).
+GREY_AS_RGB_TOLERANCE = 8 / 255
+
+
+def check_convention(name: str, option: str = "--green") -> str:
+    if name not in CONVENTIONS:
+        raise UsageError(f"{option} {name!r}: use 'opengl' (Y+: Blender, Godot, Unity) or 'directx' (Y-: Unreal)")
+    return name
+
+
+def encode_normal(n: np.ndarray) -> np.ndarray:
+    """Components in [-1, 1] -> stored values in [0, 1]: (c + 1) / 2."""
+    return ((np.asarray(n, dtype=np.float32) + 1.0) * 0.5).astype(np.float32)
+
+
+def z_from_xy(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The positive z of a unit normal from x and y: sqrt(max(0, 1 - x^2 - y^2))."""
+    x = np.asarray(x, dtype=np.float32)
+    y = np.asarray(y, dtype=np.float32)
+    return np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y)).astype(np.float32)
+
+
+def normalize(n: np.ndarray) -> np.ndarray:
+    """Unit vectors along the last axis; a zero vector becomes (0, 0, 1) (flat), never NaN."""
+    n = np.asarray(n, dtype=np.float32)
+    length = np.sqrt(np.sum(n.astype(np.float64) ** 2, axis=-1, keepdims=True))
+    out = np.where(length > 1e-12, n / np.maximum(length, 1e-12), 0.0).astype(np.float32)
+    flat = length[..., 0] <= 1e-12
+    if np.any(flat):
+        out[flat] = (0.0, 0.0, 1.0)
+    return out
+
+
+def decode_normal(enc: np.ndarray) -> np.ndarray:
+    """Stored values ((..., 2|3|4), in [0, 1]) -> unit normals (..., 3), in the file's convention.
+
+    With two channels (or a packed texture) z is recovered from x and y. With three, the stored z is
+    used and the vector renormalised (8-bit storage is not exactly unit length); a stored z <= 0 (an
+    invalid tangent-space normal) is replaced by the recovered one.
+    """
+    enc = np.asarray(enc, dtype=np.float32)
+    if enc.ndim < 1 or enc.shape[-1] < 2:
+        raise InputError(f"a normal map needs at least 2 channels, got shape {enc.shape}")
+    x = enc[..., 0] * 2.0 - 1.0
+    y = enc[..., 1] * 2.0 - 1.0
+    if enc.shape[-1] == 3:
+        z = enc[..., 2] * 2.0 - 1.0
+        z = np.where(z > 0.0, z, z_from_xy(np.clip(x, -1, 1), np.clip(y, -1, 1)))
+        return normalize(np.stack([x, y, z], axis=-1))
+    z = z_from_xy(x, y)
+    return normalize(np.stack([x, y, z], axis=-1))
+
+
+def convert_convention(n: np.ndarray, src: str, dst: str) -> np.ndarray:
+    """OpenGL <-> DirectX: the two differ only in the sign of y."""
+    check_convention(src)
+    check_convention(dst)
+    n = np.array(n, dtype=np.float32, copy=True)
+    if src != dst:
+        n[..., 1] = -n[..., 1]
+    return n
+
+
+def height_to_depth(h: np.ndarray) -> np.ndarray:
+    """Height (white = high) -> depth (0 = top): d = 1 - h."""
+    return (1.0 - np.asarray(h, dtype=np.float32)).astype(np.float32)
+
+
+def depth_to_height(d: np.ndarray) -> np.ndarray:
+    """Depth -> height: h = 1 - d."""
+    return (1.0 - np.asarray(d, dtype=np.float32)).astype(np.float32)
+
+
+def pack_relief(normal: np.ndarray, ao: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """(H, W, 3) unit OpenGL normals, (H, W) AO and (H, W) depth -> (H, W, 4) RGBA in [0, 1]."""
+    normal = np.asarray(normal, dtype=np.float32)
+    ao = np.asarray(ao, dtype=np.float32)
+    depth = np.asarray(depth, dtype=np.float32)
+    if normal.ndim != 3 or normal.shape[2] != 3:
+        raise InputError(f"normals must be (H, W, 3), got {normal.shape}")
+    hw = normal.shape[:2]
+    for name, arr in (("AO", ao), ("depth", depth)):
+        if arr.shape != hw:
+            raise InputError(f"{name} map is {arr.shape[1]}x{arr.shape[0]} but the normal map is {hw[1]}x{hw[0]}")
+    out = np.empty(hw + (4,), dtype=np.float32)
+    out[..., 0:2] = encode_normal(normal[..., 0:2])
+    out[..., 2] = np.clip(ao, 0.0, 1.0)
+    out[..., 3] = np.clip(depth, 0.0, 1.0)
+    return out
+
+
+def unpack_relief(rgba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, W, 4) packed texture -> (unit OpenGL normals (H, W, 3), AO (H, W), depth (H, W))."""
+    rgba = np.asarray(rgba, dtype=np.float32)
+    if rgba.ndim != 3 or rgba.shape[2] != 4:
+        raise InputError(f"a packed relief texture has 4 channels (RGBA), got shape {rgba.shape}")
+    return decode_normal(rgba[..., 0:2]), rgba[..., 2].copy(), rgba[..., 3].copy()
+
+
+def texel_centres(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(s, t) of every texel centre, each (H, W) float64: s = (col + 0.5) / W, t = 1 - (row + 0.5) / H."""
+    s = (np.arange(width, dtype=np.float64) + 0.5) / width
+    t = 1.0 - (np.arange(height, dtype=np.float64) + 0.5) / height
+    return np.broadcast_to(s[None, :], (height, width)), np.broadcast_to(t[:, None], (height, width))
+
+
+def depth_gradient(depth: np.ndarray, depth_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(dz/ds, dz/dt) of z = depth_scale * (1 - d) by wrapped central differences.
+
+    One texel is 1/W along s and 1/H along t; t grows upwards, i.e. towards row - 1. Central
+    differences are exact on linear ramps and beat Sobel/Scharr on smooth maps (NOTES.md).
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    h, w = d.shape
+    dd_ds = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (w / 2.0)
+    dd_dt = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (h / 2.0)
+    return -depth_scale * dd_ds, -depth_scale * dd_dt
+
+
+def normals_from_depth(depth: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Unit OpenGL normals (H, W, 3) of the depth surface: normalize(-dz/ds, -dz/dt, 1)."""
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim != 2:
+        raise InputError(f"a depth map is (H, W), got shape {depth.shape}")
+    if not np.isfinite(depth_scale) or depth_scale < 0:
+        raise UsageError(f"--depth-scale {depth_scale}: use a finite value >= 0 (typically 0.02 to 0.2)")
+    gs, gt = depth_gradient(depth, depth_scale)
+    n = np.stack([-gs, -gt, np.ones_like(gs)], axis=-1)
+    n /= np.sqrt(np.sum(n * n, axis=-1, keepdims=True))
+    return n.astype(np.float32)
+
+
+def depth_from_image(image, *, channel: str | None = None, height: bool = False) -> np.ndarray:
+    """The (H, W) float32 depth in [0, 1] an image holds.
+
+    A grey map gives its one channel; a packed relief texture (4 channels) its A channel; ``channel``
+    names another. ``height=True``, or metadata kind ``height``, converts h -> 1 - h. Values are
+    checked for NaN/Inf and for the [0, 1] range float files may violate.
+    """
+    from .io import check_finite
+
+    if channel is not None:
+        plane = image.channel(channel)
+    elif image.pixels.shape[2] == 1:
+        plane = image.pixels[:, :, 0]
+    elif image.pixels.shape[2] == 4 or image.metadata.get("kind") in (KIND_RELIEF, KIND_META_RELIEF):
+        plane = image.channel("A") if "A" in image.channels else image.pixels[:, :, -1]
+    elif image.pixels.shape[2] == 2 and image.channels[1] == "A":
+        plane = image.pixels[:, :, 0]
+    elif image.pixels.shape[2] == 3 and float(np.ptp(image.pixels, axis=2).max()) <= GREY_AS_RGB_TOLERANCE:
+        plane = image.pixels.mean(axis=2)  # a grey map saved as RGB (common for JPEG height maps)
+    else:
+        raise InputError(
+            f"{image.path}: {image.pixels.shape[2]} channels ({', '.join(image.channels)}); a depth map is grey "
+            f"or a packed relief texture (depth in A); pick one with --channel"
+        )
+    check_finite(plane, image.path)
+    lo, hi = float(plane.min()), float(plane.max())
+    if lo < 0.0 or hi > 1.0:
+        raise InputError(f"{image.path}: depth values span [{lo:.4g}, {hi:.4g}]; a depth map holds values in [0, 1]")
+    plane = np.ascontiguousarray(plane, dtype=np.float32)
+    if height or image.metadata.get("kind") == KIND_HEIGHT:
+        plane = height_to_depth(plane)
+    return plane

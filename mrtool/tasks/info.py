@@ -1,0 +1,10 @@
+"""``mrtool info``: describe image files."""
+
+from __future__ import annotations
+
+
+def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
+    """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file."""
+    from .. import inspect, io
+
+    return [inspect.describe(io.read_image(p)) for p in paths]

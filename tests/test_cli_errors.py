@@ -1,0 +1,97 @@
+"""Bad input through the installed console script: clear one-line messages, right exit codes."""
+
+from __future__ import annotations
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from mrtool import io
+
+from .conftest import FIXTURES, assert_clean_error
+
+
+def _exr_with_nan(path):
+    plane = np.zeros((6, 7), np.float32)
+    plane[1, 4] = np.nan
+    plane[5, 0] = np.inf
+    plane[5, 6] = -np.inf
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"Y": plane}) as f:
+        f.write(str(path))
+
+
+def test_missing_file(mrtool, tmp_path):
+    assert_clean_error(mrtool("info", tmp_path / "nope.png"), 1, "nope.png", "no such file")
+
+
+def test_directory(mrtool, tmp_path):
+    assert_clean_error(mrtool("info", tmp_path), 1, str(tmp_path), "directory")
+
+
+def test_zero_byte(mrtool, tmp_path):
+    (tmp_path / "z.png").write_bytes(b"")
+    assert_clean_error(mrtool("info", tmp_path / "z.png"), 1, "z.png", "empty")
+
+
+def test_text_named_png(mrtool, tmp_path):
+    (tmp_path / "t.png").write_text("not an image\n")
+    assert_clean_error(mrtool("info", tmp_path / "t.png"), 1, "t.png", "not a readable image")
+
+
+def test_truncated_png(mrtool, tmp_path):
+    src = (FIXTURES / "skimage" / "brick.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(src[: len(src) // 3])
+    r = mrtool("info", tmp_path / "cut.png")
+    assert_clean_error(r, 1, "cut.png", "truncated")
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr  # libpng's own chatter is folded in
+
+
+def test_nan_inf_exr_is_reported_by_info(mrtool, tmp_path):
+    _exr_with_nan(tmp_path / "bad.exr")
+    r = mrtool("info", tmp_path / "bad.exr")
+    assert r.returncode == 0, r.stderr
+    assert "NaN: 1  Inf: 2" in r.stdout
+    r = mrtool("info", "--json", tmp_path / "bad.exr")
+    import json
+
+    d = json.loads(r.stdout)[0]
+    assert (d["nan"], d["inf"]) == (1, 2)
+
+
+def test_nan_inf_refused_by_computing_code(tmp_path):
+    """A computing command refuses NaN/Inf with the count and first position (the shared check)."""
+    from mrtool import maps
+    from mrtool.errors import InputError
+
+    _exr_with_nan(tmp_path / "bad.exr")
+    img = io.read_image(tmp_path / "bad.exr")
+    with pytest.raises(InputError, match=r"bad\.exr: holds 3 NaN/Inf values, first at row 1, column 4"):
+        maps.depth_from_image(img)
+
+
+def test_unwritable_output_folder(mrtool, tmp_path):
+    r = mrtool("synth", "flat", "-o", tmp_path / "missing" / "x.png")
+    assert_clean_error(r, 1, "missing", "does not exist")
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    r = mrtool("synth", "flat", "-o", blocker / "x.png")
+    assert_clean_error(r, 1, "afile")
+
+
+def test_usage_errors_exit_2(mrtool, tmp_path):
+    assert_clean_error(mrtool("synth", "nosuch", "-o", tmp_path / "x.png"), 2, "nosuch")
+    assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--bits", "half"), 2, "--bits half", "PNG")
+    assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.bmp"), 2, ".bmp")
+    assert_clean_error(mrtool("--threads", "0", "info", "x"), 2, "--threads")
+    assert_clean_error(mrtool("info", "x", env={"MRTOOL_THREADS": "many"}), 2, "MRTOOL_THREADS")
+    assert_clean_error(mrtool("bench", "nosuch"), 2, "nosuch")
+    assert not list(tmp_path.iterdir())
+
+
+def test_existing_output_left_intact_on_failure(mrtool, tmp_path):
+    out = tmp_path / "keep.png"
+    assert mrtool("synth", "bricks", "--size", "16", "-o", out).returncode == 0
+    before = out.read_bytes()
+    r = mrtool("synth", "bricks", "--size", "16", "-o", out, "--bits", "float")
+    assert r.returncode == 2
+    assert out.read_bytes() == before

@@ -1,0 +1,280 @@
+"""mrtool.io: round trips, the alpha trap, metadata, odd inputs, determinism, atomic writes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+
+from mrtool import io
+from mrtool.errors import InputError, OutputError, UsageError
+
+from .conftest import write_dds_rgba, write_palette_png
+
+WRITABLE = [(".png", "8"), (".png", "16"), (".tif", "8"), (".tif", "16"), (".tif", "float"),
+            (".exr", "half"), (".exr", "float")]
+
+
+def _ramp(h=37, w=53, c=4, seed=1):
+    rng = np.random.default_rng(seed)
+    return rng.random((h, w, c)).astype(np.float32)
+
+
+@pytest.mark.parametrize("ext,bits", WRITABLE)
+@pytest.mark.parametrize("nch", [1, 2, 3, 4])
+def test_round_trip_every_format_and_depth(tmp_path, ext, bits, nch):
+    data = _ramp(c=nch)
+    path = tmp_path / f"x{ext}"
+    io.write_image(path, data, bits=bits)
+    img = io.read_image(path)
+    assert img.pixels.shape == data.shape
+    assert img.pixels.dtype == np.float32
+    assert img.pixel_type == {"8": "uint8", "16": "uint16", "half": "half", "float": "float"}[bits]
+    if bits == "8":
+        assert np.max(np.abs(img.pixels - data)) <= 0.5 / 255 + 1e-7
+    elif bits == "16":
+        # exact: what we read back is exactly the nearest 16-bit code of what we wrote
+        expected = np.rint(data.astype(np.float64) * 65535)
+        got = img.pixels.astype(np.float64) * 65535
+        assert np.max(np.abs(got - expected)) < 0.01
+    elif bits == "half":
+        assert np.array_equal(img.pixels, data.astype(np.float16).astype(np.float32))
+    else:
+        assert np.array_equal(img.pixels, data)
+
+
+def test_sixteen_bit_codes_are_exact(tmp_path):
+    codes = np.arange(0, 65536, 7, dtype=np.float64)[:4096].reshape(64, 64)
+    io.write_image(tmp_path / "c.png", (codes / 65535).astype(np.float32), bits="16")
+    back = io.read_image(tmp_path / "c.png").pixels[:, :, 0].astype(np.float64) * 65535
+    assert np.array_equal(np.rint(back), codes)
+    assert np.max(np.abs(back - codes)) < 0.01
+
+
+@pytest.mark.parametrize("ext", [".png", ".tif"])
+def test_premultiplied_alpha_trap(tmp_path, ext):
+    rgba = np.array([[[255, 128, 0, 128]]], dtype=np.float32) / 255
+    path = tmp_path / f"a{ext}"
+    io.write_image(path, rgba, bits="8")
+    back = np.rint(io.read_image(path).pixels * 255)
+    assert back.tolist() == [[[255, 128, 0, 128]]]
+
+
+def test_alpha_unassociated_on_read_of_foreign_png(tmp_path):
+    # A PNG written by another tool (plain OIIO without our settings still stores raw bytes for PNG).
+    path = tmp_path / "foreign.png"
+    out = oiio.ImageOutput.create(str(path))
+    spec = oiio.ImageSpec(1, 1, 4, oiio.UINT8)
+    spec.attribute("oiio:UnassociatedAlpha", 1)
+    assert out.open(str(path), spec)
+    assert out.write_image(np.array([[[200, 100, 50, 10]]], dtype=np.uint8))
+    out.close()
+    assert np.rint(io.read_image(path).pixels * 255).tolist() == [[[200, 100, 50, 10]]]
+
+
+def test_2d_3d_and_pathlib(tmp_path):
+    a = _ramp(c=1)[:, :, 0]
+    io.write_image(tmp_path / "two.png", a, bits="16")
+    io.write_image(str(tmp_path / "three.png"), a[:, :, None], bits="16")
+    p2 = io.read_image(tmp_path / "two.png").pixels
+    p3 = io.read_image(Path(tmp_path / "three.png")).pixels
+    assert p2.shape == (37, 53, 1)
+    assert np.array_equal(p2, p3)
+    assert np.max(np.abs(p2[:, :, 0] - a)) <= 0.5 / 65535 + 1e-7
+    # not transposed or scrambled: a row ramp stays a row ramp
+    ramp = np.tile(np.linspace(0, 1, 53, dtype=np.float32), (37, 1))
+    io.write_image(tmp_path / "ramp.tif", ramp, bits="float")
+    assert np.array_equal(io.read_image(tmp_path / "ramp.tif").pixels[:, :, 0], ramp)
+
+
+@pytest.mark.parametrize("ext,bits", [(".png", "16"), (".tif", "16"), (".exr", "float")])
+def test_metadata_round_trip(tmp_path, ext, bits):
+    meta = {"kind": "relief", "depth_scale": 0.0731, "normal_convention": "directx",
+            "params": {"directions": 50, "layers": [{"path": "a.png", "wn": 0.3}], "name": "ünï"}}
+    path = tmp_path / f"m{ext}"
+    io.write_image(path, _ramp(c=4), bits=bits, metadata=meta)
+    got = io.read_image(path).metadata
+    assert got["kind"] == "relief"
+    assert got["depth_scale"] == pytest.approx(0.0731, abs=0, rel=1e-7)
+    assert got["normal_convention"] == "directx"
+    assert got["params"] == meta["params"]
+    assert got["version"] == __import__("mrtool").__version__
+
+
+def test_exr_named_channels(tmp_path):
+    data = _ramp(c=4)
+    io.write_image(tmp_path / "aov.exr", data, bits="float", channels=("u", "v", "depth", "hit"))
+    img = io.read_image(tmp_path / "aov.exr")
+    assert set(img.channels) == {"u", "v", "depth", "hit"}
+    for i, name in enumerate(("u", "v", "depth", "hit")):
+        assert np.array_equal(img.channel(name), data[:, :, i])
+    with pytest.raises(InputError, match="no channel 'w'"):
+        img.channel("w")
+
+
+@pytest.mark.parametrize("ext,bits", WRITABLE)
+def test_bytes_are_deterministic(tmp_path, ext, bits):
+    data = _ramp(c=4)
+    meta = {"kind": "relief", "depth_scale": 0.05, "params": {"b": 1, "a": 2}}
+    io.write_image(tmp_path / f"a{ext}", data, bits=bits, metadata=meta)
+    time.sleep(1.1)  # a timestamp would differ now
+    io.write_image(tmp_path / f"b{ext}", data, bits=bits, metadata=dict(reversed(list(meta.items()))))
+    assert (tmp_path / f"a{ext}").read_bytes() == (tmp_path / f"b{ext}").read_bytes()
+
+
+def test_reads_foreign_formats(tmp_path):
+    # smooth content, so JPEG's chroma subsampling and DCT stay within a few steps
+    yy, xx = np.mgrid[0:8, 0:8]
+    rgb = np.stack([xx * 30 + 10, yy * 30 + 10, np.full((8, 8), 128)], axis=-1).astype(np.float64)
+    # JPEG, TGA, HDR, float TIFF and half EXR written by plain OpenImageIO
+    for ext, fmt in ((".jpg", oiio.UINT8), (".tga", oiio.UINT8), (".hdr", oiio.FLOAT), (".tif", oiio.FLOAT), (".exr", oiio.HALF)):
+        path = str(tmp_path / f"f{ext}")
+        out = oiio.ImageOutput.create(path)
+        spec = oiio.ImageSpec(8, 8, 3, fmt)
+        assert out.open(path, spec)
+        pix = rgb.astype(np.uint8) if fmt == oiio.UINT8 else (rgb / 255).astype(np.float16 if fmt == oiio.HALF else np.float32)
+        assert out.write_image(pix)
+        out.close()
+        img = io.read_image(path)
+        assert img.pixels.shape == (8, 8, 3)
+        tol = 0.08 if ext == ".jpg" else (0.01 if ext == ".hdr" else 1e-3)
+        assert np.max(np.abs(img.pixels - rgb / 255)) < tol, ext
+    assert io.read_image(tmp_path / "f.exr").pixel_type == "half"
+    assert io.read_image(tmp_path / "f.tif").pixel_type == "float"
+
+
+def test_reads_palette_and_grey_png(tmp_path):
+    palette = np.array([[0, 0, 0], [255, 0, 0], [0, 255, 0], [10, 20, 30]])
+    idx = np.array([[0, 1], [2, 3]])
+    write_palette_png(tmp_path / "pal.png", idx, palette)
+    img = io.read_image(tmp_path / "pal.png")
+    assert img.pixels.shape == (2, 2, 3)
+    assert np.rint(img.pixels * 255).astype(int).tolist() == palette[idx].tolist()
+    io.write_image(tmp_path / "grey.png", np.full((3, 4), 0.5, np.float32), bits="8")
+    g = io.read_image(tmp_path / "grey.png")
+    assert g.channels == ("Y",) and g.pixels.shape == (3, 4, 1)
+
+
+def test_reads_dds(tmp_path):
+    rgba = np.arange(4 * 4 * 4, dtype=np.uint8).reshape(4, 4, 4) * 3
+    write_dds_rgba(tmp_path / "t.dds", rgba)
+    img = io.read_image(tmp_path / "t.dds")
+    assert img.pixels.shape == (4, 4, 4)
+    assert np.rint(img.pixels * 255).astype(int).tolist() == rgba.astype(int).tolist()
+
+
+@pytest.mark.parametrize("make,needle", [
+    (lambda p: None, "no such file"),
+    (lambda p: p.mkdir(), "is a directory"),
+    (lambda p: p.write_bytes(b""), "empty file"),
+    (lambda p: p.write_text("hello, I am not a PNG\n"), "not a readable image"),
+])
+def test_bad_inputs_raise_input_error(tmp_path, make, needle):
+    path = tmp_path / "bad.png"
+    make(path)
+    with pytest.raises(InputError, match=needle) as exc:
+        io.read_image(path)
+    assert str(path) in str(exc.value)
+
+
+def test_truncated_png(tmp_path):
+    io.write_image(tmp_path / "full.png", _ramp(64, 64, 3), bits="8")
+    data = (tmp_path / "full.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="truncated or corrupt"):
+        io.read_image(tmp_path / "cut.png")
+
+
+def test_bits_rules(tmp_path):
+    like8 = io.Image(np.zeros((1, 1, 1), np.float32), ("Y",), "uint8", "")
+    likef = io.Image(np.zeros((1, 1, 1), np.float32), ("Y",), "float", "")
+    assert io.resolve_bits(None, like8, "a.png") == "8"
+    assert io.resolve_bits(None, likef, "a.png") == "16"
+    assert io.resolve_bits(None, like8, "a.exr") == "half"
+    assert io.resolve_bits(None, likef, "a.tif") == "float"
+    assert io.resolve_bits("16", likef, "a.tif") == "16"
+    with pytest.raises(UsageError, match="--bits float.*PNG"):
+        io.resolve_bits("float", like8, "a.png")
+    with pytest.raises(UsageError, match="cannot write '.bmp'"):
+        io.resolve_bits(None, like8, "a.bmp")
+    with pytest.raises(OutputError, match="cannot hold"):
+        io.write_image(tmp_path / "x.exr", np.zeros((2, 2)), bits="8")
+
+
+def test_half_overflow_and_nan_refused(tmp_path):
+    with pytest.raises(OutputError, match="half"):
+        io.write_image(tmp_path / "x.exr", np.full((2, 2), 1e6, np.float32), bits="half")
+    with pytest.raises(OutputError, match="NaN"):
+        io.write_image(tmp_path / "x.png", np.full((2, 2), np.nan, np.float32), bits="8")
+    assert not list(tmp_path.iterdir())  # nothing written, no temporary left
+
+
+def test_check_finite_names_count_and_position():
+    a = np.zeros((4, 5), np.float32)
+    a[2, 3] = np.nan
+    a[3, 0] = np.inf
+    with pytest.raises(InputError, match=r"f\.exr: holds 2 NaN/Inf values, first at row 2, column 3"):
+        io.check_finite(a, "f.exr")
+    io.check_finite(np.zeros((2, 2)), "ok")
+
+
+def test_output_folder_errors(tmp_path):
+    with pytest.raises(OutputError, match="does not exist"):
+        io.write_image(tmp_path / "nope" / "x.png", np.zeros((2, 2)), bits="8")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK):  # running as root: permissions do not bind, use a file as folder
+            blocker = tmp_path / "file"
+            blocker.write_text("x")
+            with pytest.raises(OutputError):
+                io.write_image(blocker / "x.png", np.zeros((2, 2)), bits="8")
+        else:
+            with pytest.raises(OutputError, match="not writable"):
+                io.write_image(ro / "x.png", np.zeros((2, 2)), bits="8")
+    finally:
+        ro.chmod(0o755)
+
+
+def test_written_file_has_normal_permissions(tmp_path):
+    io.write_image(tmp_path / "p.png", np.zeros((2, 2)), bits="8")
+    mode = (tmp_path / "p.png").stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT])
+def test_interrupted_write_keeps_previous_output(tmp_path, sig):
+    """Kill `mrtool synth` while it writes a large file: the old output survives byte for byte, and
+    on SIGTERM / SIGINT (which mrtool handles) the temporary file is gone too."""
+    from .conftest import mrtool_executable
+
+    target = tmp_path / "out.tif"
+    io.write_image(target, np.full((8, 8), 0.25, np.float32), bits="float")
+    before = target.read_bytes()
+    proc = subprocess.Popen(mrtool_executable() + ["synth", "noise", "--size", "4096", "--bits", "float", "-o", str(target)],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and not _temps(tmp_path):
+        time.sleep(0.002)
+    assert _temps(tmp_path), "never saw the temporary file (the write finished or failed first)"
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    assert proc.returncode != 0
+    assert target.read_bytes() == before
+    if sig != signal.SIGKILL:
+        assert not _temps(tmp_path)
+        assert "Traceback" not in proc.stderr.read()
+
+
+def _temps(folder: Path) -> list[Path]:
+    return [p for p in folder.iterdir() if "mrtool-tmp" in p.name]

@@ -1,0 +1,113 @@
+"""mrtool.maps: the conventions in code, checked by hand-worked cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from mrtool import io, maps
+from mrtool.errors import InputError, UsageError
+
+
+def test_encode_decode_round_trip():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(20, 30, 3))
+    v[..., 2] = np.abs(v[..., 2]) + 0.1
+    n = maps.normalize(v)
+    assert np.allclose(maps.decode_normal(maps.encode_normal(n)), n, atol=1e-6)
+    # two channels: z recovered
+    assert np.allclose(maps.decode_normal(maps.encode_normal(n[..., :2])), n, atol=1e-5)
+
+
+def test_flat_normal_encodes_to_half_half_one():
+    flat = np.array([[[0.0, 0.0, 1.0]]])
+    assert maps.encode_normal(flat).tolist() == [[[0.5, 0.5, 1.0]]]
+
+
+def test_convention_flip():
+    n = np.array([[[0.1, 0.2, 0.97]]], np.float32)
+    d = maps.convert_convention(n, "opengl", "directx")
+    assert d[0, 0, 1] == pytest.approx(-0.2)
+    assert np.array_equal(maps.convert_convention(d, "directx", "opengl"), n)
+    assert np.array_equal(maps.convert_convention(n, "opengl", "opengl"), n)
+    with pytest.raises(UsageError, match="opengl"):
+        maps.convert_convention(n, "opengl", "dx")
+
+
+def test_pack_unpack():
+    rng = np.random.default_rng(4)
+    n = maps.normals_from_depth(rng.random((16, 12)).astype(np.float32), 0.05)
+    ao = rng.random((16, 12)).astype(np.float32)
+    d = rng.random((16, 12)).astype(np.float32)
+    packed = maps.pack_relief(n, ao, d)
+    assert packed.shape == (16, 12, 4)
+    n2, ao2, d2 = maps.unpack_relief(packed)
+    assert np.allclose(n2, n, atol=1e-5)
+    assert np.array_equal(ao2, ao) and np.array_equal(d2, d)
+    with pytest.raises(InputError, match="AO map is"):
+        maps.pack_relief(n, ao[:3], d)
+
+
+def test_texel_centres():
+    s, t = maps.texel_centres(2, 4)
+    assert s[0].tolist() == [0.125, 0.375, 0.625, 0.875]
+    assert t[:, 0].tolist() == [0.75, 0.25]  # row 0 is the top: t is high there
+
+
+def test_normals_of_a_ramp_along_s():
+    # depth increasing to the right: the surface goes down to the right, the normal leans to +x
+    w, h, scale = 32, 8, 0.1
+    s, _ = maps.texel_centres(h, w)
+    # a periodic triangle wave is linear away from its two kinks
+    d = 1 - np.abs(2 * s - 1)
+    n = maps.normals_from_depth(d.astype(np.float32), scale)
+    slope = scale * 2  # dz/ds = -scale * dd/ds = -scale * 2 on the rising half of d
+    expected = np.array([slope, 0, 1]) / np.sqrt(1 + slope**2)
+    assert np.allclose(n[:, 2:w // 2 - 1], expected, atol=1e-6)
+    assert np.allclose(n[:, w // 2 + 2: -2, 0], -expected[0], atol=1e-6)
+
+
+def test_normals_of_a_ramp_along_t():
+    # depth increasing towards the top rows (higher t): normal leans to +y
+    h, w, scale = 32, 4, 0.05
+    _, t = maps.texel_centres(h, w)
+    d = 1 - np.abs(2 * t - 1)
+    n = maps.normals_from_depth(d.astype(np.float32), scale)
+    # rows with t < 0.5 (bottom half, large row index) have d = 2t rising with t: +y
+    bottom = n[h // 2 + 2: -2]
+    assert np.all(bottom[..., 1] > 0) and np.allclose(bottom[..., 1], 0.1 / np.sqrt(1.01), atol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 9), st.integers(1, 9)), elements=st.floats(0, 1, width=32)),
+       st.floats(0, 10), st.floats(-0.5, 0.5))
+def test_normals_finite_unit_and_offset_invariant(d, scale, offset):
+    n = maps.normals_from_depth(d, scale)
+    assert np.all(np.isfinite(n))
+    assert np.allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-5)
+    assert np.all(n[..., 2] > 0)
+    assert np.allclose(maps.normals_from_depth(d + np.float32(offset), scale), n, atol=1e-4)
+
+
+def test_depth_from_image_picks_the_right_channel():
+    grey = io.Image(np.full((2, 2, 1), 0.25, np.float32), ("Y",), "uint8", "")
+    assert np.all(maps.depth_from_image(grey) == 0.25)
+    assert np.all(maps.depth_from_image(grey, height=True) == 0.75)
+    rgba = np.zeros((2, 2, 4), np.float32)
+    rgba[..., 3] = 0.6
+    relief = io.Image(rgba, ("R", "G", "B", "A"), "uint8", "")
+    assert np.allclose(maps.depth_from_image(relief), 0.6)
+    assert np.allclose(maps.depth_from_image(relief, channel="R"), 0.0)
+    rgb = io.Image(np.random.default_rng(0).random((2, 2, 3)).astype(np.float32), ("R", "G", "B"), "uint8", "", path="c.png")
+    with pytest.raises(InputError, match="c.png: 3 channels"):
+        maps.depth_from_image(rgb)
+    grey_rgb = io.Image(np.full((2, 2, 3), 0.5, np.float32), ("R", "G", "B"), "uint8", "")
+    assert np.allclose(maps.depth_from_image(grey_rgb), 0.5)
+    out_of_range = io.Image(np.full((2, 2, 1), 2.0, np.float32), ("Y",), "float", "", path="f.exr")
+    with pytest.raises(InputError, match=r"f.exr: depth values span"):
+        maps.depth_from_image(out_of_range)
+    marked = io.Image(np.full((2, 2, 1), 0.2, np.float32), ("Y",), "uint8", "", metadata={"kind": "height"})
+    assert np.allclose(maps.depth_from_image(marked), 0.8)
