@@ -127,9 +127,10 @@ def depth_function(kind: str, size: int = 256, *, seed: int = 0, **params) -> De
             ws, wt = np.floor(_frac(s) * n), np.floor(_frac(t) * n)
             warp_cross = np.sqrt(np.clip(1 - (us / 0.45) ** 2, 0, 1))
             weft_cross = np.sqrt(np.clip(1 - (ut / 0.45) ** 2, 0, 1))
-            phase = np.pi * n * t + np.pi * ws  # warp over at even (column+row) crossings
-            warp = warp_cross * (0.65 + 0.35 * np.cos(phase))
-            weft = weft_cross * (0.65 - 0.35 * np.cos(np.pi * n * s + np.pi * wt))
+            # Crossing (i, j) is centred at s = (i + 0.5)/n, t = (j + 0.5)/n; the warp thread i is on top
+            # there when i + j is even, the weft thread j when it is odd.
+            warp = warp_cross * (0.65 + 0.35 * np.cos(np.pi * (n * t - 0.5) + np.pi * ws))
+            weft = weft_cross * (0.65 - 0.35 * np.cos(np.pi * (n * s - 0.5) + np.pi * wt))
             return 1.0 - np.maximum(warp, weft)
 
         return weave
