@@ -142,7 +142,7 @@ def depth_function(kind: str, size: int = 256, *, seed: int = 0, **params) -> De
         s = np.asarray(s, dtype=np.float64)
         t = np.asarray(t, dtype=np.float64)
         out = np.zeros(np.broadcast(s, t).shape)
-        for a, fx, fy, p in zip(amp, kx, ky, phase):
+        for a, fx, fy, p in zip(amp, kx, ky, phase, strict=False):
             out += a * np.cos(2 * np.pi * (fx * s + fy * t) + p)
         return out
 

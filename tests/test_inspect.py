@@ -56,14 +56,14 @@ def test_info_on_every_fixture(mrtool):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert len(out) == len(files)
-    for d, f in zip(out, files):
+    for d, f in zip(out, files, strict=False):
         img = io.read_image(f)
         assert (d["width"], d["height"]) == (img.width, img.height) == (256, 256)
-        for s, i in zip(d["stats"], range(img.pixels.shape[2])):
+        for s, i in zip(d["stats"], range(img.pixels.shape[2]), strict=False):
             assert s["min"] == pytest.approx(float(img.pixels[:, :, i].min()))
             assert s["mean"] == pytest.approx(float(img.pixels[:, :, i].mean()), rel=1e-6)
         assert d["nan"] == 0
-    kinds = {f.name: d["kind"] for d, f in zip(out, files)}
+    kinds = {f.name: d["kind"] for d, f in zip(out, files, strict=False)}
     assert kinds["rock02b_norm.png"] == "relief"
     assert kinds["wickedstone5n.jpg"] == "normal"
     assert kinds["wickedstone5z.jpg"] == "grey"

@@ -68,7 +68,7 @@ def test_numba_cache_with_read_only_package(tmp_path):
         out = subprocess.run([sys.executable, "-c", "import mrtool.kern as k, os; print(k.twice(21), os.environ['NUMBA_CACHE_DIR'])"],
                              capture_output=True, text=True, env=env, cwd=tmp_path)
     finally:
-        for root, dirs, files in os.walk(tmp_path / "site"):
+        for root, _dirs, _files in os.walk(tmp_path / "site"):
             os.chmod(root, 0o755)
     assert out.returncode == 0, out.stderr
     value, folder = out.stdout.split()
