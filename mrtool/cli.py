@@ -116,15 +116,22 @@ def info(files, as_json):
 
     results = task.info(files, as_json=as_json)
     if as_json:
-        click.echo(json.dumps(results, indent=2, sort_keys=True, default=_json_default))
+        click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
     else:
         for d in results:
             _print_info(d)
 
 
-def _json_default(value):
+def _json_safe(value):
+    """NaN and infinities (an all-NaN channel's mean, an infinite seam score) become null: valid JSON."""
     if isinstance(value, float):
-        return None
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (str, int, bool)) or value is None:
+        return value
     return str(value)
 
 

@@ -95,3 +95,15 @@ def test_existing_output_left_intact_on_failure(mrtool, tmp_path):
     r = mrtool("synth", "bricks", "--size", "16", "-o", out, "--bits", "float")
     assert r.returncode == 2
     assert out.read_bytes() == before
+
+
+def test_info_json_is_valid_for_an_all_nan_map(mrtool, tmp_path):
+    import json
+
+    plane = np.full((3, 3), np.nan, np.float32)
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"Y": plane}) as f:
+        f.write(str(tmp_path / "nan.exr"))
+    r = mrtool("info", "--json", tmp_path / "nan.exr")
+    assert r.returncode == 0
+    d = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"invalid JSON constant {c}"))[0]
+    assert d["nan"] == 9 and d["stats"][0]["mean"] is None
