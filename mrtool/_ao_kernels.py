@@ -249,18 +249,19 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
 
 
 @njit(cache=True, parallel=True)
-def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, out):
+def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, out):
     """cos(horizon elevation) for several azimuths of one frame, in parallel.
 
     Each azimuth is computed entirely by one thread into its own slab of
     ``out`` (n, h, w), so the result does not depend on the thread count.
     Stencils are padded rows of the st_* arrays; st_n gives their lengths.
+    cap0: the hull stack's first size (it is regrown when a line needs more).
     """
     nb = ks.shape[0]
     h, w = A.shape
     for b in prange(nb):
         ns = st_n[b]
-        cap = 1 << 14
+        cap = cap0
         while True:
             sx = np.empty(cap, np.int64)
             sz = np.empty(cap, np.float64)

@@ -53,12 +53,13 @@ NEAR_STEPS = 3
 NEAR_MIDPOINTS = True
 
 
+#: First size of each thread's hull stack (entries); a line whose hull needs more
+#: is redone with room for all its points (bit-identical, tested).
+STACK_START = 1 << 14
+
+
 def _kernels():
-    # mrtool.threads sets NUMBA_CACHE_DIR before numba is first imported
-    try:
-        import mrtool.threads  # noqa: F401
-    except ImportError:  # foundation not present (early development)
-        pass
+    # importing mrtool has pointed NUMBA_CACHE_DIR at a writable folder (mrtool.threads)
     from mrtool import _ao_kernels
 
     return _ao_kernels
@@ -214,7 +215,7 @@ def _radii(kern, frames, items, near):
     flips = np.array([a.flip for _, a in items], np.bool_)
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
-    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, out)
+    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, out)
     return [out[b] for b in range(nb)]
 
 

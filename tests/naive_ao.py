@@ -63,14 +63,16 @@ def horizon_tangents(z, phi, *, substeps=3, max_tiles=8.0):
     zmax = float(z.max())
     best = np.full(z0.shape, -np.inf)
     active = np.arange(z0.size)
-    for tau in taus:
+    chunk = 32  # distances evaluated together (numpy speed); the stop test runs per chunk
+    for start in range(0, taus.size, chunk):
         if active.size == 0:
             break
-        zs = bilinear_wrapped(z, rows0[active] + tau * drow, cols0[active] + tau * dcol)
-        slope = (zs - z0[active]) / tau
-        best[active] = np.maximum(best[active], slope)
+        tau = taus[start:start + chunk]
+        zs = bilinear_wrapped(z, rows0[active, None] + tau * drow, cols0[active, None] + tau * dcol)
+        slope = (zs - z0[active, None]) / tau
+        best[active] = np.maximum(best[active], slope.max(axis=1))
         # nothing farther than tau can beat max(best, 0) once (zmax - z0) / tau <= it
-        still = (zmax - z0[active]) / tau > np.maximum(best[active], 0.0)
+        still = (zmax - z0[active]) / tau[-1] > np.maximum(best[active], 0.0)
         active = active[still]
     return best.reshape(h, w)
 
