@@ -15,11 +15,13 @@ import numpy as np
 from numba import njit, prange
 
 # Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
-# rounded to a multiple of 2**-40 and summed in int64.  Integer addition is
+# rounded to a multiple of 2**-28 and summed in int32.  Integer addition is
 # associative, so partial sums over any split of the azimuths add up to
-# exactly the local bake, whatever the thread count.  Resolution 9e-13; the
-# sum of the weights is <= 2 pi, far below 2**63 / 2**40.
-FIXED_SCALE = float(2**40)
+# exactly the local bake, whatever the thread count.  The weights sin(dphi)
+# sum to at most 2 pi, so a texel's sum stays below 2 pi 2**28 + D / 2 < 2**31
+# for any D <= 4096; each term is off by at most 2**-29 (1.9e-9), far below
+# float32's step near 1 (6e-8) times the weights' sum.  int32 halves the memory.
+FIXED_SCALE = float(2**28)
 
 
 @njit(cache=True)
@@ -47,7 +49,7 @@ def _better(sx, sz, n, P, z0):
 
 
 @njit(cache=True)
-def _sweep_one(A, k, flip, kfar, sx, sz, far):
+def _sweep_direct(A, k, flip, kfar, sx, sz, far):
     """Far-field horizon slope of every texel for one azimuth.
 
     A: (h, w) heights (texture units), float32.  k: rows moved per w steps.
@@ -158,6 +160,148 @@ def _sweep_one(A, k, flip, kfar, sx, sz, far):
 
 
 @njit(cache=True, inline="always")
+def _gather(A, h, w, flip, r, flm, fr, rnm, zl, z0l):
+    """Heights of the ideal line of row r (zl) and of the texels that observe on it (z0l)."""
+    for c in range(w):
+        row0 = r + flm[c]
+        if row0 >= h:
+            row0 -= h
+        row1 = row0 + 1
+        if row1 == h:
+            row1 = 0
+        cc = w - 1 - c if flip else c
+        f = fr[c]
+        zl[c] = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+        j = r + rnm[c]
+        if j >= h:
+            j -= h
+        z0l[c] = A[_u(j), _u(cc)]
+
+
+@njit(cache=True)
+def _sweep_lines(A, k, flip, kfar, sx, sz, far):
+    """:func:`_sweep_direct`, one line (w steps) at a time through small buffers.
+
+    Same points, same order, same arithmetic: bit-identical results (tested).  Each line's heights
+    are gathered first in a loop without dependencies, so memory latency overlaps; the hull loop
+    then runs on L1-resident buffers.  Needs w > kfar (the pushed point is at most one line ahead
+    of the observer).
+    """
+    h, w = A.shape
+    cap = sx.shape[0]
+    g = _gcd(k, h) if k != 0 else h
+    nlines = h // g
+    C = nlines * w
+    kmod = k % h
+    flm = np.empty(w, np.int64)
+    fr = np.empty(w, np.float64)
+    rnm = np.empty(w, np.int64)
+    for c in range(w):
+        q = (c * k) // w
+        flm[c] = q % h
+        fr[c] = (c * k - q * w) / w
+        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+    zcur = np.empty(w, np.float64)
+    znxt = np.empty(w, np.float64)
+    z0cur = np.empty(w, np.float64)
+    z0nxt = np.empty(w, np.float64)
+    fcur = np.empty(w, np.float32)
+    for c0 in range(g):
+        # 1. the highest point of this closed line (first one, in the same order as _sweep_direct)
+        r = c0
+        zbest = -np.inf
+        M = 0
+        for m in range(nlines):
+            _gather(A, h, w, flip, r, flm, fr, rnm, zcur, z0cur)
+            for c in range(w):
+                if zcur[c] > zbest:
+                    zbest = zcur[c]
+                    M = m * w + c
+            r += kmod
+            if r >= h:
+                r -= h
+        # 2. observers P from M - kfar down, one period; before observing P push P + kfar
+        P0 = (M - kfar) % C
+        m1 = P0 // w
+        c1 = P0 - m1 * w
+        r1 = (c0 + m1 * kmod) % h
+        rn1 = r1 + kmod
+        if rn1 >= h:
+            rn1 -= h
+        _gather(A, h, w, flip, rn1, flm, fr, rnm, znxt, z0nxt)
+        top = -1
+        P = M - kfar  # unrolled x of the observer (pushes are at P + kfar)
+        r = r1
+        for visit in range(nlines + 1):
+            if visit == 0:
+                chi = c1
+                clo = 0
+            elif visit == nlines:
+                chi = w - 1
+                clo = c1 + 1
+            else:
+                chi = w - 1
+                clo = 0
+            _gather(A, h, w, flip, r, flm, fr, rnm, zcur, z0cur)
+            for c in range(chi, clo - 1, -1):
+                cp = c + kfar
+                z = zcur[cp] if cp < w else znxt[cp - w]
+                q = P + kfar
+                while top >= 1:
+                    t0 = _u(top)
+                    t1 = _u(top - 1)
+                    if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
+                        top -= 1
+                    else:
+                        break
+                top += 1
+                if top == cap:
+                    return False
+                sx[_u(top)] = q
+                sz[_u(top)] = z
+                fcur[c] = _tangent(sx, sz, top, P, z0cur[c])
+                P -= 1
+            for c in range(clo, chi + 1):
+                j = r + rnm[c]
+                if j >= h:
+                    j -= h
+                cc = w - 1 - c if flip else c
+                far[_u(j), _u(cc)] = fcur[c]
+            zcur, znxt = znxt, zcur
+            z0cur, z0nxt = z0nxt, z0cur
+            r -= kmod
+            if r < 0:
+                r += h
+    return True
+
+
+@njit(cache=True, inline="always")
+def _tangent(sx, sz, top, P, z0):
+    """Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P)."""
+    n = top
+    if n >= 1 and _better(sx, sz, n, P, z0):
+        hi = n
+        step = 1
+        lo = n - 1
+        while lo >= 1 and _better(sx, sz, lo, P, z0):
+            hi = lo
+            step *= 2
+            lo = hi - step
+        if lo < 0:
+            lo = 0
+        a = lo
+        b = hi - 1
+        while a < b:
+            mid = (a + b + 1) // 2
+            if _better(sx, sz, mid, P, z0):
+                b = mid - 1
+            else:
+                a = mid
+        n = a
+    return (sz[_u(n)] - z0) / (sx[_u(n)] - P)
+
+
+@njit(cache=True, inline="always")
 def _observe(A, h, w, flip, P, pc, pr, rnm, sx, sz, top, far):
     """Horizon of the texel that observes at position P (column pc, line row pr)."""
     j = pr + rnm[pc]
@@ -249,13 +393,14 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
 
 
 @njit(cache=True, parallel=True)
-def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, out):
+def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, by_lines, out):
     """cos(horizon elevation) for several azimuths of one frame, in parallel.
 
     Each azimuth is computed entirely by one thread into its own slab of
     ``out`` (n, h, w), so the result does not depend on the thread count.
     Stencils are padded rows of the st_* arrays; st_n gives their lengths.
-    cap0: the hull stack's first size (it is regrown when a line needs more).
+    cap0: the hull stack's first size (it is regrown when a line needs more).  by_lines: use
+    :func:`_sweep_lines` where the map is wide enough (same result, faster).
     """
     nb = ks.shape[0]
     h, w = A.shape
@@ -265,7 +410,11 @@ def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_
         while True:
             sx = np.empty(cap, np.int64)
             sz = np.empty(cap, np.float64)
-            if _sweep_one(A, ks[b], flips[b], kfar, sx, sz, out[b]):
+            if by_lines and w > kfar:
+                ok = _sweep_lines(A, ks[b], flips[b], kfar, sx, sz, out[b])
+            else:
+                ok = _sweep_direct(A, ks[b], flips[b], kfar, sx, sz, out[b])
+            if ok:
                 break
             # the hull outgrew the stack (rare: long concave profiles); redo
             # this azimuth with room for every point of the longest line
@@ -276,11 +425,11 @@ def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_
 
 @njit(cache=True, parallel=True)
 def accumulate(acc, wt, ra, rb):
-    """acc += round(wt * ra * rb * 2**40), texel by texel (int64, exact)."""
+    """acc += round(wt * ra * rb * 2**28), texel by texel (int32, exact)."""
     h, w = acc.shape
     for y in prange(h):
         for x in range(w):
-            acc[y, x] += np.int64(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
+            acc[y, x] += np.int32(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
 
 
 @njit(cache=True, parallel=True)

@@ -53,9 +53,17 @@ NEAR_STEPS = 3
 NEAR_MIDPOINTS = True
 
 
+#: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
+#: texture, and it keeps float32 heights finite.
+MAX_RELIEF = 1e6
+
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
 STACK_START = 1 << 14
+#: Sweep through per-line buffers (:func:`mrtool._ao_kernels._sweep_lines`); False selects
+#: the direct sweep, which gives the same bytes (tested) and is kept for maps narrower than the
+#: near field.
+BY_LINES = True
 
 
 def _kernels():
@@ -71,11 +79,11 @@ def _check_depth(depth):
         raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")
     if not np.issubdtype(d.dtype, np.number) or np.iscomplexobj(d):
         raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
-    d = d.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(d)):
-        bad = np.argwhere(~np.isfinite(d))[0]
+    finite = np.isfinite(d)
+    if not finite.all():
+        bad = np.argwhere(~finite)[0]
         raise UsageError(
-            f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
+            f"depth holds {int((~finite).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
         )
     return d
 
@@ -215,7 +223,7 @@ def _radii(kern, frames, items, near):
     flips = np.array([a.flip for _, a in items], np.bool_)
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
-    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, out)
+    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
     return [out[b] for b in range(nb)]
 
 
@@ -223,8 +231,8 @@ def _radii(kern, frames, items, near):
 class AOPartial:
     """Polygon sums of one subset of azimuths, to be added by :func:`finish_ao`.
 
-    ``sums`` is (H, W) int64: sum over j in ``indices`` of
-    round(2**40 * sin(phi_{j+1} - phi_j) * r_j * r_{j+1}), r = cos(horizon
+    ``sums`` is (H, W) int32: sum over j in ``indices`` of
+    round(2**28 * sin(phi_{j+1} - phi_j) * r_j * r_{j+1}), r = cos(horizon
     elevation).  Integer sums add exactly, so any split of the azimuths gives
     bit-identical results.  Picklable, for farming azimuths out.
     """
@@ -256,20 +264,28 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     if near < 1:
         raise UsageError(f"near_steps must be >= 1, got {near_steps!r}")
     h, w = d.shape
-    sums = np.zeros((h, w), np.int64)
+    sums = np.zeros((h, w), np.int32)
     if not idx:
         return AOPartial(sums, n, (), s)
     kern = _kernels()
     plan = _plan(h, w, n)
     wts = _weights(plan)
-    # heights relative to the top, float32 (differences are what matter)
-    z = (s * (d.max() - d)).astype(np.float32)
+    # heights below the top, float32 (only differences matter; float32 halves the memory)
+    dmax = float(d.max())
+    zrange = s * (dmax - float(d.min()))
+    if not zrange < MAX_RELIEF:
+        raise UsageError(f"depth scale x depth range is {zrange:.3g} tile widths; use less than {MAX_RELIEF:g}")
+    z = np.subtract(np.float32(dmax), d, dtype=np.float32)
+    z *= np.float32(s)
     pad = near + 2  # the stencil reaches near + 1 cells along and across
-    frames = {"x": (z, np.pad(z, pad, mode="wrap"), pad)}
+    # the sweeps read the padded copies' interiors: one copy per frame
+    zp = np.pad(z, pad, mode="wrap")
+    del z
+    frames = {"x": (zp[pad:pad + h, pad:pad + w], zp, pad)}
     if any(a.frame == "y" for a in plan):
-        zt = np.ascontiguousarray(z.T)
-        frames["y"] = (zt, np.pad(zt, pad, mode="wrap"), pad)
-    sums_y = np.zeros((w, h), np.int64) if "y" in frames else None
+        ztp = np.ascontiguousarray(zp.T)
+        frames["y"] = (ztp[pad:pad + w, pad:pad + h], ztp, pad)
+    sums_y = np.zeros((w, h), np.int32) if "y" in frames else None
     sel = set(idx)
     needed = sorted(sel | {(i + 1) % n for i in sel})
     done = set()
@@ -357,7 +373,9 @@ def finish_ao(*partials, filtered=True):
             f"partials must cover azimuths 0..{n - 1} exactly once (missing {missing[:10]}, repeated {dup[:10]})"
         )
     kern = _kernels()
-    total = p0.sums.copy() if len(partials) == 1 else np.sum([p.sums for p in partials], axis=0)
+    total = p0.sums.copy()
+    for p in partials[1:]:
+        total += p.sums
     h, w = total.shape
     ao = np.empty((h, w), np.float32)
     kern.finish(total, _norm(h, w, n), ao)

@@ -357,3 +357,13 @@ def test_bad_arguments_are_usage_errors(kwargs, match):
     s = args.pop("depth_scale")
     with pytest.raises(UsageError, match=match):
         ao.bake_ao(d, s, **args)
+
+
+def test_line_buffered_and_direct_sweeps_agree_bit_for_bit(monkeypatch):
+    for shape in [(32, 32), (24, 40), (3, 50)]:
+        d = synth.synth("noise", 64, seed=7)[: shape[0], : shape[1]]
+        a = ao.bake_ao(d, 0.1, filtered=False)
+        monkeypatch.setattr(ao, "BY_LINES", False)
+        b = ao.bake_ao(d, 0.1, filtered=False)
+        monkeypatch.undo()
+        assert a.tobytes() == b.tobytes()
