@@ -49,7 +49,7 @@ def _better(sx, sz, n, P, z0):
 
 
 @njit(cache=True)
-def _sweep_direct(A, k, flip, kfar, sx, sz, far):
+def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
     """Far-field horizon slope of every texel for one azimuth.
 
     A: (h, w) heights (texture units), float32.  k: rows moved per w steps.
@@ -83,6 +83,9 @@ def _sweep_direct(A, k, flip, kfar, sx, sz, far):
         flm[c] = q % h
         fr[c] = (c * k - q * w) / w
         rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+        if nearest:  # measurement only: the digital line through texel centres
+            flm[c] = rnm[c]
+            fr[c] = 0.0
     for c0 in range(g):
         # 1. the highest point of this closed line
         qr = c0
@@ -179,7 +182,7 @@ def _gather(A, h, w, flip, r, flm, fr, rnm, zl, z0l):
 
 
 @njit(cache=True)
-def _sweep_lines(A, k, flip, kfar, sx, sz, far):
+def _sweep_lines(A, k, flip, kfar, nearest, sx, sz, far):
     """:func:`_sweep_direct`, one line (w steps) at a time through small buffers.
 
     Same points, same order, same arithmetic: bit-identical results (tested).  Each line's heights
@@ -201,6 +204,9 @@ def _sweep_lines(A, k, flip, kfar, sx, sz, far):
         flm[c] = q % h
         fr[c] = (c * k - q * w) / w
         rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+        if nearest:  # measurement only: the digital line through texel centres
+            flm[c] = rnm[c]
+            fr[c] = 0.0
     zcur = np.empty(w, np.float64)
     znxt = np.empty(w, np.float64)
     z0cur = np.empty(w, np.float64)
@@ -212,10 +218,18 @@ def _sweep_lines(A, k, flip, kfar, sx, sz, far):
         zbest = -np.inf
         M = 0
         for m in range(nlines):
-            _gather(A, h, w, flip, r, flm, fr, rnm, zcur, z0cur)
             for c in range(w):
-                if zcur[c] > zbest:
-                    zbest = zcur[c]
+                row0 = r + flm[c]
+                if row0 >= h:
+                    row0 -= h
+                row1 = row0 + 1
+                if row1 == h:
+                    row1 = 0
+                cc = w - 1 - c if flip else c
+                f = fr[c]
+                z = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+                if z > zbest:
+                    zbest = z
                     M = m * w + c
             r += kmod
             if r >= h:
@@ -393,14 +407,17 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
 
 
 @njit(cache=True, parallel=True)
-def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, by_lines, out):
+def sweep_batch(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, by_lines,
+                out):
     """cos(horizon elevation) for several azimuths of one frame, in parallel.
 
     Each azimuth is computed entirely by one thread into its own slab of
     ``out`` (n, h, w), so the result does not depend on the thread count.
     Stencils are padded rows of the st_* arrays; st_n gives their lengths.
     cap0: the hull stack's first size (it is regrown when a line needs more).  by_lines: use
-    :func:`_sweep_lines` where the map is wide enough (same result, faster).
+    :func:`_sweep_lines` where the map is wide enough (same result, faster).  nearest: read the
+    far field from texel centres on digital lines instead of the bilinear surface (a measurement
+    knob, see docs/ao.md).
     """
     nb = ks.shape[0]
     h, w = A.shape
@@ -411,9 +428,9 @@ def sweep_batch(A, Ap, pad, ks, flips, kfar, st_t, st_c, st_r, st_fx, st_fy, st_
             sx = np.empty(cap, np.int64)
             sz = np.empty(cap, np.float64)
             if by_lines and w > kfar:
-                ok = _sweep_lines(A, ks[b], flips[b], kfar, sx, sz, out[b])
+                ok = _sweep_lines(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
             else:
-                ok = _sweep_direct(A, ks[b], flips[b], kfar, sx, sz, out[b])
+                ok = _sweep_direct(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
             if ok:
                 break
             # the hull outgrew the stack (rare: long concave profiles); redo

@@ -51,6 +51,9 @@ NEAR_STEPS = 3
 #: (the surface is quadratic along a line inside a cell; this catches most of
 #: the interior maxima).
 NEAR_MIDPOINTS = True
+#: How the far field reads the surface: "bilinear" (the ground truth's surface) or "nearest"
+#: (texel centres on digital lines; biased, kept for the measurement in docs/ao.md).
+SAMPLINGS = ("bilinear", "nearest")
 
 
 #: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
@@ -202,7 +205,7 @@ def _batch_size(h, w):
     return max(1, min(nthreads, cap))
 
 
-def _radii(kern, frames, items, near):
+def _radii(kern, frames, items, near, nearest):
     """cos(horizon elevation) for the azimuths ``items`` [(j, _Azimuth)] of one frame."""
     A, Ap, pad = frames[items[0][1].frame]
     h, w = A.shape
@@ -223,7 +226,7 @@ def _radii(kern, frames, items, near):
     flips = np.array([a.flip for _, a in items], np.bool_)
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
-    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
+    kern.sweep_batch(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
     return [out[b] for b in range(nb)]
 
 
@@ -243,13 +246,14 @@ class AOPartial:
     depth_scale: float
 
 
-def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None):
+def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear"):
     """Partial polygon sums over the azimuths ``azimuth_indices`` (each in [0, directions)).
 
     depth: (H, W) depth in [0, 1] (any finite values are accepted; only
     differences matter).  depth_scale >= 0 in tile widths.  The sum over a
     partition of range(directions), through :func:`finish_ao`, is
-    bit-identical to :func:`bake_ao`.
+    bit-identical to :func:`bake_ao`.  near_steps and sampling are the
+    quality knobs measured in docs/ao.md (defaults: the measured best).
     """
     d = _check_depth(depth)
     s = _check_scale(depth_scale)
@@ -260,6 +264,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         raise UsageError(f"azimuth indices must be integers in [0, {n}), got {azimuth_indices!r}") from None
     if any(i < 0 or i >= n for i in idx):
         raise UsageError(f"azimuth indices must be in [0, {n}), got {idx}")
+    if sampling not in SAMPLINGS:
+        raise UsageError(f"sampling {sampling!r}: use one of {', '.join(SAMPLINGS)}")
+    nearest = sampling == "nearest"
     near = NEAR_STEPS if near_steps is None else int(near_steps)
     if near < 1:
         raise UsageError(f"near_steps must be >= 1, got {near_steps!r}")
@@ -312,7 +319,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         while pos < len(needed) and len(batch) < bsize and plan[needed[pos]].frame == frame:
             batch.append(needed[pos])
             pos += 1
-        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near)
+        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near, nearest)
         for j, r in zip(batch, radii, strict=True):
             pending[j] = r
             done.add(j)
@@ -386,7 +393,8 @@ def finish_ao(*partials, filtered=True):
     return ao
 
 
-def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, near_steps=None):
+def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, near_steps=None,
+            sampling="bilinear"):
     """Ambient occlusion of a toroidal depth map (paper Section IV).
 
     depth: (H, W) depth in [0, 1], 0 = top (any finite values work: only
@@ -397,7 +405,7 @@ def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True,
     Output is byte-identical for any thread count.
     """
     n = _check_directions(directions)
-    part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps)
+    part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps, sampling=sampling)
     return finish_ao(part, filtered=filtered)
 
 
