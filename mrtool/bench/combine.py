@@ -1,0 +1,167 @@
+"""``mrtool bench combine``: normal and AO modes of combine against references, and combine's speed.
+
+- Normals: for the fixture combinations, the angle between each mode's normals and the normals of
+  the combined depth (central differences of D at the recorded depth scale, the ``from-depth``
+  mode). The layers' normals are made from their own depth maps at their own depth scale (shipped
+  normal maps are painted with an unknown depth scale, which would swamp what is measured here).
+- AO: mean and largest |AO - rebake| for multiply, min and multiply after Eq. 6 (k = weight share x
+  tile factor), rebake being ``mrtool.ao.bake_ao`` of the combined depth at its depth scale.
+- 8 vs 16 bits: what storing the combined depth in 8 or 16 bits does to it and to normals made
+  from it (docs/combine.md uses these numbers).
+- Time: a 2048x2048 combine of three layers (256x256 fixtures tiled 1, 2 and 8), in process,
+  without file I/O; wall and CPU time, best of 3.
+"""
+
+from __future__ import annotations
+
+import time
+
+#: Fixture depth maps (all white = high) and the depth scale each is given: the range of typical
+#: relief depths in docs/conventions.md (0.02 to 0.2 tile widths).
+FIXTURES = {
+    "rock": ("fixtures/nexuiz_terraintex_rock02b/rock02b_norm.png", "A", 0.06),
+    "wall": ("fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03_hm.jpg", None, 0.04),
+    "stone": ("fixtures/redeclipse_wicked_wickedstone5/wickedstone5z.jpg", None, 0.04),
+}
+
+#: (name, [(fixture, wn = wd, tile)], output size): base + detail like the paper's Shaped Fabric
+#: (weights 1.0 and 0.3), and a three-scale stack like its Figure 13.
+COMBOS = [
+    ("rock + stone x4 @0.3", [("rock", 1.0, 1), ("stone", 0.3, 4)], 512),
+    ("wall + stone x3 @0.5", [("wall", 1.0, 1), ("stone", 0.5, 3)], 512),
+    ("rock + wall x2 @0.5 + stone x6 @0.3", [("rock", 1.0, 1), ("wall", 0.5, 2), ("stone", 0.3, 6)], 768),
+]
+
+
+def _root():
+    import os
+
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _depth(name):
+    import os
+
+    from mrtool import io, maps
+
+    path, channel, scale = FIXTURES[name]
+    img = io.read_image(os.path.join(_root(), path))
+    return maps.depth_from_image(img, channel=channel, height=True), scale
+
+
+def _ao_module():
+    try:
+        from mrtool import ao
+    except ImportError:
+        return None
+    return ao if hasattr(ao, "bake_ao") else None
+
+
+def _layers(spec, ao_mod):
+    import numpy as np
+
+    from mrtool import maps
+    from mrtool.combine import Layer
+
+    out = []
+    for name, w, tile in spec:
+        d, s = _depth(name)
+        a = ao_mod.bake_ao(d, s) if ao_mod else np.ones_like(d)
+        out.append(Layer(normal=maps.normals_from_depth(d, s), ao=a, depth=d, depth_scale=s,
+                         wn=w, wd=w, tile=tile, name=name))
+    return out
+
+
+def _angles(a, b):
+    import numpy as np
+
+    c = np.clip(np.sum(a.astype(np.float64) * b, axis=-1), -1.0, 1.0)
+    return np.degrees(np.arccos(c))
+
+
+def _fmt(x, digits=3):
+    return f"{x:.{digits}f}"
+
+
+def run(quick: bool = False) -> str:
+    import numpy as np
+
+    from mrtool import combine as lib
+    from mrtool import maps
+
+    ao_mod = _ao_module()
+    lines = ["## combine", ""]
+    lines.append(
+        "Layers: fixture height maps (`rock`, `wall`, `stone`, 256x256) with depth scales "
+        + ", ".join(f"{k} {v[2]:g}" for k, v in FIXTURES.items())
+        + "; each layer's normals are made from its own depth. `wn = wd` for every layer."
+    )
+    lines.append("")
+
+    # --- normal modes ----------------------------------------------------------------------
+    lines += ["### Normal modes against the normals of the combined depth (degrees)", "",
+              "| combination | size | weighted mean | weighted p95 | derivative mean | derivative p95 |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    combos = COMBOS[:1] if quick else COMBOS
+    ao_rows = []
+    quant = None
+    for title, spec, size in combos:
+        size = 256 if quick else size
+        layers = _layers(spec, ao_mod)
+        ref = lib.combine(layers, (size, size), normals="from-depth", ao="multiply")
+        row = [title, f"{size}"]
+        for mode in ("weighted", "derivative"):
+            got = lib.combine(layers, (size, size), normals=mode)
+            ang = _angles(got.normal, ref.normal)
+            row += [_fmt(float(ang.mean()), 2), _fmt(float(np.percentile(ang, 95)), 2)]
+        lines.append("| " + " | ".join(row) + " |")
+        if ao_mod is not None:
+            rebake = lib.combine(layers, (size, size), ao="rebake").ao
+            errs = []
+            for mode, rescale in (("multiply", False), ("min", False), ("multiply", True)):
+                a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao
+                e = np.abs(a.astype(np.float64) - rebake)
+                errs += [_fmt(float(e.mean())), _fmt(float(e.max()))]
+            ao_rows.append("| " + " | ".join([title] + errs) + " |")
+        if quant is None:
+            quant = ref
+    lines.append("")
+
+    # --- AO modes --------------------------------------------------------------------------
+    lines += ["### AO modes against `rebake` (|AO - rebake|)", ""]
+    if ao_mod is None:
+        lines += ["Not measured: `mrtool.ao.bake_ao` (issue 3) is not in this build.", ""]
+    else:
+        lines += ["| combination | multiply mean | multiply max | min mean | min max | "
+                  "multiply + Eq. 6 mean | multiply + Eq. 6 max |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"] + ao_rows + [""]
+
+    # --- quantisation ----------------------------------------------------------------------
+    d, s = quant.depth.astype(np.float64), quant.depth_scale
+    ref_n = maps.normals_from_depth(quant.depth, s)
+    lines += ["### Storing the combined depth in 8 or 16 bits (first combination)", "",
+              "| bits | depth levels used | RMS depth error (tile widths) | normals from depth: mean / p95 error (deg) |",
+              "| --- | --- | --- | --- |"]
+    for bits, top in (("8", 255), ("16", 65535)):
+        q = np.round(d * top) / top
+        rms = float(np.sqrt(np.mean((q - d) ** 2))) * s
+        ang = _angles(maps.normals_from_depth(q.astype(np.float32), s), ref_n)
+        lines.append(f"| {bits} | {len(np.unique(q))} | {rms:.2e} | "
+                     f"{_fmt(float(ang.mean()), 2)} / {_fmt(float(np.percentile(ang, 95)), 2)} |")
+    lines.append("")
+
+    # --- time ------------------------------------------------------------------------------
+    big = 512 if quick else 2048
+    spec = [("rock", 1.0, 1), ("wall", 0.5, 2), ("stone", 0.3, 8)]
+    layers = _layers(spec, None)
+    lines += [f"### Time: {big}x{big} combine of three layers (tile 1, 2, 8), best of 3", "",
+              "| normals | AO | wall s | CPU s |", "| --- | --- | --- | --- |"]
+    for mode in ("weighted", "derivative", "from-depth"):
+        best = (float("inf"), float("inf"))
+        for _ in range(1 if quick else 3):
+            t0, c0 = time.perf_counter(), time.process_time()
+            lib.combine(layers, (big, big), normals=mode, ao="multiply")
+            best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
+        lines.append(f"| {mode} | multiply | {best[0]:.3f} | {best[1]:.3f} |")
+    lines += ["", "Target: under 1 s without rebake. Measured in process (no file I/O, no start-up)."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,318 @@
+"""File-level jobs for ``mrtool pack``, ``mrtool combine`` and ``mrtool unpack`` (issue 4).
+
+Each reads with ``mrtool.io``, calls one library function (``mrtool.combine`` / ``mrtool.maps``)
+and writes with ``mrtool.io``; the CLI and the pipeline call these same functions, so a recipe
+build and a hand-typed command give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from mrtool.errors import InputError, UsageError
+
+GREENS = ("opengl", "directx")
+#: Leading hex digits of a layer's SHA-256 kept in metadata: 64 bits, enough to tell files apart.
+HASH_DIGITS = 16
+
+
+def _check_green(green: str, option: str = "--green") -> str:
+    if green not in GREENS:
+        raise UsageError(f"{option} must be opengl or directx, got {green!r}")
+    return green
+
+
+def _check_depth_scale(depth_scale) -> float:
+    try:
+        s = float(depth_scale)
+    except (TypeError, ValueError):
+        s = float("nan")
+    if not (math.isfinite(s) and s > 0):
+        raise UsageError(
+            f"--depth-scale must be a number > 0 (the depth of d = 1 in tile widths, typically "
+            f"0.02 to 0.2), got {depth_scale!r}"
+        )
+    return s
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _refuse_overwrite(out, inputs, what="input") -> None:
+    for p in inputs:
+        if p is not None and _same_file(out, p):
+            raise UsageError(f"output {out} is also an {what}; write to another file")
+
+
+def content_hash(image) -> str:
+    """SHA-256 (first HASH_DIGITS hex digits) of the file an image was read from."""
+    from mrtool import io
+
+    return io.image_bytes_digest(image.path)[:HASH_DIGITS]
+
+
+def _normal_from_image(img, green: str):
+    """Unit OpenGL normals from an encoded normal map file (RGB or RGBA, or a packed relief)."""
+    import numpy as np
+
+    from mrtool import maps
+
+    if img.pixels.shape[2] < 2:
+        raise InputError(
+            f"{img.path}: has {img.pixels.shape[2]} channel ({', '.join(img.channels)}); a normal map "
+            "needs at least R and G (encoded x and y)"
+        )
+    enc = img.pixels[:, :, :3] if img.pixels.shape[2] >= 3 else img.pixels[:, :, :2]
+    if img.metadata.get("kind") in ("relief", "meta-relief"):
+        enc = img.pixels[:, :, :2]  # B is AO there, not z
+    n = maps.decode_normal(enc)
+    return np.asarray(maps.convert_convention(n, green, "opengl"), np.float32)
+
+
+def _ao_from_image(img):
+    """AO (H, W) from a grey AO map, an RGB(A) one (R), or a packed relief (B)."""
+    import numpy as np
+
+    px = img.pixels
+    if img.metadata.get("kind") in ("relief", "meta-relief") and px.shape[2] >= 3:
+        a = px[:, :, 2]
+    else:
+        a = px[:, :, 0]
+    lo, hi = float(a.min()), float(a.max())
+    if lo < 0 or hi > 1:
+        raise InputError(f"{img.path}: AO must lie in [0, 1] (visibility), found [{lo:.4g}, {hi:.4g}]")
+    return np.asarray(a, np.float32)
+
+
+def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
+         green="opengl", bits=None) -> dict:
+    """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
+
+    ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
+    its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
+    Returns {"out", "size", "depth_scale", "ao", "warnings"}.
+    """
+    from mrtool import io, maps
+
+    s = _check_depth_scale(depth_scale)
+    _check_green(green)
+    if ao is not None and bake_ao:
+        raise UsageError("give either --ao FILE or --bake-ao, not both")
+    _refuse_overwrite(out, (normal, depth, ao))
+    nimg = io.read_image(normal)
+    dimg = io.read_image(depth)
+    io.check_finite(nimg.pixels, nimg.path)
+    io.check_finite(dimg.pixels, dimg.path)
+    n = _normal_from_image(nimg, green)
+    d = maps.depth_from_image(dimg, height=height)
+    if d.shape != n.shape[:2]:
+        raise InputError(
+            f"{depth} is {d.shape[1]}x{d.shape[0]} but {normal} is {n.shape[1]}x{n.shape[0]}: a relief "
+            "texture packs maps of one size (resample one first, or use mrtool combine to mix sizes)"
+        )
+    lo, hi = float(d.min()), float(d.max())
+    if lo < 0 or hi > 1:
+        raise InputError(f"{depth}: depth must lie in [0, 1], found [{lo:.4g}, {hi:.4g}]")
+    warnings = []
+    params = {
+        "normal": {"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green},
+        "depth": {"file": os.path.basename(str(depth)), "hash": content_hash(dimg), "height": bool(height)},
+    }
+    if ao is not None:
+        aimg = io.read_image(ao)
+        io.check_finite(aimg.pixels, aimg.path)
+        a = _ao_from_image(aimg)
+        if a.shape != d.shape:
+            raise InputError(
+                f"{ao} is {a.shape[1]}x{a.shape[0]} but {depth} is {d.shape[1]}x{d.shape[0]}: "
+                "the AO map must match the depth map's size"
+            )
+        ao_src = "file"
+        params["ao"] = {"file": os.path.basename(str(ao)), "hash": content_hash(aimg)}
+        baked_at = aimg.metadata.get("depth_scale")
+        if baked_at is not None and not math.isclose(float(baked_at), s, rel_tol=1e-6):
+            warnings.append(
+                f"{ao} was baked at depth scale {float(baked_at):g}, packed at {s:g}: rescale it "
+                f"first (mrtool rescale-ao --depth-scale {s:g}) or use --bake-ao"
+            )
+    elif bake_ao:
+        from mrtool.ao import bake_ao as _bake
+
+        import numpy as np
+
+        a = np.asarray(_bake(d, s), np.float32)
+        ao_src = "baked"
+        params["ao"] = {"baked": True, "directions": 50, "filtered": True}
+    else:
+        import numpy as np
+
+        a = np.ones(d.shape, np.float32)
+        ao_src = "none"
+        params["ao"] = None
+        warnings.append("no --ao and no --bake-ao: AO set to 1 (unoccluded) everywhere")
+    rgba = maps.pack_relief(n, a, d)
+    bits = io.resolve_bits(bits, nimg, out)
+    meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
+            "params": {"command": "pack", **params}}
+    io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
+    return {"out": str(out), "size": [d.shape[1], d.shape[0]], "depth_scale": s, "ao": ao_src,
+            "bits": bits, "warnings": warnings}
+
+
+def parse_size(size):
+    """(H, W) from "WxH", (W, H) or None. UsageError otherwise."""
+    if size is None:
+        return None
+    if isinstance(size, str):
+        parts = size.lower().split("x")
+        if len(parts) != 2:
+            raise UsageError(f"--size must be WxH (e.g. 1024x1024), got {size!r}")
+        try:
+            w, h = int(parts[0]), int(parts[1])
+        except ValueError:
+            raise UsageError(f"--size must be WxH with whole numbers (e.g. 1024x512), got {size!r}") from None
+    else:
+        try:
+            w, h = (int(v) for v in size)
+        except (TypeError, ValueError):
+            raise UsageError(f"size must be 'WxH' or (W, H), got {size!r}") from None
+    if not (1 <= w <= 65536 and 1 <= h <= 65536):
+        raise UsageError(f"--size must be WxH with each side from 1 to 65536, got {w}x{h}")
+    return h, w
+
+
+def _read_layer(spec):
+    """Read one packed relief layer (never called for a layer whose weights are both zero)."""
+    from mrtool import io, maps
+    from mrtool.combine import Layer
+
+    img = io.read_image(spec.path)
+    if img.pixels.shape[2] != 4:
+        raise InputError(
+            f"{spec.path}: has channels {', '.join(img.channels)}; a layer must be a packed relief "
+            "texture (RGBA: normal x, normal y, AO, depth). Make one with mrtool pack"
+        )
+    kind = img.metadata.get("kind")
+    if kind not in (None, "relief", "meta-relief"):
+        raise InputError(f"{spec.path}: is a {kind} map; a layer must be a relief or meta-relief texture")
+    scale = img.metadata.get("depth_scale")
+    if scale is None:
+        raise InputError(
+            f"{spec.path}: records no depth scale (mrtool:depth_scale), so its relief has no size; "
+            "pack it with mrtool pack --depth-scale S"
+        )
+    io.check_finite(img.pixels, img.path)
+    normal, ao, depth = maps.unpack_relief(img.pixels)
+    conv = img.metadata.get("normal_convention", "opengl")
+    if conv not in GREENS:
+        raise InputError(f"{spec.path}: unknown normal convention {conv!r} in its metadata")
+    normal = maps.convert_convention(normal, conv, "opengl")
+    layer = Layer(normal=normal, ao=ao, depth=depth, depth_scale=float(scale), wn=spec.wn,
+                  wd=spec.wd, tile=spec.tile, name=spec.path)
+    return img, layer
+
+
+def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_seams=False,
+            bits=None, ao_rescale=False) -> dict:
+    """Bake a meta-relief texture from LAYER specs ``PATH[:wn=W,wd=W,tile=T]`` (Eqs. 1 and 2).
+
+    size: "WxH" or (W, H); default the first layer's (the first one read: a layer whose weights
+    are both zero is never read). ao: multiply | min | rebake; normals: weighted | derivative |
+    from-depth; ao_rescale: Eq. 6 on each layer's AO first. Everything is validated before any
+    file is read. Returns {"out", "size", "depth_scale", "layers", "ao", "normals", "seamless"}.
+    """
+    from mrtool import io, maps
+    from mrtool import combine as lib
+    from mrtool.layers import parse_layer_spec
+
+    specs = [parse_layer_spec(text) for text in layers]
+    if ao not in lib.AO_MODES:
+        raise UsageError(f"--ao must be one of {', '.join(lib.AO_MODES)}, got {ao!r}")
+    if normals not in lib.NORMAL_MODES:
+        raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
+    shape = parse_size(size)
+    lib.check_weights(specs, normals)
+    used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
+    lib.check_seams(used, allow_seams)
+    _refuse_overwrite(out, [sp.path for sp in used], "input layer")
+    read = [_read_layer(sp) for sp in used]
+    result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
+                         ao_rescale=ao_rescale, allow_seams=allow_seams)
+    rgba = maps.pack_relief(result.normal, result.ao, result.depth)
+    layer_meta = [
+        {"file": os.path.basename(sp.path), "hash": content_hash(img), "wn": sp.wn, "wd": sp.wd,
+         "tile": sp.tile, "depth_scale": ly.depth_scale, "size": [img.pixels.shape[1], img.pixels.shape[0]]}
+        for sp, (img, ly) in zip(used, read)
+    ]
+    skipped = [os.path.basename(sp.path) for sp in specs if not (sp.wn > 0 or sp.wd > 0)]
+    params = {"command": "combine", "layers": layer_meta, "skipped": skipped, "ao": ao,
+              "ao_rescale": bool(ao_rescale), "normals": normals, "size": result.info["size"],
+              "allow_seams": bool(allow_seams), "seamless": result.info["seamless"],
+              "depth_scale": result.depth_scale}
+    meta = {"kind": "meta-relief", "depth_scale": result.depth_scale, "normal_convention": "opengl",
+            "params": params}
+    bits = io.resolve_bits(bits, read[0][0], out)
+    io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
+    return {"out": str(out), "size": result.info["size"], "depth_scale": result.depth_scale,
+            "layers": len(used), "skipped": skipped, "ao": ao, "ao_rescale": bool(ao_rescale),
+            "normals": normals, "seamless": result.info["seamless"], "bits": bits}
+
+
+def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None) -> dict:
+    """Write a relief texture's maps as separate files for engines.
+
+    normal: encoded RGB normal map in the ``green`` convention (directx for Unreal, opengl for
+    Blender, Unity, Godot); depth: grey depth map, or height (white = high) with ``height``;
+    ao: grey AO map. At least one output is needed. Returns {"src", "written": [...]}.
+    """
+    import numpy as np
+
+    from mrtool import io, maps
+
+    _check_green(green)
+    outs = [p for p in (normal, depth, ao) if p is not None]
+    if not outs:
+        raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao")
+    for i, p in enumerate(outs):
+        _refuse_overwrite(p, [src], "input")
+        for q in outs[i + 1:]:
+            if _same_file(p, q):
+                raise UsageError(f"{p} is given for two outputs; give each its own file")
+    img = io.read_image(src)
+    if img.pixels.shape[2] != 4:
+        raise InputError(
+            f"{img.path}: has channels {', '.join(img.channels)}; unpack needs a packed relief texture "
+            "(RGBA: normal x, normal y, AO, depth)"
+        )
+    io.check_finite(img.pixels, img.path)
+    n, a, d = maps.unpack_relief(img.pixels)
+    conv = img.metadata.get("normal_convention", "opengl")
+    if conv not in GREENS:
+        raise InputError(f"{img.path}: unknown normal convention {conv!r} in its metadata")
+    n = maps.convert_convention(n, conv, "opengl")
+    bits_for = {p: io.resolve_bits(bits, img, p) for p in outs}
+    base = {"depth_scale": img.metadata.get("depth_scale")} if img.metadata.get("depth_scale") else {}
+    params = {"command": "unpack", "src": os.path.basename(str(src)), "hash": content_hash(img)}
+    written = []
+    if normal is not None:
+        enc = maps.encode_normal(maps.convert_convention(n, "opengl", green))
+        io.write_image(normal, np.asarray(enc, np.float32), bits=bits_for[normal], channels=("R", "G", "B"),
+                       metadata={"kind": "normal", "normal_convention": green, **base,
+                                 "params": {**params, "green": green}})
+        written.append(str(normal))
+    if depth is not None:
+        plane = maps.depth_to_height(d) if height else d
+        io.write_image(depth, np.asarray(plane, np.float32)[:, :, None], bits=bits_for[depth], channels=("Y",),
+                       metadata={"kind": "height" if height else "depth", **base,
+                                 "params": {**params, "height": bool(height)}})
+        written.append(str(depth))
+    if ao is not None:
+        io.write_image(ao, np.asarray(a, np.float32)[:, :, None], bits=bits_for[ao], channels=("Y",),
+                       metadata={"kind": "ao", **base, "params": params})
+        written.append(str(ao))
+    return {"src": str(src), "written": written, "bits": sorted(set(bits_for.values()))}
