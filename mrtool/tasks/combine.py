@@ -90,11 +90,12 @@ def _ao_from_image(img):
 
 
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
-         green="opengl", bits=None) -> dict:
+         green="opengl", bits=None, sheet=None) -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
     ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
     its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
+    ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
     Returns {"out", "size", "depth_scale", "ao", "warnings"}.
     """
     from mrtool import io, maps
@@ -104,6 +105,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
     _refuse_overwrite(out, (normal, depth, ao))
+    if sheet is not None:
+        _refuse_overwrite(sheet, (normal, depth, ao, out))
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -160,8 +163,20 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
+    if sheet is not None:
+        _write_sheet(sheet, n, a, d, meta)
     return {"out": str(out), "size": [d.shape[1], d.shape[0]], "depth_scale": s, "ao": ao_src,
             "bits": bits, "warnings": warnings}
+
+
+def _write_sheet(path, normal, ao, depth, meta) -> None:
+    """Contact sheet of a relief texture's channels, 8-bit (it is for looking at)."""
+    from mrtool import io
+    from mrtool.combine import contact_sheet
+
+    params = {"sheet": "normal | AO | height | shaded", "of": meta["params"]}
+    io.write_image(path, contact_sheet(normal, ao, depth), bits=io.resolve_bits(None, None, path, default="8"),
+                   channels=("R", "G", "B"), metadata={"kind": "color", "params": params})
 
 
 def parse_size(size):
@@ -218,7 +233,7 @@ def _read_layer(spec):
 
 
 def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_seams=False,
-            bits=None, ao_rescale=False) -> dict:
+            bits=None, ao_rescale=False, sheet=None) -> dict:
     """Bake a meta-relief texture from LAYER specs ``PATH[:wn=W,wd=W,tile=T]`` (Eqs. 1 and 2).
 
     size: "WxH" or (W, H); default the first layer's (the first one read: a layer whose weights
@@ -240,6 +255,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)
     _refuse_overwrite(out, [sp.path for sp in used], "input layer")
+    if sheet is not None:
+        _refuse_overwrite(sheet, [sp.path for sp in used] + [out], "input layer or the output")
     read = [_read_layer(sp) for sp in used]
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
@@ -258,6 +275,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
             "params": params}
     bits = io.resolve_bits(bits, read[0][0], out)
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
+    if sheet is not None:
+        _write_sheet(sheet, result.normal, result.ao, result.depth, meta)
     return {"out": str(out), "size": result.info["size"], "depth_scale": result.depth_scale,
             "layers": len(used), "skipped": skipped, "ao": ao, "ao_rescale": bool(ao_rescale),
             "normals": normals, "seamless": result.info["seamless"], "bits": bits}

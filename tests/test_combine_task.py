@@ -1,0 +1,108 @@
+"""combine as a file job (task and console script): metadata, sizes, skipped layers, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mrtool import io, maps, synth
+from mrtool.errors import InputError, UsageError
+from mrtool.tasks import combine as task
+
+from .conftest import FIXTURES, assert_clean_error
+
+
+def _relief(path, d, scale, ao=None, bits="16"):
+    n = maps.normals_from_depth(d, scale)
+    a = np.ones_like(d) if ao is None else ao
+    io.write_image(path, maps.pack_relief(n, a, d), bits=bits,
+                   metadata={"kind": "relief", "depth_scale": scale, "normal_convention": "opengl"})
+    return path
+
+
+@pytest.fixture
+def layers(tmp_path):
+    base = synth.synth("sine", 32, periods=1)
+    fine = synth.synth("bricks", 16)
+    ao_b = (0.7 + 0.3 * (1 - fine)).astype(np.float32)
+    return (_relief(tmp_path / "base.png", base, 0.05),
+            _relief(tmp_path / "fine.exr", fine, 0.05, ao=ao_b, bits="float"), tmp_path)
+
+
+def test_task_matches_library_and_records_layers(layers):
+    from mrtool import combine as lib
+
+    base, fine, tmp = layers
+    r = task.combine([str(base), f"{fine}:wn=0.3,wd=0.3,tile=2"], tmp / "out.exr", bits="float")
+    assert r["size"] == [32, 32] and r["layers"] == 2 and r["seamless"] is True
+    out = io.read_image(tmp / "out.exr")
+    meta = out.metadata
+    assert meta["kind"] == "meta-relief" and meta["normal_convention"] == "opengl"
+    assert meta["depth_scale"] == pytest.approx(0.05 + 0.3 * 0.05)
+    rec = meta["params"]["layers"]
+    assert [x["file"] for x in rec] == ["base.png", "fine.exr"]
+    assert [x["tile"] for x in rec] == [1.0, 2.0] and [x["wd"] for x in rec] == [1.0, 0.3]
+    assert all(len(x["hash"]) == 16 for x in rec) and rec[0]["hash"] != rec[1]["hash"]
+    assert meta["params"]["ao"] == "multiply" and meta["params"]["normals"] == "weighted"
+    # The file holds exactly what the library computes from the decoded layers.
+    imgs = [io.read_image(base), io.read_image(fine)]
+    ls = []
+    for img, (wn, tile) in zip(imgs, [(1.0, 1), (0.3, 2)]):
+        n, a, d = maps.unpack_relief(img.pixels)
+        ls.append(lib.Layer(n, a, d, img.metadata["depth_scale"], wn=wn, wd=wn, tile=tile))
+    want = lib.combine(ls)
+    np.testing.assert_allclose(out.pixels, maps.pack_relief(want.normal, want.ao, want.depth), atol=1e-6)
+
+
+def test_output_bytes_are_deterministic(layers):
+    base, fine, tmp = layers
+    for name in ("a.png", "b.png"):
+        task.combine([str(base), f"{fine}:tile=2"], tmp / name)
+    assert (tmp / "a.png").read_bytes() == (tmp / "b.png").read_bytes()
+
+
+def test_size_option_and_skipped_layer(layers):
+    base, fine, tmp = layers
+    r = task.combine([f"{tmp}/missing.png:wn=0,wd=0", f"{fine}:tile=3", str(base)], tmp / "o.png", size="48x24")
+    assert r["size"] == [48, 24] and r["skipped"] == ["missing.png"]
+    assert io.read_image(tmp / "o.png").pixels.shape == (24, 48, 4)
+    assert task.combine([str(fine), str(base)], tmp / "p.png")["size"] == [16, 16]
+    for bad in ("48", "0x10", "ax3", "10x10x2"):
+        with pytest.raises(UsageError, match="--size"):
+            task.combine([str(base)], tmp / "q.png", size=bad)
+
+
+def test_layer_errors(layers):
+    base, fine, tmp = layers
+    io.write_image(tmp / "grey.png", np.zeros((8, 8), np.float32), bits="8")
+    with pytest.raises(InputError, match="grey.png.*packed relief.*mrtool pack"):
+        task.combine([str(base), str(tmp / "grey.png")], tmp / "o.png")
+    # 4 channels but no recorded depth scale (a relief texture made elsewhere).
+    rock = FIXTURES / "nexuiz_terraintex_rock02b" / "rock02b_norm.png"
+    with pytest.raises(InputError, match="rock02b_norm.png.*no depth scale.*--depth-scale"):
+        task.combine([str(rock)], tmp / "o.png")
+    with pytest.raises(InputError, match="nope.png"):
+        task.combine([str(base), str(tmp / "nope.png")], tmp / "o.png")
+    with pytest.raises(UsageError, match="also an input"):
+        task.combine([str(base)], base)
+    assert not (tmp / "o.png").exists()
+
+
+def test_cli_combine(mrtool, layers):
+    base, fine, tmp = layers
+    r = mrtool("combine", base, f"{fine}:wn=0.5,wd=0.5,tile=2", "--normals", "derivative", "--ao", "min",
+               "-o", tmp / "m.png", "--contact-sheet", tmp / "sheet.png")
+    assert r.returncode == 0, r.stderr
+    assert "meta-relief, 32x32, 2 layers" in r.stderr and "normals derivative" in r.stderr
+    assert io.read_image(tmp / "sheet.png").pixels.shape[1] > 4 * 32
+    assert_clean_error(mrtool("combine", base, f"{fine}:tile=2.5", "-o", tmp / "x.png"), 2,
+                       "tile=2.5", "--allow-seams", "mrtool preview --layer")
+    assert not (tmp / "x.png").exists()
+    r = mrtool("combine", base, f"{fine}:tile=2.5", "--allow-seams", "-o", tmp / "x.png")
+    assert r.returncode == 0 and "does not tile" in r.stderr
+    assert_clean_error(mrtool("combine", f"{base}:wn=-1", "-o", tmp / "x.png"), 2, "wn=-1", ">= 0")
+    assert_clean_error(mrtool("combine", f"{base}:tile=0", "-o", tmp / "y.png"), 2, "tile=0")
+    assert_clean_error(mrtool("combine", f"{base}:wd=0", "-o", tmp / "y.png"), 2, "wd=0")
+    assert_clean_error(mrtool("combine", f"{base}:w=1", "-o", tmp / "y.png"), 2, "unknown key")
+    assert_clean_error(mrtool("combine", base, "--ao", "mean", "-o", tmp / "y.png"), 2, "--ao")
+    assert not (tmp / "y.png").exists()

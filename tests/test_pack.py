@@ -1,0 +1,134 @@
+"""pack / unpack (tasks and the console script): round trips, conventions, metadata, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mrtool import io, maps, synth
+from mrtool.errors import InputError, UsageError
+from mrtool.tasks import combine as task
+
+from .conftest import FIXTURES, assert_clean_error
+
+S = 0.05
+
+
+@pytest.fixture
+def maps_dir(tmp_path):
+    """A 16-bit normal map (OpenGL and DirectX), depth, height and AO made from a known surface."""
+    d = synth.synth("sine", 32, periods=2)
+    n = maps.normals_from_depth(d, S)
+    ao = (0.5 + 0.5 * (1 - d)).astype(np.float32)
+    io.write_image(tmp_path / "n_gl.png", maps.encode_normal(n), bits="16")
+    io.write_image(tmp_path / "n_dx.png", maps.encode_normal(maps.convert_convention(n, "opengl", "directx")), bits="16")
+    io.write_image(tmp_path / "d.png", d, bits="16")
+    io.write_image(tmp_path / "h.png", 1 - d, bits="16")
+    io.write_image(tmp_path / "ao.png", ao, bits="16")
+    io.write_image(tmp_path / "small.png", d[:16], bits="16")
+    return tmp_path, d, n, ao
+
+
+def test_pack_round_trip_through_unpack(maps_dir):
+    p, d, n, ao = maps_dir
+    r = task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S)
+    assert r["warnings"] == [] and r["bits"] == "16" and r["ao"] == "file"
+    img = io.read_image(p / "r.png")
+    assert img.channels == ("R", "G", "B", "A")
+    assert img.metadata["kind"] == "relief"
+    assert img.metadata["depth_scale"] == pytest.approx(S)
+    assert img.metadata["normal_convention"] == "opengl"
+    assert img.metadata["params"]["normal"]["file"] == "n_gl.png"  # a name, never an absolute path
+    q = 1 / 65535
+    np.testing.assert_allclose(img.pixels[..., 3], d, atol=q)
+    np.testing.assert_allclose(img.pixels[..., 2], ao, atol=q)
+    np.testing.assert_allclose(img.pixels[..., :2], maps.encode_normal(n)[..., :2], atol=1.5 * q)
+    task.unpack(p / "r.png", normal=p / "un.png", depth=p / "ud.png", ao=p / "ua.png")
+    np.testing.assert_allclose(io.read_image(p / "ud.png").pixels[..., 0], d, atol=q)
+    np.testing.assert_allclose(io.read_image(p / "ua.png").pixels[..., 0], ao, atol=q)
+    un = io.read_image(p / "un.png")
+    assert un.metadata["kind"] == "normal" and un.metadata["normal_convention"] == "opengl"
+    np.testing.assert_allclose(maps.decode_normal(un.pixels), n, atol=1e-3)
+
+
+def test_green_and_height_conventions(maps_dir):
+    p, d, n, ao = maps_dir
+    task.pack(p / "a.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S)
+    task.pack(p / "b.png", normal=p / "n_dx.png", green="directx", depth=p / "h.png", height=True, depth_scale=S)
+    np.testing.assert_allclose(io.read_image(p / "b.png").pixels, io.read_image(p / "a.png").pixels, atol=2 / 65535)
+    # unpack for Unreal (DirectX, height): y flipped, white = high.
+    task.unpack(p / "a.png", normal=p / "dx.png", depth=p / "hh.png", green="directx", height=True)
+    dx = io.read_image(p / "dx.png")
+    assert dx.metadata["normal_convention"] == "directx"
+    np.testing.assert_allclose(maps.decode_normal(dx.pixels)[..., 1], -n[..., 1], atol=1e-3)
+    hh = io.read_image(p / "hh.png")
+    assert hh.metadata["kind"] == "height"
+    np.testing.assert_allclose(hh.pixels[..., 0], 1 - d, atol=2 / 65535)
+
+
+def test_missing_ao_is_one_with_a_warning(maps_dir):
+    p, d, n, ao = maps_dir
+    r = task.pack(p / "r.exr", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S, bits="float")
+    assert r["ao"] == "none" and "AO set to 1" in r["warnings"][0]
+    assert np.all(io.read_image(p / "r.exr").pixels[..., 2] == 1.0)
+
+
+def test_pack_bad_input(maps_dir):
+    p, d, n, ao = maps_dir
+    for s in (0, -0.1, float("nan"), "deep"):
+        with pytest.raises(UsageError, match="--depth-scale"):
+            task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=s)
+    with pytest.raises(UsageError, match="not both"):
+        task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao.png", bake_ao=True, depth_scale=S)
+    with pytest.raises(InputError, match=r"small.png is 32x16 but .*n_gl.png is 32x32"):
+        task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "small.png", depth_scale=S)
+    with pytest.raises(InputError, match="a normal map needs at least R and G"):
+        task.pack(p / "r.png", normal=p / "d.png", depth=p / "d.png", depth_scale=S)
+    with pytest.raises(InputError, match="AO map must match"):
+        task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "small.png", depth_scale=S)
+    with pytest.raises(UsageError, match="also an input"):
+        task.pack(p / "d.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S)
+    assert not (p / "r.png").exists()
+
+
+def test_unpack_bad_input(maps_dir):
+    p, d, n, ao = maps_dir
+    task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S)
+    with pytest.raises(UsageError, match="at least one of --normal, --depth, --ao"):
+        task.unpack(p / "r.png")
+    with pytest.raises(UsageError, match="two outputs"):
+        task.unpack(p / "r.png", normal=p / "x.png", depth=p / "x.png")
+    with pytest.raises(UsageError, match="also an input"):
+        task.unpack(p / "r.png", depth=p / "r.png")
+    with pytest.raises(InputError, match="needs a packed relief texture"):
+        task.unpack(p / "d.png", depth=p / "x.png")
+
+
+def test_cli_pack_unpack_from_real_fixture(mrtool, tmp_path):
+    # The shipped DirectX normal map and white-high height map of a real asset.
+    stone = FIXTURES / "redeclipse_wicked_wickedstone5"
+    r = mrtool("pack", "--normal", stone / "wickedstone5n.jpg", "--green", "directx", "--depth",
+               stone / "wickedstone5z.jpg", "--height", "--depth-scale", "0.04", "-o", tmp_path / "s.png")
+    assert r.returncode == 0, r.stderr
+    assert "warning" in r.stderr and "AO set to 1" in r.stderr
+    assert "wrote" in r.stderr and "relief, 256x256" in r.stderr
+    h = io.read_image(stone / "wickedstone5z.jpg").pixels[..., 0]
+    packed = io.read_image(tmp_path / "s.png")
+    np.testing.assert_allclose(packed.pixels[..., 3], 1 - h, atol=0.5 / 255 + 1e-6)
+    r = mrtool("unpack", tmp_path / "s.png", "--normal", tmp_path / "n.png", "--green", "directx")
+    assert r.returncode == 0, r.stderr
+    # Back in the file's own convention, the normal matches the shipped one (to 8-bit steps).
+    orig = maps.decode_normal(io.read_image(stone / "wickedstone5n.jpg").pixels)
+    back = maps.decode_normal(io.read_image(tmp_path / "n.png").pixels)
+    assert np.percentile(np.degrees(np.arccos(np.clip(np.sum(orig * back, -1), -1, 1))), 99) < 2.0
+
+
+def test_cli_pack_errors(mrtool, tmp_path):
+    stone = FIXTURES / "redeclipse_wicked_wickedstone5"
+    base = ["pack", "--normal", stone / "wickedstone5n.jpg", "--depth", stone / "wickedstone5z.jpg"]
+    assert_clean_error(mrtool(*base, "--depth-scale", "-1", "-o", tmp_path / "x.png"), 2, "--depth-scale", "-1")
+    assert_clean_error(mrtool(*base, "-o", tmp_path / "x.png"), 2, "--depth-scale")
+    assert_clean_error(mrtool(*base, "--depth-scale", "0.05", "-o", tmp_path / "x.jpg"), 1, "x.jpg")
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.jpg").exists()
+    assert_clean_error(mrtool("unpack", stone / "wickedstone5z.jpg", "--depth", tmp_path / "y.png"), 1,
+                       "wickedstone5z.jpg", "packed relief")
