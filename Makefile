@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth
+DEMO_TARGETS := demo-info demo-synth demo-combine
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -51,6 +51,23 @@ SYNTH_KINDS := flat sine bricks pits grooves weave noise
 demo-synth: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(OUT)/synth
 	@for k in $(SYNTH_KINDS); do $(MRTOOL) synth $$k -o $(OUT)/synth/$$k.png --size 256 || exit 1; done
+
+# Issue 4: a Base + fine-detail meta-relief texture like the paper's Shaped Fabric (weights 1.0 and 0.3):
+# the nexuiz rock as the base, the wicked stone tiled 4 times as the detail, 16-bit (8 bits band depth).
+CDEMO := $(OUT)/combine
+ROCK  := fixtures/nexuiz_terraintex_rock02b/rock02b_norm.png
+STONE := fixtures/redeclipse_wicked_wickedstone5
+demo-combine: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(CDEMO)
+	$(MRTOOL) pack --normal $(ROCK) --depth $(ROCK) --height --depth-scale 0.06 --bits 16 -o $(CDEMO)/base.png
+	$(MRTOOL) pack --normal $(STONE)/wickedstone5n.jpg --green directx --depth $(STONE)/wickedstone5z.jpg \
+	    --height --depth-scale 0.04 --bits 16 -o $(CDEMO)/detail.png
+	$(MRTOOL) combine $(CDEMO)/base.png $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=4 --size 1024x1024 \
+	    --bits 16 -o $(CDEMO)/shaped.png --contact-sheet $(CDEMO)/shaped_sheet.png
+	$(MRTOOL) unpack $(CDEMO)/shaped.png --normal $(CDEMO)/shaped_normal_directx.png --green directx \
+	    --depth $(CDEMO)/shaped_height.png --height --ao $(CDEMO)/shaped_ao.png
+	$(MRTOOL) info $(CDEMO)/shaped.png > $(CDEMO)/shaped_info.txt
+	@echo "wrote $(CDEMO)/shaped.png and its contact sheet $(CDEMO)/shaped_sheet.png (normal | AO | height | shaded)"
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis

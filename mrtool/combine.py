@@ -179,17 +179,35 @@ def check_size(size) -> tuple[int, int]:
     return h, w
 
 
+def _unit_planes(x, y, z):
+    """Unit (H, W, 3) float32 vectors from three (H, W) planes; a vanishing vector becomes (0, 0, 1).
+
+    Works plane by plane in float32 (a unit vector needs no more), which keeps a 2048x2048 combine
+    well under a second.
+    """
+    import numpy as np
+
+    x, y, z = (np.asarray(c, np.float32) for c in (x, y, z))
+    n2 = x * x
+    n2 += y * y
+    n2 += z * z
+    bad = n2 < np.float32(1e-24)
+    inv = np.float32(1.0) / np.sqrt(np.where(bad, np.float32(1.0), n2))
+    out = np.empty(x.shape + (3,), np.float32)
+    np.multiply(x, inv, out=out[..., 0])
+    np.multiply(y, inv, out=out[..., 1])
+    np.multiply(z, inv, out=out[..., 2])
+    if np.any(bad):
+        out[bad] = (0.0, 0.0, 1.0)
+    return out
+
+
 def _unit(v):
     """Normalise (..., 3) vectors; a vanishing vector becomes (0, 0, 1)."""
     import numpy as np
 
     v = np.asarray(v, dtype=np.float32)
-    n = np.sqrt(np.sum(v.astype(np.float64) ** 2, axis=-1, keepdims=True))
-    bad = n[..., 0] < 1e-12
-    out = (v / np.where(n < 1e-12, 1.0, n)).astype(np.float32)
-    if np.any(bad):
-        out[bad] = (0.0, 0.0, 1.0)
-    return out
+    return _unit_planes(v[..., 0], v[..., 1], v[..., 2])
 
 
 def slopes_from_normals(normal):
@@ -206,7 +224,7 @@ def normal_from_slopes(slopes):
     import numpy as np
 
     p = np.asarray(slopes, dtype=np.float32)
-    return _unit(np.concatenate([p, np.ones(p.shape[:-1] + (1,), np.float32)], axis=-1))
+    return _unit_planes(p[..., 0], p[..., 1], np.ones(p.shape[:-1], np.float32))
 
 
 def eq6_factor(layer_wd_rel: float, tile: float) -> float:
@@ -266,7 +284,8 @@ def combine(
 
     depth_num = np.zeros(shape, np.float64)
     s_ref, w_total = None, 0.0
-    nsum = np.zeros(shape + ((3 if normals == "weighted" else 2),), np.float64)
+    # Normal (Eq. 1) or slope sums, one float32 plane per component.
+    nsum = [np.zeros(shape, np.float32) for _ in range(3 if normals == "weighted" else 2)]
     ao_acc = None
     layer_info = []
     for ly in used:
@@ -309,9 +328,15 @@ def combine(
                     ao_acc = np.minimum(ao_acc, a)
         if need_normals and v > 0:
             if normals == "weighted":
-                nsum += v * _unit(stack[..., k : k + 3])
+                # Eq. 1 averages unit normals: a minified layer's mean normal is renormalised first.
+                x, y, z = (np.ascontiguousarray(stack[..., k + j]) for j in range(3))
+                n2 = x * x + y * y + z * z
+                scale = np.float32(v) / np.sqrt(np.maximum(n2, np.float32(1e-24)))
+                for acc, c in zip(nsum, (x, y, z)):
+                    acc += c * scale
             else:
-                nsum += (v * tile) * stack[..., k : k + 2]
+                for j, acc in enumerate(nsum):
+                    acc += np.float32(v * tile) * stack[..., k + j]
         layer_info.append(
             {"name": ly.name, "wn": float(ly.wn), "wd": float(ly.wd), "tile": tile,
              "depth_scale": float(ly.depth_scale), "size": [int(x) for x in np.shape(ly.depth)[::-1]],
@@ -321,9 +346,9 @@ def combine(
     depth = np.clip(depth_num / w_total, 0.0, 1.0).astype(np.float32)
     depth_scale = float(s_ref * w_total)
     if normals == "weighted":
-        normal = _unit(nsum)
+        normal = _unit_planes(*nsum)
     elif normals == "derivative":
-        normal = normal_from_slopes(nsum.astype(np.float32))
+        normal = _unit_planes(nsum[0], nsum[1], np.ones(shape, np.float32))
     else:
         from mrtool.maps import normals_from_depth
 

@@ -23,7 +23,7 @@ Filtering is separable. Along an axis, one output step covers ``a = tile * n / N
 Both kernels have negative lobes: a sharp step overshoots by a few percent. Callers clip values
 with a fixed range (depth, AO) after resampling.
 
-The filter is applied as two sparse matrices (N x n rows and columns), so the cost is
+The filter is applied as two sparse matrices (N x n, columns then rows), so the cost is
 O(taps * pixels) and whole tile factors, fractional ones and different sizes are one code path.
 """
 
@@ -140,18 +140,20 @@ def resample_tiled(img, out_shape: tuple[int, int], tile: float = 1.0):
         arr = arr[:, :, None]
     h, w, c = arr.shape
 
-    rows = _integer_shift(big_h, h, tile, flip=True)
-    if rows is not None:
-        tmp = arr[rows]
-    else:
-        tmp = (axis_weights(big_h, h, tile, flip=True) @ arr.reshape(h, w * c)).reshape(big_h, w, c)
+    # Columns first, on the layer's own rows: the only transposed array is (h, W, C), never the
+    # (H, W, C) output, whose rows then come straight out of one sparse product (or a row gather).
     cols = _integer_shift(big_w, w, tile, flip=False)
     if cols is not None:
-        out = tmp[:, cols]
+        tmp = arr[:, cols]
     else:
         ax = axis_weights(big_w, w, tile, flip=False)
-        # Columns: bring the w axis to the front, apply, bring it back.
-        t2 = np.ascontiguousarray(tmp.transpose(1, 0, 2)).reshape(w, big_h * c)
-        out = (ax @ t2).reshape(big_w, big_h, c).transpose(1, 0, 2)
+        t2 = np.ascontiguousarray(arr.transpose(1, 0, 2)).reshape(w, h * c)
+        tmp = np.ascontiguousarray((ax @ t2).reshape(big_w, h, c).transpose(1, 0, 2))
+    rows = _integer_shift(big_h, h, tile, flip=True)
+    if rows is not None:
+        out = tmp[rows]
+    else:
+        ay = axis_weights(big_h, h, tile, flip=True)
+        out = (ay @ tmp.reshape(h, big_w * c)).reshape(big_h, big_w, c)
     out = np.ascontiguousarray(out, dtype=np.float32)
     return out[:, :, 0] if squeeze else out

@@ -24,12 +24,13 @@ FIXTURES = {
     "stone": ("fixtures/redeclipse_wicked_wickedstone5/wickedstone5z.jpg", None, 0.04),
 }
 
-#: (name, [(fixture, wn = wd, tile)], output size): base + detail like the paper's Shaped Fabric
-#: (weights 1.0 and 0.3), and a three-scale stack like its Figure 13.
+#: (name, [(fixture, wn = wd, tile)], output sizes): base + detail like the paper's Shaped Fabric
+#: (weights 1.0 and 0.3), and a three-scale stack like its Figure 13. The first size shows the
+#: finest layer texel for texel; the second minifies it twice.
 COMBOS = [
-    ("rock + stone x4 @0.3", [("rock", 1.0, 1), ("stone", 0.3, 4)], 512),
-    ("wall + stone x3 @0.5", [("wall", 1.0, 1), ("stone", 0.5, 3)], 512),
-    ("rock + wall x2 @0.5 + stone x6 @0.3", [("rock", 1.0, 1), ("wall", 0.5, 2), ("stone", 0.3, 6)], 768),
+    ("rock + stone x4 @0.3", [("rock", 1.0, 1), ("stone", 0.3, 4)], (1024, 512)),
+    ("wall + stone x3 @0.5", [("wall", 1.0, 1), ("stone", 0.5, 3)], (768, 384)),
+    ("rock + wall x2 @0.5 + stone x4 @0.3", [("rock", 1.0, 1), ("wall", 0.5, 2), ("stone", 0.3, 4)], (1024, 512)),
 ]
 
 
@@ -72,6 +73,55 @@ def _layers(spec, ao_mod):
     return out
 
 
+def _analytic_block():
+    """Normal modes against the exact normal of an analytic two-layer surface (no reference error).
+
+    Base: d = 0.5 + 0.3 sin(2 pi s) cos(2 pi t), 256x256, S = 0.05. Detail: d = 0.5 + 0.4 sin(2 pi (s + 2 t)),
+    128x128, S = 0.05, tiled 3 times at weight 0.3. Layer normals are the exact normals sampled at
+    their texel centres; the truth is the exact normal of Z = S (1 - d_base) + 0.3 S (1 - d_detail(3s, 3t)).
+    """
+    import numpy as np
+
+    from mrtool import combine as lib
+    from mrtool.maps import texel_centres
+
+    tau, scale = 2 * np.pi, 0.05
+
+    def base(s, t):
+        return (0.5 + 0.3 * np.sin(tau * s) * np.cos(tau * t),
+                0.3 * tau * np.cos(tau * s) * np.cos(tau * t), -0.3 * tau * np.sin(tau * s) * np.sin(tau * t))
+
+    def detail(s, t):
+        c = np.cos(tau * (s + 2 * t))
+        return 0.5 + 0.4 * np.sin(tau * (s + 2 * t)), 0.4 * tau * c, 0.8 * tau * c
+
+    def unit(gs, gt):
+        n = np.stack([gs, gt, np.ones_like(gs)], -1)
+        return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(np.float32)
+
+    layers = []
+    for fn, size, w, tile in ((base, 256, 1.0, 1), (detail, 128, 0.3, 3)):
+        s, t = texel_centres(size, size)
+        d, gs, gt = fn(s, t)
+        layers.append(lib.Layer(normal=unit(scale * gs, scale * gt), ao=np.ones((size, size), np.float32),
+                                depth=d.astype(np.float32), depth_scale=scale, wn=w, wd=w, tile=tile))
+    rows = []
+    for size in (512, 192):
+        s, t = texel_centres(size, size)
+        _, bs, bt = base(s, t)
+        _, ds, dt = detail(3 * s, 3 * t)
+        truth = unit(scale * (bs + 0.3 * 3 * ds), scale * (bt + 0.3 * 3 * dt))
+        row = [f"{size}"]
+        for mode in ("weighted", "derivative", "from-depth"):
+            ang = _angles(lib.combine(layers, (size, size), normals=mode).normal, truth)
+            row += [_fmt(float(ang.mean()), 3), _fmt(float(ang.max()), 3)]
+        rows.append("| " + " | ".join(row) + " |")
+    return ["### Normal modes against the exact normal of an analytic surface (degrees)", "",
+            "Base sine 256x256 + a sine 128x128 tiled 3 times at weight 0.3, S = 0.05; exact layer normals.", "",
+            "| size | weighted mean | weighted max | derivative mean | derivative max | from-depth mean | from-depth max |",
+            "| --- | --- | --- | --- | --- | --- | --- |"] + rows + [""]
+
+
 def _angles(a, b):
     import numpy as np
 
@@ -104,50 +154,59 @@ def run(quick: bool = False) -> str:
               "| --- | --- | --- | --- | --- | --- |"]
     combos = COMBOS[:1] if quick else COMBOS
     ao_rows = []
-    quant = None
-    for title, spec, size in combos:
-        size = 256 if quick else size
+    quant = []
+    for title, spec, sizes in combos:
         layers = _layers(spec, ao_mod)
-        ref = lib.combine(layers, (size, size), normals="from-depth", ao="multiply")
-        row = [title, f"{size}"]
-        for mode in ("weighted", "derivative"):
-            got = lib.combine(layers, (size, size), normals=mode)
-            ang = _angles(got.normal, ref.normal)
-            row += [_fmt(float(ang.mean()), 2), _fmt(float(np.percentile(ang, 95)), 2)]
-        lines.append("| " + " | ".join(row) + " |")
-        if ao_mod is not None:
-            rebake = lib.combine(layers, (size, size), ao="rebake").ao
-            errs = []
-            for mode, rescale in (("multiply", False), ("min", False), ("multiply", True)):
-                a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao
-                e = np.abs(a.astype(np.float64) - rebake)
-                errs += [_fmt(float(e.mean())), _fmt(float(e.max()))]
-            ao_rows.append("| " + " | ".join([title] + errs) + " |")
-        if quant is None:
-            quant = ref
-    lines.append("")
+        for size in (sizes[1:] if quick else sizes):
+            ref = lib.combine(layers, (size, size), normals="from-depth", ao="multiply")
+            row = [title, f"{size}"]
+            for mode in ("weighted", "derivative"):
+                got = lib.combine(layers, (size, size), normals=mode)
+                ang = _angles(got.normal, ref.normal)
+                row += [_fmt(float(ang.mean()), 2), _fmt(float(np.percentile(ang, 95)), 2)]
+            lines.append("| " + " | ".join(row) + " |")
+            if ao_mod is not None:
+                rebake = lib.combine(layers, (size, size), ao="rebake").ao
+                errs = []
+                for mode, rescale in (("multiply", False), ("min", False), ("multiply", True)):
+                    a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao
+                    e = np.abs(a.astype(np.float64) - rebake)
+                    errs += [_fmt(float(e.mean())), _fmt(float(e.max()))]
+                ao_rows.append("| " + " | ".join([title, f"{size}"] + errs) + " |")
+            if title == combos[0][0]:
+                quant.append((size, ref))
+    lines += ["", "`from-depth` is the reference itself (0). Central differences at the output "
+              "resolution are themselves an approximation: where a layer is minified they "
+              "flatten its slopes, while `derivative` filters the layers' exact slopes, so part of "
+              "the `derivative` figure at the smaller size is the reference's own error "
+              "(tests/test_combine.py checks `derivative` against analytic surfaces: < 0.05 degrees).",
+              ""]
+
+    lines += _analytic_block()
 
     # --- AO modes --------------------------------------------------------------------------
     lines += ["### AO modes against `rebake` (|AO - rebake|)", ""]
     if ao_mod is None:
         lines += ["Not measured: `mrtool.ao.bake_ao` (issue 3) is not in this build.", ""]
     else:
-        lines += ["| combination | multiply mean | multiply max | min mean | min max | "
+        lines += ["| combination | size | multiply mean | multiply max | min mean | min max | "
                   "multiply + Eq. 6 mean | multiply + Eq. 6 max |",
-                  "| --- | --- | --- | --- | --- | --- | --- |"] + ao_rows + [""]
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"] + ao_rows + [""]
 
     # --- quantisation ----------------------------------------------------------------------
-    d, s = quant.depth.astype(np.float64), quant.depth_scale
-    ref_n = maps.normals_from_depth(quant.depth, s)
-    lines += ["### Storing the combined depth in 8 or 16 bits (first combination)", "",
-              "| bits | depth levels used | RMS depth error (tile widths) | normals from depth: mean / p95 error (deg) |",
-              "| --- | --- | --- | --- |"]
-    for bits, top in (("8", 255), ("16", 65535)):
-        q = np.round(d * top) / top
-        rms = float(np.sqrt(np.mean((q - d) ** 2))) * s
-        ang = _angles(maps.normals_from_depth(q.astype(np.float32), s), ref_n)
-        lines.append(f"| {bits} | {len(np.unique(q))} | {rms:.2e} | "
-                     f"{_fmt(float(ang.mean()), 2)} / {_fmt(float(np.percentile(ang, 95)), 2)} |")
+    lines += [f"### Storing the combined depth in 8 or 16 bits ({combos[0][0]})", "",
+              "| size | bits | depth levels used | one level, in texels | RMS depth error (tile widths) "
+              "| normals from depth: mean / p95 error (deg) |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for size, ref in quant:
+        d, s = ref.depth.astype(np.float64), ref.depth_scale
+        ref_n = maps.normals_from_depth(ref.depth, s)
+        for bits, top in (("8", 255), ("16", 65535)):
+            q = np.round(d * top) / top
+            rms = float(np.sqrt(np.mean((q - d) ** 2))) * s
+            ang = _angles(maps.normals_from_depth(q.astype(np.float32), s), ref_n)
+            lines.append(f"| {size} | {bits} | {len(np.unique(q))} | {s * size / top:.3g} | {rms:.2e} | "
+                         f"{_fmt(float(ang.mean()), 2)} / {_fmt(float(np.percentile(ang, 95)), 2)} |")
     lines.append("")
 
     # --- time ------------------------------------------------------------------------------
