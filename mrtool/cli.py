@@ -96,6 +96,13 @@ def _print_info(d: dict) -> None:
                f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
     if d["quantisation_error"]:
         click.echo(f"  quantisation error: up to {_fmt(d['quantisation_error'])} per value ({d['pixel_type']})")
+    dq = d.get("depth_quantisation")
+    if dq:
+        line = f"  depth quantisation: {dq['levels_used']} levels used"
+        if "step" in dq:
+            line += (f"; one level = {_fmt(dq['step'])} tile widths = {_fmt(dq['step_texels'])} texels"
+                     + (" (bands: consider --bits 16, docs/combine.md)" if dq["step_texels"] > 0.1 else ""))
+        click.echo(line)
     for key in ("against",):
         if key in d:
             click.echo(f"  {key}: {json.dumps(d[key], sort_keys=True)}")

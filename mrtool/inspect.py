@@ -113,12 +113,34 @@ def quantisation_step(pixel_type: str) -> float | None:
     return {"uint8": 1 / 255, "uint16": 1 / 65535}.get(pixel_type)
 
 
+def depth_quantisation(image, kind: str) -> dict | None:
+    """How an integer depth channel bands the relief (issue 4), or None (float file, no depth).
+
+    For depth, height, relief and meta-relief maps stored as 8 or 16 bits: ``levels_used`` (distinct
+    depth values), and with a recorded ``depth_scale`` S, ``step`` = one level in tile widths
+    (S / 255 or S / 65535) and ``step_texels`` = the same in texels of this map's width. Relief
+    mapping and every normal or AO made from depth see each level as a step (docs/combine.md).
+    """
+    step = quantisation_step(image.pixel_type)
+    if step is None or kind not in ("depth", "height", "relief", "meta-relief"):
+        return None
+    p = image.pixels
+    plane = p[:, :, 3] if kind in ("relief", "meta-relief") and p.shape[2] == 4 else p[:, :, 0]
+    out = {"levels_used": int(np.unique(np.round(plane / step)).size)}
+    scale = image.metadata.get("depth_scale")
+    if isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0:
+        out["step"] = float(scale) * step
+        out["step_texels"] = float(scale) * step * p.shape[1]
+    return out
+
+
 def describe(image) -> dict:
     """Everything ``mrtool info`` prints, as a JSON-ready dict."""
     h, w, c = image.pixels.shape
     stats = channel_stats(image.pixels, image.channels)
     seam = seam_score(image.pixels)
     step = quantisation_step(image.pixel_type)
+    kind = guess_kind(image)
     return {
         "path": image.path,
         "width": w,
@@ -126,12 +148,13 @@ def describe(image) -> dict:
         "channels": list(image.channels),
         "pixel_type": image.pixel_type,
         "colorspace": image.colorspace,
-        "kind": guess_kind(image),
+        "kind": kind,
         "stats": stats,
         "nan": sum(s["nan"] for s in stats),
         "inf": sum(s["inf"] for s in stats),
         "seam": seam,
         # Storing a value rounds it by at most half a step (depth banding for 8-bit files).
         "quantisation_error": step / 2 if step else 0.0,
+        "depth_quantisation": depth_quantisation(image, kind),
         "metadata": image.metadata,
     }

@@ -132,3 +132,18 @@ def test_cli_pack_errors(mrtool, tmp_path):
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.jpg").exists()
     assert_clean_error(mrtool("unpack", stone / "wickedstone5z.jpg", "--depth", tmp_path / "y.png"), 1,
                        "wickedstone5z.jpg", "packed relief")
+
+
+def test_info_reports_depth_quantisation(maps_dir, mrtool):
+    from mrtool import inspect
+
+    p, d, n, ao = maps_dir
+    task.pack(p / "r8.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=0.08, bits="8")
+    task.pack(p / "rf.exr", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=0.08, bits="float")
+    dq = inspect.describe(io.read_image(p / "r8.png"))["depth_quantisation"]
+    assert dq["step"] == pytest.approx(0.08 / 255)
+    assert dq["step_texels"] == pytest.approx(0.08 * 32 / 255)
+    assert dq["levels_used"] == len(np.unique(np.round(d * 255)))
+    assert inspect.describe(io.read_image(p / "rf.exr"))["depth_quantisation"] is None
+    r = mrtool("info", p / "r8.png")
+    assert r.returncode == 0 and "depth quantisation:" in r.stdout and "tile widths" in r.stdout
