@@ -332,7 +332,7 @@ def combine(
                 x, y, z = (np.ascontiguousarray(stack[..., k + j]) for j in range(3))
                 n2 = x * x + y * y + z * z
                 scale = np.float32(v) / np.sqrt(np.maximum(n2, np.float32(1e-24)))
-                for acc, c in zip(nsum, (x, y, z)):
+                for acc, c in zip(nsum, (x, y, z), strict=True):
                     acc += c * scale
             else:
                 for j, acc in enumerate(nsum):

@@ -47,7 +47,7 @@ def test_task_matches_library_and_records_layers(layers):
     # The file holds exactly what the library computes from the decoded layers.
     imgs = [io.read_image(base), io.read_image(fine)]
     ls = []
-    for img, (wn, tile) in zip(imgs, [(1.0, 1), (0.3, 2)]):
+    for img, (wn, tile) in zip(imgs, [(1.0, 1), (0.3, 2)], strict=True):
         n, a, d = maps.unpack_relief(img.pixels)
         ls.append(lib.Layer(n, a, d, img.metadata["depth_scale"], wn=wn, wd=wn, tile=tile))
     want = lib.combine(ls)

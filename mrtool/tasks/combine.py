@@ -144,9 +144,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
                 f"first (mrtool rescale-ao --depth-scale {s:g}) or use --bake-ao"
             )
     elif bake_ao:
-        from mrtool.ao import bake_ao as _bake
-
         import numpy as np
+
+        from mrtool.ao import bake_ao as _bake
 
         a = np.asarray(_bake(d, s), np.float32)
         ao_src = "baked"
@@ -241,8 +241,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     from-depth; ao_rescale: Eq. 6 on each layer's AO first. Everything is validated before any
     file is read. Returns {"out", "size", "depth_scale", "layers", "ao", "normals", "seamless"}.
     """
-    from mrtool import io, maps
     from mrtool import combine as lib
+    from mrtool import io, maps
     from mrtool.layers import parse_layer_spec
 
     specs = [parse_layer_spec(text) for text in layers]
@@ -264,7 +264,7 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     layer_meta = [
         {"file": os.path.basename(sp.path), "hash": content_hash(img), "wn": sp.wn, "wd": sp.wd,
          "tile": sp.tile, "depth_scale": ly.depth_scale, "size": [img.pixels.shape[1], img.pixels.shape[0]]}
-        for sp, (img, ly) in zip(used, read)
+        for sp, (img, ly) in zip(used, read, strict=True)
     ]
     skipped = [os.path.basename(sp.path) for sp in specs if not (sp.wn > 0 or sp.wd > 0)]
     params = {"command": "combine", "layers": layer_meta, "skipped": skipped, "ao": ao,
