@@ -211,18 +211,20 @@ def _warn(messages) -> None:
               help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
 @output_option
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
+@click.option("--channel", default=None, metavar="NAME",
+              help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
 @click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
               help="Green convention of the --normal input: opengl = Y+, directx = Y- (Unreal, most game "
                    "assets). The packed texture is always OpenGL.")
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
               help="Also write a PNG of the channels: normal | AO | height | shaded.")
 @bits_option
-def pack(normal, depth, ao, bake_ao, depth_scale, output, height, green, sheet, bits):
+def pack(normal, depth, ao, bake_ao, depth_scale, output, height, channel, green, sheet, bits):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth)."""
     from .tasks import combine as task
 
     r = task.pack(output, normal=normal, depth=depth, ao=ao, bake_ao=bake_ao, depth_scale=depth_scale,
-                  height=height, green=green, bits=bits, sheet=sheet)
+                  height=height, green=green, bits=bits, sheet=sheet, channel=channel)
     _warn(r["warnings"])
     w, h = r["size"]
     _say(f"wrote {output} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"

@@ -84,6 +84,12 @@ def axis_weights(n_out: int, n_in: int, tile: float, *, flip: bool):
 
     p = axis_positions(n_out, n_in, tile, flip=flip)
     a = tile * n_in / n_out
+    if a >= n_in:
+        # One output texel covers a whole layer period or more: the stretched kernel, summed over
+        # the wrapped taps, is flat to within its response at >= 1 cycle per footprint (Lanczos-3:
+        # 0.003), so every output texel is the layer's mean. This also bounds the taps (and memory)
+        # for absurd tile factors.
+        return sp.csr_matrix(np.full((n_out, n_in), 1.0 / n_in, np.float32))
     if a <= 1.0:
         scale, radius, kernel = 1.0, KEYS_RADIUS, keys_kernel
     else:

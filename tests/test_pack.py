@@ -147,3 +147,13 @@ def test_info_reports_depth_quantisation(maps_dir, mrtool):
     assert inspect.describe(io.read_image(p / "rf.exr"))["depth_quantisation"] is None
     r = mrtool("info", p / "r8.png")
     assert r.returncode == 0 and "depth quantisation:" in r.stdout and "tile widths" in r.stdout
+
+
+def test_pack_depth_channel_option(maps_dir):
+    p, d, n, ao = maps_dir
+    rgb = np.stack([d, np.zeros_like(d), np.ones_like(d)], -1)
+    io.write_image(p / "rgb.png", rgb, bits="16")
+    with pytest.raises(InputError, match="--channel"):
+        task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "rgb.png", depth_scale=S)
+    task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "rgb.png", channel="R", depth_scale=S)
+    np.testing.assert_allclose(io.read_image(p / "r.png").pixels[..., 3], d, atol=1 / 65535)

@@ -173,3 +173,10 @@ def test_shift_in_shift_out(n, m, k, seed):
     out = resample_tiled(img, (m * n, m * (n + 1)), 1.0)
     shifted = resample_tiled(np.roll(img, (k, -k), axis=(0, 1)), (m * n, m * (n + 1)), 1.0)
     np.testing.assert_allclose(shifted, np.roll(out, (m * k, -m * k), axis=(0, 1)), atol=1e-5)
+
+
+def test_huge_tile_factor_gives_the_layer_mean():
+    # 10^5 repeats into 8 texels: each output texel averages thousands of periods.
+    img = np.random.default_rng(3).random((6, 5)).astype(np.float32)
+    out = resample_tiled(img, (8, 8), 1e5)
+    np.testing.assert_allclose(out, img.mean(), atol=1e-6)

@@ -90,12 +90,13 @@ def _ao_from_image(img):
 
 
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
-         green="opengl", bits=None, sheet=None) -> dict:
+         green="opengl", bits=None, sheet=None, channel=None) -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
     ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
     its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
-    ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
+    ``channel``: the channel of the depth file that holds depth (default: grey, or A of a 4-channel
+    file). ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
     Returns {"out", "size", "depth_scale", "ao", "warnings"}.
     """
     from mrtool import io, maps
@@ -105,6 +106,10 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
     _refuse_overwrite(out, (normal, depth, ao))
+    if bake_ao:
+        from mrtool.combine import ao_api
+
+        ao_api()
     if sheet is not None:
         _refuse_overwrite(sheet, (normal, depth, ao, out))
     nimg = io.read_image(normal)
@@ -112,7 +117,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     io.check_finite(nimg.pixels, nimg.path)
     io.check_finite(dimg.pixels, dimg.path)
     n = _normal_from_image(nimg, green)
-    d = maps.depth_from_image(dimg, height=height)
+    d = maps.depth_from_image(dimg, channel=channel, height=height)
     if d.shape != n.shape[:2]:
         raise InputError(
             f"{depth} is {d.shape[1]}x{d.shape[0]} but {normal} is {n.shape[1]}x{n.shape[0]}: a relief "
@@ -124,7 +129,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     warnings = []
     params = {
         "normal": {"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green},
-        "depth": {"file": os.path.basename(str(depth)), "hash": content_hash(dimg), "height": bool(height)},
+        "depth": {"file": os.path.basename(str(depth)), "hash": content_hash(dimg), "height": bool(height),
+                  "channel": channel},
     }
     if ao is not None:
         aimg = io.read_image(ao)
@@ -146,9 +152,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     elif bake_ao:
         import numpy as np
 
-        from mrtool.ao import bake_ao as _bake
+        from mrtool.combine import ao_api
 
-        a = np.asarray(_bake(d, s), np.float32)
+        a = np.asarray(ao_api().bake_ao(d, s), np.float32)
         ao_src = "baked"
         params["ao"] = {"baked": True, "directions": 50, "filtered": True}
     else:
@@ -251,6 +257,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     if normals not in lib.NORMAL_MODES:
         raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
     shape = parse_size(size)
+    if ao == "rebake" or ao_rescale:
+        lib.ao_api()
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)
