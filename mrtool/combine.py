@@ -333,8 +333,8 @@ def combine(
             w_total += weight
             if ao != "rebake":
                 if ao_rescale:
-                    k = eq6_factor(u, tile)
-                    a = np.clip(np.asarray(ao_api().rescale_ao(a, k), np.float32), 0, 1)
+                    k6 = eq6_factor(u, tile)
+                    a = np.clip(np.asarray(ao_api().rescale_ao(a, k6), np.float32), 0, 1)
                 if ao_acc is None:
                     ao_acc = a.astype(np.float32)
                 elif ao == "multiply":

@@ -170,8 +170,8 @@ def run(quick: bool = False) -> str:
                 errs = []
                 for mode, rescale in (("multiply", False), ("min", False), ("multiply", True)):
                     a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao
-                    e = np.abs(a.astype(np.float64) - rebake)
-                    errs += [_fmt(float(e.mean())), _fmt(float(e.max()))]
+                    e = a.astype(np.float64) - rebake
+                    errs += [_fmt(float(np.abs(e).mean())), f"{float(e.mean()):+.3f}", _fmt(float(np.abs(e).max()))]
                 ao_rows.append("| " + " | ".join([title, f"{size}"] + errs) + " |")
             if title == combos[0][0]:
                 quant.append((size, ref))
@@ -189,9 +189,11 @@ def run(quick: bool = False) -> str:
     if ao_mod is None:
         lines += ["Not measured: `mrtool.ao.bake_ao` (issue 3) is not in this build.", ""]
     else:
-        lines += ["| combination | size | multiply mean | multiply max | min mean | min max | "
-                  "multiply + Eq. 6 mean | multiply + Eq. 6 max |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"] + ao_rows + [""]
+        lines += ["Per mode: mean |error|, mean signed error (bias; negative = darker than rebake), "
+                  "largest |error|. The layers' AO is `bake_ao` of each layer at its own size and depth scale.", "",
+                  "| combination | size | multiply | bias | max | min | bias | max | "
+                  "multiply + Eq. 6 | bias | max |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"] + ao_rows + [""]
 
     # --- quantisation ----------------------------------------------------------------------
     lines += [f"### Storing the combined depth in 8 or 16 bits ({combos[0][0]})", "",
