@@ -106,3 +106,15 @@ def test_cli_combine(mrtool, layers):
     assert_clean_error(mrtool("combine", f"{base}:w=1", "-o", tmp / "y.png"), 2, "unknown key")
     assert_clean_error(mrtool("combine", base, "--ao", "mean", "-o", tmp / "y.png"), 2, "--ao")
     assert not (tmp / "y.png").exists()
+
+
+@pytest.mark.parametrize("normals", ["weighted", "derivative"])
+def test_one_layer_file_comes_back_unchanged(layers, normals):
+    base, fine, tmp = layers
+    task.combine([f"{base}:wn=0.4,wd=0.4"], tmp / "same.png", normals=normals)
+    a, b = io.read_image(base), io.read_image(tmp / "same.png")
+    assert b.pixel_type == a.pixel_type == "uint16"
+    # Same texels to the file's quantisation (one 16-bit step at most, from renormalising normals).
+    np.testing.assert_allclose(b.pixels, a.pixels, atol=1.01 / 65535)
+    np.testing.assert_array_equal(b.pixels[..., 2:], a.pixels[..., 2:])
+    assert b.metadata["depth_scale"] == pytest.approx(a.metadata["depth_scale"])

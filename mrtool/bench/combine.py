@@ -224,5 +224,10 @@ def run(quick: bool = False) -> str:
             lib.combine(layers, (big, big), normals=mode, ao="multiply")
             best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
         lines.append(f"| {mode} | multiply | {best[0]:.3f} | {best[1]:.3f} |")
-    lines += ["", "Target: under 1 s without rebake. Measured in process (no file I/O, no start-up)."]
+    if ao_mod is not None:
+        t0, c0 = time.perf_counter(), time.process_time()
+        lib.combine(layers, (big, big), normals="weighted", ao="rebake")
+        lines.append(f"| weighted | rebake (once) | {time.perf_counter() - t0:.3f} | {time.process_time() - c0:.3f} |")
+    lines += ["", "Target: under 1 s without rebake. Measured in process (no file I/O, no start-up); "
+              "CPU time sums all threads."]
     return "\n".join(lines) + "\n"
