@@ -59,11 +59,14 @@ ROCK  := fixtures/nexuiz_terraintex_rock02b/rock02b_norm.png
 STONE := fixtures/redeclipse_wicked_wickedstone5
 demo-combine: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(CDEMO)
-	$(MRTOOL) pack --normal $(ROCK) --depth $(ROCK) --height --depth-scale 0.06 --bits 16 -o $(CDEMO)/base.png
+	$(MRTOOL) pack --normal $(ROCK) --depth $(ROCK) --height --depth-scale 0.06 --bake-ao --bits 16 -o $(CDEMO)/base.png
 	$(MRTOOL) pack --normal $(STONE)/wickedstone5n.jpg --green directx --depth $(STONE)/wickedstone5z.jpg \
-	    --height --depth-scale 0.04 --bits 16 -o $(CDEMO)/detail.png
+	    --height --depth-scale 0.04 --bake-ao --bits 16 -o $(CDEMO)/detail.png
 	$(MRTOOL) combine $(CDEMO)/base.png $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=4 --size 1024x1024 \
 	    --bits 16 -o $(CDEMO)/shaped.png --contact-sheet $(CDEMO)/shaped_sheet.png
+	$(MRTOOL) combine $(CDEMO)/base.png $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=4 --size 1024x1024 \
+	    --normals derivative --ao rebake --bits 16 -o $(CDEMO)/shaped_rebake.png \
+	    --contact-sheet $(CDEMO)/shaped_rebake_sheet.png
 	$(MRTOOL) unpack $(CDEMO)/shaped.png --normal $(CDEMO)/shaped_normal_directx.png --green directx \
 	    --depth $(CDEMO)/shaped_height.png --height --ao $(CDEMO)/shaped_ao.png
 	$(MRTOOL) info $(CDEMO)/shaped.png > $(CDEMO)/shaped_info.txt
