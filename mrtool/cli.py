@@ -259,6 +259,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 
     r = task.combine(list(layers), output, size=size, ao=ao, normals=normals, allow_seams=allow_seams,
                      bits=bits, ao_rescale=ao_rescale, sheet=sheet)
+    _warn(r["warnings"])
     w, h = r["size"]
     extra = f", skipped {', '.join(r['skipped'])}" if r["skipped"] else ""
     _say(f"wrote {output} (meta-relief, {w}x{h}, {r['layers']} layer{'s' if r['layers'] != 1 else ''}{extra}, "

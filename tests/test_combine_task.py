@@ -118,3 +118,12 @@ def test_one_layer_file_comes_back_unchanged(layers, normals):
     np.testing.assert_allclose(b.pixels, a.pixels, atol=1.01 / 65535)
     np.testing.assert_array_equal(b.pixels[..., 2:], a.pixels[..., 2:])
     assert b.metadata["depth_scale"] == pytest.approx(a.metadata["depth_scale"])
+
+
+def test_eight_bit_output_warns_about_banding(layers):
+    base, fine, tmp = layers
+    # 32 texels at S = 0.05: one 8-bit level is 0.006 texels, no warning; at 4096 texels, 0.8.
+    assert task.combine([str(base)], tmp / "a.png", bits="8")["warnings"] == []
+    r = task.combine([str(base)], tmp / "b.png", bits="8", size="4096x16")
+    assert "bands" in r["warnings"][0] and "--bits 16" in r["warnings"][0]
+    assert task.combine([str(base)], tmp / "c.png", bits="16", size="4096x16")["warnings"] == []

@@ -13,6 +13,9 @@ import os
 from mrtool.errors import InputError, UsageError
 
 GREENS = ("opengl", "directx")
+#: An 8-bit depth level taller than this many texels (S W / 255) draws a warning: the bench measures
+#: 1.8 degrees mean error in normals made from such a depth at 0.145 texels (docs/combine.md).
+BANDING_WARN_TEXELS = 0.1
 #: Leading hex digits of a layer's SHA-256 kept in metadata: 64 bits, enough to tell files apart.
 HASH_DIGITS = 16
 
@@ -54,6 +57,15 @@ def content_hash(image) -> str:
     from mrtool import io
 
     return io.image_bytes_digest(image.path)[:HASH_DIGITS]
+
+
+def _banding_warning(bits: str, depth_scale: float, width: int) -> list[str]:
+    """A warning when an 8-bit depth channel would band the relief visibly."""
+    step = depth_scale * width / 255
+    if bits != "8" or step <= BANDING_WARN_TEXELS:
+        return []
+    return [f"8-bit depth: one level is {step:.2f} texels of relief (depth scale {depth_scale:g} x "
+            f"{width} texels / 255), which bands; use --bits 16 (docs/combine.md)"]
 
 
 def _normal_from_image(img, green: str):
@@ -166,6 +178,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         warnings.append("no --ao and no --bake-ao: AO set to 1 (unoccluded) everywhere")
     rgba = maps.pack_relief(n, a, d)
     bits = io.resolve_bits(bits, nimg, out)
+    warnings += _banding_warning(bits, s, d.shape[1])
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
@@ -282,12 +295,13 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     meta = {"kind": "meta-relief", "depth_scale": result.depth_scale, "normal_convention": "opengl",
             "params": params}
     bits = io.resolve_bits(bits, read[0][0], out)
+    warnings = _banding_warning(bits, result.depth_scale, result.info["size"][0])
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
     if sheet is not None:
         _write_sheet(sheet, result.normal, result.ao, result.depth, meta)
     return {"out": str(out), "size": result.info["size"], "depth_scale": result.depth_scale,
             "layers": len(used), "skipped": skipped, "ao": ao, "ao_rescale": bool(ao_rescale),
-            "normals": normals, "seamless": result.info["seamless"], "bits": bits}
+            "normals": normals, "seamless": result.info["seamless"], "bits": bits, "warnings": warnings}
 
 
 def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None) -> dict:
