@@ -180,3 +180,11 @@ def test_huge_tile_factor_gives_the_layer_mean():
     img = np.random.default_rng(3).random((6, 5)).astype(np.float32)
     out = resample_tiled(img, (8, 8), 1e5)
     np.testing.assert_allclose(out, img.mean(), atol=1e-6)
+
+
+def test_whole_period_footprint_matches_the_reference():
+    # Footprint of 9 layer texels on a 4-texel layer: the shortcut (layer mean) against the full
+    # wrapped Lanczos-3 sum, which is flat to its stop-band response.
+    img = np.random.default_rng(4).random((4, 4)).astype(np.float32)
+    want = ref_resample(img.astype(np.float64), 4, 4, 9.0)
+    np.testing.assert_allclose(resample_tiled(img, (4, 4), 9.0), want, atol=5e-3)
