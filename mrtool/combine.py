@@ -310,7 +310,9 @@ def combine(
         tile = float(ly.tile)
         chans = []
         if u > 0:
-            chans += [np.asarray(ly.depth, np.float32), np.asarray(ly.ao, np.float32)]
+            chans.append(np.asarray(ly.depth, np.float32))
+            if ao != "rebake":  # rebake never reads the layers' AO
+                chans.append(np.asarray(ly.ao, np.float32))
         if need_normals and v > 0:
             if normals == "weighted":
                 n = np.asarray(ly.normal, np.float32)
@@ -322,8 +324,7 @@ def combine(
         k = 0
         if u > 0:
             d = np.clip(stack[..., 0], 0.0, 1.0)
-            a = np.clip(stack[..., 1], 0.0, 1.0)
-            k = 2
+            k = 1
             # Eq. 2 weight u_i S_i, written relative to the first depth layer's S so that equal
             # depth scales cancel exactly and D is bit for bit the paper's weighted mean.
             if s_ref is None:
@@ -332,6 +333,8 @@ def combine(
             depth_num += weight * d.astype(np.float64)
             w_total += weight
             if ao != "rebake":
+                a = np.clip(stack[..., 1], 0.0, 1.0)
+                k = 2
                 if ao_rescale:
                     k6 = eq6_factor(u, tile)
                     a = np.clip(np.asarray(ao_api().rescale_ao(a, k6), np.float32), 0, 1)

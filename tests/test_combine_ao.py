@@ -22,6 +22,12 @@ def test_rebake_is_bake_ao_of_the_combined_depth():
     b = _layer("pits", 16, 0.03, wn=0.3, wd=0.3, tile=2)
     out = combine([a, b], ao="rebake")
     np.testing.assert_array_equal(out.ao, ao_mod.bake_ao(out.depth, out.depth_scale))
+    # The AO mode changes nothing else.
+    for normals in ("weighted", "derivative"):
+        re = combine([a, b], ao="rebake", normals=normals)
+        mul = combine([a, b], ao="multiply", normals=normals)
+        np.testing.assert_array_equal(re.normal, mul.normal)
+        np.testing.assert_array_equal(re.depth, mul.depth)
     # One layer alone: rebaking gives back that layer's own AO.
     alone = combine([a], ao="rebake")
     np.testing.assert_array_equal(alone.ao, a.ao)
