@@ -65,6 +65,7 @@ def test_size_option_and_skipped_layer(layers):
     base, fine, tmp = layers
     r = task.combine([f"{tmp}/missing.png:wn=0,wd=0", f"{fine}:tile=3", str(base)], tmp / "o.png", size="48x24")
     assert r["size"] == [48, 24] and r["skipped"] == ["missing.png"]
+    assert r["read"] == [str(fine), str(base)] and r["written"] == [str(tmp / "o.png")]
     assert io.read_image(tmp / "o.png").pixels.shape == (24, 48, 4)
     assert task.combine([str(fine), str(base)], tmp / "p.png")["size"] == [16, 16]
     for bad in ("48", "0x10", "ax3", "10x10x2"):

@@ -122,6 +122,65 @@ def _analytic_block():
             "| --- | --- | --- | --- | --- | --- | --- |"] + rows + [""]
 
 
+def _task_times(layers, spec, big):
+    """Rows for the whole file job: read three 16-bit PNG reliefs, combine, write PNG 16 / EXR half."""
+    import tempfile
+
+    from mrtool import io, maps
+    from mrtool.tasks import combine as task
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        specs = []
+        for ly, (name, w, tile) in zip(layers, spec, strict=True):
+            path = f"{tmp}/{name}.png"
+            io.write_image(path, maps.pack_relief(ly.normal, ly.ao, ly.depth), bits="16",
+                           metadata={"kind": "relief", "depth_scale": ly.depth_scale, "normal_convention": "opengl"})
+            specs.append(f"{path}:wn={w},wd={w},tile={tile}")
+        for ext, bits in ((".png", "16"), (".exr", "half")):
+            t0, c0 = time.perf_counter(), time.process_time()
+            task.combine(specs, f"{tmp}/out{ext}", size=f"{big}x{big}", bits=bits)
+            rows.append(f"| weighted (task, to {ext[1:].upper()} {bits}) | multiply | "
+                        f"{time.perf_counter() - t0:.3f} | {time.process_time() - c0:.3f} |")
+    return rows
+
+
+def _figure() -> str:
+    """docs/bench/combine_modes.png: one fixture combination's normal and AO modes side by side."""
+    import os
+
+    import numpy as np
+
+    from mrtool import combine as lib
+    from mrtool import io
+
+    title, spec, sizes = COMBOS[0]
+    size = sizes[0]
+    ao_mod = _ao_module()
+    layers = _layers(spec, ao_mod)
+    crop = slice(0, 256)
+    light = np.asarray(lib.SHEET_LIGHT, np.float32)
+    light /= np.linalg.norm(light)
+    tiles = []
+    for mode in ("weighted", "derivative", "from-depth"):
+        n = lib.combine(layers, (size, size), normals=mode).normal[crop, crop]
+        tiles.append(np.repeat(np.clip(n @ light, 0, 1)[:, :, None], 3, 2))
+    ao_modes = [("multiply", False), ("multiply", True), ("rebake", False)] if ao_mod else [("multiply", False)]
+    for mode, rescale in ao_modes:
+        a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao[crop, crop]
+        tiles.append(np.repeat(a[:, :, None], 3, 2))
+    gap = np.full((256, 4, 3), 0.5, np.float32)
+    sheet = np.concatenate([t for tile in tiles for t in (tile, gap)][:-1], axis=1)
+    out = os.path.join(_root(), "docs", "bench", "combine_modes.png")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    io.write_image(out, sheet, bits="8", metadata={"kind": "color", "params": {"bench": "combine", "combo": title}})
+    return (f"![{title}, top-left 256x256 of {size}x{size}: shaded normals weighted | derivative | from-depth, "
+            f"then AO multiply | multiply + Eq. 6 | rebake](bench/combine_modes.png)\n\n"
+            f"*{title}, the top-left 256x256 texels of the {size}x{size} result. Left to right: normals "
+            "(Lambert, light from the upper left) `weighted`, `derivative`, `from-depth`; AO `multiply`, "
+            "`multiply` + Eq. 6, `rebake`.*")
+
+
 def _angles(a, b):
     import numpy as np
 
@@ -224,10 +283,13 @@ def run(quick: bool = False) -> str:
             lib.combine(layers, (big, big), normals=mode, ao="multiply")
             best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
         lines.append(f"| {mode} | multiply | {best[0]:.3f} | {best[1]:.3f} |")
+    lines += _task_times(layers, spec, big)
     if ao_mod is not None:
         t0, c0 = time.perf_counter(), time.process_time()
         lib.combine(layers, (big, big), normals="weighted", ao="rebake")
         lines.append(f"| weighted | rebake (once) | {time.perf_counter() - t0:.3f} | {time.process_time() - c0:.3f} |")
-    lines += ["", "Target: under 1 s without rebake. Measured in process (no file I/O, no start-up); "
-              "CPU time sums all threads."]
+    lines += ["", "Target: under 1 s without rebake. Measured in process (no start-up); the `task` rows "
+              "add reading the three 16-bit PNG layers and writing the result; CPU time sums all threads."]
+    if not quick:
+        lines += ["", _figure()]
     return "\n".join(lines) + "\n"

@@ -109,7 +109,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
     ``channel``: the channel of the depth file that holds depth (default: grey, or A of a 4-channel
     file). ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
-    Returns {"out", "size", "depth_scale", "ao", "warnings"}.
+    Returns {"out", "size", "depth_scale", "ao", "bits", "warnings", "read", "written"}.
     """
     from mrtool import io, maps
 
@@ -185,7 +185,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if sheet is not None:
         _write_sheet(sheet, n, a, d, meta)
     return {"out": str(out), "size": [d.shape[1], d.shape[0]], "depth_scale": s, "ao": ao_src,
-            "bits": bits, "warnings": warnings}
+            "bits": bits, "warnings": warnings,
+            "read": [str(p) for p in (normal, depth, ao) if p is not None],
+            "written": [str(out)] + ([str(sheet)] if sheet else [])}
 
 
 def _write_sheet(path, normal, ao, depth, meta) -> None:
@@ -258,7 +260,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     size: "WxH" or (W, H); default the first layer's (the first one read: a layer whose weights
     are both zero is never read). ao: multiply | min | rebake; normals: weighted | derivative |
     from-depth; ao_rescale: Eq. 6 on each layer's AO first. Everything is validated before any
-    file is read. Returns {"out", "size", "depth_scale", "layers", "ao", "normals", "seamless"}.
+    file is read. Returns {"out", "size", "depth_scale", "layers", "ao", "normals", "seamless",
+    "bits", "warnings", "read" (the layer files read), "written"}.
     """
     from mrtool import combine as lib
     from mrtool import io, maps
@@ -301,7 +304,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
         _write_sheet(sheet, result.normal, result.ao, result.depth, meta)
     return {"out": str(out), "size": result.info["size"], "depth_scale": result.depth_scale,
             "layers": len(used), "skipped": skipped, "ao": ao, "ao_rescale": bool(ao_rescale),
-            "normals": normals, "seamless": result.info["seamless"], "bits": bits, "warnings": warnings}
+            "normals": normals, "seamless": result.info["seamless"], "bits": bits, "warnings": warnings,
+            "read": [sp.path for sp in used], "written": [str(out)] + ([str(sheet)] if sheet else [])}
 
 
 def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None) -> dict:
@@ -309,7 +313,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
 
     normal: encoded RGB normal map in the ``green`` convention (directx for Unreal, opengl for
     Blender, Unity, Godot); depth: grey depth map, or height (white = high) with ``height``;
-    ao: grey AO map. At least one output is needed. Returns {"src", "written": [...]}.
+    ao: grey AO map. At least one output is needed. Returns {"src", "read", "written", "bits"}.
     """
     import numpy as np
 
@@ -356,4 +360,4 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
         io.write_image(ao, np.asarray(a, np.float32)[:, :, None], bits=bits_for[ao], channels=("Y",),
                        metadata={"kind": "ao", **base, "params": params})
         written.append(str(ao))
-    return {"src": str(src), "written": written, "bits": sorted(set(bits_for.values()))}
+    return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values()))}
