@@ -254,6 +254,10 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
     LAYER is PATH[:wn=W,wd=W,tile=T] (defaults 1, 1, 1): normal weight, depth weight, and how many
     times the layer repeats across the output. Weights are relative: a layer with wd=0.3 next to one
     with wd=1 adds 0.3 of its relief. A layer with wn=0 and wd=0 is not read.
+
+    \b
+    Example (the paper's Shaped Fabric: a base plus a fine fabric at weight 0.3):
+      mrtool combine base.png fabric.png:wn=0.3,wd=0.3,tile=8 --bits 16 -o shaped.png
     """
     from .tasks import combine as task
 
