@@ -128,3 +128,19 @@ def test_eight_bit_output_warns_about_banding(layers):
     r = task.combine([str(base)], tmp / "b.png", bits="8", size="4096x16")
     assert "bands" in r["warnings"][0] and "--bits 16" in r["warnings"][0]
     assert task.combine([str(base)], tmp / "c.png", bits="16", size="4096x16")["warnings"] == []
+
+
+def test_directx_layer_and_meta_relief_as_a_layer(layers):
+    base, fine, tmp = layers
+    img = io.read_image(base)
+    n, a, d = maps.unpack_relief(img.pixels)
+    io.write_image(tmp / "dx.png", maps.pack_relief(maps.convert_convention(n, "opengl", "directx"), a, d),
+                   bits="16", metadata={"kind": "relief", "depth_scale": 0.05, "normal_convention": "directx"})
+    task.combine([str(base)], tmp / "gl_out.exr", bits="float")
+    task.combine([str(tmp / "dx.png")], tmp / "dx_out.exr", bits="float")
+    np.testing.assert_allclose(io.read_image(tmp / "dx_out.exr").pixels, io.read_image(tmp / "gl_out.exr").pixels,
+                               atol=1e-6)
+    # A meta-relief texture is itself a layer (the paper maps finer layers onto coarser ones recursively).
+    task.combine([str(base), f"{fine}:wd=0.5,wn=0.5,tile=2"], tmp / "meta.png")
+    r = task.combine([str(tmp / "meta.png"), f"{fine}:wd=0.2,wn=0.2,tile=4"], tmp / "meta2.png")
+    assert r["depth_scale"] == pytest.approx((0.05 + 0.5 * 0.05) + 0.2 * 0.05)
