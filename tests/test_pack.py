@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from mrtool import io, maps, synth
 from mrtool.errors import InputError, UsageError
@@ -157,3 +159,26 @@ def test_pack_depth_channel_option(maps_dir):
         task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "rgb.png", depth_scale=S)
     task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "rgb.png", channel="R", depth_scale=S)
     np.testing.assert_allclose(io.read_image(p / "r.png").pixels[..., 3], d, atol=1 / 65535)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10**6), h=st.integers(1, 9), w=st.integers(1, 9), green=st.sampled_from(["opengl", "directx"]),
+       height=st.booleans())
+def test_pack_unpack_round_trip_property(tmp_path, seed, h, w, green, height):
+    rng = np.random.default_rng(seed)
+    n = rng.normal(size=(h, w, 3)).astype(np.float32)
+    n[..., 2] = np.abs(n[..., 2]) + 0.3
+    n = maps.normalize(n)
+    d, a = rng.random((h, w)).astype(np.float32), rng.random((h, w)).astype(np.float32)
+    io.write_image(tmp_path / "n.exr", maps.encode_normal(maps.convert_convention(n, "opengl", green)), bits="float")
+    io.write_image(tmp_path / "d.exr", 1 - d if height else d, bits="float")
+    io.write_image(tmp_path / "a.exr", a, bits="float")
+    task.pack(tmp_path / "r.exr", normal=tmp_path / "n.exr", depth=tmp_path / "d.exr", ao=tmp_path / "a.exr",
+              depth_scale=0.1, green=green, height=height)
+    task.unpack(tmp_path / "r.exr", normal=tmp_path / "un.exr", depth=tmp_path / "ud.exr", ao=tmp_path / "ua.exr",
+                green=green, height=height)
+    back = maps.convert_convention(maps.decode_normal(io.read_image(tmp_path / "un.exr").pixels), green, "opengl")
+    np.testing.assert_allclose(back, n, atol=2e-6)
+    ud = io.read_image(tmp_path / "ud.exr").pixels[..., 0]
+    np.testing.assert_allclose(1 - ud if height else ud, d, atol=1e-6)
+    np.testing.assert_allclose(io.read_image(tmp_path / "ua.exr").pixels[..., 0], a, atol=0)
