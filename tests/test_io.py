@@ -93,12 +93,12 @@ def test_2d_3d_and_pathlib(tmp_path):
     assert np.array_equal(io.read_image(tmp_path / "ramp.tif").pixels[:, :, 0], ramp)
 
 
-@pytest.mark.parametrize("ext,bits", [(".png", "16"), (".tif", "16"), (".exr", "float")])
+@pytest.mark.parametrize("ext,bits", [(".png", "16"), (".tif", "16"), (".exr", "float"), (".jpg", "8")])
 def test_metadata_round_trip(tmp_path, ext, bits):
     meta = {"kind": "relief", "depth_scale": 0.0731, "normal_convention": "directx",
             "params": {"directions": 50, "layers": [{"path": "a.png", "wn": 0.3}], "name": "ünï"}}
     path = tmp_path / f"m{ext}"
-    io.write_image(path, _ramp(c=4), bits=bits, metadata=meta)
+    io.write_image(path, _ramp(c=3 if ext == ".jpg" else 4), bits=bits, metadata=meta)
     got = io.read_image(path).metadata
     assert got["kind"] == "relief"
     assert got["depth_scale"] == pytest.approx(0.0731, abs=0, rel=1e-7)
