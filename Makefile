@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-combine
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-ao
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -71,6 +71,27 @@ demo-combine: $(VENV)/.installed | $(OUT)
 	    --depth $(CDEMO)/shaped_height.png --height --ao $(CDEMO)/shaped_ao.png
 	$(MRTOOL) info $(CDEMO)/shaped.png > $(CDEMO)/shaped_info.txt
 	@echo "wrote $(CDEMO)/shaped.png and its contact sheet $(CDEMO)/shaped_sheet.png (normal | AO | height | shaded)"
+
+# Issue 3: AO of every fixture that carries relief (height maps; the rock's A channel; the two grey
+# photos read as height maps) and of three synthetic maps, each with a depth | AO picture; then Eq. 6.
+ADEMO := $(OUT)/ao
+demo-ao: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(ADEMO)
+	$(MRTOOL) bake-ao fixtures/redeclipse_wicked_wickedstone5/wickedstone5z.jpg --height --depth-scale 0.05 \
+	    -o $(ADEMO)/wickedstone5_ao.png --side-by-side $(ADEMO)/wickedstone5_sheet.png
+	$(MRTOOL) bake-ao fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03_hm.jpg --height --depth-scale 0.05 \
+	    -o $(ADEMO)/castell_wall_ao.png --side-by-side $(ADEMO)/castell_wall_sheet.png
+	$(MRTOOL) bake-ao fixtures/nexuiz_terraintex_rock02b/rock02b_norm.png --channel A --height --depth-scale 0.06 \
+	    --bits 16 -o $(ADEMO)/rock02b_ao.png --side-by-side $(ADEMO)/rock02b_sheet.png
+	@for f in brick gravel; do \
+	    $(MRTOOL) bake-ao fixtures/skimage/$$f.png --height --depth-scale 0.03 \
+	        -o $(ADEMO)/$${f}_ao.png --side-by-side $(ADEMO)/$${f}_sheet.png || exit 1; done
+	@for k in bricks pits noise; do \
+	    $(MRTOOL) synth $$k -o $(ADEMO)/synth_$$k.png --size 256 && \
+	    $(MRTOOL) bake-ao $(ADEMO)/synth_$$k.png --depth-scale 0.1 \
+	        -o $(ADEMO)/synth_$${k}_ao.png --side-by-side $(ADEMO)/synth_$${k}_sheet.png || exit 1; done
+	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
+	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis

@@ -208,7 +208,9 @@ def bench(names, quick, write, doc):
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
 @bits_option
-def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits):
+@click.option("--side-by-side", "side_by_side", default=None, metavar="FILE",
+              help="Also write an 8-bit picture of depth (black = top) | AO, for looking at.")
+def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits, side_by_side):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
@@ -221,11 +223,13 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
 
     t0 = time.perf_counter()
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
-                     filtered=not no_filter, height=height, channel=channel, bits=bits)
+                     filtered=not no_filter, height=height, channel=channel, bits=bits,
+                     side_by_side=side_by_side)
     w, h = r["size"]
     _say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {_bits_word(r['bits'])}; min {r['min']:.3f}, "
-         f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)")
+         f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
+         + (f"; and {side_by_side} (depth | AO)" if side_by_side else ""))
 
 
 def _bits_word(bits: str) -> str:

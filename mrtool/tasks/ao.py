@@ -19,10 +19,11 @@ def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
 
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
-            bits=None) -> dict:
+            bits=None, side_by_side=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
-    the direction count and whether it was filtered."""
+    the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
+    (or any format) showing depth (black = top) | AO, for looking at."""
     from .. import ao, io, maps
 
     depth_scale = _scale_option(depth_scale, "--depth-scale")
@@ -31,6 +32,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         raise UsageError(f"--directions {directions}: use an integer from {ao.MIN_DIRECTIONS} to {ao.MAX_DIRECTIONS} "
                          f"(the paper uses {ao.DEFAULT_DIRECTIONS})")
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
+    if side_by_side is not None:
+        io.output_format(side_by_side)
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
@@ -43,7 +46,17 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     io.write_image(out, occlusion, bits=bits, metadata={
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
-    return {"written": [os.fspath(out)], "bits": bits, "size": (img.width, img.height),
+    written = [os.fspath(out)]
+    if side_by_side is not None:
+        import numpy as np
+
+        gap = np.full((depth.shape[0], max(2, depth.shape[1] // 64)), 0.5, np.float32)
+        sheet = np.concatenate([depth, gap, occlusion], axis=1)
+        io.write_image(side_by_side, sheet, bits="8", metadata={
+            "kind": "color", "depth_scale": depth_scale,
+            "params": dict(params, sheet="depth | ao")})
+        written.append(os.fspath(side_by_side))
+    return {"written": written, "bits": bits, "size": (img.width, img.height),
             "depth_scale": depth_scale, "directions": directions, "filtered": bool(filtered),
             "min": float(occlusion.min()), "mean": float(occlusion.mean())}
 
