@@ -200,9 +200,10 @@ def _batch_size(h, w):
     from numba import get_num_threads
 
     nthreads = max(1, get_num_threads())
-    # each slab is h * w float32; keep the batch within ~256 MiB
-    cap = max(1, (256 << 20) // max(1, 4 * h * w))
-    return max(1, min(nthreads, cap))
+    # azimuths differ in cost (up to 2x): several per thread even out the threads' work;
+    # each slab is h * w float32, and the batch stays within 128 MiB (2 slabs at 4096)
+    cap = max(1, (128 << 20) // max(1, 4 * h * w))
+    return max(1, min(4 * nthreads, cap))
 
 
 def _radii(kern, frames, items, near, nearest):

@@ -31,6 +31,18 @@ def test_bake_writes_ao_with_metadata(depth_png, tmp_path):
     assert "wrote" in r.stderr and "32 directions" in r.stderr
 
 
+def test_side_by_side_picture(depth_png, tmp_path):
+    out, sheet = tmp_path / "ao.png", tmp_path / "sheet.png"
+    r = run_mrtool("bake-ao", depth_png, "-o", out, "--depth-scale", "0.1", "--side-by-side", sheet)
+    assert r.returncode == 0, r.stderr
+    pic = io.read_image(sheet)
+    assert pic.pixel_type == "uint8" and pic.pixels.shape[0] == 48 and pic.pixels.shape[1] > 96
+    d = maps.depth_from_image(io.read_image(depth_png))
+    a = io.read_image(out).pixels[:, :, 0]
+    assert np.allclose(pic.pixels[:, :48, 0], d, atol=0.5 / 255 + 1e-6)  # depth on the left
+    assert np.allclose(pic.pixels[:, -48:, 0], a, atol=0.5 / 255 + 1e-4)  # AO on the right
+
+
 def test_bake_from_packed_relief_height_and_channel(tmp_path):
     d = synth.synth("pits", 32, radius=8)
     rgba = maps.pack_relief(maps.normals_from_depth(d, 0.1), np.ones_like(d), d)

@@ -290,16 +290,19 @@ def run(quick: bool = False) -> str:
             a, wall, _ = _timed(lambda D=D: ao.bake_ao(d, s, directions=D, filtered=False))
             mean, p99, _ = _errors(a, ref)
             lines.append(f"| mrtool | D = {D} | {mean:.4f} | {p99:.4f} | {wall:.3f} |")
-        # equal error: Monte-Carlo error falls as 1 / sqrt(rays); time grows linearly with rays
-        r_last, e_last, t_last = rays_rows[-1]
-        a50 = ao.bake_ao(d, s, filtered=False)
-        e50 = _errors(a50, ref)[0]
-        rays_needed = r_last * (e_last / e50) ** 2
-        t_needed = t_last * rays_needed / r_last
+        # equal error: Monte-Carlo error falls as 1 / sqrt(rays); time = scene build + cost per ray
+        (r0, e0, t0), (r1, e1, t1) = rays_rows[0], rays_rows[-1]
+        per_ray = max(t1 - t0, 1e-9) / (r1 - r0)
+        build = max(t0 - per_ray * r0, 0.0)
         _, t50, _ = _timed(lambda: ao.bake_ao(d, s, filtered=False))
+        e50 = _errors(ao.bake_ao(d, s, filtered=False), ref)[0]
+        rays_needed = r1 * (e1 / e50) ** 2
+        t_needed = build + per_ray * rays_needed
         lines += ["", f"At equal error (mrtool D = 50: mean {e50:.4f}): Embree would need about {rays_needed:,.0f} rays "
-                  f"per texel (from 1/sqrt(rays) scaling of its {r_last}-ray error), about {t_needed:,.0f} s for this "
-                  f"{n_acc}x{n_acc} map, against {t50:.3f} s for mrtool.", ""]
+                  f"per texel (its {r1}-ray error scaled by 1/sqrt(rays)), about {t_needed:,.0f} s for this "
+                  f"{n_acc}x{n_acc} map ({build:.2f} s scene build + {per_ray * 1e3:.2f} ms per ray per map), against "
+                  f"{t50:.3f} s for mrtool. Rays at mrtool's D = 8 error ({_errors(ao.bake_ao(d, s, directions=8, filtered=False), ref)[0]:.4f}) would still "
+                  f"need about {r1 * (e1 / max(_errors(ao.bake_ao(d, s, directions=8, filtered=False), ref)[0], 1e-9)) ** 2:,.0f}.", ""]
 
     # plot ------------------------------------------------------------------------------------------
     try:
