@@ -92,7 +92,7 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
         zbest = -np.inf
         M = 0
         pos = 0
-        for m in range(nlines):
+        for _m in range(nlines):
             for qc in range(w):
                 row0 = qr + flm[qc]
                 if row0 >= h:

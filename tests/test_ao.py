@@ -36,7 +36,7 @@ def real_depth(n=32):
     return downscale(maps.depth_from_image(img, height=True), n)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def case(name):
     """(depth, depth_scale) of a named test map."""
     table = {
@@ -55,7 +55,7 @@ def case(name):
     return table[name]()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def truth(name):
     d, s = case(name)
     return naive_ao(d, s, azimuths=REF_AZIMUTHS)

@@ -291,7 +291,7 @@ def run(quick: bool = False) -> str:
             mean, p99, _ = _errors(a, ref)
             lines.append(f"| mrtool | D = {D} | {mean:.4f} | {p99:.4f} | {wall:.3f} |")
         # equal error: Monte-Carlo error falls as 1 / sqrt(rays); time = scene build + cost per ray
-        (r0, e0, t0), (r1, e1, t1) = rays_rows[0], rays_rows[-1]
+        (r0, _e0, t0), (r1, e1, t1) = rays_rows[0], rays_rows[-1]
         per_ray = max(t1 - t0, 1e-9) / (r1 - r0)
         build = max(t0 - per_ray * r0, 0.0)
         _, t50, _ = _timed(lambda: ao.bake_ao(d, s, filtered=False))
