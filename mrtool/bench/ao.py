@@ -246,7 +246,7 @@ def run(quick: bool = False) -> str:
     # 3. scaling with N ---------------------------------------------------------------------------
     sizes = (256, 512) if quick else (256, 512, 1024, 2048, 4096)
     lines += ["Scaling (D = 50, 1/f noise, fresh process per size; peak = the process's maximum resident set, "
-              "base = the same before the bake: interpreter, numpy, numba, kernels):", "",
+              "base = the same before the bake: interpreter, numpy, numba, kernels and making the input map):", "",
               "| size | wall s | CPU s | ns per texel per direction (CPU) | peak MiB | base MiB |",
               "| --- | --- | --- | --- | --- | --- |"]
     for nn in sizes:
@@ -271,6 +271,7 @@ def run(quick: bool = False) -> str:
     # 5. ray tracing ------------------------------------------------------------------------------
     missing = _embree_available()
     rays_rows = []
+    same_map = []  # mrtool on the ray tracer's map: (D, error, seconds)
     if missing:
         lines += [f"Ray-traced reference: not run, embreex is not importable here ({missing}). "
                   "Install the bench extra (`pip install -e .[bench]`).", ""]
@@ -286,9 +287,10 @@ def run(quick: bool = False) -> str:
             mean, p99, _ = _errors(a, ref)
             rays_rows.append((rays, mean, wall))
             lines.append(f"| Embree | {rays} rays | {mean:.4f} | {p99:.4f} | {wall:.2f} |")
-        for D in (8, 16, 50):
+        for D in (8, 16, 32, 50, 100):
             a, wall, _ = _timed(lambda D=D: ao.bake_ao(d, s, directions=D, filtered=False))
             mean, p99, _ = _errors(a, ref)
+            same_map.append((D, mean, wall))
             lines.append(f"| mrtool | D = {D} | {mean:.4f} | {p99:.4f} | {wall:.3f} |")
         # equal error: Monte-Carlo error falls as 1 / sqrt(rays); time = scene build + cost per ray
         (r0, _e0, t0), (r1, e1, t1) = rays_rows[0], rays_rows[-1]
@@ -313,12 +315,18 @@ def run(quick: bool = False) -> str:
 
         PLOT.parent.mkdir(parents=True, exist_ok=True)
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.loglog([o[2] for o in ours], [o[1] for o in ours], "o-", label=f"mrtool, D = 8..100 ({n_time}$^2$)")
-        for D, e, t in ours:
-            ax.annotate(str(D), (t, e), textcoords="offset points", xytext=(4, 4), fontsize=8)
-        if rays_rows:
-            ax.loglog([r[2] for r in rays_rows], [r[1] for r in rays_rows], "s--",
-                      label=f"Embree rays ({n_acc}$^2$)")
+        if same_map:
+            ax.loglog([o[2] for o in same_map], [o[1] for o in same_map], "o-", label="mrtool, D = 8..100")
+            for D, e, t in same_map:
+                ax.annotate(str(D), (t, e), textcoords="offset points", xytext=(4, 4), fontsize=8)
+            ax.loglog([r[2] for r in rays_rows], [r[1] for r in rays_rows], "s--", label="Embree, 16..4096 rays")
+            for r, e, t in rays_rows:
+                ax.annotate(str(r), (t, e), textcoords="offset points", xytext=(4, 4), fontsize=8)
+            ax.set_title(f"{n_acc}x{n_acc} 1/f noise, depth scale 0.1", fontsize=9)
+        else:
+            ax.loglog([o[2] for o in ours], [o[1] for o in ours], "o-", label=f"mrtool, D = 8..100 ({n_time}$^2$)")
+            for D, e, t in ours:
+                ax.annotate(str(D), (t, e), textcoords="offset points", xytext=(4, 4), fontsize=8)
         ax.set_xlabel("wall seconds")
         ax.set_ylabel("mean abs error vs ground truth")
         ax.grid(True, which="both", alpha=0.3)
