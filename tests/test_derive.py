@@ -1,0 +1,226 @@
+"""Photo -> depth (mrtool.derive): colour decoding, bands, normalisation, stability.
+
+The band filters (FFT / DCT) are checked against scipy.ndimage's spatial Gaussian filter (a
+separate implementation: sampled kernel, wrap or mirrored borders) on small images.
+"""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from mrtool import derive as dv
+from mrtool.errors import UsageError
+
+
+def ref_blur(x, sigma_tile, wrap):
+    h, w = x.shape
+    mode = "grid-wrap" if wrap else "reflect"
+    return ndimage.gaussian_filter(x.astype(np.float64), (sigma_tile * h, sigma_tile * w), mode=mode, truncate=12.0)
+
+
+def ref_bands(x, wrap):
+    prev = x.astype(np.float64)
+    out = []
+    for s in dv.BAND_SIGMA_TILE:
+        g = ref_blur(x, s, wrap)
+        out.append(prev - g)
+        prev = g
+    return np.stack(out, -1)
+
+
+# ------------------------------------------------------------------ colour
+
+def test_srgb_decoding_known_values():
+    v = dv.srgb_to_linear(np.array([0.0, dv.SRGB_THRESHOLD, 0.5, 1.0]))
+    assert v[0] == 0.0 and v[3] == pytest.approx(1.0, abs=1e-7)
+    assert v[1] == pytest.approx(dv.SRGB_THRESHOLD / 12.92, rel=1e-6)
+    assert v[2] == pytest.approx(0.21404, abs=1e-5)  # the familiar "50% grey is 21% light"
+    # Continuous at the threshold, monotonic everywhere.
+    e = 1e-6
+    a, b = dv.srgb_to_linear(np.array([dv.SRGB_THRESHOLD - e, dv.SRGB_THRESHOLD + e]))
+    assert abs(a - b) < 1e-6
+    grid = dv.srgb_to_linear(np.linspace(0, 1, 1001))
+    assert np.all(np.diff(grid) > 0)
+
+
+def test_luminance_table_equals_formula_and_channel_handling():
+    rng = np.random.default_rng(0)
+    px = (rng.integers(0, 256, (9, 7, 4)) / 255.0).astype(np.float32)
+    direct = dv.luminance(px, srgb=True)
+    table = dv.luminance(px, srgb=True, levels=255)
+    assert np.abs(direct - table).max() < 1e-6
+    lin = dv.srgb_to_linear(px[..., :3])
+    assert np.allclose(direct, lin @ np.array(dv.REC709_LUMA, np.float32), atol=1e-6)
+    # Alpha is ignored, grey and grey + alpha use the grey channel.
+    px2 = px.copy()
+    px2[..., 3] = 0.0
+    assert np.array_equal(dv.luminance(px2), direct)
+    assert np.allclose(dv.luminance(px[..., :1]), lin[..., 0], atol=1e-6)
+    assert np.allclose(dv.luminance(px[..., :2]), lin[..., 0], atol=1e-6)
+    assert np.allclose(dv.luminance(px[..., 0], srgb=False), px[..., 0])
+    # White is 1: the weights sum to one.
+    assert dv.luminance(np.ones((2, 2, 3), np.float32))[0, 0] == pytest.approx(1.0, abs=1e-6)
+
+
+# ------------------------------------------------------------------ bands
+
+@pytest.mark.parametrize("wrap", [True, False])
+@pytest.mark.parametrize("shape", [(512, 512), (512, 1024)])
+def test_bands_match_spatial_gaussians(wrap, shape):
+    rng = np.random.default_rng(3)
+    x = ndimage.gaussian_filter(rng.random(shape), 1.0, mode="grid-wrap").astype(np.float32)
+    got = dv.decompose(x, wrap=wrap)
+    ref = ref_bands(x, wrap)
+    assert got.shape == shape + (4,)
+    assert np.abs(got - ref).max() < 2e-5 * np.abs(ref).max()
+
+
+def test_relief_signal_is_the_weighted_band_sum():
+    rng = np.random.default_rng(4)
+    x = rng.random((64, 48), dtype=np.float32)
+    w = {"fine": 0.3, "medium": -1.0, "large": 2.0, "huge": 0.5}
+    b = dv.decompose(x)
+    expect = sum(w[n] * b[..., i] for i, n in enumerate(dv.BANDS))
+    assert np.allclose(dv.relief_signal(x, w), expect, atol=1e-5)
+    # All four bands with weight 1 give the photo minus its coarsest blur.
+    ones = dict.fromkeys(dv.BANDS, 1.0)
+    assert np.allclose(dv.relief_signal(x, ones), x - ref_blur(x, dv.BAND_SIGMA_TILE[-1], True), atol=1e-5)
+
+
+def test_band_sizes_follow_the_tile_not_the_texel():
+    # The same photo at two resolutions gives the same relief (2x2 box downsampling).
+    rng = np.random.default_rng(5)
+    big = ndimage.gaussian_filter(rng.random((512, 512)), 3.0, mode="grid-wrap").astype(np.float32)
+    small = big.reshape(256, 2, 256, 2).mean(axis=(1, 3))
+    d_big = dv.derive_depth(big).reshape(256, 2, 256, 2).mean(axis=(1, 3))
+    d_small = dv.derive_depth(small)
+    assert np.corrcoef(d_big.ravel(), d_small.ravel())[0, 1] > 0.995
+
+
+# ------------------------------------------------------------------ hand-worked cases
+
+def test_flat_photo_is_a_flat_map():
+    depth, n = dv.derive(np.full((32, 32, 3), 0.4, np.float32), depth_scale=0.1, wrap=False)
+    assert np.all(depth == 0.0)
+    assert np.allclose(n, [0.0, 0.0, 1.0])
+
+
+def test_dark_groove_is_deep_and_invert_flips():
+    h, w = 128, 128
+    photo = np.full((h, w), 0.8, np.float32)
+    photo[:, 60:68] = 0.1  # a dark groove along t
+    d = dv.derive_depth(dv.luminance(photo), weights=dv.band_weights(preset="bricks"))
+    col = d.mean(axis=0)
+    assert col[62:66].min() > 0.95  # deepest in the groove
+    assert col[:40].max() < 0.3 and col[90:].max() < 0.3
+    assert np.allclose(d, d[:1])  # constant along the groove
+    di = dv.derive_depth(dv.luminance(photo), weights=dv.band_weights(preset="bricks"), invert=True)
+    assert np.allclose(di, 1.0 - d, atol=1e-6)
+
+
+def test_dark_pit_is_deep_and_its_walls_face_inwards():
+    h = w = 128
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx - 64, yy - 64)
+    photo = np.where(r < 10, 0.05, 0.7).astype(np.float32)
+    depth, n = dv.derive(photo, depth_scale=0.1, srgb=False, preset="bricks")
+    assert depth[64, 64] == depth.max() and depth[64, 64] > 0.95
+    assert depth[5, 5] < 0.2
+    # On the right wall the surface rises to the right: the normal leans left (-x), and on the
+    # upper wall (row < 64, larger t) it leans up (+y).
+    assert n[64, 72, 0] < -0.1 and abs(n[64, 72, 1]) < 1e-3
+    assert n[56, 64, 1] > 0.1 and abs(n[56, 64, 0]) < 1e-3
+
+
+def test_a_few_dark_specks_do_not_flatten_the_rest():
+    rng = np.random.default_rng(6)
+    photo = ndimage.gaussian_filter(rng.random((128, 128)), 6, mode="grid-wrap").astype(np.float32)
+    photo = 0.3 + 0.4 * (photo - photo.min()) / np.ptp(photo)
+    specks = photo.copy()
+    specks.flat[rng.choice(photo.size, 20, replace=False)] = 0.0
+    d0 = dv.derive_depth(photo, weights=dv.band_weights(preset="stone"))
+    d1 = dv.derive_depth(specks, weights=dv.band_weights(preset="stone"))
+    assert np.ptp(d1) == 1.0
+    assert np.corrcoef(d0.ravel(), d1.ravel())[0, 1] > 0.95
+    assert d1.std() > 0.5 * d0.std()
+
+
+def test_no_wrap_slopes_are_exact_on_ramps_up_to_the_border():
+    h, w = 20, 30
+    s = (np.arange(w) + 0.5) / w
+    t = 1.0 - (np.arange(h) + 0.5) / h
+    d = (0.2 + 0.3 * s[None, :] + 0.4 * t[:, None]).astype(np.float64)
+    p, q = dv.depth_slopes(d, 0.1, wrap=False)
+    # z = 0.1 (1 - d): dz/ds = -0.03, dz/dt = -0.04 everywhere, borders included.
+    assert np.allclose(p, -0.03, atol=1e-6) and np.allclose(q, -0.04, atol=1e-6)
+
+
+# ------------------------------------------------------------------ options
+
+def test_detail_parsing_and_presets():
+    assert dv.parse_detail("fine=0.5, Large=2") == {"fine": 0.5, "large": 2.0}
+    w = dv.band_weights("huge=0", "stone")
+    assert w["huge"] == 0.0 and w["large"] == dv.PRESETS["stone"]["large"]
+    assert dv.band_weights() == dv.PRESETS["default"]
+    for bad in ("fine", "tiny=1", "fine=x", "fine=nan", "fine=1,fine=2"):
+        with pytest.raises(UsageError, match="--detail"):
+            dv.parse_detail(bad)
+    with pytest.raises(UsageError, match="all band weights are zero"):
+        dv.band_weights("fine=0,medium=0,large=0,huge=0")
+    with pytest.raises(UsageError, match="--preset.*stone"):
+        dv.band_weights(preset="granite")
+    for bad in (0, -1, math.inf, math.nan, "x"):
+        with pytest.raises(UsageError, match="--depth-scale"):
+            dv.check_depth_scale(bad)
+
+
+# ------------------------------------------------------------------ stability and invariants
+
+@pytest.mark.parametrize("wrap", [True, False])
+@pytest.mark.parametrize(
+    "photo",
+    [
+        np.zeros((1, 1, 3), np.float32),
+        np.ones((3, 2), np.float32),
+        np.random.default_rng(7).random((37, 53, 3), dtype=np.float32),
+        # 8-bit photo with clipped blacks and whites
+        np.clip(np.round(np.random.default_rng(8).normal(0.5, 0.6, (64, 64, 3)) * 255) / 255, 0, 1).astype(np.float32),
+    ],
+    ids=["1x1", "constant", "noise", "clipped"],
+)
+@pytest.mark.parametrize("depth_scale", [1e-9, 0.05, 1e9])
+def test_stable_finite_in_range_no_warnings(photo, wrap, depth_scale):
+    with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
+        warnings.simplefilter("error")
+        depth, n = dv.derive(photo, depth_scale=depth_scale, wrap=wrap, levels=255)
+    assert depth.shape == photo.shape[:2] and n.shape == photo.shape[:2] + (3,)
+    assert np.all(np.isfinite(depth)) and depth.min() >= 0 and depth.max() <= 1
+    assert np.all(np.isfinite(n)) and np.all(n[..., 2] >= 0)
+    assert np.allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-5)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    h=st.integers(4, 40),
+    w=st.integers(4, 40),
+    dr=st.integers(-50, 50),
+    dc=st.integers(-50, 50),
+    gain=st.floats(0.1, 3.0),
+    offset=st.floats(-1.0, 1.0),
+)
+def test_shift_in_shift_out_and_gain_offset_change_nothing(seed, h, w, dr, dc, gain, offset):
+    rng = np.random.default_rng(seed)
+    lum = rng.random((h, w), dtype=np.float32)
+    d = dv.derive_depth(lum)
+    assert np.all(np.isfinite(d)) and d.min() >= 0 and d.max() <= 1
+    shifted = dv.derive_depth(np.roll(lum, (dr, dc), (0, 1)))
+    assert np.abs(shifted - np.roll(d, (dr, dc), (0, 1))).max() < 1e-4
+    # The normalisation makes exposure (gain) and black level (offset) irrelevant.
+    d2 = dv.derive_depth((gain * lum + offset).astype(np.float32))
+    assert np.abs(d2 - d).max() < 1e-3
