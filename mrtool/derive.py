@@ -414,8 +414,8 @@ def compare_normal_depth(normal, depth):
         ref[..., 1] = -ref[..., 1]
     dd = 1.0 - d if inverted else d
 
-    # Fit the depth scale on at most ~256k texels (strided), then measure on all of them.
-    step = max(1, int(math.ceil(math.sqrt(d.size / 262144.0))))
+    # Fit the depth scale on at most ~65k texels (strided), then measure on all of them.
+    step = max(1, int(math.ceil(math.sqrt(d.size / 65536.0))))
     pd1, qd1 = depth_slopes(dd, 1.0)
     sub = (slice(None, None, step), slice(None, None, step))
 
@@ -424,14 +424,14 @@ def compare_normal_depth(normal, depth):
         return float(_angles_deg(normals_from_slopes(pd1[sub] * s, qd1[sub] * s), ref[sub]).mean())
 
     lo, hi = math.log(1e-4), math.log(1e2)
-    grid = np.linspace(lo, hi, 25)
+    grid = np.linspace(lo, hi, 19)
     vals = [err(g) for g in grid]
     i = int(np.argmin(vals))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     invphi = (math.sqrt(5.0) - 1.0) / 2.0
     c, e = b - invphi * (b - a), a + invphi * (b - a)
     fc, fe = err(c), err(e)
-    for _ in range(30):
+    for _ in range(24):
         if fc < fe:
             b, e, fe = e, c, fc
             c = b - invphi * (b - a)

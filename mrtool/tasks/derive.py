@@ -1,0 +1,173 @@
+"""``mrtool derive``, ``mrtool normals``, ``mrtool integrate``: file-level jobs (issue 6).
+
+Each reads with mrtool.io, calls one library function (mrtool.derive / mrtool.integrate /
+mrtool.maps) and writes with mrtool.io. The pipeline calls the same functions.
+"""
+
+from __future__ import annotations
+
+import os
+
+#: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
+_LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
+
+
+def photo_is_srgb(image) -> bool:
+    """Whether a photo's values are sRGB-encoded: what the file claims, else by pixel type.
+
+    Files without a colour-space tag read as "" (NOTES.md): 8/16-bit photos are then taken as
+    sRGB (what cameras and paint programs write), half/float ones as linear (what renderers write).
+    """
+    cs = (image.colorspace or "").lower()
+    if cs:
+        return not any(h in cs for h in _LINEAR_HINTS)
+    return image.pixel_type in ("uint8", "uint16")
+
+
+def _levels(image):
+    return {"uint8": 255, "uint16": 65535}.get(image.pixel_type)
+
+
+def _out_list(**outs):
+    return [os.fspath(p) for p in outs.values() if p is not None]
+
+
+def _normal_pixels(image):
+    """(H, W, 3) unit normals, in the file's convention, of a normal map or packed texture."""
+    from .. import maps
+    from ..errors import InputError
+
+    px = image.pixels
+    if px.shape[2] < 2:
+        raise InputError(f"{image.path}: {px.shape[2]} channel ({', '.join(image.channels)}); a normal map has RGB")
+    if image.metadata.get("kind") in (maps.KIND_RELIEF, maps.KIND_META_RELIEF) or px.shape[2] == 2:
+        enc = px[..., :2]  # packed: B is AO, z is recovered from x and y
+    else:
+        enc = px[..., :3]  # RGB normal; a fourth channel (often height, as in nexuiz) is not normal data
+    from ..io import check_finite
+
+    check_finite(enc, image.path)
+    return maps.decode_normal(enc)
+
+
+def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
+           invert=False, green="opengl", wrap=True, bits=None) -> dict:
+    """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
+
+    At least one of depth, normal, relief (output paths) is required. The relief texture holds
+    AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
+    """
+    from .. import derive as dv
+    from .. import io, maps
+    from ..errors import UsageError
+
+    if depth is None and normal is None and relief is None:
+        raise UsageError("derive: nothing to write; give at least one of --depth, --normal, --relief")
+    green = maps.check_convention(green)
+    depth_scale = dv.check_depth_scale(depth_scale)
+    weights = dv.band_weights(detail, preset)
+    outs = [p for p in (depth, normal, relief) if p is not None]
+    if len({os.path.abspath(os.fspath(p)) for p in outs}) != len(outs):
+        raise UsageError("derive: --depth, --normal and --relief must be different files")
+    # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
+    image = io.read_image(src)
+    io.check_finite(image.pixels, image.path)
+    out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}
+
+    srgb = photo_is_srgb(image)
+    d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
+                     detail=weights, invert=invert, wrap=wrap)
+    params = {
+        "derive": {
+            "weights": weights,
+            "preset": preset or "default",
+            "invert": bool(invert),
+            "wrap": bool(wrap),
+            "srgb_decoded": srgb,
+        }
+    }
+    n_out = maps.convert_convention(n, maps.OPENGL, green)
+    result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
+              "size": [image.width, image.height]}
+    if depth is not None:
+        io.write_image(depth, d, bits=out_bits[depth],
+                       metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale, "params": params})
+        result["written"].append(os.fspath(depth))
+    if normal is not None:
+        io.write_image(normal, maps.encode_normal(n_out), bits=out_bits[normal],
+                       metadata={"kind": maps.KIND_NORMAL, "depth_scale": depth_scale,
+                                 "normal_convention": green, "params": params})
+        result["written"].append(os.fspath(normal))
+    if relief is not None:
+        try:
+            from ..ao import bake_ao
+        except ImportError:
+            bake_ao = None
+        if bake_ao is not None:
+            ao = bake_ao(d, depth_scale, directions=50, filtered=True)
+            result["ao"] = "baked (50 directions, filtered)"
+        else:
+            import numpy as np
+
+            ao = np.ones_like(d)
+            result["ao"] = "not baked (mrtool.ao is not installed): AO = 1"
+        packed = maps.pack_relief(n_out, ao, d)
+        rparams = {"derive": dict(params["derive"], ao=result["ao"])}
+        io.write_image(relief, packed, bits=out_bits[relief], channels=maps.RELIEF_CHANNELS,
+                       metadata={"kind": maps.KIND_RELIEF, "depth_scale": depth_scale,
+                                 "normal_convention": green, "params": rparams})
+        result["written"].append(os.fspath(relief))
+    return result
+
+
+def normals(src, out, *, depth_scale, height=False, green="opengl", bits=None) -> dict:
+    """Normal map of the depth map ``src`` (a height map with ``height``) at ``depth_scale``."""
+    from .. import derive as dv
+    from .. import io, maps
+
+    green = maps.check_convention(green)
+    depth_scale = dv.check_depth_scale(depth_scale)
+    image = io.read_image(src)
+    out_bits = io.resolve_bits(bits, image, out)
+    d = maps.depth_from_image(image, height=height)
+    n = maps.convert_convention(maps.normals_from_depth(d, depth_scale), maps.OPENGL, green)
+    io.write_image(out, maps.encode_normal(n), bits=out_bits,
+                   metadata={"kind": maps.KIND_NORMAL, "depth_scale": depth_scale, "normal_convention": green,
+                             "params": {"normals": {"height": bool(height)}}})
+    return {"written": [os.fspath(out)], "depth_scale": depth_scale, "green": green, "bits": out_bits}
+
+
+def integrate(src, out, *, green="opengl", bits=None) -> dict:
+    """Depth map in [0, 1] (and the depth scale recorded with it) whose normals are ``src``'s."""
+    from .. import io, maps
+    from ..integrate import integrate_normals
+
+    green = maps.check_convention(green)
+    image = io.read_image(src)
+    out_bits = io.resolve_bits(bits, image, out)
+    n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)
+    d, depth_scale = integrate_normals(n)
+    io.write_image(out, d, bits=out_bits,
+                   metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale,
+                             "params": {"integrate": {"green": green}}})
+    return {"written": [os.fspath(out)], "depth_scale": depth_scale, "bits": out_bits}
+
+
+def against(normal_path, depth_path) -> dict:
+    """``mrtool info NORMAL --against DEPTH``: green convention and agreement (derive.compare_normal_depth)."""
+    from .. import io, maps
+    from ..derive import compare_normal_depth
+    from ..errors import InputError
+
+    nimg = io.read_image(normal_path)
+    dimg = io.read_image(depth_path)
+    n = _normal_pixels(nimg)
+    d = maps.depth_from_image(dimg)
+    if d.shape != n.shape[:2]:
+        raise InputError(
+            f"{depth_path} is {d.shape[1]}x{d.shape[0]} but {normal_path} is {n.shape[1]}x{n.shape[0]}; "
+            f"--against needs maps of the same size"
+        )
+    r = compare_normal_depth(n, d)
+    r["depth"] = os.fspath(depth_path)
+    return r
