@@ -96,9 +96,16 @@ def _print_info(d: dict) -> None:
                f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
     if d["quantisation_error"]:
         click.echo(f"  quantisation error: up to {_fmt(d['quantisation_error'])} per value ({d['pixel_type']})")
-    for key in ("against",):
-        if key in d:
-            click.echo(f"  {key}: {json.dumps(d[key], sort_keys=True)}")
+    if "against" in d:
+        a = d["against"]
+        green = {"opengl": "opengl (Y+)", "directx": "directx (Y-)"}.get(a["green"], "unknown (slopes do not correlate)")
+        click.echo(f"  against {a['depth']}: green {green}; slope correlation x {a['x_correlation']:.3f}, "
+                   f"y {a['y_correlation']:.3f}")
+        if a["depth_inverted"]:
+            click.echo("    the depth map rises where the normals say it falls: it is a height map (white = high)")
+        click.echo(f"    best depth scale {_fmt(a['depth_scale'])}: mean angle {a['mean_angle_deg']:.2f} deg, "
+                   f"median {a['median_angle_deg']:.2f}, within 5 deg {100 * a['within_5deg']:.1f}%, "
+                   f"within 10 deg {100 * a['within_10deg']:.1f}% (a flat map: {a['flat_mean_angle_deg']:.2f} deg)")
     if d["metadata"]:
         for key, value in d["metadata"].items():
             shown = json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
@@ -110,11 +117,14 @@ def _print_info(d: dict) -> None:
 @cli.command()
 @click.argument("files", nargs=-1, required=True, metavar="FILE...")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON list instead of text.")
-def info(files, as_json):
+@click.option("--against", metavar="DEPTH", default=None,
+              help="Compare each FILE (a normal map) with this depth or height map: green convention "
+                   "(Y+ / Y-) and agreement.")
+def info(files, as_json, against):
     """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
     from .tasks import info as task
 
-    results = task.info(files, as_json=as_json)
+    results = task.info(files, as_json=as_json, against=against)
     if as_json:
         click.echo(json.dumps(results, indent=2, sort_keys=True, default=_json_default))
     else:
@@ -177,6 +187,88 @@ def bench(names, quick, write, doc):
         if write:
             benchmarks.write_section(doc, name, section)
             _say(f"updated {doc} ({name})")
+
+
+# --- derive (issue 6) ---
+# derive, normals, integrate; `info --against` is wired into the info command above.
+
+_PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.derive.PRESETS (tested)
+
+
+def _bits_word(bits: str) -> str:
+    return f"{bits}-bit" if bits in ("8", "16") else bits
+
+
+def _depth_scale_option(required):
+    return click.option(
+        "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
+        show_default=not required, metavar="S",
+        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+
+
+@cli.command()
+@click.argument("color", metavar="COLOR")
+@click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
+@click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
+@click.option("--relief", "relief_out", metavar="OUT", default=None,
+              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked when mrtool.ao exists).")
+@_depth_scale_option(required=False)
+@click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
+              help="Band weights (any subset; overrides the preset's). Bands: fine ~1/256 tile, medium ~1/64, "
+                   "large ~1/16, huge ~1/4 (Gaussian sizes). A negative weight turns that band over.")
+@click.option("--preset", type=click.Choice(_PRESET_NAMES), default=None,
+              help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
+@click.option("--sheet", "sheet_out", metavar="OUT", default=None,
+              help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
+@click.option("--invert", is_flag=True, help="Bright is deep (default: dark is deep).")
+@green_option
+@click.option("--no-wrap", "no_wrap", is_flag=True,
+              help="The photo does not tile: filters mirror at the borders instead of wrapping.")
+@bits_option
+def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, invert, green, no_wrap,
+           bits):
+    """Derive depth, normal and packed relief maps from a colour photo COLOR."""
+    from .tasks import derive as task
+
+    r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
+                    detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
+                    sheet=sheet_out)
+    w = r["weights"]
+    bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
+    _say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}"
+         f"{'' if r['srgb_decoded'] else '; photo read as linear'})")
+    for path in r["written"]:
+        _say(f"wrote {path}")
+    if "ao" in r:
+        _say(f"relief AO: {r['ao']}")
+
+
+@cli.command()
+@click.argument("depth", metavar="DEPTH")
+@output_option
+@_depth_scale_option(required=True)
+@click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
+@green_option
+@bits_option
+def normals(depth, output, depth_scale, height, green, bits):
+    """Normal map of a depth map (central differences, wrapped, scaled by the resolution)."""
+    from .tasks import derive as task
+
+    r = task.normals(depth, output, depth_scale=depth_scale, height=height, green=green, bits=bits)
+    _say(f"wrote {output} (normals at depth scale {r['depth_scale']:g}, {r['green']}, {_bits_word(r['bits'])})")
+
+
+@cli.command()
+@click.argument("normal", metavar="NORMAL")
+@output_option
+@green_option
+@bits_option
+def integrate(normal, output, green, bits):
+    """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map."""
+    from .tasks import derive as task
+
+    r = task.integrate(normal, output, green=green, bits=bits)
+    _say(f"wrote {output} (depth scale {r['depth_scale']:.6g}, {_bits_word(r['bits'])})")
 
 
 # ----------------------------------------------------------------------------------------------

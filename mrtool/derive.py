@@ -293,12 +293,12 @@ def depth_slopes(depth, depth_scale, *, wrap=True):
     """
     import numpy as np
 
+    if wrap:
+        from mrtool.maps import depth_gradient
+
+        return depth_gradient(depth, depth_scale)
     z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
     h, w = z.shape
-    if wrap:
-        p = (np.roll(z, -1, axis=1) - np.roll(z, 1, axis=1)) * (w / 2.0)
-        q = (np.roll(z, 1, axis=0) - np.roll(z, -1, axis=0)) * (h / 2.0)
-        return p, q
     p = np.gradient(z, axis=1) * w if w > 1 else np.zeros_like(z)
     q = -np.gradient(z, axis=0) * h if h > 1 else np.zeros_like(z)
     return p, q

@@ -128,13 +128,14 @@ def test_dark_pit_is_deep_and_its_walls_face_inwards():
     yy, xx = np.mgrid[0:h, 0:w]
     r = np.hypot(xx - 64, yy - 64)
     photo = np.where(r < 10, 0.05, 0.7).astype(np.float32)
-    depth, n = dv.derive(photo, depth_scale=0.1, srgb=False, preset="bricks")
-    assert depth[64, 64] == depth.max() and depth[64, 64] > 0.95
-    assert depth[5, 5] < 0.2
-    # On the right wall the surface rises to the right: the normal leans left (-x), and on the
-    # upper wall (row < 64, larger t) it leans up (+y).
+    depth, n = dv.derive(photo, depth_scale=0.1, srgb=False)
+    # Deep inside (a band-pass relief makes the rim a little deeper than the centre), high outside.
+    assert depth[r < 8].min() > 0.8 and depth[r < 10].max() == 1.0
+    assert depth[r > 20].max() < 0.1
+    # Walls lean towards the pit's centre: on the right wall the normal points left (-x), on the
+    # upper wall (row < 64, larger t) it points down (-y).
     assert n[64, 72, 0] < -0.1 and abs(n[64, 72, 1]) < 1e-3
-    assert n[56, 64, 1] > 0.1 and abs(n[56, 64, 0]) < 1e-3
+    assert n[56, 64, 1] < -0.1 and abs(n[56, 64, 0]) < 1e-3
 
 
 def test_a_few_dark_specks_do_not_flatten_the_rest():

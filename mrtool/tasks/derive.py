@@ -32,6 +32,19 @@ def _out_list(**outs):
     return [os.fspath(p) for p in outs.values() if p is not None]
 
 
+def _check_writable(path):
+    """OutputError now (before any work or any other output) if ``path`` cannot be written."""
+    from ..errors import OutputError
+
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    if not os.path.isdir(folder):
+        raise OutputError(f"{os.fspath(path)}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{os.fspath(path)}: folder {folder} is not writable")
+    if os.path.isdir(path):
+        raise OutputError(f"{os.fspath(path)}: is a directory")
+
+
 def _normal_pixels(image):
     """(H, W, 3) unit normals, in the file's convention, of a normal map or packed texture."""
     from .. import maps
@@ -50,29 +63,47 @@ def _normal_pixels(image):
     return maps.decode_normal(enc)
 
 
+def contact_sheet(photo, depth, normal_enc):
+    """photo | depth | normal side by side, (H, 3W + 2 gaps, 3) in [0, 1], for looking at.
+
+    photo: (H, W, C) stored values (shown as stored: sRGB stays sRGB); depth (H, W) shown as a
+    height map reads, black = deep (1 - depth); normal_enc (H, W, 3) encoded normals.
+    """
+    import numpy as np
+
+    h, w = depth.shape
+    px = photo[..., :3] if photo.shape[2] >= 3 else np.repeat(photo[..., :1], 3, axis=2)
+    grey = np.repeat((1.0 - depth)[..., None], 3, axis=2)
+    gap = np.ones((h, max(2, w // 64), 3), np.float32)
+    return np.concatenate([px, gap, grey, gap, normal_enc[..., :3]], axis=1).astype(np.float32)
+
+
 def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, green="opengl", wrap=True, bits=None) -> dict:
+           invert=False, green="opengl", wrap=True, bits=None, sheet=None) -> dict:
     """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
 
-    At least one of depth, normal, relief (output paths) is required. The relief texture holds
-    AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
+    At least one of depth, normal, relief, sheet (output paths) is required. The relief texture
+    holds AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
+    sheet: a PNG/TIFF/JPEG showing photo | depth (as height: black = deep) | normal, to look at.
     """
     from .. import derive as dv
     from .. import io, maps
     from ..errors import UsageError
 
-    if depth is None and normal is None and relief is None:
+    if depth is None and normal is None and relief is None and sheet is None:
         raise UsageError("derive: nothing to write; give at least one of --depth, --normal, --relief")
     green = maps.check_convention(green)
     depth_scale = dv.check_depth_scale(depth_scale)
     weights = dv.band_weights(detail, preset)
-    outs = [p for p in (depth, normal, relief) if p is not None]
+    outs = [p for p in (depth, normal, relief, sheet) if p is not None]
     if len({os.path.abspath(os.fspath(p)) for p in outs}) != len(outs):
-        raise UsageError("derive: --depth, --normal and --relief must be different files")
+        raise UsageError("derive: --depth, --normal, --relief and --sheet must be different files")
     # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
     image = io.read_image(src)
     io.check_finite(image.pixels, image.path)
     out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}
+    for p in outs:
+        _check_writable(p)
 
     srgb = photo_is_srgb(image)
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
@@ -117,6 +148,11 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                        metadata={"kind": maps.KIND_RELIEF, "depth_scale": depth_scale,
                                  "normal_convention": green, "params": rparams})
         result["written"].append(os.fspath(relief))
+    if sheet is not None:
+        io.write_image(sheet, contact_sheet(image.pixels, d, maps.encode_normal(n_out)), bits=out_bits[sheet],
+                       metadata={"kind": maps.KIND_COLOR, "depth_scale": depth_scale,
+                                 "normal_convention": green, "params": params})
+        result["written"].append(os.fspath(sheet))
     return result
 
 

@@ -7,4 +7,10 @@ def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
     """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file."""
     from .. import inspect, io
 
-    return [inspect.describe(io.read_image(p)) for p in paths]
+    results = [inspect.describe(io.read_image(p)) for p in paths]
+    if against is not None:
+        from .derive import against as compare  # issue 6
+
+        for p, d in zip(paths, results):
+            d["against"] = compare(p, against)
+    return results

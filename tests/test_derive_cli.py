@@ -1,0 +1,124 @@
+"""`mrtool derive` and `mrtool info --against` through the installed console script."""
+
+import numpy as np
+import pytest
+
+from mrtool import derive as dv
+from mrtool import io, maps
+
+from .conftest import FIXTURES, assert_clean_error
+
+WICKED = FIXTURES / "redeclipse_wicked_wickedstone5"
+ROCK = FIXTURES / "nexuiz_terraintex_rock02b"
+
+
+def test_derive_writes_consistent_maps(mrtool, tmp_path):
+    photo = WICKED / "wickedstone5.jpg"
+    r = mrtool("derive", photo, "--depth", tmp_path / "d.png", "--normal", tmp_path / "n.png",
+               "--relief", tmp_path / "r.png", "--depth-scale", "0.08", "--bits", "16")
+    assert r.returncode == 0, r.stderr
+    d = io.read_image(tmp_path / "d.png")
+    n = io.read_image(tmp_path / "n.png")
+    rel = io.read_image(tmp_path / "r.png")
+    assert d.metadata["kind"] == "depth" and d.metadata["depth_scale"] == pytest.approx(0.08)
+    assert n.metadata["kind"] == "normal" and n.metadata["normal_convention"] == "opengl"
+    assert rel.metadata["kind"] == "relief" and rel.channels == ("R", "G", "B", "A")
+    assert d.metadata["params"]["derive"]["weights"] == dv.PRESETS["default"]
+    depth = d.pixels[..., 0]
+    assert depth.min() == 0.0 and depth.max() == 1.0
+    # The stored normals are the normals of the stored depth (16-bit rounding apart) ...
+    want = maps.normals_from_depth(depth, 0.08)
+    got = maps.decode_normal(n.pixels)
+    assert np.degrees(np.arccos(np.clip((want * got).sum(-1), -1, 1))).mean() < 0.05
+    # ... and the same as the library's, which reads the photo through mrtool.io too.
+    img = io.read_image(photo)
+    d_lib, n_lib = dv.derive(img.pixels, depth_scale=0.08, levels=255)
+    assert np.abs(depth - d_lib).max() <= 1 / 65535 + 1e-6
+    # Packed: A = depth, RG = normal x, y, B = AO in [0, 1].
+    assert np.abs(rel.pixels[..., 3] - depth).max() <= 1e-6
+    assert np.abs(rel.pixels[..., :2] - n.pixels[..., :2]).max() <= 1e-6
+    assert 0.0 <= rel.pixels[..., 2].min() and rel.pixels[..., 2].max() <= 1.0
+    assert "relief AO:" in r.stderr
+
+
+def test_derive_options_change_what_they_should(mrtool, tmp_path):
+    photo = ROCK / "rock02b.png"
+    base = ["derive", photo, "--bits", "16"]
+    assert mrtool(*base, "--depth", tmp_path / "a.png").returncode == 0
+    assert mrtool(*base, "--depth", tmp_path / "inv.png", "--invert").returncode == 0
+    assert mrtool(*base, "--depth", tmp_path / "p.png", "--preset", "stone", "--detail", "huge=0.5").returncode == 0
+    assert mrtool(*base, "--normal", tmp_path / "dx.png", "--green", "directx").returncode == 0
+    assert mrtool(*base, "--normal", tmp_path / "gl.png").returncode == 0
+    a = io.read_image(tmp_path / "a.png").pixels[..., 0]
+    inv = io.read_image(tmp_path / "inv.png").pixels[..., 0]
+    assert np.abs(inv - (1 - a)).max() <= 2 / 65535
+    p = io.read_image(tmp_path / "p.png")
+    assert p.metadata["params"]["derive"]["weights"]["huge"] == 0.5
+    assert p.metadata["params"]["derive"]["weights"]["large"] == dv.PRESETS["stone"]["large"]
+    assert not np.array_equal(p.pixels, io.read_image(tmp_path / "a.png").pixels)
+    dx = io.read_image(tmp_path / "dx.png")
+    gl = io.read_image(tmp_path / "gl.png")
+    assert dx.metadata["normal_convention"] == "directx"
+    assert np.abs(dx.pixels[..., 1] - (1 - gl.pixels[..., 1])).max() <= 2 / 65535
+    assert np.array_equal(dx.pixels[..., 0], gl.pixels[..., 0])
+
+
+def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):
+    # A photo that does not tile: a left-to-right brightness ramp with detail on it. Wrapped
+    # filters see a cliff at the border and dig a trench along it; mirrored ones do not.
+    rng = np.random.default_rng(0)
+    h, w = 64, 96
+    ramp = np.linspace(0.2, 0.8, w, dtype=np.float32)[None, :] + 0.05 * rng.random((h, w), dtype=np.float32)
+    io.write_image(tmp_path / "ramp.tif", np.clip(ramp, 0, 1), bits="float")
+    assert mrtool("derive", tmp_path / "ramp.tif", "--depth", tmp_path / "w.tif").returncode == 0
+    assert mrtool("derive", tmp_path / "ramp.tif", "--depth", tmp_path / "m.tif", "--no-wrap").returncode == 0
+    wrapped = io.read_image(tmp_path / "w.tif").pixels[..., 0]
+    mirrored = io.read_image(tmp_path / "m.tif").pixels[..., 0]
+
+    def border_bend(d):
+        # Curvature of the column profile in the outermost columns (a trench or wall bends it).
+        c = np.abs(np.diff(d.mean(axis=0), 2))
+        return max(c[:4].max(), c[-4:].max())
+
+    assert border_bend(mirrored) < 0.02 < border_bend(wrapped)
+    # Away from the borders both see the same relief: dark (left) is deep.
+    assert mirrored[:, :10].mean() > 0.8 and mirrored[:, -10:].mean() < 0.2
+
+
+def test_derive_bad_input_is_a_clean_error_and_writes_nothing(mrtool, tmp_path):
+    photo = WICKED / "wickedstone5.jpg"
+    out = tmp_path / "d.png"
+    cases = [
+        ((), 2, "at least one of --depth"),
+        (("--depth", out, "--preset", "granite"), 2, "granite"),
+        (("--depth", out, "--detail", "tiny=2"), 2, "--detail"),
+        (("--depth", out, "--detail", "fine=abc"), 2, "--detail"),
+        (("--depth", out, "--detail", "fine=0,medium=0,large=0,huge=0"), 2, "all band weights are zero"),
+        (("--depth", out, "--depth-scale", "0"), 2, "--depth-scale"),
+        (("--depth", out, "--depth-scale", "-0.1"), 2, "--depth-scale"),
+        (("--depth", out, "--normal", out), 2, "different files"),
+        (("--depth", out, "--bits", "float"), 2, "--bits"),
+        (("--depth", out, "--normal", tmp_path / "no" / "such" / "n.png"), 1, "no"),
+    ]
+    for args, code, needle in cases:
+        assert_clean_error(mrtool("derive", photo, *args), code, needle)
+        assert not out.exists(), args
+    assert_clean_error(mrtool("derive", tmp_path / "missing.jpg", "--depth", out), 1, "missing.jpg")
+    (tmp_path / "junk.png").write_text("not an image")
+    assert_clean_error(mrtool("derive", tmp_path / "junk.png", "--depth", out), 1, "junk.png")
+    assert not out.exists()
+
+
+def test_info_against_reports_green_and_agreement(mrtool):
+    r = mrtool("info", WICKED / "wickedstone5n.jpg", "--against", WICKED / "wickedstone5z.jpg")
+    assert r.returncode == 0, r.stderr
+    assert "green directx (Y-)" in r.stdout and "height map" in r.stdout
+    r = mrtool("info", ROCK / "rock02b_norm.png", "--against", ROCK / "rock02b_norm.png", "--json")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    a = json.loads(r.stdout)[0]["against"]
+    assert a["green"] == "opengl" and a["depth_inverted"] and a["x_correlation"] > 0.8
+    assert a["mean_angle_deg"] < 0.5 * a["flat_mean_angle_deg"]
+    assert_clean_error(mrtool("info", ROCK / "rock02b_norm.png", "--against", WICKED / "wickedstone5.jpg"), 1,
+                       "wickedstone5.jpg")

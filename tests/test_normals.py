@@ -1,0 +1,120 @@
+"""maps.normals_from_depth against analytic derivatives, and the `mrtool normals` command."""
+
+import numpy as np
+import pytest
+
+from mrtool import derive as dv
+from mrtool import io, maps
+from mrtool.integrate import integrate_normals
+
+from .conftest import assert_clean_error
+
+#: Issue 6's accuracy target for normals of sinusoids at 256x256 (mean angular error, degrees).
+MAX_MEAN_ERROR_DEG = 0.25
+
+
+def angle_deg(a, b):
+    # atan2(|a x b|, a . b): accurate for tiny angles, where arccos of a float32 dot is not.
+    a = a.astype(np.float64)
+    b = b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1)))
+
+
+def analytic_sine(h, w, a, b, depth_scale):
+    """d = 0.5 + 0.5 sin(2 pi a s) sin(2 pi b t) at texel centres, and its exact unit normals."""
+    s, t = maps.texel_centres(h, w)
+    d = 0.5 + 0.5 * np.sin(2 * np.pi * a * s) * np.sin(2 * np.pi * b * t)
+    # z = depth_scale (1 - d)
+    dz_ds = -depth_scale * 0.5 * 2 * np.pi * a * np.cos(2 * np.pi * a * s) * np.sin(2 * np.pi * b * t)
+    dz_dt = -depth_scale * 0.5 * 2 * np.pi * b * np.sin(2 * np.pi * a * s) * np.cos(2 * np.pi * b * t)
+    n = np.stack([-dz_ds, -dz_dt, np.ones_like(d)], -1)
+    return d.astype(np.float32), n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("periods", [(1, 1), (2, 3), (4, 4), (8, 8), (3, 8)])
+@pytest.mark.parametrize("depth_scale", [0.02, 0.05, 0.2, 1.0])
+def test_sinusoids_at_256(periods, depth_scale):
+    d, exact = analytic_sine(256, 256, *periods, depth_scale)
+    err = angle_deg(maps.normals_from_depth(d, depth_scale), exact)
+    assert err.mean() <= MAX_MEAN_ERROR_DEG
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (128, 384), (512, 96), (40, 1000)])
+def test_sinusoids_any_resolution_non_square(shape):
+    # The error depends on texels per period (central differences: relative slope error about
+    # w^2 / 6, w = 2 pi / texels per period), not on the resolution: 32 texels per period here.
+    h, w = shape
+    d, exact = analytic_sine(h, w, w // 32, h // 32 or 1, 0.1)
+    err = angle_deg(maps.normals_from_depth(d, 0.1), exact)
+    assert err.mean() <= MAX_MEAN_ERROR_DEG
+
+
+def test_exact_on_linear_ramps_and_scaled_by_resolution():
+    h, w = 24, 40
+    s, t = maps.texel_centres(h, w)
+    d = (0.1 + 0.5 * s + 0.3 * t).astype(np.float32)
+    n = maps.normals_from_depth(d, 0.2)
+    # z = 0.2 (1 - d): dz/ds = -0.1, dz/dt = -0.06 -> n ~ (0.1, 0.06, 1). Wrapping breaks the ramp
+    # only at the first and last column / row.
+    want = np.array([0.1, 0.06, 1.0]) / np.linalg.norm([0.1, 0.06, 1.0])
+    assert angle_deg(n[1:-1, 1:-1], want).max() < 1e-4
+
+
+def test_agrees_with_derive_and_integrate_inverts_it():
+    rng = np.random.default_rng(1)
+    for shape in [(256, 256), (96, 160), (31, 7)]:
+        d = rng.random(shape, dtype=np.float32)
+        n = maps.normals_from_depth(d, 0.05)
+        assert angle_deg(n, dv.normals(d, 0.05)).max() < 1e-4
+        assert angle_deg(n, dv.normals_from_slopes(*dv.depth_slopes(d, 0.05))).max() < 1e-4
+        depth, ds = integrate_normals(n)
+        back = maps.normals_from_depth(depth, ds)
+        assert np.radians(angle_deg(n, back)).max() <= 1e-3
+
+
+def test_sinusoid_round_trip_through_integrate_at_256_and_non_square():
+    for h, w in [(256, 256), (128, 320)]:
+        d, _ = analytic_sine(h, w, 4, 2, 0.1)
+        n = maps.normals_from_depth(d, 0.1)
+        depth, ds = integrate_normals(n)
+        assert ds == pytest.approx(0.1 * float(np.ptp(d)), rel=1e-4)  # sampled sines miss 0 and 1
+        assert np.radians(angle_deg(n, maps.normals_from_depth(depth, ds))).max() <= 1e-3
+
+
+# ------------------------------------------------------------------ the command
+
+def test_normals_command_writes_normals_and_metadata(mrtool, tmp_path):
+    d, _ = analytic_sine(64, 96, 2, 1, 0.1)
+    io.write_image(tmp_path / "d.tif", d, bits="float", metadata={"kind": "depth"})
+    r = mrtool("normals", tmp_path / "d.tif", "-o", tmp_path / "n.tif", "--depth-scale", "0.1", "--bits", "float")
+    assert r.returncode == 0, r.stderr
+    img = io.read_image(tmp_path / "n.tif")
+    assert img.metadata["kind"] == "normal" and img.metadata["depth_scale"] == pytest.approx(0.1)
+    assert img.metadata["normal_convention"] == "opengl"
+    n = maps.decode_normal(img.pixels)
+    assert angle_deg(n, maps.normals_from_depth(d, 0.1)).max() < 1e-3
+    # --green directx flips y; --height reads white = high (the relief turns over: x and y flip).
+    r = mrtool("normals", tmp_path / "d.tif", "-o", tmp_path / "nd.tif", "--depth-scale", "0.1", "--green", "directx",
+               "--bits", "float")
+    assert r.returncode == 0, r.stderr
+    nd = maps.decode_normal(io.read_image(tmp_path / "nd.tif").pixels)
+    assert np.allclose(nd[..., 1], -n[..., 1], atol=1e-5) and np.allclose(nd[..., 0], n[..., 0], atol=1e-5)
+    r = mrtool("normals", tmp_path / "d.tif", "-o", tmp_path / "nh.tif", "--depth-scale", "0.1", "--height",
+               "--bits", "float")
+    assert r.returncode == 0, r.stderr
+    nh = maps.decode_normal(io.read_image(tmp_path / "nh.tif").pixels)
+    assert np.allclose(nh[..., :2], -n[..., :2], atol=1e-5)
+
+
+def test_normals_command_bad_input(mrtool, tmp_path):
+    d, _ = analytic_sine(16, 16, 1, 1, 0.1)
+    io.write_image(tmp_path / "d.png", d, bits="16")
+    assert_clean_error(mrtool("normals", tmp_path / "d.png", "-o", tmp_path / "n.png"), 2, "--depth-scale")
+    for bad in ("0", "-1", "nan", "inf"):
+        assert_clean_error(mrtool("normals", tmp_path / "d.png", "-o", tmp_path / "n.png", "--depth-scale", bad),
+                           2, "--depth-scale")
+    assert_clean_error(mrtool("normals", tmp_path / "d.png", "-o", tmp_path / "n.png", "--depth-scale", "0.1",
+                              "--bits", "float"), 2, "--bits")
+    assert_clean_error(mrtool("normals", tmp_path / "missing.png", "-o", tmp_path / "n.png", "--depth-scale", "0.1"),
+                       1, "missing.png")
+    assert not (tmp_path / "n.png").exists()
