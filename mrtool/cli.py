@@ -220,23 +220,29 @@ def _depth_scale_option(required):
               help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
 @click.option("--sheet", "sheet_out", metavar="OUT", default=None,
               help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
+@click.option("--light", type=float, default=None, metavar="AZ",
+              help="The photo has a key light from azimuth AZ degrees (0 = from the right, 90 = from the top, "
+                   "counter-clockwise): integrate its shading too. Look at where shadows fall.")
+@click.option("--light-weight", "light_weight", type=float, default=1.0, show_default=True, metavar="W",
+              help="Weight of the key-light relief against the band relief (with --light).")
 @click.option("--invert", is_flag=True, help="Bright is deep (default: dark is deep).")
 @green_option
 @click.option("--no-wrap", "no_wrap", is_flag=True,
               help="The photo does not tile: filters mirror at the borders instead of wrapping.")
 @bits_option
-def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, invert, green, no_wrap,
-           bits):
+def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light, light_weight, invert,
+           green, no_wrap, bits):
     """Derive depth, normal and packed relief maps from a colour photo COLOR."""
     from .tasks import derive as task
 
     r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
                     detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
-                    sheet=sheet_out)
+                    sheet=sheet_out, light=light, light_weight=light_weight)
     w = r["weights"]
     bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
-    _say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}"
-         f"{'' if r['srgb_decoded'] else '; photo read as linear'})")
+    extra = "" if r["light"] is None else f"; key light from {r['light']:g} deg"
+    extra += "" if r["srgb_decoded"] else "; photo read as linear"
+    _say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}{extra})")
     for path in r["written"]:
         _say(f"wrote {path}")
     if "ao" in r:

@@ -233,6 +233,47 @@ def relief_signal(lum, weights, *, wrap=True):
     return _inverse(_forward(lum, wrap) * transfer.astype(np.float32), lum.shape, wrap).astype(np.float32)
 
 
+#: Tikhonov term of the key-light integration, relative to |k|: detail running across the light
+#: (k perpendicular to it) shows no shading and would otherwise divide by ~0. Measured on the
+#: synthetic photographs of the benchmark (0.02 to 0.2 all work; 0.2 was best).
+LIGHT_REGULARISATION = 0.2
+
+
+def shading_signal(lum, azimuth_deg, *, wrap=True):
+    """Height (H, W) float32, zero mean, whose slope away from a key light is the photo's shading.
+
+    Under a directional light, a wall facing the light is bright: luminance ~ -dh/dl (l the
+    light's direction in the texture plane). This inverts that in the frequency domain,
+    H = i (k.l) L / ((k.l)^2 + (eps |k|)^2) (a regularised linear shape-from-shading, Pentland
+    1990, "Linear shape from shading", IJCV 4), band-limited to the four bands' range.
+    azimuth_deg: where the light comes from, counter-clockwise from +s: 0 = from the right,
+    90 = from the top (+t), 135 = upper left. wrap=False mirrors the photo (2x2 symmetric
+    extension) first; the mirrored copies are lit from the mirrored side, which disturbs a
+    border strip, so prefer tiling photos for this.
+    """
+    import numpy as np
+    import scipy.fft as sfft
+
+    lum = np.asarray(lum, dtype=np.float32)
+    h, w = lum.shape
+    x = lum if wrap else np.block([[lum, lum[:, ::-1]], [lum[::-1, :], lum[::-1, ::-1]]])
+    hh, ww = x.shape
+    # Frequencies in cycles per tile (the tile is the original h x w, even when mirrored).
+    ky = np.fft.fftfreq(hh, 1.0 / hh)[:, None] * (h / hh)
+    kx = np.fft.rfftfreq(ww, 1.0 / ww)[None, :] * (w / ww)
+    a = math.radians(float(azimuth_deg))
+    # t grows towards row 0, so the t-frequency of a row frequency ky is -ky.
+    kl = 2.0 * np.pi * (kx * math.cos(a) - ky * math.sin(a))
+    f2 = kx * kx + ky * ky
+    k2 = (2.0 * np.pi) ** 2 * f2
+    band = np.exp(-2.0 * np.pi**2 * BAND_SIGMA_TILE[0] ** 2 * f2) * (
+        1.0 - np.exp(-2.0 * np.pi**2 * BAND_SIGMA_TILE[-1] ** 2 * f2))
+    den = kl * kl + LIGHT_REGULARISATION**2 * k2
+    g = np.where(den > 0, 1j * kl * band / np.where(den > 0, den, 1.0), 0.0)
+    out = sfft.irfft2(sfft.rfft2(x, workers=-1) * g.astype(np.complex64), s=x.shape, workers=-1)
+    return np.ascontiguousarray(out[:h, :w], dtype=np.float32)
+
+
 def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES):
     """Height-like signal -> depth (H, W) float32 in [0, 1]: the high percentile maps to 0 (top),
     the low one to 1 (deepest), the tails are clipped; ``invert`` swaps them.
@@ -256,16 +297,45 @@ def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES):
     return np.clip(d, 0.0, 1.0).astype(np.float32)
 
 
-def derive_depth(lum, *, weights=None, invert=False, wrap=True):
+def check_light(light, light_weight):
+    """(azimuth degrees or None, weight): UsageError unless finite (weight >= 0)."""
+    if light is not None:
+        try:
+            light = float(light)
+        except (TypeError, ValueError):
+            light = math.nan
+        if not math.isfinite(light):
+            raise UsageError(f"--light must be an azimuth in degrees (0 = from the right, 90 = from the top), got {light!r}")
+    try:
+        lw = float(light_weight)
+    except (TypeError, ValueError):
+        lw = math.nan
+    if not (math.isfinite(lw) and lw >= 0):
+        raise UsageError(f"--light-weight must be a finite number >= 0, got {light_weight!r}")
+    return light, lw
+
+
+def derive_depth(lum, *, weights=None, invert=False, wrap=True, light=None, light_weight=1.0):
     """Depth map (H, W) float32 in [0, 1] from a linear luminance image (H, W) in [0, 1].
 
     weights: dict of the four band weights (``band_weights``); None is the default preset.
     Dark is deep unless ``invert``. wrap: filters wrap around (a tiling photo); False mirrors at
-    the borders.
+    the borders. light: azimuth (degrees) of the photo's key light, if known: its shading is
+    integrated (``shading_signal``) and added, at ``light_weight`` times the band relief's
+    spread (both are scaled to unit standard deviation first).
     """
+    import numpy as np
+
     if weights is None:
         weights = band_weights()
-    return normalize_depth(relief_signal(lum, weights, wrap=wrap), invert=invert)
+    light, light_weight = check_light(light, light_weight)
+    signal = relief_signal(lum, weights, wrap=wrap)
+    if light is not None and light_weight > 0:
+        shade = shading_signal(lum, light, wrap=wrap)
+        s0, s1 = float(signal.std()), float(shade.std())
+        if s1 > 0:
+            signal = (signal / s0 if s0 > 0 else signal) + np.float32(light_weight / s1) * shade
+    return normalize_depth(signal, invert=invert)
 
 
 # ----------------------------------------------------------------------------- normals
@@ -335,16 +405,18 @@ def normals(depth, depth_scale, *, wrap=True):
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, wrap=True):
+           invert=False, wrap=True, light=None, light_weight=1.0):
     """Photo -> (depth (H, W) float32 in [0, 1], normals (H, W, 3) float32 unit OpenGL).
 
     pixels: (H, W) or (H, W, C) in [0, 1] (see ``luminance`` for srgb and levels). depth_scale:
     physical depth of d = 1 in tile widths, > 0. detail / preset: see ``band_weights``.
+    light, light_weight: see ``derive_depth``.
     """
     depth_scale = check_depth_scale(depth_scale)
     weights = band_weights(detail, preset)
+    check_light(light, light_weight)
     lum = luminance(pixels, srgb=srgb, levels=levels)
-    depth = derive_depth(lum, weights=weights, invert=invert, wrap=wrap)
+    depth = derive_depth(lum, weights=weights, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
     return depth, normals(depth, depth_scale, wrap=wrap)
 
 

@@ -225,3 +225,50 @@ def test_shift_in_shift_out_and_gain_offset_change_nothing(seed, h, w, dr, dc, g
     # The normalisation makes exposure (gain) and black level (offset) irrelevant.
     d2 = dv.derive_depth((gain * lum + offset).astype(np.float32))
     assert np.abs(d2 - d).max() < 1e-3
+
+
+# ------------------------------------------------------------------ key light
+
+def lit_photo(height, azimuth_deg, elevation_deg=40.0):
+    """Lambert shading of z = 0.05 height under a light from the given azimuth (counter-clockwise
+    from +s; t upwards): the photograph of an evenly coloured relief."""
+    h, w = height.shape
+    z = 0.05 * height.astype(np.float64)
+    p = (np.roll(z, -1, 1) - np.roll(z, 1, 1)) * w / 2
+    q = (np.roll(z, 1, 0) - np.roll(z, -1, 0)) * h / 2
+    n = np.stack([-p, -q, np.ones_like(p)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    light = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    return np.clip(n @ light, 0, 1).astype(np.float32)
+
+
+@pytest.mark.parametrize("azimuth", [0.0, 90.0, 135.0, 250.0])
+def test_key_light_shading_is_integrated_back_to_the_relief(azimuth):
+    rng = np.random.default_rng(9)
+    height = ndimage.gaussian_filter(rng.random((128, 160)), 5.0, mode="grid-wrap")
+    height = (height - height.min()) / np.ptp(height)
+    photo = lit_photo(height, azimuth)
+    truth_depth = 1.0 - height
+    corr = lambda d: np.corrcoef(d.ravel(), truth_depth.ravel())[0, 1]
+    # The shading alone is a slope, nearly uncorrelated with the relief; integrated along the
+    # light it is the relief; integrated against it, the relief turned over.
+    assert abs(corr(dv.derive_depth(photo))) < 0.5
+    assert corr(dv.derive_depth(photo, light=azimuth, light_weight=10.0)) > 0.85
+    assert corr(dv.derive_depth(photo, light=azimuth + 180.0, light_weight=10.0)) < -0.85
+
+
+def test_shading_signal_shift_in_shift_out_and_option_errors():
+    rng = np.random.default_rng(10)
+    x = rng.random((40, 56), dtype=np.float32)
+    s = dv.shading_signal(x, 30.0)
+    assert abs(float(s.mean())) < 1e-5 and np.all(np.isfinite(s))
+    assert np.allclose(dv.shading_signal(np.roll(x, (7, -11), (0, 1)), 30.0), np.roll(s, (7, -11), (0, 1)), atol=1e-5)
+    m = dv.shading_signal(x, 30.0, wrap=False)
+    assert m.shape == x.shape and np.all(np.isfinite(m))
+    for bad in ("x", math.nan, math.inf):
+        with pytest.raises(UsageError, match="--light"):
+            dv.check_light(bad, 1.0)
+    for bad in (-1.0, math.nan):
+        with pytest.raises(UsageError, match="--light-weight"):
+            dv.check_light(90.0, bad)

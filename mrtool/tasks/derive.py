@@ -79,7 +79,7 @@ def contact_sheet(photo, depth, normal_enc):
 
 
 def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, green="opengl", wrap=True, bits=None, sheet=None) -> dict:
+           invert=False, green="opengl", wrap=True, bits=None, sheet=None, light=None, light_weight=1.0) -> dict:
     """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
 
     At least one of depth, normal, relief, sheet (output paths) is required. The relief texture
@@ -95,6 +95,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     green = maps.check_convention(green)
     depth_scale = dv.check_depth_scale(depth_scale)
     weights = dv.band_weights(detail, preset)
+    light, light_weight = dv.check_light(light, light_weight)
     outs = [p for p in (depth, normal, relief, sheet) if p is not None]
     if len({os.path.abspath(os.fspath(p)) for p in outs}) != len(outs):
         raise UsageError("derive: --depth, --normal, --relief and --sheet must be different files")
@@ -107,7 +108,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
 
     srgb = photo_is_srgb(image)
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
-                     detail=weights, invert=invert, wrap=wrap)
+                     detail=weights, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
     params = {
         "derive": {
             "weights": weights,
@@ -117,9 +118,11 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
             "srgb_decoded": srgb,
         }
     }
+    if light is not None:
+        params["derive"]["light"] = {"azimuth_deg": light, "weight": light_weight}
     n_out = maps.convert_convention(n, maps.OPENGL, green)
     result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
-              "size": [image.width, image.height]}
+              "size": [image.width, image.height], "light": light}
     if depth is not None:
         io.write_image(depth, d, bits=out_bits[depth],
                        metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale, "params": params})

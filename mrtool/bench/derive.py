@@ -1,0 +1,399 @@
+"""``mrtool bench derive``: photo -> depth and normals, against known truth and against artists.
+
+(a) Synthetic truth: photographs rendered from known height fields (mrtool.synth) -- albedo
+    noise times (sky light through a horizon-based ambient occlusion + a soft key light), sRGB
+    encoded to 8 bits -- and derived back.
+(b) Real sets (shared/data/textures, else the 256-texel fixtures): the derived height against
+    the artist's height map (Pearson correlation) and the derived normals against the artist's
+    normal map (mean angular error; its green convention measured, not assumed).
+Both against the naive method: the photo's (encoded) luminance is the height, Sobel normals.
+
+Normal-map strength is arbitrary in every method (the artists' maps have unknown depth scales),
+so each method's normals are compared at the depth scale that suits it best (a 1-D search on
+the mean angular error); the correlation of heights needs no scale. The presets' band weights
+were fitted on these same sets (``fit_band_weights``): the table also shows the default's
+weights fitted on the other two real sets only (leave one out), to show what tuning bought.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+#: Key light of the synthetic photographs: from the upper left (azimuth in the texture plane,
+#: degrees from +s towards +t), 45 degrees up; wrapped ("soft") Lambert: (n.l + w) / (1 + w).
+KEY_AZIMUTH_DEG = 135.0
+KEY_ELEVATION_DEG = 45.0
+KEY_WRAP = 0.3
+#: Light mix: sky (times visibility) and key (times the soft Lambert term), linear light.
+SKY, KEY = 0.7, 0.4
+#: Depth scale the synthetic photographs are rendered at (tile widths; CONVENTIONS' typical range).
+PHOTO_DEPTH_SCALE = 0.1
+#: Horizon search of the synthetic sky light: azimuths and reach (fraction of the tile).
+SKY_DIRECTIONS = 16
+SKY_REACH_TILE = 1.0 / 8.0
+
+SYNTH_KINDS = ("bricks", "pits", "grooves", "weave", "noise", "sine")
+
+#: Real sets: name -> (folder, photo, height map [file, channel], normal map).
+REAL_SETS = {
+    "wickedstone5": ("redeclipse_wicked_wickedstone5", "wickedstone5.jpg", ("wickedstone5z.jpg", None), "wickedstone5n.jpg"),
+    "castell_wall": ("cube2_castell_wall_gk_v03", "castell_wall_gk_v03_cc.jpg", ("castell_wall_gk_v03_hm.jpg", None),
+                     "castell_wall_gk_v03_nm.jpg"),
+    "rock02b": ("nexuiz_terraintex_rock02b", "rock02b.png", ("rock02b_norm.png", "A"), "rock02b_norm.png"),
+}
+
+
+def _repo_root():
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def data_root():
+    """shared/data/textures beside the repository (512 texels) if present, else fixtures/ (256)."""
+    shared = os.path.join(os.path.dirname(_repo_root()), "shared", "data", "textures")
+    if os.path.isdir(shared):
+        return shared, "../shared/data/textures (512x512)"
+    return os.path.join(_repo_root(), "fixtures"), "fixtures/ (256x256 copies)"
+
+
+# ------------------------------------------------------------------ synthetic photographs
+
+def sky_visibility(depth, depth_scale, directions=SKY_DIRECTIONS, reach=SKY_REACH_TILE):
+    """Rough sky visibility (H, W) in [0, 1]: mean over azimuths of cos^2 of the horizon elevation
+    (CONVENTIONS' AO definition), horizons by nearest-texel marching on the torus. Good enough to
+    light a test photograph; mrtool.ao is the accurate one."""
+    import numpy as np
+
+    h, w = depth.shape
+    z = depth_scale * (1.0 - depth.astype(np.float64))
+    steps = max(1, int(round(reach * max(h, w))))
+    vis = np.zeros_like(z)
+    for k in range(directions):
+        a = 2 * math.pi * k / directions
+        best = np.zeros_like(z)
+        for r in range(1, steps + 1):
+            dc, dr = round(r * math.cos(a)), -round(r * math.sin(a))
+            if dc == 0 and dr == 0:
+                continue
+            dist = math.hypot(dc / w, dr / h)
+            best = np.maximum(best, (np.roll(z, (-dr, -dc), (0, 1)) - z) / dist)
+        vis += 1.0 / (1.0 + best * best)
+    return (vis / directions).astype(np.float32)
+
+
+def synth_photo(depth, depth_scale=PHOTO_DEPTH_SCALE, seed=0):
+    """An 8-bit sRGB photograph (H, W, 3) in [0, 1] of the height field ``depth``."""
+    import numpy as np
+    from scipy import ndimage
+
+    from mrtool import maps
+
+    h, w = depth.shape
+    rng = np.random.default_rng(seed)
+    fine = ndimage.gaussian_filter(rng.normal(size=(h, w)), 1.0, mode="grid-wrap")
+    blot = ndimage.gaussian_filter(rng.normal(size=(h, w)), max(h, w) / 16, mode="grid-wrap")
+    g = fine / fine.std() + 0.5 * blot / blot.std()
+    tint = np.array([1.0, 0.85, 0.7])  # a warm stone colour
+    albedo = 0.5 * np.exp(0.12 * g)[..., None] * tint
+    n = maps.normals_from_depth(depth, depth_scale).astype(np.float64)
+    az, el = math.radians(KEY_AZIMUTH_DEG), math.radians(KEY_ELEVATION_DEG)
+    light = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    key = np.clip((n @ light + KEY_WRAP) / (1 + KEY_WRAP), 0, None)
+    lin = albedo * (SKY * sky_visibility(depth, depth_scale) + KEY * key)[..., None]
+    lin = np.clip(lin, 0, 1)
+    enc = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
+    return (np.round(enc * 255) / 255).astype(np.float32)
+
+
+# ------------------------------------------------------------------ methods and metrics
+
+def naive(pixels):
+    """The naive method: luminance of the encoded values is height (min-max), Sobel slopes."""
+    import numpy as np
+    from scipy import ndimage
+
+    px = pixels[..., :3] if pixels.shape[2] >= 3 else pixels[..., :1]
+    y = px @ np.array([0.2126, 0.7152, 0.0722]) if px.shape[2] == 3 else px[..., 0]
+    y = y.astype(np.float64)
+    depth = (y.max() - y) / max(np.ptp(y), 1e-12)
+    h, w = depth.shape
+    # Sobel / 8 is the derivative per texel; z = 1 - depth at unit scale.
+    p = -ndimage.sobel(depth, axis=1, mode="wrap") / 8 * w
+    q = ndimage.sobel(depth, axis=0, mode="wrap") / 8 * h
+    return depth, (p, q)
+
+
+def mrtool_method(pixels, preset=None, detail=None, levels=255):
+    from mrtool import derive as dv
+
+    d, _ = dv.derive(pixels, levels=levels, preset=preset, detail=detail, depth_scale=1.0)
+    return d, dv.depth_slopes(d, 1.0)
+
+
+def pearson(a, b):
+    import numpy as np
+
+    a = np.asarray(a, np.float64).ravel()
+    b = np.asarray(b, np.float64).ravel()
+    a = a - a.mean()
+    b = b - b.mean()
+    den = math.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b) / den if den > 0 else 0.0
+
+
+def best_scale_error(slopes, ref):
+    """(mean angular error in degrees, scale) of normals of ``scale * slopes`` against the unit
+    normals ``ref``, at the best scale (golden-section search on log scale)."""
+    import numpy as np
+
+    from mrtool.derive import normals_from_slopes
+
+    p, q = slopes
+    ref = np.asarray(ref, np.float64)
+
+    def err(ls):
+        s = math.exp(ls)
+        n = normals_from_slopes(p * s, q * s).astype(np.float64)
+        return float(np.degrees(np.arccos(np.clip((n * ref).sum(-1), -1, 1))).mean())
+
+    grid = np.linspace(math.log(1e-4), math.log(10.0), 21)
+    vals = [err(g) for g in grid]
+    i = int(np.argmin(vals))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    inv = (math.sqrt(5) - 1) / 2
+    c, d = b - inv * (b - a), a + inv * (b - a)
+    fc, fd = err(c), err(d)
+    for _ in range(20):
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - inv * (b - a)
+            fc = err(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + inv * (b - a)
+            fd = err(d)
+    best = (a + b) / 2
+    return err(best), math.exp(best)
+
+
+def fit_band_weights(pairs):
+    """Non-negative band weights (dict, largest 1) that best predict height from luminance.
+
+    pairs: [(linear luminance (H, W), true height (H, W))]. Each set's luminance is divided by its
+    mean (exposure does not matter) and each height standardised, so every set counts alike;
+    non-negative least squares (scipy.optimize.nnls) over all their texels.
+    """
+    import numpy as np
+    from scipy.optimize import nnls
+
+    from mrtool import derive as dv
+
+    xs, ys = [], []
+    for lum, height in pairs:
+        lum = lum / max(float(lum.mean()), 1e-6)
+        xs.append(dv.decompose(lum).reshape(-1, len(dv.BANDS)).astype(np.float64))
+        hh = height.astype(np.float64).ravel()
+        ys.append((hh - hh.mean()) / max(hh.std(), 1e-12))
+    w, _ = nnls(np.concatenate(xs), np.concatenate(ys))
+    w = w / max(w.max(), 1e-12)
+    return {b: round(float(v), 2) for b, v in zip(dv.BANDS, w)}
+
+
+# ------------------------------------------------------------------ the benchmark
+
+def _load_real(root):
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool import io, maps
+
+    sets = {}
+    for name, (folder, photo, (hfile, hch), nfile) in REAL_SETS.items():
+        base = os.path.join(root, folder)
+        if not os.path.isdir(base):
+            continue
+        img = io.read_image(os.path.join(base, photo))
+        himg = io.read_image(os.path.join(base, hfile))
+        height = himg.channel(hch) if hch else himg.pixels[..., :3].mean(axis=2)
+        nimg = io.read_image(os.path.join(base, nfile))
+        n = maps.decode_normal(nimg.pixels[..., :3])
+        agree = dv.compare_normal_depth(n, 1.0 - height)  # measure the green convention
+        n = maps.convert_convention(n, agree["green"] if agree["green"] != "unknown" else "opengl", "opengl")
+        sets[name] = {"pixels": img.pixels, "height": height.astype(np.float32), "normal": n, "green": agree["green"],
+                      "lum": dv.luminance(img.pixels, levels=255)}
+    return sets
+
+
+def _score(method_out, truth_depth, ref_normals):
+    d, slopes = method_out
+    corr = pearson(d, truth_depth)
+    err, scale = best_scale_error(slopes, ref_normals)
+    return corr, err
+
+
+def _timing(pixels, quick):
+    """Seconds (wall, process) of the library derive at 2048x2048 (the photo tiled), and of the
+    whole command (read, derive, write depth and normal 16-bit TIFFs) on that file."""
+    import tempfile
+
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool import io
+    from mrtool.tasks import derive as task
+
+    reps = 4 if pixels.shape[0] < 2048 else 1
+    big = np.tile(pixels, (reps, reps, 1))[:2048, :2048] if not quick else pixels
+    dv.derive(big[:64, :64], levels=255)  # warm the imports
+    best_w = best_p = math.inf
+    for _ in range(1 if quick else 3):
+        t0, c0 = time.perf_counter(), time.process_time()
+        dv.derive(big, levels=255, depth_scale=0.05)
+        best_w = min(best_w, time.perf_counter() - t0)
+        best_p = min(best_p, time.process_time() - c0)
+    with tempfile.TemporaryDirectory() as tmp:
+        src = os.path.join(tmp, "photo.png")
+        io.write_image(src, big, bits="8")
+        t0, c0 = time.perf_counter(), time.process_time()
+        task.derive(src, depth=os.path.join(tmp, "d.tif"), normal=os.path.join(tmp, "n.tif"), bits="16")
+        cw, cp = time.perf_counter() - t0, time.process_time() - c0
+    return big.shape[:2], (best_w, best_p), (cw, cp)
+
+
+def _plot(real, results, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    cols = ["photo", "artist height", "naive height", "mrtool height (best preset)", "artist normal", "mrtool normal"]
+    fig, axes = plt.subplots(len(real), len(cols), figsize=(2.2 * len(cols), 2.3 * len(real)), squeeze=False)
+    for i, (name, s) in enumerate(real.items()):
+        best = results[name]["best_preset"]
+        d, _ = dv.derive(s["pixels"], levels=255, preset=best)
+        scale = results[name]["best_scale"]
+        n = dv.normals(d, scale)
+        nd, _ = naive(s["pixels"])
+        ims = [s["pixels"][..., :3], s["height"], 1 - nd, 1 - d, (s["normal"] + 1) / 2, (n + 1) / 2]
+        for j, im in enumerate(ims):
+            ax = axes[i, j]
+            ax.imshow(np.clip(im, 0, 1), cmap="gray" if im.ndim == 2 else None, vmin=0, vmax=1, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(cols[j], fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{name}\n({best})", fontsize=8)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def run(quick: bool = False) -> str:
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool import synth
+
+    lines = ["## derive: photo -> depth and normals", ""]
+    # (a) synthetic truth
+    size = 128 if quick else 256
+    kinds = SYNTH_KINDS[:2] if quick else SYNTH_KINDS
+    lines += [f"### (a) synthetic photographs ({size}x{size}, 8-bit sRGB, rendered at depth scale {PHOTO_DEPTH_SCALE})",
+              "",
+              "Albedo noise x (sky light x horizon visibility + soft key light from the upper left). Depth: Pearson "
+              "correlation of the derived depth with the true depth (1 is perfect). Normals: mean angular error "
+              "(degrees) against the true normals, each method at its best-fitting depth scale; 'flat' is the "
+              "error of a flat map.", "",
+              "| height field | naive corr | default corr | best preset | best corr | flat err | naive err | default err | best err |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    presets = list(dv.PRESETS)
+    for kind in kinds:
+        truth = synth.synth(kind, size, seed=1)
+        photo = synth_photo(truth, seed=2)
+        from mrtool import maps
+
+        ref = maps.normals_from_depth(truth, PHOTO_DEPTH_SCALE)
+        flat = float(np.degrees(np.arccos(np.clip(ref[..., 2], -1, 1))).mean())
+        nc, ne = _score(naive(photo), truth, ref)
+        scores = {p: _score(mrtool_method(photo, p), truth, ref) for p in presets}
+        best = max(presets, key=lambda p: scores[p][0])
+        lines.append(f"| {kind} | {nc:.3f} | {scores['default'][0]:.3f} | {best} | {scores[best][0]:.3f} | {flat:.2f} | "
+                     f"{ne:.2f} | {scores['default'][1]:.2f} | {scores[best][1]:.2f} |")
+
+    # (b) real sets
+    root, label = data_root()
+    real = _load_real(root)
+    lines += ["", f"### (b) real sets ({label})", "",
+              "Height: Pearson correlation of the derived height with the artist's height map. Normals: mean angular "
+              "error (degrees) against the artist's normal map, green convention measured with `info --against`, each "
+              "method at its best depth scale. 'loo' = the default's band weights refitted without that set "
+              "(leave one out): the presets were tuned on these sets.", "",
+              "| set | green | naive corr | default corr | loo corr | best preset | best corr | flat err | naive err | "
+              "default err | loo err | best err |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    results = {}
+    beaten = []
+    for name, s in real.items():
+        truth = 1.0 - s["height"]
+        ref = s["normal"]
+        flat = float(np.degrees(np.arccos(np.clip(ref[..., 2], -1, 1))).mean())
+        nc, ne = _score(naive(s["pixels"]), truth, ref)
+        scores = {p: _score(mrtool_method(s["pixels"], p), truth, ref) for p in presets}
+        others = [(o["lum"], o["height"]) for k, o in real.items() if k != name]
+        loo_w = fit_band_weights(others) if others else dv.PRESETS["default"]
+        lc, le = _score(mrtool_method(s["pixels"], detail=loo_w), truth, ref)
+        best = max(presets, key=lambda p: scores[p][0])
+        d_best, slopes_best = mrtool_method(s["pixels"], best)
+        _, best_scale = best_scale_error(slopes_best, ref)
+        results[name] = {"best_preset": best, "best_scale": best_scale}
+        dc, de = scores["default"]
+        bc, be = scores[best]
+        beaten.append((name, dc > nc and de < ne and bc > nc and be < ne))
+        lines.append(f"| {name} | {s['green']} | {nc:.3f} | {dc:.3f} | {lc:.3f} | {best} | {bc:.3f} | {flat:.2f} | "
+                     f"{ne:.2f} | {de:.2f} | {le:.2f} | {be:.2f} |")
+    lines += ["", "Beats the naive method (default and best preset, height and normals): "
+              + ", ".join(f"{n} {'yes' if ok else '**no**'}" for n, ok in beaten) + "."]
+
+    # fitted weights, for the record (how the presets were made)
+    if real and not quick:
+        lines += ["", "Band weights fitted by `fit_band_weights` (non-negative least squares, largest = 1) on:", ""]
+        groups = {"all three real sets (-> default)": list(real), "wickedstone5 + rock02b (-> stone)": ["wickedstone5", "rock02b"],
+                  "castell_wall (-> bricks)": ["castell_wall"]}
+        for label_g, keys in groups.items():
+            keys = [k for k in keys if k in real]
+            if keys:
+                w = fit_band_weights([(real[k]["lum"], real[k]["height"]) for k in keys])
+                lines.append(f"- {label_g}: " + ", ".join(f"{b} {v:g}" for b, v in w.items()))
+        for label_g, kinds_g in {"synthetic weave (-> fabric)": ["weave"], "synthetic pits + noise (-> metal)": ["pits", "noise"]}.items():
+            pairs = []
+            for k in kinds_g:
+                truth = synth.synth(k, 256, seed=1)
+                pairs.append((dv.luminance(synth_photo(truth, seed=2), levels=255), 1.0 - truth))
+            w = fit_band_weights(pairs)
+            lines.append(f"- {label_g}: " + ", ".join(f"{b} {v:g}" for b, v in w.items()))
+
+    # timing
+    if real:
+        first = next(iter(real.values()))["pixels"]
+        shape, (lw, lp), (cw, cp) = _timing(first, quick)
+        lines += ["", f"### time ({shape[1]}x{shape[0]})", "",
+                  "| what | wall s | process s |", "| --- | --- | --- |",
+                  f"| `derive.derive` (luminance, bands, normalisation, normals; best of 3) | {lw:.3f} | {lp:.3f} |",
+                  f"| whole task: read 8-bit PNG, derive, write 16-bit depth + normal TIFF | {cw:.3f} | {cp:.3f} |",
+                  "", "Process time counts all threads (the FFTs use every core)."]
+        if not quick:
+            plot = _plot(real, results, os.path.join(_repo_root(), "docs", "bench", "derive.png"))
+            if plot:
+                lines += ["", "![photo, artist height, naive height, mrtool height, artist normal, mrtool normal]"
+                          "(bench/derive.png)"]
+    return "\n".join(lines) + "\n"
