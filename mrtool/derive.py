@@ -34,14 +34,16 @@ BAND_SIGMA_TILE = (1.0 / 256.0, 1.0 / 64.0, 1.0 / 16.0, 1.0 / 4.0)
 #: (non-negative, scaled so the largest is 1, rounded) to the artists' height maps of the real
 #: sets in shared/data: default on all three, stone on the two stone sets (wickedstone5,
 #: rock02b), bricks on the castle wall. fabric and metal were fitted the same way to synthetic
-#: photographs of woven and of pitted/dented height fields (mrtool.bench.derive): no real
-#: fabric or metal set with a height map was available. docs/derive.md has the numbers.
+#: photographs (mrtool.bench.derive.synth_photo) of mrtool.synth's weave (fabric) and of its
+#: pits + noise (metal, for dented and hammered sheet): no real fabric or metal set with a
+#: height map was available, so those two are the least trustworthy. docs/derive.md has the
+#: numbers; ``mrtool.bench.derive.fit_band_weights`` reproduces them.
 PRESETS = {
     "default": {"fine": 0.01, "medium": 0.15, "large": 0.52, "huge": 1.0},
     "stone": {"fine": 0.01, "medium": 0.04, "large": 0.21, "huge": 1.0},
     "bricks": {"fine": 0.0, "medium": 0.42, "large": 1.0, "huge": 0.0},
-    "fabric": {"fine": 0.3, "medium": 1.0, "large": 0.2, "huge": 0.0},
-    "metal": {"fine": 0.2, "medium": 1.0, "large": 0.5, "huge": 0.2},
+    "fabric": {"fine": 0.05, "medium": 0.07, "large": 1.0, "huge": 0.0},
+    "metal": {"fine": 0.0, "medium": 0.22, "large": 0.37, "huge": 1.0},
 }
 
 #: Robust normalisation: these percentiles of the weighted band sum map to depth 1 and 0, the
@@ -86,15 +88,19 @@ def luminance(pixels, *, srgb=True, levels=None):
     if px.ndim != 3 or px.shape[2] < 1 or px.shape[0] < 1 or px.shape[1] < 1:
         raise UsageError(f"a photo must have shape (H, W) or (H, W, C), got {np.shape(pixels)}")
     rgb = px[..., :1] if px.shape[2] < 3 else px[..., :3]
-    if srgb:
-        if levels:
-            table = srgb_to_linear(np.arange(levels + 1, dtype=np.float64) / levels)
-            idx = np.rint(np.clip(rgb, 0.0, 1.0) * levels).astype(np.int32)
-            rgb = table[idx]
-        else:
-            rgb = srgb_to_linear(rgb)
-    else:
-        rgb = np.clip(rgb, 0.0, 1.0)
+    weights = (1.0,) if rgb.shape[2] == 1 else REC709_LUMA
+    if srgb and levels:
+        # One table per channel, weight folded in: three gathers and two adds per texel.
+        table = srgb_to_linear(np.arange(levels + 1, dtype=np.float64) / levels)
+        itype = np.uint8 if levels < 256 else (np.uint16 if levels < 65536 else np.uint32)
+        out = np.zeros(rgb.shape[:2], dtype=np.float32)
+        for c, wc in enumerate(weights):
+            idx = np.clip(rgb[..., c], 0.0, 1.0)
+            idx *= levels
+            idx += 0.5
+            out += (np.float32(wc) * table)[idx.astype(itype)]
+        return out
+    rgb = srgb_to_linear(rgb) if srgb else np.clip(rgb, 0.0, 1.0)
     if rgb.shape[2] == 1:
         return np.ascontiguousarray(rgb[..., 0], dtype=np.float32)
     r, g, b = REC709_LUMA
@@ -177,8 +183,8 @@ def _gaussians(shape, wrap):
     else:
         fy = (np.arange(h) / 2.0)[:, None]
         fx = (np.arange(w) / 2.0)[None, :]
-    f2 = fx * fx + fy * fy
-    return [np.exp(-2.0 * np.pi**2 * s * s * f2) for s in BAND_SIGMA_TILE]
+    f2 = (fx * fx + fy * fy).astype(np.float32)  # float32 is plenty for a transfer function
+    return [np.exp(np.float32(-2.0 * np.pi**2 * s * s) * f2) for s in BAND_SIGMA_TILE]
 
 
 def _forward(x, wrap):

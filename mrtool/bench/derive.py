@@ -36,6 +36,10 @@ SKY_REACH_TILE = 1.0 / 8.0
 
 SYNTH_KINDS = ("bricks", "pits", "grooves", "weave", "noise", "sine")
 
+#: Key lights of the real photos, where there is one (azimuth, degrees, as ``derive --light``):
+#: the rock's shadows fall downwards, it is lit from the top (judged by eye from the photo).
+REAL_LIGHTS = {"rock02b": 90.0}
+
 #: Real sets: name -> (folder, photo, height map [file, channel], normal map).
 REAL_SETS = {
     "wickedstone5": ("redeclipse_wicked_wickedstone5", "wickedstone5.jpg", ("wickedstone5z.jpg", None), "wickedstone5n.jpg"),
@@ -124,10 +128,10 @@ def naive(pixels):
     return depth, (p, q)
 
 
-def mrtool_method(pixels, preset=None, detail=None, levels=255):
+def mrtool_method(pixels, preset=None, detail=None, levels=255, light=None):
     from mrtool import derive as dv
 
-    d, _ = dv.derive(pixels, levels=levels, preset=preset, detail=detail, depth_scale=1.0)
+    d, _ = dv.derive(pixels, levels=levels, preset=preset, detail=detail, depth_scale=1.0, light=light)
     return d, dv.depth_slopes(d, 1.0)
 
 
@@ -277,7 +281,7 @@ def _plot(real, results, path):
     fig, axes = plt.subplots(len(real), len(cols), figsize=(2.2 * len(cols), 2.3 * len(real)), squeeze=False)
     for i, (name, s) in enumerate(real.items()):
         best = results[name]["best_preset"]
-        d, _ = dv.derive(s["pixels"], levels=255, preset=best)
+        d, _ = dv.derive(s["pixels"], levels=255, preset=best, light=results[name].get("light"))
         scale = results[name]["best_scale"]
         n = dv.normals(d, scale)
         nd, _ = naive(s["pixels"])
@@ -290,7 +294,8 @@ def _plot(real, results, path):
             if i == 0:
                 ax.set_title(cols[j], fontsize=8)
             if j == 0:
-                ax.set_ylabel(f"{name}\n({best})", fontsize=8)
+                light = results[name].get("light")
+                ax.set_ylabel(f"{name}\n({best}{'' if light is None else f', light {light:g}'})", fontsize=8)
     fig.tight_layout()
     os.makedirs(os.path.dirname(path), exist_ok=True)
     fig.savefig(path, dpi=80)
@@ -314,8 +319,10 @@ def run(quick: bool = False) -> str:
               "correlation of the derived depth with the true depth (1 is perfect). Normals: mean angular error "
               "(degrees) against the true normals, each method at its best-fitting depth scale; 'flat' is the "
               "error of a flat map.", "",
-              "| height field | naive corr | default corr | best preset | best corr | flat err | naive err | default err | best err |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "'light' is the default with `--light 135` (the key light's known azimuth).", "",
+              "| height field | naive corr | default corr | best preset | best corr | light corr | flat err | naive err | "
+              "default err | best err | light err |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     presets = list(dv.PRESETS)
     for kind in kinds:
         truth = synth.synth(kind, size, seed=1)
@@ -327,8 +334,9 @@ def run(quick: bool = False) -> str:
         nc, ne = _score(naive(photo), truth, ref)
         scores = {p: _score(mrtool_method(photo, p), truth, ref) for p in presets}
         best = max(presets, key=lambda p: scores[p][0])
-        lines.append(f"| {kind} | {nc:.3f} | {scores['default'][0]:.3f} | {best} | {scores[best][0]:.3f} | {flat:.2f} | "
-                     f"{ne:.2f} | {scores['default'][1]:.2f} | {scores[best][1]:.2f} |")
+        lc, le = _score(mrtool_method(photo, light=KEY_AZIMUTH_DEG), truth, ref)
+        lines.append(f"| {kind} | {nc:.3f} | {scores['default'][0]:.3f} | {best} | {scores[best][0]:.3f} | {lc:.3f} | "
+                     f"{flat:.2f} | {ne:.2f} | {scores['default'][1]:.2f} | {scores[best][1]:.2f} | {le:.2f} |")
 
     # (b) real sets
     root, label = data_root()
@@ -337,7 +345,8 @@ def run(quick: bool = False) -> str:
               "Height: Pearson correlation of the derived height with the artist's height map. Normals: mean angular "
               "error (degrees) against the artist's normal map, green convention measured with `info --against`, each "
               "method at its best depth scale. 'loo' = the default's band weights refitted without that set "
-              "(leave one out): the presets were tuned on these sets.", "",
+              "(leave one out): the presets were tuned on these sets. Rows with `--light` use the photo's key "
+              "light (judged by eye); their numbers sit in the default's columns.", "",
               "| set | green | naive corr | default corr | loo corr | best preset | best corr | flat err | naive err | "
               "default err | loo err | best err |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -361,6 +370,13 @@ def run(quick: bool = False) -> str:
         beaten.append((name, dc > nc and de < ne and bc > nc and be < ne))
         lines.append(f"| {name} | {s['green']} | {nc:.3f} | {dc:.3f} | {lc:.3f} | {best} | {bc:.3f} | {flat:.2f} | "
                      f"{ne:.2f} | {de:.2f} | {le:.2f} | {be:.2f} |")
+        if name in REAL_LIGHTS:
+            az = REAL_LIGHTS[name]
+            for p in ("default", best):
+                c, e = _score(mrtool_method(s["pixels"], p, light=az), truth, ref)
+                lines.append(f"| {name}, {p} `--light {az:g}` | | | {c:.3f} | | | | | | {e:.2f} | | |")
+                if p == best:
+                    results[name]["light"] = az
     lines += ["", "Beats the naive method (default and best preset, height and normals): "
               + ", ".join(f"{n} {'yes' if ok else '**no**'}" for n, ok in beaten) + "."]
 
