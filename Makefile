@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth
+DEMO_TARGETS := demo-info demo-synth demo-derive
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -51,6 +51,35 @@ SYNTH_KINDS := flat sine bricks pits grooves weave noise
 demo-synth: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(OUT)/synth
 	@for k in $(SYNTH_KINDS); do $(MRTOOL) synth $$k -o $(OUT)/synth/$$k.png --size 256 || exit 1; done
+
+# derive (issue 6): photo -> depth + normal (+ a photo | depth | normal sheet to look at) for each
+# fixture photo, with the preset (or key light) that suits it; normals -> integrate round trip;
+# the green convention of an artist's normal map measured against its height map. brick.png has light
+# mortar, so bright is deep there (--invert).
+DERIVE_OUT := $(OUT)/derive
+demo-derive: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(DERIVE_OUT)
+	$(MRTOOL) derive fixtures/redeclipse_wicked_wickedstone5/wickedstone5.jpg --preset stone --bits 16 \
+	  --depth $(DERIVE_OUT)/wickedstone5_depth.png --normal $(DERIVE_OUT)/wickedstone5_normal.png \
+	  --sheet $(DERIVE_OUT)/wickedstone5_sheet.png
+	$(MRTOOL) derive fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03_cc.jpg --preset bricks --bits 16 \
+	  --depth $(DERIVE_OUT)/castell_wall_depth.png --normal $(DERIVE_OUT)/castell_wall_normal.png \
+	  --sheet $(DERIVE_OUT)/castell_wall_sheet.png
+	$(MRTOOL) derive fixtures/nexuiz_terraintex_rock02b/rock02b.png --light 90 --bits 16 \
+	  --depth $(DERIVE_OUT)/rock02b_depth.png --normal $(DERIVE_OUT)/rock02b_normal.png \
+	  --relief $(DERIVE_OUT)/rock02b_relief.png --sheet $(DERIVE_OUT)/rock02b_sheet.png
+	$(MRTOOL) derive fixtures/skimage/brick.png --preset bricks --invert --no-wrap --bits 16 \
+	  --depth $(DERIVE_OUT)/brick_depth.png --normal $(DERIVE_OUT)/brick_normal.png --sheet $(DERIVE_OUT)/brick_sheet.png
+	$(MRTOOL) derive fixtures/skimage/gravel.png --no-wrap --bits 16 \
+	  --depth $(DERIVE_OUT)/gravel_depth.png --normal $(DERIVE_OUT)/gravel_normal.png --sheet $(DERIVE_OUT)/gravel_sheet.png
+	$(MRTOOL) synth weave -o $(DERIVE_OUT)/weave_depth.png --size 256 --bits 16
+	$(MRTOOL) normals $(DERIVE_OUT)/weave_depth.png -o $(DERIVE_OUT)/weave_normal.png --depth-scale 0.05
+	$(MRTOOL) integrate $(DERIVE_OUT)/weave_normal.png -o $(DERIVE_OUT)/weave_integrated.tif --bits float
+	$(MRTOOL) integrate fixtures/redeclipse_wicked_wickedstone5/wickedstone5n.jpg --green directx --bits 16 \
+	  -o $(DERIVE_OUT)/wickedstone5_integrated.png
+	$(MRTOOL) info fixtures/redeclipse_wicked_wickedstone5/wickedstone5n.jpg \
+	  --against fixtures/redeclipse_wicked_wickedstone5/wickedstone5z.jpg > $(DERIVE_OUT)/wickedstone5_against.txt
+	@echo "wrote $(DERIVE_OUT)/ (look at the *_sheet.png files: photo | depth, black = deep | normal)"
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis

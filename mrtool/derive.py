@@ -42,7 +42,7 @@ PRESETS = {
     "default": {"fine": 0.01, "medium": 0.15, "large": 0.52, "huge": 1.0},
     "stone": {"fine": 0.01, "medium": 0.04, "large": 0.21, "huge": 1.0},
     "bricks": {"fine": 0.0, "medium": 0.42, "large": 1.0, "huge": 0.0},
-    "fabric": {"fine": 0.05, "medium": 0.07, "large": 1.0, "huge": 0.0},
+    "fabric": {"fine": 0.02, "medium": 0.09, "large": 1.0, "huge": 0.0},
     "metal": {"fine": 0.0, "medium": 0.22, "large": 0.37, "huge": 1.0},
 }
 
@@ -233,7 +233,7 @@ def relief_signal(lum, weights, *, wrap=True):
     gs = _gaussians(lum.shape, wrap)
     transfer = np.zeros_like(gs[0])
     prev = 1.0
-    for name, g in zip(BANDS, gs):
+    for name, g in zip(BANDS, gs, strict=True):
         transfer += weights[name] * (prev - g)
         prev = g
     return _inverse(_forward(lum, wrap) * transfer.astype(np.float32), lum.shape, wrap).astype(np.float32)
@@ -434,8 +434,6 @@ MIN_SLOPE_CORRELATION = 0.1
 
 
 def _pearson(a, b):
-    import numpy as np
-
     a = a - a.mean()
     b = b - b.mean()
     den = math.sqrt(float((a * a).sum()) * float((b * b).sum()))

@@ -250,7 +250,10 @@ def test_key_light_shading_is_integrated_back_to_the_relief(azimuth):
     height = (height - height.min()) / np.ptp(height)
     photo = lit_photo(height, azimuth)
     truth_depth = 1.0 - height
-    corr = lambda d: np.corrcoef(d.ravel(), truth_depth.ravel())[0, 1]
+
+    def corr(d):
+        return np.corrcoef(d.ravel(), truth_depth.ravel())[0, 1]
+
     # The shading alone is a slope, nearly uncorrelated with the relief; integrated along the
     # light it is the relief; integrated against it, the relief turned over.
     assert abs(corr(dv.derive_depth(photo))) < 0.5

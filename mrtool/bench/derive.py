@@ -201,7 +201,7 @@ def fit_band_weights(pairs):
         ys.append((hh - hh.mean()) / max(hh.std(), 1e-12))
     w, _ = nnls(np.concatenate(xs), np.concatenate(ys))
     w = w / max(w.max(), 1e-12)
-    return {b: round(float(v), 2) for b, v in zip(dv.BANDS, w)}
+    return {b: round(float(v), 2) for b, v in zip(dv.BANDS, w, strict=True)}
 
 
 # ------------------------------------------------------------------ the benchmark

@@ -11,6 +11,6 @@ def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
     if against is not None:
         from .derive import against as compare  # issue 6
 
-        for p, d in zip(paths, results):
+        for p, d in zip(paths, results, strict=True):
             d["against"] = compare(p, against)
     return results
