@@ -266,40 +266,34 @@ def _timing(pixels, quick):
 
 
 def _plot(real, results, path):
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
+    """One row per real set: photo | artist height | naive height | mrtool height | artist normal |
+    mrtool normal, written with mrtool.io as a JPEG (no plotting library needed)."""
     import numpy as np
 
     from mrtool import derive as dv
+    from mrtool import io
 
-    cols = ["photo", "artist height", "naive height", "mrtool height (best preset)", "artist normal", "mrtool normal"]
-    fig, axes = plt.subplots(len(real), len(cols), figsize=(2.2 * len(cols), 2.3 * len(real)), squeeze=False)
-    for i, (name, s) in enumerate(real.items()):
+    rows = []
+    for name, s in real.items():
         best = results[name]["best_preset"]
         d, _ = dv.derive(s["pixels"], levels=255, preset=best, light=results[name].get("light"))
-        scale = results[name]["best_scale"]
-        n = dv.normals(d, scale)
+        n = dv.normals(d, results[name]["best_scale"])
         nd, _ = naive(s["pixels"])
-        ims = [s["pixels"][..., :3], s["height"], 1 - nd, 1 - d, (s["normal"] + 1) / 2, (n + 1) / 2]
-        for j, im in enumerate(ims):
-            ax = axes[i, j]
-            ax.imshow(np.clip(im, 0, 1), cmap="gray" if im.ndim == 2 else None, vmin=0, vmax=1, interpolation="nearest")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if i == 0:
-                ax.set_title(cols[j], fontsize=8)
-            if j == 0:
-                light = results[name].get("light")
-                ax.set_ylabel(f"{name}\n({best}{'' if light is None else f', light {light:g}'})", fontsize=8)
-    fig.tight_layout()
+        px = s["pixels"][..., :3] if s["pixels"].shape[2] >= 3 else np.repeat(s["pixels"][..., :1], 3, 2)
+        grey = lambda a: np.repeat(np.clip(a, 0, 1)[..., None], 3, axis=2)  # noqa: E731
+        tiles = [px, grey(s["height"]), grey(1 - nd), grey(1 - d), (s["normal"] + 1) / 2, (n + 1) / 2]
+        gap = np.ones((px.shape[0], 4, 3), np.float32)
+        row = []
+        for t in tiles:
+            row += [t.astype(np.float32), gap]
+        rows.append(np.concatenate(row[:-1], axis=1))
+        rows.append(np.ones((4, rows[-1].shape[1], 3), np.float32))
+    sheet = np.concatenate(rows[:-1], axis=0)
+    if sheet.shape[0] > 1024:  # keep docs/ small: 2x2 box downsampling
+        h2, w2 = sheet.shape[0] // 2 * 2, sheet.shape[1] // 2 * 2
+        sheet = sheet[:h2, :w2].reshape(h2 // 2, 2, w2 // 2, 2, 3).mean(axis=(1, 3))
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    io.write_image(path, np.clip(sheet, 0, 1), bits="8")
     return path
 
 
@@ -408,8 +402,14 @@ def run(quick: bool = False) -> str:
                   f"| whole task: read 8-bit PNG, derive, write 16-bit depth + normal TIFF | {cw:.3f} | {cp:.3f} |",
                   "", "Process time counts all threads (the FFTs use every core)."]
         if not quick:
-            plot = _plot(real, results, os.path.join(_repo_root(), "docs", "bench", "derive.png"))
+            plot = _plot(real, results, os.path.join(_repo_root(), "docs", "bench", "derive.jpg"))
             if plot:
-                lines += ["", "![photo, artist height, naive height, mrtool height, artist normal, mrtool normal]"
-                          "(bench/derive.png)"]
+                labels = []
+                for k in real:
+                    light = results[k].get("light")
+                    labels.append(f"{k} ({results[k]['best_preset']}" + ("" if light is None else f", --light {light:g}") + ")")
+                lines += ["", "Rows: " + ", ".join(labels) + ". Columns: photo | artist height | naive height | "
+                          "mrtool height | artist normal | mrtool normal (OpenGL, at its best depth scale).", "",
+                          "![photo, artist height, naive height, mrtool height, artist normal, mrtool normal]"
+                          "(bench/derive.jpg)"]
     return "\n".join(lines) + "\n"
