@@ -37,8 +37,19 @@ def test_derive_writes_consistent_maps(mrtool, tmp_path):
     # Packed: A = depth, RG = normal x, y, B = AO in [0, 1].
     assert np.abs(rel.pixels[..., 3] - depth).max() <= 1e-6
     assert np.abs(rel.pixels[..., :2] - n.pixels[..., :2]).max() <= 1e-6
-    assert 0.0 <= rel.pixels[..., 2].min() and rel.pixels[..., 2].max() <= 1.0
-    assert "relief AO:" in r.stderr
+    ao = rel.pixels[..., 2]
+    assert 0.0 <= ao.min() and ao.max() <= 1.0
+    try:
+        import mrtool.ao  # noqa: F401  (issue 3; the relief bakes AO when it is there)
+
+        has_ao = True
+    except ImportError:
+        has_ao = False
+    if has_ao:
+        assert "baked (50 directions" in r.stderr and ao.min() < 0.95 and ao.max() == 1.0
+    else:
+        assert "not baked" in r.stderr and np.all(ao == 1.0)
+        assert "not baked" in rel.metadata["params"]["derive"]["ao"]
 
 
 def test_derive_options_change_what_they_should(mrtool, tmp_path):

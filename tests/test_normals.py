@@ -81,6 +81,19 @@ def test_sinusoid_round_trip_through_integrate_at_256_and_non_square():
         assert np.radians(angle_deg(n, maps.normals_from_depth(depth, ds))).max() <= 1e-3
 
 
+@pytest.mark.parametrize("depth_scale", [1e-9, 1e-3, 1e3, 1e9])
+def test_tiny_and_huge_depth_scales_stay_unit_and_finite(depth_scale):
+    d = np.random.default_rng(2).random((33, 20), dtype=np.float32)
+    d[5:9, 5:9] = 0.5  # a flat patch stays flat at any scale
+    import warnings
+
+    with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
+        warnings.simplefilter("error")
+        n = maps.normals_from_depth(d, depth_scale)
+    assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-5)
+    assert np.all(n[..., 2] >= 0) and np.allclose(n[6:8, 6:8], [0.0, 0.0, 1.0])
+
+
 # ------------------------------------------------------------------ the command
 
 def test_normals_command_writes_normals_and_metadata(mrtool, tmp_path):
