@@ -245,6 +245,8 @@ def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset
     r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
                     detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
                     sheet=sheet_out, light=light, light_weight=light_weight)
+    for warning in r["warnings"]:
+        _say(f"mrtool: warning: {warning}")
     w = r["weights"]
     bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
     extra = "" if r["light"] is None else f"; key light from {r['light']:g} deg"
@@ -281,6 +283,8 @@ def integrate(normal, output, green, bits):
     from .tasks import derive as task
 
     r = task.integrate(normal, output, green=green, bits=bits)
+    for warning in r["warnings"]:
+        _say(f"mrtool: warning: {warning}")
     _say(f"wrote {output} (depth scale {r['depth_scale']:.6g}, {_bits_word(r['bits'])})")
 
 

@@ -346,15 +346,21 @@ def derive_depth(lum, *, weights=None, invert=False, wrap=True, light=None, ligh
 
 # ----------------------------------------------------------------------------- normals
 
+#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
+#: small enough that slopes times resolution never overflow.
+MAX_DEPTH_SCALE = 1e6
+
+
 def check_depth_scale(depth_scale):
-    """depth_scale as a float; UsageError unless finite and > 0."""
+    """depth_scale as a float; UsageError unless finite, > 0 and <= ``MAX_DEPTH_SCALE``."""
     try:
         v = float(depth_scale)
     except (TypeError, ValueError):
         v = math.nan
-    if not (math.isfinite(v) and v > 0.0):
+    if not (math.isfinite(v) and 0.0 < v <= MAX_DEPTH_SCALE):
         raise UsageError(
-            f"--depth-scale must be a finite number > 0 (tile widths, typically 0.02 to 0.2), got {depth_scale!r}"
+            f"--depth-scale must be a number > 0 and <= {MAX_DEPTH_SCALE:g} (tile widths, typically 0.02 to 0.2), "
+            f"got {depth_scale!r}"
         )
     return v
 

@@ -115,6 +115,9 @@ def test_derive_bad_input_is_a_clean_error_and_writes_nothing(mrtool, tmp_path):
         assert_clean_error(mrtool("derive", photo, *args), code, needle)
         assert not out.exists(), args
     assert_clean_error(mrtool("derive", tmp_path / "missing.jpg", "--depth", out), 1, "missing.jpg")
+    r = mrtool("derive", WICKED / "wickedstone5n.jpg", "--depth", tmp_path / "fromnormal.png")
+    assert r.returncode == 0 and "looks like a normal map, not a colour photo" in r.stderr
+    assert "warning" not in mrtool("derive", photo, "--depth", tmp_path / "ok.png").stderr
     (tmp_path / "junk.png").write_text("not an image")
     assert_clean_error(mrtool("derive", tmp_path / "junk.png", "--depth", out), 1, "junk.png")
     assert not out.exists()

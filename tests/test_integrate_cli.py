@@ -78,3 +78,8 @@ def test_integrate_bad_input(mrtool, tmp_path):
     assert_clean_error(mrtool("integrate", FIXTURES / "nexuiz_terraintex_rock02b" / "rock02b_norm.png", "-o",
                               tmp_path / "d.jpg", "--bits", "16"), 2, "--bits")
     assert not out.exists()
+    # A colour photo is not refused (some normal maps are sloppy) but the user is told.
+    r = mrtool("integrate", FIXTURES / "nexuiz_terraintex_rock02b" / "rock02b.png", "-o", out)
+    assert r.returncode == 0 and "warning" in r.stderr and "does not look like a normal map" in r.stderr
+    r = mrtool("integrate", FIXTURES / "nexuiz_terraintex_rock02b" / "rock02b_norm.png", "-o", out)
+    assert r.returncode == 0 and "warning" not in r.stderr

@@ -107,6 +107,12 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
         _check_writable(p)
 
     srgb = photo_is_srgb(image)
+    warnings = []
+    from ..inspect import guess_kind
+
+    kind = guess_kind(image)
+    if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
+        warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
                      detail=weights, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
     params = {
@@ -122,7 +128,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
         params["derive"]["light"] = {"azimuth_deg": light, "weight": light_weight}
     n_out = maps.convert_convention(n, maps.OPENGL, green)
     result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
-              "size": [image.width, image.height], "light": light}
+              "size": [image.width, image.height], "light": light, "warnings": warnings}
     if depth is not None:
         io.write_image(depth, d, bits=out_bits[depth],
                        metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale, "params": params})
@@ -182,14 +188,20 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
     from ..integrate import integrate_normals
 
     green = maps.check_convention(green)
+    from ..inspect import guess_kind
+
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)
+    kind = guess_kind(image)
+    warnings = []
+    if kind not in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
+        warnings.append(f"{image.path} does not look like a normal map (it looks like {kind}); integrating it anyway")
     d, depth_scale = integrate_normals(n)
     io.write_image(out, d, bits=out_bits,
                    metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale,
                              "params": {"integrate": {"green": green}}})
-    return {"written": [os.fspath(out)], "depth_scale": depth_scale, "bits": out_bits}
+    return {"written": [os.fspath(out)], "depth_scale": depth_scale, "bits": out_bits, "warnings": warnings}
 
 
 def against(normal_path, depth_path) -> dict:
