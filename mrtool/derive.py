@@ -41,7 +41,7 @@ BAND_SIGMA_TILE = (1.0 / 256.0, 1.0 / 64.0, 1.0 / 16.0, 1.0 / 4.0)
 PRESETS = {
     "default": {"fine": 0.01, "medium": 0.15, "large": 0.52, "huge": 1.0},
     "stone": {"fine": 0.01, "medium": 0.04, "large": 0.21, "huge": 1.0},
-    "bricks": {"fine": 0.0, "medium": 0.42, "large": 1.0, "huge": 0.0},
+    "bricks": {"fine": 0.0, "medium": 0.41, "large": 1.0, "huge": 0.0},
     "fabric": {"fine": 0.02, "medium": 0.09, "large": 1.0, "huge": 0.0},
     "metal": {"fine": 0.0, "medium": 0.22, "large": 0.37, "huge": 1.0},
 }

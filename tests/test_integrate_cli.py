@@ -31,6 +31,10 @@ def test_normals_integrate_normals_round_trip_through_files(mrtool, tmp_path, gr
     assert depth.min() == 0.0 and depth.max() == 1.0
     back = maps.normals_from_depth(depth, ds)
     assert np.arccos(np.clip((back * n).sum(-1), -1, 1)).max() < 1e-3
+    # A file that records the other convention gets a warning when read with the wrong --green.
+    other = "opengl" if green == "directx" else "directx"
+    r = mrtool("integrate", tmp_path / "n.exr", "-o", tmp_path / "wrong.exr", "--green", other)
+    assert r.returncode == 0 and f"records mrtool:normal_convention {green}" in r.stderr
     # The recorded depth scale is what `mrtool normals` needs to give the normals back.
     r = mrtool("normals", tmp_path / "d.exr", "-o", tmp_path / "n2.exr", "--depth-scale", repr(ds), "--green", green)
     assert r.returncode == 0, r.stderr

@@ -197,6 +197,10 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
     warnings = []
     if kind not in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
         warnings.append(f"{image.path} does not look like a normal map (it looks like {kind}); integrating it anyway")
+    recorded = image.metadata.get("normal_convention")
+    if recorded in maps.CONVENTIONS and recorded != green:
+        warnings.append(f"{image.path} records mrtool:normal_convention {recorded} but --green {green} was given; "
+                        f"the relief may come out wrong (pass --green {recorded})")
     d, depth_scale = integrate_normals(n)
     io.write_image(out, d, bits=out_bits,
                    metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale,
