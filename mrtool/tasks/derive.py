@@ -28,8 +28,16 @@ def _levels(image):
     return {"uint8": 255, "uint16": 65535}.get(image.pixel_type)
 
 
-def _out_list(**outs):
-    return [os.fspath(p) for p in outs.values() if p is not None]
+def _guess_kind(image):
+    """inspect.guess_kind on at most ~256k texels (strided): it only needs statistics, and the
+    full-size guess costs a second at 2048x2048."""
+    import dataclasses
+    import math
+
+    from ..inspect import guess_kind
+
+    step = max(1, math.ceil(math.sqrt(image.pixels.shape[0] * image.pixels.shape[1] / 262144)))
+    return guess_kind(dataclasses.replace(image, pixels=image.pixels[::step, ::step]))
 
 
 def _check_writable(path):
@@ -108,9 +116,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
 
     srgb = photo_is_srgb(image)
     warnings = []
-    from ..inspect import guess_kind
-
-    kind = guess_kind(image)
+    kind = _guess_kind(image)
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
@@ -188,12 +194,10 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
     from ..integrate import integrate_normals
 
     green = maps.check_convention(green)
-    from ..inspect import guess_kind
-
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)
-    kind = guess_kind(image)
+    kind = _guess_kind(image)
     warnings = []
     if kind not in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
         warnings.append(f"{image.path} does not look like a normal map (it looks like {kind}); integrating it anyway")
