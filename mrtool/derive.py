@@ -20,6 +20,14 @@ import math
 
 from mrtool.errors import UsageError
 
+
+def _workers():
+    """FFT threads: mrtool's thread rule (--threads, MRTOOL_THREADS, 1 under make -j, else all
+    cores). pocketfft splits work over independent lines, so results do not depend on it."""
+    from mrtool import threads
+
+    return threads.current()
+
 #: Band names, finest first.
 BANDS = ("fine", "medium", "large", "huge")
 
@@ -191,16 +199,16 @@ def _forward(x, wrap):
     import scipy.fft as sfft
 
     if wrap:
-        return sfft.rfft2(x, workers=-1)
-    return sfft.dctn(x, type=2, norm="ortho", workers=-1)
+        return sfft.rfft2(x, workers=_workers())
+    return sfft.dctn(x, type=2, norm="ortho", workers=_workers())
 
 
 def _inverse(f, shape, wrap):
     import scipy.fft as sfft
 
     if wrap:
-        return sfft.irfft2(f, s=shape, workers=-1)
-    return sfft.idctn(f, type=2, norm="ortho", workers=-1)
+        return sfft.irfft2(f, s=shape, workers=_workers())
+    return sfft.idctn(f, type=2, norm="ortho", workers=_workers())
 
 
 def decompose(lum, *, wrap=True):
@@ -276,7 +284,7 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
         1.0 - np.exp(-2.0 * np.pi**2 * BAND_SIGMA_TILE[-1] ** 2 * f2))
     den = kl * kl + LIGHT_REGULARISATION**2 * k2
     g = np.where(den > 0, 1j * kl * band / np.where(den > 0, den, 1.0), 0.0)
-    out = sfft.irfft2(sfft.rfft2(x, workers=-1) * g.astype(np.complex64), s=x.shape, workers=-1)
+    out = sfft.irfft2(sfft.rfft2(x, workers=_workers()) * g.astype(np.complex64), s=x.shape, workers=_workers())
     return np.ascontiguousarray(out[:h, :w], dtype=np.float32)
 
 

@@ -36,6 +36,14 @@ import math
 
 from mrtool.errors import InputError, UsageError
 
+
+def _workers():
+    """FFT threads: mrtool's thread rule (--threads, MRTOOL_THREADS, 1 under make -j, else all
+    cores). pocketfft splits work over independent lines, so results do not depend on it."""
+    from mrtool import threads
+
+    return threads.current()
+
 #: Normals steeper than this (angle from the texture plane's normal, degrees) are clamped to it
 #: before the slope -x/z is taken: at z -> 0 the slope is unbounded, and an 8-bit normal map
 #: cannot tell 89 from 90 degrees anyway (one code value of x near 1 spans several degrees).
@@ -96,15 +104,15 @@ def integrate_slopes(p, q):
         raise UsageError(f"slopes must be two (H, W) arrays of one shape, got {p.shape} and {q.shape}")
     h, w = p.shape
     dx, dy = derivative_response(h, w)
-    fp = sfft.rfft2(p, workers=-1)
-    fq = sfft.rfft2(q, workers=-1)
+    fp = sfft.rfft2(p, workers=_workers())
+    fq = sfft.rfft2(q, workers=_workers())
     den = (dx * dx.conj()).real + (dy * dy.conj()).real
     num = dx.conj() * fp + dy.conj() * fq
     # Frequencies central differences cannot see (DC and Nyquist) get zero: den is exactly 0
     # there (sin(0) = sin(pi) = 0 up to rounding, so compare with a relative tolerance).
     visible = den > 1e-9 * max(w, h) ** 2
     fz = np.where(visible, num / np.where(visible, den, 1.0), 0.0)
-    return sfft.irfft2(fz, s=(h, w), workers=-1)
+    return sfft.irfft2(fz, s=(h, w), workers=_workers())
 
 
 def integrate_normals(normal):

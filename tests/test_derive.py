@@ -275,3 +275,23 @@ def test_shading_signal_shift_in_shift_out_and_option_errors():
     for bad in (-1.0, math.nan):
         with pytest.raises(UsageError, match="--light-weight"):
             dv.check_light(90.0, bad)
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    from mrtool import threads
+    from mrtool.integrate import integrate_normals
+
+    rng = np.random.default_rng(11)
+    x = rng.random((512, 384), dtype=np.float32)
+    out = []
+    try:
+        for n in (1, 2):
+            threads.configure(n)
+            d = dv.derive_depth(x, light=45.0)
+            m = dv.derive_depth(x, wrap=False)
+            z, ds = integrate_normals(dv.normals_from_slopes(*dv.depth_slopes(d, 0.1)))
+            out.append((d, m, z, ds))
+    finally:
+        threads.configure(None)
+    (d1, m1, z1, s1), (d2, m2, z2, s2) = out
+    assert np.array_equal(d1, d2) and np.array_equal(m1, m2) and np.array_equal(z1, z2) and s1 == s2
