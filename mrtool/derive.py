@@ -6,7 +6,8 @@ detail sizes, as CrazyBump and Knald expose them, weighted per band and summed; 
 follows from the depth at the chosen depth scale. Why this works at all: under sky light a
 cavity is darker the deeper it is relative to its surroundings (ambient occlusion), so
 luminance is roughly a high-passed height, and weighting the coarser bands up undoes the
-high-pass. Albedo variation and key-light shading are what it gets wrong (docs/derive.md).
+high-pass. Albedo variation and key-light shading are what it gets wrong (docs/derive.md); a
+key light whose direction is known is integrated back (``shading_signal``, ``--light``).
 
 Bands (``BANDS``) are differences of Gaussians. Their sizes are fractions of the tile, not
 texels, so the same photo at 512 or 2048 texels gives the same relief. Filters run in the
@@ -27,6 +28,7 @@ def _workers():
     from mrtool import threads
 
     return threads.current()
+
 
 #: Band names, finest first.
 BANDS = ("fine", "medium", "large", "huge")

@@ -44,6 +44,7 @@ def _workers():
 
     return threads.current()
 
+
 #: Normals steeper than this (angle from the texture plane's normal, degrees) are clamped to it
 #: before the slope -x/z is taken: at z -> 0 the slope is unbounded, and an 8-bit normal map
 #: cannot tell 89 from 90 degrees anyway (one code value of x near 1 spans several degrees).

@@ -54,6 +54,8 @@ def test_luminance_table_equals_formula_and_channel_handling():
     direct = dv.luminance(px, srgb=True)
     table = dv.luminance(px, srgb=True, levels=255)
     assert np.abs(direct - table).max() < 1e-6
+    px16 = (rng.integers(0, 65536, (9, 7, 3)) / 65535.0).astype(np.float32)
+    assert np.abs(dv.luminance(px16, levels=65535) - dv.luminance(px16)).max() < 1e-6
     lin = dv.srgb_to_linear(px[..., :3])
     assert np.allclose(direct, lin @ np.array(dv.REC709_LUMA, np.float32), atol=1e-6)
     # Alpha is ignored, grey and grey + alpha use the grey channel.
