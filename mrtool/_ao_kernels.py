@@ -481,3 +481,10 @@ def lowpass_occluded(ao, out):
                  + 2.0 * (np.float64(ao[ym, x]) + ao[yp, x] + ao[y, xm] + ao[y, xp])
                  + np.float64(ao[ym, xm]) + ao[ym, xp] + ao[yp, xm] + ao[yp, xp])
             out[y, x] = s / 16.0
+
+
+# Serial twins of the parallel kernels, for small maps: a parallel region costs a thread
+# hand-off per call (and waits for a time slice when the machine is busy), which dominated
+# bakes below ~256 x 256 (50 azimuths = 150 regions). prange runs as range here.
+sweep_batch_serial = njit(cache=True)(sweep_batch.py_func)
+accumulate_serial = njit(cache=True)(accumulate.py_func)

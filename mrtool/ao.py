@@ -56,6 +56,10 @@ NEAR_MIDPOINTS = True
 SAMPLINGS = ("bilinear", "nearest")
 
 
+#: Maps smaller than this run the serial twins of the parallel kernels: below it a parallel
+#: region's hand-off costs more than it saves (measured in the benchmark's 64 x 64 rows).
+PARALLEL_MIN_TEXELS = 256 * 256
+
 #: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
 #: texture, and it keeps float32 heights finite.
 MAX_RELIEF = 1e6
@@ -227,7 +231,8 @@ def _radii(kern, frames, items, near, nearest):
     flips = np.array([a.flip for _, a in items], np.bool_)
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
-    kern.sweep_batch(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
+    sweep = kern.sweep_batch if h * w >= PARALLEL_MIN_TEXELS else kern.sweep_batch_serial
+    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
     return [out[b] for b in range(nb)]
 
 
@@ -303,13 +308,10 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         # one polygon triangle: w_a r_a r_b, accumulated in r_a's frame
         ra, rb = pending[a], pending[b]
         fa, fb = plan[a].frame, plan[b].frame
-        if fa == fb:
-            acc = sums if fa == "x" else sums_y
-            kern.accumulate(acc, wts[a], ra, rb)
-        else:
-            rb_in_a = rb.T  # strided view, only at the four frame changes
-            acc = sums if fa == "x" else sums_y
-            kern.accumulate(acc, wts[a], ra, rb_in_a)
+        accumulate = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
+        acc = sums if fa == "x" else sums_y
+        # at the four frame changes rb is read through a strided (transposed) view
+        accumulate(acc, wts[a], ra, rb if fa == fb else rb.T)
 
     bsize = _batch_size(h, w)
     pos = 0

@@ -258,10 +258,12 @@ def test_finish_refuses_incomplete_or_mixed_partials():
         ao.bake_ao_partial(d, 0.1, 8, [8])
 
 
-def test_thread_count_does_not_change_a_byte():
+def test_thread_count_does_not_change_a_byte(monkeypatch):
     import numba
 
     d = synth.synth("weave", 64)
+    serial = ao.bake_ao(d, 0.1)  # small maps run the serial twins of the kernels
+    monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)  # force the parallel kernels
     old = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -270,7 +272,7 @@ def test_thread_count_does_not_change_a_byte():
         two = ao.bake_ao(d, 0.1)
     finally:
         numba.set_num_threads(old)
-    assert one.tobytes() == two.tobytes()
+    assert one.tobytes() == two.tobytes() == serial.tobytes()
 
 
 def test_stack_regrowth_gives_the_same_result(monkeypatch):
