@@ -1,0 +1,293 @@
+"""Meshes for the preview renderer: plane, cube, sphere, torus, the Utah teapot, arrays from OBJ files.
+
+Every mesh is a :class:`Mesh` of plain numpy arrays, world space right-handed with z up:
+
+- ``positions`` (V, 3) float64 world coordinates,
+- ``uv`` (V, 2) float64 texture coordinates (s, t) before ``--tile`` is applied,
+- ``tangents`` (V, 3) float64: dP/ds, world units per texture unit (not normalised: its length is
+  the texture's scale on the surface, which sets the relief's physical depth),
+- ``bitangents`` (V, 3) float64: dP/dt, likewise,
+- ``normals`` (V, 3) float64 unit outward normals,
+- ``triangles`` (F, 3) int32 vertex indices.
+
+Texture coordinates follow the project's convention (s to the right, t upwards), and each mesh is
+built so that its frame is right-handed seen from outside (dP/ds x dP/dt points along the outward
+normal): a texture is never mirrored on the surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrtool.errors import InputError, UsageError
+
+#: Built-in mesh names accepted by ``--mesh`` (anything else must be an ``.obj`` path).
+BUILTIN_MESHES = ("plane", "cube", "sphere", "torus", "teapot")
+
+#: Grid resolution of the analytic meshes (quads per side / around). The relief is traced per pixel,
+#: so these only shape the silhouette; 96 segments keep the sphere's outline smooth at 1024 pixels.
+SPHERE_SEGMENTS = 96
+TORUS_SEGMENTS = (96, 48)
+#: Teapot: quads per Bezier patch side (32 patches, 16x16 quads each: 16384 triangles).
+TEAPOT_PATCH_STEPS = 16
+#: Torus radii (major, minor) so that the torus fits the unit cube like the other meshes.
+TORUS_RADII = (0.35, 0.15)
+
+
+@dataclass
+class Mesh:
+    positions: np.ndarray
+    uv: np.ndarray
+    tangents: np.ndarray
+    bitangents: np.ndarray
+    normals: np.ndarray
+    triangles: np.ndarray
+    name: str = ""
+
+    def bounds(self) -> tuple[np.ndarray, float]:
+        """Centre and radius of a bounding sphere (centre of the bounding box)."""
+        lo = self.positions.min(axis=0)
+        hi = self.positions.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        radius = float(np.sqrt(((self.positions - centre) ** 2).sum(axis=1).max()))
+        return centre, max(radius, 1e-9)
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _grid_triangles(nu: int, nv: int, offset: int = 0) -> np.ndarray:
+    """Two triangles per quad of an (nv+1) x (nu+1) vertex grid stored row-major (v major)."""
+    i, j = np.meshgrid(np.arange(nv), np.arange(nu), indexing="ij")
+    a = (i * (nu + 1) + j).ravel() + offset
+    b = a + 1
+    c = a + (nu + 1)
+    d = c + 1
+    return np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int32)
+
+
+def plane() -> Mesh:
+    """The unit square [-0.5, 0.5]^2 at z = 0 facing +z; (s, t) = (x + 0.5, y + 0.5)."""
+    p = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [-0.5, 0.5, 0.0], [0.5, 0.5, 0.0]])
+    uv = p[:, :2] + 0.5
+    ones = np.ones((4, 1))
+    return Mesh(
+        positions=p,
+        uv=uv,
+        tangents=ones * [1.0, 0.0, 0.0],
+        bitangents=ones * [0.0, 1.0, 0.0],
+        normals=ones * [0.0, 0.0, 1.0],
+        triangles=_grid_triangles(1, 1),
+        name="plane",
+    )
+
+
+def cube() -> Mesh:
+    """The cube [-0.5, 0.5]^3; every face carries the whole texture, upright seen from outside."""
+    # (normal, tangent = dP/ds, bitangent = dP/dt) per face, chosen right-handed (T x B = N).
+    faces = [
+        ((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+        ((0, 0, -1), (1, 0, 0), (0, -1, 0)),
+        ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+        ((-1, 0, 0), (0, -1, 0), (0, 0, 1)),
+        ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+        ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    ]
+    pos, uv, tan, bit, nor, tri = [], [], [], [], [], []
+    for k, (n, t, b) in enumerate(faces):
+        n, t, b = (np.array(x, float) for x in (n, t, b))
+        for s, tt in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            pos.append(0.5 * n + (s - 0.5) * t + (tt - 0.5) * b)
+            uv.append((s, tt))
+            tan.append(t)
+            bit.append(b)
+            nor.append(n)
+        tri.append(_grid_triangles(1, 1, offset=4 * k))
+    return Mesh(
+        np.array(pos), np.array(uv, float), np.array(tan), np.array(bit), np.array(nor),
+        np.concatenate(tri), name="cube",
+    )
+
+
+def sphere(segments: int = SPHERE_SEGMENTS) -> Mesh:
+    """Sphere of radius 0.5 at the origin. s = 2 * longitude / (2 pi) (two tiles around, so texels
+    are square at the equator), t = latitude from the south pole (0) to the north pole (1)."""
+    nu, nv = segments, segments // 2
+    s = np.linspace(0.0, 2.0, nu + 1)
+    t = np.linspace(0.0, 1.0, nv + 1)
+    tt, ss = np.meshgrid(t, s, indexing="ij")
+    phi = np.pi * ss  # longitude, 2 tiles = 2 pi
+    theta = np.pi * (tt - 0.5)  # latitude
+    r = 0.5
+    cp, sp, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    p = np.stack([r * ct * cp, r * ct * sp, r * st], -1)
+    dps = np.stack([-r * ct * sp, r * ct * cp, 0 * ct], -1) * np.pi
+    dpt = np.stack([-r * st * cp, -r * st * sp, r * ct], -1) * np.pi
+    n = np.stack([ct * cp, ct * sp, st], -1)
+    return Mesh(
+        p.reshape(-1, 3), np.stack([ss, tt], -1).reshape(-1, 2), dps.reshape(-1, 3),
+        dpt.reshape(-1, 3), n.reshape(-1, 3), _grid_triangles(nu, nv), name="sphere",
+    )
+
+
+def torus(segments: tuple[int, int] = TORUS_SEGMENTS, radii: tuple[float, float] = TORUS_RADII) -> Mesh:
+    """Torus around z. s runs around the major circle (3 tiles), t around the tube (1 tile), so the
+    texture's aspect is close to square on the outer side."""
+    (nu, nv), (big, small) = segments, radii
+    s = np.linspace(0.0, 3.0, nu + 1)
+    t = np.linspace(0.0, 1.0, nv + 1)
+    tt, ss = np.meshgrid(t, s, indexing="ij")
+    phi = 2 * np.pi * ss / 3.0
+    psi = 2 * np.pi * tt
+    cp, sp, cq, sq = np.cos(phi), np.sin(phi), np.cos(psi), np.sin(psi)
+    ring = big + small * cq
+    p = np.stack([ring * cp, ring * sp, small * sq], -1)
+    dps = np.stack([-ring * sp, ring * cp, 0 * cp], -1) * (2 * np.pi / 3.0)
+    dpt = np.stack([-small * sq * cp, -small * sq * sp, small * cq], -1) * (2 * np.pi)
+    n = np.stack([cq * cp, cq * sp, sq], -1)
+    return Mesh(
+        p.reshape(-1, 3), np.stack([ss, tt], -1).reshape(-1, 2), dps.reshape(-1, 3),
+        dpt.reshape(-1, 3), n.reshape(-1, 3), _grid_triangles(nu, nv), name="torus",
+    )
+
+
+def _bernstein(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic Bernstein basis and its derivative at x, shapes (len(x), 4)."""
+    x = np.asarray(x, float)[:, None]
+    y = 1.0 - x
+    b = np.concatenate([y**3, 3 * x * y**2, 3 * x**2 * y, x**3], 1)
+    db = np.concatenate([-3 * y**2, 3 * y**2 - 6 * x * y, 6 * x * y - 3 * x**2, 3 * x**2], 1)
+    return b, db
+
+
+def bezier_mesh(patches: np.ndarray, steps: int = TEAPOT_PATCH_STEPS, name: str = "teapot") -> Mesh:
+    """Tessellate bicubic Bezier patches, shape (P, 16, 3) (4x4 control points, row-major).
+
+    Each patch carries the whole texture: u follows the control rows' columns (index j), v the rows
+    (index i), and (s, t) = (u, v). The tangent frame is the patch's exact derivative, dP/du and
+    dP/dv. The Utah teapot's patches are ordered so that dP/du x dP/dv points outwards for most of
+    them; a patch whose frame points inwards (seen from its own centroid's direction) gets s = 1 - u,
+    which turns the frame without mirroring the texture.
+    """
+    patches = np.asarray(patches, float)
+    if patches.ndim != 3 or patches.shape[1:] != (16, 3):
+        raise InputError(f"Bezier patches must be (P, 16, 3), got shape {patches.shape}")
+    cp = patches.reshape(-1, 4, 4, 3)
+    x = np.linspace(0.0, 1.0, steps + 1)
+    b, db = _bernstein(x)
+    centre = 0.5 * (patches.reshape(-1, 3).min(0) + patches.reshape(-1, 3).max(0))
+    pos, uv, tan, bit, nor, tri = [], [], [], [], [], []
+    vv, uu = np.meshgrid(x, x, indexing="ij")
+    for k in range(cp.shape[0]):
+        c = cp[k]
+        # P(v, u) = sum_ij B_i(v) B_j(u) c[i, j]
+        p = np.einsum("ai,bj,ijk->abk", b, b, c)
+        du = np.einsum("ai,bj,ijk->abk", b, db, c)
+        dv = np.einsum("ai,bj,ijk->abk", db, b, c)
+        n = np.cross(du, dv)
+        ln = np.linalg.norm(n, axis=-1)
+        # Degenerate points (the lid's knob and the bottom collapse a patch edge): take the normal a
+        # hair inside the patch, where the derivatives are regular.
+        bad = ln < 1e-9 * max(1.0, float(np.abs(c).max()))
+        if bad.any():
+            eps = 1e-4
+            xb = np.clip(x, eps, 1 - eps)
+            bb, dbb = _bernstein(xb)
+            du2 = np.einsum("ai,bj,ijk->abk", bb, dbb, c)
+            dv2 = np.einsum("ai,bj,ijk->abk", dbb, bb, c)
+            n2 = np.cross(du2, dv2)
+            n = np.where(bad[..., None], n2, n)
+        n = _normalise(n)
+        mid = p[steps // 2, steps // 2]
+        outward = float(np.sum(n * (p - centre)))
+        s = uu.copy()
+        if outward < 0.0:
+            # s = 1 - u: dP/ds = -dP/du, so the frame turns outwards and the texture is not mirrored.
+            s = 1.0 - uu
+            du = -du
+            n = -n
+        del mid
+        off = sum(len(a) for a in pos)
+        pos.append(p.reshape(-1, 3))
+        uv.append(np.stack([s, vv], -1).reshape(-1, 2))
+        tan.append(du.reshape(-1, 3))
+        bit.append(dv.reshape(-1, 3))
+        nor.append(n.reshape(-1, 3))
+        tri.append(_grid_triangles(steps, steps, offset=off))
+    return Mesh(
+        np.concatenate(pos), np.concatenate(uv), np.concatenate(tan), np.concatenate(bit),
+        np.concatenate(nor), np.concatenate(tri), name=name,
+    )
+
+
+def tangent_frames(positions: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
+                   normals: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-vertex dP/ds, dP/dt and unit normals from texture coordinates (for OBJ meshes).
+
+    Each triangle's exact dP/ds, dP/dt (solving its edge equations) is averaged over the triangles
+    sharing a vertex, weighted by their area; triangles with degenerate texture coordinates add
+    nothing. Without ``normals``, area-weighted face normals are used.
+    """
+    p = np.asarray(positions, float)
+    uv = np.asarray(uv, float)
+    f = np.asarray(triangles, np.int64)
+    e1 = p[f[:, 1]] - p[f[:, 0]]
+    e2 = p[f[:, 2]] - p[f[:, 0]]
+    d1 = uv[f[:, 1]] - uv[f[:, 0]]
+    d2 = uv[f[:, 2]] - uv[f[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    ok = np.abs(det) > 1e-14
+    r = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
+    t_face = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r
+    b_face = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r
+    fn = np.cross(e1, e2)
+    area = np.linalg.norm(fn, axis=1)
+    w = (area * ok)[:, None]
+    v = len(p)
+    tan = np.zeros((v, 3))
+    bit = np.zeros((v, 3))
+    wsum = np.zeros((v, 1))
+    nacc = np.zeros((v, 3))
+    for k in range(3):
+        np.add.at(tan, f[:, k], t_face * w)
+        np.add.at(bit, f[:, k], b_face * w)
+        np.add.at(wsum, f[:, k], w)
+        np.add.at(nacc, f[:, k], fn)
+    wsum = np.where(wsum > 0, wsum, 1.0)
+    tan /= wsum
+    bit /= wsum
+    nor = _normalise(nacc) if normals is None else _normalise(np.asarray(normals, float))
+    return tan, bit, nor
+
+
+def from_arrays(positions, uv, triangles, normals=None, name: str = "obj") -> Mesh:
+    """A mesh from OBJ-like arrays; tangents from the texture coordinates."""
+    positions = np.asarray(positions, float)
+    triangles = np.asarray(triangles, np.int32)
+    if uv is None or len(uv) != len(positions):
+        raise InputError(f"{name}: the mesh has no texture coordinates (an OBJ needs 'vt' entries)")
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
+        raise InputError(f"{name}: the mesh has no triangles")
+    tan, bit, nor = tangent_frames(positions, uv, triangles, normals)
+    return Mesh(positions, np.asarray(uv, float), tan, bit, nor, triangles, name=name)
+
+
+def builtin(name: str, teapot_patches: np.ndarray | None = None) -> Mesh:
+    """A built-in mesh by name (``teapot`` needs its Bezier patches, read by ``mrtool.io``)."""
+    if name == "plane":
+        return plane()
+    if name == "cube":
+        return cube()
+    if name == "sphere":
+        return sphere()
+    if name == "torus":
+        return torus()
+    if name == "teapot":
+        if teapot_patches is None:
+            raise UsageError("the teapot mesh needs its Bezier patches")
+        return bezier_mesh(teapot_patches)
+    raise UsageError(f"--mesh {name!r}: expected one of {', '.join(BUILTIN_MESHES)} or a FILE.obj")

@@ -1,0 +1,166 @@
+"""Relief intersection and filtered lookups: the Python front of the numba kernels.
+
+A *depth stack* is the list of depth layers the rays intersect (Eq. 2 at every sample: weights are
+normalised to sum to 1, each layer has its own size and tile factor). A *shading stack* is the list
+of normal + AO layers that shade the hit (Eq. 1 for normals; AO per layer rescaled by Eq. 6 and
+multiplied, as the paper combines meta-relief AO maps). Both are flattened into contiguous arrays
+for the kernels in :mod:`mrtool.preview._relief_kernels`.
+
+Texture coordinates: s to the right, t upwards, texel (row, col) centred at ((col + 0.5) / W,
+1 - (row + 0.5) / H), every map toroidal (CONVENTIONS.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrtool.errors import UsageError
+
+SEARCH_MODES = ("exact", "linear")
+#: Defaults of the linear search (Policarpo, Oliveira and Comba 2005 used 10 linear and 5-6 binary
+#: steps on a GPU; NOTES.md measured 16 + 6 to miss thin walls on most pixels). 32 + 6 is our
+#: default for `--search linear`; `mrtool bench preview` reports the error against steps.
+DEFAULT_STEPS = 32
+DEFAULT_REFINE = 6
+
+
+def max_mip(depth: np.ndarray) -> list[np.ndarray]:
+    """Minimum-depth (maximum-height) pyramid of a bilinear depth field.
+
+    Level 0 holds, for each cell between four texel centres (cell (r, c) has corners (r, c),
+    (r, c+1), (r+1, c), (r+1, c+1), wrapped), the smallest corner depth: a bilinear patch's extremes
+    lie at its corners, so no point of the cell is shallower. Each level above is the minimum of
+    2 x 2 nodes (an odd last row or column is kept alone), up to a single node.
+    """
+    d = np.asarray(depth, np.float32)
+    cell = np.minimum(np.minimum(d, np.roll(d, -1, 1)), np.minimum(np.roll(d, -1, 0), np.roll(d, (-1, -1), (0, 1))))
+    levels = [cell]
+    while levels[-1].shape != (1, 1):
+        a = levels[-1]
+        h, w = a.shape
+        if h % 2:
+            a = np.concatenate([a, a[-1:]], 0)
+        if w % 2:
+            a = np.concatenate([a, a[:, -1:]], 1)
+        a = np.minimum(np.minimum(a[0::2, 0::2], a[1::2, 0::2]), np.minimum(a[0::2, 1::2], a[1::2, 1::2]))
+        levels.append(a)
+    return levels
+
+
+def box_pyramid(img: np.ndarray) -> list[np.ndarray]:
+    """Mip pyramid of an (H, W, C) map by 2 x 2 box averages (wrapped tiles; an odd last row or
+    column is averaged with its own copy), down to 1 x 1."""
+    levels = [np.asarray(img, np.float32)]
+    while levels[-1].shape[:2] != (1, 1):
+        a = levels[-1]
+        h, w = a.shape[:2]
+        if h % 2:
+            a = np.concatenate([a, a[-1:]], 0)
+        if w % 2:
+            a = np.concatenate([a, a[:, -1:]], 1)
+        a = 0.25 * (a[0::2, 0::2] + a[1::2, 0::2] + a[0::2, 1::2] + a[1::2, 1::2])
+        levels.append(a.astype(np.float32))
+    return levels
+
+
+@dataclass
+class DepthStack:
+    """Flattened depth layers for the intersection kernels."""
+
+    dflat: np.ndarray
+    doff: np.ndarray
+    dh: np.ndarray
+    dw: np.ndarray
+    dwt: np.ndarray
+    dtile: np.ndarray
+    dlow: float
+    mflat: np.ndarray
+    moff: np.ndarray
+    mh: np.ndarray
+    mw: np.ndarray
+    nlev: int
+
+    def args(self):
+        return (self.dflat, self.doff, self.dh, self.dw, self.dwt, self.dtile, self.dlow,
+                self.mflat, self.moff, self.mh, self.mw, self.nlev)
+
+
+def depth_stack(layers) -> DepthStack:
+    """layers: iterable of (depth (H, W) in [0, 1], tile > 0, weight >= 0); weights normalised.
+
+    Zero-weight layers are dropped. With a single layer, its maximum-mipmap pyramid is built for
+    the exact search.
+    """
+    layers = [(np.asarray(d, np.float32), float(t), float(w)) for d, t, w in layers if float(w) > 0]
+    if not layers:
+        raise UsageError("the depth weights (wd) of all layers are 0: at least one must be > 0")
+    for d, t, w in layers:
+        if d.ndim != 2 or d.size == 0:
+            raise UsageError(f"a depth layer must be a non-empty (H, W) map, got shape {d.shape}")
+        if not np.all(np.isfinite(d)):
+            raise UsageError("a depth layer holds NaN or Inf values")
+        if not (t > 0 and np.isfinite(t)):
+            raise UsageError(f"tile {t}: expected a finite number > 0")
+    tot = sum(w for _, _, w in layers)
+    dflat = np.concatenate([np.clip(d, 0.0, 1.0).ravel() for d, _, _ in layers]).astype(np.float32)
+    sizes = [d.size for d, _, _ in layers]
+    doff = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    dh = np.array([d.shape[0] for d, _, _ in layers], np.int64)
+    dw = np.array([d.shape[1] for d, _, _ in layers], np.int64)
+    dwt = np.array([w / tot for _, _, w in layers], np.float64)
+    dtile = np.array([t for _, t, _ in layers], np.float64)
+    dlow = float(sum(wt * float(np.clip(d, 0, 1).min()) for wt, (d, _, _) in zip(dwt, layers)))
+    if len(layers) == 1:
+        levels = max_mip(np.clip(layers[0][0], 0.0, 1.0))
+        mflat = np.concatenate([lv.ravel() for lv in levels]).astype(np.float32)
+        moff = np.concatenate([[0], np.cumsum([lv.size for lv in levels])[:-1]]).astype(np.int64)
+        mh = np.array([lv.shape[0] for lv in levels], np.int64)
+        mw = np.array([lv.shape[1] for lv in levels], np.int64)
+        nlev = len(levels)
+    else:
+        mflat = np.zeros(1, np.float32)
+        moff = np.zeros(1, np.int64)
+        mh = np.ones(1, np.int64)
+        mw = np.ones(1, np.int64)
+        nlev = 0
+    return DepthStack(dflat, doff, dh, dw, dwt, dtile, dlow, mflat, moff, mh, mw, nlev)
+
+
+def _mode(search: str) -> int:
+    if search not in SEARCH_MODES:
+        raise UsageError(f"--search {search!r}: expected one of {', '.join(SEARCH_MODES)}")
+    return SEARCH_MODES.index(search)
+
+
+def check_steps(steps, refine) -> tuple[int, int]:
+    steps = DEFAULT_STEPS if steps is None else int(steps)
+    refine = DEFAULT_REFINE if refine is None else int(refine)
+    if not 1 <= steps <= 100000:
+        raise UsageError(f"--steps {steps}: expected an integer from 1 to 100000")
+    if not 0 <= refine <= 64:
+        raise UsageError(f"--refine {refine}: expected an integer from 0 to 64")
+    return steps, refine
+
+
+def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps=None,
+              refine=None, use_mip: bool = True) -> np.ndarray:
+    """Depth d of the first hit of rays s(d) = s0 + sd d, t(d) = t0 + td d with the depth stack.
+
+    Rays start on the polygon (d = 0) at texture point (s0, t0) and move (sd, td) texture units
+    per unit of depth. Returns d in [0, 1] per ray (float64). ``use_mip=False`` forces the
+    pyramid-free exact traversal (for tests of both paths).
+    """
+    from mrtool.preview import _relief_kernels as K
+
+    mode = _mode(search)
+    steps, refine = check_steps(steps, refine)
+    s0, t0, sd, td = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel())
+                      for x in (s0, t0, sd, td))
+    out = np.empty(s0.shape[0], np.float64)
+    args = list(stack.args())
+    if not use_mip:
+        args[11] = 0
+    K.intersect_kernel(mode, *args, s0, t0, sd, td, steps, refine, out)
+    return out

@@ -1,0 +1,243 @@
+"""The preview renderer's library entry: :func:`render` (one image) and :func:`render_sweep` (a grid).
+
+Inputs are numpy arrays (the task reads files with ``mrtool.io``): relief layers (normal, depth, AO,
+the depth scale each was made at, weights wn / wd and a tile factor), an optional sRGB albedo, and a
+:class:`~mrtool.preview.meshes.Mesh`.
+
+Scene conventions (issue 5): world space right-handed, z up; relief below the polygon, the point of
+depth d at z = -depth_scale * d in texture units (on the plane with tile 1, world units); pinhole
+camera, vertical fov; directional light, ``light`` pointing towards it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mrtool.errors import UsageError
+from mrtool.preview import camera as C
+from mrtool.preview import relief as R
+from mrtool.preview import shading as S
+
+#: Fallback depth scale when neither --depth-scale nor the texture gives one (CONVENTIONS.md's
+#: typical range is 0.02 to 0.2).
+FALLBACK_DEPTH_SCALE = 0.05
+#: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB).
+MAX_SIDE = 16384
+#: Supersampling factors accepted by --spp (a k x k grid of samples per pixel, box filtered).
+SPP_VALUES = (1, 4, 9, 16, 25, 36, 49, 64)
+
+
+@dataclass
+class Layer:
+    """One relief layer. normal: (H, W, 3) unit OpenGL tangent normals or None; depth: (H, W) in
+    [0, 1] or None; ao: (H, W) visibility in [0, 1] or None; depth_scale: the scale the maps were
+    made at (None if unknown); wn, wd: Eq. 1 / Eq. 2 weights; tile: tile factor relative to the
+    base layer (may be fractional)."""
+
+    normal: np.ndarray | None
+    depth: np.ndarray | None
+    ao: np.ndarray | None = None
+    depth_scale: float | None = None
+    wn: float = 1.0
+    wd: float = 1.0
+    tile: float = 1.0
+    name: str = ""
+
+
+@dataclass
+class Result:
+    image: np.ndarray              # (H, W, 3) sRGB-encoded float32 in [0, 1]
+    aov: np.ndarray | None         # (H, W, 4) float32 u, v, depth, hit (pixel centres) or None
+    stats: dict = field(default_factory=dict)
+
+
+def _vec3(v, what):
+    if v is None:
+        return None
+    a = np.asarray(v, float).ravel()
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise UsageError(f"{what} {v!r}: expected three finite numbers X,Y,Z")
+    return a
+
+
+def _shade_stack(layers, depth_scale, use_ao):
+    """Flatten normal + AO mip pyramids of the layers that shade (wn > 0 or AO used)."""
+    wn_tot = sum(ly.wn for ly in layers if ly.normal is not None)
+    wd_tot = sum(ly.wd for ly in layers if ly.depth is not None)
+    flats, offs, hs, ws, nlevs, tiles, wns, ks, aos = [], [], [], [], [], [], [], [], []
+    maxlev = 1
+    pyramids = []
+    pos = 0
+    for ly in layers:
+        has_n = ly.normal is not None and ly.wn > 0
+        # AO of a layer contributes only where its depth does (Eq. 6 with k = 0 gives AO = 1)
+        has_ao = use_ao and ly.ao is not None and ly.depth is not None and ly.wd > 0
+        if not (has_n or has_ao):
+            continue
+        ref = ly.normal if has_n else ly.ao
+        h, w = ref.shape[:2]
+        img = np.zeros((h, w, 3), np.float32)
+        if has_n:
+            img[..., 0] = ly.normal[..., 0]
+            img[..., 1] = ly.normal[..., 1]
+        if has_ao:
+            ds_i = ly.depth_scale if ly.depth_scale else depth_scale
+            k = (ly.wd / wd_tot) * depth_scale / ds_i
+            a = ly.ao if ly.ao.shape[:2] == (h, w) else None
+            if a is None:
+                raise UsageError(f"{ly.name}: AO and normal maps differ in size")
+            img[..., 2] = a if abs(k - 1.0) < 1e-12 else S.rescale_ao(a, k)
+        else:
+            img[..., 2] = 1.0
+        pyr = R.box_pyramid(img)
+        pyramids.append(pyr)
+        maxlev = max(maxlev, len(pyr))
+        tiles.append(ly.tile)
+        wns.append(ly.wn / wn_tot if has_n and wn_tot > 0 else 0.0)
+        ds_i = ly.depth_scale if ly.depth_scale else depth_scale
+        ks.append(depth_scale / ds_i)
+        aos.append(1.0 if has_ao else 0.0)
+    if not pyramids:  # nothing shades: a flat normal, no AO
+        pyramids.append(R.box_pyramid(np.array([[[0.0, 0.0, 1.0]]], np.float32)))
+        tiles.append(1.0)
+        wns.append(1.0)
+        ks.append(1.0)
+        aos.append(0.0)
+    n = len(pyramids)
+    soff = np.zeros((n, maxlev), np.int64)
+    sh = np.ones((n, maxlev), np.int64)
+    sw = np.ones((n, maxlev), np.int64)
+    for li, pyr in enumerate(pyramids):
+        for k, lv in enumerate(pyr):
+            soff[li, k] = pos
+            sh[li, k], sw[li, k] = lv.shape[:2]
+            flats.append(lv.ravel())
+            pos += lv.size
+        nlevs.append(len(pyr))
+    return (np.concatenate(flats).astype(np.float32), soff, sh, sw, np.array(nlevs, np.int64),
+            np.array(tiles, float), np.array(wns, float), np.array(ks, float), np.array(aos, float))
+
+
+def _color_pyramid(color, color_linear):
+    if color is None:
+        g = float(S.srgb_to_linear(np.float32(S.NEUTRAL_SRGB)))
+        img = np.full((1, 1, 3), g, np.float32)
+    else:
+        c = np.asarray(color, np.float32)
+        if c.ndim == 2:
+            c = c[..., None]
+        if c.shape[2] == 1 or c.shape[2] == 2:
+            c = np.repeat(c[..., :1], 3, axis=2)
+        c = c[..., :3]
+        img = c if color_linear else S.srgb_to_linear(c)
+    pyr = R.box_pyramid(img)
+    off = np.concatenate([[0], np.cumsum([lv.size for lv in pyr])[:-1]]).astype(np.int64)
+    return (np.concatenate([lv.ravel() for lv in pyr]).astype(np.float32), off,
+            np.array([lv.shape[0] for lv in pyr], np.int64),
+            np.array([lv.shape[1] for lv in pyr], np.int64), len(pyr))
+
+
+def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), tile=1.0, eye=None,
+           target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
+           search="exact", steps=None, refine=None, spp=1, aov=False) -> Result:
+    """Render the relief layer stack on a mesh. Returns sRGB pixels, optional AOVs and stage times.
+
+    ``layers[0]`` is the base layer (its recorded depth scale is the default ``depth_scale``, and
+    the colour texture is tiled like it). ``tile`` multiplies every layer's texture coordinates.
+    """
+    stats: dict = {}
+    t_all = time.perf_counter()
+    width, height = (int(x) for x in size)
+    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE):
+        raise UsageError(f"--size {width}x{height}: each side must be 1 to {MAX_SIDE} pixels")
+    if not (np.isfinite(tile) and tile > 0):
+        raise UsageError(f"--tile {tile}: expected a number > 0")
+    if spp not in SPP_VALUES:
+        raise UsageError(f"--spp {spp}: expected a square number of samples, one of "
+                         f"{', '.join(map(str, SPP_VALUES))}")
+    if not layers:
+        raise UsageError("no relief layer to render")
+    eye, target, up, light = (_vec3(v, n) for v, n in
+                              ((eye, "--eye"), (target, "--target"), (up, "--up"), (light, "--light")))
+    base = layers[0]
+    if depth_scale is None:
+        depth_scale = base.depth_scale if base.depth_scale else FALLBACK_DEPTH_SCALE
+        if not base.depth_scale:
+            stats["note"] = (f"the relief records no depth scale; rendering with "
+                             f"{FALLBACK_DEPTH_SCALE} (give --depth-scale)")
+    depth_scale = float(depth_scale)
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise UsageError(f"--depth-scale {depth_scale}: expected a number > 0 (typically 0.02 to 0.2)")
+    steps, refine = R.check_steps(steps, refine)
+    mode = R._mode(search)
+
+    t = time.perf_counter()
+    stack = R.depth_stack([(ly.depth, ly.tile, ly.wd) for ly in layers if ly.depth is not None and ly.wd > 0])
+    shade = _shade_stack(layers, depth_scale, ao)
+    cpyr = _color_pyramid(color, color_linear)
+    stats["prepare_s"] = time.perf_counter() - t
+
+    k = int(round(np.sqrt(spp)))
+    centre, radius = mesh.bounds()
+    cam = C.make_camera(centre, radius, width * k, height * k, eye=eye, target=target, up=up,
+                        fov=fov, plane=(mesh.name == "plane"))
+    ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
+    if not np.isfinite(ldir).all():
+        raise UsageError(f"--light {light!r}: must be a non-zero vector")
+
+    from mrtool.preview import raster
+    from mrtool.preview._relief_kernels import render_kernel
+
+    t = time.perf_counter()
+    tri_id, sx, sy, zc = raster.rasterise(mesh.positions, mesh.triangles, cam)
+    stats["raster_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    r_, u_, f_ = cam.basis()
+    tx, ty = cam.tan_half()
+    rgb = np.empty((cam.height, cam.width, 3), np.float32)
+    aovb = np.empty((cam.height, cam.width, 4), np.float32)
+    counters = np.zeros((cam.height, 2), np.int64)
+    iz = 1.0 / np.where(np.abs(zc) > 1e-300, zc, 1e-300)
+    render_kernel(tri_id, sx, sy, iz, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
+                  mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
+                  mode, *stack.args(), *shade, *cpyr,
+                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
+                  S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
+                  S.BACKGROUND, rgb, aovb, counters)
+    stats["shade_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if k > 1:
+        rgb = rgb.reshape(height, k, width, k, 3).mean(axis=(1, 3))
+        # AOVs belong to the ray through each pixel's centre (the issue's pixel rule): for odd k
+        # that is the middle sample; for even k the four middle samples straddle it, so trace the
+        # centre rays once more, at 1 sample per pixel.
+        if aov and k % 2 == 1:
+            aovb = aovb[k // 2::k, k // 2::k]
+        elif aov:
+            cam1 = C.Camera(cam.eye, cam.target, cam.up, cam.fov, width, height)
+            tri1, sx1, sy1, zc1 = raster.rasterise(mesh.positions, mesh.triangles, cam1)
+            rgb1 = np.empty((height, width, 3), np.float32)
+            aovb = np.empty((height, width, 4), np.float32)
+            cnt1 = np.zeros((height, 2), np.int64)
+            iz1 = 1.0 / np.where(np.abs(zc1) > 1e-300, zc1, 1e-300)
+            render_kernel(tri1, sx1, sy1, iz1, mesh.triangles, mesh.uv, mesh.tangents,
+                          mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
+                          mode, *stack.args(), *shade, *cpyr,
+                          depth_scale, float(tile), steps, refine, False, False,
+                          S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
+                          S.BACKGROUND, rgb1, aovb, cnt1)
+    image = S.linear_to_srgb(rgb)
+    stats["resolve_s"] = time.perf_counter() - t
+    stats["render_s"] = time.perf_counter() - t_all
+    stats["pixels_covered"] = int(counters[:, 1].sum())
+    stats["shadow_rays"] = int(counters[:, 0].sum())
+    stats["samples"] = int(cam.width * cam.height)
+    stats["depth_scale"] = depth_scale
+    stats["eye"] = tuple(float(x) for x in cam.eye)
+    stats["light"] = tuple(float(x) for x in ldir)
+    return Result(image=image, aov=aovb if aov else None, stats=stats)

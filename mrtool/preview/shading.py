@@ -1,0 +1,61 @@
+"""Shading constants, colour encoding and AO rescaling for the preview renderer.
+
+The shading model (per pixel, linear light): albedo * (AMBIENT * AO + DIFFUSE * max(0, n.l) * V)
++ SPECULAR * max(0, n.h)^SHININESS * V, with V the self-shadow visibility (0 or 1) and h the
+Blinn-Phong half vector. The albedo is the colour texture decoded from sRGB, mip-mapped in linear
+light; the output is encoded back to sRGB (IEC 61966-2-1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Ambient term, scaled by AO: a sky light of 30 % keeps shadowed mortar readable but dark.
+AMBIENT = 0.30
+#: Diffuse (Lambert) weight of the directional light; AMBIENT + DIFFUSE = 1.05 lets a lit,
+#: unoccluded face of a white albedo just clip, like an exposed studio render.
+DIFFUSE = 0.75
+#: Specular weight and Blinn-Phong exponent: a faint, broad highlight (stone, plaster), enough to
+#: show the normal map's detail without turning the material into plastic.
+SPECULAR = 0.12
+SHININESS = 32.0
+#: Linear background value (a dark neutral grey, so that both lit and shadowed relief read).
+BACKGROUND = 0.02
+#: Neutral grey albedo when no --color is given (sRGB 0.7, a mid-light grey).
+NEUTRAL_SRGB = 0.7
+#: Shadow bias, in units of the full relief depth: a light ray that first meets the relief this
+#: much above the point is a shadow. The intersection is solved exactly, so the bias only has to
+#: absorb float rounding and the linear search's step error.
+SHADOW_BIAS = 2e-3
+#: Grazing limit: a view ray meets the polygon at no less than this cosine (about 89 degrees); keeps
+#: traversal finite where interpolated normals turn away from the eye near silhouettes.
+MIN_COS = 0.02
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1)."""
+    c = np.clip(np.asarray(c, np.float32), 0.0, 1.0)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear light to sRGB-encoded values in [0, 1] (clipped)."""
+    c = np.clip(np.asarray(c, np.float32), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
+
+
+def rescale_ao(ao: np.ndarray, k: float) -> np.ndarray:
+    """The paper's Eq. 6 for a depth rescaled by k: AO / (k^2 (1 - AO) + AO).
+
+    Private copy of ``mrtool.ao.rescale_ao`` (issue 3) used while that module is not on main.
+    """
+    try:
+        from mrtool.ao import rescale_ao as _shared  # noqa: PLC0415
+    except ImportError:
+        _shared = None
+    if _shared is not None:
+        return np.asarray(_shared(ao, k), np.float32)
+    ao = np.clip(np.asarray(ao, np.float32), 0.0, 1.0)
+    k2 = float(k) ** 2
+    den = k2 * (1.0 - ao) + ao
+    return np.where(den > 0, ao / np.where(den > 0, den, 1.0), 0.0).astype(np.float32)
