@@ -498,3 +498,64 @@ def image_bytes_digest(path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------------------------
+# Meshes (preview, issue 5)
+
+
+def read_bezier_patches(path) -> np.ndarray:
+    """Bicubic Bezier patches from JSON ``{"patches": [[[x, y, z] * 16], ...]}`` (4x4 control
+    points per patch, row-major), as a float64 (P, 16, 3) array. InputError naming the file."""
+    path = os.fspath(path)
+    _check_readable(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a JSON patch file ({exc})") from None
+    patches = doc.get("patches") if isinstance(doc, dict) else None
+    try:
+        arr = np.asarray(patches, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.ndim != 3 or arr.shape[1:] != (16, 3) or arr.shape[0] == 0 or not np.all(np.isfinite(arr)):
+        raise InputError(f"{path}: expected \"patches\": a list of 16 [x, y, z] control points each")
+    return arr
+
+
+def read_obj_mesh(path) -> dict:
+    """A triangle mesh with texture coordinates from an OBJ file (through trimesh).
+
+    Returns ``{"positions": (V, 3), "uv": (V, 2) or None, "triangles": (F, 3), "normals": (V, 3) or
+    None}`` (float64 / int32). Vertices are not merged, so texture seams stay split. InputError
+    naming the file when it is missing, unreadable or holds no triangles.
+    """
+    path = os.fspath(path)
+    _check_readable(path)
+    if Path(path).suffix.lower() != ".obj":
+        raise InputError(f"{path}: not an .obj file (meshes are read from Wavefront OBJ)")
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover - trimesh is a runtime dependency
+        raise InputError(f"{path}: reading OBJ files needs the trimesh package") from None
+    try:
+        with _captured_stderr():
+            mesh = trimesh.load(path, process=False, force="mesh", maintain_order=True)
+    except Exception as exc:  # trimesh raises many kinds on bad files
+        raise InputError(f"{path}: not a readable OBJ mesh ({type(exc).__name__}: {exc})") from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if faces.ndim != 2 or faces.shape[0] == 0 or verts.shape[0] == 0:
+        raise InputError(f"{path}: the OBJ holds no triangles")
+    uv = getattr(getattr(mesh, "visual", None), "uv", None)
+    uv = None if uv is None or len(uv) != len(verts) else np.asarray(uv, dtype=np.float64)
+    normals = None
+    if "vertex_normals" in getattr(mesh, "_cache", {}) or getattr(mesh, "vertex_normals", None) is not None:
+        try:
+            normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+        except Exception:
+            normals = None
+    if not np.all(np.isfinite(verts)):
+        raise InputError(f"{path}: vertex positions hold NaN/Inf")
+    return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}

@@ -241,3 +241,39 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["eye"] = tuple(float(x) for x in cam.eye)
     stats["light"] = tuple(float(x) for x in ldir)
     return Result(image=image, aov=aovb if aov else None, stats=stats)
+
+
+def render_preview(layers, mesh, *, sweep=None, meshes=None, **options) -> Result:
+    """One render, or with ``sweep`` = (name, keyword, values) from
+    :func:`mrtool.preview.sweep.parse_sweep` a labelled grid of renders, one per value.
+
+    ``meshes`` maps each swept mesh value to its :class:`Mesh` (for ``mesh=...`` sweeps).
+    Stage times of a sweep are summed over its renders.
+    """
+    if sweep is None:
+        return render(layers, mesh, **options)
+    from mrtool.preview import sweep as SW
+
+    name, key, values = sweep
+    if options.get("aov"):
+        raise UsageError("--aov and --sweep cannot be combined: a sweep image has no single set of AOVs")
+    images, labels, stats = [], [], {}
+    for v in values:
+        opts = dict(options)
+        m = mesh
+        if key == "mesh":
+            m = (meshes or {}).get(v)
+            if m is None:
+                raise UsageError(f"--sweep mesh={v}: mesh not loaded")
+        else:
+            opts[key] = v
+        r = render(layers, m, **opts)
+        images.append(r.image)
+        labels.append(SW.label_for(name, v))
+        for k2, val in r.stats.items():
+            if k2.endswith("_s") or k2 in ("pixels_covered", "shadow_rays", "samples"):
+                stats[k2] = stats.get(k2, 0) + val
+            else:
+                stats.setdefault(k2, val)
+    stats["sweep"] = f"{name}: {len(values)} renders"
+    return Result(image=SW.grid(images, labels), aov=None, stats=stats)

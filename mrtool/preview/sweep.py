@@ -1,0 +1,107 @@
+"""``--sweep NAME=V1,V2,...``: one labelled image with a render per value, like the paper's figures.
+
+Parameters a sweep can vary, and how their values are read:
+
+- ``depth-scale`` (numbers > 0), ``tile`` (> 0), ``fov`` (degrees), ``steps``, ``refine``, ``spp``
+  (integers), ``ao`` / ``shadows`` (on | off), ``search`` (exact | linear), ``mesh`` (a built-in
+  name or an .obj path).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mrtool.errors import UsageError
+from mrtool.preview.font import text_mask
+
+#: name -> (render keyword, value kind)
+SWEEPABLE = {
+    "depth-scale": ("depth_scale", float),
+    "tile": ("tile", float),
+    "fov": ("fov", float),
+    "steps": ("steps", int),
+    "refine": ("refine", int),
+    "spp": ("spp", int),
+    "ao": ("ao", bool),
+    "shadows": ("shadows", bool),
+    "search": ("search", str),
+    "mesh": ("mesh", str),
+}
+_ON = ("on", "yes", "true", "1")
+_OFF = ("off", "no", "false", "0")
+#: Label strip: glyph scale (pixels per font dot) and padding around the text, in pixels.
+LABEL_SCALE = 2
+LABEL_PAD = 4
+#: Gap between cells and the grid's background (sRGB, encoded).
+GAP = 4
+GRID_BACKGROUND = 0.12
+#: At most this many cells per row before the grid wraps.
+MAX_COLUMNS = 4
+
+
+def parse_sweep(text: str) -> tuple[str, str, list]:
+    """``NAME=V1,V2,...`` -> (name, render keyword, typed values). UsageError naming the spec."""
+    name, sep, rest = str(text).partition("=")
+    name = name.strip()
+    if not sep or not rest.strip():
+        raise UsageError(f"--sweep {text!r}: expected NAME=V1,V2,... (for instance depth-scale=0.02,0.05,0.1)")
+    if name not in SWEEPABLE:
+        raise UsageError(f"--sweep {text!r}: cannot sweep {name!r}; sweepable: {', '.join(SWEEPABLE)}")
+    key, kind = SWEEPABLE[name]
+    raw = [v.strip() for v in rest.split(",")]
+    if any(not v for v in raw):
+        raise UsageError(f"--sweep {text!r}: empty value in the list")
+    values = []
+    for v in raw:
+        if kind is bool:
+            if v.lower() in _ON:
+                values.append(True)
+            elif v.lower() in _OFF:
+                values.append(False)
+            else:
+                raise UsageError(f"--sweep {text!r}: {name}={v!r}: use on or off")
+        elif kind is float:
+            try:
+                values.append(float(v))
+            except ValueError:
+                raise UsageError(f"--sweep {text!r}: {name}={v!r} is not a number") from None
+        elif kind is int:
+            try:
+                values.append(int(v))
+            except ValueError:
+                raise UsageError(f"--sweep {text!r}: {name}={v!r} is not a whole number") from None
+        else:
+            values.append(v)
+    if len(values) > 64:
+        raise UsageError(f"--sweep {text!r}: at most 64 values")
+    return name, key, values
+
+
+def label_for(name: str, value) -> str:
+    if isinstance(value, bool):
+        value = "on" if value else "off"
+    elif isinstance(value, float):
+        value = f"{value:g}"
+    return f"{name}={value}"
+
+
+def grid(images: list[np.ndarray], labels: list[str]) -> np.ndarray:
+    """Lay out equally sized (H, W, 3) sRGB images in rows with a text label above each."""
+    h, w = images[0].shape[:2]
+    n = len(images)
+    cols = min(n, MAX_COLUMNS)
+    rows = (n + cols - 1) // cols
+    strip = 7 * LABEL_SCALE + 2 * LABEL_PAD
+    cell_h = h + strip
+    out = np.full((rows * cell_h + (rows + 1) * GAP, cols * w + (cols + 1) * GAP, 3), GRID_BACKGROUND,
+                  np.float32)
+    for k, (img, lab) in enumerate(zip(images, labels)):
+        r, c = divmod(k, cols)
+        y0 = GAP + r * (cell_h + GAP)
+        x0 = GAP + c * (w + GAP)
+        mask = text_mask(lab, LABEL_SCALE)[:, : max(0, w - 2 * LABEL_PAD)]
+        ty, tx = y0 + LABEL_PAD, x0 + LABEL_PAD
+        region = out[ty:ty + mask.shape[0], tx:tx + mask.shape[1]]
+        region[mask] = 0.92
+        out[y0 + strip:y0 + strip + h, x0:x0 + w] = img
+    return out

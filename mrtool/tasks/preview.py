@@ -1,0 +1,157 @@
+"""``mrtool preview``: render a relief or meta-relief texture (and runtime layer stacks) on a mesh."""
+
+from __future__ import annotations
+
+import os
+import time
+
+#: The teapot's Bezier patches, shipped in the package (see mrtool/data/LICENSES.md).
+TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
+
+
+def _load_layer(path, *, wn, wd, tile, use_ao, name):
+    """Read one packed relief texture (or a grey depth map) into a render Layer.
+
+    Only what the render needs is kept: no normal when wn = 0, no depth when wd = 0, no AO when
+    AO is off.
+    """
+    from .. import io, maps
+    from ..errors import InputError
+    from ..preview.render import Layer
+
+    img = io.read_image(path)
+    io.check_finite(img.pixels, path)
+    ds = img.metadata.get("depth_scale")
+    kind = img.metadata.get("kind", "")
+    nch = img.pixels.shape[2]
+    if nch == 4:
+        normal, ao, depth = maps.unpack_relief(img.pixels)
+        if img.metadata.get("normal_convention") == maps.DIRECTX:
+            normal = maps.convert_convention(normal, maps.DIRECTX, maps.OPENGL)
+    elif nch in (1, 2, 3) and kind not in ("normal", "color"):
+        depth = maps.depth_from_image(img)
+        if not ds:
+            raise InputError(f"{path}: a depth map without mrtool:depth_scale; pack it into a relief "
+                             "texture (mrtool pack) or give --depth-scale")
+        normal = maps.normals_from_depth(depth, ds) if wn > 0 else None
+        ao = None
+    else:
+        raise InputError(f"{path}: {nch} channels ({', '.join(img.channels)}); expected a packed relief "
+                         "texture (RGBA: normal XY, AO, depth) or a grey depth map")
+    if depth is not None and (float(depth.min()) < 0.0 or float(depth.max()) > 1.0):
+        raise InputError(f"{path}: depth values outside [0, 1]")
+    return Layer(
+        normal=normal if wn > 0 else None,
+        depth=depth if wd > 0 else None,
+        ao=ao if (use_ao and wd > 0) else None,
+        depth_scale=ds, wn=wn, wd=wd, tile=tile, name=name,
+    )
+
+
+def _mesh(name, cache):
+    from .. import io
+    from ..errors import UsageError
+    from ..preview import meshes
+
+    if name in cache:
+        return cache[name]
+    if name in meshes.BUILTIN_MESHES:
+        patches = io.read_bezier_patches(TEAPOT_FILE) if name == "teapot" else None
+        m = meshes.builtin(name, patches)
+    elif str(name).lower().endswith(".obj"):
+        d = io.read_obj_mesh(name)
+        m = meshes.from_arrays(d["positions"], d["uv"], d["triangles"], d["normals"], name=str(name))
+    else:
+        raise UsageError(f"--mesh {name!r}: expected one of {', '.join(meshes.BUILTIN_MESHES)} or a FILE.obj")
+    cache[name] = m
+    return m
+
+
+def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), tile=1.0, eye=None,
+            target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
+            search="exact", steps=None, refine=None, spp=1, aov=None, stats=False, sweep=None) -> dict:
+    """Render ``src`` (packed relief or meta-relief texture) on ``mesh`` to the image ``out``.
+
+    ``layers``: extra layer specs ``PATH[:wn=W,wd=W,tile=T]`` combined per sample (Eq. 1 and 2);
+    ``src`` is the base layer (wn = wd = 1, tile 1). ``aov``: an .exr path for the u, v, depth, hit
+    channels. ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns what was
+    written and the stage times (seconds).
+    """
+    t0 = time.perf_counter()
+    from .. import io
+    from ..errors import UsageError
+    from ..layers import parse_layer_spec
+    from ..preview import render as R
+    from ..preview import shading
+    from ..preview.sweep import parse_sweep
+
+    times = {"import_s": time.perf_counter() - t0}
+    # Fail on bad output paths and option values before any work.
+    fmt, _ = io.output_format(out)
+    if aov is not None:
+        afmt, _ = io.output_format(aov)
+        if afmt != "openexr":
+            raise UsageError(f"--aov {aov}: AOVs are float channels; give an .exr file")
+    sweep_spec = parse_sweep(sweep) if sweep else None
+    if sweep_spec and aov:
+        raise UsageError("--aov and --sweep cannot be combined: a sweep image has no single set of AOVs")
+    specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
+    sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
+
+    t = time.perf_counter()
+    base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src))
+    stack = [base]
+    for spec in specs:
+        if spec.unused:
+            continue  # zero weights: never read
+        stack.append(_load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
+                                 use_ao=ao or sweep_ao, name=spec.path))
+    albedo, albedo_linear = None, False
+    if color is not None:
+        cimg = io.read_image(color)
+        io.check_finite(cimg.pixels, color)
+        albedo = cimg.pixels
+        albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
+    times["read_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    cache: dict = {}
+    m = _mesh(mesh, cache)
+    if sweep_spec and sweep_spec[1] == "mesh":
+        for v in sweep_spec[2]:
+            _mesh(v, cache)
+    times["mesh_s"] = time.perf_counter() - t
+
+    result = R.render_preview(
+        stack, m, sweep=sweep_spec, meshes=cache, color=albedo, color_linear=albedo_linear,
+        size=size, tile=tile, eye=eye, target=target, up=up, fov=fov, light=light,
+        depth_scale=depth_scale, ao=ao, shadows=shadows, search=search, steps=steps,
+        refine=refine, spp=spp, aov=aov is not None,
+    )
+
+    t = time.perf_counter()
+    params = {
+        "relief": os.path.basename(str(src)), "layers": [str(s) for s in specs], "mesh": os.path.basename(str(mesh)),
+        "size": list(size), "tile": tile, "depth_scale": result.stats.get("depth_scale"),
+        "ao": bool(ao), "shadows": bool(shadows), "search": search, "steps": steps, "refine": refine,
+        "spp": spp, "sweep": sweep,
+    }
+    if fmt == "openexr":
+        io.write_image(out, shading.srgb_to_linear(result.image), bits="half",
+                       metadata={"kind": "color", "params": params}, colorspace=io.LINEAR)
+        bits = "half"
+    else:
+        bits = "8" if fmt in ("png", "jpeg") else "16"
+        io.write_image(out, result.image, bits=bits, metadata={"kind": "color", "params": params},
+                       colorspace=io.SRGB)
+    written = [str(out)]
+    if aov is not None:
+        io.write_image(aov, result.aov, bits="float", channels=("u", "v", "depth", "hit"),
+                       metadata={"kind": "aov", "params": params})
+        written.append(str(aov))
+    times["write_s"] = time.perf_counter() - t
+    st = dict(result.stats)
+    st.update(times)
+    st["total_s"] = time.perf_counter() - t0
+    return {"written": written, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
+            "bits": bits, "stats": st}
