@@ -1,0 +1,106 @@
+"""`mrtool preview` as a user runs it: outputs, AOVs, stats, and clear errors that lose nothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mrtool import io, maps, synth
+
+from .conftest import FIXTURES, assert_clean_error
+
+
+@pytest.fixture(scope="module")
+def relief(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("preview")
+    depth = synth.synth("bricks", 64)
+    ds = 0.05
+    packed = maps.pack_relief(maps.normals_from_depth(depth, ds), np.ones_like(depth), depth)
+    path = folder / "bricks_relief.png"
+    io.write_image(path, packed, bits="16", metadata={"kind": "relief", "depth_scale": ds})
+    return path
+
+
+def test_renders_png_and_aov(mrtool, relief, tmp_path):
+    out, aov = tmp_path / "x.png", tmp_path / "x.exr"
+    color = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    r = mrtool("preview", relief, "-o", out, "--size", "48x32", "--aov", aov, "--color", color,
+               "--mesh", "cube", "--stats", "--layer", f"{relief}:wn=0.5,wd=0.5,tile=2.5",
+               "--layer", f"{tmp_path / 'never-read.png'}:wn=0,wd=0")
+    assert r.returncode == 0, r.stderr
+    img = io.read_image(out)
+    assert img.pixels.shape == (32, 48, 3) and img.metadata["kind"] == "color"
+    a = io.read_image(aov)
+    assert sorted(a.channels) == ["depth", "hit", "u", "v"]  # EXR stores channels sorted by name
+    hit = a.channel("hit")
+    assert set(np.unique(hit)) == {0.0, 1.0} and hit.mean() > 0.1
+    assert np.all((a.channel("depth")[hit > 0] >= 0) & (a.channel("depth")[hit > 0] <= 1))
+    for stage in ("read", "raster", "shade", "write", "total"):
+        assert stage in r.stderr
+
+
+def test_sweep_writes_one_grid(mrtool, relief, tmp_path):
+    out = tmp_path / "sweep.png"
+    r = mrtool("preview", relief, "-o", out, "--size", "32x32", "--sweep", "ao=on,off")
+    assert r.returncode == 0, r.stderr
+    assert io.read_image(out).pixels.shape[1] > 64
+
+
+@pytest.mark.parametrize("args, code, needle", [
+    (["--size", "12"], 2, "--size"),
+    (["--mesh", "dodecahedron"], 2, "--mesh"),
+    (["--spp", "3"], 2, "--spp"),
+    (["--eye", "1,2"], 2, "--eye"),
+    (["--aov", "a.png"], 2, "--aov"),
+    (["--sweep", "colour=1,2"], 2, "--sweep"),
+    (["--layer", "x.png:weight=2"], 2, "weight"),
+    (["--depth-scale", "-0.1"], 2, "--depth-scale"),
+    (["--mesh", "missing.obj"], 1, "missing.obj"),
+    (["--color", "nope.jpg"], 1, "nope.jpg"),
+])
+def test_bad_values_are_clean_errors(mrtool, relief, tmp_path, args, code, needle):
+    out = tmp_path / "bad.png"
+    r = mrtool("preview", relief, "-o", out, "--size", "16x16", *[str(a) for a in args], cwd=tmp_path)
+    assert_clean_error(r, code, needle)
+    assert not out.exists()
+
+
+def test_wrong_inputs_are_clean_errors(mrtool, tmp_path):
+    colour = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    r = mrtool("preview", tmp_path / "none.png", "-o", tmp_path / "o.png")
+    assert_clean_error(r, 1, "none.png")
+    r = mrtool("preview", colour, "-o", tmp_path / "o.png")  # an RGB photo is not a relief texture
+    assert_clean_error(r, 1, str(colour.name))
+    r = mrtool("preview", colour, "-o", tmp_path / "no" / "dir" / "o.png")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+
+
+def test_obj_mesh(mrtool, relief, tmp_path):
+    obj = tmp_path / "quad.obj"
+    obj.write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                   "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+    r = mrtool("preview", relief, "-o", tmp_path / "q.png", "--mesh", obj, "--size", "32x32",
+               "--aov", tmp_path / "q.exr")
+    assert r.returncode == 0, r.stderr
+    a = io.read_image(tmp_path / "q.exr")
+    hit = a.channel("hit") > 0
+    assert hit.mean() > 0.2
+    # the whole texture once on the quad (the ray may run a little past the edge under the polygon)
+    assert a.channel("u")[hit].min() >= -0.1 and a.channel("u")[hit].max() <= 1.1
+    assert a.channel("u")[hit].max() - a.channel("u")[hit].min() > 0.8
+    bad = tmp_path / "novt.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    r = mrtool("preview", relief, "-o", tmp_path / "n.png", "--mesh", bad)
+    assert_clean_error(r, 1, "texture coordinates")
+
+
+def test_bezier_reader_errors(tmp_path):
+    from mrtool.errors import InputError
+
+    p = tmp_path / "p.json"
+    p.write_text('{"patches": [[[0, 0, 0]]]}')
+    with pytest.raises(InputError, match="16"):
+        io.read_bezier_patches(p)
+    p.write_text("not json")
+    with pytest.raises(InputError, match="JSON"):
+        io.read_bezier_patches(p)

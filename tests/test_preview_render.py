@@ -1,0 +1,224 @@
+"""The whole renderer (camera, rasteriser, tangent frames, relief, shading) against references."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mrtool import maps, synth
+from mrtool.errors import InputError, UsageError
+from mrtool.preview import camera as C
+from mrtool.preview import meshes as M
+from mrtool.preview import render as RR
+from mrtool.preview import shading as S
+from mrtool.preview import sweep as SW
+from mrtool.tasks.preview import TEAPOT_FILE
+
+from .preview_reference import bilinear_depth, brute_force_hit, ray_plane_uv
+
+EYE = (0.15, -0.9, 0.8)
+TARGET = (0.0, 0.0, 0.0)
+UP = (0.0, 0.0, 1.0)
+FOV = 55.0
+
+
+def _layer(depth, ds=0.05, ao=None):
+    return RR.Layer(normal=maps.normals_from_depth(depth, ds), depth=depth,
+                    ao=np.ones_like(depth) if ao is None else ao, depth_scale=ds)
+
+
+def _rays(w, h):
+    cam = C.Camera(np.array(EYE), np.array(TARGET), np.array(UP), FOV, w, h)
+    return cam, cam.ray_directions()
+
+
+def _render(layers, mesh=None, **kw):
+    opts = dict(size=(64, 48), eye=EYE, target=TARGET, up=UP, fov=FOV, aov=True)
+    opts.update(kw)
+    return RR.render(layers, mesh or M.plane(), **opts)
+
+
+def test_constant_depth_hits_the_sunken_plane_exactly():
+    c, ds = 0.6, 0.08
+    depth = np.full((16, 16), c, np.float32)
+    r = _render([_layer(depth, ds)], depth_scale=ds)
+    cam, dirs = _rays(64, 48)
+    s_top, t_top, inside = ray_plane_uv(cam.eye, dirs, 0.0)
+    s, t, _ = ray_plane_uv(cam.eye, dirs, -ds * c)
+    hit = r.aov[..., 3] > 0
+    # coverage is the polygon's; pixels whose centre ray is within 1e-6 of an edge may go either way
+    edge = (np.abs(np.abs(s_top - 0.5) - 0.5) < 1e-3) | (np.abs(np.abs(t_top - 0.5) - 0.5) < 1e-3)
+    assert np.array_equal(hit[~edge], inside[~edge])
+    np.testing.assert_allclose(r.aov[..., 0][hit], s[hit], atol=1e-5)
+    np.testing.assert_allclose(r.aov[..., 1][hit], t[hit], atol=1e-5)
+    np.testing.assert_allclose(r.aov[..., 2][hit], c, atol=1e-6)
+
+
+def test_rendered_hits_match_brute_force_rays():
+    ds = 0.1
+    depth = synth.synth("noise", 32, seed=4)
+    r = _render([_layer(depth, ds)], depth_scale=ds, size=(80, 60))
+    cam, dirs = _rays(80, 60)
+    s0, t0, _ = ray_plane_uv(cam.eye, dirs, 0.0)
+    hit = r.aov[..., 3] > 0
+    d = dirs[hit]
+    sd, td = -d[:, 0] * ds / d[:, 2], -d[:, 1] * ds / d[:, 2]
+    ref = brute_force_hit([(depth, 1.0, 1.0)], s0[hit], t0[hit], sd, td)
+    ref_s, ref_t = s0[hit] + sd * ref, t0[hit] + td * ref
+    err = np.hypot(r.aov[..., 0][hit] - ref_s, r.aov[..., 1][hit] - ref_t) * 32
+    assert hit.sum() > 1500
+    assert np.mean(err <= 0.5) >= 0.995, np.sort(err)[-10:]
+    # the hit lies on the relief: AOV depth is the depth map at AOV (u, v)
+    np.testing.assert_allclose(r.aov[..., 2][hit], bilinear_depth(depth, r.aov[..., 0][hit], r.aov[..., 1][hit]), atol=1e-4)
+
+
+def test_flat_map_renders_like_plain_texture_mapping():
+    flat = np.zeros((8, 8), np.float32)
+    rng = np.random.default_rng(1)
+    color = rng.random((8, 8, 3)).astype(np.float32)  # 8 texels over ~50 pixels: magnified, mip level 0
+    light = np.array([-0.4, -0.5, 0.75])
+    a = _render([_layer(flat, 0.05)], color=color, light=light)
+    b = _render([_layer(flat, 0.05)], color=color, light=light, depth_scale=0.2, shadows=False)
+    np.testing.assert_array_equal(a.image, b.image)
+    # reference: bilinear colour at the polygon's texture point, lit by the shading model, n = +z
+    cam, dirs = _rays(64, 48)
+    s, t, _ = ray_plane_uv(cam.eye, dirs, 0.0)
+    hit = a.aov[..., 3] > 0
+    lin = S.srgb_to_linear(color)
+    alb = np.stack([bilinear_depth(lin[..., k], s, t) for k in range(3)], -1)
+    ln = light / np.linalg.norm(light)
+    hv = ln[None, None, :] - dirs
+    hv /= np.linalg.norm(hv, axis=-1, keepdims=True)
+    spec = S.SPECULAR * np.maximum(hv[..., 2], 0) ** S.SHININESS
+    ref = S.linear_to_srgb(alb * (S.AMBIENT + S.DIFFUSE * ln[2]) + spec[..., None])
+    np.testing.assert_allclose(a.image[hit], ref[hit], atol=2e-5)
+    assert np.all(a.image[~hit] == a.image[0, 0])  # background
+
+
+def test_shadows_fall_away_from_the_light():
+    depth = np.zeros((32, 32), np.float32)
+    depth[:, 12:20] = 1.0  # a groove along t, 8 texels wide
+    ds = 0.06  # shadow length 0.06 / tan(30 deg) = 3.3 texels from the wall's foot
+    light = np.array([-np.cos(np.radians(30)), 0.0, np.sin(np.radians(30))])  # from -x, 30 degrees up
+    kw = dict(size=(96, 96), eye=(0.0, -0.05, 1.2), target=(0, 0, 0), up=(0, 1, 0), fov=40.0,
+              depth_scale=ds, light=light)
+    lit = _render([_layer(depth, ds)], **kw)
+    dark = lit.image[..., 0]
+    u = np.mod(lit.aov[..., 0], 1.0)
+    floor = lit.aov[..., 2] > 0.999
+    # texels 13..18 have flat normals; 13-14 lie in the shadow of the wall towards the light
+    near_light_wall = floor & (u > 13.6 / 32) & (u < 14.4 / 32)
+    far = floor & (u > 17.6 / 32) & (u < 18.4 / 32)
+    assert near_light_wall.sum() > 20 and far.sum() > 5
+    assert dark[near_light_wall].mean() < 0.8 * dark[far].mean()
+    off = _render([_layer(depth, ds)], shadows=False, **kw)
+    np.testing.assert_allclose(off.image[..., 0][near_light_wall].mean(), off.image[..., 0][far].mean(), rtol=0.02)
+
+
+def test_ao_is_rescaled_by_eq6_and_skipped_when_off():
+    ao = np.full((8, 8), 0.5, np.float32)
+    assert S.rescale_ao(ao, 2.0)[0, 0] == pytest.approx(0.5 / (4 * 0.5 + 0.5))
+    assert S.rescale_ao(ao, 1.0)[0, 0] == pytest.approx(0.5)
+    assert S.rescale_ao(np.ones(3), 3.0).tolist() == [1.0, 1.0, 1.0]
+    flat = np.zeros((8, 8), np.float32)
+    light = np.array([0.0, 0.0, -1.0])  # the light is below: only the ambient term remains
+    base = _render([_layer(flat, 0.05, ao=np.ones_like(flat))], light=light)
+    half = _render([_layer(flat, 0.05, ao=ao)], light=light)
+    deeper = _render([_layer(flat, 0.05, ao=ao)], light=light, depth_scale=0.1)
+    off = _render([_layer(flat, 0.05, ao=ao)], light=light, ao=False)
+    hit = base.aov[..., 3] > 0
+    lin = lambda r: S.srgb_to_linear(r.image)[hit][:, 0]  # noqa: E731
+    np.testing.assert_allclose(lin(half), 0.5 * lin(base), rtol=1e-3)
+    np.testing.assert_allclose(lin(deeper), 0.2 * lin(base), rtol=1e-3)  # Eq. 6, k = 2
+    np.testing.assert_allclose(lin(off), lin(base), rtol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["cube", "sphere", "torus", "teapot"])
+def test_meshes_render_whole_and_finite(name):
+    patches = np.array(json.load(open(TEAPOT_FILE))["patches"]) if name == "teapot" else None
+    mesh = M.builtin(name, patches)
+    depth = synth.synth("bricks", 32)
+    r = RR.render([_layer(depth)], mesh, size=(64, 64), aov=True)
+    hit = r.aov[..., 3] > 0
+    assert np.all(np.isfinite(r.image)) and np.all(np.isfinite(r.aov))
+    assert 0.1 < hit.mean() < 0.9  # framed: the mesh fills the view but not all of it
+    assert not hit[0].any() and not hit[-1].any()  # margin at top and bottom
+    if name in ("cube", "teapot"):  # every face / patch carries the whole texture once
+        u, v = r.aov[..., 0][hit], r.aov[..., 1][hit]
+        assert u.min() > -0.2 and u.max() < 1.2 and v.min() > -0.2 and v.max() < 1.2
+
+
+def test_mesh_frames_are_right_handed_outward():
+    patches = np.array(json.load(open(TEAPOT_FILE))["patches"])
+    for mesh in (M.plane(), M.cube(), M.sphere(16), M.torus((16, 8)), M.bezier_mesh(patches, 4)):
+        cross = np.cross(mesh.tangents, mesh.bitangents)
+        ok = np.linalg.norm(cross, axis=1) > 1e-9
+        assert np.all(np.sum(cross[ok] * mesh.normals[ok], axis=1) > 0), mesh.name
+        np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-9)
+
+
+def test_obj_tangents_from_texture_coordinates_are_exact_on_a_plane():
+    p = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [2, 1, 0]], float)
+    uv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    mesh = M.from_arrays(p, uv, [[0, 1, 3], [0, 3, 2]])
+    np.testing.assert_allclose(mesh.tangents, [[2, 0, 0]] * 4)
+    np.testing.assert_allclose(mesh.bitangents, [[0, 1, 0]] * 4)
+    np.testing.assert_allclose(mesh.normals, [[0, 0, 1]] * 4)
+    with pytest.raises(InputError, match="texture coordinates"):
+        M.from_arrays(p, None, [[0, 1, 3]])
+
+
+def test_supersampling_averages_and_keeps_centre_aovs():
+    depth = synth.synth("noise", 16, seed=1)
+    one = _render([_layer(depth)], size=(32, 24))
+    for spp in (4, 9):
+        many = _render([_layer(depth)], size=(32, 24), spp=spp)
+        np.testing.assert_array_equal(many.aov, one.aov)
+        assert many.image.shape == one.image.shape
+        assert np.abs(many.image - one.image).mean() < 0.05
+    with pytest.raises(UsageError, match="--spp"):
+        _render([_layer(depth)], spp=3)
+
+
+def test_zero_weight_layer_changes_nothing_and_layers_combine():
+    a = synth.synth("noise", 16, seed=1)
+    b = synth.synth("bricks", 16)
+    base = _render([_layer(a)])
+    zero = _render([_layer(a), RR.Layer(None, None, None, 0.05, wn=0.0, wd=0.0, tile=1.7)])
+    np.testing.assert_array_equal(base.image, zero.image)
+    stack = _render([_layer(a), RR.Layer(maps.normals_from_depth(b, 0.05), b, None, 0.05, wn=0.5, wd=0.5, tile=2.5)])
+    hit = stack.aov[..., 3] > 0
+    u, v = stack.aov[..., 0][hit], stack.aov[..., 1][hit]
+    ref = (bilinear_depth(a, u, v) + 0.5 * bilinear_depth(b, 2.5 * u, 2.5 * v)) / 1.5
+    np.testing.assert_allclose(stack.aov[..., 2][hit], ref, atol=1e-4)
+
+
+def test_bad_scene_values_are_usage_errors():
+    a = np.zeros((4, 4), np.float32)
+    for kw, needle in ((dict(size=(0, 10)), "--size"), (dict(tile=0.0), "--tile"),
+                       (dict(depth_scale=-1.0), "--depth-scale"), (dict(fov=0.0), "--fov"),
+                       (dict(eye=(0, 0, 0), target=(0, 0, 0)), "--eye"), (dict(up=(0, 0, 0)), "--up"),
+                       (dict(search="bogus"), "--search"), (dict(eye=(0, 0, 2), up=(0, 0, 1)), "--up")):
+        with pytest.raises(UsageError, match=needle):
+            opts = dict(size=(8, 8))
+            opts.update(kw)
+            RR.render([_layer(a)], M.plane(), **opts)
+
+
+def test_sweep_grid_has_a_labelled_cell_per_value():
+    a = synth.synth("bricks", 16)
+    spec = SW.parse_sweep("depth-scale=0.02,0.05,0.1")
+    r = RR.render_preview([_layer(a)], M.plane(), sweep=spec, size=(40, 30))
+    strip = 7 * SW.LABEL_SCALE + 2 * SW.LABEL_PAD
+    assert r.image.shape == (30 + strip + 2 * SW.GAP, 3 * 40 + 4 * SW.GAP, 3)
+    for k in range(3):
+        x0 = SW.GAP + k * (40 + SW.GAP)
+        label = r.image[SW.GAP:SW.GAP + strip, x0:x0 + 40, 0]
+        assert (label > 0.9).sum() > 50  # text was drawn
+    cells = [r.image[SW.GAP + strip:SW.GAP + strip + 30, SW.GAP + k * 44:SW.GAP + k * 44 + 40] for k in range(3)]
+    assert not np.array_equal(cells[0], cells[2])  # the parameter changed the render
+    for bad in ("depth-scale", "colour=1,2", "ao=maybe", "steps=1.5", "depth-scale=0.1,,0.2"):
+        with pytest.raises(UsageError, match="--sweep"):
+            SW.parse_sweep(bad)
