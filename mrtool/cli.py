@@ -249,11 +249,12 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
         _say(f"note: {st['note']}")
     _say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
     if stats:
-        for key in ("import_s", "read_s", "mesh_s", "prepare_s", "raster_s", "shade_s", "resolve_s", "write_s"):
-            if key in st:
-                _say(f"  {key[:-2]:>8}: {st[key] * 1000:8.1f} ms")
-        _say(f"  {'render':>8}: {st['render_s'] * 1000:8.1f} ms (prepare + raster + shade + resolve)")
-        _say(f"  {'total':>8}: {st['total_s'] * 1000:8.1f} ms in the task; "
+        _say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
+        for key in ("import", "read", "mesh", "jit", "prepare", "raster", "shade", "resolve", "write", "render", "total"):
+            if f"{key}_s" in st:
+                _say(f"  {key:>8}  {st[key + '_s'] * 1000:8.1f}  {st.get(key + '_cpu_s', float('nan')) * 1000:8.1f}")
+        _say(f"  jit = loading numba and the cached kernels; render = prepare + raster + shade + resolve; "
+             f"total = the task after Python started; "
              f"{st['samples']} samples, {st['shadow_rays']} shadow rays")
 
 

@@ -104,3 +104,9 @@ def test_bezier_reader_errors(tmp_path):
     p.write_text("not json")
     with pytest.raises(InputError, match="JSON"):
         io.read_bezier_patches(p)
+
+
+def test_help_imports_nothing_heavy():
+    from mrtool.bench.startup import heavy_modules_loaded
+
+    assert heavy_modules_loaded(["preview", "--help"]) == []

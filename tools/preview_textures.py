@@ -2,7 +2,8 @@
 
     python tools/preview_textures.py OUTDIR
 
-Writes OUTDIR/castell_relief.png (the castle wall: height -> depth, normals from the depth, AO),
+Writes OUTDIR/bricks_relief.png (`mrtool.synth` bricks: exactly known geometry, the clearest test of
+"bricks stand out, mortar recedes"), OUTDIR/castell_relief.png (the castle wall: height -> depth, normals from the depth, AO),
 OUTDIR/stone_relief.png (wickedstone, used as a fine detail layer) and OUTDIR/castell_meta.png (a
 meta-relief: castle wall + stone at tile 2, Eq. 1 and 2 with weights 1 and 0.3, AO multiplied as in
 the paper), all 16-bit RGBA packed per CONVENTIONS.md with their depth scale recorded.
@@ -68,6 +69,13 @@ def _relief(height_file: str, depth_scale: float):
 
 def main(outdir: str) -> None:
     os.makedirs(outdir, exist_ok=True)
+    from mrtool import synth
+
+    db = synth.synth("bricks", 256)
+    io.write_image(os.path.join(outdir, "bricks_relief.png"),
+                   maps.pack_relief(maps.normals_from_depth(db, BASE_SCALE), _ao(db, BASE_SCALE), db), bits="16",
+                   metadata={"kind": "relief", "depth_scale": BASE_SCALE, "normal_convention": "opengl",
+                             "params": {"source": "mrtool synth bricks 256", "tool": "preview_textures"}})
     n1, a1, d1 = _relief(os.path.join(FIX, "cube2_castell_wall_gk_v03", "castell_wall_gk_v03_hm.jpg"), BASE_SCALE)
     io.write_image(os.path.join(outdir, "castell_relief.png"), maps.pack_relief(n1, a1, d1), bits="16",
                    metadata={"kind": "relief", "depth_scale": BASE_SCALE, "normal_convention": "opengl",

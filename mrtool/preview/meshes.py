@@ -177,50 +177,40 @@ def bezier_mesh(patches: np.ndarray, steps: int = TEAPOT_PATCH_STEPS, name: str 
     if patches.ndim != 3 or patches.shape[1:] != (16, 3):
         raise InputError(f"Bezier patches must be (P, 16, 3), got shape {patches.shape}")
     cp = patches.reshape(-1, 4, 4, 3)
+    npatch = cp.shape[0]
     x = np.linspace(0.0, 1.0, steps + 1)
     b, db = _bernstein(x)
     centre = 0.5 * (patches.reshape(-1, 3).min(0) + patches.reshape(-1, 3).max(0))
-    pos, uv, tan, bit, nor, tri = [], [], [], [], [], []
     vv, uu = np.meshgrid(x, x, indexing="ij")
-    for k in range(cp.shape[0]):
-        c = cp[k]
-        # P(v, u) = sum_ij B_i(v) B_j(u) c[i, j]
-        p = np.einsum("ai,bj,ijk->abk", b, b, c)
-        du = np.einsum("ai,bj,ijk->abk", b, db, c)
-        dv = np.einsum("ai,bj,ijk->abk", db, b, c)
-        n = np.cross(du, dv)
-        ln = np.linalg.norm(n, axis=-1)
-        # Degenerate points (the lid's knob and the bottom collapse a patch edge): take the normal a
-        # hair inside the patch, where the derivatives are regular.
-        bad = ln < 1e-9 * max(1.0, float(np.abs(c).max()))
-        if bad.any():
-            eps = 1e-4
-            xb = np.clip(x, eps, 1 - eps)
-            bb, dbb = _bernstein(xb)
-            du2 = np.einsum("ai,bj,ijk->abk", bb, dbb, c)
-            dv2 = np.einsum("ai,bj,ijk->abk", dbb, bb, c)
-            n2 = np.cross(du2, dv2)
-            n = np.where(bad[..., None], n2, n)
-        n = _normalise(n)
-        mid = p[steps // 2, steps // 2]
-        outward = float(np.sum(n * (p - centre)))
-        s = uu.copy()
-        if outward < 0.0:
-            # s = 1 - u: dP/ds = -dP/du, so the frame turns outwards and the texture is not mirrored.
-            s = 1.0 - uu
-            du = -du
-            n = -n
-        del mid
-        off = sum(len(a) for a in pos)
-        pos.append(p.reshape(-1, 3))
-        uv.append(np.stack([s, vv], -1).reshape(-1, 2))
-        tan.append(du.reshape(-1, 3))
-        bit.append(dv.reshape(-1, 3))
-        nor.append(n.reshape(-1, 3))
-        tri.append(_grid_triangles(steps, steps, offset=off))
+    # P(v, u) = sum_ij B_i(v) B_j(u) c[i, j], all patches at once: (P, steps+1, steps+1, 3)
+    p = np.einsum("ai,bj,pijk->pabk", b, b, cp, optimize=True)
+    du = np.einsum("ai,bj,pijk->pabk", b, db, cp, optimize=True)
+    dv = np.einsum("ai,bj,pijk->pabk", db, b, cp, optimize=True)
+    n = np.cross(du, dv)
+    ln = np.linalg.norm(n, axis=-1)
+    # Degenerate points (the lid's knob and the bottom collapse a patch edge): take the normal a
+    # hair inside the patch, where the derivatives are regular.
+    bad = ln < 1e-9 * max(1.0, float(np.abs(cp).max()))
+    if bad.any():
+        eps = 1e-4
+        bb, dbb = _bernstein(np.clip(x, eps, 1 - eps))
+        du2 = np.einsum("ai,bj,pijk->pabk", bb, dbb, cp, optimize=True)
+        dv2 = np.einsum("ai,bj,pijk->pabk", dbb, bb, cp, optimize=True)
+        n = np.where(bad[..., None], np.cross(du2, dv2), n)
+    n = _normalise(n)
+    s = np.broadcast_to(uu, p.shape[:3]).copy()
+    # A patch whose frame points inwards (seen from the model's centre) gets s = 1 - u: dP/ds =
+    # -dP/du turns the frame outwards without mirroring the texture.
+    inward = np.sum(n * (p - centre), axis=(1, 2, 3)) < 0.0
+    s[inward] = 1.0 - s[inward]
+    du[inward] = -du[inward]
+    n[inward] = -n[inward]
+    t = np.broadcast_to(vv, p.shape[:3])
+    nv = (steps + 1) ** 2
+    tri = np.concatenate([_grid_triangles(steps, steps, offset=k * nv) for k in range(npatch)])
     return Mesh(
-        np.concatenate(pos), np.concatenate(uv), np.concatenate(tan), np.concatenate(bit),
-        np.concatenate(nor), np.concatenate(tri), name=name,
+        p.reshape(-1, 3), np.stack([s, t], -1).reshape(-1, 2), du.reshape(-1, 3), dv.reshape(-1, 3),
+        n.reshape(-1, 3), tri, name=name,
     )
 
 

@@ -149,7 +149,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     the colour texture is tiled like it). ``tile`` multiplies every layer's texture coordinates.
     """
     stats: dict = {}
-    t_all = time.perf_counter()
+    t_all, c_all = time.perf_counter(), time.process_time()
     width, height = (int(x) for x in size)
     if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE):
         raise UsageError(f"--size {width}x{height}: each side must be 1 to {MAX_SIDE} pixels")
@@ -174,11 +174,12 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     steps, refine = R.check_steps(steps, refine)
     mode = R._mode(search)
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     stack = R.depth_stack([(ly.depth, ly.tile, ly.wd) for ly in layers if ly.depth is not None and ly.wd > 0])
     shade = _shade_stack(layers, depth_scale, ao)
     cpyr = _color_pyramid(color, color_linear)
     stats["prepare_s"] = time.perf_counter() - t
+    stats["prepare_cpu_s"] = time.process_time() - c
 
     k = int(round(np.sqrt(spp)))
     centre, radius = mesh.bounds()
@@ -188,20 +189,42 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     if not np.isfinite(ldir).all():
         raise UsageError(f"--light {light!r}: must be a non-zero vector")
 
+    # Importing numba and loading the cached kernels is a fixed cost per process (NOTES.md: about
+    # 0.3 s); do it as its own stage, with empty calls of the exact signatures, so that the stage
+    # times below are the rendering itself.
+    t, c = time.perf_counter(), time.process_time()
     from mrtool.preview import raster
+    from mrtool.preview._raster_kernel import raster_kernel
     from mrtool.preview._relief_kernels import render_kernel
 
-    t = time.perf_counter()
+    raster_kernel(np.zeros(1), np.zeros(1), np.ones(1), np.zeros((0, 3), np.int32), 0.0, 0.0,
+                  np.full((1, 1), -1, np.int32), np.zeros((1, 1)))
+    stats["jit_s"] = time.perf_counter() - t
+    stats["jit_cpu_s"] = time.process_time() - c
+
+    t, c = time.perf_counter(), time.process_time()
     tri_id, sx, sy, zc = raster.rasterise(mesh.positions, mesh.triangles, cam)
     stats["raster_s"] = time.perf_counter() - t
+    stats["raster_cpu_s"] = time.process_time() - c
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     r_, u_, f_ = cam.basis()
     tx, ty = cam.tan_half()
     rgb = np.empty((cam.height, cam.width, 3), np.float32)
     aovb = np.empty((cam.height, cam.width, 4), np.float32)
     counters = np.zeros((cam.height, 2), np.int64)
     iz = 1.0 / np.where(np.abs(zc) > 1e-300, zc, 1e-300)
+    tj, cj = time.perf_counter(), time.process_time()
+    render_kernel(np.full((1, 1), -1, np.int32), sx, sy, iz, mesh.triangles, mesh.uv, mesh.tangents,
+                  mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
+                  mode, *stack.args(), *shade, *cpyr,
+                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
+                  S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
+                  S.BACKGROUND, np.empty((1, 1, 3), np.float32), np.empty((1, 1, 4), np.float32),
+                  np.zeros((1, 2), np.int64))
+    stats["jit_s"] += time.perf_counter() - tj
+    stats["jit_cpu_s"] += time.process_time() - cj
+    t, c = time.perf_counter(), time.process_time()
     render_kernel(tri_id, sx, sy, iz, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
                   mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                   mode, *stack.args(), *shade, *cpyr,
@@ -209,8 +232,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
                   S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
                   S.BACKGROUND, rgb, aovb, counters)
     stats["shade_s"] = time.perf_counter() - t
+    stats["shade_cpu_s"] = time.process_time() - c
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     if k > 1:
         rgb = rgb.reshape(height, k, width, k, 3).mean(axis=(1, 3))
         # AOVs belong to the ray through each pixel's centre (the issue's pixel rule): for odd k
@@ -233,7 +257,10 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
                           S.BACKGROUND, rgb1, aovb, cnt1)
     image = S.linear_to_srgb(rgb)
     stats["resolve_s"] = time.perf_counter() - t
-    stats["render_s"] = time.perf_counter() - t_all
+    stats["resolve_cpu_s"] = time.process_time() - c
+    # rendering proper: everything but the one-off kernel loading
+    stats["render_s"] = time.perf_counter() - t_all - stats["jit_s"]
+    stats["render_cpu_s"] = time.process_time() - c_all - stats["jit_cpu_s"]
     stats["pixels_covered"] = int(counters[:, 1].sum())
     stats["shadow_rays"] = int(counters[:, 0].sum())
     stats["samples"] = int(cam.width * cam.height)

@@ -77,7 +77,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     channels. ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns what was
     written and the stage times (seconds).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     from .. import io
     from ..errors import UsageError
     from ..layers import parse_layer_spec
@@ -85,7 +85,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     from ..preview import shading
     from ..preview.sweep import parse_sweep
 
-    times = {"import_s": time.perf_counter() - t0}
+    times = {"import_s": time.perf_counter() - t0, "import_cpu_s": time.process_time() - c0}
     # Fail on bad output paths and option values before any work.
     fmt, _ = io.output_format(out)
     if aov is not None:
@@ -98,7 +98,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src))
     stack = [base]
     for spec in specs:
@@ -113,14 +113,16 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         albedo = cimg.pixels
         albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
     times["read_s"] = time.perf_counter() - t
+    times["read_cpu_s"] = time.process_time() - c
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     cache: dict = {}
     m = _mesh(mesh, cache)
     if sweep_spec and sweep_spec[1] == "mesh":
         for v in sweep_spec[2]:
             _mesh(v, cache)
     times["mesh_s"] = time.perf_counter() - t
+    times["mesh_cpu_s"] = time.process_time() - c
 
     result = R.render_preview(
         stack, m, sweep=sweep_spec, meshes=cache, color=albedo, color_linear=albedo_linear,
@@ -129,7 +131,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         refine=refine, spp=spp, aov=aov is not None,
     )
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     params = {
         "relief": os.path.basename(str(src)), "layers": [str(s) for s in specs], "mesh": os.path.basename(str(mesh)),
         "size": list(size), "tile": tile, "depth_scale": result.stats.get("depth_scale"),
@@ -150,8 +152,10 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
                        metadata={"kind": "aov", "params": params})
         written.append(str(aov))
     times["write_s"] = time.perf_counter() - t
+    times["write_cpu_s"] = time.process_time() - c
     st = dict(result.stats)
     st.update(times)
     st["total_s"] = time.perf_counter() - t0
+    st["total_cpu_s"] = time.process_time() - c0
     return {"written": written, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
             "bits": bits, "stats": st}
