@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Ambient term, scaled by AO: a sky light of 30 % keeps shadowed mortar readable but dark.
-AMBIENT = 0.30
-#: Diffuse (Lambert) weight of the directional light; AMBIENT + DIFFUSE = 1.05 lets a lit,
-#: unoccluded face of a white albedo just clip, like an exposed studio render.
-DIFFUSE = 0.75
+#: Ambient term, scaled by AO: a sky light of 35 % keeps shadowed mortar readable but dark.
+AMBIENT = 0.35
+#: Diffuse (Lambert) weight of the directional light. A face turned fully to the light with a white
+#: albedo clips (0.35 + 0.9 > 1), like an exposed studio render; typical faces (n.l of 0.4 to 0.7)
+#: keep dark real albedos (linear 0.05 to 0.1) readable.
+DIFFUSE = 0.90
 #: Specular weight and Blinn-Phong exponent: a faint, broad highlight (stone, plaster), enough to
 #: show the normal map's detail without turning the material into plastic.
 SPECULAR = 0.12
