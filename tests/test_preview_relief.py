@@ -212,3 +212,14 @@ def test_hits_in_range_never_nan(seed, slope, search):
     s0, t0, sd, td = _rays(50, seed, slope)
     got = R.intersect(R.depth_stack([(depth, 1.0, 1.0)]), s0, t0, sd, td, search=search)
     assert np.all(np.isfinite(got)) and np.all((got >= 0) & (got <= 1))
+
+
+def test_stack_pyramid_skipping_equals_plain_walk():
+    layers = [(synth.synth("noise", 32, seed=4), 1.0, 1.0), (_walls(16), 3.5, 0.4),
+              (np.random.default_rng(2).random((5, 7)).astype(np.float32), 0.7, 0.2)]
+    stack = R.depth_stack(layers)
+    assert stack.nlev > 0
+    s0, t0, sd, td = _rays(3000, 9, max_slope=1.5)
+    a = R.intersect(stack, s0, t0, sd, td)
+    b = R.intersect(stack, s0, t0, sd, td, use_mip=False)
+    np.testing.assert_allclose(a, b, atol=1e-9)

@@ -120,16 +120,19 @@ def _first_root(F0, F1, F2, tau_max):
 
 
 @nb.njit(cache=True, nogil=True)
-def _trace_stack(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d_start):
-    """Exact first crossing of a ray with the weighted sum of nl bilinear layers (no pyramid)."""
+def _trace_stack_range(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d_start, d_end):
+    """Exact first crossing in [d_start, d_end) with the weighted sum of nl bilinear layers, walking
+    every layer's cell boundaries; -1 if none (1.0 once the ray reaches the deepest depth)."""
     d = d_start
     for _ in range(_MAX_ITER):
         if d >= 1.0:
             return 1.0
+        if d >= d_end:
+            return -1.0
         F0 = d
         F1 = 1.0
         F2 = 0.0
-        seg = 1.0
+        seg = d_end if d_end < 1.0 else 1.0
         for i in range(nl):
             A0, A1, A2, de = _cell_quadratic(dflat, doff[i], dh[i], dw[i], X0[i] + kx[i] * d,
                                              Y0[i] + ky[i] * d, kx[i], ky[i], d)
@@ -143,6 +146,69 @@ def _trace_stack(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d_start):
         if tau >= 0.0:
             return d + tau
         d = seg
+    return d
+
+
+@nb.njit(cache=True, nogil=True)
+def _node_min(mflat, off, mw_, h, w, level, X, Y, kx, ky, d):
+    """Shallowest depth of the level-`level` node of one layer holding point (X, Y), and the depth at
+    which the ray leaves that node."""
+    bx = _CELL_BIAS if kx > 0 else (-_CELL_BIAS if kx < 0 else 0.0)
+    by = _CELL_BIAS if ky > 0 else (-_CELL_BIAS if ky < 0 else 0.0)
+    fx = math.floor(X + bx)
+    fy = math.floor(Y + by)
+    cx = _wrap(int(fx), w)
+    cy = _wrap(int(fy), h)
+    nx = cx >> level
+    ny = cy >> level
+    size = 1 << level
+    x_lo = fx - cx + nx * size
+    x_hi = x_lo + size
+    if x_hi > fx - cx + w:
+        x_hi = fx - cx + w
+    y_lo = fy - cy + ny * size
+    y_hi = y_lo + size
+    if y_hi > fy - cy + h:
+        y_hi = fy - cy + h
+    tx = math.inf
+    if kx > 0:
+        tx = (x_hi - X) / kx
+    elif kx < 0:
+        tx = (x_lo - X) / kx
+    ty = math.inf
+    if ky > 0:
+        ty = (y_hi - Y) / ky
+    elif ky < 0:
+        ty = (y_lo - Y) / ky
+    return mflat[off + ny * mw_ + nx], d + min(tx, ty)
+
+
+@nb.njit(cache=True, nogil=True)
+def _trace_stack(dflat, doff, dh, dw, dwt, mflat, moff, mw, level, X0, Y0, kx, ky, nl, d_start):
+    """Exact first crossing with a layer stack. With level >= 0, regions where the ray stays above
+    sum_i w_i min_i (each layer's shallowest point in its level-`level` node: a lower bound of the
+    Eq. 2 depth there) are stepped over whole; the rest is walked cell by cell."""
+    if level < 0:
+        return _trace_stack_range(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d_start, 2.0)
+    d = d_start
+    for _ in range(_MAX_ITER):
+        if d >= 1.0:
+            return 1.0
+        bound = 0.0
+        end = 2.0
+        for i in range(nl):
+            m, e = _node_min(mflat, moff[i], mw[i], dh[i], dw[i], level, X0[i] + kx[i] * d,
+                             Y0[i] + ky[i] * d, kx[i], ky[i], d)
+            bound += dwt[i] * m
+            if e < end:
+                end = e
+        if d < bound:
+            d = bound if bound < end else end
+            continue
+        r = _trace_stack_range(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d, end)
+        if r >= 0.0:
+            return r
+        d = end
     return d
 
 
@@ -275,7 +341,8 @@ def _trace(mode, dflat, doff, dh, dw, dwt, dlow, mflat, moff, mh, mw, nlev, X0, 
         return _trace_mip(dflat, doff[0], dh[0], dw[0], mflat, moff, mh, mw, nlev, X0[0], Y0[0],
                           kx[0], ky[0], d_start)
     ds = d_start if d_start > dlow else dlow
-    return _trace_stack(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, ds)
+    # a stack: nlev - 1 is the pyramid level stored per layer in mflat (nlev = 0: no pyramid)
+    return _trace_stack(dflat, doff, dh, dw, dwt, mflat, moff, mw, nlev - 1, X0, Y0, kx, ky, nl, ds)
 
 
 @nb.njit(cache=True, nogil=True)

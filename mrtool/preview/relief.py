@@ -19,6 +19,10 @@ import numpy as np
 from mrtool.errors import UsageError
 
 SEARCH_MODES = ("exact", "linear")
+#: Layer stacks: each layer's minimum-depth pyramid level with nodes of this many cells a side
+#: bounds the combined depth (Eq. 2) from above; the ray skips a region whose bound it stays above.
+#: 8 cells measured fastest on the demo stack (a tile 5.5 detail layer over a 256x256 base).
+STACK_LEVEL_CELLS = 8
 #: Defaults of the linear search (Policarpo, Oliveira and Comba 2005 used 10 linear and 5-6 binary
 #: steps on a GPU; NOTES.md measured 16 + 6 to miss thin walls on most pixels). 32 + 6 is our
 #: default for `--search linear`; `mrtool bench preview` reports the error against steps.
@@ -120,11 +124,17 @@ def depth_stack(layers) -> DepthStack:
         mw = np.array([lv.shape[1] for lv in levels], np.int64)
         nlev = len(levels)
     else:
-        mflat = np.zeros(1, np.float32)
-        moff = np.zeros(1, np.int64)
-        mh = np.ones(1, np.int64)
-        mw = np.ones(1, np.int64)
-        nlev = 0
+        # one pyramid level per layer (nodes of STACK_LEVEL_CELLS^2 cells) bounds the Eq. 2 sum
+        level = int(np.log2(STACK_LEVEL_CELLS))
+        coarse = []
+        for d, _, _ in layers:
+            lv = max_mip(np.clip(d, 0.0, 1.0))
+            coarse.append(lv[min(level, len(lv) - 1)])
+        mflat = np.concatenate([c.ravel() for c in coarse]).astype(np.float32)
+        moff = np.concatenate([[0], np.cumsum([c.size for c in coarse])[:-1]]).astype(np.int64)
+        mh = np.array([c.shape[0] for c in coarse], np.int64)
+        mw = np.array([c.shape[1] for c in coarse], np.int64)
+        nlev = level + 1
     return DepthStack(dflat, doff, dh, dw, dwt, dtile, dlow, mflat, moff, mh, mw, nlev)
 
 
@@ -150,7 +160,7 @@ def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps
 
     Rays start on the polygon (d = 0) at texture point (s0, t0) and move (sd, td) texture units
     per unit of depth. Returns d in [0, 1] per ray (float64). ``use_mip=False`` forces the
-    pyramid-free exact traversal (for tests of both paths).
+    pyramid-free exact traversal (for tests of both paths; with a stack, the plain cell walk).
     """
     from mrtool.preview import _relief_kernels as K
 
