@@ -541,21 +541,40 @@ def read_obj_mesh(path) -> dict:
         raise InputError(f"{path}: reading OBJ files needs the trimesh package") from None
     try:
         with _captured_stderr():
-            mesh = trimesh.load(path, process=False, force="mesh", maintain_order=True)
+            loaded = trimesh.load(path, process=False)
     except Exception as exc:  # trimesh raises many kinds on bad files
         raise InputError(f"{path}: not a readable OBJ mesh ({type(exc).__name__}: {exc})") from None
-    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
-    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    if faces.ndim != 2 or faces.shape[0] == 0 or verts.shape[0] == 0:
-        raise InputError(f"{path}: the OBJ holds no triangles")
-    uv = getattr(getattr(mesh, "visual", None), "uv", None)
-    uv = None if uv is None or len(uv) != len(verts) else np.asarray(uv, dtype=np.float64)
-    normals = None
-    if "vertex_normals" in getattr(mesh, "_cache", {}) or getattr(mesh, "vertex_normals", None) is not None:
+    # An OBJ with groups / materials loads as a Scene: join its parts ourselves (trimesh's own
+    # concatenation renumbered faces wrongly for assimp's spider.obj), keeping each part's UVs.
+    parts = list(loaded.geometry.values()) if hasattr(loaded, "geometry") else [loaded]
+    pos, uvs, tri, nor = [], [], [], []
+    offset = 0
+    has_uv = True
+    for part in parts:
+        f = np.asarray(getattr(part, "faces", np.zeros((0, 3))), dtype=np.int64)
+        v = np.asarray(getattr(part, "vertices", np.zeros((0, 3))), dtype=np.float64)
+        if f.ndim != 2 or f.shape[0] == 0 or v.shape[0] == 0:
+            continue
+        uv = getattr(getattr(part, "visual", None), "uv", None)
+        if uv is None or len(uv) != len(v):
+            has_uv = False
+        else:
+            uvs.append(np.asarray(uv, dtype=np.float64))
         try:
-            normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+            nor.append(np.asarray(part.vertex_normals, dtype=np.float64))
         except Exception:
-            normals = None
+            nor.append(np.zeros_like(v))
+        pos.append(v)
+        tri.append(f + offset)
+        offset += len(v)
+    if not pos:
+        raise InputError(f"{path}: the OBJ holds no triangles")
+    verts = np.concatenate(pos)
+    faces = np.concatenate(tri)
+    uv = np.concatenate(uvs) if has_uv and uvs else None
+    normals = np.concatenate(nor)
+    if not np.all(np.isfinite(normals)) or np.any(np.linalg.norm(normals, axis=1) == 0):
+        normals = None
     if not np.all(np.isfinite(verts)):
         raise InputError(f"{path}: vertex positions hold NaN/Inf")
     return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}

@@ -185,9 +185,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     centre, radius = mesh.bounds()
     cam = C.make_camera(centre, radius, width * k, height * k, eye=eye, target=target, up=up,
                         fov=fov, plane=(mesh.name == "plane"))
+    if light is not None and not np.linalg.norm(light) > 0:
+        raise UsageError(f"--light {','.join(f'{x:g}' for x in light)}: must be a non-zero vector")
     ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
-    if not np.isfinite(ldir).all():
-        raise UsageError(f"--light {light!r}: must be a non-zero vector")
 
     # Importing numba and loading the cached kernels is a fixed cost per process (NOTES.md: about
     # 0.3 s); do it as its own stage, with empty calls of the exact signatures, so that the stage

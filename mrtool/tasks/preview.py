@@ -9,7 +9,7 @@ import time
 TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
 
 
-def _load_layer(path, *, wn, wd, tile, use_ao, name):
+def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     """Read one packed relief texture (or a grey depth map) into a render Layer.
 
     Only what the render needs is kept: no normal when wn = 0, no depth when wd = 0, no AO when
@@ -29,10 +29,12 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name):
         if img.metadata.get("normal_convention") == maps.DIRECTX:
             normal = maps.convert_convention(normal, maps.DIRECTX, maps.OPENGL)
     elif nch in (1, 2, 3) and kind not in ("normal", "color"):
+        # a grey map is depth (0 = top) unless its metadata says height (CONVENTIONS.md)
         depth = maps.depth_from_image(img)
+        ds = ds or depth_scale
         if not ds:
-            raise InputError(f"{path}: a depth map without mrtool:depth_scale; pack it into a relief "
-                             "texture (mrtool pack) or give --depth-scale")
+            raise InputError(f"{path}: a grey depth map without mrtool:depth_scale; give --depth-scale, "
+                             "or pack it into a relief texture (mrtool pack)")
         normal = maps.normals_from_depth(depth, ds) if wn > 0 else None
         ao = None
     else:
@@ -99,13 +101,14 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
     t, c = time.perf_counter(), time.process_time()
-    base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src))
+    base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
+                       depth_scale=depth_scale)
     stack = [base]
     for spec in specs:
         if spec.unused:
             continue  # zero weights: never read
         stack.append(_load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
-                                 use_ao=ao or sweep_ao, name=spec.path))
+                                 use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
     albedo, albedo_linear = None, False
     if color is not None:
         cimg = io.read_image(color)
