@@ -222,3 +222,20 @@ def test_sweep_grid_has_a_labelled_cell_per_value():
     for bad in ("depth-scale", "colour=1,2", "ao=maybe", "steps=1.5", "depth-scale=0.1,,0.2"):
         with pytest.raises(UsageError, match="--sweep"):
             SW.parse_sweep(bad)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=15, deadline=None)
+@given(az=st.floats(0, 2 * np.pi), el=st.floats(0.05, 1.5), dist=st.floats(0.8, 4.0),
+       ds=st.floats(0.005, 0.3), search=st.sampled_from(["exact", "linear"]),
+       mesh=st.sampled_from(["plane", "cube", "sphere"]))
+def test_any_view_gives_finite_in_range_pixels(az, el, dist, ds, search, mesh):
+    eye = (dist * np.cos(az) * np.cos(el), dist * np.sin(az) * np.cos(el), dist * np.sin(el))
+    r = RR.render([_layer(synth.synth("bricks", 16))], M.builtin(mesh), size=(24, 24), eye=eye,
+                  depth_scale=ds, search=search, aov=True)
+    assert np.all(np.isfinite(r.image)) and r.image.min() >= 0.0 and r.image.max() <= 1.0
+    hit = r.aov[..., 3] > 0
+    assert np.all(np.isfinite(r.aov)) and np.all((r.aov[..., 2][hit] >= 0) & (r.aov[..., 2][hit] <= 1))

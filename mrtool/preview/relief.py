@@ -166,7 +166,8 @@ def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps
 
     mode = _mode(search)
     steps, refine = check_steps(steps, refine)
-    s0, t0, sd, td = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel())
+    # writable contiguous float64 copies: a read-only view would make numba compile another version
+    s0, t0, sd, td = (np.array(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel(), np.float64)
                       for x in (s0, t0, sd, td))
     out = np.empty(s0.shape[0], np.float64)
     args = list(stack.args())

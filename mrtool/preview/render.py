@@ -18,6 +18,7 @@ import numpy as np
 
 from mrtool.errors import UsageError
 from mrtool.preview import camera as C
+from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
 from mrtool.preview import shading as S
 
@@ -182,6 +183,10 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["prepare_cpu_s"] = time.process_time() - c
 
     k = int(round(np.sqrt(spp)))
+    # stable kernel argument types (contiguous, writable, fixed dtypes): one cached compilation
+    mesh = M.Mesh(*(np.array(a, np.float64, order="C") for a in
+                    (mesh.positions, mesh.uv, mesh.tangents, mesh.bitangents, mesh.normals)),
+                  triangles=np.array(mesh.triangles, np.int32, order="C"), name=mesh.name)
     centre, radius = mesh.bounds()
     cam = C.make_camera(centre, radius, width * k, height * k, eye=eye, target=target, up=up,
                         fov=fov, plane=(mesh.name == "plane"))
