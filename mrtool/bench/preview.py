@@ -111,7 +111,7 @@ def _accuracy(quick):
         modes = [("exact", None)] + [("linear", n) for n in (LINEAR_STEPS[:3] if quick else LINEAR_STEPS)]
         R.intersect(stack, s0[:8], t0[:8], sd[:8], td[:8])  # load the kernel outside the timing
         for mode, n in modes:
-            wall, cpu, got = _timed(lambda m=mode, k=n: R.intersect(stack, s0, t0, sd, td, search=m, steps=k),
+            wall, cpu, got = _timed(lambda m=mode, k=n, st_=stack: R.intersect(st_, s0, t0, sd, td, search=m, steps=k),
                                     2 if quick else REPEATS)
             err = np.hypot(sd * (got - ref), td * (got - ref)) * depth.shape[0]
             ok = float(np.mean(err <= 0.5)) * 100
@@ -122,10 +122,10 @@ def _accuracy(quick):
 
 
 def _render_times(quick):
+    from mrtool import io, maps
     from mrtool.preview import meshes as M
     from mrtool.preview import render as RR
     from mrtool.synth import synth
-    from mrtool import io, maps
     from mrtool.tasks.preview import TEAPOT_FILE
 
     depth = synth("bricks", 256)
@@ -142,8 +142,7 @@ def _render_times(quick):
 
 
 def _command_times(quick):
-    from mrtool import maps, synth
-    from mrtool import io
+    from mrtool import io, maps, synth
 
     with tempfile.TemporaryDirectory() as tmp:
         depth = synth.synth("bricks", 256)

@@ -100,7 +100,7 @@ def depth_stack(layers) -> DepthStack:
     layers = [(np.asarray(d, np.float32), float(t), float(w)) for d, t, w in layers if float(w) > 0]
     if not layers:
         raise UsageError("the depth weights (wd) of all layers are 0: at least one must be > 0")
-    for d, t, w in layers:
+    for d, t, _w in layers:
         if d.ndim != 2 or d.size == 0:
             raise UsageError(f"a depth layer must be a non-empty (H, W) map, got shape {d.shape}")
         if not np.all(np.isfinite(d)):
@@ -115,7 +115,7 @@ def depth_stack(layers) -> DepthStack:
     dw = np.array([d.shape[1] for d, _, _ in layers], np.int64)
     dwt = np.array([w / tot for _, _, w in layers], np.float64)
     dtile = np.array([t for _, t, _ in layers], np.float64)
-    dlow = float(sum(wt * float(np.clip(d, 0, 1).min()) for wt, (d, _, _) in zip(dwt, layers)))
+    dlow = float(sum(wt * float(np.clip(d, 0, 1).min()) for wt, (d, _, _) in zip(dwt, layers, strict=True)))
     if len(layers) == 1:
         levels = max_mip(np.clip(layers[0][0], 0.0, 1.0))
         mflat = np.concatenate([lv.ravel() for lv in levels]).astype(np.float32)

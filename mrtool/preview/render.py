@@ -68,7 +68,7 @@ def _shade_stack(layers, depth_scale, use_ao):
     """Flatten normal + AO mip pyramids of the layers that shade (wn > 0 or AO used)."""
     wn_tot = sum(ly.wn for ly in layers if ly.normal is not None)
     wd_tot = sum(ly.wd for ly in layers if ly.depth is not None)
-    flats, offs, hs, ws, nlevs, tiles, wns, ks, aos = [], [], [], [], [], [], [], [], []
+    flats, nlevs, tiles, wns, ks, aos = [], [], [], [], [], []
     maxlev = 1
     pyramids = []
     pos = 0

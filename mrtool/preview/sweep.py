@@ -95,7 +95,7 @@ def grid(images: list[np.ndarray], labels: list[str]) -> np.ndarray:
     cell_h = h + strip
     out = np.full((rows * cell_h + (rows + 1) * GAP, cols * w + (cols + 1) * GAP, 3), GRID_BACKGROUND,
                   np.float32)
-    for k, (img, lab) in enumerate(zip(images, labels)):
+    for k, (img, lab) in enumerate(zip(images, labels, strict=True)):
         r, c = divmod(k, cols)
         y0 = GAP + r * (cell_h + GAP)
         x0 = GAP + c * (w + GAP)
