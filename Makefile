@@ -71,7 +71,9 @@ demo-preview: $(VENV)/.installed | $(OUT)
 	done
 	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/meta_teapot-noao.png --mesh teapot --color $(PV_COL) --no-ao
 	$(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/stack_teapot.png --mesh teapot --color $(PV_COL) \
-	  --layer $(PV_TEX)/stone_relief.png:wn=0.3,wd=0.3,tile=5.5 --aov $(PV)/stack_teapot_aov.exr --stats
+	  --layer $(PV_TEX)/stone_relief.png:wn=0.3,wd=0.3,tile=5.5 --spp 4 --aov $(PV)/stack_teapot_aov.exr --stats
+	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/closeup_meta_plane.png --color $(PV_COL) \
+	  --eye 0.05,-0.42,0.2 --target 0,-0.12,0 --spp 4
 	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_depth_scale.png --size 320x320 \
 	  --sweep depth-scale=0.02,0.06,0.12
 	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/sweep_ao_teapot.png --size 384x384 --mesh teapot \

@@ -11,6 +11,7 @@ on a shared machine).
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -153,16 +154,20 @@ def _command_times(quick):
         cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "mrtool"]
         cmd += ["preview", src, "-o", os.path.join(tmp, "t.png"), "--mesh", "teapot", "--stats"]
         subprocess.run(cmd, capture_output=True, check=True)  # warm the JIT cache
-        walls, jits = [], []
+        walls, cpus, jits = [], [], []
         for _ in range(2 if quick else REPEATS):
             t = time.perf_counter()
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             r = subprocess.run(cmd, capture_output=True, text=True, check=True)
             walls.append(time.perf_counter() - t)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
             for line in r.stderr.splitlines():
                 parts = line.split()
                 if len(parts) == 3 and parts[0] == "jit":
                     jits.append(float(parts[1]) / 1000)
-        return statistics.median(walls), (statistics.median(jits) if jits else float("nan"))
+        return (statistics.median(walls), statistics.median(cpus),
+                statistics.median(jits) if jits else float("nan"))
 
 
 def _plot(curves):
@@ -197,7 +202,7 @@ def _plot(curves):
 def run(quick: bool = False) -> str:
     size, nrays, rows, curves = _accuracy(quick)
     med, last = _render_times(quick)
-    cmd_wall, cmd_jit = _command_times(quick)
+    cmd_wall, cmd_cpu, cmd_jit = _command_times(quick)
     plot = _plot(curves)
     lines = [
         "## Preview (software relief renderer)",
@@ -226,7 +231,8 @@ def run(quick: bool = False) -> str:
         "",
         f"Covered pixels {last['pixels_covered']}, shadow rays {last['shadow_rays']}.",
         f"Whole command (`mrtool preview RELIEF -o x.png --mesh teapot`, a fresh process, warm JIT cache): "
-        f"median {cmd_wall:.2f} s wall, of which {cmd_jit:.2f} s import numba and load the cached kernels "
+        f"median {cmd_wall:.2f} s wall, {cmd_cpu:.2f} s CPU (user + system, all threads); about "
+        f"{cmd_jit:.2f} s of the wall time is importing numba and loading the cached kernels "
         "(the issue's limit is 1.5 s).",
     ]
     if plot:
