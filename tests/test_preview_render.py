@@ -40,11 +40,14 @@ def _render(layers, mesh=None, **kw):
     return RR.render(layers, mesh or M.plane(), **opts)
 
 
-def test_constant_depth_hits_the_sunken_plane_exactly():
+@pytest.mark.parametrize("eye, target", [(EYE, TARGET), ((0.05, -0.42, 0.2), (0.0, -0.12, 0.0))])
+def test_constant_depth_hits_the_sunken_plane_exactly(eye, target):
+    # the second view is a close-up with two of the plane's corners behind the eye: near-plane clipping
     c, ds = 0.6, 0.08
     depth = np.full((16, 16), c, np.float32)
-    r = _render([_layer(depth, ds)], depth_scale=ds)
-    cam, dirs = _rays(64, 48)
+    r = _render([_layer(depth, ds)], depth_scale=ds, eye=eye, target=target)
+    cam = C.Camera(np.array(eye), np.array(target), np.array(UP), FOV, 64, 48)
+    dirs = cam.ray_directions()
     s_top, t_top, inside = ray_plane_uv(cam.eye, dirs, 0.0)
     s, t, _ = ray_plane_uv(cam.eye, dirs, -ds * c)
     hit = r.aov[..., 3] > 0

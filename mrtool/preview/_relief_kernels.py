@@ -434,29 +434,38 @@ def _solve3(T, B, N, v, out):
 
 
 @nb.njit(cache=True, nogil=True)
-def _bary(sx, sy, iz, a, b, c, px, py, out):
-    """Perspective-correct barycentrics of screen point (px, py) in triangle (a, b, c)."""
-    x0 = sx[a]
-    y0 = sy[a]
-    x1 = sx[b]
-    y1 = sy[b]
-    x2 = sx[c]
-    y2 = sy[c]
-    area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    w0 = ((x1 - px) * (y2 - py) - (x2 - px) * (y1 - py)) / area
-    w1 = ((x2 - px) * (y0 - py) - (x0 - px) * (y2 - py)) / area
-    w2 = 1.0 - w0 - w1
-    p0 = w0 * iz[a]
-    p1 = w1 * iz[b]
-    p2 = w2 * iz[c]
-    tot = p0 + p1 + p2
-    out[0] = p0 / tot
-    out[1] = p1 / tot
-    out[2] = p2 / tot
+def _bary(pos, a, b, c, o, dx, dy, dz, out):
+    """Barycentrics of where the ray o + l (dx, dy, dz) meets the plane of triangle (a, b, c)
+    (Moller-Trumbore; extrapolated outside the triangle). False if the ray is parallel to it."""
+    e1x = pos[b, 0] - pos[a, 0]
+    e1y = pos[b, 1] - pos[a, 1]
+    e1z = pos[b, 2] - pos[a, 2]
+    e2x = pos[c, 0] - pos[a, 0]
+    e2y = pos[c, 1] - pos[a, 1]
+    e2z = pos[c, 2] - pos[a, 2]
+    qx = dy * e2z - dz * e2y
+    qy = dz * e2x - dx * e2z
+    qz = dx * e2y - dy * e2x
+    det = e1x * qx + e1y * qy + e1z * qz
+    if det == 0.0 or not math.isfinite(det):
+        return False
+    inv = 1.0 / det
+    tx = o[0] - pos[a, 0]
+    ty = o[1] - pos[a, 1]
+    tz = o[2] - pos[a, 2]
+    u = (tx * qx + ty * qy + tz * qz) * inv
+    rx = ty * e1z - tz * e1y
+    ry = tz * e1x - tx * e1z
+    rz = tx * e1y - ty * e1x
+    v = (dx * rx + dy * ry + dz * rz) * inv
+    out[0] = 1.0 - u - v
+    out[1] = u
+    out[2] = v
+    return True
 
 
 @nb.njit(cache=True, parallel=True)
-def render_kernel(tri_id, sx, sy, iz, tris, uv, tan, bit, nor,
+def render_kernel(tri_id, pos, eye, tris, uv, tan, bit, nor,
                   cam_r, cam_u, cam_f, tanx, tany, light,
                   mode, dflat, doff, dh, dw, dwt, dtile, dlow, mflat, moff, mh, mw, nlev,
                   sflat, soff, sh, sw, snlev, stile, swn, sk, sao,
@@ -503,27 +512,37 @@ def render_kernel(tri_id, sx, sy, iz, tris, uv, tan, bit, nor,
             c = tris[f, 2]
             px = j + 0.5
             py = i + 0.5
-            _bary(sx, sy, iz, a, b, c, px, py, bc)
+            # the view ray through the pixel centre, and its neighbours' for texture derivatives
+            xx = (2.0 * px / w - 1.0) * tanx
+            yy = (1.0 - 2.0 * py / h) * tany
+            for q in range(3):
+                D[q] = cam_f[q] + xx * cam_r[q] + yy * cam_u[q]
+            if not _bary(pos, a, b, c, eye, D[0], D[1], D[2], bc):
+                for q in range(3):
+                    rgb[i, j, q] = background
+                for q in range(4):
+                    aov[i, j, q] = 0.0
+                continue
             s0 = (bc[0] * uv[a, 0] + bc[1] * uv[b, 0] + bc[2] * uv[c, 0]) * tile
             t0 = (bc[0] * uv[a, 1] + bc[1] * uv[b, 1] + bc[2] * uv[c, 1]) * tile
-            # texture derivatives per pixel on the polygon, for the mip level of the lookups
-            _bary(sx, sy, iz, a, b, c, px + 1.0, py, bc1)
-            dsx = (bc1[0] * uv[a, 0] + bc1[1] * uv[b, 0] + bc1[2] * uv[c, 0]) * tile - s0
-            dtx = (bc1[0] * uv[a, 1] + bc1[1] * uv[b, 1] + bc1[2] * uv[c, 1]) * tile - t0
-            _bary(sx, sy, iz, a, b, c, px, py + 1.0, bc1)
-            dsy = (bc1[0] * uv[a, 0] + bc1[1] * uv[b, 0] + bc1[2] * uv[c, 0]) * tile - s0
-            dty = (bc1[0] * uv[a, 1] + bc1[1] * uv[b, 1] + bc1[2] * uv[c, 1]) * tile - t0
+            dsx = 0.0
+            dtx = 0.0
+            dsy = 0.0
+            dty = 0.0
+            ex = 2.0 * tanx / w
+            if _bary(pos, a, b, c, eye, D[0] + ex * cam_r[0], D[1] + ex * cam_r[1], D[2] + ex * cam_r[2], bc1):
+                dsx = (bc1[0] * uv[a, 0] + bc1[1] * uv[b, 0] + bc1[2] * uv[c, 0]) * tile - s0
+                dtx = (bc1[0] * uv[a, 1] + bc1[1] * uv[b, 1] + bc1[2] * uv[c, 1]) * tile - t0
+            ey = -2.0 * tany / h
+            if _bary(pos, a, b, c, eye, D[0] + ey * cam_u[0], D[1] + ey * cam_u[1], D[2] + ey * cam_u[2], bc1):
+                dsy = (bc1[0] * uv[a, 0] + bc1[1] * uv[b, 0] + bc1[2] * uv[c, 0]) * tile - s0
+                dty = (bc1[0] * uv[a, 1] + bc1[1] * uv[b, 1] + bc1[2] * uv[c, 1]) * tile - t0
             rho = math.sqrt(max(dsx * dsx + dtx * dtx, dsy * dsy + dty * dty))
             for q in range(3):
                 T[q] = (bc[0] * tan[a, q] + bc[1] * tan[b, q] + bc[2] * tan[c, q]) / tile
                 B[q] = (bc[0] * bit[a, q] + bc[1] * bit[b, q] + bc[2] * bit[c, q]) / tile
                 N[q] = bc[0] * nor[a, q] + bc[1] * nor[b, q] + bc[2] * nor[c, q]
             nn = math.sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2])
-            # view ray through the pixel centre
-            xx = (2.0 * px / w - 1.0) * tanx
-            yy = (1.0 - 2.0 * py / h) * tany
-            for q in range(3):
-                D[q] = cam_f[q] + xx * cam_r[q] + yy * cam_u[q]
             dn = math.sqrt(D[0] * D[0] + D[1] * D[1] + D[2] * D[2])
             for q in range(3):
                 D[q] /= dn

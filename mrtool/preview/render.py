@@ -202,13 +202,13 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     from mrtool.preview._raster_kernel import raster_kernel
     from mrtool.preview._relief_kernels import render_kernel
 
-    raster_kernel(np.zeros(1), np.zeros(1), np.ones(1), np.zeros((0, 3), np.int32), 0.0, 0.0,
-                  np.full((1, 1), -1, np.int32), np.zeros((1, 1)))
+    raster_kernel(np.zeros(1), np.zeros(1), np.ones(1), np.zeros((0, 3), np.int32), 1.0, 1.0, 0.0,
+                  0.0, np.full((1, 1), -1, np.int32), np.zeros((1, 1)))
     stats["jit_s"] = time.perf_counter() - t
     stats["jit_cpu_s"] = time.process_time() - c
 
     t, c = time.perf_counter(), time.process_time()
-    tri_id, sx, sy, zc = raster.rasterise(mesh.positions, mesh.triangles, cam)
+    tri_id = raster.rasterise(mesh.positions, mesh.triangles, cam)
     stats["raster_s"] = time.perf_counter() - t
     stats["raster_cpu_s"] = time.process_time() - c
 
@@ -218,9 +218,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     rgb = np.empty((cam.height, cam.width, 3), np.float32)
     aovb = np.empty((cam.height, cam.width, 4), np.float32)
     counters = np.zeros((cam.height, 2), np.int64)
-    iz = 1.0 / np.where(np.abs(zc) > 1e-300, zc, 1e-300)
     tj, cj = time.perf_counter(), time.process_time()
-    render_kernel(np.full((1, 1), -1, np.int32), sx, sy, iz, mesh.triangles, mesh.uv, mesh.tangents,
+    render_kernel(np.full((1, 1), -1, np.int32), mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
                   mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                   mode, *stack.args(), *shade, *cpyr,
                   depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
@@ -230,7 +229,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["jit_s"] += time.perf_counter() - tj
     stats["jit_cpu_s"] += time.process_time() - cj
     t, c = time.perf_counter(), time.process_time()
-    render_kernel(tri_id, sx, sy, iz, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
+    render_kernel(tri_id, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
                   mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                   mode, *stack.args(), *shade, *cpyr,
                   depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
@@ -249,12 +248,11 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
             aovb = aovb[k // 2::k, k // 2::k]
         elif aov:
             cam1 = C.Camera(cam.eye, cam.target, cam.up, cam.fov, width, height)
-            tri1, sx1, sy1, zc1 = raster.rasterise(mesh.positions, mesh.triangles, cam1)
+            tri1 = raster.rasterise(mesh.positions, mesh.triangles, cam1)
             rgb1 = np.empty((height, width, 3), np.float32)
             aovb = np.empty((height, width, 4), np.float32)
             cnt1 = np.zeros((height, 2), np.int64)
-            iz1 = 1.0 / np.where(np.abs(zc1) > 1e-300, zc1, 1e-300)
-            render_kernel(tri1, sx1, sy1, iz1, mesh.triangles, mesh.uv, mesh.tangents,
+            render_kernel(tri1, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
                           mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                           mode, *stack.args(), *shade, *cpyr,
                           depth_scale, float(tile), steps, refine, False, False,
