@@ -200,6 +200,7 @@ def _plot(curves):
 
 
 def run(quick: bool = False) -> str:
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     size, nrays, rows, curves = _accuracy(quick)
     med, last = _render_times(quick)
     cmd_wall, cmd_cpu, cmd_jit = _command_times(quick)
@@ -237,5 +238,6 @@ def run(quick: bool = False) -> str:
     ]
     if plot:
         lines += ["", f"![time against error]({os.path.relpath(plot, 'docs')})"]
-    lines += ["", f"Run with quick={quick}, {os.cpu_count()} cores visible."]
+    lines += ["", f"Run with quick={quick}, {os.cpu_count()} cores visible, load average {load:.1f} at the start "
+              "(wall times above the CPU times mean other jobs shared the cores)."]
     return "\n".join(lines)
