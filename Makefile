@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-preview
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-preview
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -52,31 +52,56 @@ demo-synth: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(OUT)/synth
 	@for k in $(SYNTH_KINDS); do $(MRTOOL) synth $$k -o $(OUT)/synth/$$k.png --size 256 || exit 1; done
 
+# Issue 4: a Base + fine-detail meta-relief texture like the paper's Shaped Fabric (weights 1.0 and 0.3):
+# the nexuiz rock as the base, the wicked stone tiled 4 times as the detail, 16-bit (8 bits band depth).
+CDEMO := $(OUT)/combine
+ROCK  := fixtures/nexuiz_terraintex_rock02b/rock02b_norm.png
+STONE := fixtures/redeclipse_wicked_wickedstone5
+demo-combine: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(CDEMO)
+	$(MRTOOL) pack --normal $(ROCK) --depth $(ROCK) --height --depth-scale 0.06 --bake-ao --bits 16 -o $(CDEMO)/base.png
+	$(MRTOOL) pack --normal $(STONE)/wickedstone5n.jpg --green directx --depth $(STONE)/wickedstone5z.jpg \
+	    --height --depth-scale 0.04 --bake-ao --bits 16 -o $(CDEMO)/detail.png
+	$(MRTOOL) combine $(CDEMO)/base.png $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=4 --size 1024x1024 \
+	    --bits 16 -o $(CDEMO)/shaped.png --contact-sheet $(CDEMO)/shaped_sheet.png
+	$(MRTOOL) combine $(CDEMO)/base.png $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=4 --size 1024x1024 \
+	    --normals derivative --ao rebake --bits 16 -o $(CDEMO)/shaped_rebake.png \
+	    --contact-sheet $(CDEMO)/shaped_rebake_sheet.png
+	$(MRTOOL) unpack $(CDEMO)/shaped.png --normal $(CDEMO)/shaped_normal_directx.png --green directx \
+	    --depth $(CDEMO)/shaped_height.png --height --ao $(CDEMO)/shaped_ao.png
+	$(MRTOOL) info $(CDEMO)/shaped.png > $(CDEMO)/shaped_info.txt
+	@echo "wrote $(CDEMO)/shaped.png and its contact sheet $(CDEMO)/shaped_sheet.png (normal | AO | height | shaded)"
+
 # --- preview (issue 5) ---
-# Packed relief / meta-relief textures from the fixtures (tools/preview_textures.py until `mrtool pack`
-# and `mrtool combine` are on main), rendered on the plane, cube and teapot, with and without AO, a
-# runtime layer stack with a fractional tile factor, and two labelled sweeps.
+# Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
+# meta-relief (shaped.png), the castle wall packed here with baked AO, and synthetic bricks
+# (tools/preview_textures.py); on the plane, cube and teapot, with and without AO; a runtime layer
+# stack with a fractional tile factor; a close-up; and three labelled sweeps.
 PV      := $(OUT)/preview
 PV_TEX  := $(PV)/textures
-PV_COL  := fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03_cc.jpg
-demo-preview: $(VENV)/.installed | $(OUT)
+CASTELL := fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03
+PV_COL  := $(CASTELL)_cc.jpg
+demo-preview: $(VENV)/.installed demo-combine | $(OUT)
 	@mkdir -p $(PV_TEX)
 	$(BIN)/python tools/preview_textures.py $(PV_TEX)
+	$(MRTOOL) pack --normal $(CASTELL)_nm.jpg --green directx --depth $(CASTELL)_hm.jpg --height \
+	  --depth-scale 0.06 --bake-ao --bits 16 -o $(PV_TEX)/castell_relief.png
 	@for m in plane cube teapot; do \
-	  echo "preview bricks / castell relief / castell meta-relief on $$m"; \
+	  echo "preview: bricks, castle wall, rock relief and meta-relief on $$m"; \
 	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m.png --mesh $$m || exit 1; \
 	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m-noao.png --mesh $$m --no-ao || exit 1; \
 	  $(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/castell_$$m.png --mesh $$m --color $(PV_COL) || exit 1; \
-	  $(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/meta_$$m.png --mesh $$m --color $(PV_COL) || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/rock_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m-noao.png --mesh $$m --no-ao || exit 1; \
 	done
-	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/meta_teapot-noao.png --mesh teapot --color $(PV_COL) --no-ao
-	$(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/stack_teapot.png --mesh teapot --color $(PV_COL) \
-	  --layer $(PV_TEX)/stone_relief.png:wn=0.3,wd=0.3,tile=5.5 --spp 4 --aov $(PV)/stack_teapot_aov.exr --stats
-	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/closeup_meta_plane.png --color $(PV_COL) \
+	$(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/stack_teapot.png --mesh teapot \
+	  --layer $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=5.5 --spp 4 --aov $(PV)/stack_teapot_aov.exr --stats
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/closeup_shaped_plane.png \
 	  --eye 0.05,-0.42,0.2 --target 0,-0.12,0 --spp 4
 	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_depth_scale.png --size 320x320 \
 	  --sweep depth-scale=0.02,0.06,0.12
-	$(MRTOOL) preview $(PV_TEX)/castell_meta.png -o $(PV)/sweep_ao_teapot.png --size 384x384 --mesh teapot \
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/sweep_ao_teapot.png --size 384x384 --mesh teapot \
 	  --sweep ao=on,off
 	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_search.png --size 320x320 --mesh cube \
 	  --sweep search=exact,linear --steps 8 --refine 2

@@ -46,17 +46,7 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
 
 
 def rescale_ao(ao: np.ndarray, k: float) -> np.ndarray:
-    """The paper's Eq. 6 for a depth rescaled by k: AO / (k^2 (1 - AO) + AO).
+    """The paper's Eq. 6 for a depth rescaled by k: AO / (k^2 (1 - AO) + AO) (``mrtool.ao``)."""
+    from mrtool.ao import rescale_ao as _rescale
 
-    Private copy of ``mrtool.ao.rescale_ao`` (issue 3) used while that module is not on main.
-    """
-    try:
-        from mrtool.ao import rescale_ao as _shared  # noqa: PLC0415
-    except ImportError:
-        _shared = None
-    if _shared is not None:
-        return np.asarray(_shared(ao, k), np.float32)
-    ao = np.clip(np.asarray(ao, np.float32), 0.0, 1.0)
-    k2 = float(k) ** 2
-    den = k2 * (1.0 - ao) + ao
-    return np.where(den > 0, ao / np.where(den > 0, den, 1.0), 0.0).astype(np.float32)
+    return np.asarray(_rescale(ao, k), np.float32)
