@@ -110,3 +110,16 @@ def test_help_imports_nothing_heavy():
     from mrtool.bench.startup import heavy_modules_loaded
 
     assert heavy_modules_loaded(["preview", "--help"]) == []
+
+
+def test_task_is_deterministic_and_records_no_folders(relief, tmp_path):
+    from mrtool.tasks.preview import preview
+
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    ra = preview(relief, a, size=(40, 30), mesh="teapot", layers=[f"{relief}:wn=0.5,wd=0.5,tile=1.5"])
+    preview(relief, b, size=(40, 30), mesh="teapot", layers=[f"{relief}:wn=0.5,wd=0.5,tile=1.5"])
+    assert a.read_bytes() == b.read_bytes()
+    assert ra["written"] == [str(a)] and str(relief) in ra["read"] and any(p.endswith("teapot_bezier.json") for p in ra["read"])
+    params = io.read_image(a).metadata["params"]
+    assert str(tmp_path) not in str(params) and str(relief.parent) not in str(params)
+    assert params["layers"] == [f"{relief.name}:wn=0.5,wd=0.5,tile=1.5"]

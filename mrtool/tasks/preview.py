@@ -76,8 +76,8 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     ``layers``: extra layer specs ``PATH[:wn=W,wd=W,tile=T]`` combined per sample (Eq. 1 and 2);
     ``src`` is the base layer (wn = wd = 1, tile 1). ``aov``: an .exr path for the u, v, depth, hit
-    channels. ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns what was
-    written and the stage times (seconds).
+    channels. ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns the files
+    written and read (for incremental builds), the image size and the stage times (seconds).
     """
     t0, c0 = time.perf_counter(), time.process_time()
     from .. import io
@@ -104,14 +104,17 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
                        depth_scale=depth_scale)
     stack = [base]
+    read = [str(src)]
     for spec in specs:
         if spec.unused:
             continue  # zero weights: never read
+        read.append(str(spec.path))
         stack.append(_load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
                                  use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
     albedo, albedo_linear = None, False
     if color is not None:
         cimg = io.read_image(color)
+        read.append(str(color))
         io.check_finite(cimg.pixels, color)
         albedo = cimg.pixels
         albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
@@ -124,6 +127,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     if sweep_spec and sweep_spec[1] == "mesh":
         for v in sweep_spec[2]:
             _mesh(v, cache)
+    read += [TEAPOT_FILE if n == "teapot" else str(n) for n in cache if n == "teapot" or str(n).lower().endswith(".obj")]
     times["mesh_s"] = time.perf_counter() - t
     times["mesh_cpu_s"] = time.process_time() - c
 
@@ -136,7 +140,10 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     t, c = time.perf_counter(), time.process_time()
     params = {
-        "relief": os.path.basename(str(src)), "layers": [str(s) for s in specs], "mesh": os.path.basename(str(mesh)),
+        # basenames only: output bytes must not depend on where the inputs live (CONVENTIONS.md)
+        "relief": os.path.basename(str(src)),
+        "layers": [f"{os.path.basename(s.path)}:wn={s.wn:g},wd={s.wd:g},tile={s.tile:g}" for s in specs],
+        "mesh": os.path.basename(str(mesh)),
         "size": list(size), "tile": tile, "depth_scale": result.stats.get("depth_scale"),
         "ao": bool(ao), "shadows": bool(shadows), "search": search, "steps": steps, "refine": refine,
         "spp": spp, "sweep": sweep,
@@ -160,5 +167,5 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     st.update(times)
     st["total_s"] = time.perf_counter() - t0
     st["total_cpu_s"] = time.process_time() - c0
-    return {"written": written, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
+    return {"written": written, "read": read, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
             "bits": bits, "stats": st}
