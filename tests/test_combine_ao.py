@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from mrtool import ao as ao_mod
 from mrtool import io, maps, synth

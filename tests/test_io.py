@@ -260,8 +260,11 @@ def test_interrupted_write_keeps_previous_output(tmp_path, sig):
     target = tmp_path / "out.tif"
     io.write_image(target, np.full((8, 8), 0.25, np.float32), bits="float")
     before = target.read_bytes()
+    # A shell that runs us in the background sets SIGINT to "ignore", which a child inherits and
+    # Python then respects; restore the default so the test sends a signal the tool really gets.
     proc = subprocess.Popen(mrtool_executable() + ["synth", "noise", "--size", "4096", "--bits", "float", "-o", str(target)],
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None and not _temps(tmp_path):
         time.sleep(0.002)
