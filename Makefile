@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-ao
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-ao
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -121,6 +121,40 @@ demo-ao: $(VENV)/.installed | $(OUT)
 	        -o $(ADEMO)/synth_$${k}_ao.png --side-by-side $(ADEMO)/synth_$${k}_sheet.png || exit 1; done
 	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
 	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
+
+# --- preview (issue 5) ---
+# Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
+# meta-relief (shaped.png), the castle wall packed here with baked AO, and synthetic bricks
+# (tools/preview_textures.py); on the plane, cube and teapot, with and without AO; a runtime layer
+# stack with a fractional tile factor; a close-up; and three labelled sweeps.
+PV      := $(OUT)/preview
+PV_TEX  := $(PV)/textures
+CASTELL := fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03
+PV_COL  := $(CASTELL)_cc.jpg
+demo-preview: $(VENV)/.installed demo-combine | $(OUT)
+	@mkdir -p $(PV_TEX)
+	$(BIN)/python tools/preview_textures.py $(PV_TEX)
+	$(MRTOOL) pack --normal $(CASTELL)_nm.jpg --green directx --depth $(CASTELL)_hm.jpg --height \
+	  --depth-scale 0.06 --bake-ao --bits 16 -o $(PV_TEX)/castell_relief.png
+	@for m in plane cube teapot; do \
+	  echo "preview: bricks, castle wall, rock relief and meta-relief on $$m"; \
+	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m-noao.png --mesh $$m --no-ao || exit 1; \
+	  $(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/castell_$$m.png --mesh $$m --color $(PV_COL) || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/rock_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m-noao.png --mesh $$m --no-ao || exit 1; \
+	done
+	$(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/stack_teapot.png --mesh teapot \
+	  --layer $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=5.5 --spp 4 --aov $(PV)/stack_teapot_aov.exr --stats
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/closeup_shaped_plane.png \
+	  --eye 0.05,-0.42,0.2 --target 0,-0.12,0 --spp 4
+	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_depth_scale.png --size 320x320 \
+	  --sweep depth-scale=0.02,0.06,0.12
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/sweep_ao_teapot.png --size 384x384 --mesh teapot \
+	  --sweep ao=on,off
+	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_search.png --size 320x320 --mesh cube \
+	  --sweep search=exact,linear --steps 8 --refine 2
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis
