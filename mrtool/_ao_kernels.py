@@ -289,6 +289,153 @@ def _sweep_lines(A, k, flip, kfar, nearest, sx, sz, far):
     return True
 
 
+# Columns per strip in _shear and _unshear: 16 float32 = one 64-byte cache line.
+STRIP = 16
+
+
+@njit(cache=True)
+def _shear(A, h, w, flip, flm, fr, rnm, Pz, Z0):
+    """Line order: Pz[r, c] = height of the ideal line of row r at step c (bilinear, as in
+    :func:`_sweep_direct`); Z0[r, c] = height of the texel that observes there.
+
+    Read along a steep line, every step is another row of A: one cache line per texel, each
+    line of A fetched again by up to 16 lines swept far apart in time (at 1024 and above A
+    leaves the L2 cache, and the sweep's cost per texel grew with the map).  Built here in
+    strips of STRIP columns over all rows, the reads of A slide down a window of a few rows
+    that stays in L1; the sweep then reads whole rows of Pz and Z0.
+    """
+    for c0 in range(0, w, STRIP):
+        c1 = min(c0 + STRIP, w)
+        for r in range(h):
+            pr = Pz[_u(r)]
+            zr = Z0[_u(r)]
+            for c in range(c0, c1):
+                row0 = r + flm[c]
+                if row0 >= h:
+                    row0 -= h
+                row1 = row0 + 1
+                if row1 == h:
+                    row1 = 0
+                cc = w - 1 - c if flip else c
+                f = fr[c]
+                pr[c] = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+                j = r + rnm[c]
+                if j >= h:
+                    j -= h
+                zr[c] = A[_u(j), _u(cc)]
+
+
+@njit(cache=True)
+def _unshear(Fs, h, w, flip, rnm, far):
+    """far[observer of (r, c)] = Fs[r, c]: from line order back to the texels, in strips
+    (the reverse of :func:`_shear`, for the same reason)."""
+    for c0 in range(0, w, STRIP):
+        c1 = min(c0 + STRIP, w)
+        for j in range(h):
+            fo = far[_u(j)]
+            for c in range(c0, c1):
+                r = j - rnm[c]
+                if r < 0:
+                    r += h
+                cc = w - 1 - c if flip else c
+                fo[_u(cc)] = Fs[_u(r), _u(c)]
+
+
+@njit(cache=True)
+def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, Z0):
+    """:func:`_sweep_lines` through whole-map buffers in line order.
+
+    Same points, same order, same arithmetic: bit-identical results (tested).  The lines'
+    heights and their observers' heights are first laid out in line order (:func:`_shear`:
+    Pz, Z0, (h, w) each, row r = the line through row r at step 0); the hull loop then reads
+    whole rows and writes each result over the observer height it has just used (Z0, in line
+    order), and :func:`_unshear` moves them to the texels.  Needs w > kfar (the pushed point is
+    at most one line ahead of the observer).
+    """
+    h, w = A.shape
+    cap = sx.shape[0]
+    g = _gcd(k, h) if k != 0 else h
+    nlines = h // g
+    C = nlines * w
+    kmod = k % h
+    flm = np.empty(w, np.int64)
+    fr = np.empty(w, np.float64)
+    rnm = np.empty(w, np.int64)
+    for c in range(w):
+        q = (c * k) // w
+        flm[c] = q % h
+        fr[c] = (c * k - q * w) / w
+        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+        if nearest:  # measurement only: the digital line through texel centres
+            flm[c] = rnm[c]
+            fr[c] = 0.0
+    _shear(A, h, w, flip, flm, fr, rnm, Pz, Z0)
+    for c0 in range(g):
+        # 1. the highest point of this closed line (first one, in the same order as _sweep_direct)
+        r = c0
+        zbest = -np.inf
+        M = 0
+        for m in range(nlines):
+            zl = Pz[_u(r)]
+            for c in range(w):
+                z = zl[c]
+                if z > zbest:
+                    zbest = z
+                    M = m * w + c
+            r += kmod
+            if r >= h:
+                r -= h
+        # 2. observers P from M - kfar down, one period; before observing P push P + kfar
+        P0 = (M - kfar) % C
+        m1 = P0 // w
+        c1 = P0 - m1 * w
+        r1 = (c0 + m1 * kmod) % h
+        rn1 = r1 + kmod
+        if rn1 >= h:
+            rn1 -= h
+        znxt = Pz[_u(rn1)]
+        top = -1
+        P = M - kfar  # unrolled x of the observer (pushes are at P + kfar)
+        r = r1
+        for visit in range(nlines + 1):
+            if visit == 0:
+                chi = c1
+                clo = 0
+            elif visit == nlines:
+                chi = w - 1
+                clo = c1 + 1
+            else:
+                chi = w - 1
+                clo = 0
+            zcur = Pz[_u(r)]
+            z0cur = Z0[_u(r)]
+            fcur = z0cur  # each result overwrites the observer height it was computed from
+            for c in range(chi, clo - 1, -1):
+                cp = c + kfar
+                z = zcur[cp] if cp < w else znxt[cp - w]
+                q = P + kfar
+                while top >= 1:
+                    t0 = _u(top)
+                    t1 = _u(top - 1)
+                    if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
+                        top -= 1
+                    else:
+                        break
+                top += 1
+                if top == cap:
+                    return False
+                sx[_u(top)] = q
+                sz[_u(top)] = z
+                fcur[c] = _tangent(sx, sz, top, P, np.float64(z0cur[c]))
+                P -= 1
+            znxt = zcur
+            r -= kmod
+            if r < 0:
+                r += h
+    _unshear(Z0, h, w, flip, rnm, far)
+    return True
+
+
 @njit(cache=True, inline="always")
 def _tangent(sx, sz, top, P, z0):
     """Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P)."""
@@ -408,36 +555,58 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
 
 @njit(cache=True, parallel=True)
 def sweep_batch(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, by_lines,
-                out):
+                shear_max, nworkers, out):
     """cos(horizon elevation) for several azimuths of one frame, in parallel.
 
     Each azimuth is computed entirely by one thread into its own slab of
     ``out`` (n, h, w), so the result does not depend on the thread count.
     Stencils are padded rows of the st_* arrays; st_n gives their lengths.
     cap0: the hull stack's first size (it is regrown when a line needs more).  by_lines: use
-    :func:`_sweep_lines` where the map is wide enough (same result, faster).  nearest: read the
+    :func:`_sweep_lines` where the map is wide enough (same result, faster), and
+    :func:`_sweep_sheared` (same result, faster again) where it has at most ``shear_max``
+    texels (its scratch costs 12 bytes per texel per thread).  nearest: read the
     far field from texel centres on digital lines instead of the bilinear surface (a measurement
     knob, see docs/ao.md).
     """
     nb = ks.shape[0]
     h, w = A.shape
-    for b in prange(nb):
-        ns = st_n[b]
-        cap = cap0
-        while True:
-            sx = np.empty(cap, np.int64)
-            sz = np.empty(cap, np.float64)
-            if by_lines and w > kfar:
-                ok = _sweep_lines(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
-            else:
-                ok = _sweep_direct(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
-            if ok:
-                break
-            # the hull outgrew the stack (rare: long concave profiles); redo
-            # this azimuth with room for every point of the longest line
-            cap = h * w + kfar + 2
-        _near(Ap, pad, flips[b], ks[b], st_t[b, :ns], st_c[b, :ns], st_r[b, :ns],
-              st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out[b], out[b])
+    sheared = by_lines and w > kfar and h * w <= shear_max
+    # nt workers, worker t takes azimuths t, t + nt, ... (their costs differ little); each
+    # has one set of line-order scratch (12 bytes per texel, see _shear), allocated once per
+    # batch: a fresh allocation per azimuth page-faulted on every first touch
+    nt = max(1, min(nworkers, nb))
+    ns_ = nt if sheared else 0
+    Pzs = np.empty((ns_, h, w), np.float64)
+    Z0s = np.empty((ns_, h, w), np.float32)
+    for t in prange(nt):
+        for b in range(t, nb, nt):
+            _one_azimuth(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
+                         cap0, by_lines, sheared, Pzs, Z0s, t, b, out)
+
+
+@njit(cache=True)
+def _one_azimuth(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0,
+                 by_lines, sheared, Pzs, Z0s, t, b, out):
+    """Azimuth b of a :func:`sweep_batch`, on worker t (its scratch Pzs[t], Z0s[t])."""
+    h, w = A.shape
+    ns = st_n[b]
+    cap = cap0
+    while True:
+        sx = np.empty(cap, np.int64)
+        sz = np.empty(cap, np.float64)
+        if sheared:
+            ok = _sweep_sheared(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b], Pzs[t], Z0s[t])
+        elif by_lines and w > kfar:
+            ok = _sweep_lines(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
+        else:
+            ok = _sweep_direct(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
+        if ok:
+            break
+        # the hull outgrew the stack (rare: long concave profiles); redo
+        # this azimuth with room for every point of the longest line
+        cap = h * w + kfar + 2
+    _near(Ap, pad, flips[b], ks[b], st_t[b, :ns], st_c[b, :ns], st_r[b, :ns],
+          st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out[b], out[b])
 
 
 @njit(cache=True, parallel=True)

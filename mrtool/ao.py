@@ -71,6 +71,12 @@ STACK_START = 1 << 14
 #: the direct sweep, which gives the same bytes (tested) and is kept for maps narrower than the
 #: near field.
 BY_LINES = True
+#: Largest map (texels) swept in line order through whole-map scratch buffers
+#: (:func:`mrtool._ao_kernels._sweep_sheared`: same bytes, about 25-30 % less time from 1024 up,
+#: docs/ao.md).  The scratch is 12 bytes per texel per thread: 96 MiB at 2048 x 2048 with two
+#: threads, but 384 MiB at 4096 x 4096, which would break the 1 GiB limit there; larger maps
+#: use the per-line buffers.
+SHEAR_MAX_TEXELS = 2048 * 2048
 
 
 def _kernels():
@@ -200,6 +206,12 @@ def _stencil(k, w, h, near):
     return arr_t, arr_c, arr_r, arr_fx, arr_fy
 
 
+def _nthreads():
+    from numba import get_num_threads
+
+    return max(1, get_num_threads())
+
+
 def _batch_size(h, w):
     from numba import get_num_threads
 
@@ -232,7 +244,8 @@ def _radii(kern, frames, items, near, nearest):
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
     sweep = kern.sweep_batch if h * w >= PARALLEL_MIN_TEXELS else kern.sweep_batch_serial
-    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
+    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES,
+          SHEAR_MAX_TEXELS, _nthreads(), out)
     return [out[b] for b in range(nb)]
 
 

@@ -369,3 +369,18 @@ def test_line_buffered_and_direct_sweeps_agree_bit_for_bit(monkeypatch):
         b = ao.bake_ao(d, 0.1, filtered=False)
         monkeypatch.undo()
         assert a.tobytes() == b.tobytes()
+
+
+def test_line_order_and_per_line_sweeps_agree_bit_for_bit(monkeypatch):
+    # _sweep_sheared (whole-map line-order buffers) against _sweep_lines (per-line buffers, used
+    # above SHEAR_MAX_TEXELS) and the direct sweep, on shapes whose lines chain into one cycle,
+    # several cycles, and with k = 0 rows (gcd cases), plus a steep non-square map
+    for shape in [(32, 32), (24, 40), (40, 24), (7, 50)]:
+        d = synth.synth("noise", 64, seed=11)[: shape[0], : shape[1]]
+        a = ao.bake_ao(d, 0.1, filtered=False)
+        monkeypatch.setattr(ao, "SHEAR_MAX_TEXELS", 0)
+        b = ao.bake_ao(d, 0.1, filtered=False)
+        monkeypatch.setattr(ao, "BY_LINES", False)
+        c = ao.bake_ao(d, 0.1, filtered=False)
+        monkeypatch.undo()
+        assert a.tobytes() == b.tobytes() == c.tobytes()
