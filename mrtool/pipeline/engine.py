@@ -1,0 +1,435 @@
+"""The build: decide what is out of date, explain why, run it, put outputs in place.
+
+1. Plan the products the requested targets need (mrtool.pipeline.graph): every product gets its
+   key from its inputs' contents, its parameters and the mrtool version.
+2. Decide, top-down from the targets: an output whose recorded key matches and whose bytes are
+   the ones the cache holds is up to date; otherwise the target's cache entry is needed; an entry
+   that is missing or fails verification is rebuilt, and so on down to the sources. Nothing else is
+   looked at: intermediates of an up-to-date target are not even verified.
+3. Run the products to build through an `Executor`, submitting each once its dependencies are
+   done; copy each finished target into place (atomic) at once, so an interrupted build keeps what
+   it finished.
+4. Record what was built (for the next dry run's explanations), write the depfile.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+
+from mrtool import __version__
+from mrtool.errors import MrtoolError, UsageError
+from mrtool.pipeline.cache import Cache, atomic_copy
+from mrtool.pipeline.executor import Executor, Job, make_executor
+from mrtool.pipeline.graph import Plan, Product, plan
+from mrtool.pipeline.hashing import FileHasher, sha256_file
+from mrtool.pipeline.progress import Progress
+from mrtool.pipeline.recipe import Recipe, load_recipe
+
+
+class BuildFailed(MrtoolError):
+    """A product's step failed; the message names the product and the recipe key."""
+
+
+class BuildInterrupted(MrtoolError):
+    """SIGINT or SIGTERM: finished products are kept; the next build finishes the job."""
+
+    def __init__(self, signum: int, message: str = ""):
+        super().__init__(message or f"build interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+        self.exit_code = 128 + signum
+
+
+@dataclass
+class BuildReport:
+    recipe: str
+    targets: list[str]
+    built: list[str] = field(default_factory=list)          # product names computed
+    reused: list[str] = field(default_factory=list)         # entries another build made meanwhile
+    written: list[str] = field(default_factory=list)        # output paths written
+    up_to_date: list[str] = field(default_factory=list)     # output paths left as they were
+    plan: list[dict] = field(default_factory=list)          # dry run: what and why
+    seconds: float = 0.0
+    dry_run: bool = False
+    depfile: str | None = None
+
+    @property
+    def nothing_to_do(self) -> bool:
+        return not self.built and not self.written and not self.plan
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("recipe", "targets", "built", "reused", "written",
+                                               "up_to_date", "plan", "seconds", "dry_run",
+                                               "depfile")} | {"nothing_to_do": self.nothing_to_do}
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def thread_budget(threads: int | None, jobs: int) -> int | None:
+    """Threads for each of `jobs` processes so that the total stays within the thread rule."""
+    if jobs <= 1:
+        return threads
+    total = None
+    try:
+        from mrtool import threads as rule
+
+        total = rule.resolve(threads) if hasattr(rule, "resolve") else None
+    except ImportError:   # pragma: no cover - before the foundation
+        pass
+    if total is None:
+        total = threads or os.cpu_count() or 1
+        if "-j" in os.environ.get("MAKEFLAGS", "").split() or any(
+                w.startswith("-j") for w in os.environ.get("MAKEFLAGS", "").split()):
+            total = 1
+    return max(1, total // jobs)
+
+
+class _Builder:
+    def __init__(self, recipe: Recipe, targets, *, cache: Cache, force: bool,
+                 progress: Progress):
+        self.recipe = recipe
+        self.cache = cache
+        self.force = force
+        self.progress = progress
+        self.hasher = FileHasher(os.path.join(cache.root, "filehashes.json"))
+        self.plan: Plan = plan(recipe, targets, hasher=self.hasher)
+        self.state = cache.load_state(recipe.path)
+        self.verified: dict[str, tuple[bool, str]] = {}
+        self.to_build: dict[Product, list[str]] = {}     # product -> reasons
+        self.restore: dict[Product, list[tuple[str, str, str]]] = {}   # (out, path, reason)
+        self.up_to_date: list[str] = []
+        self.out_records: dict[str, dict] = {}
+        self.done: set[Product] = set()
+
+    # -- deciding ------------------------------------------------------------------------------
+
+    def entry_ok(self, p: Product) -> tuple[bool, str]:
+        if p.key not in self.verified:
+            self.verified[p.key] = self.cache.verify(p.key, p.outputs)
+        return self.verified[p.key]
+
+    def require(self, p: Product, why: str) -> None:
+        """Make sure p's entry will exist: reuse a verified one or plan to build it."""
+        if p in self.to_build or p in self.done:
+            return
+        ok, problem = (False, "--force") if self.force else self.entry_ok(p)
+        if ok:
+            self.done.add(p)
+            return
+        reasons = self.explain(p, problem)
+        self.to_build[p] = reasons
+        for dep, _ in p.deps.values():
+            self.require(dep, f"needed by {p.name}")
+
+    def explain(self, p: Product, problem: str) -> list[str]:
+        """Why p must be built: what changed since the last build of this recipe made it."""
+        if problem == "--force":
+            return ["--force"]
+        rec = self.state["products"].get(p.name)
+        if rec is None:
+            return ["new: never built from this recipe"]
+        if rec.get("key") == p.key:
+            if problem == "not in the cache":
+                return ["its cache entry was removed"]
+            return [f"{problem}: rebuilding it"]
+        reasons = []
+        if rec.get("version") != __version__:
+            reasons.append(f"mrtool version {rec.get('version')} -> {__version__}")
+        if rec.get("kind") != p.kind:
+            reasons.append(f"step {rec.get('kind')} -> {p.kind}")
+        old = _flatten(rec.get("params", {}))
+        new = _flatten(p.params)
+        for k in sorted(set(old) | set(new)):
+            if old.get(k, "unset") != new.get(k, "unset"):
+                reasons.append(f"parameter {k} {_show(old.get(k, 'unset'))} -> "
+                               f"{_show(new.get(k, 'unset'))}")
+        old_files = rec.get("files", {})
+        for role, path in sorted(p.files.items()):
+            rel = self.recipe.rel(path)
+            was = old_files.get(role)
+            if was is None:
+                reasons.append(f"new input {rel}")
+            elif was[0] != rel:
+                reasons.append(f"input {role}: {was[0]} -> {rel}")
+            elif was[1] != p.file_hashes[role]:
+                reasons.append(f"input {rel} changed")
+        for role in sorted(set(old_files) - set(p.files)):
+            reasons.append(f"no longer reads {old_files[role][0]}")
+        old_deps = rec.get("deps", {})
+        for role, (dep, _) in sorted(p.deps.items()):
+            was = old_deps.get(role)
+            if was is None or was[0] != dep.name:
+                reasons.append(f"now reads {dep.name}")
+            elif was[1] != dep.key:
+                reasons.append(f"{dep.name} changed")
+        for role in sorted(set(old_deps) - set(p.deps)):
+            reasons.append(f"no longer reads {old_deps[role][0]}")
+        return reasons or ["its key changed"]
+
+    def output_status(self, p: Product, out: str, path: str) -> str | None:
+        """None if the output file is up to date, else why not."""
+        rel = self.recipe.rel(path)
+        rec = self.state["outputs"].get(rel)
+        try:
+            st = os.stat(path)
+        except OSError:
+            return f"{rel} is missing"
+        if rec is not None and rec.get("key") == p.key:
+            if [st.st_size, st.st_mtime_ns] == [rec.get("size"), rec.get("mtime_ns")]:
+                self.out_records[rel] = rec
+                return None
+            digest = sha256_file(path)
+            if digest == rec.get("sha256"):
+                self.out_records[rel] = {**rec, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+                return None
+            return f"{rel} was modified after mrtool wrote it"
+        # no record of this key (first build with this cache, or inputs changed)
+        expected = self.cache.file_hash(p.key, out) if self.cache.exists(p.key) else None
+        if expected is not None and not self.force and sha256_file(path) == expected:
+            self.out_records[rel] = {"key": p.key, "sha256": expected, "size": st.st_size,
+                                     "mtime_ns": st.st_mtime_ns}
+            return None
+        return f"{rel} is out of date"
+
+    def decide(self) -> None:
+        for p in self.plan.targets.values():
+            for out, path in p.target:
+                why = None if self.force else self.output_status(p, out, path)
+                if self.force:
+                    why = f"{self.recipe.rel(path)}: --force"
+                if why is None:
+                    self.up_to_date.append(path)
+                    continue
+                self.restore.setdefault(p, []).append((out, path, why))
+                self.require(p, why)
+
+    # -- running -------------------------------------------------------------------------------
+
+    def job(self, p: Product) -> Job:
+        inputs = dict(p.files)
+        for role, (dep, out) in p.deps.items():
+            inputs[role] = self.cache.file(dep.key, out)
+        return Job(key=p.key, name=p.name, kind=p.kind, params=p.params, inputs=inputs,
+                   outputs=p.outputs, cache_root=self.cache.root, force=self.force)
+
+    def materialise(self, p: Product, report: BuildReport) -> None:
+        for out, path, _why in self.restore.pop(p, []):
+            src = self.cache.file(p.key, out)
+            atomic_copy(src, path)
+            st = os.stat(path)
+            digest = self.cache.file_hash(p.key, out)
+            self.out_records[self.recipe.rel(path)] = {
+                "key": p.key, "sha256": digest, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+            report.written.append(path)
+            self.progress.wrote(self.recipe.rel(path))
+
+    def run(self, executor_factory, report: BuildReport) -> None:
+        todo = [p for p in self.plan.products if p in self.to_build]
+        self.progress.start(len(todo), sum(len(v) for v in self.restore.values()))
+        for p in list(self.restore):
+            if p not in self.to_build:
+                self.materialise(p, report)
+        if not todo:
+            return
+        waiting = {p: {d for d, _ in p.deps.values() if d in self.to_build} for p in todo}
+        users: dict[Product, list[Product]] = {p: [] for p in todo}
+        for p in todo:
+            for d in waiting[p]:
+                users[d].append(p)
+        ready = [p for p in todo if not waiting[p]]
+        running: dict[str, Product] = {}
+        failures = []
+        executor: Executor = executor_factory()
+        cancel = True
+        try:
+            while ready or running:
+                while ready and len(running) < executor.slots and not failures:
+                    p = ready.pop(0)
+                    executor.submit(self.job(p))
+                    running[p.key] = p
+                    self.progress.started(p.name)
+                if not running:
+                    break
+                for res in executor.wait():
+                    p = running.pop(res.key)
+                    if not res.ok:
+                        failures.append((p, res))
+                        self.progress.failed(p.name)
+                        continue
+                    self.done.add(p)
+                    (report.reused if res.reused else report.built).append(p.name)
+                    self.progress.finished(p.name, res.seconds)
+                    if p in self.restore:
+                        self.materialise(p, report)
+                    for q in users[p]:
+                        waiting[q].discard(p)
+                        if not waiting[q]:
+                            ready.append(q)
+            cancel = False
+        finally:
+            executor.close(cancel=cancel)
+        if failures:
+            p, res = failures[0]
+            where = f" ({p.where})" if p.where else ""
+            more = f"; {len(failures) - 1} more failed" if len(failures) > 1 else ""
+            err = BuildFailed(f"building {p.name}{where} failed: {res.error}{more}")
+            err.exit_code = res.exit_code
+            err.detail = res.detail
+            raise err
+
+    # -- recording -----------------------------------------------------------------------------
+
+    def record(self, products) -> dict:
+        recs = {}
+        for p in products:
+            recs[p.name] = {
+                "key": p.key, "kind": p.kind, "version": __version__, "params": p.params,
+                "files": {r: [self.recipe.rel(f), p.file_hashes[r]] for r, f in p.files.items()},
+                "deps": {r: [d.name, d.key] for r, (d, _) in p.deps.items()},
+            }
+        return recs
+
+    def touch_for_make(self) -> None:
+        """An up-to-date output older than an input would make `make` rerun us every time."""
+        newest = 0
+        for f in [self.recipe.path] + self.plan.files:
+            try:
+                newest = max(newest, os.stat(f).st_mtime_ns)
+            except OSError:
+                pass
+        for p in self.plan.targets.values():
+            for _out, path in p.target:
+                rel = self.recipe.rel(path)
+                try:
+                    st = os.stat(path)
+                except OSError:
+                    continue
+                if st.st_mtime_ns < newest:
+                    os.utime(path)
+                    st = os.stat(path)
+                    if rel in self.out_records:
+                        self.out_records[rel] = {**self.out_records[rel],
+                                                 "mtime_ns": st.st_mtime_ns}
+
+
+def _flatten(value, prefix="") -> dict:
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flatten(v, f"{prefix}[{i}]"))
+        if not out:
+            out[prefix] = value
+        return out
+    return {prefix: value}
+
+
+def _show(v) -> str:
+    return "unset" if v == "unset" else repr(v)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
+          depfile: str | None = None, force: bool = False, verbosity: int = 1,
+          cache: str | None = None, threads: int | None = None,
+          executor: Executor | None = None, stream=None) -> BuildReport:
+    """Build `targets` of a recipe (all when empty). See mrtool.tasks.build for the options."""
+    t0 = time.perf_counter()
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise UsageError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
+    if verbosity not in (0, 1, 2):
+        raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
+    recipe = load_recipe(recipe_path, cache=cache)
+    store = Cache(recipe.cache)
+    stream = stream if stream is not None else sys.stderr
+    progress = Progress(stream, verbosity=verbosity)
+    if not dry_run:
+        store.ensure()
+        store.clean_stale()
+    b = _Builder(recipe, targets, cache=store, force=force, progress=progress)
+    report = BuildReport(recipe=recipe_path,
+                         targets=list(b.plan.targets), dry_run=dry_run)
+    b.decide()
+    if dry_run:
+        for p in b.plan.products:
+            if p in b.to_build:
+                report.plan.append({"product": p.name, "step": p.kind, "where": p.where,
+                                    "action": "build", "why": b.to_build[p]})
+        for p, outs in b.restore.items():
+            for _out, path, why in outs:
+                how = "after building" if p in b.to_build else "from the cache"
+                report.plan.append({"product": p.name, "step": p.kind, "where": p.where,
+                                    "action": "write", "output": recipe.rel(path),
+                                    "why": [why, how]})
+        report.up_to_date = [recipe.rel(x) for x in b.up_to_date]
+        report.seconds = time.perf_counter() - t0
+        if os.path.isdir(store.root):   # a dry run creates nothing, but may refresh hashes
+            b.hasher.save()
+        return report
+
+    per_process = thread_budget(threads, jobs)
+    factory = (lambda: executor) if executor is not None else (
+        lambda: make_executor(jobs, per_process))
+    interrupted = {}
+
+    def on_signal(signum, frame):
+        interrupted["signum"] = signum
+        raise BuildInterrupted(signum)
+
+    old = {}
+    if _main_thread():
+        old[signal.SIGTERM] = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        try:
+            b.run(factory, report)
+        except KeyboardInterrupt:
+            raise BuildInterrupted(signal.SIGINT) from None
+        b.touch_for_make()
+    except BuildInterrupted as exc:
+        progress.close()
+        _save(b, store, recipe, ok_only=True)
+        raise BuildInterrupted(exc.signum, f"build interrupted by "
+                               f"{signal.Signals(exc.signum).name}: {len(report.built)} products "
+                               f"finished and kept; run the same command again to finish") \
+            from None
+    except BaseException:
+        progress.close()
+        _save(b, store, recipe, ok_only=True)
+        raise
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    _save(b, store, recipe, ok_only=False)
+    if depfile:
+        from mrtool.pipeline.depfile import write_depfile
+
+        outs = [path for p in b.plan.targets.values() for _o, path in p.target]
+        write_depfile(depfile, outs, [recipe.path] + b.plan.files)
+        report.depfile = depfile
+    report.up_to_date = [recipe.rel(x) for x in b.up_to_date]
+    report.written = [recipe.rel(x) for x in report.written]
+    report.seconds = time.perf_counter() - t0
+    progress.close()
+    return report
+
+
+def _save(b: _Builder, store: Cache, recipe: Recipe, *, ok_only: bool) -> None:
+    products = [p for p in b.plan.products if p in b.done] if ok_only else b.plan.products
+    store.save_state(recipe.path, b.record(products), b.out_records)
+    b.hasher.save()
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()

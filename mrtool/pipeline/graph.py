@@ -1,0 +1,261 @@
+"""The product graph: from a validated recipe and the requested targets to keyed products.
+
+Only what the requested targets need is planned: a zero-weight layer is dropped before its files
+are looked at (never read, never hashed), and AO is only baked for a layer when something
+downstream reads it (a material whose `ao` is not "none", or a preview that shows AO).
+
+For one layer of a material (source S, the material's depth scale):
+
+    S.depth  ──────────────┬─> normals  (unless S.normal)  ─┐
+    S.synth ─> synth ──────┤                                 ├─> pack ─> relief
+    S.color ─> derive ─────┴─> bake_ao  (only if AO needed; ─┘
+                                         unless S.ao)
+    S.relief: already a packed relief
+
+A material with one layer tiled once is that layer packed straight into the output format; with
+several layers (or a tile factor) the layer reliefs go through combine (Eqs. 1-2). A preview renders
+its material's relief (built without AO when the preview does not show AO).
+
+Identical products are planned once: two materials sharing a layer share its normals, AO and pack
+products (dedup by key), so a shared layer is computed once per build and cached once.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+from mrtool import __version__
+from mrtool.errors import UsageError
+from mrtool.pipeline import kinds
+from mrtool.pipeline.hashing import FileHasher, key_of
+from mrtool.pipeline.recipe import Material, Preview, Recipe, Source
+
+EXR = kinds.INTERMEDIATE_EXT
+FLOAT = kinds.INTERMEDIATE_BITS
+
+
+@dataclass(eq=False)
+class Product:
+    name: str                                  # stable, human: "rock.normals", "stone"
+    kind: str
+    params: dict
+    files: dict[str, str]                      # role -> absolute input file path
+    deps: dict[str, tuple[Product, str]]       # role -> (product, its output name)
+    outputs: tuple[str, ...]                   # output file names inside the cache entry
+    where: str = ""                            # recipe key it comes from (messages)
+    target: list[tuple[str, str]] = field(default_factory=list)  # (output name, final path)
+    key: str = ""
+    file_hashes: dict[str, str] = field(default_factory=dict)
+
+    def __hash__(self):
+        return id(self)
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.kind})"
+
+
+@dataclass
+class Plan:
+    recipe: Recipe
+    products: list[Product]                    # topological order: deps first
+    targets: dict[str, Product]                # requested target name -> product
+    files: list[str]                           # every input file the targets depend on
+
+    def dependents(self) -> dict[Product, list[Product]]:
+        out: dict[Product, list[Product]] = {p: [] for p in self.products}
+        for p in self.products:
+            for dep, _ in p.deps.values():
+                out[dep].append(p)
+        return out
+
+
+class _Planner:
+    def __init__(self, recipe: Recipe, hasher: FileHasher):
+        self.recipe = recipe
+        self.hasher = hasher
+        self.by_key: dict[str, Product] = {}
+        self.names: set[str] = set()
+        self.order: list[Product] = []
+        self.files: dict[str, None] = {}
+
+    # -- products ------------------------------------------------------------------------------
+
+    def product(self, name, kind, params, *, files=None, deps=None, outputs, where="",
+                alt=None) -> Product:
+        files = files or {}
+        deps = deps or {}
+        file_hashes = {}
+        for role, path in files.items():
+            file_hashes[role] = self.hasher.hash(path, what=f"{where} {role}".strip())
+            self.files.setdefault(path, None)
+        k = kinds.get(kind)
+        doc = {
+            "mrtool": __version__,
+            "kind": kind,
+            "kind_version": k.version,
+            "params": params,
+            # the path relative to the recipe as well as the content: a task may record a file
+            # name in the output's metadata
+            "files": {r: [self.recipe.rel(files[r]), file_hashes[r]] for r in sorted(files)},
+            "deps": {r: [d.key, out] for r, (d, out) in sorted(deps.items())},
+            "outputs": list(outputs),
+        }
+        key = key_of(doc)
+        if key in self.by_key:
+            return self.by_key[key]
+        if name in self.names and alt:
+            name = alt
+        base, n = name, 2
+        while name in self.names:
+            name = f"{base}~{n}"
+            n += 1
+        self.names.add(name)
+        p = Product(name=name, kind=kind, params=params, files=dict(files), deps=dict(deps),
+                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes)
+        self.by_key[key] = p
+        self.order.append(p)
+        return p
+
+    # -- a layer's relief ---------------------------------------------------------------------
+
+    def depth_and_normal(self, src: Source, mat: Material, layer_derive: dict, where: str):
+        """-> (depth ref, normal ref, height flag). A ref is ("file", path) or ("dep", (p, out))."""
+        if src.provides == "depth":
+            depth = ("file", src.depth)
+            height = src.height
+        elif src.provides == "synth":
+            p = self.product(f"{src.name}.synth", "synth",
+                             {"kind": src.synth, "size": src.synth_size, "seed": src.synth_seed,
+                              "bits": FLOAT},
+                             outputs=("depth" + EXR,), where=f"sources.{src.name}")
+            depth = ("dep", (p, "depth" + EXR))
+            height = False
+        else:  # colour photo: derive depth and normals (mrtool derive)
+            params = {"depth_scale": mat.depth_scale, "bits": FLOAT,
+                      **mat.derive, **layer_derive}
+            p = self.product(f"{src.name}.derive", "derive", params,
+                             files={"color": src.color},
+                             outputs=("depth" + EXR, "normal" + EXR), where=where,
+                             alt=f"{src.name}.derive@{mat.name}")
+            return ("dep", (p, "depth" + EXR)), ("dep", (p, "normal" + EXR)), False
+        if src.normal:
+            return depth, ("file", src.normal), height
+        files, deps = _split({"depth": depth})
+        p = self.product(f"{src.name}.normals", "normals",
+                         {"depth_scale": mat.depth_scale, "height": height, "bits": FLOAT},
+                         files=files, deps=deps, outputs=("normal" + EXR,), where=where,
+                         alt=f"{src.name}.normals@{mat.name}")
+        return depth, ("dep", (p, "normal" + EXR)), height
+
+    def layer_relief(self, mat: Material, layer, need_ao: bool, *, final_out: str | None,
+                     bits: str, final_name: str = ""):
+        """The packed relief of one layer: ("file", path) for packed sources, else a product."""
+        src = self.recipe.sources[layer.source]
+        if src.provides == "relief":
+            return ("file", src.relief)
+        depth, normal, height = self.depth_and_normal(src, mat, layer.derive, layer.where)
+        refs = {"depth": depth, "normal": normal}
+        if need_ao:
+            if src.ao:
+                refs["ao"] = ("file", src.ao)
+            else:
+                files, deps = _split({"depth": depth})
+                p = self.product(f"{src.name}.ao", "bake_ao",
+                                 {"depth_scale": mat.depth_scale, "directions": mat.directions,
+                                  "filtered": mat.filtered, "height": height, "bits": FLOAT},
+                                 files=files, deps=deps, outputs=("ao" + EXR,),
+                                 where=layer.where, alt=f"{src.name}.ao@{mat.name}")
+                refs["ao"] = ("dep", (p, "ao" + EXR))
+        files, deps = _split(refs)
+        ext = os.path.splitext(final_out)[1].lower() if final_out else EXR
+        name = final_name if final_out else f"{src.name}.relief" + ("" if need_ao else "[no-ao]")
+        p = self.product(name, "pack",
+                         {"depth_scale": mat.depth_scale, "height": height,
+                          "green": src.green if src.normal else "opengl", "bits": bits},
+                         files=files, deps=deps, outputs=("relief" + ext,), where=layer.where,
+                         alt=f"{name}@{mat.name}")
+        return ("dep", (p, "relief" + ext))
+
+    def material(self, mat: Material, *, need_ao: bool, variant: str = "") -> Product:
+        active = mat.active_layers
+        need_ao = need_ao and mat.ao != "none"
+        ext = os.path.splitext(mat.out)[1].lower()
+        if len(active) == 1 and active[0].tile == 1.0:
+            ref = self.layer_relief(mat, active[0], need_ao, final_out=mat.out, bits=mat.bits,
+                                    final_name=mat.name + variant)
+            if ref[0] == "dep":
+                return ref[1][0]
+            # a packed relief used as it is still goes through combine, which writes the
+            # material's format, bit depth and metadata
+        refs = {}
+        layers = []
+        for i, layer in enumerate(active):
+            refs[f"layer{i}"] = self.layer_relief(mat, layer, need_ao, final_out=None, bits=FLOAT)
+            layers.append({"wn": layer.wn, "wd": layer.wd, "tile": layer.tile})
+        files, deps = _split(refs)
+        return self.product(
+            mat.name + variant, "combine",
+            {"layers": layers, "size": mat.size, "ao": mat.ao if need_ao else "multiply",
+             "normals": mat.normals, "allow_seams": mat.allow_seams, "bits": mat.bits},
+            files=files, deps=deps, outputs=("relief" + ext,), where=mat.where)
+
+    def preview(self, prev: Preview) -> Product:
+        mat = self.recipe.materials[prev.material]
+        mp = self.material(mat, need_ao=prev.ao, variant="" if prev.ao else "[no-ao]")
+        mout = mp.outputs[0]
+        files = {}
+        color = prev.color or mat.color
+        if color is None:
+            for layer in mat.active_layers:
+                if self.recipe.sources[layer.source].color:
+                    color = layer.source
+                    break
+        if color is not None and self.recipe.sources[color].color:
+            files["color"] = self.recipe.sources[color].color
+        params = {k: getattr(prev, k) for k in kinds.PREVIEW_KEYS}
+        params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()}
+        if os.path.isabs(prev.mesh):
+            files["mesh"] = prev.mesh
+            params["mesh"] = None
+        else:
+            params["mesh"] = prev.mesh
+        ext = os.path.splitext(prev.out)[1].lower()
+        return self.product(prev.name, "preview", params, files=files,
+                            deps={"relief": (mp, mout)}, outputs=("image" + ext,),
+                            where=prev.where)
+
+
+def _split(refs: dict):
+    files = {r: v for r, (t, v) in refs.items() if t == "file"}
+    deps = {r: v for r, (t, v) in refs.items() if t == "dep"}
+    return files, deps
+
+
+def plan(recipe: Recipe, targets=(), *, hasher: FileHasher | None = None) -> Plan:
+    """Plan the products the requested targets (material or preview names; all if empty) need."""
+    names = list(targets) or recipe.targets
+    for t in names:
+        if t not in recipe.materials and t not in recipe.previews:
+            raise UsageError(f"target {t!r} is not declared in {recipe.rel(recipe.path)}; "
+                             f"targets: {', '.join(recipe.targets)}")
+    planner = _Planner(recipe, hasher or FileHasher())
+    chosen: dict[str, Product] = {}
+    for t in dict.fromkeys(names):
+        if t in recipe.materials:
+            mat = recipe.materials[t]
+            p = planner.material(mat, need_ao=True)
+            _set_target(p, mat.out, t)
+        else:
+            prev = recipe.previews[t]
+            p = planner.preview(prev)
+            _set_target(p, prev.out, t)
+        chosen[t] = p
+    return Plan(recipe=recipe, products=planner.order, targets=chosen,
+                files=list(planner.files))
+
+
+def _set_target(p: Product, out: str, name: str) -> None:
+    # two identical materials are one product written to two paths
+    if (p.outputs[0], out) not in p.target:
+        p.target.append((p.outputs[0], out))

@@ -1,0 +1,137 @@
+"""The registry of product kinds: what each step of a build does.
+
+A kind turns input files into output files by calling **one** task function of `mrtool.tasks`,
+the same one the matching command calls, so a recipe build and a hand-typed command give
+byte-identical files. The engine knows nothing about images: it hands a kind's `run` the paths of
+its inputs (role -> path), the paths its outputs must be written to (name -> path, inside a
+temporary cache folder) and its parameters (plain JSON values), and gets back the task's small
+result dict.
+
+`version` is part of every product key: bump it when a kind's wrapper changes what it writes, so
+old cache entries are not reused. Tests register their own kinds (or replace these) through
+`register`; a process-pool executor forks after registration, so workers see them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+#: Intermediates are float EXR: no quantisation between steps, whatever the sources' bit depth.
+INTERMEDIATE_BITS = "float"
+INTERMEDIATE_EXT = ".exr"
+
+
+@dataclass(frozen=True)
+class Kind:
+    name: str
+    run: Callable[[dict, dict, dict], dict]
+    version: str = "1"
+    command: Callable[[dict, dict, dict], list] | None = None   # equivalent mrtool command line
+
+
+_REGISTRY: dict[str, Kind] = {}
+
+
+def register(name: str, run, *, version: str = "1", command=None, replace: bool = False) -> Kind:
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"product kind {name!r} is already registered")
+    kind = Kind(name, run, version, command)
+    _REGISTRY[name] = kind
+    return kind
+
+
+def unregister(name: str) -> None:
+    _REGISTRY.pop(name, None)
+
+
+def get(name: str) -> Kind:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"no product kind {name!r}; registered: {', '.join(sorted(_REGISTRY))}")\
+            from None
+
+
+def registered() -> dict[str, Kind]:
+    return dict(_REGISTRY)
+
+
+# ---------------------------------------------------------------------------------------------
+# the built-in kinds: one task call each (signatures: docs/architecture.md)
+
+
+def _synth(inputs, outputs, p):
+    from mrtool.tasks.synth import synth
+
+    return synth(p["kind"], outputs["depth"], size=p["size"], seed=p["seed"], bits=p["bits"])
+
+
+def _normals(inputs, outputs, p):
+    from mrtool.tasks.derive import normals
+
+    return normals(inputs["depth"], outputs["normal"], depth_scale=p["depth_scale"],
+                   height=p["height"], bits=p["bits"])
+
+
+def _bake_ao(inputs, outputs, p):
+    from mrtool.tasks.ao import bake_ao
+
+    return bake_ao(inputs["depth"], outputs["ao"], depth_scale=p["depth_scale"],
+                   directions=p["directions"], filtered=p["filtered"], height=p["height"],
+                   bits=p["bits"])
+
+
+def _derive(inputs, outputs, p):
+    from mrtool.tasks.derive import derive
+
+    kw = {k: p[k] for k in ("preset", "detail", "invert", "wrap") if k in p}
+    return derive(inputs["color"], depth=outputs["depth"], normal=outputs["normal"],
+                  depth_scale=p["depth_scale"], bits=p["bits"], **kw)
+
+
+def _pack(inputs, outputs, p):
+    from mrtool.tasks.combine import pack
+
+    return pack(outputs["relief"], normal=inputs["normal"], depth=inputs["depth"],
+                ao=inputs.get("ao"), depth_scale=p["depth_scale"], height=p["height"],
+                green=p["green"], bits=p["bits"])
+
+
+def layer_specs(inputs: dict, p: dict) -> list[str]:
+    """combine's `PATH:wn=W,wd=W,tile=T` strings, in layer order (mrtool.layers)."""
+    return [f"{inputs[f'layer{i}']}:wn={lay['wn']!r},wd={lay['wd']!r},tile={lay['tile']!r}"
+            for i, lay in enumerate(p["layers"])]
+
+
+def _combine(inputs, outputs, p):
+    from mrtool.tasks.combine import combine
+
+    return combine(layer_specs(inputs, p), outputs["relief"], size=p["size"], ao=p["ao"],
+                   normals=p["normals"], allow_seams=p["allow_seams"], bits=p["bits"])
+
+
+PREVIEW_KEYS = ("size", "tile", "eye", "target", "up", "fov", "light", "depth_scale", "ao",
+                "shadows", "spp")
+
+
+def _preview(inputs, outputs, p):
+    from mrtool.tasks.preview import preview
+
+    kw = {k: (tuple(p[k]) if isinstance(p[k], list) else p[k])
+          for k in PREVIEW_KEYS if p.get(k) is not None}
+    return preview(inputs["relief"], outputs["image"], color=inputs.get("color"),
+                   mesh=inputs.get("mesh", p["mesh"]), **kw)
+
+
+def _builtin():
+    register("synth", _synth)
+    register("normals", _normals)
+    register("bake_ao", _bake_ao)
+    register("derive", _derive)
+    register("pack", _pack)
+    register("combine", _combine)
+    register("preview", _preview)
+
+
+_builtin()

@@ -1,0 +1,477 @@
+"""Recipe schema and validation (issue 7).
+
+A recipe is a TOML file that declares *sources* (colour photos, depth or height maps, normal maps,
+AO maps, packed relief textures, synthetic maps), *materials* (meta-relief textures: a stack of
+layers with weights and tile factors, the derive/bake parameters and the output file) and
+*previews* (a material rendered on a mesh). ``docs/recipes.md`` documents every key with a complete
+example; this module is the executable form of that page.
+
+Validation happens once, here, before anything is hashed or computed. Every error names the
+recipe file, the key (``materials.stone.layers[1].wd``) and what is allowed. Paths are relative to
+the recipe's folder and are stored here as absolute, normalised paths.
+
+Only plain Python here (no numpy): loading and validating a recipe is on the path of a no-op
+rebuild, which must stay well under half a second.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+from mrtool.errors import InputError
+
+#: Recipe schema version this module reads (``[build] schema = 1``).
+SCHEMA_VERSION = 1
+
+#: Default cache folder, beside the recipe (issue 7: "a cache folder beside the recipe by default").
+DEFAULT_CACHE = ".mrtool-cache"
+#: Default output folder for materials and previews without an explicit ``out``.
+DEFAULT_OUT = "out"
+#: Default physical depth of d = 1 in tile widths (docs/conventions.md: typical 0.02 to 0.2).
+DEFAULT_DEPTH_SCALE = 0.05
+#: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
+DEFAULT_AO_DIRECTIONS = 50
+
+BITS = ("8", "16", "half", "float")
+AO_MODES = ("multiply", "min", "none")  # paper Section IV.A: multiply (used for its images) or min
+NORMAL_MODES = ("weighted",)            # Eq. 1
+GREEN = ("opengl", "directx")
+SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
+IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
+MESH_NAMES = ("plane", "teapot")
+MESH_EXTS = (".obj", ".json")
+
+
+class RecipeError(InputError):
+    """A recipe that cannot be read or does not follow the schema (exit 1, like any bad input)."""
+
+
+@dataclass(frozen=True)
+class Source:
+    """One texture set. Exactly one of depth / relief / synth / (colour only) provides the relief."""
+
+    name: str
+    depth: str | None = None      # depth or height map (absolute path)
+    height: bool = False          # the depth file is a height map (white = high)
+    normal: str | None = None     # normal map; derived from depth when absent
+    green: str = "opengl"         # the normal map's convention
+    ao: str | None = None         # pre-baked AO map; baked from depth when absent and needed
+    color: str | None = None      # colour (albedo) texture; the derive input when nothing else is given
+    relief: str | None = None     # an already packed relief texture (RGBA = nx, ny, AO, depth)
+    synth: str | None = None      # a synthetic depth map kind (mrtool.synth)
+    synth_size: int = 256
+    synth_seed: int = 0
+
+    @property
+    def provides(self) -> str:
+        """Which input gives the relief: 'depth', 'relief', 'synth' or 'color' (derive)."""
+        if self.depth:
+            return "depth"
+        if self.relief:
+            return "relief"
+        if self.synth:
+            return "synth"
+        return "color"
+
+
+@dataclass(frozen=True)
+class Layer:
+    source: str
+    wn: float = 1.0      # normal weight, Eq. 1, >= 0
+    wd: float = 1.0      # depth weight, Eq. 2, >= 0
+    tile: float = 1.0    # tile factor, > 0
+    derive: dict = field(default_factory=dict)   # per-layer derive overrides
+    where: str = ""      # recipe key, for messages
+
+    @property
+    def unused(self) -> bool:
+        """A layer with both weights zero contributes nothing to Eqs. 1-2 and is never read."""
+        return self.wn == 0.0 and self.wd == 0.0
+
+
+@dataclass(frozen=True)
+class Material:
+    name: str
+    layers: tuple[Layer, ...]
+    out: str
+    bits: str
+    depth_scale: float = DEFAULT_DEPTH_SCALE
+    ao: str = "multiply"
+    normals: str = "weighted"
+    size: int | None = None
+    allow_seams: bool = False
+    color: str | None = None          # source whose colour texture previews use
+    directions: int = DEFAULT_AO_DIRECTIONS
+    filtered: bool = True
+    derive: dict = field(default_factory=dict)
+    where: str = ""
+
+    @property
+    def active_layers(self) -> tuple[Layer, ...]:
+        return tuple(layer for layer in self.layers if not layer.unused)
+
+
+@dataclass(frozen=True)
+class Preview:
+    name: str
+    material: str
+    out: str
+    mesh: str = "plane"               # "plane", "teapot" or an absolute path to a mesh file
+    size: tuple[int, int] = (512, 512)
+    eye: tuple[float, float, float] | None = None
+    target: tuple[float, float, float] | None = None
+    up: tuple[float, float, float] | None = None
+    fov: float | None = None
+    light: tuple[float, float, float] | None = None
+    tile: float = 1.0
+    depth_scale: float | None = None
+    ao: bool = True
+    shadows: bool = True
+    spp: int = 1
+    color: str | None = None          # source name; default: the material's colour
+    where: str = ""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    path: str                          # absolute path of the TOML file
+    root: str                          # its folder; every relative path starts here
+    cache: str                         # absolute cache folder
+    out: str                           # absolute default output folder
+    sources: dict[str, Source]
+    materials: dict[str, Material]
+    previews: dict[str, Preview]
+
+    @property
+    def targets(self) -> list[str]:
+        return list(self.materials) + list(self.previews)
+
+    def rel(self, path: str) -> str:
+        """A path as the user wrote it: relative to the recipe's folder when inside it."""
+        rel = os.path.relpath(path, self.root)
+        return path if rel.startswith("..") else rel
+
+
+# ---------------------------------------------------------------------------------------------
+# validation helpers
+
+
+class _Table:
+    """Reads keys from one TOML table, checking types; `done()` rejects keys nobody asked for."""
+
+    def __init__(self, recipe_name: str, where: str, data, allowed_hint: str = ""):
+        self.name = recipe_name
+        self.where = where
+        if not isinstance(data, dict):
+            raise self.error(f"must be a table, got {_typename(data)}", key=None)
+        self.data = data
+        self.seen: set[str] = set()
+
+    def error(self, message: str, key: str | None) -> RecipeError:
+        where = self.where if key is None else (f"{self.where}.{key}" if self.where else key)
+        return RecipeError(f"recipe {self.name}: {where}: {message}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def get(self, key: str, kind: str, default=None, *, choices=None, minimum=None,
+            above=None, required=False):
+        self.seen.add(key)
+        if key not in self.data:
+            if required:
+                raise self.error("is required", key)
+            return default
+        value = self.data[key]
+        if kind == "str":
+            if not isinstance(value, str) or not value:
+                raise self.error(f"must be a non-empty string, got {value!r}", key)
+            if choices and value not in choices:
+                raise self.error(f"{value!r} is not allowed; allowed: {', '.join(choices)}", key)
+        elif kind == "bits":
+            # bits = 8 and bits = "8" both mean 8-bit
+            shown = value
+            if isinstance(value, int) and not isinstance(value, bool):
+                value = str(value)
+            if value not in BITS:
+                raise self.error(f"{shown!r} is not allowed; allowed: 8, 16, \"half\", \"float\"",
+                                 key)
+        elif kind == "bool":
+            if not isinstance(value, bool):
+                raise self.error(f"must be true or false, got {value!r}", key)
+        elif kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.error(f"must be an integer, got {value!r}", key)
+        elif kind == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise self.error(f"must be a number, got {value!r}", key)
+            value = float(value)   # 1 and 1.0 must give the same product key
+            if not math.isfinite(value):
+                raise self.error(f"must be a finite number, got {value!r}", key)
+        elif kind in ("vec3", "size"):
+            n = 3 if kind == "vec3" else 2
+            if (not isinstance(value, list) or len(value) != n
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+                raise self.error(f"must be a list of {n} numbers, got {value!r}", key)
+            if kind == "size":
+                if any(not isinstance(v, int) for v in value):
+                    raise self.error(f"must be two integers [width, height], got {value!r}", key)
+                value = tuple(int(v) for v in value)
+            else:
+                value = tuple(float(v) for v in value)
+                if not all(math.isfinite(v) for v in value):
+                    raise self.error(f"must hold finite numbers, got {value!r}", key)
+        elif kind == "table":
+            if not isinstance(value, dict):
+                raise self.error(f"must be a table, got {_typename(value)}", key)
+        elif kind == "list":
+            if not isinstance(value, list):
+                raise self.error(f"must be a list, got {_typename(value)}", key)
+        else:  # pragma: no cover - programming error
+            raise AssertionError(kind)
+        if minimum is not None and _num(value) is not None and _num(value) < minimum:
+            raise self.error(f"must be >= {minimum}, got {value!r}", key)
+        if above is not None and _num(value) is not None and _num(value) <= above:
+            raise self.error(f"must be > {above}, got {value!r}", key)
+        return value
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.seen)
+        if extra:
+            allowed = ", ".join(sorted(self.seen))
+            raise self.error(f"unknown key {extra[0]!r}; allowed here: {allowed}", key=None)
+
+
+def _num(value):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return value
+    if isinstance(value, tuple) and value and all(isinstance(v, (int, float)) for v in value):
+        return min(value)
+    return None
+
+
+def _typename(value) -> str:
+    return {dict: "a table", list: "a list", str: "a string", bool: "a boolean",
+            int: "an integer", float: "a number"}.get(type(value), type(value).__name__)
+
+
+def _path(table: _Table, root: str, key: str, exts=IMAGE_EXTS, required=False) -> str | None:
+    value = table.get(key, "str", required=required)
+    if value is None:
+        return None
+    if exts and os.path.splitext(value)[1].lower() not in exts:
+        raise table.error(f"{value!r} has an unsupported extension; allowed: {', '.join(exts)}", key)
+    return os.path.normpath(os.path.join(root, os.path.expanduser(value)))
+
+
+def _name_ok(table: _Table, name: str) -> None:
+    # names become product names, cache labels and make targets: keep them simple
+    if not name or not all(c.isalnum() or c in "-_" for c in name):
+        raise table.error(f"name {name!r} may only hold letters, digits, '-' and '_'", key=None)
+
+
+# ---------------------------------------------------------------------------------------------
+# the schema
+
+
+def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
+    """Validate a parsed TOML document. `path` is the recipe file; `cache` overrides [build] cache."""
+    path = os.path.abspath(path)
+    root = os.path.dirname(path)
+    name = os.path.basename(path)
+    top = _Table(name, "", data)
+
+    build = _Table(name, "build", top.get("build", "table", {}))
+    schema = build.get("schema", "int", SCHEMA_VERSION)
+    if schema != SCHEMA_VERSION:
+        raise build.error(f"schema {schema} is not supported; this mrtool reads schema "
+                          f"{SCHEMA_VERSION}", "schema")
+    cache_dir = build.get("cache", "str", DEFAULT_CACHE)
+    out_dir = build.get("out", "str", DEFAULT_OUT)
+    build.done()
+    cache_dir = os.path.normpath(os.path.join(root, os.path.expanduser(cache or cache_dir)))
+    out_dir = os.path.normpath(os.path.join(root, os.path.expanduser(out_dir)))
+
+    sources = {}
+    for sname, sdata in top.get("sources", "table", {}).items():
+        t = _Table(name, f"sources.{sname}", sdata)
+        _name_ok(t, sname)
+        depth = _path(t, root, "depth")
+        height = _path(t, root, "height")
+        if depth and height:
+            raise t.error("give either depth (white = deep) or height (white = high), not both", None)
+        synth = t.get("synth", "str", choices=SYNTH_KINDS)
+        size = t.get("size", "int", 256, minimum=4)
+        seed = t.get("seed", "int", 0, minimum=0)
+        src = Source(
+            name=sname,
+            depth=depth or height,
+            height=height is not None,
+            normal=_path(t, root, "normal"),
+            green=t.get("green", "str", "opengl", choices=GREEN),
+            ao=_path(t, root, "ao"),
+            color=_path(t, root, "color"),
+            relief=_path(t, root, "relief"),
+            synth=synth,
+            synth_size=size,
+            synth_seed=seed,
+        )
+        t.done()
+        givers = [k for k in ("depth", "relief", "synth") if getattr(src, k)]
+        if len(givers) > 1:
+            raise t.error(f"gives its relief twice ({' and '.join(givers)}); keep one", None)
+        if not givers and not src.color:
+            raise t.error("needs one of depth, height, relief, synth or color (a photo to derive "
+                          "depth and normals from)", None)
+        if src.relief and (src.normal or src.ao):
+            raise t.error("a packed relief already holds normal and AO; drop normal/ao", None)
+        if (src.synth is None) and (t.has("size") or t.has("seed")):
+            raise t.error("size and seed only apply to synth sources", None)
+        sources[sname] = src
+
+    materials = {}
+    for mname, mdata in top.get("materials", "table", {}).items():
+        where = f"materials.{mname}"
+        t = _Table(name, where, mdata)
+        _name_ok(t, mname)
+        out = _path(t, root, "out") or os.path.join(out_dir, f"{mname}.png")
+        ext = os.path.splitext(out)[1].lower()
+        bits = t.get("bits", "bits", _default_bits(ext))
+        bake = _Table(name, f"{where}.bake", t.get("bake", "table", {}))
+        directions = bake.get("directions", "int", DEFAULT_AO_DIRECTIONS, minimum=1)
+        filtered = bake.get("filtered", "bool", True)
+        bake.done()
+        derive = _derive_table(name, f"{where}.derive", t.get("derive", "table", {}))
+        raw_layers = t.get("layers", "list", required=True)
+        if not raw_layers:
+            raise t.error("needs at least one layer", "layers")
+        layers = []
+        for i, ldata in enumerate(raw_layers):
+            lw = f"{where}.layers[{i}]"
+            lt = _Table(name, lw, ldata)
+            src = lt.get("source", "str", required=True)
+            if src not in sources:
+                raise lt.error(f"unknown source {src!r}; declared sources: "
+                               f"{', '.join(sources) or '(none)'}", "source")
+            layers.append(Layer(
+                source=src,
+                wn=lt.get("wn", "float", 1.0, minimum=0.0),
+                wd=lt.get("wd", "float", 1.0, minimum=0.0),
+                tile=lt.get("tile", "float", 1.0, above=0.0),
+                derive=_derive_table(name, f"{lw}.derive", lt.get("derive", "table", {})),
+                where=lw,
+            ))
+            lt.done()
+        color = t.get("color", "str")
+        if color is not None and color not in sources:
+            raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
+                          "color")
+        mat = Material(
+            name=mname, layers=tuple(layers), out=out, bits=bits,
+            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0),
+            ao=t.get("ao", "str", "multiply", choices=AO_MODES),
+            normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
+            size=t.get("size", "int", None, minimum=1),
+            allow_seams=t.get("allow_seams", "bool", False),
+            color=color, directions=directions, filtered=filtered, derive=derive, where=where,
+        )
+        t.done()
+        if sum(layer.wn for layer in layers) == 0.0:
+            raise t.error("the normal weights wn of all layers are 0: Eq. 1 divides by their sum",
+                          "layers")
+        if sum(layer.wd for layer in layers) == 0.0:
+            raise t.error("the depth weights wd of all layers are 0: Eq. 2 divides by their sum",
+                          "layers")
+        _check_bits(t, ext, bits)
+        materials[mname] = mat
+
+    previews = {}
+    for pname, pdata in top.get("previews", "table", {}).items():
+        where = f"previews.{pname}"
+        t = _Table(name, where, pdata)
+        _name_ok(t, pname)
+        if pname in materials:
+            raise t.error(f"{pname!r} names a material too; target names must be unique", None)
+        mat = t.get("material", "str", required=True)
+        if mat not in materials:
+            raise t.error(f"unknown material {mat!r}; declared materials: "
+                          f"{', '.join(materials) or '(none)'}", "material")
+        mesh = t.get("mesh", "str", "plane")
+        if mesh not in MESH_NAMES:
+            if os.path.splitext(mesh)[1].lower() not in MESH_EXTS:
+                raise t.error(f"{mesh!r} is neither a built-in mesh ({', '.join(MESH_NAMES)}) "
+                              f"nor a mesh file ({', '.join(MESH_EXTS)})", "mesh")
+            mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
+        out = _path(t, root, "out") or os.path.join(out_dir, f"{pname}.png")
+        color = t.get("color", "str")
+        if color is not None and color not in sources:
+            raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
+                          "color")
+        prev = Preview(
+            name=pname, material=mat, out=out, mesh=mesh,
+            size=t.get("size", "size", (512, 512), minimum=1),
+            eye=t.get("eye", "vec3"), target=t.get("target", "vec3"), up=t.get("up", "vec3"),
+            fov=t.get("fov", "float", None, above=0.0),
+            light=t.get("light", "vec3"),
+            tile=t.get("tile", "float", 1.0, above=0.0),
+            depth_scale=t.get("depth_scale", "float", None, above=0.0),
+            ao=t.get("ao", "bool", True),
+            shadows=t.get("shadows", "bool", True),
+            spp=t.get("spp", "int", 1, minimum=1),
+            color=color, where=where,
+        )
+        t.done()
+        if prev.fov is not None and prev.fov >= 180.0:
+            raise t.error(f"must be below 180 degrees, got {prev.fov}", "fov")
+        previews[pname] = prev
+
+    top.done()
+    if not materials and not previews:
+        raise top.error("declares no [materials.NAME] or [previews.NAME]: nothing to build", None)
+    outs: dict[str, str] = {}
+    for target in list(materials.values()) + list(previews.values()):
+        if target.out in outs:
+            raise RecipeError(f"recipe {name}: {target.where}.out: {target.out} is also the output "
+                              f"of {outs[target.out]}")
+        outs[target.out] = target.where
+    return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
+                  materials=materials, previews=previews)
+
+
+def _derive_table(name: str, where: str, data: dict) -> dict:
+    """The derive parameters (mrtool derive): preset, detail weights, invert, wrap."""
+    t = _Table(name, where, data)
+    out = {}
+    for key, kind in (("preset", "str"), ("invert", "bool"), ("wrap", "bool")):
+        value = t.get(key, kind)
+        if value is not None:
+            out[key] = value
+    detail = t.get("detail", "table")
+    if detail is not None:
+        dt = _Table(name, f"{where}.detail", detail)
+        out["detail"] = {k: dt.get(k, "float", minimum=0.0) for k in sorted(detail)}
+        dt.done()
+    t.done()
+    return out
+
+
+def _default_bits(ext: str) -> str:
+    # Materials always get explicit bits: intermediates are float EXR, and "the first input's
+    # pixel type" would otherwise ask a PNG to hold floats.
+    return {".exr": "half", ".jpg": "8", ".jpeg": "8"}.get(ext, "16")
+
+
+def _check_bits(t: _Table, ext: str, bits: str) -> None:
+    ok = {".png": ("8", "16"), ".jpg": ("8",), ".jpeg": ("8",), ".exr": ("half", "float"),
+          ".tif": BITS, ".tiff": BITS}[ext]
+    if bits not in ok:
+        raise t.error(f"a {ext} file cannot hold {bits}-bit pixels; allowed for {ext}: "
+                      f"{', '.join(ok)}", "bits")
+
+
+def load_recipe(path: str, *, cache: str | None = None) -> Recipe:
+    """Read and validate a recipe file (TOML through mrtool.io.read_toml)."""
+    from mrtool.io import read_toml
+
+    return parse_recipe(read_toml(path), path, cache=cache)

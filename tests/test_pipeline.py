@@ -1,0 +1,504 @@
+"""The build engine (issue 7) with test-only steps: what is built, when, and what is reused.
+
+The fakes (tests/pipeline_fakes.py) have the real steps' names, inputs and outputs and write small
+JSON files that depend on everything they read, so these tests check the engine's decisions
+exactly and in milliseconds. tests/test_pipeline_real.py runs the real steps end to end.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import pipeline_fakes
+from mrtool.errors import InputError, UsageError
+from mrtool.pipeline.cache import Cache
+from mrtool.pipeline.depfile import depfile_text
+from mrtool.pipeline.engine import BuildFailed
+from mrtool.pipeline.recipe import RecipeError, parse_recipe
+from mrtool.tasks.build import build
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+SCENE = """
+[sources.rock]
+height = "tex/rock_h.png"
+normal = "tex/rock_n.png"
+green = "directx"
+[sources.fabric]
+color = "tex/fabric.png"
+[sources.bumps]
+synth = "pits"
+size = 64
+[sources.cob]
+height = "tex/cob.png"
+[sources.ghost]
+height = "tex/does_not_exist.png"
+
+[materials.stone]
+layers = [ { source = "rock" }, { source = "fabric", wn = 0.3, wd = 0.3, tile = 4 } ]
+[materials.wall]
+layers = [ { source = "rock" }, { source = "bumps", wn = 0.5, wd = 0.5, tile = 2 },
+           { source = "ghost", wn = 0, wd = 0 } ]
+[materials.plain]
+ao = "none"
+layers = [ { source = "cob" } ]
+
+[previews.teapot]
+material = "stone"
+mesh = "teapot"
+[previews.flat]
+material = "wall"
+ao = false
+"""
+
+OUTS = ["out/stone.png", "out/wall.png", "out/plain.png", "out/teapot.png", "out/flat.png"]
+
+
+@pytest.fixture
+def fakes():
+    saved = pipeline_fakes.install()
+    yield
+    pipeline_fakes.restore(saved)
+
+
+def make_scene(folder, text=SCENE):
+    os.makedirs(folder / "tex", exist_ok=True)
+    for i, name in enumerate(("rock_h", "rock_n", "fabric", "cob")):
+        (folder / "tex" / f"{name}.png").write_bytes(bytes([i]) * 100 + name.encode())
+    (folder / "scene.toml").write_text(text)
+    return folder / "scene.toml"
+
+
+@pytest.fixture
+def scene(tmp_path, fakes, monkeypatch):
+    log = tmp_path / "log.jsonl"
+    monkeypatch.setenv("MRTOOL_FAKE_LOG", str(log))
+    recipe = make_scene(tmp_path / "proj")
+
+    class Scene:
+        path = recipe
+        root = tmp_path / "proj"
+
+        def build(self, *targets, **kw):
+            kw.setdefault("verbosity", 0)
+            before = len(pipeline_fakes.read_log(log))
+            result = build(str(recipe), targets, **kw)
+            result["steps"] = pipeline_fakes.read_log(log)[before:]
+            return result
+
+        def outputs(self):
+            return {o: (self.root / o).read_bytes() for o in OUTS if (self.root / o).exists()}
+
+        def edit(self, old, new):
+            text = recipe.read_text()
+            assert old in text
+            recipe.write_text(text.replace(old, new, 1))
+
+    return Scene()
+
+
+def steps(result):
+    return sorted((s["step"], tuple(s["outputs"])) for s in result["steps"])
+
+
+# --- incremental behaviour (issue 7, "Tests and benchmark") -----------------------------------
+
+
+def test_second_build_does_nothing_and_says_so(scene):
+    first = scene.build()
+    assert sorted(first["written"]) == sorted(OUTS)
+    assert first["steps"], "the first build must run steps"
+    outs = scene.outputs()
+    mtimes = {o: os.stat(scene.root / o).st_mtime_ns for o in OUTS}
+    second = scene.build()
+    assert second["steps"] == []
+    assert second["nothing_to_do"]
+    assert second["written"] == []
+    assert "nothing to do" in second["summary"]
+    assert scene.outputs() == outs
+    assert {o: os.stat(scene.root / o).st_mtime_ns for o in OUTS} == mtimes
+
+
+def test_changing_one_weight_rebuilds_only_what_depends_on_it(scene):
+    scene.build()
+    before = scene.outputs()
+    scene.edit("wn = 0.3, wd = 0.3", "wn = 0.3, wd = 0.5")
+    result = scene.build()
+    # stone's combine and the preview of stone; its layers' normals/AO/pack are reused
+    assert steps(result) == [("combine", ("relief",)), ("preview", ("image",))]
+    assert sorted(result["written"]) == ["out/stone.png", "out/teapot.png"]
+    after = scene.outputs()
+    for o in ("out/wall.png", "out/plain.png", "out/flat.png"):
+        assert after[o] == before[o]
+    assert after["out/stone.png"] != before["out/stone.png"]
+
+
+def test_deleting_one_output_rebuilds_only_that(scene):
+    scene.build()
+    before = scene.outputs()
+    os.unlink(scene.root / "out/wall.png")
+    result = scene.build()
+    assert result["steps"] == []            # restored from the cache, nothing recomputed
+    assert result["written"] == ["out/wall.png"]
+    assert scene.outputs() == before
+
+
+def test_modified_output_is_detected_and_restored(scene):
+    scene.build()
+    before = scene.outputs()
+    (scene.root / "out/plain.png").write_bytes(b"edited by hand")
+    result = scene.build()
+    assert result["written"] == ["out/plain.png"]
+    assert scene.outputs() == before
+
+
+def test_zero_weight_layers_are_never_read(scene):
+    # materials.wall has a layer on a missing file with wn = wd = 0: the build must not look at it
+    result = scene.build("wall")
+    assert "out/wall.png" in result["written"]
+    read = {i for s in result["steps"] for i in s["inputs"]}
+    assert read  # steps ran
+    deps = (scene.root / "d.d")
+    build(str(scene.path), ["wall"], depfile=str(deps), verbosity=0)
+    assert "does_not_exist" not in deps.read_text()
+    assert "cob.png" not in deps.read_text()
+
+
+def test_ao_is_not_baked_when_nothing_reads_it(scene):
+    plain = scene.build("plain")        # ao = "none"
+    assert "bake_ao" not in {s["step"] for s in plain["steps"]}
+    flat = scene.build("flat")          # a preview with ao = false of a material with AO
+    assert "bake_ao" not in {s["step"] for s in flat["steps"]}
+    wall = scene.build("wall")          # the material itself needs AO
+    assert {s["step"] for s in wall["steps"]} >= {"bake_ao"}
+
+
+def test_shared_layer_is_computed_once(scene):
+    result = scene.build("stone", "wall")
+    # rock is in both materials: its normal map is given, its AO and its pack are shared
+    rock_ao = [s for s in result["steps"] if s["step"] == "bake_ao"
+               and s["params"]["height"] is True and "depth" in s["inputs"]]
+    packs = [s for s in result["steps"] if s["step"] == "pack"]
+    assert len(packs) == 3      # rock (shared), fabric, bumps
+    assert len(rock_ao) == 1
+
+
+def test_only_requested_targets_are_built(scene):
+    result = scene.build("plain")
+    assert result["written"] == ["out/plain.png"]
+    assert steps(result) == [("normals", ("normal",)), ("pack", ("relief",))]
+    assert not (scene.root / "out/stone.png").exists()
+
+
+def test_unknown_target_is_a_usage_error(scene):
+    with pytest.raises(UsageError, match="target 'stonee' is not declared.*stone, wall"):
+        scene.build("stonee")
+
+
+def test_truncated_cache_entry_is_rebuilt(scene):
+    clean = scene.build()
+    before = scene.outputs()
+    cache = Cache(str(scene.root / ".mrtool-cache"))
+    # truncate the cached relief of the fabric layer, then change stone's weights so that it is
+    # needed again
+    fabric_pack = [s for s in clean["steps"] if s["step"] == "pack"]
+    assert fabric_pack
+    entries = _entries(cache)
+    victim = next(e for e in entries if _manifest(e)["name"] == "fabric.relief")
+    f = os.path.join(victim, "relief.exr")
+    size = os.path.getsize(f)
+    with open(f, "r+b") as fh:
+        fh.truncate(size // 2)
+    scene.edit("wn = 0.3, wd = 0.3", "wn = 0.3, wd = 0.5")
+    result = scene.build("stone")
+    assert ("pack", ("relief",)) in steps(result)
+    assert "fabric.relief" in result["built"]
+    assert os.path.getsize(f) == size
+    scene.edit("wn = 0.3, wd = 0.5", "wn = 0.3, wd = 0.3")
+    scene.build()
+    assert scene.outputs() == before
+
+
+def test_corrupt_cache_entry_same_size_is_detected(scene):
+    scene.build("plain")
+    cache = Cache(str(scene.root / ".mrtool-cache"))
+    victim = next(e for e in _entries(cache) if _manifest(e)["name"] == "plain")
+    f = os.path.join(victim, "relief.png")
+    data = bytearray(open(f, "rb").read())
+    data[5] ^= 0xFF
+    open(f, "wb").write(bytes(data))
+    os.unlink(scene.root / "out/plain.png")
+    result = scene.build("plain")
+    assert [s["step"] for s in result["steps"]] == ["pack"]
+    assert (scene.root / "out/plain.png").read_bytes() != bytes(data)
+
+
+def _entries(cache):
+    out = []
+    for d in os.listdir(cache.objects):
+        for k in os.listdir(os.path.join(cache.objects, d)):
+            out.append(os.path.join(cache.objects, d, k))
+    return out
+
+
+def _manifest(entry):
+    with open(os.path.join(entry, "manifest.json")) as f:
+        return json.load(f)
+
+
+def test_force_rebuilds_everything_needed(scene):
+    scene.build("plain")
+    result = scene.build("plain", force=True)
+    assert steps(result) == [("normals", ("normal",)), ("pack", ("relief",))]
+
+
+def test_outputs_do_not_depend_on_where_the_project_lives_or_on_jobs(scene, tmp_path):
+    scene.build(jobs=1)
+    other = make_scene(tmp_path / "elsewhere")
+    build(str(other), jobs=2, verbosity=0)
+    for o in OUTS:
+        assert (scene.root / o).read_bytes() == (tmp_path / "elsewhere" / o).read_bytes()
+
+
+# --- dry run --------------------------------------------------------------------------------
+
+
+def test_dry_run_says_what_and_why_and_builds_nothing(scene):
+    fresh = scene.build(dry_run=True)
+    assert fresh["steps"] == []
+    assert not (scene.root / "out").exists()
+    assert not (scene.root / ".mrtool-cache").exists()
+    assert all("new" in " ".join(i["why"]) for i in fresh["plan"] if i["action"] == "build")
+    scene.build()
+    scene.edit("wn = 0.3, wd = 0.3", "wn = 0.3, wd = 0.5")
+    (scene.root / "tex/cob.png").write_bytes(b"changed")
+    result = scene.build(dry_run=True)
+    assert result["steps"] == []
+    text = result["summary"]
+    assert "would build stone (combine) [materials.stone]: parameter layers[1].wd 0.3 -> 0.5" \
+        in text
+    assert "input tex/cob.png changed" in text
+    assert "would build teapot (preview) [previews.teapot]: stone changed" in text
+    assert "wall" not in text.replace("would write", "")  # wall's cob layer has weight 0
+    os.unlink(scene.root / "out/flat.png")
+    assert "would write out/flat.png from the cache: out/flat.png is missing" in \
+        scene.build(dry_run=True)["summary"]
+
+
+# --- failures ------------------------------------------------------------------------------
+
+
+def test_a_failing_step_names_product_and_key_and_keeps_finished_work(scene, monkeypatch):
+    log = os.environ["MRTOOL_FAKE_LOG"]
+    monkeypatch.setenv("MRTOOL_FAKE_FAIL", "fabric.png")
+    with pytest.raises(BuildFailed, match=r"building fabric\.derive \(materials\.stone\.layers\[1\]\)"
+                                          r" failed: .*fabric\.png: fake failure") as info:
+        scene.build("stone", "plain")
+    assert info.value.exit_code == 1
+    assert not (scene.root / "out/stone.png").exists()
+    finished = [json.dumps(c, sort_keys=True) for c in pipeline_fakes.read_log(log)]
+    assert finished, "the steps before the failure ran"
+    monkeypatch.delenv("MRTOOL_FAKE_FAIL")
+    again = scene.build("stone", "plain")
+    # what finished before the failure is not computed again
+    assert not {json.dumps(c, sort_keys=True) for c in again["steps"]} & set(finished)
+    assert sorted(again["written"]) == ["out/plain.png", "out/stone.png"]
+
+
+def test_missing_input_names_the_file_and_key(scene):
+    os.unlink(scene.root / "tex/cob.png")
+    with pytest.raises(InputError, match=r"materials\.plain\.layers\[0\] depth .*cob\.png: no such"):
+        scene.build("plain")
+
+
+# --- recipe validation ------------------------------------------------------------------------
+
+
+BASE = {"sources": {"a": {"height": "a.png"}},
+        "materials": {"m": {"layers": [{"source": "a"}]}}}
+
+
+def _with(path, value):
+    import copy
+
+    data = copy.deepcopy(BASE)
+    node = data
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if k.isdigit() else node.setdefault(k, {})
+    node[keys[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize("path,value,message", [
+    ("materials.m.layers.0.wd", -1, r"materials\.m\.layers\[0\]\.wd: must be >= 0"),
+    ("materials.m.layers.0.tile", 0, r"materials\.m\.layers\[0\]\.tile: must be > 0"),
+    ("materials.m.layers.0.source", "b", r"unknown source 'b'; declared sources: a"),
+    ("materials.m.layers.0.wieght", 1, r"materials\.m\.layers\[0\]: unknown key 'wieght'; "
+                                       r"allowed here: derive, source, tile, wd, wn"),
+    ("materials.m.bits", 32, r"materials\.m\.bits: 32 is not allowed; allowed: 8, 16"),
+    ("materials.m.bits", "float", r"a \.png file cannot hold float-bit pixels; allowed for "
+                                  r"\.png: 8, 16"),
+    ("materials.m.ao", "max", r"materials\.m\.ao: 'max' is not allowed; allowed: multiply, min, "
+                              r"none"),
+    ("materials.m.depth_scale", "big", r"materials\.m\.depth_scale: must be a number"),
+    ("materials.m.out", "out/m.bmp", r"unsupported extension"),
+    ("materials.m.layers", [], r"needs at least one layer"),
+    ("sources.a.depth", "b.png", r"sources\.a: give either depth .* or height"),
+    ("sources.a.green", "y-", r"sources\.a\.green: 'y-' is not allowed; allowed: opengl, directx"),
+    ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),
+    ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),
+    ("previews.p", {"material": "m", "mesh": "cube"}, r"previews\.p\.mesh: 'cube' is neither"),
+    ("previews.p", {"material": "m", "size": [64]}, r"previews\.p\.size: must be a list of 2"),
+    ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
+    ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),
+])
+def test_validation_errors_name_the_key_and_what_is_allowed(tmp_path, path, value, message):
+    with pytest.raises(RecipeError, match=message):
+        parse_recipe(_with(path, value), str(tmp_path / "scene.toml"))
+
+
+def test_all_zero_weights_is_an_error(tmp_path):
+    data = _with("materials.m.layers.0.wn", 0)
+    with pytest.raises(RecipeError, match="wn of all layers are 0: Eq. 1"):
+        parse_recipe(data, str(tmp_path / "r.toml"))
+
+
+def test_paths_are_relative_to_the_recipe_folder(tmp_path):
+    r = parse_recipe(BASE, str(tmp_path / "sub" / "r.toml"))
+    assert r.sources["a"].depth == str(tmp_path / "sub" / "a.png")
+    assert r.sources["a"].height is True
+    assert r.materials["m"].out == str(tmp_path / "sub" / "out" / "m.png")
+    assert r.cache == str(tmp_path / "sub" / ".mrtool-cache")
+
+
+# --- depfile ------------------------------------------------------------------------------
+
+
+def test_depfile_lists_recipe_and_every_input_with_phony_rules(scene, monkeypatch):
+    monkeypatch.chdir(scene.root)
+    scene.build("stone", depfile="stone.d")
+    text = (scene.root / "stone.d").read_text()
+    head, _, rest = text.partition("\n\n")
+    assert head.startswith("out/stone.png:")
+    for dep in ("scene.toml", "tex/rock_h.png", "tex/rock_n.png", "tex/fabric.png"):
+        assert f"  {dep}" in head
+        assert f"\n{dep}:" in "\n" + rest
+    assert "cob" not in text
+
+
+def test_depfile_escapes_for_make():
+    text = depfile_text(["/o/a b.png"], ["/x/c$d.png", "/x/e#f.png"])
+    assert text.splitlines()[0] == "/o/a\\ b.png: \\"
+    assert "/x/c$$d.png" in text and "/x/e\\#f.png" in text
+
+
+# --- properties ---------------------------------------------------------------------------
+
+
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(w=st.lists(st.floats(0.05, 4.0, allow_nan=False), min_size=2, max_size=2),
+       tile=st.sampled_from([1, 2, 2.5]))
+def test_rebuild_is_a_noop_and_int_or_float_spelling_does_not_matter(tmp_path, fakes, w, tile):
+    folder = tmp_path / f"p{abs(hash((tuple(w), tile)))}"
+    text = SCENE.replace("wn = 0.3, wd = 0.3, tile = 4", f"wn = {w[0]}, wd = {w[1]}, tile = {tile}")
+    recipe = make_scene(folder, text)
+    first = build(str(recipe), ["stone"], verbosity=0)
+    assert first["written"] == ["out/stone.png"]
+    assert build(str(recipe), ["stone"], verbosity=0)["nothing_to_do"]
+    if float(tile).is_integer():   # tile = 2 and tile = 2.0 are the same product
+        recipe.write_text(text.replace(f"tile = {tile}", f"tile = {float(tile)}"))
+        assert build(str(recipe), ["stone"], verbosity=0)["nothing_to_do"]
+
+
+# --- interruption and concurrency (real processes) ----------------------------------------
+
+DRIVER = textwrap.dedent("""
+    import sys
+    sys.path[:0] = [{root!r}, {tests!r}]
+    import pipeline_fakes
+    pipeline_fakes.install()
+    from mrtool.errors import MrtoolError
+    from mrtool.tasks.build import build
+    try:
+        r = build(sys.argv[1], jobs=int(sys.argv[2]), verbosity=0)
+    except MrtoolError as exc:
+        print("error:", exc)
+        sys.exit(exc.exit_code)
+    print(r["summary"])
+""")
+
+
+def _driver(tmp_path):
+    path = tmp_path / "driver.py"
+    path.write_text(DRIVER.format(root=ROOT, tests=HERE))
+    return path
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs):
+    driver = _driver(tmp_path)
+    env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.15", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
+    killed = make_scene(tmp_path / "killed")
+    proc = subprocess.Popen([sys.executable, str(driver), str(killed), str(jobs)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    objects = tmp_path / "killed" / ".mrtool-cache" / "objects"
+    deadline = time.time() + 20
+    while time.time() < deadline:   # wait until some products are committed, then kill
+        if objects.exists() and sum(len(os.listdir(objects / d)) for d in os.listdir(objects)) >= 3:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM, (out, err)
+    assert "interrupted by SIGTERM" in out
+    assert "Traceback" not in err
+    # nothing half-written: each output present is complete, no temp files beside them
+    out_dir = tmp_path / "killed" / "out"
+    leftovers = [n for n in os.listdir(out_dir) if n.startswith(".")] if out_dir.exists() else []
+    assert leftovers == []
+    env.pop("MRTOOL_FAKE_SLEEP")
+    rerun = subprocess.run([sys.executable, str(driver), str(killed), str(jobs)], env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    clean = make_scene(tmp_path / "clean")
+    subprocess.run([sys.executable, str(driver), str(clean), "1"], env=env, check=True,
+                   capture_output=True, timeout=60)
+    for o in OUTS:
+        assert (tmp_path / "killed" / o).read_bytes() == (tmp_path / "clean" / o).read_bytes()
+    assert os.listdir(tmp_path / "killed" / ".mrtool-cache" / "tmp") == []
+
+
+def test_two_builds_of_one_recipe_at_once(tmp_path):
+    driver = _driver(tmp_path)
+    log = tmp_path / "log"
+    env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.05", "MRTOOL_FAKE_LOG": str(log)}
+    recipe = make_scene(tmp_path / "proj")
+    procs = [subprocess.Popen([sys.executable, str(driver), str(recipe), "2"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    for p in procs:
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 0, out + err
+    # the per-key lock: every product computed once in all, the other build reused it
+    calls = pipeline_fakes.read_log(log)
+    keys = [json.dumps(c, sort_keys=True) for c in calls]
+    assert len(keys) == len(set(keys))
+    clean = make_scene(tmp_path / "clean")
+    subprocess.run([sys.executable, str(driver), str(clean), "1"], env=env, check=True,
+                   capture_output=True, timeout=60)
+    for o in OUTS:
+        assert (tmp_path / "proj" / o).read_bytes() == (tmp_path / "clean" / o).read_bytes()
+    again = subprocess.run([sys.executable, str(driver), str(recipe), "1"], env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert "nothing to do" in again.stdout
