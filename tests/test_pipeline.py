@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import pipeline_fakes
+from tests import pipeline_fakes
 from mrtool.errors import InputError, UsageError
 from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.depfile import depfile_text
@@ -425,8 +425,8 @@ def test_rebuild_is_a_noop_and_int_or_float_spelling_does_not_matter(tmp_path, f
 
 DRIVER = textwrap.dedent("""
     import sys
-    sys.path[:0] = [{root!r}, {tests!r}]
-    import pipeline_fakes
+    sys.path[:0] = [{root!r}]
+    from tests import pipeline_fakes
     pipeline_fakes.install()
     from mrtool.errors import MrtoolError
     from mrtool.tasks.build import build
@@ -502,3 +502,41 @@ def test_two_builds_of_one_recipe_at_once(tmp_path):
     again = subprocess.run([sys.executable, str(driver), str(recipe), "1"], env=env,
                            capture_output=True, text=True, timeout=60)
     assert "nothing to do" in again.stdout
+
+
+# --- what the user sees -------------------------------------------------------------------
+
+
+class _Tty:
+    def __init__(self):
+        self.text = ""
+
+    def isatty(self):
+        return True
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_on_a_terminal_is_one_redrawn_line_then_cleared(scene):
+    tty = _Tty()
+    result = build(str(scene.path), ["stone"], stream=tty, verbosity=1)
+    assert "mrtool build: [" in tty.text and "building " in tty.text
+    assert "\n" not in tty.text                 # redrawn in place, never scrolled
+    assert tty.text.endswith("\r\033[K")        # and cleared before the summary line
+    assert result["summary"].startswith("mrtool build: built ")
+
+
+def test_quiet_prints_nothing_and_verbose_one_line_per_product(scene):
+    tty = _Tty()
+    build(str(scene.path), ["plain"], stream=tty, verbosity=0)
+    assert tty.text == ""
+    log = _Tty()
+    log.isatty = lambda: False
+    result = build(str(scene.path), ["stone"], stream=log, verbosity=2)
+    lines = log.text.splitlines()
+    assert len([x for x in lines if x.startswith("built ")]) == len(result["built"])
+    assert "wrote out/stone.png" in lines

@@ -69,23 +69,16 @@ class BuildReport:
 # ---------------------------------------------------------------------------------------------
 
 
-def thread_budget(threads: int | None, jobs: int) -> int | None:
-    """Threads for each of `jobs` processes so that the total stays within the thread rule."""
-    if jobs <= 1:
-        return threads
-    total = None
-    try:
-        from mrtool import threads as rule
+def thread_budget(threads: int | None, jobs: int) -> int:
+    """Threads for each of `jobs` processes so that the total stays within the thread rule.
 
-        total = rule.resolve(threads) if hasattr(rule, "resolve") else None
-    except ImportError:   # pragma: no cover - before the foundation
-        pass
-    if total is None:
-        total = threads or os.cpu_count() or 1
-        if "-j" in os.environ.get("MAKEFLAGS", "").split() or any(
-                w.startswith("-j") for w in os.environ.get("MAKEFLAGS", "").split()):
-            total = 1
-    return max(1, total // jobs)
+    The total is `threads` (the global --threads) or the rule's count (mrtool.threads: MRTOOL_THREADS,
+    1 under make -j, else all cores); each process gets total // jobs, at least 1.
+    """
+    from mrtool import threads as rule
+
+    total = threads if threads is not None else rule.current()
+    return max(1, total // max(1, jobs))
 
 
 class _Builder:
@@ -349,6 +342,9 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
         raise UsageError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
     if verbosity not in (0, 1, 2):
         raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
+    if depfile is not None and not os.path.isdir(os.path.dirname(os.path.abspath(depfile))):
+        raise UsageError(f"--depfile {depfile}: folder {os.path.dirname(os.path.abspath(depfile))} "
+                         f"does not exist")
     recipe = load_recipe(recipe_path, cache=cache)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
@@ -383,6 +379,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     interrupted = {}
 
     def on_signal(signum, frame):
+        if "signum" in interrupted:   # a second signal while we clean up: finish cleaning up
+            return
         interrupted["signum"] = signum
         raise BuildInterrupted(signum)
 
@@ -390,21 +388,18 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if _main_thread():
         old[signal.SIGTERM] = signal.signal(signal.SIGTERM, on_signal)
     try:
-        try:
-            b.run(factory, report)
-        except KeyboardInterrupt:
-            raise BuildInterrupted(signal.SIGINT) from None
+        b.run(factory, report)
         b.touch_for_make()
-    except BuildInterrupted as exc:
+    except BaseException as exc:
         progress.close()
         _save(b, store, recipe, ok_only=True)
-        raise BuildInterrupted(exc.signum, f"build interrupted by "
-                               f"{signal.Signals(exc.signum).name}: {len(report.built)} products "
-                               f"finished and kept; run the same command again to finish") \
-            from None
-    except BaseException:
-        progress.close()
-        _save(b, store, recipe, ok_only=True)
+        # a step may have turned the signal's exception into its own error: the flag decides
+        signum = interrupted.get("signum") or (
+            signal.SIGINT if isinstance(exc, KeyboardInterrupt) else None)
+        if signum:
+            raise BuildInterrupted(signum, f"build interrupted by {signal.Signals(signum).name}: "
+                                   f"{len(report.built)} products finished and kept; run the "
+                                   f"same command again to finish") from None
         raise
     finally:
         for sig, handler in old.items():

@@ -230,10 +230,11 @@ class _Table:
                 raise self.error(f"must be a list, got {_typename(value)}", key)
         else:  # pragma: no cover - programming error
             raise AssertionError(kind)
+        raw = self.data[key]
         if minimum is not None and _num(value) is not None and _num(value) < minimum:
-            raise self.error(f"must be >= {minimum}, got {value!r}", key)
+            raise self.error(f"must be >= {minimum:g}, got {raw!r}", key)
         if above is not None and _num(value) is not None and _num(value) <= above:
-            raise self.error(f"must be > {above}, got {value!r}", key)
+            raise self.error(f"must be > {above:g}, got {raw!r}", key)
         return value
 
     def done(self) -> None:

@@ -1,0 +1,98 @@
+"""`mrtool build` as a user types it: errors, options, dry runs and no-op rebuilds (issue 7)."""
+
+import os
+import shutil
+
+import pytest
+
+from mrtool.bench.startup import heavy_modules_loaded
+from tests.conftest import FIXTURES, assert_clean_error
+
+ROCK = FIXTURES / "nexuiz_terraintex_rock02b"
+
+GOOD = """
+[sources.rock]
+height = "tex/rock02b_norm.png"
+normal = "tex/rock02b_norm.png"
+color = "tex/rock02b.png"
+
+[materials.stone]
+layers = [ { source = "rock" } ]
+
+[previews.tile]
+material = "stone"
+size = [64, 64]
+"""
+
+
+@pytest.fixture
+def project(tmp_path):
+    (tmp_path / "tex").mkdir()
+    for name in ("rock02b.png", "rock02b_norm.png"):
+        shutil.copy(ROCK / name, tmp_path / "tex" / name)
+    (tmp_path / "scene.toml").write_text(GOOD)
+    return tmp_path
+
+
+def test_build_help_imports_nothing_heavy():
+    assert heavy_modules_loaded(["build", "--help"]) == []
+
+
+def test_help_names_the_options(mrtool):
+    r = mrtool("build", "--help")
+    assert r.returncode == 0
+    for flag in ("-j, --jobs", "--dry-run", "--depfile", "--force", "-v, --verbose", "-q, --quiet",
+                 "--cache"):
+        assert flag in r.stdout
+
+
+def test_missing_recipe(mrtool, tmp_path):
+    r = mrtool("build", tmp_path / "nope.toml")
+    assert_clean_error(r, 1, "nope.toml: no such file")
+
+
+def test_invalid_toml_names_the_line(mrtool, tmp_path):
+    (tmp_path / "bad.toml").write_text("[materials.a]\nlayers = 3 4\n")
+    r = mrtool("build", tmp_path / "bad.toml")
+    assert_clean_error(r, 1, "bad.toml: not valid TOML", "line")
+
+
+def test_schema_error_names_the_key(mrtool, project):
+    (project / "scene.toml").write_text(GOOD.replace('layers = [ { source = "rock" } ]',
+                                                     'layers = [ { source = "rock", wd = -2 } ]'))
+    r = mrtool("build", project / "scene.toml")
+    assert_clean_error(r, 1, "materials.stone.layers[0].wd: must be >= 0, got -2")
+    assert not (project / "out").exists() and not (project / ".mrtool-cache").exists()
+
+
+def test_unknown_target_is_a_usage_error(mrtool, project):
+    r = mrtool("build", project / "scene.toml", "stoen")
+    assert_clean_error(r, 2, "target 'stoen' is not declared", "targets: stone, tile")
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["-j", "0"], "Invalid value for '-j' / '--jobs'"),
+    (["-v", "-q"], "-v/--verbose and -q/--quiet contradict"),
+    (["--depfile", "no/such/folder/x.d"], "--depfile no/such/folder/x.d: folder"),
+])
+def test_bad_options_exit_2(mrtool, project, args, needle):
+    r = mrtool("build", project / "scene.toml", *args, cwd=project)
+    assert_clean_error(r, 2, needle)
+
+
+def test_missing_input_file_names_file_and_key(mrtool, project):
+    os.unlink(project / "tex" / "rock02b_norm.png")
+    r = mrtool("build", project / "scene.toml", "--dry-run")
+    assert_clean_error(r, 1, "materials.stone.layers[0] depth", "rock02b_norm.png: no such file")
+
+
+def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, project):
+    r = mrtool("build", "scene.toml", "--dry-run", cwd=project)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert "would build rock.ao (bake_ao) [materials.stone.layers[0]]: new: never built from this " \
+           "recipe" in lines
+    assert "would write out/stone.png after building: out/stone.png is missing" in lines
+    assert "would write out/tile.png after building: out/tile.png is missing" in lines
+    assert lines[-1].startswith("mrtool build --dry-run: 3 products to build, 2 outputs")
+    assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
