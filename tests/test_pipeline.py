@@ -182,6 +182,14 @@ def test_ao_is_not_baked_when_nothing_reads_it(scene):
     assert {s["step"] for s in wall["steps"]} >= {"bake_ao"}
 
 
+def test_rebake_reads_no_layer_ao(scene):
+    scene.edit('layers = [ { source = "rock" }, { source = "fabric"',
+               'ao = "rebake"\nlayers = [ { source = "rock" }, { source = "fabric"')
+    result = scene.build("stone")
+    assert "bake_ao" not in {s["step"] for s in result["steps"]}
+    assert [s["params"]["ao"] for s in result["steps"] if s["step"] == "combine"] == ["rebake"]
+
+
 def test_shared_layer_is_computed_once(scene):
     result = scene.build("stone", "wall")
     # rock is in both materials: its normal map is given, its AO and its pack are shared
@@ -349,7 +357,7 @@ def _with(path, value):
     ("materials.m.bits", "float", r"a \.png file cannot hold float-bit pixels; allowed for "
                                   r"\.png: 8, 16"),
     ("materials.m.ao", "max", r"materials\.m\.ao: 'max' is not allowed; allowed: multiply, min, "
-                              r"none"),
+                              r"rebake, none"),
     ("materials.m.depth_scale", "big", r"materials\.m\.depth_scale: must be a number"),
     ("materials.m.out", "out/m.bmp", r"unsupported extension"),
     ("materials.m.layers", [], r"needs at least one layer"),
@@ -357,7 +365,7 @@ def _with(path, value):
     ("sources.a.green", "y-", r"sources\.a\.green: 'y-' is not allowed; allowed: opengl, directx"),
     ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),
     ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),
-    ("previews.p", {"material": "m", "mesh": "cube"}, r"previews\.p\.mesh: 'cube' is neither"),
+    ("previews.p", {"material": "m", "mesh": "cone"}, r"previews\.p\.mesh: 'cone' is neither"),
     ("previews.p", {"material": "m", "size": [64]}, r"previews\.p\.size: must be a list of 2"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
     ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),

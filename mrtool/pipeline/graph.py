@@ -181,8 +181,11 @@ class _Planner:
         active = mat.active_layers
         need_ao = need_ao and mat.ao != "none"
         ext = os.path.splitext(mat.out)[1].lower()
-        if len(active) == 1 and active[0].tile == 1.0:
-            ref = self.layer_relief(mat, active[0], need_ao, final_out=mat.out, bits=mat.bits,
+        single = len(active) == 1 and active[0].tile == 1.0
+        # "rebake" bakes AO on the combined depth: the layers' own AO is then never read
+        layer_ao = need_ao and (single or mat.ao != "rebake")
+        if single:
+            ref = self.layer_relief(mat, active[0], layer_ao, final_out=mat.out, bits=mat.bits,
                                     final_name=mat.name + variant)
             if ref[0] == "dep":
                 return ref[1][0]
@@ -191,13 +194,14 @@ class _Planner:
         refs = {}
         layers = []
         for i, layer in enumerate(active):
-            refs[f"layer{i}"] = self.layer_relief(mat, layer, need_ao, final_out=None, bits=FLOAT)
+            refs[f"layer{i}"] = self.layer_relief(mat, layer, layer_ao, final_out=None, bits=FLOAT)
             layers.append({"wn": layer.wn, "wd": layer.wd, "tile": layer.tile})
         files, deps = _split(refs)
         return self.product(
             mat.name + variant, "combine",
             {"layers": layers, "size": mat.size, "ao": mat.ao if need_ao else "multiply",
-             "normals": mat.normals, "allow_seams": mat.allow_seams, "bits": mat.bits},
+             "ao_rescale": mat.ao_rescale and layer_ao, "normals": mat.normals,
+             "allow_seams": mat.allow_seams, "bits": mat.bits},
             files=files, deps=deps, outputs=("relief" + ext,), where=mat.where)
 
     def preview(self, prev: Preview) -> Product:

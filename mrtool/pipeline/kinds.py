@@ -107,8 +107,10 @@ def layer_specs(inputs: dict, p: dict) -> list[str]:
 def _combine(inputs, outputs, p):
     from mrtool.tasks.combine import combine
 
-    return combine(layer_specs(inputs, p), outputs["relief"], size=p["size"], ao=p["ao"],
-                   normals=p["normals"], allow_seams=p["allow_seams"], bits=p["bits"])
+    size = None if p["size"] is None else (p["size"], p["size"])
+    return combine(layer_specs(inputs, p), outputs["relief"], size=size, ao=p["ao"],
+                   normals=p["normals"], allow_seams=p["allow_seams"], bits=p["bits"],
+                   ao_rescale=p["ao_rescale"])
 
 
 PREVIEW_KEYS = ("size", "tile", "eye", "target", "up", "fov", "light", "depth_scale", "ao",

@@ -35,13 +35,15 @@ DEFAULT_DEPTH_SCALE = 0.05
 DEFAULT_AO_DIRECTIONS = 50
 
 BITS = ("8", "16", "half", "float")
-AO_MODES = ("multiply", "min", "none")  # paper Section IV.A: multiply (used for its images) or min
-NORMAL_MODES = ("weighted",)            # Eq. 1
+# combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
+# images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
+AO_MODES = ("multiply", "min", "rebake", "none")
+NORMAL_MODES = ("weighted", "derivative", "from-depth")   # "weighted" is Eq. 1
 GREEN = ("opengl", "directx")
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
-MESH_NAMES = ("plane", "teapot")
-MESH_EXTS = (".obj", ".json")
+MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")   # mrtool.preview.meshes.BUILTIN_MESHES
+MESH_EXTS = (".obj",)
 
 
 class RecipeError(InputError):
@@ -99,6 +101,7 @@ class Material:
     bits: str
     depth_scale: float = DEFAULT_DEPTH_SCALE
     ao: str = "multiply"
+    ao_rescale: bool = False          # Eq. 6 on each layer's AO before combining (combine --ao-rescale)
     normals: str = "weighted"
     size: int | None = None
     allow_seams: bool = False
@@ -372,6 +375,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
             name=mname, layers=tuple(layers), out=out, bits=bits,
             depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0),
             ao=t.get("ao", "str", "multiply", choices=AO_MODES),
+            ao_rescale=t.get("ao_rescale", "bool", False),
             normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
             size=t.get("size", "int", None, minimum=1),
             allow_seams=t.get("allow_seams", "bool", False),
