@@ -47,6 +47,16 @@ def output_option(f):
                         help="Output file; its extension chooses the format (.png .tif .exr).")(f)
 
 
+def scheduler_option(f):
+    """--scheduler ADDRESS (issue 8): run on a Dask cluster; MRTOOL_SCHEDULER is the default."""
+    return click.option(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, HOST[:PORT] "
+             "or a scheduler file; default: $MRTOOL_SCHEDULER; 'none': run here). Needs "
+             "mrtool[farm]; see docs/farm.md.",
+    )(f)
+
+
 def _say(message: str) -> None:
     click.echo(message, err=True)
 
@@ -198,21 +208,26 @@ def bench(names, quick, write, doc):
               help="Cache folder (default: [build] cache in the recipe, else .mrtool-cache beside it).")
 @click.option("-v", "--verbose", is_flag=True, help="One line per product built and output written.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def build_cmd(recipe, targets, jobs, dry_run, depfile, force, cache_dir, verbose, quiet):
+@scheduler_option
+def build_cmd(recipe, targets, jobs, dry_run, depfile, force, cache_dir, verbose, quiet, scheduler):
     """Build the materials and previews of a recipe, recomputing only what changed.
 
     TARGETs name materials or previews of the recipe (default: all of them). Intermediates are
-    cached by content; see docs/recipes.md for the recipe schema and Makefile use.
+    cached by content; see docs/recipes.md for the recipe schema and Makefile use. With
+    --scheduler, products run on a Dask cluster (the cache folder must be shared; -j is then the
+    cluster's business), see docs/farm.md.
     """
+    from .farm.scheduler import resolve
     from .tasks import build as task
     from .threads import current
 
     if verbose and quiet:
         raise UsageError("-v/--verbose and -q/--quiet contradict each other: give one")
+    spec = resolve(scheduler)
     try:
         r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
-                       threads=current(), stream=sys.stderr)
+                       threads=current(), stream=sys.stderr, scheduler=spec)
     except MrtoolError as exc:
         if _DEBUG and getattr(exc, "detail", ""):
             _say(exc.detail.rstrip())
