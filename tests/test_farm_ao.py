@@ -1,0 +1,218 @@
+"""The azimuth-split AO bake (issue 8): split, merge, serialisation, and the cluster bake equal,
+byte for byte, to the local mrtool.ao.bake_ao, also when a worker is killed mid-bake.
+
+The merge logic is checked against a slow reference (tests/farm_naive.py: brute-force horizons,
+per-azimuth fixed-point polygon sums) over arbitrary splits, then against mrtool.ao itself.
+"""
+
+import os
+import random
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrtool import ao, synth
+from mrtool.errors import UsageError
+from mrtool.farm.ao import add_partials, bake_ao_split, reduce_tree, split_azimuths
+from tests.farm_helpers import local_cluster
+from tests.farm_naive import naive_finish, naive_partial
+
+pytestmark = pytest.mark.timeout(240)
+
+
+# --- splitting ---------------------------------------------------------------------------------
+
+
+@given(st.integers(1, 400), st.integers(1, 500))
+def test_split_covers_every_azimuth_once_in_balanced_contiguous_runs(directions, parts):
+    chunks = split_azimuths(directions, parts)
+    assert len(chunks) == min(parts, directions)
+    assert [i for c in chunks for i in c] == list(range(directions))
+    assert all(c and list(c) == list(range(c[0], c[-1] + 1)) for c in chunks)
+    assert max(map(len, chunks)) - min(map(len, chunks)) <= 1
+
+
+def test_split_by_hand():
+    assert split_azimuths(50, 2) == [tuple(range(25)), tuple(range(25, 50))]
+    assert split_azimuths(5, 3) == [(0,), (1, 2), (3, 4)]
+    assert split_azimuths(3, 64) == [(0,), (1,), (2,)]
+
+
+@pytest.mark.parametrize("directions, parts", [(0, 2), (50, 0), (50, -1), (50, 2.5), (True, 2),
+                                               (50, None)])
+def test_split_rejects_silly_counts(directions, parts):
+    with pytest.raises(UsageError):
+        split_azimuths(directions, parts)
+
+
+# --- merging, against the slow reference -------------------------------------------------------
+
+
+D_REF = 8
+MAP_REF = synth.synth("pits", 12, radius=3)
+SCALE_REF = 0.1
+WHOLE_REF = naive_partial(MAP_REF, SCALE_REF, D_REF, range(D_REF))
+
+
+def test_reference_by_hand_and_against_mrtool_ao():
+    flat = naive_finish(naive_partial(np.zeros((5, 7)), 0.1, D_REF, range(D_REF)))
+    assert flat.min() == flat.max() == 1.0                 # a flat map: AO exactly 1
+    ref = naive_finish(WHOLE_REF)
+    assert ref[0, 0] == 1.0                                # far from the pit: open sky
+    # the pit's centre sees its rim, R = 3 to R + 1 texels away (1/12 tile each), at height 0.1
+    # in every direction: AO = cos^2(horizon) between 1 / (1 + (0.1 / (3/12))^2) = 0.862 and
+    # 1 / (1 + (0.1 / (4/12))^2) = 0.917
+    assert 0.862 <= ref[6, 6] <= 0.917 and MAP_REF[6, 6] == 1.0
+    fast = ao.bake_ao(MAP_REF, SCALE_REF, directions=D_REF, filtered=False)
+    assert np.abs(ref - fast).max() < 0.01                 # the same quantity as the library
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 4), min_size=D_REF, max_size=D_REF), st.randoms())
+def test_any_split_added_in_any_order_is_the_whole_exactly(groups, rnd):
+    """Shares of arbitrary (even non-contiguous) azimuth sets, added in a random order."""
+    shares = [naive_partial(MAP_REF, SCALE_REF, D_REF, [j for j in range(D_REF) if groups[j] == g])
+              for g in sorted(set(groups))]
+    rnd.shuffle(shares)
+    total = shares[0]
+    for s in shares[1:]:
+        total = add_partials(total, s) if rnd.random() < 0.5 else add_partials(s, total)
+    assert total.indices == tuple(range(D_REF))
+    assert np.array_equal(total.sums, WHOLE_REF.sums)
+    assert np.array_equal(naive_finish(total), naive_finish(WHOLE_REF))
+
+
+def test_adding_refuses_overlapping_or_foreign_shares():
+    a = naive_partial(MAP_REF, SCALE_REF, D_REF, [0, 1])
+    with pytest.raises(UsageError, match=r"overlap in azimuths \[1\]"):
+        add_partials(a, naive_partial(MAP_REF, SCALE_REF, D_REF, [1, 2]))
+    with pytest.raises(UsageError, match="different bakes"):
+        add_partials(a, naive_partial(MAP_REF, 0.2, D_REF, [2]))
+    with pytest.raises(UsageError, match="different bakes"):
+        add_partials(a, naive_partial(MAP_REF[:6], SCALE_REF, D_REF, [2]))
+
+
+@pytest.mark.parametrize("parts", [1, 2, 3, 7, 50])
+def test_mrtool_ao_shares_added_by_the_farm_give_the_local_bake(parts):
+    d = synth.synth("noise", 40, seed=3)[:, :33]
+    shares = [ao.bake_ao_partial(d, 0.08, 50, c) for c in split_azimuths(50, parts)]
+    total = shares[0]
+    for s in shares[1:]:
+        total = add_partials(total, s)
+    for filtered in (True, False):
+        assert ao.finish_ao(total, filtered=filtered).tobytes() == \
+            ao.bake_ao(d, 0.08, filtered=filtered).tobytes()
+
+
+def test_shares_survive_dask_serialisation_exactly_and_without_bloat():
+    from distributed.protocol import deserialize, serialize
+
+    share = ao.bake_ao_partial(synth.synth("sine", 64, periods=2), 0.1, 50, range(10, 20))
+    header, frames = serialize(share)
+    back = deserialize(header, frames)
+    assert back.indices == share.indices and back.directions == 50 and back.depth_scale == 0.1
+    assert back.sums.dtype == np.int64 and np.array_equal(back.sums, share.sums)
+    assert sum(memoryview(f).nbytes for f in frames) < share.sums.nbytes + 4096
+
+
+# --- on a cluster -------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with local_cluster(2) as (cl, client):
+        yield cl, client
+
+
+def test_reference_shares_reduced_on_the_cluster_are_the_whole(cluster):
+    _, client = cluster
+    futs = [client.submit(naive_partial, MAP_REF, SCALE_REF, D_REF, c, pure=False)
+            for c in split_azimuths(D_REF, 5)]
+    total = reduce_tree(client, futs, add_partials).result()
+    assert np.array_equal(total.sums, WHOLE_REF.sums)
+
+
+@pytest.mark.parametrize("kind, size, scale, directions, parts, filtered", [
+    ("sine", (48, 64), 0.1, 50, None, True),      # one task per worker thread
+    ("pits", (32, 32), 0.2, 13, 7, False),        # odd counts
+    ("noise", (40, 40), 0.05, 50, 50, True),      # one azimuth per task
+    ("flat", (16, 24), 0.1, 50, 3, True),
+])
+def test_split_bake_on_the_cluster_is_the_local_bake_bytes(cluster, kind, size, scale, directions,
+                                                           parts, filtered):
+    _, client = cluster
+    d = synth.synth(kind, max(size))[: size[0], : size[1]]
+    stats = {}
+    got = bake_ao_split(d, scale, directions=directions, filtered=filtered, client=client,
+                        parts=parts, stats=stats)
+    want = ao.bake_ao(d, scale, directions=directions, filtered=filtered)
+    assert got.dtype == np.float32 and got.shape == d.shape
+    assert got.tobytes() == want.tobytes()
+    assert stats["parts"] == min(parts or 2, directions)
+    assert stats["share_bytes"] == d.size * 8 and stats["result_bytes"] == d.size * 4
+    if kind == "flat":
+        assert got.min() == 1.0
+
+
+def test_split_bake_checks_its_inputs_before_sending_anything(cluster):
+    _, client = cluster
+    d = synth.synth("sine", 16)
+    bad = d.copy()
+    bad[3, 4] = np.nan
+    with pytest.raises(UsageError, match="NaN"):
+        bake_ao_split(bad, 0.1, client=client)
+    with pytest.raises(UsageError, match="depth scale"):
+        bake_ao_split(d, -1, client=client)
+    with pytest.raises(UsageError, match="directions"):
+        bake_ao_split(d, 0.1, directions=2, client=client)
+    with pytest.raises(UsageError, match="AO tasks"):
+        bake_ao_split(d, 0.1, client=client, parts=0)
+    with pytest.raises(UsageError, match="2-D"):
+        bake_ao_split(np.zeros((4, 4, 2)), 0.1, client=client)
+
+
+def test_split_bake_survives_a_worker_killed_mid_bake(cluster):
+    _, client = cluster
+    d = synth.synth("noise", 384, seed=11)
+    want = ao.bake_ao(d, 0.1, directions=50)
+    pids = client.run(os.getpid)
+    out, err = {}, {}
+
+    def run():
+        try:
+            out["ao"] = bake_ao_split(d, 0.1, directions=50, client=client, parts=4)
+        except BaseException as exc:
+            err["e"] = exc
+
+    t = threading.Thread(target=run)
+    t.start()
+    victim = None
+    deadline = time.monotonic() + 30
+    while victim is None and time.monotonic() < deadline:
+        for addr, keys in client.processing().items():
+            if any("-azimuths-" in str(k) for k in keys):
+                victim = addr
+                break
+        time.sleep(0.02)
+    assert victim is not None, "no AO task started"
+    os.kill(pids[victim], signal.SIGKILL)
+    t.join(180)
+    assert not t.is_alive() and not err, err
+    assert out["ao"].tobytes() == want.tobytes()
+    client.wait_for_workers(2, timeout=60)
+    assert pids[victim] not in set(client.run(os.getpid).values())
+
+
+def test_random_splits_on_the_cluster(cluster):
+    _, client = cluster
+    rnd = random.Random(5)
+    d = synth.synth("bricks", 32)
+    want = ao.bake_ao(d, 0.1, directions=24).tobytes()
+    for _ in range(2):
+        parts = rnd.randint(1, 24)
+        assert bake_ao_split(d, 0.1, directions=24, client=client, parts=parts).tobytes() == want
