@@ -73,7 +73,7 @@ def test_unknown_target_is_a_usage_error(mrtool, project):
 @pytest.mark.parametrize("args,needle", [
     (["-j", "0"], "Invalid value for '-j' / '--jobs'"),
     (["-v", "-q"], "-v/--verbose and -q/--quiet contradict"),
-    (["--depfile", "no/such/folder/x.d"], "--depfile no/such/folder/x.d: folder"),
+    (["--depfile", "tex"], "--depfile 'tex': give a file name"),
 ])
 def test_bad_options_exit_2(mrtool, project, args, needle):
     r = mrtool("build", project / "scene.toml", *args, cwd=project)

@@ -39,9 +39,8 @@ def write_depfile(path: str, targets, deps) -> None:
     from mrtool.pipeline.cache import atomic_write_text
 
     folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise OutputError(f"--depfile {path}: folder {folder} does not exist")
     try:
+        os.makedirs(folder, exist_ok=True)   # like the outputs' folders (out/NAME.d beside them)
         atomic_write_text(path, depfile_text(targets, deps))
     except OSError as exc:
         raise OutputError(f"--depfile {path}: cannot write it ({exc.strerror})") from None

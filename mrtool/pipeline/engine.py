@@ -342,9 +342,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
         raise UsageError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
     if verbosity not in (0, 1, 2):
         raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
-    if depfile is not None and not os.path.isdir(os.path.dirname(os.path.abspath(depfile))):
-        raise UsageError(f"--depfile {depfile}: folder {os.path.dirname(os.path.abspath(depfile))} "
-                         f"does not exist")
+    if depfile is not None and (os.path.isdir(depfile) or not depfile.strip()):
+        raise UsageError(f"--depfile {depfile!r}: give a file name (e.g. out/scene.d), not a folder")
     recipe = load_recipe(recipe_path, cache=cache)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr

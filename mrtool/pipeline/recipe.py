@@ -41,6 +41,7 @@ AO_MODES = ("multiply", "min", "rebake", "none")
 NORMAL_MODES = ("weighted", "derivative", "from-depth")   # "weighted" is Eq. 1
 GREEN = ("opengl", "directx")
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
+DETAIL_BANDS = ("fine", "medium", "large", "huge")      # mrtool.derive.BANDS (derive --detail)
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
 MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")   # mrtool.preview.meshes.BUILTIN_MESHES
 MESH_EXTS = (".obj",)
@@ -455,7 +456,7 @@ def _derive_table(name: str, where: str, data: dict) -> dict:
     detail = t.get("detail", "table")
     if detail is not None:
         dt = _Table(name, f"{where}.detail", detail)
-        out["detail"] = {k: dt.get(k, "float", minimum=0.0) for k in sorted(detail)}
+        out["detail"] = {k: dt.get(k, "float", minimum=0.0) for k in DETAIL_BANDS if k in detail}
         dt.done()
     t.done()
     return out
