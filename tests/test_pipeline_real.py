@@ -1,0 +1,158 @@
+"""`mrtool build` end to end with the real steps (derive, normals, bake-ao, pack, combine, preview).
+
+The engine's decisions are tested in milliseconds by tests/test_pipeline.py with stand-in steps;
+these tests check that the real commands fit the graph, that the example scene and its Makefile
+work (make -j2, depfiles), that a build killed by SIGTERM and run again gives the bytes of a clean
+build, and that a cache entry truncated by hand is rebuilt.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+
+import pytest
+
+from tests.conftest import FIXTURES, ROOT, mrtool_executable, run_mrtool
+
+SMALL = """
+[sources.castle]
+height = "tex/castell_wall_gk_v03_hm.jpg"
+normal = "tex/castell_wall_gk_v03_nm.jpg"
+green  = "directx"
+color  = "tex/castell_wall_gk_v03_cc.jpg"
+[sources.pits]
+synth = "pits"
+size = 64
+
+[materials.wall]
+depth_scale = 0.05
+layers = [ { source = "castle" }, { source = "pits", wn = 0.3, wd = 0.3, tile = 4 } ]
+[materials.plain]
+ao = "none"
+layers = [ { source = "castle" } ]
+
+[previews.look]
+material = "wall"
+size = [48, 48]
+"""
+SMALL_OUTS = ["out/wall.png", "out/plain.png", "out/look.png"]
+
+
+def small_project(folder):
+    (folder / "tex").mkdir(parents=True)
+    for name in ("castell_wall_gk_v03_hm.jpg", "castell_wall_gk_v03_nm.jpg",
+                 "castell_wall_gk_v03_cc.jpg"):
+        shutil.copy(FIXTURES / "cube2_castell_wall_gk_v03" / name, folder / "tex" / name)
+    (folder / "scene.toml").write_text(SMALL)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def clean_small(tmp_path_factory):
+    """A clean build of the small scene: the reference bytes."""
+    folder = small_project(tmp_path_factory.mktemp("clean"))
+    r = run_mrtool("build", "scene.toml", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    return folder
+
+
+def test_real_build_writes_what_the_recipe_declares(clean_small):
+    from mrtool import io
+
+    wall = io.read_image(clean_small / "out/wall.png")
+    assert wall.metadata["kind"] == "meta-relief"
+    assert wall.pixels.shape == (256, 256, 4) and wall.pixel_type == "uint16"
+    plain = io.read_image(clean_small / "out/plain.png")
+    assert plain.metadata["kind"] == "relief"
+    assert float(plain.pixels[..., 2].min()) == 1.0          # ao = "none": B = 1, nothing baked
+    assert float(wall.pixels[..., 2].min()) < 0.9            # multiplied layer AO darkens grooves
+    look = io.read_image(clean_small / "out/look.png")
+    assert look.pixels.shape[:2] == (48, 48)
+
+
+def test_second_real_build_is_a_noop(clean_small):
+    r = run_mrtool("build", "scene.toml", cwd=clean_small)
+    assert r.returncode == 0 and "nothing to do, 3 outputs up to date" in r.stderr
+
+
+def test_sigterm_then_rerun_gives_the_clean_bytes(tmp_path, clean_small):
+    folder = small_project(tmp_path / "killed")
+    proc = subprocess.Popen(mrtool_executable() + ["build", "scene.toml", "-j", "2"], cwd=folder,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    objects = folder / ".mrtool-cache" / "objects"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if objects.exists() and sum(len(os.listdir(objects / d)) for d in os.listdir(objects)) >= 2:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _out, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err
+    if proc.returncode != 0:       # (it may have finished just before the signal)
+        assert proc.returncode == 128 + signal.SIGTERM, err
+        assert "interrupted by SIGTERM" in err
+    r = run_mrtool("build", "scene.toml", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    for o in SMALL_OUTS:
+        assert (folder / o).read_bytes() == (clean_small / o).read_bytes(), o
+    assert [n for n in os.listdir(folder / "out") if n.startswith(".")] == []
+
+
+def test_truncated_real_cache_entry_is_rebuilt(tmp_path, clean_small):
+    folder = tmp_path / "p"
+    shutil.copytree(clean_small, folder)
+    objects = folder / ".mrtool-cache" / "objects"
+    reliefs = sorted(objects.glob("*/*/relief.exr"))
+    assert reliefs
+    for f in reliefs:                 # truncate every cached layer relief
+        data = f.read_bytes()
+        f.write_bytes(data[: len(data) // 3])
+    os.unlink(folder / "out/wall.png")
+    r = run_mrtool("build", "scene.toml", "wall", "-v", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    assert "built castle.relief" in r.stderr and "built wall" in r.stderr
+    assert (folder / "out/wall.png").read_bytes() == (clean_small / "out/wall.png").read_bytes()
+
+
+@pytest.mark.slow
+def test_example_makefile_with_make_j2(tmp_path):
+    """examples/Makefile: make -j2 builds the scene twice over (recipe and hand rules) correctly."""
+    if shutil.which("make") is None:
+        pytest.fail("GNU make is needed for the Makefile integration test")
+    shutil.copytree(ROOT / "fixtures", tmp_path / "fixtures")
+    ex = tmp_path / "examples"
+    ex.mkdir()
+    for name in ("scene.toml", "Makefile"):
+        shutil.copy(ROOT / "examples" / name, ex / name)
+    mr = " ".join(mrtool_executable())
+    r = subprocess.run(["make", "-j2", f"MRTOOL={mr}"], cwd=ex, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "byte-identical" in r.stdout
+    outs = ["castle_wall.png", "mossy_rock.png", "stone_floor.png", "brick_flat.tif",
+            "castle_teapot.png", "floor_plane.png"]
+    for name in outs:
+        assert (ex / "out" / name).stat().st_size > 0
+        assert (ex / "out" / f"{os.path.splitext(name)[0]}.d").exists()
+    # make's view is consistent: nothing to do now
+    again = subprocess.run(["make", "-j2", "recipe", f"MRTOOL={mr}"], cwd=ex,
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "build" not in again.stdout, again.stdout
+    # an input touched (same bytes): make asks mrtool again, mrtool recomputes nothing, and make
+    # is quiet afterwards (mrtool refreshed the outputs' modification times)
+    gravel = tmp_path / "fixtures" / "skimage" / "gravel.png"
+    os.utime(gravel)
+    before = {n: (ex / "out" / n).read_bytes() for n in outs}
+    entries = sorted((ex / ".mrtool-cache" / "objects").glob("*/*"))
+    touched = subprocess.run(["make", "recipe", f"MRTOOL={mr}"], cwd=ex, capture_output=True,
+                             text=True, timeout=300)
+    assert touched.returncode == 0, touched.stderr
+    assert "build scene.toml castle_wall" in touched.stdout          # the depfile listed gravel
+    assert "build scene.toml stone_floor" not in touched.stdout      # stone_floor does not read it
+    assert sorted((ex / ".mrtool-cache" / "objects").glob("*/*")) == entries
+    assert {n: (ex / "out" / n).read_bytes() for n in outs} == before
+    quiet = subprocess.run(["make", "recipe", f"MRTOOL={mr}"], cwd=ex, capture_output=True,
+                           text=True, timeout=300)
+    assert "build" not in quiet.stdout, quiet.stdout
