@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth
+DEMO_TARGETS := demo-info demo-synth demo-pipeline
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -52,8 +52,15 @@ demo-synth: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(OUT)/synth
 	@for k in $(SYNTH_KINDS); do $(MRTOOL) synth $$k -o $(OUT)/synth/$$k.png --size 256 || exit 1; done
 
+# The example scene (examples/scene.toml) built through examples/Makefile with make -j2: mrtool build
+# per target with depfiles, plus one material made by hand with the individual commands, compared.
+demo-pipeline: $(VENV)/.installed
+	$(MAKE) -C examples -j2 --no-print-directory MRTOOL=$(abspath $(MRTOOL))
+	@echo "pipeline demo outputs are in examples/out/ (the recipe's) and examples/hand/ (by hand)"
+
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis
+	$(MAKE) -C examples --no-print-directory clean
 
 distclean: clean
 	rm -rf $(VENV) *.egg-info

@@ -17,13 +17,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests import pipeline_fakes
 from mrtool.errors import InputError, UsageError
 from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.depfile import depfile_text
 from mrtool.pipeline.engine import BuildFailed
 from mrtool.pipeline.recipe import RecipeError, parse_recipe
 from mrtool.tasks.build import build
+from tests import pipeline_fakes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)

@@ -255,7 +255,8 @@ class _Builder:
                         continue
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
-                    self.progress.finished(p.name, res.seconds)
+                    self.progress.finished(p.name, res.seconds,
+                                           warnings=(res.info or {}).get("warnings") or ())
                     if p in self.restore:
                         self.materialise(p, report)
                     for q in users[p]:

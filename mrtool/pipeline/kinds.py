@@ -14,8 +14,8 @@ old cache entries are not reused. Tests register their own kinds (or replace the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 #: Intermediates are float EXR: no quantisation between steps, whatever the sources' bit depth.
 INTERMEDIATE_BITS = "float"

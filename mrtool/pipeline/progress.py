@@ -47,12 +47,14 @@ class Progress:
         self.running.append(name)
         self._draw()
 
-    def finished(self, name: str, seconds: float) -> None:
+    def finished(self, name: str, seconds: float, warnings=()) -> None:
         self.count += 1
         if name in self.running:
             self.running.remove(name)
         if self.verbosity >= 2:
             self._line(f"built {name} ({seconds:.2f} s)")
+            for w in warnings:   # the step's own warnings (e.g. pack: "AO set to 1")
+                self._line(f"  {name}: warning: {w}")
         self._draw()
 
     def failed(self, name: str) -> None:
