@@ -404,10 +404,13 @@ def test_depfile_lists_recipe_and_every_input_with_phony_rules(scene, monkeypatc
     assert "cob" not in text
 
 
-def test_depfile_escapes_for_make():
-    text = depfile_text(["/o/a b.png"], ["/x/c$d.png", "/x/e#f.png"])
-    assert text.splitlines()[0] == "/o/a\\ b.png: \\"
-    assert "/x/c$$d.png" in text and "/x/e\\#f.png" in text
+def test_depfile_escapes_for_make_and_is_relative_to_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path / "..")
+    here = tmp_path.name
+    text = depfile_text([str(tmp_path / "o" / "a b.png")],
+                        [str(tmp_path / "c$d.png"), str(tmp_path.parent.parent / "e#f.png")])
+    assert text.splitlines()[0] == f"{here}/o/a\\ b.png: \\"
+    assert f"  {here}/c$$d.png" in text and "  ../e\\#f.png" in text
 
 
 # --- properties ---------------------------------------------------------------------------
@@ -548,3 +551,10 @@ def test_quiet_prints_nothing_and_verbose_one_line_per_product(scene):
     lines = log.text.splitlines()
     assert len([x for x in lines if x.startswith("built ")]) == len(result["built"])
     assert "wrote out/stone.png" in lines
+
+
+def test_an_output_may_not_overwrite_an_input(tmp_path):
+    data = _with("materials.m.out", "a.png")
+    with pytest.raises(RecipeError, match=r"materials\.m\.out: .*a\.png is the input "
+                                          r"sources\.a\.depth"):
+        parse_recipe(data, str(tmp_path / "r.toml"))

@@ -7,7 +7,7 @@
 
 The empty rules for each prerequisite keep make going when an input is deleted or renamed (the
 next build then reports the missing file itself), exactly like `gcc -MP`. Paths are written
-relative to the current folder (where make runs) when they are below it, absolute otherwise;
+relative to the current folder (where make runs);
 spaces, '#' and '$' are escaped for make.
 """
 
@@ -23,8 +23,10 @@ def make_escape(path: str) -> str:
 
 
 def _rel(path: str) -> str:
-    rel = os.path.relpath(path)
-    return path if rel.startswith("..") else rel
+    try:
+        return os.path.relpath(path)
+    except ValueError:   # another drive (Windows)
+        return path
 
 
 def depfile_text(targets, deps) -> str:

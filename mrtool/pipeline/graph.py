@@ -95,9 +95,9 @@ class _Planner:
             "kind": kind,
             "kind_version": k.version,
             "params": params,
-            # the path relative to the recipe as well as the content: a task may record a file
-            # name in the output's metadata
-            "files": {r: [self.recipe.rel(files[r]), file_hashes[r]] for r in sorted(files)},
+            # the file's name as well as its content: the tasks record input file names (never
+            # folders) in the outputs' metadata; folders stay out so a moved project keeps its cache
+            "files": {r: [os.path.basename(files[r]), file_hashes[r]] for r in sorted(files)},
             "deps": {r: [d.key, out] for r, (d, out) in sorted(deps.items())},
             "outputs": list(outputs),
         }

@@ -153,9 +153,11 @@ class Recipe:
         return list(self.materials) + list(self.previews)
 
     def rel(self, path: str) -> str:
-        """A path as the user wrote it: relative to the recipe's folder when inside it."""
-        rel = os.path.relpath(path, self.root)
-        return path if rel.startswith("..") else rel
+        """A path as the user wrote it: relative to the recipe's folder."""
+        try:
+            return os.path.relpath(path, self.root)
+        except ValueError:   # another drive (Windows)
+            return path
 
 
 # ---------------------------------------------------------------------------------------------
@@ -435,8 +437,13 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
     top.done()
     if not materials and not previews:
         raise top.error("declares no [materials.NAME] or [previews.NAME]: nothing to build", None)
+    inputs = {getattr(src, k): f"sources.{src.name}.{k}" for src in sources.values()
+              for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
     outs: dict[str, str] = {}
     for target in list(materials.values()) + list(previews.values()):
+        if target.out in inputs:
+            raise RecipeError(f"recipe {name}: {target.where}.out: {target.out} is the input "
+                              f"{inputs[target.out]}; an output must not overwrite an input")
         if target.out in outs:
             raise RecipeError(f"recipe {name}: {target.where}.out: {target.out} is also the output "
                               f"of {outs[target.out]}")
