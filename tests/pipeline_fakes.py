@@ -43,7 +43,10 @@ def _fake(step):
         if log:
             fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
             try:
+                from mrtool import threads
+
                 os.write(fd, (json.dumps({"step": step, "outputs": sorted(outputs),
+                                          "threads": threads.current(), "pid": os.getpid(),
                                           "params": params, "inputs": dict(sorted(inputs.items()))})
                               + "\n").encode())
             finally:

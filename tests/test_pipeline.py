@@ -106,6 +106,12 @@ def scene(tmp_path, fakes, monkeypatch):
     return Scene()
 
 
+def signature(call):
+    """What a step computed (not which process or how many threads)."""
+    return json.dumps({k: call[k] for k in ("step", "outputs", "params", "inputs")},
+                      sort_keys=True)
+
+
 def steps(result):
     return sorted((s["step"], tuple(s["outputs"])) for s in result["steps"])
 
@@ -313,12 +319,12 @@ def test_a_failing_step_names_product_and_key_and_keeps_finished_work(scene, mon
         scene.build("stone", "plain")
     assert info.value.exit_code == 1
     assert not (scene.root / "out/stone.png").exists()
-    finished = [json.dumps(c, sort_keys=True) for c in pipeline_fakes.read_log(log)]
+    finished = [signature(c) for c in pipeline_fakes.read_log(log)]
     assert finished, "the steps before the failure ran"
     monkeypatch.delenv("MRTOOL_FAKE_FAIL")
     again = scene.build("stone", "plain")
     # what finished before the failure is not computed again
-    assert not {json.dumps(c, sort_keys=True) for c in again["steps"]} & set(finished)
+    assert not {signature(c) for c in again["steps"]} & set(finished)
     assert sorted(again["written"]) == ["out/plain.png", "out/stone.png"]
 
 
@@ -503,7 +509,7 @@ def test_two_builds_of_one_recipe_at_once(tmp_path):
         assert p.returncode == 0, out + err
     # the per-key lock: every product computed once in all, the other build reused it
     calls = pipeline_fakes.read_log(log)
-    keys = [json.dumps(c, sort_keys=True) for c in calls]
+    keys = [signature(c) for c in calls]
     assert len(keys) == len(set(keys))
     clean = make_scene(tmp_path / "clean")
     subprocess.run([sys.executable, str(driver), str(clean), "1"], env=env, check=True,
@@ -558,3 +564,20 @@ def test_an_output_may_not_overwrite_an_input(tmp_path):
     with pytest.raises(RecipeError, match=r"materials\.m\.out: .*a\.png is the input "
                                           r"sources\.a\.depth"):
         parse_recipe(data, str(tmp_path / "r.toml"))
+
+
+@pytest.mark.parametrize("threads,jobs,makeflags,per_process", [
+    (4, 2, "", 2),       # the --threads total shared out
+    (2, 3, "", 1),       # never below one
+    (None, 2, "-j2", 1),  # under make -j: one thread per process (the foundation's rule)
+])
+def test_threads_per_process_keep_the_total_within_the_rule(scene, monkeypatch, threads, jobs,
+                                                             makeflags, per_process):
+    from mrtool import threads as rule
+
+    monkeypatch.setenv("MAKEFLAGS", makeflags)
+    monkeypatch.delenv("MRTOOL_THREADS", raising=False)
+    monkeypatch.setattr(rule, "_current", None)
+    result = scene.build("stone", "wall", jobs=jobs, threads=threads)
+    assert {s["threads"] for s in result["steps"]} == {per_process}
+    assert len({s["pid"] for s in result["steps"]}) > 1     # they did run in several processes
