@@ -581,3 +581,21 @@ def test_threads_per_process_keep_the_total_within_the_rule(scene, monkeypatch, 
     result = scene.build("stone", "wall", jobs=jobs, threads=threads)
     assert {s["threads"] for s in result["steps"]} == {per_process}
     assert len({s["pid"] for s in result["steps"]}) > 1     # they did run in several processes
+
+
+@settings(max_examples=8, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(order=st.permutations(["stone", "wall", "plain", "teapot", "flat"]),
+       first=st.integers(1, 4))
+def test_building_targets_in_any_order_gives_the_same_bytes(tmp_path_factory, fakes, order, first):
+    ref_dir = tmp_path_factory.mktemp("ref")
+    build(str(make_scene(ref_dir)), verbosity=0)
+    folder = tmp_path_factory.mktemp("parts")
+    recipe = make_scene(folder)
+    build(str(recipe), order[:first], verbosity=0)
+    rest = build(str(recipe), order[first:], verbosity=0)
+    assert sorted(rest["written"]) == sorted(OUTS[i] for i in range(5)
+                                             if OUTS[i].split("/")[1][:-4] in order[first:])
+    assert build(str(recipe), verbosity=0)["nothing_to_do"]
+    for o in OUTS:
+        assert (folder / o).read_bytes() == (ref_dir / o).read_bytes()

@@ -236,7 +236,7 @@ class _Builder:
         ready = [p for p in todo if not waiting[p]]
         running: dict[str, Product] = {}
         failures = []
-        executor: Executor = executor_factory()
+        executor: Executor = executor_factory(len(todo))
         cancel = True
         try:
             while ready or running:
@@ -373,9 +373,13 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
             b.hasher.save()
         return report
 
-    per_process = thread_budget(threads, jobs)
-    factory = (lambda: executor) if executor is not None else (
-        lambda: make_executor(jobs, per_process))
+    def factory(n_products: int) -> Executor:
+        if executor is not None:
+            return executor
+        # no more processes than products to build; a lone product gets every thread
+        n = max(1, min(jobs, n_products))
+        return make_executor(n, thread_budget(threads, n))
+
     interrupted = {}
 
     def on_signal(signum, frame):
