@@ -599,3 +599,21 @@ def test_building_targets_in_any_order_gives_the_same_bytes(tmp_path_factory, fa
     assert build(str(recipe), verbosity=0)["nothing_to_do"]
     for o in OUTS:
         assert (folder / o).read_bytes() == (ref_dir / o).read_bytes()
+
+
+def test_temporary_folders_of_dead_builds_are_removed_live_ones_kept(tmp_path):
+    cache = Cache(str(tmp_path / "c"))
+    cache.ensure()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        for name in (f"abcd.{dead}.x1", f"trash-abcd.{dead}.x2", f"abcd.{live.pid}.x3",
+                     f"abcd.{os.getpid()}.x4", "unrelated"):
+            os.makedirs(os.path.join(cache.tmp, name))
+        assert cache.clean_stale() == 2
+        assert sorted(os.listdir(cache.tmp)) == sorted([f"abcd.{live.pid}.x3",
+                                                        f"abcd.{os.getpid()}.x4", "unrelated"])
+    finally:
+        live.kill()
+        live.wait()

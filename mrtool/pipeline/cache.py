@@ -219,22 +219,22 @@ class Cache:
             yield
 
     def clean_stale(self) -> int:
-        """Remove temporary folders left by builds that were killed (their process is gone)."""
+        """Remove temporary folders left by builds that were killed (their process is gone).
+
+        Names are `<key16>.<pid>.<random>` (entries being built) or `trash-<key16>.<pid>.<random>`;
+        a folder of a live process (another build running now) is left alone.
+        """
         removed = 0
         try:
             names = os.listdir(self.tmp)
         except OSError:
             return 0
         for name in names:
-            parts = name.split(".")
-            if name.startswith("trash-"):
-                parts = name[len("trash-"):].split(".")
+            parts = name.removeprefix("trash-").split(".")
             if len(parts) < 3 or not parts[1].isdigit():
                 continue
             pid = int(parts[1])
-            if pid != os.getpid() and _pid_alive(pid):
-                continue
-            if pid == os.getpid():
+            if pid == os.getpid() or _pid_alive(pid):
                 continue
             shutil.rmtree(os.path.join(self.tmp, name), ignore_errors=True)
             removed += 1
