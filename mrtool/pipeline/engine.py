@@ -256,7 +256,8 @@ class _Builder:
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
                     self.progress.finished(p.name, res.seconds,
-                                           warnings=(res.info or {}).get("warnings") or ())
+                                           warnings=(res.info or {}).get("warnings") or (),
+                                           why=self.to_build.get(p, ()))
                     if p in self.restore:
                         self.materialise(p, report)
                     for q in users[p]:

@@ -47,12 +47,12 @@ class Progress:
         self.running.append(name)
         self._draw()
 
-    def finished(self, name: str, seconds: float, warnings=()) -> None:
+    def finished(self, name: str, seconds: float, warnings=(), why=()) -> None:
         self.count += 1
         if name in self.running:
             self.running.remove(name)
         if self.verbosity >= 2:
-            self._line(f"built {name} ({seconds:.2f} s)")
+            self._line(f"built {name} ({seconds:.2f} s)" + (": " + "; ".join(why) if why else ""))
             for w in warnings:   # the step's own warnings (e.g. pack: "AO set to 1")
                 self._line(f"  {name}: warning: {w}")
         self._draw()
