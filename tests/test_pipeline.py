@@ -17,13 +17,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests import pipeline_fakes
 from mrtool.errors import InputError, UsageError
 from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.depfile import depfile_text
 from mrtool.pipeline.engine import BuildFailed
 from mrtool.pipeline.recipe import RecipeError, parse_recipe
 from mrtool.tasks.build import build
+from tests import pipeline_fakes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -104,6 +104,12 @@ def scene(tmp_path, fakes, monkeypatch):
             recipe.write_text(text.replace(old, new, 1))
 
     return Scene()
+
+
+def signature(call):
+    """What a step computed (not which process or how many threads)."""
+    return json.dumps({k: call[k] for k in ("step", "outputs", "params", "inputs")},
+                      sort_keys=True)
 
 
 def steps(result):
@@ -313,12 +319,12 @@ def test_a_failing_step_names_product_and_key_and_keeps_finished_work(scene, mon
         scene.build("stone", "plain")
     assert info.value.exit_code == 1
     assert not (scene.root / "out/stone.png").exists()
-    finished = [json.dumps(c, sort_keys=True) for c in pipeline_fakes.read_log(log)]
+    finished = [signature(c) for c in pipeline_fakes.read_log(log)]
     assert finished, "the steps before the failure ran"
     monkeypatch.delenv("MRTOOL_FAKE_FAIL")
     again = scene.build("stone", "plain")
     # what finished before the failure is not computed again
-    assert not {json.dumps(c, sort_keys=True) for c in again["steps"]} & set(finished)
+    assert not {signature(c) for c in again["steps"]} & set(finished)
     assert sorted(again["written"]) == ["out/plain.png", "out/stone.png"]
 
 
@@ -404,10 +410,13 @@ def test_depfile_lists_recipe_and_every_input_with_phony_rules(scene, monkeypatc
     assert "cob" not in text
 
 
-def test_depfile_escapes_for_make():
-    text = depfile_text(["/o/a b.png"], ["/x/c$d.png", "/x/e#f.png"])
-    assert text.splitlines()[0] == "/o/a\\ b.png: \\"
-    assert "/x/c$$d.png" in text and "/x/e\\#f.png" in text
+def test_depfile_escapes_for_make_and_is_relative_to_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path / "..")
+    here = tmp_path.name
+    text = depfile_text([str(tmp_path / "o" / "a b.png")],
+                        [str(tmp_path / "c$d.png"), str(tmp_path.parent.parent / "e#f.png")])
+    assert text.splitlines()[0] == f"{here}/o/a\\ b.png: \\"
+    assert f"  {here}/c$$d.png" in text and "  ../e\\#f.png" in text
 
 
 # --- properties ---------------------------------------------------------------------------
@@ -500,7 +509,7 @@ def test_two_builds_of_one_recipe_at_once(tmp_path):
         assert p.returncode == 0, out + err
     # the per-key lock: every product computed once in all, the other build reused it
     calls = pipeline_fakes.read_log(log)
-    keys = [json.dumps(c, sort_keys=True) for c in calls]
+    keys = [signature(c) for c in calls]
     assert len(keys) == len(set(keys))
     clean = make_scene(tmp_path / "clean")
     subprocess.run([sys.executable, str(driver), str(clean), "1"], env=env, check=True,
@@ -548,3 +557,63 @@ def test_quiet_prints_nothing_and_verbose_one_line_per_product(scene):
     lines = log.text.splitlines()
     assert len([x for x in lines if x.startswith("built ")]) == len(result["built"])
     assert "wrote out/stone.png" in lines
+
+
+def test_an_output_may_not_overwrite_an_input(tmp_path):
+    data = _with("materials.m.out", "a.png")
+    with pytest.raises(RecipeError, match=r"materials\.m\.out: .*a\.png is the input "
+                                          r"sources\.a\.depth"):
+        parse_recipe(data, str(tmp_path / "r.toml"))
+
+
+@pytest.mark.parametrize("threads,jobs,makeflags,per_process", [
+    (4, 2, "", 2),       # the --threads total shared out
+    (2, 3, "", 1),       # never below one
+    (None, 2, "-j2", 1),  # under make -j: one thread per process (the foundation's rule)
+])
+def test_threads_per_process_keep_the_total_within_the_rule(scene, monkeypatch, threads, jobs,
+                                                             makeflags, per_process):
+    from mrtool import threads as rule
+
+    monkeypatch.setenv("MAKEFLAGS", makeflags)
+    monkeypatch.delenv("MRTOOL_THREADS", raising=False)
+    monkeypatch.setattr(rule, "_current", None)
+    result = scene.build("stone", "wall", jobs=jobs, threads=threads)
+    assert {s["threads"] for s in result["steps"]} == {per_process}
+    assert len({s["pid"] for s in result["steps"]}) > 1     # they did run in several processes
+
+
+@settings(max_examples=8, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(order=st.permutations(["stone", "wall", "plain", "teapot", "flat"]),
+       first=st.integers(1, 4))
+def test_building_targets_in_any_order_gives_the_same_bytes(tmp_path_factory, fakes, order, first):
+    ref_dir = tmp_path_factory.mktemp("ref")
+    build(str(make_scene(ref_dir)), verbosity=0)
+    folder = tmp_path_factory.mktemp("parts")
+    recipe = make_scene(folder)
+    build(str(recipe), order[:first], verbosity=0)
+    rest = build(str(recipe), order[first:], verbosity=0)
+    assert sorted(rest["written"]) == sorted(OUTS[i] for i in range(5)
+                                             if OUTS[i].split("/")[1][:-4] in order[first:])
+    assert build(str(recipe), verbosity=0)["nothing_to_do"]
+    for o in OUTS:
+        assert (folder / o).read_bytes() == (ref_dir / o).read_bytes()
+
+
+def test_temporary_folders_of_dead_builds_are_removed_live_ones_kept(tmp_path):
+    cache = Cache(str(tmp_path / "c"))
+    cache.ensure()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        for name in (f"abcd.{dead}.x1", f"trash-abcd.{dead}.x2", f"abcd.{live.pid}.x3",
+                     f"abcd.{os.getpid()}.x4", "unrelated"):
+            os.makedirs(os.path.join(cache.tmp, name))
+        assert cache.clean_stale() == 2
+        assert sorted(os.listdir(cache.tmp)) == sorted([f"abcd.{live.pid}.x3",
+                                                        f"abcd.{os.getpid()}.x4", "unrelated"])
+    finally:
+        live.kill()
+        live.wait()

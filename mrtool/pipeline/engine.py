@@ -236,7 +236,7 @@ class _Builder:
         ready = [p for p in todo if not waiting[p]]
         running: dict[str, Product] = {}
         failures = []
-        executor: Executor = executor_factory()
+        executor: Executor = executor_factory(len(todo))
         cancel = True
         try:
             while ready or running:
@@ -255,7 +255,9 @@ class _Builder:
                         continue
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
-                    self.progress.finished(p.name, res.seconds)
+                    self.progress.finished(p.name, res.seconds,
+                                           warnings=(res.info or {}).get("warnings") or (),
+                                           why=self.to_build.get(p, ()))
                     if p in self.restore:
                         self.materialise(p, report)
                     for q in users[p]:
@@ -342,9 +344,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
         raise UsageError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
     if verbosity not in (0, 1, 2):
         raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
-    if depfile is not None and not os.path.isdir(os.path.dirname(os.path.abspath(depfile))):
-        raise UsageError(f"--depfile {depfile}: folder {os.path.dirname(os.path.abspath(depfile))} "
-                         f"does not exist")
+    if depfile is not None and (os.path.isdir(depfile) or not depfile.strip()):
+        raise UsageError(f"--depfile {depfile!r}: give a file name (e.g. out/scene.d), not a folder")
     recipe = load_recipe(recipe_path, cache=cache)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
@@ -373,9 +374,13 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
             b.hasher.save()
         return report
 
-    per_process = thread_budget(threads, jobs)
-    factory = (lambda: executor) if executor is not None else (
-        lambda: make_executor(jobs, per_process))
+    def factory(n_products: int) -> Executor:
+        if executor is not None:
+            return executor
+        # no more processes than products to build; a lone product gets every thread
+        n = max(1, min(jobs, n_products))
+        return make_executor(n, thread_budget(threads, n))
+
     interrupted = {}
 
     def on_signal(signum, frame):
