@@ -211,7 +211,8 @@ def bench(names, quick, write, doc):
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
 @bits_option
-def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits):
+@scheduler_option
+def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits, scheduler):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
@@ -220,11 +221,13 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     """
     import time
 
+    from .farm.scheduler import resolve
     from .tasks import ao as task
 
     t0 = time.perf_counter()
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
-                     filtered=not no_filter, height=height, channel=channel, bits=bits)
+                     filtered=not no_filter, height=height, channel=channel, bits=bits,
+                     scheduler=resolve(scheduler))
     w, h = r["size"]
     _say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {_bits_word(r['bits'])}; min {r['min']:.3f}, "

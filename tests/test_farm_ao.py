@@ -216,3 +216,47 @@ def test_random_splits_on_the_cluster(cluster):
     for _ in range(2):
         parts = rnd.randint(1, 24)
         assert bake_ao_split(d, 0.1, directions=24, client=client, parts=parts).tobytes() == want
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+
+def _mrtool(*args, env=None):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "mrtool", *args], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, **(env or {})})
+
+
+def test_bake_ao_scheduler_writes_the_local_files_bytes(cluster, tmp_path):
+    cl, _ = cluster
+    src = tmp_path / "d.png"
+    r = _mrtool("synth", "bricks", "-o", str(src), "--size", "96")
+    assert r.returncode == 0, r.stderr
+    r = _mrtool("bake-ao", str(src), "-o", str(tmp_path / "local.png"), "--depth-scale", "0.1",
+                env={"MRTOOL_SCHEDULER": ""})
+    assert r.returncode == 0, r.stderr
+    r = _mrtool("bake-ao", str(src), "-o", str(tmp_path / "farm.png"), "--depth-scale", "0.1",
+                "--scheduler", cl.scheduler_address)
+    assert r.returncode == 0, r.stderr
+    r2 = _mrtool("bake-ao", str(src), "-o", str(tmp_path / "env.png"), "--depth-scale", "0.1",
+                 env={"MRTOOL_SCHEDULER": cl.scheduler_address})
+    assert r2.returncode == 0, r2.stderr
+    local = (tmp_path / "local.png").read_bytes()
+    assert (tmp_path / "farm.png").read_bytes() == local == (tmp_path / "env.png").read_bytes()
+
+
+def test_bad_scheduler_values_are_one_line_errors(tmp_path):
+    src = tmp_path / "d.png"
+    assert _mrtool("synth", "sine", "-o", str(src), "--size", "16").returncode == 0
+    r = _mrtool("bake-ao", str(src), "-o", str(tmp_path / "a.png"), "--depth-scale", "0.1",
+                "--scheduler", "http://head01:8786")
+    assert r.returncode == 2 and r.stderr.startswith("mrtool: error: --scheduler 'http://head01:8786'")
+    assert "Traceback" not in r.stderr and not (tmp_path / "a.png").exists()
+    r = _mrtool("build", str(tmp_path / "no.toml"), env={"MRTOOL_SCHEDULER": "tcp://x:port"})
+    assert r.returncode == 2 and "MRTOOL_SCHEDULER 'tcp://x:port'" in r.stderr
+    r = _mrtool("bake-ao", str(src), "-o", str(tmp_path / "b.png"), "--depth-scale", "0.1",
+                "--scheduler", "127.0.0.1:1", env={"MRTOOL_SCHEDULER_TIMEOUT": "1"})
+    assert r.returncode == 1 and "cannot reach a Dask scheduler at tcp://127.0.0.1:1" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "b.png").exists()

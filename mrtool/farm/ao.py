@@ -177,3 +177,26 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
                      depth_bytes=int(d.nbytes), share_bytes=int(d.size * 8),
                      result_bytes=int(ao.nbytes))
     return ao
+
+
+def bake_ao_on(scheduler, depth, depth_scale, *, directions=50, filtered=True, parts=None):
+    """`bake_ao_split` on the cluster `scheduler` names (an address string, a SchedulerSpec, or
+    a connected distributed.Client, left open); "none" bakes locally with mrtool.ao.bake_ao."""
+    from mrtool.farm.scheduler import SchedulerSpec, connect, parse
+
+    if isinstance(scheduler, str):
+        scheduler = parse(scheduler)
+    if scheduler is None:
+        from mrtool import ao
+
+        return ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
+    if not isinstance(scheduler, SchedulerSpec):
+        return bake_ao_split(depth, depth_scale, directions=directions, filtered=filtered,
+                             client=scheduler, parts=parts)
+    _check(depth, depth_scale, directions)      # refuse bad input before connecting
+    client = connect(scheduler)
+    try:
+        return bake_ao_split(depth, depth_scale, directions=directions, filtered=filtered,
+                             client=client, parts=parts)
+    finally:
+        client.close()

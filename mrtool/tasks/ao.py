@@ -19,10 +19,12 @@ def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
 
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
-            bits=None) -> dict:
+            bits=None, scheduler=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
-    the direction count and whether it was filtered."""
+    the direction count and whether it was filtered. ``scheduler`` (issue 8: an address, a
+    SchedulerSpec or a distributed.Client) splits the bake by azimuth over a Dask cluster; the
+    file is byte-identical to a local bake."""
     from .. import ao, io, maps
 
     depth_scale = _scale_option(depth_scale, "--depth-scale")
@@ -34,7 +36,13 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
-    occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
+    if scheduler is not None:
+        from ..farm.ao import bake_ao_on
+
+        occlusion = bake_ao_on(scheduler, depth, depth_scale, directions=directions,
+                               filtered=filtered)
+    else:
+        occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
     params = {"directions": directions, "filtered": bool(filtered), "source": os.path.basename(os.fspath(src))}
     if channel is not None:
         params["channel"] = channel
