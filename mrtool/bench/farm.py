@@ -116,7 +116,7 @@ def _build_section(client, address, lines):
         for label, extra in (("local -j1", ["-j", "1"]), ("local -j2", ["-j", "2"]),
                              ("cluster, 2 workers", ["--scheduler", address]),
                              ("cluster, second build (cache hits)", ["--scheduler", address])):
-            work = tmp + "/" + ("cluster" if label.startswith("cluster") else label.split()[-1])
+            work = os.path.join(tmp, "cluster" if label.startswith("cluster") else label[-2:])
             if not os.path.isdir(work):
                 _copy_project(work)
             ex = os.path.join(work, "examples")
