@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-pipeline
+DEMO_TARGETS := demo-info demo-synth demo-pipeline demo-farm
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -57,6 +57,27 @@ demo-synth: $(VENV)/.installed | $(OUT)
 demo-pipeline: $(VENV)/.installed
 	$(MAKE) -C examples -j2 --no-print-directory MRTOOL=$(abspath $(MRTOOL))
 	@echo "pipeline demo outputs are in examples/out/ (the recipe's) and examples/hand/ (by hand)"
+
+# demo-farm (issue 8): a real Dask scheduler and 2 workers on 127.0.0.1 only (docs/farm.md), an AO
+# bake split by azimuth and compared byte for byte with the local bake, then the example scene built
+# on the cluster twice (the second finds everything in the cache). The cluster stops at the end.
+FARM := $(OUT)/farm
+demo-farm: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(FARM) && rm -f $(FARM)/scheduler.json
+	@set -e; \
+	$(BIN)/dask scheduler --host 127.0.0.1 --port 0 --no-dashboard --dashboard-address 127.0.0.1:0 \
+	    --scheduler-file $(FARM)/scheduler.json > $(FARM)/dask.log 2>&1 & sched=$$!; \
+	MRTOOL_THREADS=1 $(BIN)/dask worker --scheduler-file $(FARM)/scheduler.json --host 127.0.0.1 \
+	    --nworkers 2 --nthreads 1 --no-dashboard >> $(FARM)/dask.log 2>&1 & work=$$!; \
+	trap 'kill $$work $$sched 2>/dev/null; wait 2>/dev/null' EXIT; \
+	export MRTOOL_SCHEDULER=$(FARM)/scheduler.json MRTOOL_WORKERS_TIMEOUT=120; \
+	$(MRTOOL) synth noise -o $(FARM)/depth.png --size 512; \
+	$(MRTOOL) bake-ao $(FARM)/depth.png -o $(FARM)/ao_local.png --depth-scale 0.05 --scheduler none; \
+	$(MRTOOL) bake-ao $(FARM)/depth.png -o $(FARM)/ao_farm.png --depth-scale 0.05; \
+	cmp $(FARM)/ao_local.png $(FARM)/ao_farm.png && echo "ao_farm.png == ao_local.png (byte for byte)"; \
+	$(MRTOOL) build examples/scene.toml; \
+	$(MRTOOL) build examples/scene.toml
+	@echo "farm demo outputs are in $(FARM)/ and examples/out/ (dask's log: $(FARM)/dask.log)"
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis

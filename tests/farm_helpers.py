@@ -4,7 +4,7 @@ This module is imported by the Dask worker processes too (plugins and reference 
 by reference; spawned workers get the test process's sys.path), so it imports no pytest.
 
 The cluster: worker *processes* (as on a farm: separate interpreters, spawned, not forked),
-scheduler and workers bound to 127.0.0.1 only, no dashboards, bounded start-up. Never any other
+scheduler and workers bound to 127.0.0.1 only, HTTP endpoints on loopback ports the OS picks, bounded start-up. Never any other
 address.
 """
 
@@ -30,7 +30,7 @@ def local_cluster(n_workers: int = 2, **kw):
     env = {"MRTOOL_THREADS": "1", **kw.pop("env", {})}
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                            host=LOOPBACK, protocol="tcp", scheduler_port=0,
-                           dashboard_address=None, worker_dashboard_address=None,
+                           dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0",
                            silence_logs=logging.ERROR, death_timeout=START_TIMEOUT_S, env=env,
                            **kw)
     try:

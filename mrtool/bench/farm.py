@@ -244,7 +244,7 @@ def run(quick: bool = False) -> str:
              f"127.0.0.1, on this machine ({os.cpu_count()} cores, shared: CPU times are the "
              f"stable figures)." + (" Quick run: smaller bake." if quick else ""), ""]
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.ERROR,
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
                            env={"MRTOOL_THREADS": "1"})
     try:
         with Client(cluster, set_as_default=False) as client:

@@ -25,6 +25,7 @@ rebuild or a dry run with ``--scheduler`` never touches the network.
 
 from __future__ import annotations
 
+import asyncio
 import os
 import re
 import socket
@@ -154,7 +155,7 @@ class DaskExecutor(Executor):
                 with self.client.as_current():   # distributed.wait uses the "current" client
                     done, _ = dask_wait(list(self.futures), timeout=POLL_S,
                                         return_when="FIRST_COMPLETED")
-            except TimeoutError:
+            except (TimeoutError, asyncio.TimeoutError):   # distinct classes before Python 3.11
                 done = ()
             if done:
                 break

@@ -172,6 +172,8 @@ def connect(spec: SchedulerSpec, *, connect_timeout: float | None = None,
     Raises MrtoolError (exit 1) naming the address when the scheduler cannot be reached within
     `connect_timeout` seconds or has no worker within `workers_timeout` seconds.
     """
+    import asyncio
+
     distributed = require_distributed()
     env_connect, env_workers = timeouts()
     connect_timeout = env_connect if connect_timeout is None else connect_timeout
@@ -186,7 +188,7 @@ def connect(spec: SchedulerSpec, *, connect_timeout: float | None = None,
                           f"can this machine reach that port?") from None
     try:
         client.wait_for_workers(1, timeout=workers_timeout)
-    except (TimeoutError, OSError):
+    except (TimeoutError, asyncio.TimeoutError, OSError):   # distinct classes before Python 3.11
         client.close()
         raise MrtoolError(f"{where}: the scheduler at {address} has no workers (waited "
                           f"{workers_timeout:g} s); start some with `dask worker {address}`") from None
