@@ -181,3 +181,64 @@ def test_a_worker_killed_mid_build_is_retried_and_the_output_is_right(tmp_path, 
     assert pids_before[victim] not in set(client.run(os.getpid).values())
     with pytest.raises(ProcessLookupError):
         os.kill(pids_before[victim], 0)
+
+
+def test_the_build_command_runs_on_the_cluster_and_closes_its_connection(tmp_path, cluster,
+                                                                        fakes_everywhere,
+                                                                        monkeypatch, capsys):
+    from mrtool.cli import main
+
+    cl, client = cluster
+    _, log = fakes_everywhere
+    recipe = make_scene(tmp_path / "proj")
+    ref = make_scene(tmp_path / "ref")
+    quiet_build(ref)
+    n = len(pipeline_fakes.read_log(log))
+    clients_before = len(client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.clients)))
+    monkeypatch.setenv("MRTOOL_SCHEDULER", cl.scheduler_address)
+    with pytest.raises(SystemExit) as e:
+        main(["build", str(recipe), "-q"])
+    assert e.value.code == 0, capsys.readouterr().err
+    assert outputs(tmp_path / "proj") == outputs(tmp_path / "ref")
+    assert len(pipeline_fakes.read_log(log)) == 2 * n        # the same steps, run on the workers
+    # the command's own client is gone again (the cluster keeps running)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        now = len(client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.clients)))
+        if now == clients_before:
+            break
+        time.sleep(0.1)
+    assert now == clients_before
+
+
+def test_no_op_rebuilds_and_dry_runs_never_contact_the_scheduler(tmp_path, cluster,
+                                                                 fakes_everywhere):
+    _, client = cluster
+    recipe = make_scene(tmp_path / "proj")
+    quiet_build(recipe, scheduler=client)
+    import socket
+
+    with socket.socket() as s:          # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        dead = f"127.0.0.1:{s.getsockname()[1]}"
+    t0 = time.monotonic()
+    assert quiet_build(recipe, scheduler=dead)["nothing_to_do"]
+    (tmp_path / "proj" / "tex" / "cob.png").write_bytes(b"changed")
+    plan = quiet_build(recipe, scheduler=dead, dry_run=True)["plan"]
+    assert plan and all(step["product"] for step in plan)
+    assert time.monotonic() - t0 < 5      # a connection attempt would take the 10 s timeout
+
+
+def test_a_cluster_that_loses_all_its_workers_fails_the_build_in_bounded_time(tmp_path):
+    from mrtool.farm.executor import DaskExecutor
+    from tests.test_farm import _job
+
+    with local_cluster(0) as (_cl, client):
+        ex = DaskExecutor(client=client, no_workers_grace_s=0.5)
+        ex.submit(_job(tmp_path))
+        t0 = time.monotonic()
+        [res] = ex.wait()
+        assert time.monotonic() - t0 < 20
+        assert not res.ok and res.name == "rock.ao"
+        assert res.error == "the Dask cluster has had no workers for 0.5 s"
+        ex.close()
