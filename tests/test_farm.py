@@ -104,6 +104,14 @@ def test_scheduler_file_gives_its_address(tmp_path):
     assert sch.read_scheduler_file(sch.parse(str(f)), 0.1) == "tcp://10.1.2.3:8786"
 
 
+def test_scheduler_file_in_a_missing_folder_fails_at_once(tmp_path):
+    spec = sch.parse(str(tmp_path / "no" / "scheduler.json"))
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match="no scheduler file"):
+        sch.read_scheduler_file(spec, 30)
+    assert time.monotonic() - t0 < 2
+
+
 def test_scheduler_file_written_late_is_waited_for(tmp_path):
     import threading
 

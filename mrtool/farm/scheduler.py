@@ -133,6 +133,8 @@ def timeouts(environ=None) -> tuple[float, float]:
 def read_scheduler_file(spec: SchedulerSpec, wait_s: float) -> str:
     """The address in a Dask scheduler file, waiting up to `wait_s` for the file to appear."""
     path = spec.scheduler_file
+    if not os.path.isdir(os.path.dirname(path)):   # no folder: the file cannot appear, say so now
+        wait_s = 0.0
     deadline = time.monotonic() + wait_s
     delay = 0.05
     while not os.path.exists(path) and time.monotonic() < deadline:
