@@ -28,10 +28,11 @@ import numpy as np
 
 from mrtool.errors import MrtoolError, UsageError
 
-#: Bytes of worker memory per texel one share needs at its peak (measured on mrtool.ao: the map
-#: as float64 8, heights 4 + transposed 4, sums 8 + transposed 8, a batch of radii 4 each and
-#: the radii still pending, 8-12); used to say how much memory a killed worker lacked.
-BYTES_PER_TEXEL_PER_TASK = 48
+#: Bytes of worker memory per texel one share needs at its peak: peak RSS of bake_ao_partial
+#: over 25 of 50 azimuths on a 1024^2 map, one thread, measured 53.5 above the process's base,
+#: plus the 4-byte map the worker holds (the map as float64, heights and their transpose, sums
+#: and their transpose, radii in flight). Used to say how much memory a killed worker lacked.
+BYTES_PER_TEXEL_PER_TASK = 58
 #: Whole-bake attempts when the worker holding the scattered depth map dies (Dask cannot
 #: recompute scattered data; a task lost with its worker is rerun by Dask itself).
 ATTEMPTS = 3
