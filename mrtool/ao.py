@@ -51,11 +51,22 @@ NEAR_STEPS = 3
 #: (the surface is quadratic along a line inside a cell; this catches most of
 #: the interior maxima).
 NEAR_MIDPOINTS = True
+#: How the far field reads the surface: "bilinear" (the ground truth's surface) or "nearest"
+#: (texel centres on digital lines; biased, kept for the measurement in docs/ao.md).
+SAMPLINGS = ("bilinear", "nearest")
 
+
+#: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
+#: texture, and it keeps float32 heights finite.
+MAX_RELIEF = 1e6
 
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
 STACK_START = 1 << 14
+#: Sweep through per-line buffers (:func:`mrtool._ao_kernels._sweep_lines`); False selects
+#: the direct sweep, which gives the same bytes (tested) and is kept for maps narrower than the
+#: near field.
+BY_LINES = True
 
 
 def _kernels():
@@ -71,11 +82,11 @@ def _check_depth(depth):
         raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")
     if not np.issubdtype(d.dtype, np.number) or np.iscomplexobj(d):
         raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
-    d = d.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(d)):
-        bad = np.argwhere(~np.isfinite(d))[0]
+    finite = np.isfinite(d)
+    if not finite.all():
+        bad = np.argwhere(~finite)[0]
         raise UsageError(
-            f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
+            f"depth holds {int((~finite).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
         )
     return d
 
@@ -194,7 +205,7 @@ def _batch_size(h, w):
     return max(1, min(nthreads, cap))
 
 
-def _radii(kern, frames, items, near):
+def _radii(kern, frames, items, near, nearest):
     """cos(horizon elevation) for the azimuths ``items`` [(j, _Azimuth)] of one frame."""
     A, Ap, pad = frames[items[0][1].frame]
     h, w = A.shape
@@ -215,7 +226,7 @@ def _radii(kern, frames, items, near):
     flips = np.array([a.flip for _, a in items], np.bool_)
     inv = np.array([a.inv_len for _, a in items], np.float64)
     out = np.empty((nb, h, w), np.float32)
-    kern.sweep_batch(A, Ap, pad, ks, flips, near, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, out)
+    kern.sweep_batch(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES, out)
     return [out[b] for b in range(nb)]
 
 
@@ -223,8 +234,8 @@ def _radii(kern, frames, items, near):
 class AOPartial:
     """Polygon sums of one subset of azimuths, to be added by :func:`finish_ao`.
 
-    ``sums`` is (H, W) int64: sum over j in ``indices`` of
-    round(2**40 * sin(phi_{j+1} - phi_j) * r_j * r_{j+1}), r = cos(horizon
+    ``sums`` is (H, W) int32: sum over j in ``indices`` of
+    round(2**28 * sin(phi_{j+1} - phi_j) * r_j * r_{j+1}), r = cos(horizon
     elevation).  Integer sums add exactly, so any split of the azimuths gives
     bit-identical results.  Picklable, for farming azimuths out.
     """
@@ -235,13 +246,14 @@ class AOPartial:
     depth_scale: float
 
 
-def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None):
+def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear"):
     """Partial polygon sums over the azimuths ``azimuth_indices`` (each in [0, directions)).
 
     depth: (H, W) depth in [0, 1] (any finite values are accepted; only
     differences matter).  depth_scale >= 0 in tile widths.  The sum over a
     partition of range(directions), through :func:`finish_ao`, is
-    bit-identical to :func:`bake_ao`.
+    bit-identical to :func:`bake_ao`.  near_steps and sampling are the
+    quality knobs measured in docs/ao.md (defaults: the measured best).
     """
     d = _check_depth(depth)
     s = _check_scale(depth_scale)
@@ -252,24 +264,35 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         raise UsageError(f"azimuth indices must be integers in [0, {n}), got {azimuth_indices!r}") from None
     if any(i < 0 or i >= n for i in idx):
         raise UsageError(f"azimuth indices must be in [0, {n}), got {idx}")
+    if sampling not in SAMPLINGS:
+        raise UsageError(f"sampling {sampling!r}: use one of {', '.join(SAMPLINGS)}")
+    nearest = sampling == "nearest"
     near = NEAR_STEPS if near_steps is None else int(near_steps)
     if near < 1:
         raise UsageError(f"near_steps must be >= 1, got {near_steps!r}")
     h, w = d.shape
-    sums = np.zeros((h, w), np.int64)
+    sums = np.zeros((h, w), np.int32)
     if not idx:
         return AOPartial(sums, n, (), s)
     kern = _kernels()
     plan = _plan(h, w, n)
     wts = _weights(plan)
-    # heights relative to the top, float32 (differences are what matter)
-    z = (s * (d.max() - d)).astype(np.float32)
+    # heights below the top, float32 (only differences matter; float32 halves the memory)
+    dmax = float(d.max())
+    zrange = s * (dmax - float(d.min()))
+    if not zrange < MAX_RELIEF:
+        raise UsageError(f"depth scale x depth range is {zrange:.3g} tile widths; use less than {MAX_RELIEF:g}")
+    z = np.subtract(np.float32(dmax), d, dtype=np.float32)
+    z *= np.float32(s)
     pad = near + 2  # the stencil reaches near + 1 cells along and across
-    frames = {"x": (z, np.pad(z, pad, mode="wrap"), pad)}
+    # the sweeps read the padded copies' interiors: one copy per frame
+    zp = np.pad(z, pad, mode="wrap")
+    del z
+    frames = {"x": (zp[pad:pad + h, pad:pad + w], zp, pad)}
     if any(a.frame == "y" for a in plan):
-        zt = np.ascontiguousarray(z.T)
-        frames["y"] = (zt, np.pad(zt, pad, mode="wrap"), pad)
-    sums_y = np.zeros((w, h), np.int64) if "y" in frames else None
+        ztp = np.ascontiguousarray(zp.T)
+        frames["y"] = (ztp[pad:pad + w, pad:pad + h], ztp, pad)
+    sums_y = np.zeros((w, h), np.int32) if "y" in frames else None
     sel = set(idx)
     needed = sorted(sel | {(i + 1) % n for i in sel})
     done = set()
@@ -296,7 +319,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         while pos < len(needed) and len(batch) < bsize and plan[needed[pos]].frame == frame:
             batch.append(needed[pos])
             pos += 1
-        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near)
+        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near, nearest)
         for j, r in zip(batch, radii, strict=True):
             pending[j] = r
             done.add(j)
@@ -357,7 +380,9 @@ def finish_ao(*partials, filtered=True):
             f"partials must cover azimuths 0..{n - 1} exactly once (missing {missing[:10]}, repeated {dup[:10]})"
         )
     kern = _kernels()
-    total = p0.sums.copy() if len(partials) == 1 else np.sum([p.sums for p in partials], axis=0)
+    total = p0.sums.copy()
+    for p in partials[1:]:
+        total += p.sums
     h, w = total.shape
     ao = np.empty((h, w), np.float32)
     kern.finish(total, _norm(h, w, n), ao)
@@ -368,7 +393,8 @@ def finish_ao(*partials, filtered=True):
     return ao
 
 
-def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, near_steps=None):
+def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, near_steps=None,
+            sampling="bilinear"):
     """Ambient occlusion of a toroidal depth map (paper Section IV).
 
     depth: (H, W) depth in [0, 1], 0 = top (any finite values work: only
@@ -379,7 +405,7 @@ def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True,
     Output is byte-identical for any thread count.
     """
     n = _check_directions(directions)
-    part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps)
+    part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps, sampling=sampling)
     return finish_ao(part, filtered=filtered)
 
 
