@@ -6,6 +6,7 @@ work (make -j2, depfiles), that a build killed by SIGTERM and run again gives th
 build, and that a cache entry truncated by hand is rebuilt.
 """
 
+import json
 import os
 import shutil
 import signal
@@ -104,9 +105,12 @@ def test_truncated_real_cache_entry_is_rebuilt(tmp_path, clean_small):
     folder = tmp_path / "p"
     shutil.copytree(clean_small, folder)
     objects = folder / ".mrtool-cache" / "objects"
-    reliefs = sorted(objects.glob("*/*/relief.exr"))
-    assert reliefs
-    for f in reliefs:                 # truncate every cached layer relief
+    # truncate every cached layer relief and the material's own entry, so that all are needed
+    victims = sorted(objects.glob("*/*/relief.exr")) + [
+        e / "relief.png" for e in objects.glob("*/*")
+        if json.loads((e / "manifest.json").read_text())["name"] == "wall"]
+    assert len(victims) == 3
+    for f in victims:
         data = f.read_bytes()
         f.write_bytes(data[: len(data) // 3])
     os.unlink(folder / "out/wall.png")
