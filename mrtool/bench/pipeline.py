@@ -124,15 +124,20 @@ def run(quick: bool = False) -> str:
             checks.append(("castle_wall.png made by hand (examples/Makefile) = recipe's", same))
         n_out = len(ref)
 
-    noop_wall = [w for label, w, _ in rows if label.startswith("no-op")][0]
+    noop_wall, noop_cpu = [(w, c) for label, w, c in rows if label.startswith("no-op")][0]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cores = os.cpu_count() or 1
     lines = [
         "## Pipeline: `mrtool build examples/scene.toml`",
         "",
         f"The example scene ({'castle_wall and its preview' if quick else 'every target'}: "
         f"{n_out} outputs, 256x256 fixtures) in a fresh copy; wall and CPU time of the `mrtool` "
         f"process (CPU summed over its workers); numba's kernels compiled beforehand. "
-        f"Target for the no-op rebuild: under {NOOP_TARGET_S} s "
-        f"({'met' if noop_wall < NOOP_TARGET_S else 'NOT met'} here).",
+        f"Target for the no-op rebuild: under {NOOP_TARGET_S} s: "
+        f"{'met' if noop_wall < NOOP_TARGET_S else 'NOT met'} in wall time ({noop_wall:.2f} s), "
+        f"{'met' if noop_cpu < NOOP_TARGET_S else 'NOT met'} in CPU time ({noop_cpu:.2f} s); "
+        f"load average {load:.1f} on {cores} cores when it finished (wall times on a busy "
+        f"machine overstate the cost).",
         "",
         "| build | wall s | CPU s |",
         "| --- | ---: | ---: |",

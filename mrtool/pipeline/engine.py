@@ -425,7 +425,12 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
 
 def _save(b: _Builder, store: Cache, recipe: Recipe, *, ok_only: bool) -> None:
     products = [p for p in b.plan.products if p in b.done] if ok_only else b.plan.products
-    store.save_state(recipe.path, b.record(products), b.out_records)
+    recs = b.record(products)
+    old_p, old_o = b.state["products"], b.state["outputs"]
+    changed = (any(old_p.get(k) != v for k, v in recs.items())
+               or any(old_o.get(k) != v for k, v in b.out_records.items()))
+    if changed:   # a no-op build rewrites nothing
+        store.save_state(recipe.path, recs, b.out_records)
     b.hasher.save()
 
 
