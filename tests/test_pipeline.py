@@ -462,8 +462,8 @@ def _driver(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs):
+@pytest.mark.parametrize("jobs,sig", [(1, signal.SIGTERM), (2, signal.SIGTERM), (2, signal.SIGINT)])
+def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs, sig):
     driver = _driver(tmp_path)
     env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.15", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
     killed = make_scene(tmp_path / "killed")
@@ -475,10 +475,10 @@ def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs):
         if objects.exists() and sum(len(os.listdir(objects / d)) for d in os.listdir(objects)) >= 3:
             break
         time.sleep(0.02)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 128 + signal.SIGTERM, (out, err)
-    assert "interrupted by SIGTERM" in out
+    assert proc.returncode == 128 + sig, (out, err)
+    assert f"interrupted by {signal.Signals(sig).name}" in out
     assert "Traceback" not in err
     # nothing half-written: each output present is complete, no temp files beside them
     out_dir = tmp_path / "killed" / "out"
