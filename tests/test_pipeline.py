@@ -617,3 +617,34 @@ def test_temporary_folders_of_dead_builds_are_removed_live_ones_kept(tmp_path):
     finally:
         live.kill()
         live.wait()
+
+
+def test_any_executor_can_run_the_graph(scene):
+    """The executor is a swappable piece: a toy one that runs the newest job first, 3 at a time."""
+    from mrtool.pipeline.engine import build as engine_build
+    from mrtool.pipeline.executor import Executor, run_job
+
+    class NewestFirst(Executor):
+        slots = 3
+
+        def __init__(self):
+            self.queue, self.submitted, self.closed = [], [], False
+
+        def submit(self, job):
+            # the contract: every input of a submitted job exists already
+            assert all(os.path.exists(p) for p in job.inputs.values()), job.name
+            self.queue.append(job)
+            self.submitted.append(job.name)
+
+        def wait(self):
+            return [run_job(self.queue.pop())]
+
+        def close(self, cancel=False):
+            self.closed = True
+
+    ex = NewestFirst()
+    report = engine_build(str(scene.path), executor=ex, verbosity=0)
+    assert ex.closed and sorted(ex.submitted) == sorted(report.built)
+    reference = scene.outputs()
+    scene.build(force=True)
+    assert scene.outputs() == reference
