@@ -648,3 +648,11 @@ def test_any_executor_can_run_the_graph(scene):
     reference = scene.outputs()
     scene.build(force=True)
     assert scene.outputs() == reference
+
+
+def test_cache_option_is_relative_to_the_current_folder(scene, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scene.build("plain", cache="shared-cache")
+    assert (tmp_path / "shared-cache" / "objects").is_dir()
+    assert not (scene.root / ".mrtool-cache").exists()
+    assert scene.build("plain", cache=str(tmp_path / "shared-cache"))["nothing_to_do"]

@@ -346,7 +346,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
         raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
     if depfile is not None and (os.path.isdir(depfile) or not depfile.strip()):
         raise UsageError(f"--depfile {depfile!r}: give a file name (e.g. out/scene.d), not a folder")
-    recipe = load_recipe(recipe_path, cache=cache)
+    # --cache is a command-line path: relative to the current folder, not to the recipe
+    recipe = load_recipe(recipe_path, cache=os.path.abspath(cache) if cache else None)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
     progress = Progress(stream, verbosity=verbosity)
