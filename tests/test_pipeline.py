@@ -462,8 +462,8 @@ def _driver(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs):
+@pytest.mark.parametrize("jobs,sig", [(1, signal.SIGTERM), (2, signal.SIGTERM), (2, signal.SIGINT)])
+def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs, sig):
     driver = _driver(tmp_path)
     env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.15", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
     killed = make_scene(tmp_path / "killed")
@@ -475,10 +475,10 @@ def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs):
         if objects.exists() and sum(len(os.listdir(objects / d)) for d in os.listdir(objects)) >= 3:
             break
         time.sleep(0.02)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 128 + signal.SIGTERM, (out, err)
-    assert "interrupted by SIGTERM" in out
+    assert proc.returncode == 128 + sig, (out, err)
+    assert f"interrupted by {signal.Signals(sig).name}" in out
     assert "Traceback" not in err
     # nothing half-written: each output present is complete, no temp files beside them
     out_dir = tmp_path / "killed" / "out"
@@ -617,3 +617,42 @@ def test_temporary_folders_of_dead_builds_are_removed_live_ones_kept(tmp_path):
     finally:
         live.kill()
         live.wait()
+
+
+def test_any_executor_can_run_the_graph(scene):
+    """The executor is a swappable piece: a toy one that runs the newest job first, 3 at a time."""
+    from mrtool.pipeline.engine import build as engine_build
+    from mrtool.pipeline.executor import Executor, run_job
+
+    class NewestFirst(Executor):
+        slots = 3
+
+        def __init__(self):
+            self.queue, self.submitted, self.closed = [], [], False
+
+        def submit(self, job):
+            # the contract: every input of a submitted job exists already
+            assert all(os.path.exists(p) for p in job.inputs.values()), job.name
+            self.queue.append(job)
+            self.submitted.append(job.name)
+
+        def wait(self):
+            return [run_job(self.queue.pop())]
+
+        def close(self, cancel=False):
+            self.closed = True
+
+    ex = NewestFirst()
+    report = engine_build(str(scene.path), executor=ex, verbosity=0)
+    assert ex.closed and sorted(ex.submitted) == sorted(report.built)
+    reference = scene.outputs()
+    scene.build(force=True)
+    assert scene.outputs() == reference
+
+
+def test_cache_option_is_relative_to_the_current_folder(scene, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scene.build("plain", cache="shared-cache")
+    assert (tmp_path / "shared-cache" / "objects").is_dir()
+    assert not (scene.root / ".mrtool-cache").exists()
+    assert scene.build("plain", cache=str(tmp_path / "shared-cache"))["nothing_to_do"]

@@ -346,7 +346,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
         raise UsageError(f"verbosity must be 0 (-q), 1 or 2 (-v), got {verbosity!r}")
     if depfile is not None and (os.path.isdir(depfile) or not depfile.strip()):
         raise UsageError(f"--depfile {depfile!r}: give a file name (e.g. out/scene.d), not a folder")
-    recipe = load_recipe(recipe_path, cache=cache)
+    # --cache is a command-line path: relative to the current folder, not to the recipe
+    recipe = load_recipe(recipe_path, cache=os.path.abspath(cache) if cache else None)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
     progress = Progress(stream, verbosity=verbosity)
@@ -425,7 +426,12 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
 
 def _save(b: _Builder, store: Cache, recipe: Recipe, *, ok_only: bool) -> None:
     products = [p for p in b.plan.products if p in b.done] if ok_only else b.plan.products
-    store.save_state(recipe.path, b.record(products), b.out_records)
+    recs = b.record(products)
+    old_p, old_o = b.state["products"], b.state["outputs"]
+    changed = (any(old_p.get(k) != v for k, v in recs.items())
+               or any(old_o.get(k) != v for k, v in b.out_records.items()))
+    if changed:   # a no-op build rewrites nothing
+        store.save_state(recipe.path, recs, b.out_records)
     b.hasher.save()
 
 
