@@ -116,7 +116,7 @@ def test_shares_survive_dask_serialisation_exactly_and_without_bloat():
     header, frames = serialize(share)
     back = deserialize(header, frames)
     assert back.indices == share.indices and back.directions == 50 and back.depth_scale == 0.1
-    assert back.sums.dtype == np.int64 and np.array_equal(back.sums, share.sums)
+    assert back.sums.dtype == share.sums.dtype and np.array_equal(back.sums, share.sums)
     assert sum(memoryview(f).nbytes for f in frames) < share.sums.nbytes + 4096
 
 
@@ -154,7 +154,8 @@ def test_split_bake_on_the_cluster_is_the_local_bake_bytes(cluster, kind, size, 
     assert got.dtype == np.float32 and got.shape == d.shape
     assert got.tobytes() == want.tobytes()
     assert stats["parts"] == min(parts or 2, directions)
-    assert stats["share_bytes"] == d.size * 8 and stats["result_bytes"] == d.size * 4
+    itemsize = ao.bake_ao_partial(d, scale, directions, [0]).sums.itemsize
+    assert stats["share_bytes"] == d.size * itemsize and stats["result_bytes"] == d.size * 4
     if kind == "flat":
         assert got.min() == 1.0
 

@@ -7,7 +7,7 @@ rounded to a fixed-point integer, so partial sums over any split of the azimuths
 
 1. the depth map goes to the cluster once (`Client.scatter`; workers fetch it from each other);
 2. each task sweeps one contiguous run of azimuths over the whole torus and returns its share of
-   the polygon sums, an (H, W) int64 array (`split_azimuths`: runs of equal length; a run also
+   the polygon sums, an (H, W) integer array (`split_azimuths`: runs of equal length; a run also
    sweeps the direction after its last one, for its closing triangle, so fewer, longer runs
    waste less);
 3. the shares are added pairwise on the workers (a tree: each worker sends at most one array per
@@ -15,8 +15,8 @@ rounded to a fixed-point integer, so partial sums over any split of the azimuths
    map comes back.
 
 The result is bit-identical to `mrtool.ao.bake_ao` on the same inputs, for any split (tests).
-Transfers: the depth map once per worker that needs it (4 bytes/texel as float32), 8 bytes/texel
-per share added, 4 bytes/texel back.
+Transfers: the depth map once per worker that needs it (4 bytes/texel as float32), one share per
+addition (4 bytes/texel: mrtool.ao's int32 sums), 4 bytes/texel back.
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ import numpy as np
 from mrtool.errors import MrtoolError, UsageError
 
 #: Bytes of worker memory per texel one share needs at its peak: peak RSS of bake_ao_partial
-#: over 25 of 50 azimuths on a 1024^2 map, one thread, measured 53.5 above the process's base,
-#: plus the 4-byte map the worker holds (the map as float64, heights and their transpose, sums
-#: and their transpose, radii in flight). Used to say how much memory a killed worker lacked.
-BYTES_PER_TEXEL_PER_TASK = 58
+#: over 25 of 50 azimuths on a 1024^2 map, one thread, measured 26.3 above the process's base,
+#: plus the 4-byte map the worker holds (heights and their transpose, sums and their transpose,
+#: radii in flight). Used to say how much memory a killed worker lacked.
+BYTES_PER_TEXEL_PER_TASK = 30
 #: Whole-bake attempts when the worker holding the scattered depth map dies (Dask cannot
 #: recompute scattered data; a task lost with its worker is rerun by Dask itself).
 ATTEMPTS = 3
@@ -124,6 +124,10 @@ def _nonce() -> str:
     return uuid.uuid4().hex[:8]
 
 
+def _nbytes(share):
+    return int(share.sums.nbytes)
+
+
 def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered):
     tag = f"mrtool-ao-{_nonce()}"
     [dref] = client.scatter([d], hash=False)
@@ -133,7 +137,8 @@ def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered)
     total = reduce_tree(client, futures, add_partials, label=tag)
     result = client.submit(_finish, total, filtered, pure=False, key=f"{tag}-finish")
     try:
-        return result.result()
+        share_bytes = client.submit(_nbytes, total, pure=False, key=f"{tag}-nbytes").result()
+        return result.result(), share_bytes
     finally:
         for f in (dref, *futures, total, result):   # free the shares on the workers now
             f.release()
@@ -155,7 +160,7 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
     chunks = split_azimuths(int(directions), parts)
     for attempt in range(1, ATTEMPTS + 1):
         try:
-            ao = _bake_once(client, d, float(depth_scale), int(directions), chunks, near_steps,
+            ao, share_bytes = _bake_once(client, d, float(depth_scale), int(directions), chunks, near_steps,
                             bool(filtered))
             break
         except CancelledError:
@@ -175,7 +180,7 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
             raise
     if stats is not None:
         stats.update(attempts=attempt, parts=len(chunks), chunks=[(c[0], c[-1]) for c in chunks],
-                     depth_bytes=int(d.nbytes), share_bytes=int(d.size * 8),
+                     depth_bytes=int(d.nbytes), share_bytes=share_bytes,
                      result_bytes=int(ao.nbytes))
     return ao
 
