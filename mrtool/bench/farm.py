@@ -108,9 +108,20 @@ def _build_section(client, address, lines):
     mrtool = _mrtool()
     env = {"MRTOOL_SCHEDULER": ""}
     lines += ["### Clean build of the example scene", "",
-              "| build | wall s | CPU s (this machine's processes) | outputs equal the local -j1 build |",
+              "After one untimed build (numba compiles its kernels once per machine), each build "
+              "starts from an empty cache.", "",
+              "| build | wall s | CPU s of the mrtool command | outputs equal the local -j1 build |",
               "| --- | ---: | ---: | --- |"]
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-farm-") as tmp:
+        warm = os.path.join(tmp, "warm")
+        _copy_project(warm)
+        try:
+            _cmd(mrtool + ["build", "scene.toml", "-q", "-j", "2"], os.path.join(warm, "examples"), env)
+            # ...and each worker process loads them once
+            _cmd(mrtool + ["build", "scene.toml", "-q", "--force", "--scheduler", address],
+                 os.path.join(warm, "examples"), env)
+        except RuntimeError:
+            pass                             # reported by the timed builds below
         ref = None
         rows = {}
         for label, extra in (("local -j1", ["-j", "1"]), ("local -j2", ["-j", "2"]),
@@ -147,7 +158,8 @@ def _build_section(client, address, lines):
             total = sum(durations.values())
             est = _list_schedule(prods, durations, FARM_WORKERS)
             two = _list_schedule(prods, durations, 2)
-            lines += [f"Per-product compute times on the workers add up to {total:.2f} s over "
+            lines += [f"Per-product compute times on the workers (Dask's task stream) add up to "
+                      f"{total:.2f} s over "
                       f"{len(times)} products; a list schedule of the product graph with these "
                       f"times gives {two:.2f} s on 2 workers (measured wall "
                       f"{rows['cluster, 2 workers'][0]:.2f} s: the rest is start-up, planning and "
