@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-pipeline demo-combine demo-farm
+DEMO_TARGETS := demo-info demo-synth demo-pipeline demo-combine demo-derive demo-preview demo-farm
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -78,6 +78,35 @@ demo-farm: $(VENV)/.installed | $(OUT)
 	$(MRTOOL) build examples/scene.toml; \
 	$(MRTOOL) build examples/scene.toml
 	@echo "farm demo outputs are in $(FARM)/ and examples/out/ (dask's log: $(FARM)/dask.log)"
+# derive (issue 6): photo -> depth + normal (+ a photo | depth | normal sheet to look at) for each
+# fixture photo, with the preset (or key light) that suits it; normals -> integrate round trip;
+# the green convention of an artist's normal map measured against its height map. brick.png has light
+# mortar, so bright is deep there (--invert).
+DERIVE_OUT := $(OUT)/derive
+demo-derive: $(VENV)/.installed | $(OUT)
+	@mkdir -p $(DERIVE_OUT)
+	$(MRTOOL) derive fixtures/redeclipse_wicked_wickedstone5/wickedstone5.jpg --preset stone --bits 16 \
+	  --depth $(DERIVE_OUT)/wickedstone5_depth.png --normal $(DERIVE_OUT)/wickedstone5_normal.png \
+	  --sheet $(DERIVE_OUT)/wickedstone5_sheet.png
+	$(MRTOOL) derive fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03_cc.jpg --preset bricks --bits 16 \
+	  --depth $(DERIVE_OUT)/castell_wall_depth.png --normal $(DERIVE_OUT)/castell_wall_normal.png \
+	  --sheet $(DERIVE_OUT)/castell_wall_sheet.png
+	$(MRTOOL) derive fixtures/nexuiz_terraintex_rock02b/rock02b.png --light 90 --bits 16 \
+	  --depth $(DERIVE_OUT)/rock02b_depth.png --normal $(DERIVE_OUT)/rock02b_normal.png \
+	  --relief $(DERIVE_OUT)/rock02b_relief.png --sheet $(DERIVE_OUT)/rock02b_sheet.png
+	$(MRTOOL) derive fixtures/skimage/brick.png --preset bricks --invert --no-wrap --bits 16 \
+	  --depth $(DERIVE_OUT)/brick_depth.png --normal $(DERIVE_OUT)/brick_normal.png --sheet $(DERIVE_OUT)/brick_sheet.png
+	$(MRTOOL) derive fixtures/skimage/gravel.png --no-wrap --bits 16 \
+	  --depth $(DERIVE_OUT)/gravel_depth.png --normal $(DERIVE_OUT)/gravel_normal.png --sheet $(DERIVE_OUT)/gravel_sheet.png
+	$(MRTOOL) synth weave -o $(DERIVE_OUT)/weave_depth.png --size 256 --bits 16
+	$(MRTOOL) normals $(DERIVE_OUT)/weave_depth.png -o $(DERIVE_OUT)/weave_normal.png --depth-scale 0.05
+	$(MRTOOL) integrate $(DERIVE_OUT)/weave_normal.png -o $(DERIVE_OUT)/weave_integrated.tif --bits float
+	$(MRTOOL) integrate fixtures/redeclipse_wicked_wickedstone5/wickedstone5n.jpg --green directx --bits 16 \
+	  -o $(DERIVE_OUT)/wickedstone5_integrated.png
+	$(MRTOOL) info fixtures/redeclipse_wicked_wickedstone5/wickedstone5n.jpg \
+	  --against fixtures/redeclipse_wicked_wickedstone5/wickedstone5z.jpg > $(DERIVE_OUT)/wickedstone5_against.txt
+	@echo "wrote $(DERIVE_OUT)/ (look at the *_sheet.png files: photo | depth, black = deep | normal)"
+
 # Issue 4: a Base + fine-detail meta-relief texture like the paper's Shaped Fabric (weights 1.0 and 0.3):
 # the nexuiz rock as the base, the wicked stone tiled 4 times as the detail, 16-bit (8 bits band depth).
 CDEMO := $(OUT)/combine
@@ -97,6 +126,40 @@ demo-combine: $(VENV)/.installed | $(OUT)
 	    --depth $(CDEMO)/shaped_height.png --height --ao $(CDEMO)/shaped_ao.png
 	$(MRTOOL) info $(CDEMO)/shaped.png > $(CDEMO)/shaped_info.txt
 	@echo "wrote $(CDEMO)/shaped.png and its contact sheet $(CDEMO)/shaped_sheet.png (normal | AO | height | shaded)"
+
+# --- preview (issue 5) ---
+# Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
+# meta-relief (shaped.png), the castle wall packed here with baked AO, and synthetic bricks
+# (tools/preview_textures.py); on the plane, cube and teapot, with and without AO; a runtime layer
+# stack with a fractional tile factor; a close-up; and three labelled sweeps.
+PV      := $(OUT)/preview
+PV_TEX  := $(PV)/textures
+CASTELL := fixtures/cube2_castell_wall_gk_v03/castell_wall_gk_v03
+PV_COL  := $(CASTELL)_cc.jpg
+demo-preview: $(VENV)/.installed demo-combine | $(OUT)
+	@mkdir -p $(PV_TEX)
+	$(BIN)/python tools/preview_textures.py $(PV_TEX)
+	$(MRTOOL) pack --normal $(CASTELL)_nm.jpg --green directx --depth $(CASTELL)_hm.jpg --height \
+	  --depth-scale 0.06 --bake-ao --bits 16 -o $(PV_TEX)/castell_relief.png
+	@for m in plane cube teapot; do \
+	  echo "preview: bricks, castle wall, rock relief and meta-relief on $$m"; \
+	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/bricks_$$m-noao.png --mesh $$m --no-ao || exit 1; \
+	  $(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/castell_$$m.png --mesh $$m --color $(PV_COL) || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/rock_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m.png --mesh $$m || exit 1; \
+	  $(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/shaped_$$m-noao.png --mesh $$m --no-ao || exit 1; \
+	done
+	$(MRTOOL) preview $(CDEMO)/base.png -o $(PV)/stack_teapot.png --mesh teapot \
+	  --layer $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=5.5 --spp 4 --aov $(PV)/stack_teapot_aov.exr --stats
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/closeup_shaped_plane.png \
+	  --eye 0.05,-0.42,0.2 --target 0,-0.12,0 --spp 4
+	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_depth_scale.png --size 320x320 \
+	  --sweep depth-scale=0.02,0.06,0.12
+	$(MRTOOL) preview $(CDEMO)/shaped.png -o $(PV)/sweep_ao_teapot.png --size 384x384 --mesh teapot \
+	  --sweep ao=on,off
+	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_search.png --size 320x320 --mesh cube \
+	  --sweep search=exact,linear --steps 8 --refine 2
 
 clean:
 	rm -rf $(OUT) .pytest_cache .hypothesis

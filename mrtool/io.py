@@ -534,3 +534,80 @@ def read_toml(path) -> dict:
         raise InputError(f"{path}: not a UTF-8 text file (expected a TOML recipe)") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML: {exc}") from None
+# Meshes (preview, issue 5)
+
+
+def read_bezier_patches(path) -> np.ndarray:
+    """Bicubic Bezier patches from JSON ``{"patches": [[[x, y, z] * 16], ...]}`` (4x4 control
+    points per patch, row-major), as a float64 (P, 16, 3) array. InputError naming the file."""
+    path = os.fspath(path)
+    _check_readable(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a JSON patch file ({exc})") from None
+    patches = doc.get("patches") if isinstance(doc, dict) else None
+    try:
+        arr = np.asarray(patches, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.ndim != 3 or arr.shape[1:] != (16, 3) or arr.shape[0] == 0 or not np.all(np.isfinite(arr)):
+        raise InputError(f"{path}: expected \"patches\": a list of 16 [x, y, z] control points each")
+    return arr
+
+
+def read_obj_mesh(path) -> dict:
+    """A triangle mesh with texture coordinates from an OBJ file (through trimesh).
+
+    Returns ``{"positions": (V, 3), "uv": (V, 2) or None, "triangles": (F, 3), "normals": (V, 3) or
+    None}`` (float64 / int32). Vertices are not merged, so texture seams stay split. InputError
+    naming the file when it is missing, unreadable or holds no triangles.
+    """
+    path = os.fspath(path)
+    _check_readable(path)
+    if Path(path).suffix.lower() != ".obj":
+        raise InputError(f"{path}: not an .obj file (meshes are read from Wavefront OBJ)")
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover - trimesh is a runtime dependency
+        raise InputError(f"{path}: reading OBJ files needs the trimesh package") from None
+    try:
+        with _captured_stderr():
+            loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # trimesh raises many kinds on bad files
+        raise InputError(f"{path}: not a readable OBJ mesh ({type(exc).__name__}: {exc})") from None
+    # An OBJ with groups / materials loads as a Scene: join its parts ourselves (trimesh's own
+    # concatenation renumbered faces wrongly for assimp's spider.obj), keeping each part's UVs.
+    parts = list(loaded.geometry.values()) if hasattr(loaded, "geometry") else [loaded]
+    pos, uvs, tri, nor = [], [], [], []
+    offset = 0
+    has_uv = True
+    for part in parts:
+        f = np.asarray(getattr(part, "faces", np.zeros((0, 3))), dtype=np.int64)
+        v = np.asarray(getattr(part, "vertices", np.zeros((0, 3))), dtype=np.float64)
+        if f.ndim != 2 or f.shape[0] == 0 or v.shape[0] == 0:
+            continue
+        uv = getattr(getattr(part, "visual", None), "uv", None)
+        if uv is None or len(uv) != len(v):
+            has_uv = False
+        else:
+            uvs.append(np.asarray(uv, dtype=np.float64))
+        try:
+            nor.append(np.asarray(part.vertex_normals, dtype=np.float64))
+        except Exception:
+            nor.append(np.zeros_like(v))
+        pos.append(v)
+        tri.append(f + offset)
+        offset += len(v)
+    if not pos:
+        raise InputError(f"{path}: the OBJ holds no triangles")
+    verts = np.concatenate(pos)
+    faces = np.concatenate(tri)
+    uv = np.concatenate(uvs) if has_uv and uvs else None
+    normals = np.concatenate(nor)
+    if not np.all(np.isfinite(normals)) or np.any(np.linalg.norm(normals, axis=1) == 0):
+        normals = None
+    if not np.all(np.isfinite(verts)):
+        raise InputError(f"{path}: vertex positions hold NaN/Inf")
+    return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}
