@@ -36,7 +36,7 @@ def real_depth(n=32):
     return downscale(maps.depth_from_image(img, height=True), n)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def case(name):
     """(depth, depth_scale) of a named test map."""
     table = {
@@ -55,7 +55,7 @@ def case(name):
     return table[name]()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def truth(name):
     d, s = case(name)
     return naive_ao(d, s, azimuths=REF_AZIMUTHS)
@@ -258,10 +258,12 @@ def test_finish_refuses_incomplete_or_mixed_partials():
         ao.bake_ao_partial(d, 0.1, 8, [8])
 
 
-def test_thread_count_does_not_change_a_byte():
+def test_thread_count_does_not_change_a_byte(monkeypatch):
     import numba
 
     d = synth.synth("weave", 64)
+    serial = ao.bake_ao(d, 0.1)  # small maps run the serial twins of the kernels
+    monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)  # force the parallel kernels
     old = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -270,7 +272,7 @@ def test_thread_count_does_not_change_a_byte():
         two = ao.bake_ao(d, 0.1)
     finally:
         numba.set_num_threads(old)
-    assert one.tobytes() == two.tobytes()
+    assert one.tobytes() == two.tobytes() == serial.tobytes()
 
 
 def test_stack_regrowth_gives_the_same_result(monkeypatch):
