@@ -160,3 +160,24 @@ def test_example_makefile_with_make_j2(tmp_path):
     quiet = subprocess.run(["make", "recipe", f"MRTOOL={mr}"], cwd=ex, capture_output=True,
                            text=True, timeout=300)
     assert "build" not in quiet.stdout, quiet.stdout
+
+
+def test_real_weight_change_rebuilds_only_the_combine_and_its_preview(tmp_path, clean_small):
+    folder = tmp_path / "p"
+    shutil.copytree(clean_small, folder)
+    recipe = folder / "scene.toml"
+    recipe.write_text(SMALL.replace("wn = 0.3, wd = 0.3, tile = 4", "wn = 0.3, wd = 0.6, tile = 4"))
+    dry = run_mrtool("build", "scene.toml", "--dry-run", cwd=folder)
+    assert "would build wall (combine) [materials.wall]: parameter layers[1].wd 0.3 -> 0.6" \
+        in dry.stdout
+    r = run_mrtool("build", "scene.toml", "-v", cwd=folder)
+    assert r.returncode == 0, r.stderr
+    built = sorted(line.split()[1] for line in r.stderr.splitlines() if line.startswith("built "))
+    assert built == ["look", "wall"]
+    assert (folder / "out/plain.png").read_bytes() == (clean_small / "out/plain.png").read_bytes()
+    assert (folder / "out/wall.png").read_bytes() != (clean_small / "out/wall.png").read_bytes()
+    # deleting one output rebuilds only that: copied back from the cache, nothing recomputed
+    os.unlink(folder / "out/plain.png")
+    again = run_mrtool("build", "scene.toml", "-v", cwd=folder)
+    assert [ln for ln in again.stderr.splitlines() if ln.startswith(("built ", "wrote "))] == \
+        ["wrote out/plain.png"]
