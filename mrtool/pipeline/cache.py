@@ -245,7 +245,10 @@ class Cache:
     def state_path(self, recipe_path: str) -> str:
         import hashlib
 
-        tag = hashlib.sha256(os.path.abspath(recipe_path).encode()).hexdigest()[:12]
+        # the recipe's path as seen from the cache: a project copied or moved together with its
+        # cache (the default, beside the recipe) keeps its state
+        where = os.path.relpath(os.path.abspath(recipe_path), self.root)
+        tag = hashlib.sha256(where.encode()).hexdigest()[:12]
         stem = os.path.splitext(os.path.basename(recipe_path))[0]
         return os.path.join(self.state_dir, f"{stem}-{tag}.json")
 
