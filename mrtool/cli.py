@@ -103,9 +103,16 @@ def _print_info(d: dict) -> None:
             line += (f"; one level = {_fmt(dq['step'])} tile widths = {_fmt(dq['step_texels'])} texels"
                      + (" (bands: consider --bits 16, docs/combine.md)" if dq["step_texels"] > 0.1 else ""))
         click.echo(line)
-    for key in ("against",):
-        if key in d:
-            click.echo(f"  {key}: {json.dumps(d[key], sort_keys=True)}")
+    if "against" in d:
+        a = d["against"]
+        green = {"opengl": "opengl (Y+)", "directx": "directx (Y-)"}.get(a["green"], "unknown (slopes do not correlate)")
+        click.echo(f"  against {a['depth']}: green {green}; slope correlation x {a['x_correlation']:.3f}, "
+                   f"y {a['y_correlation']:.3f}")
+        if a["depth_inverted"]:
+            click.echo("    the depth map rises where the normals say it falls: it is a height map (white = high)")
+        click.echo(f"    best depth scale {_fmt(a['depth_scale'])}: mean angle {a['mean_angle_deg']:.2f} deg, "
+                   f"median {a['median_angle_deg']:.2f}, within 5 deg {100 * a['within_5deg']:.1f}%, "
+                   f"within 10 deg {100 * a['within_10deg']:.1f}% (a flat map: {a['flat_mean_angle_deg']:.2f} deg)")
     if d["metadata"]:
         for key, value in d["metadata"].items():
             shown = json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
@@ -117,11 +124,14 @@ def _print_info(d: dict) -> None:
 @cli.command()
 @click.argument("files", nargs=-1, required=True, metavar="FILE...")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON list instead of text.")
-def info(files, as_json):
+@click.option("--against", metavar="DEPTH", default=None,
+              help="Compare each FILE (a normal map) with this depth or height map: green convention "
+                   "(Y+ / Y-) and agreement.")
+def info(files, as_json, against):
     """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
     from .tasks import info as task
 
-    results = task.info(files, as_json=as_json)
+    results = task.info(files, as_json=as_json, against=against)
     if as_json:
         click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
     else:
@@ -191,6 +201,98 @@ def bench(names, quick, write, doc):
         if write:
             benchmarks.write_section(doc, name, section)
             _say(f"updated {doc} ({name})")
+
+
+# --- derive (issue 6) ---
+# derive, normals, integrate; `info --against` is wired into the info command above.
+
+_PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.derive.PRESETS (tested)
+
+
+def _bits_word(bits: str) -> str:
+    return f"{bits}-bit" if bits in ("8", "16") else bits
+
+
+def _depth_scale_option(required):
+    return click.option(
+        "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
+        show_default=not required, metavar="S",
+        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+
+
+@cli.command()
+@click.argument("color", metavar="COLOR")
+@click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
+@click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
+@click.option("--relief", "relief_out", metavar="OUT", default=None,
+              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked when mrtool.ao exists).")
+@_depth_scale_option(required=False)
+@click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
+              help="Band weights (any subset; overrides the preset's). Bands: fine ~1/256 tile, medium ~1/64, "
+                   "large ~1/16, huge ~1/4 (Gaussian sizes). A negative weight turns that band over.")
+@click.option("--preset", type=click.Choice(_PRESET_NAMES), default=None,
+              help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
+@click.option("--sheet", "sheet_out", metavar="OUT", default=None,
+              help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
+@click.option("--light", type=float, default=None, metavar="AZ",
+              help="The photo has a key light from azimuth AZ degrees (0 = from the right, 90 = from the top, "
+                   "counter-clockwise): integrate its shading too. Look at where shadows fall.")
+@click.option("--light-weight", "light_weight", type=float, default=1.0, show_default=True, metavar="W",
+              help="Weight of the key-light relief against the band relief (with --light).")
+@click.option("--invert", is_flag=True, help="Bright is deep (default: dark is deep).")
+@green_option
+@click.option("--no-wrap", "no_wrap", is_flag=True,
+              help="The photo does not tile: filters mirror at the borders instead of wrapping.")
+@bits_option
+def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light, light_weight, invert,
+           green, no_wrap, bits):
+    """Derive depth, normal and packed relief maps from a colour photo COLOR."""
+    from .tasks import derive as task
+
+    r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
+                    detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
+                    sheet=sheet_out, light=light, light_weight=light_weight)
+    for warning in r["warnings"]:
+        _say(f"mrtool: warning: {warning}")
+    w = r["weights"]
+    bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
+    extra = "" if r["light"] is None else f"; key light from {r['light']:g} deg"
+    extra += "" if r["srgb_decoded"] else "; photo read as linear"
+    _say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}{extra})")
+    for path in r["written"]:
+        _say(f"wrote {path}")
+    if "ao" in r:
+        _say(f"relief AO: {r['ao']}")
+
+
+@cli.command()
+@click.argument("depth", metavar="DEPTH")
+@output_option
+@_depth_scale_option(required=True)
+@click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
+@green_option
+@bits_option
+def normals(depth, output, depth_scale, height, green, bits):
+    """Normal map of a depth map (central differences, wrapped, scaled by the resolution)."""
+    from .tasks import derive as task
+
+    r = task.normals(depth, output, depth_scale=depth_scale, height=height, green=green, bits=bits)
+    _say(f"wrote {output} (normals at depth scale {r['depth_scale']:g}, {r['green']}, {_bits_word(r['bits'])})")
+
+
+@cli.command()
+@click.argument("normal", metavar="NORMAL")
+@output_option
+@green_option
+@bits_option
+def integrate(normal, output, green, bits):
+    """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map."""
+    from .tasks import derive as task
+
+    r = task.integrate(normal, output, green=green, bits=bits)
+    for warning in r["warnings"]:
+        _say(f"mrtool: warning: {warning}")
+    _say(f"wrote {output} (depth scale {r['depth_scale']:.6g}, {_bits_word(r['bits'])})")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -289,6 +391,85 @@ def unpack(relief, normal, depth, ao, green, height, bits):
 
     r = task.unpack(relief, normal=normal, depth=depth, ao=ao, green=green, height=height, bits=bits)
     _say(f"wrote {', '.join(r['written'])}")
+
+
+# ----------------------------------------------------------------------------------------------
+# --- preview (issue 5) ---
+
+
+def _parse_size(text):
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
+    return w, h
+
+
+def _parse_vec3(text, option):
+    if text is None:
+        return None
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    return v
+
+
+@cli.command()
+@click.argument("relief", metavar="RELIEF")
+@output_option
+@click.option("--color", metavar="C", default=None, help="Albedo texture (sRGB), tiled like the base layer. Default: neutral grey.")
+@click.option("--layer", "layers", multiple=True, metavar="PATH[:wn=..,wd=..,tile=..]",
+              help="Add a relief layer, combined per sample (Eq. 1 and 2); repeatable.")
+@click.option("--mesh", default="plane", show_default=True, metavar="plane|cube|sphere|torus|teapot|FILE.obj",
+              help="Mesh to render on.")
+@click.option("--size", default="512x512", show_default=True, metavar="WxH", help="Image size in pixels.")
+@click.option("--tile", type=float, default=1.0, show_default=True, metavar="T", help="Texture repeats per unit of the mesh's texture coordinates.")
+@click.option("--eye", default=None, metavar="X,Y,Z", help="Camera position (default: frames the mesh).")
+@click.option("--target", default=None, metavar="X,Y,Z", help="Point looked at (default: the mesh's centre).")
+@click.option("--up", default=None, metavar="X,Y,Z", help="Up vector (default +z; +y when looking along z).")
+@click.option("--fov", type=float, default=None, metavar="DEG", help="Vertical field of view in degrees (default 40).")
+@click.option("--light", default=None, metavar="X,Y,Z", help="Direction towards the light (default: upper left).")
+@click.option("--depth-scale", type=float, default=None, metavar="S", help="Relief depth in tile widths (default: the texture's; AO follows by Eq. 6).")
+@click.option("--no-ao", "no_ao", is_flag=True, help="Ignore ambient occlusion.")
+@click.option("--no-shadows", "no_shadows", is_flag=True, help="No self-shadowing.")
+@click.option("--search", type=click.Choice(("exact", "linear")), default="exact", show_default=True,
+              help="exact: maximum-mipmap traversal, misses nothing; linear: linear + binary search (Policarpo 2005).")
+@click.option("--steps", type=int, default=None, metavar="N", help="Linear search steps (default 32).")
+@click.option("--refine", type=int, default=None, metavar="N", help="Binary refinement steps after the linear search (default 6).")
+@click.option("--spp", type=int, default=1, show_default=True, metavar="N", help="Samples per pixel: 1, 4, 9, 16, ...")
+@click.option("--aov", default=None, metavar="FILE.exr", help="Also write float channels u, v, depth, hit.")
+@click.option("--stats", is_flag=True, help="Print the time of each stage.")
+@click.option("--sweep", default=None, metavar="NAME=V1,V2,...", help="Render a labelled grid over one parameter (depth-scale, ao, shadows, search, steps, refine, tile, fov, spp, mesh).")
+def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fov, light, depth_scale,
+            no_ao, no_shadows, search, steps, refine, spp, aov, stats, sweep):
+    """Render a relief or meta-relief texture on a mesh (software renderer, no GPU)."""
+    from .tasks import preview as task
+
+    r = task.preview(
+        relief, output, color=color, layers=layers, mesh=mesh, size=_parse_size(size), tile=tile,
+        eye=_parse_vec3(eye, "--eye"), target=_parse_vec3(target, "--target"), up=_parse_vec3(up, "--up"),
+        fov=fov, light=_parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
+        shadows=not no_shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
+        stats=stats, sweep=sweep,
+    )
+    st = r["stats"]
+    if "note" in st:
+        _say(f"note: {st['note']}")
+    _say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
+    if stats:
+        _say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
+        for key in ("import", "read", "mesh", "jit", "prepare", "raster", "shade", "resolve", "write", "render", "total"):
+            if f"{key}_s" in st:
+                _say(f"  {key:>8}  {st[key + '_s'] * 1000:8.1f}  {st.get(key + '_cpu_s', float('nan')) * 1000:8.1f}")
+        _say(f"  jit = loading numba and the cached kernels; render = prepare + raster + shade + resolve; "
+             f"total = the task after Python started; "
+             f"{st['samples']} samples, {st['shadow_rays']} shadow rays")
 
 
 # ----------------------------------------------------------------------------------------------
