@@ -65,7 +65,7 @@ def install():
 
 def restore(saved):
     for name, kind in saved.items():
-        kinds.register(name, kind.run, version=kind.version, command=kind.command, replace=True)
+        kinds.register(name, kind.run, version=kind.version, replace=True)
 
 
 def read_log(path):

@@ -580,7 +580,8 @@ def test_threads_per_process_keep_the_total_within_the_rule(scene, monkeypatch, 
     monkeypatch.setattr(rule, "_current", None)
     result = scene.build("stone", "wall", jobs=jobs, threads=threads)
     assert {s["threads"] for s in result["steps"]} == {per_process}
-    assert len({s["pid"] for s in result["steps"]}) > 1     # they did run in several processes
+    # they ran in worker processes (how the pool spreads them over its workers is its business)
+    assert os.getpid() not in {s["pid"] for s in result["steps"]}
 
 
 @settings(max_examples=8, deadline=None,

@@ -27,16 +27,15 @@ class Kind:
     name: str
     run: Callable[[dict, dict, dict], dict]
     version: str = "1"
-    command: Callable[[dict, dict, dict], list] | None = None   # equivalent mrtool command line
 
 
 _REGISTRY: dict[str, Kind] = {}
 
 
-def register(name: str, run, *, version: str = "1", command=None, replace: bool = False) -> Kind:
+def register(name: str, run, *, version: str = "1", replace: bool = False) -> Kind:
     if name in _REGISTRY and not replace:
         raise ValueError(f"product kind {name!r} is already registered")
-    kind = Kind(name, run, version, command)
+    kind = Kind(name, run, version)
     _REGISTRY[name] = kind
     return kind
 
