@@ -465,7 +465,7 @@ def _driver(tmp_path):
 @pytest.mark.parametrize("jobs,sig", [(1, signal.SIGTERM), (2, signal.SIGTERM), (2, signal.SIGINT)])
 def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs, sig):
     driver = _driver(tmp_path)
-    env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.15", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
+    env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.3", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
     killed = make_scene(tmp_path / "killed")
     proc = subprocess.Popen([sys.executable, str(driver), str(killed), str(jobs)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
