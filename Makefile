@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-ao demo-preview demo-pipeline
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-ao demo-pipeline
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
