@@ -122,7 +122,6 @@ demo-ao: $(VENV)/.installed | $(OUT)
 	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
 	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
 
-
 # --- preview (issue 5) ---
 # Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
 # meta-relief (shaped.png), the castle wall packed here with baked AO, and synthetic bricks
