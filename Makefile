@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-ao demo-preview demo-pipeline demo-farm
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-ao demo-pipeline demo-farm
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -121,7 +121,6 @@ demo-ao: $(VENV)/.installed | $(OUT)
 	        -o $(ADEMO)/synth_$${k}_ao.png --side-by-side $(ADEMO)/synth_$${k}_sheet.png || exit 1; done
 	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
 	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
-
 
 # --- preview (issue 5) ---
 # Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
