@@ -160,6 +160,19 @@ def test_split_bake_on_the_cluster_is_the_local_bake_bytes(cluster, kind, size, 
         assert got.min() == 1.0
 
 
+def test_split_bake_spreads_its_tasks_over_the_workers(cluster):
+    """Not all on the worker that holds the map (they would run one after another there)."""
+    from distributed import get_task_stream
+
+    _, client = cluster
+    d = synth.synth("noise", 96, seed=2)
+    with get_task_stream(client) as ts:
+        got = bake_ao_split(d, 0.1, client=client, parts=4)
+    assert got.tobytes() == ao.bake_ao(d, 0.1).tobytes()
+    where = {str(r["key"]): r["worker"] for r in ts.data if "-azimuths-" in str(r["key"])}
+    assert len(where) == 4 and len(set(where.values())) == 2, where
+
+
 def test_split_bake_checks_its_inputs_before_sending_anything(cluster):
     _, client = cluster
     d = synth.synth("sine", 16)

@@ -131,9 +131,16 @@ def _nbytes(share):
 def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered):
     tag = f"mrtool-ao-{_nonce()}"
     [dref] = client.scatter([d], hash=False)
+    # Deal the tasks out over the workers: left to itself, the scheduler puts every task on the
+    # worker holding the map (moving it looks dearer than the default 0.5 s guess of a task's
+    # duration, so work stealing never kicks in) and the tasks run one after another there.
+    # allow_other_workers: a task still runs elsewhere if its worker is busy or dies.
+    workers = sorted(client.nthreads())
     futures = [client.submit(_partial, dref, depth_scale, directions, chunk, near_steps,
-                             pure=False, key=f"{tag}-azimuths-{chunk[0]}-{chunk[-1]}")
-               for chunk in chunks]
+                             pure=False, key=f"{tag}-azimuths-{chunk[0]}-{chunk[-1]}",
+                             workers=[workers[i % len(workers)]] if workers else None,
+                             allow_other_workers=True)
+               for i, chunk in enumerate(chunks)]
     total = reduce_tree(client, futures, add_partials, label=tag)
     result = client.submit(_finish, total, filtered, pure=False, key=f"{tag}-finish")
     try:
