@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -382,21 +383,30 @@ def atomic_output(path):
         raise OutputError(f"{path}: is a directory")
     base = os.path.basename(path)
     stem, ext = os.path.splitext(base)
+    # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would
+    # leave it behind: hold both signals back until the block is in force (they arrive right after).
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
-    os.close(fd)
-    try:
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
+        os.close(fd)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         yield tmp
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         raise
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None = None,

@@ -254,22 +254,37 @@ def test_written_file_has_normal_permissions(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT])
 def test_interrupted_write_keeps_previous_output(tmp_path, sig):
     """Kill `mrtool synth` while it writes a large file: the old output survives byte for byte, and
-    on SIGTERM / SIGINT (which mrtool handles) the temporary file is gone too."""
+    on SIGTERM / SIGINT (which mrtool handles) the temporary file is gone too.
+
+    The child is frozen with SIGSTOP the moment its temporary file appears, so the signal provably
+    lands mid-write even on a loaded machine (if the write won the race, the attempt is repeated).
+    """
     from .conftest import mrtool_executable
 
     target = tmp_path / "out.tif"
     io.write_image(target, np.full((8, 8), 0.25, np.float32), bits="float")
     before = target.read_bytes()
-    # A shell that runs us in the background sets SIGINT to "ignore", which a child inherits and
-    # Python then respects; restore the default so the test sends a signal the tool really gets.
-    proc = subprocess.Popen(mrtool_executable() + ["synth", "noise", "--size", "4096", "--bits", "float", "-o", str(target)],
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None and not _temps(tmp_path):
-        time.sleep(0.002)
-    assert _temps(tmp_path), "never saw the temporary file (the write finished or failed first)"
+    for _attempt in range(5):
+        # A shell that runs us in the background sets SIGINT to "ignore", which a child inherits and
+        # Python then respects; restore the default so the test sends a signal the tool really gets.
+        proc = subprocess.Popen(mrtool_executable() + ["synth", "noise", "--size", "4096", "--bits", "float", "-o", str(target)],
+                                stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None and not _temps(tmp_path):
+            time.sleep(0.002)
+        proc.send_signal(signal.SIGSTOP)
+        if _temps(tmp_path) and target.read_bytes() == before:
+            break
+        proc.kill()  # the write finished before we could freeze it: try again
+        proc.wait(timeout=60)
+        for stale in _temps(tmp_path):  # SIGKILL leaves its temporary file (nothing can remove it)
+            stale.unlink()
+        io.write_image(target, np.full((8, 8), 0.25, np.float32), bits="float")
+    else:
+        pytest.fail("could not catch the child mid-write in 5 attempts")
     proc.send_signal(sig)
+    proc.send_signal(signal.SIGCONT)
     proc.wait(timeout=60)
     assert proc.returncode != 0
     assert target.read_bytes() == before
