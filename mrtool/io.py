@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -382,21 +383,30 @@ def atomic_output(path):
         raise OutputError(f"{path}: is a directory")
     base = os.path.basename(path)
     stem, ext = os.path.splitext(base)
+    # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would
+    # leave it behind: hold both signals back until the block is in force (they arrive right after).
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
-    os.close(fd)
-    try:
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
+        os.close(fd)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         yield tmp
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         raise
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None = None,
@@ -584,3 +594,33 @@ def read_obj_mesh(path) -> dict:
     if not np.all(np.isfinite(verts)):
         raise InputError(f"{path}: vertex positions hold NaN/Inf")
     return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}
+
+
+# ----------------------------------------------------------------------------------------------
+# Recipes (issue 7)
+
+
+def read_toml(path) -> dict:
+    """Parse a TOML file (a build recipe). InputError naming the file, and the line, if it is bad.
+
+    ``tomllib`` on Python 3.11+, the ``tomli`` backport before (same API).
+    """
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, expected a TOML recipe file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file (expected a TOML recipe)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
