@@ -14,7 +14,9 @@ DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-
 
 all: test
 
-$(VENV)/.installed: pyproject.toml
+# The install line below is part of what the environment depends on: a change to the extras it
+# names must reinstall, so the stamp depends on this Makefile too.
+$(VENV)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,farm]'
