@@ -11,6 +11,8 @@ rows per step, ``|k| <= w``.  After ``w`` steps the line has moved exactly
 y-major azimuths the caller passes the transposed map.
 """
 
+import types
+
 import numpy as np
 from numba import njit, prange
 
@@ -655,5 +657,19 @@ def lowpass_occluded(ao, out):
 # Serial twins of the parallel kernels, for small maps: a parallel region costs a thread
 # hand-off per call (and waits for a time slice when the machine is busy), which dominated
 # bakes below ~256 x 256 (50 azimuths = 150 regions). prange runs as range here.
-sweep_batch_serial = njit(cache=True)(sweep_batch.py_func)
-accumulate_serial = njit(cache=True)(accumulate.py_func)
+#
+# Each twin is compiled from a renamed copy of the Python function: numba's on-disk cache is
+# keyed by the function's qualified name and line, not by its compile options, so a twin made
+# from the same function object shared the parallel kernel's cache entry. Whichever compiled
+# first won, and a serial kernel could be loaded for every later large bake (seen: 2048x2048
+# took 8.8 s on one core instead of 4 s on two, depending on the cache's history).
+def _renamed(dispatcher, suffix):
+    f = dispatcher.py_func
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + suffix, f.__defaults__, f.__closure__)
+    g.__qualname__ = f.__qualname__ + suffix
+    g.__doc__ = f.__doc__
+    return g
+
+
+sweep_batch_serial = njit(cache=True)(_renamed(sweep_batch, "_serial"))
+accumulate_serial = njit(cache=True)(_renamed(accumulate, "_serial"))

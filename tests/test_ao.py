@@ -384,3 +384,25 @@ def test_line_order_and_per_line_sweeps_agree_bit_for_bit(monkeypatch):
         c = ao.bake_ao(d, 0.1, filtered=False)
         monkeypatch.undo()
         assert a.tobytes() == b.tobytes() == c.tobytes()
+
+
+def test_serial_twins_have_their_own_cache_entries(tmp_path):
+    """The small-map serial kernels must not share the parallel kernels' numba cache entries
+    (numba keys its cache by function name and line, not by the parallel option): bake a small
+    and a large map in a fresh cache and check that each kernel wrote its own index."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import numpy as np\n"
+            "from mrtool import ao, synth\n"
+            "ao.bake_ao(synth.synth('noise', 32), 0.1)\n"
+            "ao.bake_ao(synth.synth('noise', 256), 0.1)\n")  # 256 x 256 = ao.PARALLEL_MIN_TEXELS
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["MRTOOL_CACHE_DIR"] = str(tmp_path)
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=900)
+    names = [f for _, _, fs in os.walk(tmp_path) for f in fs if f.endswith(".nbi")]
+    for kernel in ("sweep_batch", "accumulate"):
+        parallel = [n for n in names if n.split("-")[0].endswith(f".{kernel}")]
+        serial = [n for n in names if n.split("-")[0].endswith(f".{kernel}_serial")]
+        assert parallel and serial, (kernel, sorted(names))
