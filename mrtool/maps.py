@@ -131,6 +131,19 @@ def unpack_relief(rgba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return decode_normal(rgba[..., 0:2]), rgba[..., 2].copy(), rgba[..., 3].copy()
 
 
+def relief_from_image(image) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A packed relief texture read from a file -> (unit OpenGL normals, AO, depth).
+
+    The normals are brought from the convention the file records (``mrtool:normal_convention``,
+    OpenGL when absent) to OpenGL, the one every computation uses. InputError for an unknown one.
+    """
+    normal, ao, depth = unpack_relief(image.pixels)
+    conv = image.metadata.get("normal_convention", OPENGL)
+    if conv not in CONVENTIONS:
+        raise InputError(f"{image.path}: unknown normal convention {conv!r} in its metadata")
+    return convert_convention(normal, conv, OPENGL), ao, depth
+
+
 def texel_centres(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     """(s, t) of every texel centre, each (H, W) float64: s = (col + 0.5) / W, t = 1 - (row + 0.5) / H."""
     s = (np.arange(width, dtype=np.float64) + 0.5) / width

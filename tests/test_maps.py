@@ -111,3 +111,15 @@ def test_depth_from_image_picks_the_right_channel():
         maps.depth_from_image(out_of_range)
     marked = io.Image(np.full((2, 2, 1), 0.2, np.float32), ("Y",), "uint8", "", metadata={"kind": "height"})
     assert np.allclose(maps.depth_from_image(marked), 0.8)
+
+
+def test_relief_from_image_follows_the_recorded_convention():
+    n = maps.normals_from_depth(np.random.default_rng(5).random((6, 7)).astype(np.float32), 0.1)
+    dx = maps.convert_convention(n, "opengl", "directx")
+    packed = maps.pack_relief(dx, np.ones((6, 7)), np.zeros((6, 7)))
+    img = io.Image(packed, ("R", "G", "B", "A"), "float", "", metadata={"normal_convention": "directx"}, path="r.exr")
+    got, _, _ = maps.relief_from_image(img)
+    assert np.allclose(got, n, atol=1e-5)
+    img.metadata["normal_convention"] = "sideways"
+    with pytest.raises(InputError, match="r.exr: unknown normal convention 'sideways'"):
+        maps.relief_from_image(img)

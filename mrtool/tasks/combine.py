@@ -243,11 +243,7 @@ def _read_layer(spec):
             "pack it with mrtool pack --depth-scale S"
         )
     io.check_finite(img.pixels, img.path)
-    normal, ao, depth = maps.unpack_relief(img.pixels)
-    conv = img.metadata.get("normal_convention", "opengl")
-    if conv not in GREENS:
-        raise InputError(f"{spec.path}: unknown normal convention {conv!r} in its metadata")
-    normal = maps.convert_convention(normal, conv, "opengl")
+    normal, ao, depth = maps.relief_from_image(img)
     layer = Layer(normal=normal, ao=ao, depth=depth, depth_scale=float(scale), wn=spec.wn,
                   wd=spec.wd, tile=spec.tile, name=spec.path)
     return img, layer
@@ -335,11 +331,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
             "(RGBA: normal x, normal y, AO, depth)"
         )
     io.check_finite(img.pixels, img.path)
-    n, a, d = maps.unpack_relief(img.pixels)
-    conv = img.metadata.get("normal_convention", "opengl")
-    if conv not in GREENS:
-        raise InputError(f"{img.path}: unknown normal convention {conv!r} in its metadata")
-    n = maps.convert_convention(n, conv, "opengl")
+    n, a, d = maps.relief_from_image(img)
     bits_for = {p: io.resolve_bits(bits, img, p) for p in outs}
     base = {"depth_scale": img.metadata.get("depth_scale")} if img.metadata.get("depth_scale") else {}
     params = {"command": "unpack", "src": os.path.basename(str(src)), "hash": content_hash(img)}

@@ -25,9 +25,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     kind = img.metadata.get("kind", "")
     nch = img.pixels.shape[2]
     if nch == 4:
-        normal, ao, depth = maps.unpack_relief(img.pixels)
-        if img.metadata.get("normal_convention") == maps.DIRECTX:
-            normal = maps.convert_convention(normal, maps.DIRECTX, maps.OPENGL)
+        normal, ao, depth = maps.relief_from_image(img)
     elif nch in (1, 2, 3) and kind not in ("normal", "color"):
         # a grey map is depth (0 = top) unless its metadata says height (CONVENTIONS.md)
         depth = maps.depth_from_image(img)
