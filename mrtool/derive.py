@@ -396,6 +396,31 @@ def depth_slopes(depth, depth_scale, *, wrap=True):
     return p, q
 
 
+def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int) -> float:
+    """Minimiser of a one-dimensional error on [lo, hi]: a coarse grid picks the bracket around
+    the best grid point (the error can have several dips), then golden-section search narrows it.
+    Returns the bracket's midpoint. Used to fit depth scales on a log axis."""
+    import numpy as np
+
+    grid = np.linspace(lo, hi, grid_points)
+    vals = [err(g) for g in grid]
+    i = int(np.argmin(vals))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    invphi = (math.sqrt(5.0) - 1.0) / 2.0
+    c, e = b - invphi * (b - a), a + invphi * (b - a)
+    fc, fe = err(c), err(e)
+    for _ in range(iterations):
+        if fc < fe:
+            b, e, fe = e, c, fc
+            c = b - invphi * (b - a)
+            fc = err(c)
+        else:
+            a, c, fc = c, e, fe
+            e = a + invphi * (b - a)
+            fe = err(e)
+    return (a + b) / 2.0
+
+
 def normals_from_slopes(p, q):
     """Unit OpenGL normals (H, W, 3) float32 of slopes p = dz/ds, q = dz/dt: normalize(-p, -q, 1).
 
@@ -515,24 +540,7 @@ def compare_normal_depth(normal, depth):
         s = math.exp(log_s)
         return float(_angles_deg(normals_from_slopes(pd1[sub] * s, qd1[sub] * s), ref[sub]).mean())
 
-    lo, hi = math.log(1e-4), math.log(1e2)
-    grid = np.linspace(lo, hi, 19)
-    vals = [err(g) for g in grid]
-    i = int(np.argmin(vals))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    invphi = (math.sqrt(5.0) - 1.0) / 2.0
-    c, e = b - invphi * (b - a), a + invphi * (b - a)
-    fc, fe = err(c), err(e)
-    for _ in range(24):
-        if fc < fe:
-            b, e, fe = e, c, fc
-            c = b - invphi * (b - a)
-            fc = err(c)
-        else:
-            a, c, fc = c, e, fe
-            e = a + invphi * (b - a)
-            fe = err(e)
-    best = math.exp((a + b) / 2.0)
+    best = math.exp(minimise_1d(err, math.log(1e-4), math.log(1e2), grid_points=19, iterations=24))
     ang = _angles_deg(normals_from_slopes(pd1 * best, qd1 * best), ref)
     flat = _angles_deg(np.broadcast_to(np.array([0.0, 0.0, 1.0], np.float32), ref.shape), ref)
     return {

@@ -151,7 +151,7 @@ def best_scale_error(slopes, ref):
     normals ``ref``, at the best scale (golden-section search on log scale)."""
     import numpy as np
 
-    from mrtool.derive import normals_from_slopes
+    from mrtool.derive import minimise_1d, normals_from_slopes
 
     p, q = slopes
     ref = np.asarray(ref, np.float64)
@@ -161,23 +161,7 @@ def best_scale_error(slopes, ref):
         n = normals_from_slopes(p * s, q * s).astype(np.float64)
         return float(np.degrees(np.arccos(np.clip((n * ref).sum(-1), -1, 1))).mean())
 
-    grid = np.linspace(math.log(1e-4), math.log(10.0), 21)
-    vals = [err(g) for g in grid]
-    i = int(np.argmin(vals))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    inv = (math.sqrt(5) - 1) / 2
-    c, d = b - inv * (b - a), a + inv * (b - a)
-    fc, fd = err(c), err(d)
-    for _ in range(20):
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - inv * (b - a)
-            fc = err(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + inv * (b - a)
-            fd = err(d)
-    best = (a + b) / 2
+    best = minimise_1d(err, math.log(1e-4), math.log(10.0), grid_points=21, iterations=20)
     return err(best), math.exp(best)
 
 
