@@ -25,8 +25,14 @@ from numba import njit, prange
 # float32's step near 1 (6e-8) times the weights' sum.  int32 halves the memory.
 FIXED_SCALE = float(2**28)
 
+# Every kernel compiles with error_model="numpy": numba's default checks each division (and
+# modulo) for a zero divisor and raises, and that branch kept loops from vectorising (the near
+# field's last loop, a division and a square root per texel, took 3.8 ns per texel instead of
+# 0.5).  No divisor here can be zero (steps >= 1, 1 + tan^2 >= 1, sizes >= 1, norm > 0), and
+# the results are the same bytes.
 
-@njit(cache=True)
+
+@njit(cache=True, error_model="numpy")
 def _gcd(a, b):
     a = abs(a)
     b = abs(b)
@@ -35,14 +41,14 @@ def _gcd(a, b):
     return a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _u(i):
     """An index known to be >= 0, as unsigned: numba then skips its
     negative-index wraparound test (which sat on the hull's critical path)."""
     return np.uintp(i)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _better(sx, sz, n, P, z0):
     """Slope from the observer (P, z0) to hull point n-1 beats that to point n."""
     a = _u(n - 1)
@@ -50,9 +56,43 @@ def _better(sx, sz, n, P, z0):
     return (sz[a] - z0) * (sx[b] - P) > (sz[b] - z0) * (sx[a] - P)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _line_tables(h, w, k, nearest):
+    """Per-step tables of the line family y = r + c k / w: (flm, fr, rnm), each (w,).
+
+    flm[c] = floor(c k / w) wrapped to [0, h) and fr[c] its fraction (the two rows the line
+    crosses at step c, and the bilinear weight between them); rnm[c] = the nearest row offset,
+    wrapped: the texel (r + rnm[c], c) observes on the line of row r.  nearest: read texel
+    centres on digital lines instead (a measurement knob, docs/ao.md).
+    """
+    flm = np.empty(w, np.int64)
+    fr = np.empty(w, np.float64)
+    rnm = np.empty(w, np.int64)
+    for c in range(w):
+        q = (c * k) // w
+        flm[c] = q % h
+        fr[c] = (c * k - q * w) / w
+        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
+        if nearest:
+            flm[c] = rnm[c]
+            fr[c] = 0.0
+    return flm, fr, rnm
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _line_height(A, h, row0, f, cc):
+    """Bilinear height between rows row0 and row0 + 1 (wrapped) of column cc, rounded to float32
+    (every sweep stores line heights as float32: the line-order scratch is half the size, and
+    all sweeps give the same bytes)."""
+    row1 = row0 + 1
+    if row1 == h:
+        row1 = 0
+    return np.float32((1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)])
+
+
+@njit(cache=True, error_model="numpy")
 def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
-    """Far-field horizon slope of every texel for one azimuth.
+    """Far-field horizon slope of every texel for one azimuth, reading the map directly.
 
     A: (h, w) heights (texture units), float32.  k: rows moved per w steps.
     flip: view towards decreasing columns.  kfar: the far field is the upper
@@ -67,8 +107,12 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
     the whole torus: from an observer lower than M, any point beyond the
     first M ahead is no higher and farther, so it cannot set the horizon;
     from an observer as high as M every far slope is <= 0, and elevations
-    below 0 count as 0.  No integer division or modulo in the loops (they
-    dominated the cost): positions step back as (line row, column) pairs.
+    below 0 count as 0.  No integer division or modulo in the loops: positions
+    step back as (line row, column) pairs.
+
+    This is the plain form of :func:`_sweep_sheared` (same points, same order, same
+    arithmetic, same bytes: tested); it is used where the map is too narrow for the line-order
+    form (w <= kfar) and as its check.
     """
     h, w = A.shape
     cap = sx.shape[0]
@@ -76,20 +120,9 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
     nlines = h // g
     C = nlines * w  # the line closes after C steps
     kmod = k % h  # rows gained per line (w steps), wrapped
-    # the ideal line through row r at column 0 passes column c at row r + c k / w
-    flm = np.empty(w, np.int64)  # floor(c k / w), wrapped to [0, h)
-    fr = np.empty(w, np.float64)  # its fraction
-    rnm = np.empty(w, np.int64)  # nearest row offset, wrapped: which texel observes
-    for c in range(w):
-        q = (c * k) // w
-        flm[c] = q % h
-        fr[c] = (c * k - q * w) / w
-        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
-        if nearest:  # measurement only: the digital line through texel centres
-            flm[c] = rnm[c]
-            fr[c] = 0.0
+    flm, fr, rnm = _line_tables(h, w, k, nearest)
     for c0 in range(g):
-        # 1. the highest point of this closed line
+        # 1. the highest point of this closed line (the first one met)
         qr = c0
         zbest = -np.inf
         M = 0
@@ -99,12 +132,7 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
                 row0 = qr + flm[qc]
                 if row0 >= h:
                     row0 -= h
-                row1 = row0 + 1
-                if row1 == h:
-                    row1 = 0
-                cc = w - 1 - qc if flip else qc
-                f = fr[qc]
-                z = (1.0 - f) * A[row0, cc] + f * A[row1, cc]
+                z = _line_height(A, h, row0, fr[qc], w - 1 - qc if flip else qc)
                 if z > zbest:
                     zbest = z
                     M = pos
@@ -126,12 +154,7 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
             row0 = qr + flm[qc]
             if row0 >= h:
                 row0 -= h
-            row1 = row0 + 1
-            if row1 == h:
-                row1 = 0
-            cc = w - 1 - qc if flip else qc
-            f = fr[qc]
-            z = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+            z = np.float64(_line_height(A, h, row0, fr[qc], w - 1 - qc if flip else qc))
             # keep the upper convex hull of the points ahead (Andrew's chain,
             # right to left): drop the top while it lies on or below q -> next
             while top >= 1:
@@ -146,7 +169,12 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
                 return False
             sx[_u(top)] = q
             sz[_u(top)] = z
-            _observe(A, h, w, flip, q - kfar, pc, pr, rnm, sx, sz, top, far)
+            # the texel that observes at P = q - kfar (column pc, line row pr)
+            j = pr + rnm[pc]
+            if j >= h:
+                j -= h
+            ci = w - 1 - pc if flip else pc
+            far[_u(j), _u(ci)] = _tangent(sx, sz, top, q - kfar, np.float64(A[_u(j), _u(ci)]))
             # step both positions one back along the line
             q -= 1
             qc -= 1
@@ -164,195 +192,78 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
     return True
 
 
-@njit(cache=True, inline="always")
-def _gather(A, h, w, flip, r, flm, fr, rnm, zl, z0l):
-    """Heights of the ideal line of row r (zl) and of the texels that observe on it (z0l)."""
-    for c in range(w):
-        row0 = r + flm[c]
-        if row0 >= h:
-            row0 -= h
-        row1 = row0 + 1
-        if row1 == h:
-            row1 = 0
-        cc = w - 1 - c if flip else c
-        f = fr[c]
-        zl[c] = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
-        j = r + rnm[c]
-        if j >= h:
-            j -= h
-        z0l[c] = A[_u(j), _u(cc)]
+#: Columns per strip in :func:`_shear` (float32: 1 KiB of each row per strip).  Measured at 4096:
+#: 16 columns (one cache line) left the reads latency-bound, 10 ns per texel; 256 keeps a few
+#: rows' worth of lines in flight and the window of rows read still fits the L2 cache.
+SHEAR_STRIP = 256
+#: Columns per strip in :func:`_unshear` (its buffer is h x UNSHEAR_STRIP float32 per thread).
+UNSHEAR_STRIP = 64
 
 
-@njit(cache=True)
-def _sweep_lines(A, k, flip, kfar, nearest, sx, sz, far):
-    """:func:`_sweep_direct`, one line (w steps) at a time through small buffers.
-
-    Same points, same order, same arithmetic: bit-identical results (tested).  Each line's heights
-    are gathered first in a loop without dependencies, so memory latency overlaps; the hull loop
-    then runs on L1-resident buffers.  Needs w > kfar (the pushed point is at most one line ahead
-    of the observer).
-    """
-    h, w = A.shape
-    cap = sx.shape[0]
-    g = _gcd(k, h) if k != 0 else h
-    nlines = h // g
-    C = nlines * w
-    kmod = k % h
-    flm = np.empty(w, np.int64)
-    fr = np.empty(w, np.float64)
-    rnm = np.empty(w, np.int64)
-    for c in range(w):
-        q = (c * k) // w
-        flm[c] = q % h
-        fr[c] = (c * k - q * w) / w
-        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
-        if nearest:  # measurement only: the digital line through texel centres
-            flm[c] = rnm[c]
-            fr[c] = 0.0
-    zcur = np.empty(w, np.float64)
-    znxt = np.empty(w, np.float64)
-    z0cur = np.empty(w, np.float64)
-    z0nxt = np.empty(w, np.float64)
-    fcur = np.empty(w, np.float32)
-    for c0 in range(g):
-        # 1. the highest point of this closed line (first one, in the same order as _sweep_direct)
-        r = c0
-        zbest = -np.inf
-        M = 0
-        for m in range(nlines):
-            for c in range(w):
-                row0 = r + flm[c]
-                if row0 >= h:
-                    row0 -= h
-                row1 = row0 + 1
-                if row1 == h:
-                    row1 = 0
-                cc = w - 1 - c if flip else c
-                f = fr[c]
-                z = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
-                if z > zbest:
-                    zbest = z
-                    M = m * w + c
-            r += kmod
-            if r >= h:
-                r -= h
-        # 2. observers P from M - kfar down, one period; before observing P push P + kfar
-        P0 = (M - kfar) % C
-        m1 = P0 // w
-        c1 = P0 - m1 * w
-        r1 = (c0 + m1 * kmod) % h
-        rn1 = r1 + kmod
-        if rn1 >= h:
-            rn1 -= h
-        _gather(A, h, w, flip, rn1, flm, fr, rnm, znxt, z0nxt)
-        top = -1
-        P = M - kfar  # unrolled x of the observer (pushes are at P + kfar)
-        r = r1
-        for visit in range(nlines + 1):
-            if visit == 0:
-                chi = c1
-                clo = 0
-            elif visit == nlines:
-                chi = w - 1
-                clo = c1 + 1
-            else:
-                chi = w - 1
-                clo = 0
-            _gather(A, h, w, flip, r, flm, fr, rnm, zcur, z0cur)
-            for c in range(chi, clo - 1, -1):
-                cp = c + kfar
-                z = zcur[cp] if cp < w else znxt[cp - w]
-                q = P + kfar
-                while top >= 1:
-                    t0 = _u(top)
-                    t1 = _u(top - 1)
-                    if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
-                        top -= 1
-                    else:
-                        break
-                top += 1
-                if top == cap:
-                    return False
-                sx[_u(top)] = q
-                sz[_u(top)] = z
-                fcur[c] = _tangent(sx, sz, top, P, z0cur[c])
-                P -= 1
-            for c in range(clo, chi + 1):
-                j = r + rnm[c]
-                if j >= h:
-                    j -= h
-                cc = w - 1 - c if flip else c
-                far[_u(j), _u(cc)] = fcur[c]
-            zcur, znxt = znxt, zcur
-            z0cur, z0nxt = z0nxt, z0cur
-            r -= kmod
-            if r < 0:
-                r += h
-    return True
-
-
-# Columns per strip in _shear and _unshear: 16 float32 = one 64-byte cache line.
-STRIP = 16
-
-
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _shear(A, h, w, flip, flm, fr, rnm, Pz, Z0):
-    """Line order: Pz[r, c] = height of the ideal line of row r at step c (bilinear, as in
-    :func:`_sweep_direct`); Z0[r, c] = height of the texel that observes there.
+    """Line order: Pz[r, cc] = height (float32) of the ideal line of row r at the step c whose
+    column is cc (cc = c, or w - 1 - c when flipped); Z0[r, cc] = height of the texel that
+    observes there.
 
     Read along a steep line, every step is another row of A: one cache line per texel, each
-    line of A fetched again by up to 16 lines swept far apart in time (at 1024 and above A
-    leaves the L2 cache, and the sweep's cost per texel grew with the map).  Built here in
-    strips of STRIP columns over all rows, the reads of A slide down a window of a few rows
-    that stays in L1; the sweep then reads whole rows of Pz and Z0.
+    line of A fetched again by up to 16 lines swept far apart in time.  Built here in strips
+    of columns over all rows, the reads of A slide down a window of rows that stays in cache;
+    the sweep then reads whole rows of Pz and Z0.  Keeping the map's columns (cc) makes the
+    way back a rotation of each column (:func:`_unshear`), which can be done in place.
     """
-    for c0 in range(0, w, STRIP):
-        c1 = min(c0 + STRIP, w)
+    for s0 in range(0, w, SHEAR_STRIP):
+        s1 = min(s0 + SHEAR_STRIP, w)
         for r in range(h):
             pr = Pz[_u(r)]
             zr = Z0[_u(r)]
-            for c in range(c0, c1):
+            for c in range(s0, s1):
                 row0 = r + flm[c]
                 if row0 >= h:
                     row0 -= h
-                row1 = row0 + 1
-                if row1 == h:
-                    row1 = 0
                 cc = w - 1 - c if flip else c
-                f = fr[c]
-                pr[c] = (1.0 - f) * A[_u(row0), _u(cc)] + f * A[_u(row1), _u(cc)]
+                pr[_u(cc)] = _line_height(A, h, row0, fr[c], cc)
                 j = r + rnm[c]
                 if j >= h:
                     j -= h
-                zr[c] = A[_u(j), _u(cc)]
+                zr[_u(cc)] = A[_u(j), _u(cc)]
 
 
-@njit(cache=True)
-def _unshear(Fs, h, w, flip, rnm, far):
-    """far[observer of (r, c)] = Fs[r, c]: from line order back to the texels, in strips
-    (the reverse of :func:`_shear`, for the same reason)."""
-    for c0 in range(0, w, STRIP):
-        c1 = min(c0 + STRIP, w)
+@njit(cache=True, error_model="numpy")
+def _unshear(F, h, w, flip, rnm, buf):
+    """In place, from line order back to the texels: column cc moves down by rnm[c] rows
+    (the texel (r + rnm[c], cc) observes on the line of row r), a strip of columns at a time
+    through ``buf`` (h, UNSHEAR_STRIP)."""
+    rot = np.empty(w, np.int64)
+    for c in range(w):
+        rot[w - 1 - c if flip else c] = rnm[c]
+    for s0 in range(0, w, UNSHEAR_STRIP):
+        n = min(UNSHEAR_STRIP, w - s0)
+        for r in range(h):
+            fr_ = F[_u(r)]
+            br = buf[_u(r)]
+            for i in range(n):
+                br[i] = fr_[s0 + i]
         for j in range(h):
-            fo = far[_u(j)]
-            for c in range(c0, c1):
-                r = j - rnm[c]
+            fo = F[_u(j)]
+            for i in range(n):
+                r = j - rot[s0 + i]
                 if r < 0:
                     r += h
-                cc = w - 1 - c if flip else c
-                fo[_u(cc)] = Fs[_u(r), _u(c)]
+                fo[s0 + i] = buf[_u(r), i]
 
 
-@njit(cache=True)
-def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, Z0):
-    """:func:`_sweep_lines` through whole-map buffers in line order.
+@njit(cache=True, error_model="numpy")
+def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, buf):
+    """:func:`_sweep_direct` through line-order buffers: same points, same order, same
+    arithmetic, same bytes (tested).
 
-    Same points, same order, same arithmetic: bit-identical results (tested).  The lines'
-    heights and their observers' heights are first laid out in line order (:func:`_shear`:
-    Pz, Z0, (h, w) each, row r = the line through row r at step 0); the hull loop then reads
-    whole rows and writes each result over the observer height it has just used (Z0, in line
-    order), and :func:`_unshear` moves them to the texels.  Needs w > kfar (the pushed point is
-    at most one line ahead of the observer).
+    The lines' heights (Pz, scratch) and their observers' heights (in ``far`` itself) are first
+    laid out in line order (:func:`_shear`: row r = the line through row r at step 0); the hull
+    loop then reads whole rows and writes each result over the observer height it has just
+    used, and :func:`_unshear` rotates the columns of ``far`` back to the texels in place
+    (``buf``: its strip buffer).  Needs w > kfar (the pushed point is at most one line ahead of
+    the observer).
     """
     h, w = A.shape
     cap = sx.shape[0]
@@ -360,27 +271,20 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, Z0):
     nlines = h // g
     C = nlines * w
     kmod = k % h
-    flm = np.empty(w, np.int64)
-    fr = np.empty(w, np.float64)
-    rnm = np.empty(w, np.int64)
-    for c in range(w):
-        q = (c * k) // w
-        flm[c] = q % h
-        fr[c] = (c * k - q * w) / w
-        rnm[c] = ((2 * c * k + w) // (2 * w)) % h
-        if nearest:  # measurement only: the digital line through texel centres
-            flm[c] = rnm[c]
-            fr[c] = 0.0
-    _shear(A, h, w, flip, flm, fr, rnm, Pz, Z0)
+    flm, fr, rnm = _line_tables(h, w, k, nearest)
+    _shear(A, h, w, flip, flm, fr, rnm, Pz, far)
+    # column of step c: cb + cd * c
+    cb = w - 1 if flip else 0
+    cd = -1 if flip else 1
     for c0 in range(g):
-        # 1. the highest point of this closed line (first one, in the same order as _sweep_direct)
+        # 1. the highest point of this closed line (the first one met, as in _sweep_direct)
         r = c0
         zbest = -np.inf
         M = 0
         for m in range(nlines):
             zl = Pz[_u(r)]
             for c in range(w):
-                z = zl[c]
+                z = zl[_u(cb + cd * c)]
                 if z > zbest:
                     zbest = z
                     M = m * w + c
@@ -410,11 +314,10 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, Z0):
                 chi = w - 1
                 clo = 0
             zcur = Pz[_u(r)]
-            z0cur = Z0[_u(r)]
-            fcur = z0cur  # each result overwrites the observer height it was computed from
+            fcur = far[_u(r)]  # observer heights in, results out
             for c in range(chi, clo - 1, -1):
                 cp = c + kfar
-                z = zcur[cp] if cp < w else znxt[cp - w]
+                z = np.float64(zcur[_u(cb + cd * cp)] if cp < w else znxt[_u(cb + cd * (cp - w))])
                 q = P + kfar
                 while top >= 1:
                     t0 = _u(top)
@@ -428,17 +331,18 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, Z0):
                     return False
                 sx[_u(top)] = q
                 sz[_u(top)] = z
-                fcur[c] = _tangent(sx, sz, top, P, np.float64(z0cur[c]))
+                i = _u(cb + cd * c)
+                fcur[i] = _tangent(sx, sz, top, P, np.float64(fcur[i]))
                 P -= 1
             znxt = zcur
             r -= kmod
             if r < 0:
                 r += h
-    _unshear(Z0, h, w, flip, rnm, far)
+    _unshear(far, h, w, flip, rnm, buf)
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tangent(sx, sz, top, P, z0):
     """Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P)."""
     n = top
@@ -464,41 +368,11 @@ def _tangent(sx, sz, top, P, z0):
     return (sz[_u(n)] - z0) / (sx[_u(n)] - P)
 
 
-@njit(cache=True, inline="always")
-def _observe(A, h, w, flip, P, pc, pr, rnm, sx, sz, top, far):
-    """Horizon of the texel that observes at position P (column pc, line row pr)."""
-    j = pr + rnm[pc]
-    if j >= h:
-        j -= h
-    ci = w - 1 - pc if flip else pc
-    z0 = np.float64(A[_u(j), _u(ci)])
-    # far field: tangent from the observer to the hull (slopes along the hull
-    # are unimodal): gallop from the nearest hull point, then bisect
-    n = top
-    if n >= 1 and _better(sx, sz, n, P, z0):
-        hi = n  # better(hi): the answer lies below hi
-        step = 1
-        lo = n - 1
-        while lo >= 1 and _better(sx, sz, lo, P, z0):
-            hi = lo
-            step *= 2
-            lo = hi - step
-        if lo < 0:
-            lo = 0
-        a = lo
-        b = hi - 1
-        while a < b:
-            mid = (a + b + 1) // 2
-            if _better(sx, sz, mid, P, z0):
-                b = mid - 1
-            else:
-                a = mid
-        n = a
-    best = (sz[_u(n)] - z0) / (sx[_u(n)] - P)
-    far[_u(j), _u(ci)] = best
+#: Texels per chunk of a row in :func:`_near`: 9 stencil rows of 512 float32 stay in L1.
+NEAR_CHUNK = 512
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
     """Near field, combined with the far field; writes r = cos(elevation).
 
@@ -509,7 +383,7 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
     two ends bound it), then every stencil point (st_t: distance in steps,
     st_c >= 0 / st_r signed: the cell corner's offset in steps along / rows
     across, st_fx, st_fy: bilinear fractions).  far: (h, w) far slopes from
-    :func:`_sweep_one`; out may be the same array.  Inner loops run along
+    the sweep; out may be the same array.  Inner loops run along
     rows over contiguous memory (SIMD).
     """
     h, w = far.shape
@@ -517,110 +391,127 @@ def _near(Ap, pad, flip, k, st_t, st_c, st_r, st_fx, st_fy, inv_len, far, out):
     dx = -1 if flip else 1
     sgn = 1 if k > 0 else (-1 if k < 0 else 0)
     sig = np.float32(abs(k) / w)
-    best = np.empty(w, np.float32)
-    # slices so that every inner-loop index is a plain range variable (no
-    # negative-index wraparound checks: the loops vectorise)
+    best = np.empty(NEAR_CHUNK, np.float32)
+    # slices so that every inner-loop index is a plain range variable (no negative-index
+    # wraparound checks: the loops vectorise); a row is done in chunks, so that the stencil's
+    # rows stay in L1 over its points
     for y in range(h):
-        z0 = Ap[y + pad, pad:pad + w]
-        zx = Ap[y + pad, pad + dx:pad + dx + w]
-        zy = Ap[y + pad + sgn, pad:pad + w]
-        fy0 = far[y]
-        for x in range(w):
-            s0 = (zx[x] - z0[x]) + sig * (zy[x] - z0[x])
-            best[x] = max(s0, fy0[x])
-        for s in range(ns):
-            ca = pad + dx * st_c[s]
-            cb = ca + dx
-            r = y + pad + st_r[s]
-            a0 = Ap[r, ca:ca + w]
-            a1 = Ap[r, cb:cb + w]
-            b0 = Ap[r + 1, ca:ca + w]
-            b1 = Ap[r + 1, cb:cb + w]
-            fx = st_fx[s]
-            fy = st_fy[s]
-            it = np.float32(1.0 / st_t[s])
-            w00 = np.float32((1.0 - fx) * (1.0 - fy))
-            w01 = np.float32(fx * (1.0 - fy))
-            w10 = np.float32((1.0 - fx) * fy)
-            w11 = np.float32(fx * fy)
-            for x in range(w):
-                zs = w00 * a0[x] + w01 * a1[x] + w10 * b0[x] + w11 * b1[x]
-                best[x] = max(best[x], (zs - z0[x]) * it)
-        for x in range(w):
-            b = best[x]
-            if b > 0.0:
-                tn = b * inv_len
-                out[y, x] = 1.0 / np.sqrt(1.0 + tn * tn)
-            else:
-                out[y, x] = 1.0
+        for x0 in range(0, w, NEAR_CHUNK):
+            n = min(NEAR_CHUNK, w - x0)
+            p0 = pad + x0
+            z0 = Ap[y + pad, p0:p0 + n]
+            zx = Ap[y + pad, p0 + dx:p0 + dx + n]
+            zy = Ap[y + pad + sgn, p0:p0 + n]
+            fy0 = far[y, x0:x0 + n]
+            for x in range(n):
+                s0 = (zx[x] - z0[x]) + sig * (zy[x] - z0[x])
+                best[x] = max(s0, fy0[x])
+            for s in range(ns):
+                ca = p0 + dx * st_c[s]
+                cb = ca + dx
+                r = y + pad + st_r[s]
+                a0 = Ap[r, ca:ca + n]
+                a1 = Ap[r, cb:cb + n]
+                b0 = Ap[r + 1, ca:ca + n]
+                b1 = Ap[r + 1, cb:cb + n]
+                fx = st_fx[s]
+                fy = st_fy[s]
+                it = np.float32(1.0 / st_t[s])
+                w00 = np.float32((1.0 - fx) * (1.0 - fy))
+                w01 = np.float32(fx * (1.0 - fy))
+                w10 = np.float32((1.0 - fx) * fy)
+                w11 = np.float32(fx * fy)
+                # a point on a grid line has two taps of weight 0; leaving them out gives the same
+                # sum (heights are >= 0, so the dropped terms are +0.0)
+                if fx == 0.0:
+                    for x in range(n):
+                        zs = w00 * a0[x] + w10 * b0[x]
+                        best[x] = max(best[x], (zs - z0[x]) * it)
+                elif fy == 0.0:
+                    for x in range(n):
+                        zs = w00 * a0[x] + w01 * a1[x]
+                        best[x] = max(best[x], (zs - z0[x]) * it)
+                else:
+                    for x in range(n):
+                        zs = w00 * a0[x] + w01 * a1[x] + w10 * b0[x] + w11 * b1[x]
+                        best[x] = max(best[x], (zs - z0[x]) * it)
+            # b <= 0 (open sky) gives tn = 0 and exactly 1; branch-free, so the loop vectorises
+            oy = out[y, x0:x0 + n]
+            for x in range(n):
+                tn = max(best[x], np.float32(0.0)) * inv_len
+                oy[x] = 1.0 / np.sqrt(1.0 + tn * tn)
 
 
-@njit(cache=True, parallel=True)
-def sweep_batch(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0, by_lines,
-                shear_max, nworkers, out):
+@njit(cache=True, error_model="numpy", parallel=True)
+def sweep_batch(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0,
+                line_order, Pzs, bufs, slots, out):
     """cos(horizon elevation) for several azimuths of one frame, in parallel.
 
-    Each azimuth is computed entirely by one thread into its own slab of
-    ``out`` (n, h, w), so the result does not depend on the thread count.
+    Each azimuth b is computed entirely by one thread into its own slab out[slots[b]] of
+    ``out`` (any, h, w), so the result does not depend on the thread count.
     Stencils are padded rows of the st_* arrays; st_n gives their lengths.
-    cap0: the hull stack's first size (it is regrown when a line needs more).  by_lines: use
-    :func:`_sweep_lines` where the map is wide enough (same result, faster), and
-    :func:`_sweep_sheared` (same result, faster again) where it has at most ``shear_max``
-    texels (its scratch costs 12 bytes per texel per thread).  nearest: read the
-    far field from texel centres on digital lines instead of the bilinear surface (a measurement
-    knob, see docs/ao.md).
+    cap0: the hull stack's first size (it is regrown when a line needs more).  line_order: use
+    :func:`_sweep_sheared` where the map is wide enough (same result, faster from 512 up); it
+    needs one set of scratch per worker: Pzs (nt, h, w) and bufs (nt, h, UNSHEAR_STRIP),
+    float32, allocated by the caller (numpy asks for huge pages; page faults and TLB misses on
+    this scratch cost more than the sweep at 4096) and reused over batches; nt = Pzs.shape[0]
+    workers run.  nearest: read the far field from texel centres on digital lines instead of
+    the bilinear surface (a measurement knob, see docs/ao.md).
     """
     nb = ks.shape[0]
-    h, w = A.shape
-    sheared = by_lines and w > kfar and h * w <= shear_max
-    # nt workers, worker t takes azimuths t, t + nt, ... (their costs differ little); each
-    # has one set of line-order scratch (12 bytes per texel, see _shear), allocated once per
-    # batch: a fresh allocation per azimuth page-faulted on every first touch
-    nt = max(1, min(nworkers, nb))
-    ns_ = nt if sheared else 0
-    Pzs = np.empty((ns_, h, w), np.float64)
-    Z0s = np.empty((ns_, h, w), np.float32)
+    nt = max(1, min(Pzs.shape[0], nb))
+    # worker t takes azimuths t, t + nt, ... (their costs differ little)
     for t in prange(nt):
         for b in range(t, nb, nt):
             _one_azimuth(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
-                         cap0, by_lines, sheared, Pzs, Z0s, t, b, out)
+                         cap0, line_order, Pzs, bufs, t, b, out[slots[b]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _one_azimuth(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens, cap0,
-                 by_lines, sheared, Pzs, Z0s, t, b, out):
-    """Azimuth b of a :func:`sweep_batch`, on worker t (its scratch Pzs[t], Z0s[t])."""
+                 line_order, Pzs, bufs, t, b, out):
+    """Azimuth b of a :func:`sweep_batch`, on worker t (its scratch Pzs[t], bufs[t]), into out (h, w)."""
     h, w = A.shape
     ns = st_n[b]
     cap = cap0
     while True:
         sx = np.empty(cap, np.int64)
         sz = np.empty(cap, np.float64)
-        if sheared:
-            ok = _sweep_sheared(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b], Pzs[t], Z0s[t])
-        elif by_lines and w > kfar:
-            ok = _sweep_lines(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
+        if line_order and w > kfar:
+            ok = _sweep_sheared(A, ks[b], flips[b], kfar, nearest, sx, sz, out, Pzs[t], bufs[t])
         else:
-            ok = _sweep_direct(A, ks[b], flips[b], kfar, nearest, sx, sz, out[b])
+            ok = _sweep_direct(A, ks[b], flips[b], kfar, nearest, sx, sz, out)
         if ok:
             break
         # the hull outgrew the stack (rare: long concave profiles); redo
         # this azimuth with room for every point of the longest line
         cap = h * w + kfar + 2
     _near(Ap, pad, flips[b], ks[b], st_t[b, :ns], st_c[b, :ns], st_r[b, :ns],
-          st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out[b], out[b])
+          st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out, out)
 
 
-@njit(cache=True, parallel=True)
+#: Tile edge of :func:`accumulate`: its radii may be transposed views (azimuths swept in the
+#: transposed frame), read a tile at a time so both orders stay in cache.
+ACC_TILE = 64
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
 def accumulate(acc, wt, ra, rb):
-    """acc += round(wt * ra * rb * 2**28), texel by texel (int32, exact)."""
+    """acc += round(wt * ra * rb * 2**28), texel by texel (int32, exact).  ra and rb are (h, w),
+    either of them may be the transpose of a C-ordered (w, h) array."""
     h, w = acc.shape
-    for y in prange(h):
-        for x in range(w):
-            acc[y, x] += np.int32(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
+    nty = (h + ACC_TILE - 1) // ACC_TILE
+    for ty in prange(nty):
+        y0 = ty * ACC_TILE
+        y1 = min(y0 + ACC_TILE, h)
+        for x0 in range(0, w, ACC_TILE):
+            x1 = min(x0 + ACC_TILE, w)
+            for y in range(y0, y1):
+                for x in range(x0, x1):
+                    acc[y, x] += np.int32(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def finish(acc, norm, out):
     """out = acc / norm as float32 in [0, 1]."""
     h, w = acc.shape
@@ -634,7 +525,7 @@ def finish(acc, norm, out):
             out[y, x] = v
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def lowpass_occluded(ao, out):
     """3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where ao < 1."""
     h, w = ao.shape
@@ -671,5 +562,5 @@ def _renamed(dispatcher, suffix):
     return g
 
 
-sweep_batch_serial = njit(cache=True)(_renamed(sweep_batch, "_serial"))
-accumulate_serial = njit(cache=True)(_renamed(accumulate, "_serial"))
+sweep_batch_serial = njit(cache=True, error_model="numpy")(_renamed(sweep_batch, "_serial"))
+accumulate_serial = njit(cache=True, error_model="numpy")(_renamed(accumulate, "_serial"))

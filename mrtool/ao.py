@@ -67,16 +67,10 @@ MAX_RELIEF = 1e6
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
 STACK_START = 1 << 14
-#: Sweep through per-line buffers (:func:`mrtool._ao_kernels._sweep_lines`); False selects
-#: the direct sweep, which gives the same bytes (tested) and is kept for maps narrower than the
-#: near field.
-BY_LINES = True
-#: Largest map (texels) swept in line order through whole-map scratch buffers
-#: (:func:`mrtool._ao_kernels._sweep_sheared`: same bytes, about 25-30 % less time from 1024 up,
-#: docs/ao.md).  The scratch is 12 bytes per texel per thread: 96 MiB at 2048 x 2048 with two
-#: threads, but 384 MiB at 4096 x 4096, which would break the 1 GiB limit there; larger maps
-#: use the per-line buffers.
-SHEAR_MAX_TEXELS = 2048 * 2048
+#: Sweep in line order (:func:`mrtool._ao_kernels._sweep_sheared`, docs/ao.md "Memory order");
+#: False selects the direct sweep, which gives the same bytes (tested) and is what maps narrower
+#: than the near field use.  The line order costs 4 bytes of scratch per texel per thread.
+LINE_ORDER = True
 
 
 def _kernels():
@@ -222,11 +216,12 @@ def _batch_size(h, w):
     return max(1, min(4 * nthreads, cap))
 
 
-def _radii(kern, frames, items, near, nearest):
-    """cos(horizon elevation) for the azimuths ``items`` [(j, _Azimuth)] of one frame."""
-    A, Ap, pad = frames[items[0][1].frame]
+def _radii(kern, frames, scratch, items, near, nearest, pool):
+    """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
+    into pool[slot] ((h, w) in that frame)."""
+    A, Ap, pad = frames[items[0][0].frame]
     h, w = A.shape
-    sts = [_stencil(a.k, w, h, near) for _, a in items]
+    sts = [_stencil(a.k, w, h, near) for a, _ in items]
     nmax = max(1, max(len(s[0]) for s in sts))
     nb = len(items)
     st_t = np.ones((nb, nmax), np.float64)
@@ -239,14 +234,14 @@ def _radii(kern, frames, items, near, nearest):
         n = len(s[0])
         st_n[b] = n
         st_t[b, :n], st_c[b, :n], st_r[b, :n], st_fx[b, :n], st_fy[b, :n] = s
-    ks = np.array([a.k for _, a in items], np.int64)
-    flips = np.array([a.flip for _, a in items], np.bool_)
-    inv = np.array([a.inv_len for _, a in items], np.float64)
-    out = np.empty((nb, h, w), np.float32)
+    ks = np.array([a.k for a, _ in items], np.int64)
+    flips = np.array([a.flip for a, _ in items], np.bool_)
+    inv = np.array([a.inv_len for a, _ in items], np.float64)
+    slots = np.array([slot for _, slot in items], np.int64)
+    Pzs, bufs = scratch[items[0][0].frame]
     sweep = kern.sweep_batch if h * w >= PARALLEL_MIN_TEXELS else kern.sweep_batch_serial
-    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, BY_LINES,
-          SHEAR_MAX_TEXELS, _nthreads(), out)
-    return [out[b] for b in range(nb)]
+    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, LINE_ORDER,
+          Pzs, bufs, slots, pool)
 
 
 @dataclass(frozen=True)
@@ -311,52 +306,83 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     if any(a.frame == "y" for a in plan):
         ztp = np.ascontiguousarray(zp.T)
         frames["y"] = (ztp[pad:pad + w, pad:pad + h], ztp, pad)
-    sums_y = np.zeros((w, h), np.int32) if "y" in frames else None
     sel = set(idx)
-    needed = sorted(sel | {(i + 1) % n for i in sel})
-    done = set()
-    pending = {}  # j -> r_j (in its frame), while a pair with it is still open
-
-    def add(a, b):
-        # one polygon triangle: w_a r_a r_b, accumulated in r_a's frame
-        ra, rb = pending[a], pending[b]
-        fa, fb = plan[a].frame, plan[b].frame
-        accumulate = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
-        acc = sums if fa == "x" else sums_y
-        # at the four frame changes rb is read through a strided (transposed) view
-        accumulate(acc, wts[a], ra, rb if fa == fb else rb.T)
-
+    seq = _order(n, sel, h * w)
     bsize = _batch_size(h, w)
+    # which computation (position in seq) of each endpoint every triangle pairs: the first of
+    # each, except that the polygon closes on the last computation of azimuth 0
+    first, last = {}, {}
+    for i, j in enumerate(seq):
+        first.setdefault(j, i)
+        last[j] = i
+    tri = {}  # triangle a = (a, a + 1): (position of r_a, position of r_{a+1})
+    for a in sel:
+        b = (a + 1) % n
+        tri[a] = (first[a], last[b] if b == 0 else first[b])
+    uses = {}  # position -> triangles that read it
+    for a, (pa, pb) in tri.items():
+        uses.setdefault(pa, set()).add(a)
+        uses.setdefault(pb, set()).add(a)
+    # radii live in a pool of slabs: a batch writes into free slots, and a slot is freed when
+    # every triangle reading it has been added; at most two are carried between batches (the
+    # last of the previous batch, and r_0 when it is held), so the pool never grows
+    pool = np.empty((bsize + 2, h * w), np.float32)
+    free = list(range(bsize + 2))
+    slot_of = {}  # position -> slot
+    kern_acc = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
+
+    def radius(pos):
+        # the (h, w) radii of the computation at pos, seen in the map's frame
+        slab = pool[slot_of[pos]]
+        return slab.reshape(h, w) if plan[seq[pos]].frame == "x" else slab.reshape(w, h).T
+
+    # line-order scratch, one set per worker, shared by both frames (same texel count)
+    nworkers = min(_nthreads(), bsize) if LINE_ORDER else 0
+    Pzs = np.empty((nworkers, h, w), np.float32)
+    scratch = {"x": (Pzs, np.empty((nworkers, h, kern.UNSHEAR_STRIP), np.float32)),
+               "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, kern.UNSHEAR_STRIP), np.float32))}
+    done = set()
     pos = 0
-    while pos < len(needed):
-        frame = plan[needed[pos]].frame
-        batch = [needed[pos]]
+    while pos < len(seq):
+        frame = plan[seq[pos]].frame
+        batch = [pos]
         pos += 1
-        while pos < len(needed) and len(batch) < bsize and plan[needed[pos]].frame == frame:
-            batch.append(needed[pos])
+        while pos < len(seq) and len(batch) < bsize and plan[seq[pos]].frame == frame:
+            batch.append(pos)
             pos += 1
-        radii = _radii(kern, frames, [(j, plan[j]) for j in batch], near, nearest)
-        for j, r in zip(batch, radii, strict=True):
-            pending[j] = r
-            done.add(j)
-            prv, nxt = (j - 1) % n, (j + 1) % n
-            if prv in sel and prv in done and prv in pending:
-                add(prv, j)
-            if j in sel and nxt in done and nxt in pending:
-                add(j, nxt)
-            # forget radii whose triangles are all added
-            for q in list(pending):
-                qp, qn = (q - 1) % n, (q + 1) % n
-                open_prev = qp in sel and qp not in done
-                open_next = q in sel and qn not in done
-                if not (open_prev or open_next):
-                    del pending[q]
-            if j == 0 and 0 in pending:
-                pending[0] = pending[0].copy()  # do not pin the whole batch until the end
-    if sums_y is not None:
-        sums += sums_y.T
-        del sums_y
+        for p in batch:
+            slot_of[p] = free.pop()
+        fh, fw = (h, w) if frame == "x" else (w, h)
+        _radii(kern, frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
+               pool.reshape(len(pool), fh, fw))
+        done.update(batch)
+        for a, (pa, pb) in tri.items():
+            if pa in done and pb in done and (pa in batch or pb in batch):
+                kern_acc(sums, wts[a], radius(pa), radius(pb))
+        for p in list(slot_of):
+            if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
+                free.append(slot_of.pop(p))
     return AOPartial(sums, n, tuple(idx), s)
+
+
+#: Maps from this size (texels) recompute azimuth 0 at the end to close the polygon, instead of
+#: holding its radii over the whole bake: one more azimuth (2 % of the time at D = 50) for one
+#: slab less (64 MiB at 4096 x 4096), which keeps 4096 within 1 GiB.
+RECOMPUTE_MIN_TEXELS = 4096 * 4096 // 2
+
+
+def _order(n, sel, texels):
+    """The azimuth indices to compute, in order: every endpoint of the triangles (j, j + 1) for j
+    in sel, ascending, except for azimuth 0 when it closes the polygon (j = n - 1 in sel): then
+    it comes last when nothing else needs it, and is computed twice (first and last) on maps of
+    RECOMPUTE_MIN_TEXELS or more, so that its radii are never held over the whole bake."""
+    needed = sorted(sel | {(i + 1) % n for i in sel})
+    if (n - 1) in sel and len(needed) > 2:
+        if 0 not in sel:
+            return needed[1:] + [0]
+        if texels >= RECOMPUTE_MIN_TEXELS:
+            return needed + [0]
+    return needed
 
 
 def _norm(h, w, directions):

@@ -361,29 +361,57 @@ def test_bad_arguments_are_usage_errors(kwargs, match):
         ao.bake_ao(d, s, **args)
 
 
-def test_line_buffered_and_direct_sweeps_agree_bit_for_bit(monkeypatch):
-    for shape in [(32, 32), (24, 40), (3, 50)]:
-        d = synth.synth("noise", 64, seed=7)[: shape[0], : shape[1]]
-        a = ao.bake_ao(d, 0.1, filtered=False)
-        monkeypatch.setattr(ao, "BY_LINES", False)
-        b = ao.bake_ao(d, 0.1, filtered=False)
-        monkeypatch.undo()
-        assert a.tobytes() == b.tobytes()
-
-
-def test_line_order_and_per_line_sweeps_agree_bit_for_bit(monkeypatch):
-    # _sweep_sheared (whole-map line-order buffers) against _sweep_lines (per-line buffers, used
-    # above SHEAR_MAX_TEXELS) and the direct sweep, on shapes whose lines chain into one cycle,
-    # several cycles, and with k = 0 rows (gcd cases), plus a steep non-square map
-    for shape in [(32, 32), (24, 40), (40, 24), (7, 50)]:
+@pytest.mark.parametrize("parallel", [False, True])
+def test_line_order_and_direct_sweeps_agree_bit_for_bit(monkeypatch, parallel):
+    # _sweep_sheared (line-order scratch, columns rotated back in place) against the direct sweep,
+    # on shapes whose lines chain into one cycle, several cycles, and with k = 0 rows (gcd cases),
+    # non-square maps in both orientations and a map narrower than the near field; both kernels'
+    # serial twins and parallel forms
+    if parallel:
+        monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)
+    for shape in [(32, 32), (24, 40), (40, 24), (7, 50), (50, 7), (3, 50), (33, 31)]:
         d = synth.synth("noise", 64, seed=11)[: shape[0], : shape[1]]
         a = ao.bake_ao(d, 0.1, filtered=False)
-        monkeypatch.setattr(ao, "SHEAR_MAX_TEXELS", 0)
-        b = ao.bake_ao(d, 0.1, filtered=False)
-        monkeypatch.setattr(ao, "BY_LINES", False)
-        c = ao.bake_ao(d, 0.1, filtered=False)
-        monkeypatch.undo()
-        assert a.tobytes() == b.tobytes() == c.tobytes()
+        with monkeypatch.context() as m:
+            m.setattr(ao, "LINE_ORDER", False)
+            b = ao.bake_ao(d, 0.1, filtered=False)
+        assert a.tobytes() == b.tobytes(), shape
+
+
+def test_recomputing_azimuth_zero_gives_the_same_bytes(monkeypatch):
+    # large maps compute azimuth 0 twice rather than hold its radii over the whole bake
+    d = synth.synth("bricks", 40)
+    held = ao.bake_ao(d, 0.1, directions=12, filtered=False)
+    assert ao._order(12, set(range(12)), 40 * 40) == list(range(12))
+    monkeypatch.setattr(ao, "RECOMPUTE_MIN_TEXELS", 1)
+    assert ao._order(12, set(range(12)), 40 * 40) == list(range(12)) + [0]
+    assert ao.bake_ao(d, 0.1, directions=12, filtered=False).tobytes() == held.tobytes()
+    # and for splits, where azimuth 0 may be needed only to close the polygon (then it comes last)
+    assert ao._order(12, {10, 11}, 40 * 40) == [10, 11, 0]
+    for groups in ([range(0, 5), range(5, 12)], [[11], range(11)], [[0, 11], range(1, 11)],
+                   [[0, 3, 6, 9], [1, 4, 7, 10], [2, 5, 8, 11]]):
+        parts = [ao.bake_ao_partial(d, 0.1, 12, g) for g in groups]
+        assert ao.finish_ao(*parts, filtered=False).tobytes() == held.tobytes(), groups
+
+
+def test_radii_pool_stays_small(monkeypatch):
+    # radii live in a pool of batch size + 2 slabs: every triangle of the polygon is added once,
+    # with no slab left over at the end, for whole bakes and for scattered splits
+    calls = []
+    real = ao._radii
+
+    def spy(kern, frames, scratch, items, near, nearest, pool):
+        calls.append(len(items))
+        assert pool.shape[0] == ao._batch_size(*frames[items[0][0].frame][0].shape) + 2
+        return real(kern, frames, scratch, items, near, nearest, pool)
+
+    monkeypatch.setattr(ao, "_radii", spy)
+    d = synth.synth("noise", 24, seed=3)
+    ao.bake_ao_partial(d, 0.1, 16, range(16))
+    assert sum(calls) == 16
+    calls.clear()
+    ao.bake_ao_partial(d, 0.1, 16, [1, 5, 9, 15])
+    assert sum(calls) == 8  # each chosen azimuth and its successor
 
 
 def test_serial_twins_have_their_own_cache_entries(tmp_path):

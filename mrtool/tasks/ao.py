@@ -39,6 +39,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
+    size = (img.width, img.height)
+    del img  # a packed 4096 x 4096 source is 256 MiB of pixels the bake no longer needs
     if scheduler is not None:
         from ..farm.ao import bake_ao_on
 
@@ -64,7 +66,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
             "kind": "color", "depth_scale": depth_scale,
             "params": dict(params, sheet="depth | ao")})
         written.append(os.fspath(side_by_side))
-    return {"written": written, "bits": bits, "size": (img.width, img.height),
+    return {"written": written, "bits": bits, "size": size,
             "depth_scale": depth_scale, "directions": directions, "filtered": bool(filtered),
             "min": float(occlusion.min()), "mean": float(occlusion.mean())}
 
