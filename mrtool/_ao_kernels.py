@@ -344,8 +344,23 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, buf):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _tangent(sx, sz, top, P, z0):
-    """Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P)."""
+    """Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P).
+
+    Slopes along the hull are unimodal, so the answer is the first hull point n (from the top,
+    the nearest) that beats n - 1.  On 1/f noise at 1024 it is the top, or 1, 2, 3 below it, for
+    18, 45, 27 and 10 % of the texels, and deeper for under 1 %: the first three tests are made
+    without branching on them (their outcomes are as good as random, and mispredicted branches
+    were most of the sweep's cost), then deeper answers are found by galloping and bisecting.
+    """
     n = top
+    if n >= 3:
+        c1 = _better(sx, sz, n, P, z0)
+        c2 = _better(sx, sz, n - 1, P, z0) & c1
+        c3 = _better(sx, sz, n - 2, P, z0) & c2
+        if not c3:
+            n -= np.int64(c1) + np.int64(c2)
+            return (sz[_u(n)] - z0) / (sx[_u(n)] - P)
+        n -= 3
     if n >= 1 and _better(sx, sz, n, P, z0):
         hi = n
         step = 1
@@ -490,25 +505,49 @@ def _one_azimuth(A, Ap, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, 
           st_fx[b, :ns], st_fy[b, :ns], inv_lens[b], out, out)
 
 
-#: Tile edge of :func:`accumulate`: its radii may be transposed views (azimuths swept in the
-#: transposed frame), read a tile at a time so both orders stay in cache.
+#: Tile edge of :func:`accumulate` (two float32 tiles of 16 KiB stay in L1).
 ACC_TILE = 64
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _tile(src, t, y0, x0, ny, nx, buf):
+    """buf[:ny, :nx] = the tile at (y0, x0) of src seen as (h, w): src itself, or the transpose of
+    the (w, h) array src when t (read along its rows, written down the tile's columns)."""
+    if t:
+        for i in range(nx):
+            s = src[x0 + i, y0:y0 + ny]
+            for j in range(ny):
+                buf[j, i] = s[j]
+    else:
+        for j in range(ny):
+            s = src[y0 + j, x0:x0 + nx]
+            b = buf[j]
+            for i in range(nx):
+                b[i] = s[i]
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
-def accumulate(acc, wt, ra, rb):
-    """acc += round(wt * ra * rb * 2**28), texel by texel (int32, exact).  ra and rb are (h, w),
-    either of them may be the transpose of a C-ordered (w, h) array."""
+def accumulate(acc, wt, ra, ta, rb, tb):
+    """acc += round(wt * ra * rb * 2**28), texel by texel (int32, exact).  acc is (h, w); ra is
+    (h, w), or (w, h) and read transposed when ta (an azimuth swept in the transposed frame);
+    likewise rb, tb.  Done in tiles, so transposed reads cost little more than straight ones."""
     h, w = acc.shape
     nty = (h + ACC_TILE - 1) // ACC_TILE
     for ty in prange(nty):
         y0 = ty * ACC_TILE
-        y1 = min(y0 + ACC_TILE, h)
+        ny = min(ACC_TILE, h - y0)
+        ba = np.empty((ACC_TILE, ACC_TILE), np.float32)
+        bb = np.empty((ACC_TILE, ACC_TILE), np.float32)
         for x0 in range(0, w, ACC_TILE):
-            x1 = min(x0 + ACC_TILE, w)
-            for y in range(y0, y1):
-                for x in range(x0, x1):
-                    acc[y, x] += np.int32(wt * np.float64(ra[y, x]) * np.float64(rb[y, x]) * FIXED_SCALE + 0.5)
+            nx = min(ACC_TILE, w - x0)
+            _tile(ra, ta, y0, x0, ny, nx, ba)
+            _tile(rb, tb, y0, x0, ny, nx, bb)
+            for j in range(ny):
+                ay = acc[y0 + j, x0:x0 + nx]
+                pa = ba[j]
+                pb = bb[j]
+                for i in range(nx):
+                    ay[i] += np.int32(wt * np.float64(pa[i]) * np.float64(pb[i]) * FIXED_SCALE + 0.5)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)

@@ -332,9 +332,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     kern_acc = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
 
     def radius(pos):
-        # the (h, w) radii of the computation at pos, seen in the map's frame
+        # the radii of the computation at pos in its own frame, and whether that is transposed
         slab = pool[slot_of[pos]]
-        return slab.reshape(h, w) if plan[seq[pos]].frame == "x" else slab.reshape(w, h).T
+        return (slab.reshape(h, w), False) if plan[seq[pos]].frame == "x" else (slab.reshape(w, h), True)
 
     # line-order scratch, one set per worker, shared by both frames (same texel count)
     nworkers = min(_nthreads(), bsize) if LINE_ORDER else 0
@@ -358,7 +358,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         done.update(batch)
         for a, (pa, pb) in tri.items():
             if pa in done and pb in done and (pa in batch or pb in batch):
-                kern_acc(sums, wts[a], radius(pa), radius(pb))
+                kern_acc(sums, wts[a], *radius(pa), *radius(pb))
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
