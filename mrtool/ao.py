@@ -210,10 +210,11 @@ def _batch_size(h, w):
     from numba import get_num_threads
 
     nthreads = max(1, get_num_threads())
-    # azimuths differ in cost (up to 2x): several per thread even out the threads' work;
-    # each slab is h * w float32, and the batch stays within 128 MiB (2 slabs at 4096)
-    cap = max(1, (128 << 20) // max(1, 4 * h * w))
-    return max(1, min(4 * nthreads, cap))
+    # several azimuths per thread even out the threads' work (their costs differ by up to 25 %);
+    # each slab is h * w float32, and the batch stays within 128 MiB (2 slabs at 4096), but
+    # never below one azimuth per thread: at 8192 the cap alone left one core idle
+    cap = (128 << 20) // max(1, 4 * h * w)
+    return max(nthreads, min(4 * nthreads, cap))
 
 
 def _radii(kern, frames, scratch, items, near, nearest, pool):

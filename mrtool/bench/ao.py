@@ -227,7 +227,7 @@ def run(quick: bool = False) -> str:
     knobs = [(D, 3, "bilinear") for D in (8, 16, 32, 50, 100)]
     knobs += [(50, 1, "bilinear"), (50, 2, "bilinear"), (50, 4, "bilinear"), (50, 1, "nearest"), (50, 3, "nearest")]
     lines += [f"Time against error: error over the maps above (mean of the per-map mean errors, worst p99); "
-              f"time for one {n_time}x{n_time} 1/f noise map, {_threads()} threads. `near` = steps read exactly on "
+              f"time for one {n_time}x{n_time} 1/f noise map (best of 3), {_threads()} threads. `near` = steps read exactly on "
               f"the texel's own line (default 3); `sampling` = how the sweep's far field reads the surface.", "",
               "| D | near | sampling | mean error | worst p99 | wall s | CPU s |", "| --- | --- | --- | --- | --- | --- | --- |"]
     ours = []
@@ -236,8 +236,10 @@ def run(quick: bool = False) -> str:
                 for (_n, _g, d, s), ref in zip(cases, refs, strict=True)]
         mean = float(np.mean([e[0] for e in errs]))
         p99 = float(max(e[1] for e in errs))
-        _, wall, cpu = _timed(lambda D=D, near=near, samp=samp: ao.bake_ao(dtime, 0.1, directions=D, near_steps=near,
-                                                                          sampling=samp))
+        # best of 3: single runs on a shared machine differ by 10-20 %
+        _, wall, cpu = min((_timed(lambda D=D, near=near, samp=samp: ao.bake_ao(dtime, 0.1, directions=D,
+                                                                                near_steps=near, sampling=samp))
+                            for _ in range(3)), key=lambda r: r[1])
         if near == 3 and samp == "bilinear":
             ours.append((D, mean, wall))
         lines.append(f"| {D} | {near} | {samp} | {mean:.4f} | {p99:.4f} | {wall:.3f} | {cpu:.3f} |")
