@@ -82,22 +82,44 @@ _CHILD = r"""
 import json, resource, sys, time
 import numpy as np
 from mrtool import ao, synth
-n, D = int(sys.argv[1]), int(sys.argv[2])
+
+def hwm_kib():
+    # this process's own peak resident set: VmHWM is reset by exec, while ru_maxrss keeps the
+    # parent's peak from before the fork (Linux), which here is the larger of the two
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+path, D = sys.argv[1], int(sys.argv[2])
 ao.bake_ao(synth.synth("noise", 16), 0.1, directions=D)  # load the compiled kernels
-d = synth.synth("noise", n, seed=1)
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+d = np.load(path)  # made by the parent: synth's own temporaries would hide the bake's peak
+base = hwm_kib()
 t0, c0 = time.perf_counter(), time.process_time()
 a = ao.bake_ao(d, 0.1, directions=D)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak = hwm_kib()
 print(json.dumps({"wall": wall, "cpu": cpu, "base_mib": base / 1024, "peak_mib": peak / 1024,
                   "threads": __import__("numba").get_num_threads()}))
 """
 
 
 def _bake_in_child(n, directions):
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(n), str(directions)], capture_output=True,
-                         text=True, check=True, timeout=3600)
+    import tempfile
+
+    import numpy as np
+
+    from .. import synth
+
+    with tempfile.TemporaryDirectory(prefix="mrtool-bench-") as tmp:
+        path = os.path.join(tmp, "noise.npy")
+        np.save(path, synth.synth("noise", n, seed=1))
+        out = subprocess.run([sys.executable, "-c", _CHILD, path, str(directions)], capture_output=True,
+                             text=True, check=True, timeout=3600)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -248,14 +270,27 @@ def run(quick: bool = False) -> str:
     # 3. scaling with N ---------------------------------------------------------------------------
     sizes = (256, 512) if quick else (256, 512, 1024, 2048, 4096)
     lines += ["Scaling (D = 50, 1/f noise, fresh process per size; peak = the process's maximum resident set, "
-              "base = the same before the bake: interpreter, numpy, numba, kernels and making the input map):", "",
+              "base = the same before the bake: interpreter, numpy, numba, the kernels and the input map, read from a file):", "",
               "| size | wall s | CPU s | ns per texel per direction (CPU) | peak MiB | base MiB |",
               "| --- | --- | --- | --- | --- | --- |"]
+    scaled = {}
     for nn in sizes:
         r = _bake_in_child(nn, 50)
+        scaled[nn] = r
         lines.append(f"| {nn} | {r['wall']:.2f} | {r['cpu']:.2f} | {r['cpu'] / (nn * nn * 50) * 1e9:.0f} | "
                      f"{r['peak_mib']:.0f} | {r['base_mib']:.0f} |")
     lines.append("")
+    verdicts = []
+    for nn, limit in ((1024, 1.0), (4096, 20.0)):
+        if nn in scaled:
+            ok = scaled[nn]["wall"] <= limit
+            verdicts.append(f"{nn}: {scaled[nn]['wall']:.2f} s wall (target {limit:g} s: {'met' if ok else 'NOT met'})")
+    if 4096 in scaled:
+        ok = scaled[4096]["peak_mib"] <= 1024
+        verdicts.append(f"peak at 4096: {scaled[4096]['peak_mib']:.0f} MiB (target 1 GiB: {'met' if ok else 'NOT met'})")
+    if verdicts:
+        lines += ["Targets (issue 3): " + "; ".join(verdicts) + ". Wall times on this shared machine vary by 10-20 % "
+                  "between runs.", ""]
 
     # 4. Eq. 6 against re-baking ------------------------------------------------------------------
     lines += ["Eq. 6 (rescale-ao) against re-baking at the new depth scale (the paper's approximation "
