@@ -198,6 +198,32 @@ def test_zero_weight_layer_changes_nothing_and_layers_combine():
     np.testing.assert_allclose(stack.aov[..., 2][hit], ref, atol=1e-4)
 
 
+def test_runtime_stack_renders_like_its_baked_combine():
+    # a base and a detail layer at different depth scales and weights, previewed as a runtime stack,
+    # against the same pair baked by `combine` (texel for texel: tile 1, same size, so combine's
+    # resampling is exact) and previewed as one texture: same depth (AOV), same image
+    from mrtool import ao as A
+    from mrtool import combine as CB
+
+    a, b = synth.synth("noise", 32, seed=2), synth.synth("bricks", 32)
+    sa, sb = 0.06, 0.04
+    la = RR.Layer(maps.normals_from_depth(a, sa), a, A.bake_ao(a, sa), sa)
+    lb = RR.Layer(maps.normals_from_depth(b, sb), b, A.bake_ao(b, sb), sb, wn=0.3, wd=0.3)
+    baked = CB.combine([CB.Layer(la.normal, la.ao, a, sa), CB.Layer(lb.normal, lb.ao, b, sb, wn=0.3, wd=0.3)])
+    assert baked.depth_scale == pytest.approx(sa + 0.3 * sb)
+    one = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)])
+    stack = _render([la, lb])
+    assert stack.stats["depth_scale"] == pytest.approx(baked.depth_scale)
+    np.testing.assert_array_equal(stack.aov[..., 3], one.aov[..., 3])
+    hit = one.aov[..., 3] > 0
+    assert np.abs(stack.aov[..., 2] - one.aov[..., 2])[hit].max() < 2e-3
+    assert np.abs(stack.image - one.image).mean() < 4e-3
+    # the tolerance is tight enough to see a wrong depth scale: the base's alone (the rule preview
+    # used before, 17 % shallower here) differs several times more
+    old = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)], depth_scale=sa)
+    assert np.abs(old.image - one.image).mean() > 4 * np.abs(stack.image - one.image).mean()
+
+
 def test_bad_scene_values_are_usage_errors():
     a = np.zeros((4, 4), np.float32)
     for kw, needle in ((dict(size=(0, 10)), "--size"), (dict(tile=0.0), "--tile"),

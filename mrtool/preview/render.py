@@ -64,10 +64,32 @@ def _vec3(v, what):
     return a
 
 
-def _shade_stack(layers, depth_scale, use_ao):
-    """Flatten normal + AO mip pyramids of the layers that shade (wn > 0 or AO used)."""
+def _stack_depth(layers):
+    """The stack's own depth scale and each depth layer's Eq. 2 weight, by combine's rule
+    (docs/combine.md): layer i keeps u_i = wd_i / max wd of its relief S_i, so the stack's surface
+    is Z = sum_i u_i S_i (1 - d_i), its depth scale S = sum_i u_i S_i and its depth
+    D = sum_i (u_i S_i / S) d_i.  A layer that records no depth scale takes the base's.  Returns
+    (S or None when the base records none, [(layer, u_i S_i)] for the layers with wd > 0)."""
+    base_ds = layers[0].depth_scale
+    deep = [ly for ly in layers if ly.depth is not None and ly.wd > 0]
+    if not deep:
+        return base_ds, []
+    wd_max = max(ly.wd for ly in deep)
+    own = [(ly, (ly.wd / wd_max) * (ly.depth_scale or base_ds or FALLBACK_DEPTH_SCALE)) for ly in deep]
+    if not base_ds and not all(ly.depth_scale for ly in deep):
+        return None, own
+    return sum(w for _, w in own), own
+
+
+def _shade_stack(layers, k, use_ao):
+    """Flatten normal + AO mip pyramids of the layers that shade (wn > 0 or AO used).
+
+    k: how much deeper than recorded the whole stack is drawn (--depth-scale over the stack's own
+    depth scale): every layer's normal slopes and (Eq. 6) AO follow it.  Normals combine by Eq. 1
+    and AO maps multiply as recorded, as `mrtool combine` bakes them by default, so a runtime stack
+    looks like its baked texture.
+    """
     wn_tot = sum(ly.wn for ly in layers if ly.normal is not None)
-    wd_tot = sum(ly.wd for ly in layers if ly.depth is not None)
     flats, nlevs, tiles, wns, ks, aos = [], [], [], [], [], []
     maxlev = 1
     pyramids = []
@@ -85,8 +107,6 @@ def _shade_stack(layers, depth_scale, use_ao):
             img[..., 0] = ly.normal[..., 0]
             img[..., 1] = ly.normal[..., 1]
         if has_ao:
-            ds_i = ly.depth_scale if ly.depth_scale else depth_scale
-            k = (ly.wd / wd_tot) * depth_scale / ds_i
             a = ly.ao if ly.ao.shape[:2] == (h, w) else None
             if a is None:
                 raise UsageError(f"{ly.name}: AO and normal maps differ in size")
@@ -98,8 +118,7 @@ def _shade_stack(layers, depth_scale, use_ao):
         maxlev = max(maxlev, len(pyr))
         tiles.append(ly.tile)
         wns.append(ly.wn / wn_tot if has_n and wn_tot > 0 else 0.0)
-        ds_i = ly.depth_scale if ly.depth_scale else depth_scale
-        ks.append(depth_scale / ds_i)
+        ks.append(k)
         aos.append(1.0 if has_ao else 0.0)
     if not pyramids:  # nothing shades: a flat normal, no AO
         pyramids.append(R.box_pyramid(np.array([[[0.0, 0.0, 1.0]]], np.float32)))
@@ -146,8 +165,11 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
            search="exact", steps=None, refine=None, spp=1, aov=False) -> Result:
     """Render the relief layer stack on a mesh. Returns sRGB pixels, optional AOVs and stage times.
 
-    ``layers[0]`` is the base layer (its recorded depth scale is the default ``depth_scale``, and
-    the colour texture is tiled like it). ``tile`` multiplies every layer's texture coordinates.
+    ``layers[0]`` is the base layer (the colour texture is tiled like it). The layers combine as
+    `mrtool combine` bakes them: depth by combine's weights and depth scales (:func:`_stack_depth`),
+    normals by Eq. 1, AO maps multiplied. ``depth_scale`` defaults to the stack's own (the base's
+    recorded one for a single layer); another value scales the whole stack's relief, its normal
+    slopes and (Eq. 6) its AO. ``tile`` multiplies every layer's texture coordinates.
     """
     stats: dict = {}
     t_all, c_all = time.perf_counter(), time.process_time()
@@ -163,10 +185,10 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         raise UsageError("no relief layer to render")
     eye, target, up, light = (_vec3(v, n) for v, n in
                               ((eye, "--eye"), (target, "--target"), (up, "--up"), (light, "--light")))
-    base = layers[0]
+    own_scale, own = _stack_depth(layers)
     if depth_scale is None:
-        depth_scale = base.depth_scale if base.depth_scale else FALLBACK_DEPTH_SCALE
-        if not base.depth_scale:
+        depth_scale = own_scale if own_scale else FALLBACK_DEPTH_SCALE
+        if not own_scale:
             stats["note"] = (f"the relief records no depth scale; rendering with "
                              f"{FALLBACK_DEPTH_SCALE} (give --depth-scale)")
     depth_scale = float(depth_scale)
@@ -176,8 +198,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     mode = R._mode(search)
 
     t, c = time.perf_counter(), time.process_time()
-    stack = R.depth_stack([(ly.depth, ly.tile, ly.wd) for ly in layers if ly.depth is not None and ly.wd > 0])
-    shade = _shade_stack(layers, depth_scale, ao)
+    stack = R.depth_stack([(ly.depth, ly.tile, w) for ly, w in own])
+    # a relief that records no depth scale has normals and AO of unknown depth: used as they are
+    shade = _shade_stack(layers, depth_scale / own_scale if own_scale else 1.0, ao)
     cpyr = _color_pyramid(color, color_linear)
     stats["prepare_s"] = time.perf_counter() - t
     stats["prepare_cpu_s"] = time.process_time() - c
