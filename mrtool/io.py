@@ -26,11 +26,13 @@ import signal
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .errors import InputError, OutputError, UsageError
+
+if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
+    import numpy as np
 
 # ----------------------------------------------------------------------------------------------
 # Names
@@ -224,6 +226,7 @@ def read_image(path) -> Image:
     Returns an :class:`Image` with float32 (H, W, C) pixels, unassociated alpha. Raises InputError
     naming the file for anything wrong: missing, a directory, empty, not an image, truncated.
     """
+    import numpy as np
     path = os.fspath(path)
     _check_readable(path)
     oiio = _oiio()
@@ -311,6 +314,7 @@ def resolve_bits(requested: str | None, like: Image | None, path, default: str =
 
 def check_finite(pixels: np.ndarray, what: str) -> None:
     """Refuse NaN and Inf: InputError with the count and the first position (row, column)."""
+    import numpy as np
     bad = ~np.isfinite(pixels)
     count = int(bad.sum())
     if count:
@@ -322,6 +326,7 @@ def check_finite(pixels: np.ndarray, what: str) -> None:
 
 
 def _as_hwc(pixels) -> np.ndarray:
+    import numpy as np
     arr = np.asarray(pixels)
     if arr.ndim == 2:
         arr = arr[:, :, None]
@@ -332,6 +337,7 @@ def _as_hwc(pixels) -> np.ndarray:
 
 def _quantise(arr: np.ndarray, bits: str, path: str) -> np.ndarray:
     """float -> the stored type. Integer types round to nearest after clipping to [0, 1]."""
+    import numpy as np
     if bits in ("8", "16"):
         if not np.all(np.isfinite(arr)):
             raise OutputError(f"{path}: refusing to write NaN/Inf into a {bits}-bit file")
@@ -449,6 +455,7 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
 
 
 def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, colorspace) -> None:
+    import numpy as np
     oiio = _oiio()
     h, w, nch = data.shape
     typedesc = {np.dtype(np.uint8): oiio.UINT8, np.dtype(np.uint16): oiio.UINT16,
@@ -486,6 +493,7 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
 
 
 def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> None:
+    import numpy as np
     import OpenEXR
 
     header = {
@@ -523,6 +531,7 @@ def image_bytes_digest(path) -> str:
 def read_bezier_patches(path) -> np.ndarray:
     """Bicubic Bezier patches from JSON ``{"patches": [[[x, y, z] * 16], ...]}`` (4x4 control
     points per patch, row-major), as a float64 (P, 16, 3) array. InputError naming the file."""
+    import numpy as np
     path = os.fspath(path)
     _check_readable(path)
     try:
@@ -547,6 +556,7 @@ def read_obj_mesh(path) -> dict:
     None}`` (float64 / int32). Vertices are not merged, so texture seams stay split. InputError
     naming the file when it is missing, unreadable or holds no triangles.
     """
+    import numpy as np
     path = os.fspath(path)
     _check_readable(path)
     if Path(path).suffix.lower() != ".obj":

@@ -78,6 +78,13 @@ def test_second_real_build_is_a_noop(clean_small):
     assert r.returncode == 0 and "nothing to do, 3 outputs up to date" in r.stderr
 
 
+def test_noop_build_imports_no_heavy_module(clean_small):
+    # a Makefile calls `mrtool build` on every make: with nothing to do it must stay light
+    from mrtool.bench.startup import heavy_modules_loaded
+
+    assert heavy_modules_loaded(["build", str(clean_small / "scene.toml"), "-q"]) == []
+
+
 def test_sigterm_then_rerun_gives_the_clean_bytes(tmp_path, clean_small):
     folder = small_project(tmp_path / "killed")
     proc = subprocess.Popen(mrtool_executable() + ["build", "scene.toml", "-j", "2"], cwd=folder,
