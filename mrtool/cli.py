@@ -206,7 +206,9 @@ def bench(names, quick, write, doc):
         raise UsageError(f"bench {', '.join(unknown)}: unknown; available: {', '.join(known)}")
     for name in names or known:
         _say(f"mrtool bench {name} ...")
-        section = benchmarks.run(name, quick=quick)
+        # figures go beside the doc only when its sections are written
+        figures = os.path.join(os.path.dirname(os.path.abspath(doc)), "bench") if write else None
+        section = benchmarks.run(name, quick=quick, figures=figures)
         click.echo(section)
         if write:
             benchmarks.write_section(doc, name, section)

@@ -17,9 +17,34 @@ def names() -> list[str]:
     return sorted(f[:-3] for f in os.listdir(here) if f.endswith(".py") and not f.startswith("_"))
 
 
-def run(name: str, quick: bool = False) -> str:
+#: Where figures go while a benchmark runs: the folder its section's links point into when the
+#: section is being written (--write), else None (a scratch folder).
+_figures: str | None = None
+
+
+def figure_path(filename: str) -> str:
+    """Where a benchmark saves a figure its section links to as ``bench/<filename>``.
+
+    docs/bench/ (beside the --doc file) when the section is being written; otherwise a scratch
+    folder, so that a look at the numbers, or a --quick smoke run, leaves the figures that the
+    written sections show as they were.
+    """
+    import tempfile
+
+    folder = _figures or os.path.join(tempfile.gettempdir(), "mrtool-bench-figures")
+    os.makedirs(folder, exist_ok=True)
+    return os.path.join(folder, filename)
+
+
+def run(name: str, quick: bool = False, figures: str | None = None) -> str:
+    """Run benchmark ``name``; ``figures``: the folder for its figures (None: a scratch folder)."""
+    global _figures
     module = importlib.import_module(f"{__name__}.{name}")
-    return module.run(quick=quick).rstrip() + "\n"
+    _figures = figures
+    try:
+        return module.run(quick=quick).rstrip() + "\n"
+    finally:
+        _figures = None
 
 
 def write_section(doc_path: str, name: str, section: str) -> None:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-PLOT = ROOT / "docs" / "bench" / "ao_time_error.png"
+PLOT = "ao_time_error.png"  # under docs/bench/ when the section is written (bench.figure_path)
 
 
 def _naive():
@@ -350,7 +350,9 @@ def run(quick: bool = False) -> str:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        PLOT.parent.mkdir(parents=True, exist_ok=True)
+        from . import figure_path
+
+        plot = Path(figure_path(PLOT))
         fig, ax = plt.subplots(figsize=(6, 4))
         if same_map:
             ax.loglog([o[2] for o in same_map], [o[1] for o in same_map], "o-", label="mrtool, D = 8..100")
@@ -369,11 +371,11 @@ def run(quick: bool = False) -> str:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
         fig.tight_layout()
-        tmp = PLOT.with_suffix(".tmp.png")
+        tmp = plot.with_suffix(".tmp.png")
         fig.savefig(tmp, dpi=110)
-        os.replace(tmp, PLOT)
+        os.replace(tmp, plot)
         plt.close(fig)
-        lines += [f"![time against error]({os.path.relpath(PLOT, ROOT / 'docs')})", ""]
+        lines += [f"![time against error](bench/{PLOT})", ""]
     except ImportError:
         lines += ["(matplotlib not installed: no plot)", ""]
     return "\n".join(lines)

@@ -147,7 +147,6 @@ def _task_times(layers, spec, big):
 
 def _figure() -> str:
     """docs/bench/combine_modes.png: one fixture combination's normal and AO modes side by side."""
-    import os
 
     import numpy as np
 
@@ -171,8 +170,9 @@ def _figure() -> str:
         tiles.append(np.repeat(a[:, :, None], 3, 2))
     gap = np.full((256, 4, 3), 0.5, np.float32)
     sheet = np.concatenate([t for tile in tiles for t in (tile, gap)][:-1], axis=1)
-    out = os.path.join(_root(), "docs", "bench", "combine_modes.png")
-    os.makedirs(os.path.dirname(out), exist_ok=True)
+    from . import figure_path
+
+    out = figure_path("combine_modes.png")
     io.write_image(out, sheet, bits="8", metadata={"kind": "color", "params": {"bench": "combine", "combo": title}})
     return (f"![{title}, top-left 256x256 of {size}x{size}: shaded normals weighted | derivative | from-depth, "
             f"then AO multiply | multiply + Eq. 6 | rebake](bench/combine_modes.png)\n\n"

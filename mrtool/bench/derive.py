@@ -386,7 +386,9 @@ def run(quick: bool = False) -> str:
                   f"| whole task: read 8-bit PNG, derive, write 16-bit depth + normal TIFF | {cw:.3f} | {cp:.3f} |",
                   "", "Process time counts all threads (the FFTs use every core)."]
         if not quick:
-            plot = _plot(real, results, os.path.join(_repo_root(), "docs", "bench", "derive.jpg"))
+            from . import figure_path
+
+            plot = _plot(real, results, figure_path("derive.jpg"))
             if plot:
                 labels = []
                 for k in real:

@@ -178,8 +178,9 @@ def _plot(curves):
         import matplotlib.pyplot as plt
     except ImportError:
         return None
-    os.makedirs(os.path.join("docs", "bench"), exist_ok=True)
-    path = os.path.join("docs", "bench", "preview_time_error.png")
+    from . import figure_path
+
+    path = figure_path("preview_time_error.png")
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
     for name, pts in curves.items():
         lin = [(t, e) for m, t, e in pts if m != "exact"]
@@ -237,7 +238,7 @@ def run(quick: bool = False) -> str:
         "(the issue's limit is 1.5 s).",
     ]
     if plot:
-        lines += ["", f"![time against error]({os.path.relpath(plot, 'docs')})"]
+        lines += ["", f"![time against error](bench/{os.path.basename(plot)})"]
     lines += ["", f"Run with quick={quick}, {os.cpu_count()} cores visible, load average {load:.1f} at the start "
               "(wall times above the CPU times mean other jobs shared the cores)."]
     return "\n".join(lines)
