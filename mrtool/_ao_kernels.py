@@ -56,6 +56,27 @@ def _better(sx, sz, n, P, z0):
     return (sz[a] - z0) * (sx[b] - P) > (sz[b] - z0) * (sx[a] - P)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _push(sx, sz, top, q, z):
+    """Push the point (q, z) onto the upper convex hull sx, sz [0..top] of the points ahead
+    (Andrew's chain, right to left: first drop the top while it lies on or below q -> next).
+    Returns the new top, or -1 when the stack is full (the caller redoes the azimuth with a
+    larger one)."""
+    while top >= 1:
+        t0 = _u(top)
+        t1 = _u(top - 1)
+        if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
+            top -= 1
+        else:
+            break
+    top += 1
+    if top == sx.shape[0]:
+        return -1
+    sx[_u(top)] = q
+    sz[_u(top)] = z
+    return top
+
+
 @njit(cache=True, error_model="numpy")
 def _line_tables(h, w, k, nearest):
     """Per-step tables of the line family y = r + c k / w: (flm, fr, rnm), each (w,).
@@ -115,7 +136,6 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
     form (w <= kfar) and as its check.
     """
     h, w = A.shape
-    cap = sx.shape[0]
     g = _gcd(k, h) if k != 0 else h
     nlines = h // g
     C = nlines * w  # the line closes after C steps
@@ -155,20 +175,9 @@ def _sweep_direct(A, k, flip, kfar, nearest, sx, sz, far):
             if row0 >= h:
                 row0 -= h
             z = np.float64(_line_height(A, h, row0, fr[qc], w - 1 - qc if flip else qc))
-            # keep the upper convex hull of the points ahead (Andrew's chain,
-            # right to left): drop the top while it lies on or below q -> next
-            while top >= 1:
-                t0 = _u(top)
-                t1 = _u(top - 1)
-                if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
-                    top -= 1
-                else:
-                    break
-            top += 1
-            if top == cap:
+            top = _push(sx, sz, top, q, z)
+            if top < 0:
                 return False
-            sx[_u(top)] = q
-            sz[_u(top)] = z
             # the texel that observes at P = q - kfar (column pc, line row pr)
             j = pr + rnm[pc]
             if j >= h:
@@ -266,7 +275,6 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, buf):
     the observer).
     """
     h, w = A.shape
-    cap = sx.shape[0]
     g = _gcd(k, h) if k != 0 else h
     nlines = h // g
     C = nlines * w
@@ -319,18 +327,9 @@ def _sweep_sheared(A, k, flip, kfar, nearest, sx, sz, far, Pz, buf):
                 cp = c + kfar
                 z = np.float64(zcur[_u(cb + cd * cp)] if cp < w else znxt[_u(cb + cd * (cp - w))])
                 q = P + kfar
-                while top >= 1:
-                    t0 = _u(top)
-                    t1 = _u(top - 1)
-                    if (sz[t0] - z) * (sx[t1] - q) <= (sz[t1] - z) * (sx[t0] - q):
-                        top -= 1
-                    else:
-                        break
-                top += 1
-                if top == cap:
+                top = _push(sx, sz, top, q, z)
+                if top < 0:
                     return False
-                sx[_u(top)] = q
-                sz[_u(top)] = z
                 i = _u(cb + cd * c)
                 fcur[i] = _tangent(sx, sz, top, P, np.float64(fcur[i]))
                 P -= 1
