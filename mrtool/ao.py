@@ -95,14 +95,18 @@ def _check_depth(depth):
     return d
 
 
-def _check_scale(depth_scale):
+def _nonnegative(value, what, hint=""):
     try:
-        s = float(depth_scale)
+        v = float(value)
     except (TypeError, ValueError):
-        raise UsageError(f"depth scale must be a number >= 0, got {depth_scale!r}") from None
-    if not math.isfinite(s) or s < 0:
-        raise UsageError(f"depth scale must be a finite number >= 0 (typically 0.02 to 0.2), got {depth_scale!r}")
-    return s
+        raise UsageError(f"{what} must be a number >= 0, got {value!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise UsageError(f"{what} must be a finite number >= 0{hint}, got {value!r}")
+    return v
+
+
+def _check_scale(depth_scale):
+    return _nonnegative(depth_scale, "depth scale", " (typically 0.02 to 0.2)")
 
 
 def _check_directions(directions):
@@ -460,12 +464,7 @@ def rescale_ao(ao, k):
     new_depth_scale / old_depth_scale >= 0.  AO = 1 stays 1; k = 0 gives 1
     everywhere (no relief).  Returns float32 of ao's shape, in [0, 1].
     """
-    try:
-        kk = float(k)
-    except (TypeError, ValueError):
-        raise UsageError(f"scale must be a number >= 0, got {k!r}") from None
-    if not math.isfinite(kk) or kk < 0:
-        raise UsageError(f"scale must be a finite number >= 0, got {k!r}")
+    kk = _nonnegative(k, "scale")
     a = np.asarray(ao, dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise UsageError("AO holds NaN/Inf values")
