@@ -149,7 +149,7 @@ def _trace_stack_range(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d_start, d_
     return d
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")
 def _node_min(mflat, off, mw_, h, w, level, X, Y, kx, ky, d):
     """Shallowest depth of the level-`level` node of one layer holding point (X, Y), and the depth at
     which the ray leaves that node."""
@@ -237,35 +237,7 @@ def _trace_mip(dflat, doff, dh, dw, mflat, moff, mh, mw, nlev, X0, Y0, kx, ky, d
             if top > 0:
                 level = 1
             continue
-        bx = _CELL_BIAS if kx > 0 else (-_CELL_BIAS if kx < 0 else 0.0)
-        by = _CELL_BIAS if ky > 0 else (-_CELL_BIAS if ky < 0 else 0.0)
-        fx = math.floor(X + bx)
-        fy = math.floor(Y + by)
-        cx = _wrap(int(fx), w)
-        cy = _wrap(int(fy), h)
-        nx = cx >> level
-        ny = cy >> level
-        size = 1 << level
-        x_lo = fx - cx + nx * size
-        x_hi = x_lo + size
-        if x_hi > fx - cx + w:
-            x_hi = fx - cx + w
-        y_lo = fy - cy + ny * size
-        y_hi = y_lo + size
-        if y_hi > fy - cy + h:
-            y_hi = fy - cy + h
-        tx = math.inf
-        if kx > 0:
-            tx = (x_hi - X) / kx
-        elif kx < 0:
-            tx = (x_lo - X) / kx
-        ty = math.inf
-        if ky > 0:
-            ty = (y_hi - Y) / ky
-        elif ky < 0:
-            ty = (y_lo - Y) / ky
-        d_exit = d + min(tx, ty)
-        m = mflat[moff[level] + ny * mw[level] + nx]
+        m, d_exit = _node_min(mflat, moff[level], mw[level], h, w, level, X, Y, kx, ky, d)
         if d < m:
             if m < d_exit:
                 d = m
