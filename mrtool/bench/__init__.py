@@ -47,6 +47,25 @@ def run(name: str, quick: bool = False, figures: str | None = None) -> str:
         _figures = None
 
 
+def timed_command(args, cwd, env=None) -> tuple[float, float]:
+    """(wall s, CPU s of the child and its children) of one command; raises RuntimeError with its
+    output if it fails. ``env`` adds to the current environment."""
+    import resource
+    import subprocess
+    import time
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    r = subprocess.run(args, cwd=cwd, capture_output=True, text=True,
+                       env={**os.environ, **(env or {})})
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
 def write_section(doc_path: str, name: str, section: str) -> None:
     """Replace (or append) benchmark ``name``'s section in the Markdown file ``doc_path``."""
     from ..io import atomic_output

@@ -20,10 +20,10 @@ import hashlib
 import heapq
 import math
 import os
-import resource
-import subprocess
 import tempfile
 import time
+
+from . import timed_command as _cmd
 
 #: Assumed farm network for the estimate: 10 Gbit/s Ethernet, ~1.1 GB/s usable.
 BANDWIDTH_B_S = 1.1e9
@@ -44,17 +44,6 @@ def _tree(root):
     return out
 
 
-def _cmd(args, cwd, env=None):
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    r = subprocess.run(args, cwd=cwd, capture_output=True, text=True,
-                       env={**os.environ, **(env or {})})
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    if r.returncode != 0:
-        raise RuntimeError((r.stderr or r.stdout).strip().splitlines()[-1])
-    return wall, cpu
 
 
 def _compute_times(stream, prefix):

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import resource
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
+
+from . import timed_command as _timed
 
 #: The issue's target for a no-op rebuild of the example scene.
 NOOP_TARGET_S = 0.5
@@ -47,18 +46,6 @@ def _mrtool() -> list[str]:
     return [exe] if os.path.exists(exe) else [sys.executable, "-m", "mrtool.cli"]
 
 
-def _run(args, cwd, env=None) -> tuple[float, float]:
-    """(wall s, CPU s of the child) of one command; raises with its output if it fails."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    r = subprocess.run(args, cwd=cwd, capture_output=True, text=True,
-                       env={**os.environ, **(env or {})})
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if r.returncode != 0:
-        raise RuntimeError(f"{' '.join(args)} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return wall, cpu
 
 
 def _digests(folder: str) -> dict:
@@ -81,19 +68,19 @@ def run(quick: bool = False) -> str:
         # one numba compile for everyone, so that clean builds time the work, not the compiler
         env = {"MRTOOL_CACHE_DIR": os.path.join(tmp, "user-cache")}
         warm = _copy_project(os.path.join(tmp, "warm"))
-        _run(mr + ["build", "scene.toml", *targets, "-q"], warm, env)
+        _timed(mr + ["build", "scene.toml", *targets, "-q"], warm, env)
 
         results = {}
         for jobs in (1, 2):
             proj = _copy_project(os.path.join(tmp, f"j{jobs}"))
-            wall, cpu = _run(mr + ["build", "scene.toml", *targets, "-q", "-j", str(jobs)], proj,
+            wall, cpu = _timed(mr + ["build", "scene.toml", *targets, "-q", "-j", str(jobs)], proj,
                              env)
             rows.append((f"clean build, -j{jobs}", wall, cpu))
             results[jobs] = (proj, _digests(os.path.join(proj, "out")))
         proj, ref = results[1]
         checks.append(("-j2 clean build = -j1 clean build", results[2][1] == ref))
 
-        noop = [_run(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
+        noop = [_timed(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
                 for _ in range(repeats)]
         wall = statistics.median(w for w, _ in noop)
         cpu = statistics.median(c for _, c in noop)
@@ -107,18 +94,18 @@ def run(quick: bool = False) -> str:
         with open(recipe, "w") as f:
             f.write(text.replace('{ source = "gravel", wn = 0.3, wd = 0.3, tile = 4 },\n]',
                                  '{ source = "gravel", wn = 0.3, wd = 0.5, tile = 4 },\n]', 1))
-        wall, cpu = _run(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
+        wall, cpu = _timed(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
         rows.append(("rebuild after one layer weight changed", wall, cpu))
         with open(recipe, "w") as f:
             f.write(text)
-        wall, cpu = _run(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
+        wall, cpu = _timed(mr + ["build", "scene.toml", *targets, "-q"], proj, env)
         rows.append(("...and changed back (all from the cache)", wall, cpu))
         checks.append(("changed back: outputs equal the clean build's",
                        _digests(os.path.join(proj, "out")) == ref))
 
         if shutil.which("make"):
             hand = results[2][0]
-            _run(["make", "hand", f"MRTOOL={' '.join(mr)}"], hand, env)
+            _timed(["make", "hand", f"MRTOOL={' '.join(mr)}"], hand, env)
             same = _digests(os.path.join(hand, "hand")).get("castle_wall.png") == \
                 ref.get("castle_wall.png")
             checks.append(("castle_wall.png made by hand (examples/Makefile) = recipe's", same))
