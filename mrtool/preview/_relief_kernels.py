@@ -44,6 +44,21 @@ def _wrap(a, n):
     return r
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _corners(fx, fy, h, w):
+    """Columns c0, c1 and rows r0, r1 (wrapped) of the bilinear cell whose lower corner is the
+    texel (floor(x), floor(y)) = (fx, fy)."""
+    c0 = _wrap(int(fx), w)
+    r0 = _wrap(int(fy), h)
+    c1 = c0 + 1
+    if c1 == w:
+        c1 = 0
+    r1 = r0 + 1
+    if r1 == h:
+        r1 = 0
+    return c0, c1, r0, r1
+
+
 @nb.njit(cache=True, nogil=True)
 def _cell_quadratic(dflat, off, h, w, X, Y, kx, ky, d):
     """Locate the cell of point (X, Y) (moving along (kx, ky)) and return the bilinear depth along
@@ -55,14 +70,7 @@ def _cell_quadratic(dflat, off, h, w, X, Y, kx, ky, d):
     fy = math.floor(Y + by)
     u0 = X - fx
     v0 = Y - fy
-    c0 = _wrap(int(fx), w)
-    r0 = _wrap(int(fy), h)
-    c1 = c0 + 1
-    if c1 == w:
-        c1 = 0
-    r1 = r0 + 1
-    if r1 == h:
-        r1 = 0
+    c0, c1, r0, r1 = _corners(fx, fy, h, w)
     d00 = dflat[off + r0 * w + c0]
     d10 = dflat[off + r0 * w + c1]
     d01 = dflat[off + r1 * w + c0]
@@ -264,14 +272,7 @@ def _depth_at(dflat, doff, dh, dw, dwt, X0, Y0, kx, ky, nl, d):
         fy = math.floor(Y)
         u = X - fx
         v = Y - fy
-        c0 = _wrap(int(fx), w)
-        r0 = _wrap(int(fy), h)
-        c1 = c0 + 1
-        if c1 == w:
-            c1 = 0
-        r1 = r0 + 1
-        if r1 == h:
-            r1 = 0
+        c0, c1, r0, r1 = _corners(fx, fy, h, w)
         o = doff[i]
         val = ((1 - u) * (1 - v) * dflat[o + r0 * w + c0] + u * (1 - v) * dflat[o + r0 * w + c1]
                + (1 - u) * v * dflat[o + r1 * w + c0] + u * v * dflat[o + r1 * w + c1])
@@ -352,14 +353,7 @@ def _bilerp3(flat, off, h, w, s, t, out, o3):
     fy = math.floor(y)
     u = x - fx
     v = y - fy
-    c0 = _wrap(int(fx), w)
-    r0 = _wrap(int(fy), h)
-    c1 = c0 + 1
-    if c1 == w:
-        c1 = 0
-    r1 = r0 + 1
-    if r1 == h:
-        r1 = 0
+    c0, c1, r0, r1 = _corners(fx, fy, h, w)
     w00 = (1 - u) * (1 - v) * o3
     w10 = u * (1 - v) * o3
     w01 = (1 - u) * v * o3
