@@ -48,6 +48,38 @@ def local_cluster(n_workers: int = 2, **kw):
         cluster.close(timeout=START_TIMEOUT_S)
 
 
+def start_in_thread(fn):
+    """Run fn() in a thread. Returns (thread, outcome): outcome gets "result", or "error" with
+    whatever fn raised."""
+    import threading
+
+    outcome = {}
+
+    def run():
+        try:
+            outcome["result"] = fn()
+        except BaseException as exc:   # reported by the test
+            outcome["error"] = exc
+
+    t = threading.Thread(target=run)
+    t.start()
+    return t, outcome
+
+
+def worker_running(client, matches, *, timeout=30.0, poll=0.02):
+    """Address of a worker that is processing a task whose key (as text) ``matches``; None if none
+    did within ``timeout`` seconds."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for addr, keys in client.processing().items():
+            if any(matches(str(k)) for k in keys):
+                return addr
+        time.sleep(poll)
+    return None
+
+
 class FakeSteps(WorkerPlugin):
     """Worker plugin: the pipeline's test-only steps (tests/pipeline_fakes.py) on every worker,
     including workers restarted after a kill, with the test's environment (log file, delay)."""

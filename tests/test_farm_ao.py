@@ -8,8 +8,6 @@ per-azimuth fixed-point polygon sums) over arbitrary splits, then against mrtool
 import os
 import random
 import signal
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -19,7 +17,7 @@ from hypothesis import strategies as st
 from mrtool import ao, synth
 from mrtool.errors import UsageError
 from mrtool.farm.ao import add_partials, bake_ao_split, reduce_tree, split_azimuths
-from tests.farm_helpers import local_cluster
+from tests.farm_helpers import local_cluster, start_in_thread, worker_running
 from tests.farm_naive import naive_finish, naive_partial
 
 pytestmark = pytest.mark.timeout(240)
@@ -195,29 +193,13 @@ def test_split_bake_survives_a_worker_killed_mid_bake(cluster):
     d = synth.synth("noise", 384, seed=11)
     want = ao.bake_ao(d, 0.1, directions=50)
     pids = client.run(os.getpid)
-    out, err = {}, {}
-
-    def run():
-        try:
-            out["ao"] = bake_ao_split(d, 0.1, directions=50, client=client, parts=4)
-        except BaseException as exc:
-            err["e"] = exc
-
-    t = threading.Thread(target=run)
-    t.start()
-    victim = None
-    deadline = time.monotonic() + 30
-    while victim is None and time.monotonic() < deadline:
-        for addr, keys in client.processing().items():
-            if any("-azimuths-" in str(k) for k in keys):
-                victim = addr
-                break
-        time.sleep(0.02)
+    t, outcome = start_in_thread(lambda: bake_ao_split(d, 0.1, directions=50, client=client, parts=4))
+    victim = worker_running(client, lambda key: "-azimuths-" in key)
     assert victim is not None, "no AO task started"
     os.kill(pids[victim], signal.SIGKILL)
     t.join(180)
-    assert not t.is_alive() and not err, err
-    assert out["ao"].tobytes() == want.tobytes()
+    assert not t.is_alive() and "error" not in outcome, outcome.get("error")
+    assert outcome["result"].tobytes() == want.tobytes()
     client.wait_for_workers(2, timeout=60)
     assert pids[victim] not in set(client.run(os.getpid).values())
 

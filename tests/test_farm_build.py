@@ -10,7 +10,6 @@ tests/test_farm_real.py runs real image steps.
 
 import os
 import signal
-import threading
 import time
 
 import pytest
@@ -19,7 +18,7 @@ from mrtool.errors import InputError
 from mrtool.pipeline.engine import BuildFailed
 from mrtool.tasks.build import build
 from tests import pipeline_fakes
-from tests.farm_helpers import FakeSteps, local_cluster
+from tests.farm_helpers import FakeSteps, local_cluster, start_in_thread, worker_running
 from tests.test_pipeline import OUTS, make_scene
 
 pytestmark = pytest.mark.timeout(180)
@@ -150,31 +149,15 @@ def test_a_worker_killed_mid_build_is_retried_and_the_output_is_right(tmp_path, 
     configure(MRTOOL_FAKE_SLEEP="1.5")
     recipe = make_scene(tmp_path / "farm")
     pids_before = client.run(os.getpid)
-    result, error = {}, {}
-
-    def run():
-        try:
-            result["r"] = quiet_build(recipe, targets=["stone"], scheduler=client)
-        except BaseException as exc:   # reported below
-            error["e"] = exc
-
-    t = threading.Thread(target=run)
-    t.start()
+    t, outcome = start_in_thread(lambda: quiet_build(recipe, targets=["stone"], scheduler=client))
     # wait until a worker is running a product, then SIGKILL that worker process
-    victim = None
-    deadline = time.monotonic() + 30
-    while victim is None and time.monotonic() < deadline:
-        for addr, keys in client.processing().items():
-            if any(str(k).startswith("mrtool-") for k in keys):
-                victim = addr
-                break
-        time.sleep(0.05)
+    victim = worker_running(client, lambda key: key.startswith("mrtool-"), poll=0.05)
     assert victim is not None, "no product started on the cluster"
     time.sleep(0.5)   # well inside the 1.5 s step
     os.kill(pids_before[victim], signal.SIGKILL)
     t.join(120)
     assert not t.is_alive()
-    assert not error, error
+    assert "error" not in outcome, outcome.get("error")
     assert outputs(tmp_path / "farm")["out/stone.png"] == outputs(tmp_path / "ref")["out/stone.png"]
     # the killed process is gone and the nanny replaced it: the cluster has two workers again
     client.wait_for_workers(2, timeout=60)
