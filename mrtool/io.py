@@ -372,13 +372,9 @@ def _metadata_strings(metadata: dict | None) -> dict[str, str]:
     return out
 
 
-@contextlib.contextmanager
-def atomic_output(path):
-    """Yield a temporary path beside ``path`` (same extension); rename it over ``path`` on success.
-
-    The temporary file is removed on any error or interruption, so ``path`` is either its old content
-    or the complete new one. Permissions follow the umask (mkstemp's 0600 is widened first).
-    """
+def check_writable(path) -> None:
+    """OutputError now, naming the file, if ``path`` cannot be written: its folder is missing or
+    read-only, or the path is a folder. Commands call it for every output before any work."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
@@ -387,6 +383,18 @@ def atomic_output(path):
         raise OutputError(f"{path}: folder {folder} is not writable")
     if os.path.isdir(path):
         raise OutputError(f"{path}: is a directory")
+
+
+@contextlib.contextmanager
+def atomic_output(path):
+    """Yield a temporary path beside ``path`` (same extension); rename it over ``path`` on success.
+
+    The temporary file is removed on any error or interruption, so ``path`` is either its old content
+    or the complete new one. Permissions follow the umask (mkstemp's 0600 is widened first).
+    """
+    path = os.fspath(path)
+    check_writable(path)
+    folder = os.path.dirname(os.path.abspath(path))
     base = os.path.basename(path)
     stem, ext = os.path.splitext(base)
     # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would

@@ -40,19 +40,6 @@ def _guess_kind(image):
     return guess_kind(dataclasses.replace(image, pixels=image.pixels[::step, ::step]))
 
 
-def _check_writable(path):
-    """OutputError now (before any work or any other output) if ``path`` cannot be written."""
-    from ..errors import OutputError
-
-    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
-    if not os.path.isdir(folder):
-        raise OutputError(f"{os.fspath(path)}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise OutputError(f"{os.fspath(path)}: folder {folder} is not writable")
-    if os.path.isdir(path):
-        raise OutputError(f"{os.fspath(path)}: is a directory")
-
-
 def _normal_pixels(image):
     """(H, W, 3) unit normals, in the file's convention, of a normal map or packed texture."""
     from .. import maps
@@ -112,7 +99,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     io.check_finite(image.pixels, image.path)
     out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}
     for p in outs:
-        _check_writable(p)
+        io.check_writable(p)
 
     srgb = photo_is_srgb(image)
     warnings = []
