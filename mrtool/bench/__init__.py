@@ -47,6 +47,19 @@ def run(name: str, quick: bool = False, figures: str | None = None) -> str:
         _figures = None
 
 
+def test_reference(name: str):
+    """A slow, obviously right reference from the source tree's tests/ (``tests/<name>.py``),
+    loaded by path: benchmarks measure against the same references the tests check with."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "tests", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def timed_command(args, cwd, env=None) -> tuple[float, float]:
     """(wall s, CPU s of the child and its children) of one command; raises RuntimeError with its
     output if it fails. ``env`` adds to the current environment."""

@@ -9,7 +9,6 @@ interpreter, numpy and the compiled kernels already loaded shown separately.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -23,11 +22,9 @@ PLOT = "ao_time_error.png"  # under docs/bench/ when the section is written (ben
 
 
 def _naive():
-    path = ROOT / "tests" / "naive_ao.py"
-    spec = importlib.util.spec_from_file_location("naive_ao", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from . import test_reference
+
+    return test_reference("naive_ao")
 
 
 def _downscale(a, n):

@@ -3,7 +3,7 @@ render / whole-command times of the issue's target scene (512x512 teapot, exact,
 
 Error: the view rays of a 256x256 render of the plane (default camera), moved into tangent space,
 intersected with the same bilinear depth field by tiny steps (4000 per unit depth, then 40
-bisections). A hit counts as right when it lies within half a texel of the reference's. Times are
+bisections: ``brute_force_hit`` of tests/preview_reference.py, the tests' own reference). A hit counts as right when it lies within half a texel of the reference's. Times are
 medians over repeats, wall clock and process CPU time (the CPU time is less sensitive to other jobs
 on a shared machine).
 """
@@ -20,47 +20,10 @@ import time
 
 import numpy as np
 
+from . import test_reference
+
 REPEATS = 5
 LINEAR_STEPS = (8, 16, 32, 64, 128, 256)
-
-
-def _bilinear(depth, s, t):
-    h, w = depth.shape
-    x = s * w - 0.5
-    y = (1.0 - t) * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx, fy = x - x0, y - y0
-    c0 = x0.astype(np.int64) % w
-    r0 = y0.astype(np.int64) % h
-    c1, r1 = (c0 + 1) % w, (r0 + 1) % h
-    d = depth.astype(np.float64)
-    return (1 - fx) * (1 - fy) * d[r0, c0] + fx * (1 - fy) * d[r0, c1] + (1 - fx) * fy * d[r1, c0] + fx * fy * d[r1, c1]
-
-
-def _brute_force(depth, s0, t0, sd, td, steps=4000, bisections=40):
-    hit = np.ones(s0.shape)
-    lo = np.zeros(s0.shape)
-    found = np.zeros(s0.shape, bool)
-    d = np.linspace(0.0, 1.0, steps + 1)
-    for k in range(0, steps + 1, 200):
-        dd = d[k:k + 200][None, :]
-        below = dd >= _bilinear(depth, s0[:, None] + sd[:, None] * dd, t0[:, None] + td[:, None] * dd)
-        new = below.any(axis=1) & ~found
-        j = k + below.argmax(axis=1)
-        hit = np.where(new, d[np.minimum(j, steps)], hit)
-        lo = np.where(new, d[np.maximum(j - 1, 0)], lo)
-        found |= new
-        if found.all():
-            break
-    hi = hit.copy()
-    lo = np.where(hit == 0.0, 0.0, lo)
-    for _ in range(bisections):
-        mid = 0.5 * (lo + hi)
-        below = mid >= _bilinear(depth, s0 + sd * mid, t0 + td * mid)
-        hi = np.where(below, mid, hi)
-        lo = np.where(below, lo, mid)
-    return np.where(hit == 0.0, 0.0, hi)
 
 
 def _plane_rays(size, depth_scale):
@@ -102,12 +65,13 @@ def _accuracy(quick):
     size = 128 if quick else 256
     ds = 0.08
     s0, t0, sd, td = _plane_rays(size, ds)
+    brute_force_hit = test_reference("preview_reference").brute_force_hit
     rows = []
     maps = {"bricks": synth.synth("bricks", 256), "noise": synth.synth("noise", 256, seed=1),
             "one-texel walls": _walls(256)}
     curves = {}
     for name, depth in maps.items():
-        ref = _brute_force(depth, s0, t0, sd, td)
+        ref = brute_force_hit([(depth, 1.0, 1.0)], s0, t0, sd, td)
         stack = R.depth_stack([(depth, 1.0, 1.0)])
         modes = [("exact", None)] + [("linear", n) for n in (LINEAR_STEPS[:3] if quick else LINEAR_STEPS)]
         R.intersect(stack, s0[:8], t0[:8], sd[:8], td[:8])  # load the kernel outside the timing
