@@ -10,7 +10,7 @@ OUT    := out
 # Each capability adds its demo step here (and a demo-NAME target below).
 DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-ao demo-pipeline demo-farm
 
-.PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
+.PHONY: all demo test bench lint clean distclean venv corpus fit-derive $(DEMO_TARGETS)
 
 all: test
 
@@ -36,6 +36,15 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.bench-installed
 	$(MRTOOL) bench --write
+
+# The derive corpus (issue 12): about 1.8 GB of Debian game-data packages fetched with apt-get
+# download into .corpus/ (git-ignored), sets written at 256 and 512 texels, tools/corpus_manifest.json
+# rewritten. Never needed by `make test` or `make demo`. fit-derive refits derive's presets on it.
+corpus: $(VENV)/.installed
+	$(BIN)/python tools/corpus.py
+
+fit-derive: $(VENV)/.installed
+	$(BIN)/python tools/fit_derive.py
 
 demo: $(DEMO_TARGETS)
 	@echo

@@ -278,7 +278,10 @@ def rescale_ao(ao_map, output, scale, depth_scale, bits):
 # --- derive (issue 6) ---
 # derive, normals, integrate; `info --against` is wired into the info command above.
 
-_PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.derive.PRESETS (tested)
+# The library's own preset table (mrtool.derive imports nothing heavy at module level).
+from .derive import PRESETS as _DERIVE_PRESETS  # noqa: E402
+
+_PRESET_NAMES = tuple(_DERIVE_PRESETS)
 
 
 def _bits_word(bits: str) -> str:
@@ -300,10 +303,12 @@ def _depth_scale_option(required):
               help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked when mrtool.ao exists).")
 @_depth_scale_option(required=False)
 @click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
-              help="Band weights (any subset; overrides the preset's). Bands: fine ~1/256 tile, medium ~1/64, "
-                   "large ~1/16, huge ~1/4 (Gaussian sizes). A negative weight turns that band over.")
+              help="Band gains (any subset, default 1): multiply the preset's fitted weights in each range. Bands: "
+                   "fine ~1/256 tile, medium ~1/64, large ~1/16, huge ~1/4 (Gaussian sizes). A negative gain turns "
+                   "that band over.")
 @click.option("--preset", type=click.Choice(_PRESET_NAMES), default=None,
-              help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
+              help="Weights for a material (default: 'default'), fitted on about 1400 game textures' height maps: "
+                   "see docs/derive.md.")
 @click.option("--sheet", "sheet_out", metavar="OUT", default=None,
               help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
 @click.option("--light", type=float, default=None, metavar="AZ",

@@ -40,20 +40,89 @@ BANDS = ("fine", "medium", "large", "huge")
 #: fall-off, which is discarded. Chosen by measurement on the real sets (docs/derive.md).
 BAND_SIGMA_TILE = (1.0 / 256.0, 1.0 / 64.0, 1.0 / 16.0, 1.0 / 4.0)
 
-#: Band weights per preset. "default", "stone" and "bricks" were fitted by least squares
-#: (non-negative, scaled so the largest is 1, rounded) to the artists' height maps of the real
-#: sets in shared/data: default on all three, stone on the two stone sets (wickedstone5,
-#: rock02b), bricks on the castle wall. fabric and metal were fitted the same way to synthetic
-#: photographs (mrtool.bench.derive.synth_photo) of mrtool.synth's weave (fabric) and of its
-#: pits + noise (metal, for dented and hammered sheet): no real fabric or metal set with a
-#: height map was available, so those two are the least trustworthy. docs/derive.md has the
-#: numbers; ``mrtool.bench.derive.fit_band_weights`` reproduces them.
+#: The four ``--detail`` ranges as pairs of the eight height bands (``HEIGHT_SIGMA_TILE``): fine =
+#: bands 0-1 (up to sigma 1/256 tile), medium = 2-3 (to 1/64), large = 4-5 (to 1/16), huge = 6-7
+#: (to 1/4): the same edges as ``BAND_SIGMA_TILE``. ``--detail`` multiplies a range's fitted weights.
+DETAIL_BANDS = {"fine": (0, 1), "medium": (2, 3), "large": (4, 5), "huge": (6, 7)}
+
+#: Presets: weights of the height estimate, one row of 8 band weights (finest first) per
+#: ``HEIGHT_CHANNELS`` entry (grey, log, lum, sat, rg, yb). Fitted by tools/fit_derive.py on the
+#: train split of the corpus (tools/corpus.py; nexuiz + ufoai), maximising the mean Pearson r with
+#: the artists' heights: "default" on all train sets, each material preset on the train sets of
+#: its group (from the set names), pulled towards the default; groups with too few sets keep the
+#: default's weights. The channels and the edge-preserving step were chosen on the validation
+#: split (redeclipse); the test split (cube2) is only reported (docs/derive.md).
 PRESETS = {
-    "default": {"fine": 0.01, "medium": 0.15, "large": 0.52, "huge": 1.0},
-    "stone": {"fine": 0.01, "medium": 0.04, "large": 0.21, "huge": 1.0},
-    "bricks": {"fine": 0.0, "medium": 0.41, "large": 1.0, "huge": 0.0},
-    "fabric": {"fine": 0.02, "medium": 0.09, "large": 1.0, "huge": 0.0},
-    "metal": {"fine": 0.0, "medium": 0.22, "large": 0.37, "huge": 1.0},
+    'default': {  # all train sets
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'stone': {  # the default's weights
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'bricks': {  # the default's weights
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'fabric': {  # the default's weights
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'metal': {  # metal train sets
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.081, 0.661, 0.646, 1, 0.85, 0.997, 0.97, 0.987),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'wood': {  # wood train sets
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.127, 0.295, 0.313, 0.738, 0.781, 1, 0.426, -0.029),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
+    'ground': {  # ground train sets
+        "weights": (
+            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
+            (-0.015, 0.625, 0.698, 1, 0.92, 0.982, 0.66, 0.59),  # log
+            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
+            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
+            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
+            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
+        ),
+    },
 }
 
 #: Robust normalisation: these percentiles of the weighted band sum map to depth 1 and 0, the
@@ -151,16 +220,16 @@ def parse_detail(text):
 
 
 def band_weights(detail=None, preset=None):
-    """The four band weights: the preset's (``"default"`` when None), then ``detail``'s.
+    """The four band gains (``DETAIL_BANDS``): 1 each, then ``detail``'s; the preset is checked.
 
-    detail: dict {band: weight} (or the ``--detail`` string). Weights are any finite numbers (a
-    negative weight turns that band's relief over); not all may be zero. Returns a dict in
+    detail: dict {band: gain} (or the ``--detail`` string). Gains are any finite numbers (a
+    negative gain turns that range's relief over); not all may be zero. Returns a dict in
     ``BANDS`` order.
     """
     name = "default" if preset is None else str(preset).strip().lower()
     if name not in PRESETS:
         raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    weights = dict(PRESETS[name])
+    weights = dict.fromkeys(BANDS, 1.0)
     if isinstance(detail, str):
         detail = parse_detail(detail)
     for key, value in (detail or {}).items():
@@ -249,6 +318,144 @@ def relief_signal(lum, weights, *, wrap=True):
     return _inverse(_forward(lum, wrap) * transfer.astype(np.float32), lum.shape, wrap).astype(np.float32)
 
 
+# ----------------------------------------------------------------------------- height estimate
+
+#: Bands of the height estimate (``height_bands``): eight differences of Gaussians a factor 2
+#: apart, band i between G(sigma[i-1]) and G(sigma[i]) (sigma[-1] = 0: the image itself), sigma
+#: in tile widths: 1/512 to 1/4 tile, 0.5 to 64 texels at 256, 1 to 128 at 512. What is coarser
+#: than the last one (about one cycle per tile) is illumination fall-off and is dropped. Sizes
+#: follow the tile, not the texel, so the same photo at 512 or 2048 texels gives the same relief.
+#: (Sizes that follow the photo's own feature scale instead -- 1 / the median frequency of its
+#: power spectrum -- were measured too: 0.463 against 0.471 mean r on validation; docs/derive.md.)
+HEIGHT_SIGMA_TILE = tuple(2.0**k / 512.0 for k in range(8))
+
+
+#: Image channels whose bands the height estimate weights (``colour_channels``): grey = the sRGB
+#: grey value (Rec. 709 weights on the encoded values, what an image editor's greyscale gives),
+#: log = log of linear luminance, lum = linear luminance (``luminance``), sat = max - min of the encoded R, G, B, rg = R - G,
+#: yb = (R + G) / 2 - B (encoded; opponent colour axes).
+HEIGHT_CHANNELS = ("grey", "log", "lum", "sat", "rg", "yb")
+
+#: Offset inside the log of ``colour_channels``' log channel (linear luminance units): keeps
+#: black finite and the noise of near-black texels from dominating (about 8-bit sRGB value 13).
+LOG_EPSILON = 1.0 / 256.0
+
+
+def srgb_encode(v):
+    """Linear light in [0, 1] -> sRGB-encoded values in [0, 1] (IEC 61966-2-1), float32."""
+    import numpy as np
+
+    v = np.clip(np.asarray(v, dtype=np.float32), 0.0, 1.0)
+    lo = v * SRGB_LINEAR_SLOPE
+    hi = (1.0 + SRGB_OFFSET) * v ** (1.0 / SRGB_GAMMA) - SRGB_OFFSET
+    return np.where(v <= SRGB_THRESHOLD / SRGB_LINEAR_SLOPE, lo, hi).astype(np.float32)
+
+
+def colour_channels(pixels, *, srgb=True, levels=None, channels=HEIGHT_CHANNELS):
+    """The photo's ``HEIGHT_CHANNELS`` (H, W, len(channels)) float32.
+
+    pixels as ``luminance``; srgb=False (linear values) encodes them to sRGB first, so the grey
+    value and the colour axes mean the same for any input. Grey photos have zero colour channels.
+    """
+    import numpy as np
+
+    px = np.asarray(pixels, dtype=np.float32)
+    if px.ndim == 2:
+        px = px[..., None]
+    if px.ndim != 3 or px.shape[2] < 1 or px.shape[0] < 1 or px.shape[1] < 1:
+        raise UsageError(f"a photo must have shape (H, W) or (H, W, C), got {np.shape(pixels)}")
+    rgb = px[..., :1] if px.shape[2] < 3 else px[..., :3]
+    rgb = np.clip(rgb, 0.0, 1.0) if srgb else srgb_encode(rgb)
+    if rgb.shape[2] == 1:
+        rgb = np.repeat(rgb, 3, axis=2)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    out = []
+    for name in channels:
+        if name == "grey":
+            w0, w1, w2 = REC709_LUMA
+            out.append(w0 * r + w1 * g + w2 * b)
+        elif name in ("log", "lum"):
+            lin = luminance(rgb, srgb=True, levels=levels if srgb else None)
+            out.append(np.log(lin + np.float32(LOG_EPSILON)) if name == "log" else lin)
+        elif name == "sat":
+            out.append(rgb.max(axis=2) - rgb.min(axis=2))
+        elif name == "rg":
+            out.append(r - g)
+        elif name == "yb":
+            out.append(0.5 * (r + g) - b)
+        else:
+            raise UsageError(f"unknown height channel {name!r}; known: {', '.join(HEIGHT_CHANNELS)}")
+    return np.stack(out, axis=-1).astype(np.float32)
+
+
+def _height_transfers(shape, wrap):
+    """Transfer functions of the ``HEIGHT_SIGMA_TILE`` bands on the transform's grid (frequencies
+    in cycles per tile, as ``_gaussians``): list of 8 arrays, finest first."""
+    import numpy as np
+
+    h, w = shape
+    if wrap:
+        fy = np.fft.fftfreq(h, 1.0 / h)[:, None]
+        fx = np.fft.rfftfreq(w, 1.0 / w)[None, :]
+    else:
+        fy = (np.arange(h) / 2.0)[:, None]
+        fx = (np.arange(w) / 2.0)[None, :]
+    f2 = (fx * fx + fy * fy).astype(np.float32)
+    prev = np.float32(1.0)
+    out = []
+    for s in HEIGHT_SIGMA_TILE:
+        g = np.exp(np.float32(-2.0 * np.pi**2 * s * s) * f2)
+        out.append(prev - g)
+        prev = g
+    return out
+
+
+def height_bands(chans, *, wrap=True):
+    """The eight bands of each channel: (H, W, C * 8) float32, channel-major (channel c's band b
+    at c * 8 + b). chans: (H, W, C) from ``colour_channels``."""
+    import numpy as np
+
+    chans = np.asarray(chans, dtype=np.float32)
+    shape = chans.shape[:2]
+    ts = _height_transfers(shape, wrap)
+    out = []
+    for c in range(chans.shape[2]):
+        spec = _forward(chans[..., c], wrap)
+        out += [_inverse(spec * t, shape, wrap) for t in ts]
+    return np.stack(out, axis=-1).astype(np.float32)
+
+
+def height_signal(chans, weights, *, wrap=True):
+    """The linear height estimate (H, W) float32, high = high: the sum over channels c and bands b
+    of weights[c, b] * band_cb (``height_bands``), i.e. one linear filter per channel.
+
+    chans: (H, W, C) (``colour_channels``); weights: (C, 8) array-like. One forward transform per
+    channel with a non-zero weight and one inverse: the bands are linear, so their weighted
+    transfer functions are summed first.
+    """
+    import numpy as np
+
+    chans = np.asarray(chans, dtype=np.float32)
+    wts = np.asarray(weights, dtype=np.float64)
+    shape = chans.shape[:2]
+    if wts.shape != (chans.shape[2], len(HEIGHT_SIGMA_TILE)):
+        raise UsageError(f"height weights must be ({chans.shape[2]}, {len(HEIGHT_SIGMA_TILE)}), got {wts.shape}")
+    ts = _height_transfers(shape, wrap)
+    total = None
+    for c in range(chans.shape[2]):
+        if not np.any(wts[c]):
+            continue
+        transfer = np.zeros(ts[0].shape, np.float32)
+        for b, t in enumerate(ts):
+            if wts[c, b] != 0.0:
+                transfer += np.float32(wts[c, b]) * t
+        term = _forward(chans[..., c], wrap) * transfer
+        total = term if total is None else total + term
+    if total is None:
+        return np.zeros(shape, np.float32)
+    return np.asarray(_inverse(total, shape, wrap), dtype=np.float32)
+
+
 #: Tikhonov term of the key-light integration, relative to |k|: detail running across the light
 #: (k perpendicular to it) shows no shading and would otherwise divide by ~0. Measured on the
 #: synthetic photographs of the benchmark (0.02 to 0.2 all work; 0.2 was best).
@@ -331,23 +538,115 @@ def check_light(light, light_weight):
     return light, lw
 
 
-def derive_depth(lum, *, weights=None, invert=False, wrap=True, light=None, light_weight=1.0):
-    """Depth map (H, W) float32 in [0, 1] from a linear luminance image (H, W) in [0, 1].
+def box_mean(x, radius, *, wrap=True):
+    """Mean of x over the (2 ry + 1) x (2 rx + 1) box around each texel (H, W) float32: wrapped on
+    the torus, or mirrored at the borders (half-sample symmetric) with ``wrap=False``. Cumulative
+    sums, so the cost does not depend on the radius. radius: texels >= 0, one int or (ry, rx)."""
+    import numpy as np
 
-    weights: dict of the four band weights (``band_weights``); None is the default preset.
-    Dark is deep unless ``invert``. wrap: filters wrap around (a tiling photo); False mirrors at
-    the borders. light: azimuth (degrees) of the photo's key light, if known: its shading is
-    integrated (``shading_signal``) and added, at ``light_weight`` times the band relief's
-    spread (both are scaled to unit standard deviation first).
+    radii = (radius, radius) if np.ndim(radius) == 0 else tuple(radius)
+    out = np.asarray(x, dtype=np.float64)
+    for axis in (0, 1):
+        r = int(radii[axis])
+        if r <= 0:
+            continue
+        n = out.shape[axis]
+        idx = np.arange(-r - 1, n + r)
+        if wrap:
+            idx = idx % n
+        else:
+            period = 2 * n
+            idx = idx % period
+            idx = np.where(idx >= n, period - 1 - idx, idx)
+        padded = np.take(out, idx, axis=axis)
+        c = np.cumsum(padded, axis=axis)
+        hi = np.take(c, np.arange(2 * r + 1, 2 * r + 1 + n), axis=axis)
+        lo = np.take(c, np.arange(0, n), axis=axis)
+        out = (hi - lo) / (2 * r + 1)
+    return out.astype(np.float32)
+
+
+def guided_filter(p, guide, radius, eps, *, wrap=True):
+    """He, Sun and Tang's guided filter (ECCV 2010, "Guided image filtering", Eq. 7-8): the
+    edge-preserving smoothing of p (H, W) that is locally an affine map of ``guide`` (H, W):
+    a = cov(guide, p) / (var(guide) + eps), b = mean(p) - a mean(guide), both box-averaged.
+    Where the guide varies much more than sqrt(eps) (edges) p keeps its steps; where less
+    (speckle) it becomes the local mean: plateaus. radius in texels (int or (ry, rx)); eps in
+    guide units squared."""
+    import numpy as np
+
+    p = np.asarray(p, dtype=np.float32)
+    g = np.asarray(guide, dtype=np.float32)
+    mg, mp = box_mean(g, radius, wrap=wrap), box_mean(p, radius, wrap=wrap)
+    cov = box_mean(g * p, radius, wrap=wrap) - mg * mp
+    var = box_mean(g * g, radius, wrap=wrap) - mg * mg
+    a = cov / (np.maximum(var, 0.0) + np.float32(eps))
+    b = mp - a * mg
+    return (box_mean(a, radius, wrap=wrap) * g + box_mean(b, radius, wrap=wrap)).astype(np.float32)
+
+
+#: The edge-preserving step (``plateaus``): a guided filter of the height estimate by itself,
+#: box radius in tile widths (4 texels at 256) and eps relative to the estimate's variance.
+#: Chosen on the validation split (tools/fit_derive.py; docs/derive.md has the table).
+PLATEAU_RADIUS_TILE = 1.0 / 64.0
+PLATEAU_EPS = 1.0
+
+
+def plateaus(signal, *, radius_tile=PLATEAU_RADIUS_TILE, eps=PLATEAU_EPS, wrap=True):
+    """The height estimate with its speckle flattened and its steps kept: ``guided_filter`` of the
+    signal by itself, box radius round(radius_tile x size) texels along each axis, eps = ``eps``
+    times the signal's variance (so the result does not depend on its scale). A radius that
+    rounds to 0 texels on both axes returns the signal unchanged."""
+    import numpy as np
+
+    x = np.asarray(signal, dtype=np.float32)
+    h, w = x.shape
+    radius = (int(round(radius_tile * h)), int(round(radius_tile * w)))
+    var = float(x.var())
+    if max(radius) <= 0 or not var > 0:
+        return x
+    return guided_filter(x, x, radius, eps * var, wrap=wrap)
+
+
+def height_weights(preset=None, gains=None):
+    """The (len(HEIGHT_CHANNELS), 8) weights of the height estimate: the preset's fitted weights
+    (``"default"`` when None) with each ``DETAIL_BANDS`` range multiplied by its gain.
+
+    gains: dict {band: gain} as ``band_weights`` returns (None: all 1).
     """
     import numpy as np
 
-    if weights is None:
-        weights = band_weights()
+    name = "default" if preset is None else str(preset).strip().lower()
+    if name not in PRESETS:
+        raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    w = np.array(PRESETS[name]["weights"], dtype=np.float64)
+    for band, g in (gains or {}).items():
+        lo, hi = DETAIL_BANDS[band]
+        w[:, lo:hi + 1] *= float(g)
+    return w
+
+
+def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, light=None, light_weight=1.0,
+                 srgb=True, levels=None):
+    """Depth map (H, W) float32 in [0, 1] of a photo: the height estimate, normalised.
+
+    photo: (H, W) or (H, W, C) values in [0, 1] (``colour_channels``; srgb and levels as
+    ``luminance``). preset: whose fitted weights (``PRESETS``); weights: the four band gains
+    (``band_weights``; None: all 1). Dark is deep unless ``invert``. wrap: filters wrap around (a
+    tiling photo); False mirrors at the borders. light: azimuth (degrees) of the photo's key light,
+    if known: its shading is integrated (``shading_signal``) and added, at ``light_weight`` times
+    the estimate's spread (both are scaled to unit standard deviation first).
+    """
+    import numpy as np
+
     light, light_weight = check_light(light, light_weight)
-    signal = relief_signal(lum, weights, wrap=wrap)
+    w = height_weights(preset, weights)
+    used = [c for c, row in zip(HEIGHT_CHANNELS, w, strict=True) if np.any(row)] or ["grey"]
+    chans = colour_channels(photo, srgb=srgb, levels=levels, channels=used)
+    signal = height_signal(chans, w[[HEIGHT_CHANNELS.index(c) for c in used]], wrap=wrap)
+    signal = plateaus(signal, wrap=wrap)
     if light is not None and light_weight > 0:
-        shade = shading_signal(lum, light, wrap=wrap)
+        shade = shading_signal(luminance(photo, srgb=srgb, levels=levels), light, wrap=wrap)
         s0, s1 = float(signal.std()), float(shade.std())
         if s1 > 0:
             signal = (signal / s0 if s0 > 0 else signal) + np.float32(light_weight / s1) * shade
@@ -462,8 +761,8 @@ def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, pre
     depth_scale = check_depth_scale(depth_scale)
     weights = band_weights(detail, preset)
     check_light(light, light_weight)
-    lum = luminance(pixels, srgb=srgb, levels=levels)
-    depth = derive_depth(lum, weights=weights, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
+    depth = derive_depth(pixels, weights=weights, preset=preset, invert=invert, wrap=wrap, light=light,
+                         light_weight=light_weight, srgb=srgb, levels=levels)
     return depth, normals(depth, depth_scale, wrap=wrap)
 
 

@@ -168,8 +168,13 @@ def test_no_wrap_slopes_are_exact_on_ramps_up_to_the_border():
 def test_detail_parsing_and_presets():
     assert dv.parse_detail("fine=0.5, Large=2") == {"fine": 0.5, "large": 2.0}
     w = dv.band_weights("huge=0", "stone")
-    assert w["huge"] == 0.0 and w["large"] == dv.PRESETS["stone"]["large"]
-    assert dv.band_weights() == dv.PRESETS["default"]
+    assert w["huge"] == 0.0 and w["large"] == 1.0
+    assert dv.band_weights() == dict.fromkeys(dv.BANDS, 1.0)
+    # A gain multiplies its two bands of every channel; the others keep the preset's weights.
+    full = dv.height_weights("stone")
+    cut = dv.height_weights("stone", w)
+    assert np.array_equal(cut[:, 6:], 0 * full[:, 6:]) and np.array_equal(cut[:, :6], full[:, :6])
+    assert np.array_equal(dv.height_weights("stone", {"fine": -2.0})[:, :2], -2.0 * full[:, :2])
     for bad in ("fine", "tiny=1", "fine=x", "fine=nan", "fine=1,fine=2"):
         with pytest.raises(UsageError, match="--detail"):
             dv.parse_detail(bad)
@@ -224,9 +229,147 @@ def test_shift_in_shift_out_and_gain_offset_change_nothing(seed, h, w, dr, dc, g
     assert np.all(np.isfinite(d)) and d.min() >= 0 and d.max() <= 1
     shifted = dv.derive_depth(np.roll(lum, (dr, dc), (0, 1)))
     assert np.abs(shifted - np.roll(d, (dr, dc), (0, 1))).max() < 1e-4
-    # The normalisation makes exposure (gain) and black level (offset) irrelevant.
-    d2 = dv.derive_depth((gain * lum + offset).astype(np.float32))
-    assert np.abs(d2 - d).max() < 1e-3
+    # A linear channel's estimate does not care about exposure (gain) or black level (offset):
+    # the normalisation takes both out.
+    wts = np.zeros((1, 8))
+    wts[0, 1:] = rng.normal(size=7)
+    base = dv.normalize_depth(dv.plateaus(dv.height_signal(lum[..., None], wts)))
+    moved = dv.normalize_depth(dv.plateaus(dv.height_signal((gain * lum + offset)[..., None].astype(np.float32), wts)))
+    assert np.abs(moved - base).max() < 1e-3
+
+
+def test_tiling_photo_gives_tiling_depth():
+    # The filters wrap around: moving the tile's seam (rolling the photo by part of the tile)
+    # moves the relief with it and changes nothing else, so the relief has no seam; and a photo
+    # that repeats 2 x 2 gives a relief that repeats 2 x 2.
+    rng = np.random.default_rng(12)
+    photo = ndimage.gaussian_filter(rng.random((128, 192, 3)), (2, 2, 0), mode="grid-wrap").astype(np.float32)
+    for preset in dv.PRESETS:
+        d, _ = dv.derive(photo, preset=preset)
+        rolled, _ = dv.derive(np.roll(photo, (64, 96), (0, 1)), preset=preset)
+        assert np.abs(rolled - np.roll(d, (64, 96), (0, 1))).max() < 1e-3, preset
+        d4, _ = dv.derive(np.tile(photo, (2, 2, 1)), preset=preset)
+        assert np.abs(d4 - np.roll(d4, (128, 192), (0, 1))).max() < 1e-3, preset
+
+
+# ------------------------------------------------------------------ height estimate
+
+def test_colour_channels_hand_worked():
+    px = np.array([[[0.8, 0.4, 0.2]]], np.float32)
+    ch = dv.colour_channels(px)
+    r, g, b = 0.8, 0.4, 0.2
+    lin = dv.luminance(px)[0, 0]
+    want = {"grey": 0.2126 * r + 0.7152 * g + 0.0722 * b, "log": math.log(lin + dv.LOG_EPSILON), "lum": lin,
+            "sat": r - b, "rg": r - g, "yb": (r + g) / 2 - b}
+    for i, name in enumerate(dv.HEIGHT_CHANNELS):
+        assert ch[0, 0, i] == pytest.approx(want[name], abs=1e-6), name
+    # Linear input is encoded first: the same channels as the encoded photo.
+    lin_px = dv.srgb_to_linear(np.random.default_rng(13).random((5, 6, 3)))
+    assert np.allclose(dv.colour_channels(lin_px, srgb=False), dv.colour_channels(dv.srgb_encode(lin_px)), atol=1e-5)
+    grid = np.linspace(0, 1, 1001, dtype=np.float32)
+    assert np.abs(dv.srgb_encode(dv.srgb_to_linear(grid)) - grid).max() < 1e-5
+    # A grey photo has no colour; a subset comes in the order asked.
+    grey = dv.colour_channels(np.full((3, 3), 0.5, np.float32), channels=("sat", "grey"))
+    assert np.all(grey[..., 0] == 0) and np.allclose(grey[..., 1], 0.5)
+    with pytest.raises(UsageError, match="unknown height channel"):
+        dv.colour_channels(px, channels=("hue",))
+
+
+def ref_height_bands(x, wrap):
+    prev = x.astype(np.float64)
+    out = []
+    for s in dv.HEIGHT_SIGMA_TILE:
+        g = ref_blur(x, s, wrap)
+        out.append(prev - g)
+        prev = g
+    return np.stack(out, -1)
+
+
+@pytest.mark.parametrize("wrap", [True, False])
+def test_height_bands_match_spatial_gaussians_and_the_signal_is_their_weighted_sum(wrap):
+    # At 512 texels the finest sigma is one texel: the sampled spatial kernel and the transfer
+    # function exp(-2 pi^2 sigma^2 f^2) then differ by aliasing only (the photo is smooth).
+    rng = np.random.default_rng(14)
+    chans = ndimage.gaussian_filter(rng.random((512, 384, 2)), (1.5, 1.5, 0), mode="grid-wrap").astype(np.float32)
+    got = dv.height_bands(chans, wrap=wrap)
+    ref = np.concatenate([ref_height_bands(chans[..., c], wrap) for c in range(2)], axis=-1)
+    assert got.shape == (512, 384, 16)
+    assert np.abs(got - ref).max() < 2e-3 * np.abs(ref).max()  # measured 5e-4 and 1e-3 (aliasing at sigma 1)
+    w = rng.normal(size=(2, 8))
+    w[1, 3] = 0.0
+    want = (got.astype(np.float64) * w.ravel()).sum(-1)
+    assert np.abs(dv.height_signal(chans, w, wrap=wrap) - want).max() < 1e-4 * np.abs(want).max()
+    assert np.all(dv.height_signal(chans, np.zeros((2, 8)), wrap=wrap) == 0)
+    with pytest.raises(UsageError, match="height weights"):
+        dv.height_signal(chans, np.zeros((3, 8)))
+    # The four --detail ranges are pairs of these bands, with the same edges.
+    assert dv.BAND_SIGMA_TILE == dv.HEIGHT_SIGMA_TILE[1::2]
+    assert sorted(i for lo, hi in dv.DETAIL_BANDS.values() for i in range(lo, hi + 1)) == list(range(8))
+
+
+@pytest.mark.parametrize("wrap,mode", [(True, "wrap"), (False, "reflect")])
+@pytest.mark.parametrize("radius", [0, 1, (2, 5), 9, 30])
+def test_box_mean_matches_uniform_filter(wrap, mode, radius):
+    x = np.random.default_rng(15).random((13, 17))
+    ry, rx = (radius, radius) if np.ndim(radius) == 0 else radius
+    ref = ndimage.uniform_filter(x, (2 * ry + 1, 2 * rx + 1), mode=mode)
+    assert np.abs(dv.box_mean(x, radius, wrap=wrap) - ref).max() < 1e-6
+
+
+def ref_guided(p, g, r, eps):
+    """He et al.'s guided filter, window by window on the torus (explicit loops)."""
+    h, w = p.shape
+    a = np.zeros((h, w))
+    b = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            rows = [(i + k) % h for k in range(-r, r + 1)]
+            cols = [(j + k) % w for k in range(-r, r + 1)]
+            gw = g[np.ix_(rows, cols)].ravel()
+            pw = p[np.ix_(rows, cols)].ravel()
+            cov = (gw * pw).mean() - gw.mean() * pw.mean()
+            a[i, j] = cov / (gw.var() + eps)
+            b[i, j] = pw.mean() - a[i, j] * gw.mean()
+    out = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            rows = [(i + k) % h for k in range(-r, r + 1)]
+            cols = [(j + k) % w for k in range(-r, r + 1)]
+            out[i, j] = a[np.ix_(rows, cols)].mean() * g[i, j] + b[np.ix_(rows, cols)].mean()
+    return out
+
+
+def test_guided_filter_matches_window_by_window_reference():
+    rng = np.random.default_rng(16)
+    p = rng.random((9, 11))
+    g = rng.random((9, 11))
+    for r, eps in ((1, 0.01), (2, 0.1)):
+        assert np.abs(dv.guided_filter(p, g, r, eps) - ref_guided(p, g, r, eps)).max() < 1e-5
+
+
+def test_plateaus_flatten_speckle_and_keep_steps():
+    rng = np.random.default_rng(17)
+    step = np.zeros((128, 128))
+    step[:, 64:] = 1.0
+    noisy = step + 0.05 * rng.normal(size=step.shape)
+    out = dv.plateaus(noisy)
+    flat = (slice(None), slice(10, 54))
+    assert out[flat].std() < 0.5 * noisy[flat].std()
+    assert abs((out[:, 70:120].mean() - out[:, 10:54].mean()) - 1.0) < 0.05
+    # The step stays sharp: within a few texels of the edge the level is already reached.
+    prof = out.mean(axis=0)
+    assert prof[60] < 0.2 and prof[68] > 0.8
+    assert np.array_equal(dv.plateaus(noisy, radius_tile=0), noisy.astype(np.float32))
+    assert np.all(dv.plateaus(np.full((8, 8), 3.0)) == 3.0)
+
+
+def test_presets_are_well_formed():
+    for name, p in dv.PRESETS.items():
+        w = np.array(p["weights"], dtype=float)
+        assert w.shape == (len(dv.HEIGHT_CHANNELS), 8), name
+        assert np.all(np.isfinite(w)) and np.abs(w).max() == 1.0, name
+    for old in ("default", "stone", "bricks", "fabric", "metal"):  # names from before the corpus
+        assert old in dv.PRESETS
 
 
 # ------------------------------------------------------------------ key light

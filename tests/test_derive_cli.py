@@ -23,7 +23,7 @@ def test_derive_writes_consistent_maps(mrtool, tmp_path):
     assert d.metadata["kind"] == "depth" and d.metadata["depth_scale"] == pytest.approx(0.08)
     assert n.metadata["kind"] == "normal" and n.metadata["normal_convention"] == "opengl"
     assert rel.metadata["kind"] == "relief" and rel.channels == ("R", "G", "B", "A")
-    assert d.metadata["params"]["derive"]["weights"] == dv.PRESETS["default"]
+    assert d.metadata["params"]["derive"]["weights"] == dv.band_weights()
     depth = d.pixels[..., 0]
     assert depth.min() == 0.0 and depth.max() == 1.0
     # The stored normals are the normals of the stored depth (16-bit rounding apart) ...
@@ -65,7 +65,8 @@ def test_derive_options_change_what_they_should(mrtool, tmp_path):
     assert np.abs(inv - (1 - a)).max() <= 2 / 65535
     p = io.read_image(tmp_path / "p.png")
     assert p.metadata["params"]["derive"]["weights"]["huge"] == 0.5
-    assert p.metadata["params"]["derive"]["weights"]["large"] == dv.PRESETS["stone"]["large"]
+    assert p.metadata["params"]["derive"]["weights"]["large"] == 1.0
+    assert p.metadata["params"]["derive"]["preset"] == "stone"
     assert not np.array_equal(p.pixels, io.read_image(tmp_path / "a.png").pixels)
     dx = io.read_image(tmp_path / "dx.png")
     gl = io.read_image(tmp_path / "gl.png")

@@ -10,9 +10,10 @@ Both against the naive method: the photo's (encoded) luminance is the height, So
 
 Normal-map strength is arbitrary in every method (the artists' maps have unknown depth scales),
 so each method's normals are compared at the depth scale that suits it best (a 1-D search on
-the mean angular error); the correlation of heights needs no scale. The presets' band weights
-were fitted on these same sets (``fit_band_weights``): the table also shows the default's
-weights fitted on the other two real sets only (leave one out), to show what tuning bought.
+the mean angular error); the correlation of heights needs no scale.
+(c) The corpus (tools/corpus.py, when built): about 1400 game materials in three fixed splits,
+    the presets' weights fitted on train (tools/fit_derive.py), choices made on validate, test
+    only reported; against the sRGB grey value and linear luminance, heights and normals.
 """
 
 from __future__ import annotations
@@ -165,29 +166,6 @@ def best_scale_error(slopes, ref):
     return err(best), math.exp(best)
 
 
-def fit_band_weights(pairs):
-    """Non-negative band weights (dict, largest 1) that best predict height from luminance.
-
-    pairs: [(linear luminance (H, W), true height (H, W))]. Each set's luminance is divided by its
-    mean (exposure does not matter) and each height standardised, so every set counts alike;
-    non-negative least squares (scipy.optimize.nnls) over all their texels.
-    """
-    import numpy as np
-    from scipy.optimize import nnls
-
-    from mrtool import derive as dv
-
-    xs, ys = [], []
-    for lum, height in pairs:
-        lum = lum / max(float(lum.mean()), 1e-6)
-        xs.append(dv.decompose(lum).reshape(-1, len(dv.BANDS)).astype(np.float64))
-        hh = height.astype(np.float64).ravel()
-        ys.append((hh - hh.mean()) / max(hh.std(), 1e-12))
-    w, _ = nnls(np.concatenate(xs), np.concatenate(ys))
-    w = w / max(w.max(), 1e-12)
-    return {b: round(float(v), 2) for b, v in zip(dv.BANDS, w, strict=True)}
-
-
 # ------------------------------------------------------------------ the benchmark
 
 def _load_real(root):
@@ -322,12 +300,12 @@ def run(quick: bool = False) -> str:
     lines += ["", f"### (b) real sets ({label})", "",
               "Height: Pearson correlation of the derived height with the artist's height map. Normals: mean angular "
               "error (degrees) against the artist's normal map, green convention measured with `info --against`, each "
-              "method at its best depth scale. 'loo' = the default's band weights refitted without that set "
-              "(leave one out): the presets were tuned on these sets. Rows with `--light` use the photo's key "
+              "method at its best depth scale. These three sets are the fixtures, left out of the corpus's "
+              "splits: the presets never saw them. Rows with `--light` use the photo's key "
               "light (judged by eye); their numbers sit in the default's columns.", "",
-              "| set | green | naive corr | default corr | loo corr | best preset | best corr | flat err | naive err | "
-              "default err | loo err | best err |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| set | green | naive corr | default corr | best preset | best corr | flat err | naive err | "
+              "default err | best err |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     results = {}
     beaten = []
     for name, s in real.items():
@@ -336,9 +314,6 @@ def run(quick: bool = False) -> str:
         flat = float(np.degrees(np.arccos(np.clip(ref[..., 2], -1, 1))).mean())
         nc, ne = _score(naive(s["pixels"]), truth, ref)
         scores = {p: _score(mrtool_method(s["pixels"], p), truth, ref) for p in presets}
-        others = [(o["lum"], o["height"]) for k, o in real.items() if k != name]
-        loo_w = fit_band_weights(others) if others else dv.PRESETS["default"]
-        lc, le = _score(mrtool_method(s["pixels"], detail=loo_w), truth, ref)
         best = max(presets, key=lambda p: scores[p][0])
         d_best, slopes_best = mrtool_method(s["pixels"], best)
         _, best_scale = best_scale_error(slopes_best, ref)
@@ -346,35 +321,37 @@ def run(quick: bool = False) -> str:
         dc, de = scores["default"]
         bc, be = scores[best]
         beaten.append((name, dc > nc and de < ne and bc > nc and be < ne))
-        lines.append(f"| {name} | {s['green']} | {nc:.3f} | {dc:.3f} | {lc:.3f} | {best} | {bc:.3f} | {flat:.2f} | "
-                     f"{ne:.2f} | {de:.2f} | {le:.2f} | {be:.2f} |")
+        lines.append(f"| {name} | {s['green']} | {nc:.3f} | {dc:.3f} | {best} | {bc:.3f} | {flat:.2f} | "
+                     f"{ne:.2f} | {de:.2f} | {be:.2f} |")
         if name in REAL_LIGHTS:
             az = REAL_LIGHTS[name]
             for p in ("default", best):
                 c, e = _score(mrtool_method(s["pixels"], p, light=az), truth, ref)
-                lines.append(f"| {name}, {p} `--light {az:g}` | | | {c:.3f} | | | | | | {e:.2f} | | |")
+                lines.append(f"| {name}, {p} `--light {az:g}` | | | {c:.3f} | | | | | {e:.2f} | |")
                 if p == best:
                     results[name]["light"] = az
     lines += ["", "Beats the naive method (default and best preset, height and normals): "
               + ", ".join(f"{n} {'yes' if ok else '**no**'}" for n, ok in beaten) + "."]
 
-    # fitted weights, for the record (how the presets were made)
-    if real and not quick:
-        lines += ["", "Band weights fitted by `fit_band_weights` (non-negative least squares, largest = 1) on:", ""]
-        groups = {"all three real sets (-> default)": list(real), "wickedstone5 + rock02b (-> stone)": ["wickedstone5", "rock02b"],
-                  "castell_wall (-> bricks)": ["castell_wall"]}
-        for label_g, keys in groups.items():
-            keys = [k for k in keys if k in real]
-            if keys:
-                w = fit_band_weights([(real[k]["lum"], real[k]["height"]) for k in keys])
-                lines.append(f"- {label_g}: " + ", ".join(f"{b} {v:g}" for b, v in w.items()))
-        for label_g, kinds_g in {"synthetic weave (-> fabric)": ["weave"], "synthetic pits + noise (-> metal)": ["pits", "noise"]}.items():
-            pairs = []
-            for k in kinds_g:
-                truth = synth.synth(k, 256, seed=1)
-                pairs.append((dv.luminance(synth_photo(truth, seed=2), levels=255), 1.0 - truth))
-            w = fit_band_weights(pairs)
-            lines.append(f"- {label_g}: " + ", ".join(f"{b} {v:g}" for b, v in w.items()))
+    # (c) the corpus, when it has been built (tools/corpus.py)
+    if corpus_manifest() and os.path.isdir(os.path.join(corpus_root(), "sets")):
+        results = corpus_results(splits=("validate", "test") if quick else SPLITS, limit=8 if quick else None)
+        sheet = None
+        if not quick:
+            from . import figure_path
+
+            sheet = figure_path("derive_corpus.jpg")
+            labels = corpus_sheet(sheet)
+        lines += corpus_section(results, sheet)
+        if sheet:
+            lines += ["", "Rows: " + "; ".join(labels) + "."]
+        first = corpus_sets("test")[0][1]
+        cw, cc = timing_1024(first)
+        lines += ["", f"`derive.derive` at 1024x1024 (the default, best of 3): {cw:.3f} s wall, {cc:.3f} s CPU "
+                  "(user + sys, all threads)."]
+    else:
+        lines += ["", "### (c) the corpus", "", "Not built here: run `make corpus` (tools/corpus.py) for the tables "
+                  "of docs/derive.md."]
 
     # timing
     if real:
@@ -399,3 +376,224 @@ def run(quick: bool = False) -> str:
                           "![photo, artist height, naive height, mrtool height, artist normal, mrtool normal]"
                           "(bench/derive.jpg)"]
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ the corpus (issue 12)
+
+#: mrtool's default before the corpus (issue 6): four bands of linear luminance, weights fitted on
+#: the three fixture sets; in the eight-band notation (``HEIGHT_SIGMA_TILE``) each weight covers
+#: two bands. Kept here only to measure it.
+ISSUE6_DEFAULT = ((0,) * 8, (0,) * 8, (0.01, 0.01, 0.15, 0.15, 0.52, 0.52, 1, 1), (0,) * 8, (0,) * 8, (0,) * 8)
+#: Test sets shown on the contact sheet (fixed, picked to cover the material groups).
+SHEET_SETS = 8
+#: Texels skipped in the normal comparison (every 2nd row and column: 16k of 65k at 256).
+NORMAL_STRIDE = 2
+SPLITS = ("train", "validate", "test")
+
+
+def corpus_root():
+    """The corpus folder (tools/corpus.py's ROOT): $MRTOOL_CORPUS, else .corpus/ in the repository."""
+    return os.environ.get("MRTOOL_CORPUS") or os.path.join(_repo_root(), ".corpus")
+
+
+def corpus_manifest():
+    """tools/corpus_manifest.json as a dict, or None."""
+    import json
+
+    path = os.path.join(_repo_root(), "tools", "corpus_manifest.json")
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def corpus_sets(split, size=256):
+    """[(manifest record, photo, height white = high, normal OpenGL or None)] of a split."""
+    from mrtool import io, maps
+
+    m = corpus_manifest()
+    folder = os.path.join(corpus_root(), "sets", str(size), split)
+    out = []
+    for rec in m["sets"] if m else ():
+        if rec["split"] != split:
+            continue
+        base = os.path.join(folder, rec["file"])
+        if not os.path.exists(base + "_height.png"):
+            continue
+        photo = io.read_image(base + "_photo.png").pixels[..., :3]
+        height = io.read_image(base + "_height.png").pixels[..., 0]
+        n = None
+        if rec.get("green") in ("opengl", "directx") and os.path.exists(base + "_normal.png"):
+            n = maps.convert_convention(maps.decode_normal(io.read_image(base + "_normal.png").pixels[..., :3]),
+                                        rec["green"], "opengl")
+        out.append((rec, photo, height, n))
+    return out
+
+
+def preset_for_group(group):
+    """The preset fitted on a material group, else "default"."""
+    from mrtool import derive as dv
+
+    names = {"brick": "bricks"}
+    name = names.get(group, group)
+    return name if name in dv.PRESETS and name != "default" else "default"
+
+
+def _corpus_methods(photo):
+    """{method: height (white = high)} of one photo: the naive baselines and mrtool's."""
+    from mrtool import derive as dv
+
+    chans = dv.colour_channels(photo, levels=255)
+    return {
+        "grey": chans[..., 0],
+        "luminance": dv.luminance(photo, levels=255),
+        "issue6": dv.height_signal(chans, ISSUE6_DEFAULT),
+        "mrtool": 1.0 - dv.derive(photo, levels=255)[0],
+    }
+
+
+def _normal_error(height, ref):
+    """Mean angular error (degrees) of the normals of a height (white = high) against ``ref`` at
+    the best depth scale, on every NORMAL_STRIDE-th texel."""
+    from mrtool import derive as dv
+
+    p, q = dv.depth_slopes(1.0 - height, 1.0)
+    sub = (slice(None, None, NORMAL_STRIDE), slice(None, None, NORMAL_STRIDE))
+    return best_scale_error((p[sub], q[sub]), ref[sub])[0]
+
+
+def corpus_results(splits=SPLITS, normals_for=("validate", "test"), limit=None):
+    """Per split: list of per-set dicts (name, group, r of each method, preset r, normal errors)."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    out = {}
+    for split in splits:
+        rows = []
+        sets = corpus_sets(split)
+        if limit:
+            sets = sets[:: max(1, len(sets) // limit)][:limit]
+        for rec, photo, height, n in sets:
+            hs = _corpus_methods(photo)
+            row = {"name": rec["name"], "group": rec["group"], "r": {k: pearson(v, height) for k, v in hs.items()}}
+            preset = preset_for_group(rec["group"])
+            row["preset"] = preset
+            row["r"]["preset"] = row["r"]["mrtool"] if preset == "default" else pearson(
+                1.0 - dv.derive(photo, levels=255, preset=preset)[0], height)
+            if split in normals_for and n is not None:
+                row["normal_naive"] = _normal_error(hs["grey"], n)
+                row["normal_mrtool"] = _normal_error(hs["mrtool"], n)
+                row["normal_flat"] = float(np.degrees(np.arccos(np.clip(n[..., 2], -1, 1))).mean())
+            rows.append(row)
+        out[split] = rows
+    return out
+
+
+def _summary(rows, key):
+    import numpy as np
+
+    r = np.array([x["r"][key] for x in rows])
+    g = np.array([x["r"]["grey"] for x in rows])
+    lum = np.array([x["r"]["luminance"] for x in rows])
+    return (f"{r.mean():.3f} | {np.median(r):.3f} | " + ("–" if key == "grey" else f"{(r > g).mean():.0%}") + " | "
+            + ("–" if key == "luminance" else f"{(r > lum).mean():.0%}"))
+
+
+def corpus_section(results, sheet_path=None):
+    """Markdown tables of ``corpus_results``."""
+    import numpy as np
+
+    m = corpus_manifest()
+    lines = ["", "### (c) the corpus: about 1400 game materials with the artists' heights (tools/corpus.py)", "",
+             "Pearson r of each method's height with the artist's height map, per set at 256x256; mean, median "
+             "and the share of sets where the method beats the sRGB grey value and linear luminance. Splits: "
+             "**train** = nexuiz + ufoai (weights fitted here), **validate** = redeclipse (channels and the "
+             "edge-preserving step chosen here), **test** = cube2 (only reported). Packages: "
+             + ", ".join(f"{p['package']} {p['version']}" for p in m["packages"]) + ".", "",
+             "| split | sets | method | mean r | median r | beats grey | beats luminance |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    labels = {"grey": "sRGB grey value (naive)", "luminance": "linear luminance (naive)",
+              "issue6": "mrtool before (issue 6 default)", "mrtool": "**mrtool default**",
+              "preset": "mrtool, preset of the set's group"}
+    for split, rows in results.items():
+        if not rows:
+            continue
+        for key, label in labels.items():
+            lines.append(f"| {split} | {len(rows)} | {label} | {_summary(rows, key)} |")
+    lines += ["", "Per material group (validate + test; groups from the set names, presets fitted on the "
+              "group's train sets):", "",
+              "| group | sets | grey mean r | mrtool default | its preset | preset |", "| --- | --- | --- | --- | --- | --- |"]
+    rows = [x for s in ("validate", "test") for x in results.get(s, [])]
+    for group in sorted({x["group"] for x in rows}):
+        g = [x for x in rows if x["group"] == group]
+        lines.append(f"| {group} | {len(g)} | {np.mean([x['r']['grey'] for x in g]):.3f} | "
+                     f"{np.mean([x['r']['mrtool'] for x in g]):.3f} | {np.mean([x['r']['preset'] for x in g]):.3f} | "
+                     f"{g[0]['preset']} |")
+    lines += ["", "Normals: mean angular error (degrees) against the artist's normal map (green convention per "
+              "set measured as `info --against` does), each method at its best depth scale; naive = the grey "
+              "value as height with Sobel normals.", "",
+              "| split | sets | flat | naive | mrtool | mrtool beats naive |", "| --- | --- | --- | --- | --- | --- |"]
+    for split, rows in results.items():
+        rs = [x for x in rows if "normal_mrtool" in x]
+        if rs:
+            nv = np.array([x["normal_naive"] for x in rs])
+            mt = np.array([x["normal_mrtool"] for x in rs])
+            fl = np.array([x["normal_flat"] for x in rs])
+            lines.append(f"| {split} | {len(rs)} | {fl.mean():.2f} | {nv.mean():.2f} | {mt.mean():.2f} | "
+                         f"{(mt < nv).mean():.0%} |")
+    if sheet_path:
+        lines += ["", f"Contact sheet, {SHEET_SETS} test sets (cube2, never fitted on): photo | artist height | "
+                  "naive (grey value) | mrtool default. Per-set r in the row labels below.", "",
+                  "![photo, artist height, naive, mrtool for 8 test sets](bench/derive_corpus.jpg)"]
+    return lines
+
+
+def corpus_sheet(path):
+    """photo | artist | naive | mrtool for SHEET_SETS test sets spread over the split; returns the
+    row labels (name, naive r, mrtool r)."""
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool import io
+
+    sets = corpus_sets("test")
+    pick = sets[:: max(1, len(sets) // SHEET_SETS)][:SHEET_SETS]
+    rows, labels = [], []
+
+    def grey(a):
+        a = (a - a.min()) / max(float(np.ptp(a)), 1e-12)
+        return np.repeat(a[..., None], 3, axis=2).astype(np.float32)
+
+    for rec, photo, height, _ in pick:
+        naive_h = dv.colour_channels(photo, channels=("grey",))[..., 0]
+        ours = 1.0 - dv.derive(photo, levels=255)[0]
+        gap = np.ones((photo.shape[0], 4, 3), np.float32)
+        rows.append(np.concatenate([photo, gap, grey(height), gap, grey(naive_h), gap, grey(ours)], axis=1))
+        rows.append(np.ones((4, rows[-1].shape[1], 3), np.float32))
+        labels.append(f"{rec['name'].rsplit('/', 1)[-1]} (naive {pearson(naive_h, height):.2f}, "
+                      f"mrtool {pearson(ours, height):.2f})")
+    sheet = np.concatenate(rows[:-1], axis=0)
+    h2, w2 = sheet.shape[0] // 2 * 2, sheet.shape[1] // 2 * 2
+    sheet = sheet[:h2, :w2].reshape(h2 // 2, 2, w2 // 2, 2, 3).mean(axis=(1, 3))
+    io.write_image(path, np.clip(sheet, 0, 1), bits="8")
+    return labels
+
+
+def timing_1024(photo):
+    """(wall s, CPU s = user + sys of this process) of ``derive.derive`` on a 1024x1024 photo,
+    best of 3."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    big = np.tile(photo, (1024 // photo.shape[0] + 1, 1024 // photo.shape[1] + 1, 1))[:1024, :1024]
+    dv.derive(big[:64, :64], levels=255)
+    best_w = best_c = math.inf
+    for _ in range(3):
+        t0, c0 = time.perf_counter(), os.times()
+        dv.derive(big, levels=255)
+        c1 = os.times()
+        best_w = min(best_w, time.perf_counter() - t0)
+        best_c = min(best_c, (c1.user - c0.user) + (c1.system - c0.system))
+    return best_w, best_c

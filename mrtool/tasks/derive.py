@@ -107,7 +107,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
-                     detail=weights, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
+                     detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
     params = {
         "derive": {
             "weights": weights,
