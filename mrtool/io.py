@@ -266,6 +266,27 @@ def read_image(path) -> Image:
     )
 
 
+def made_by_mrtool(path) -> bool:
+    """True when ``path`` is an image whose header carries mrtool's metadata (``mrtool:version``,
+    written into every file mrtool makes). Reads the header only, never the pixels; False for
+    anything that is not a readable image."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        return False
+    oiio = _oiio()
+    with _captured_stderr():
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            oiio.geterror()
+            return False
+        attribs = {a.name: a.value for a in inp.spec().extra_attribs}
+        inp.close()
+    try:
+        return "version" in _parse_metadata(attribs, path)
+    except InputError:
+        return False
+
+
 def _first_line(text: str) -> str:
     for line in (text or "").splitlines():
         line = line.strip()

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 
 from mrtool import __version__
-from mrtool.errors import MrtoolError, UsageError
+from mrtool.errors import MrtoolError, OutputError, UsageError
 from mrtool.pipeline.cache import Cache, atomic_copy
 from mrtool.pipeline.executor import Executor, Job, make_executor
 from mrtool.pipeline.graph import Plan, Product, plan
@@ -188,6 +188,30 @@ class _Builder:
             return None
         return f"{rel} is out of date"
 
+    def check_foreign(self) -> None:
+        """Refuse, before any work, to replace a file mrtool did not make (issue 13).
+
+        An output path that exists is mrtool's when this recipe's state records it, when its bytes
+        are the cache's (output_status found it up to date), or when its header carries mrtool's
+        metadata. Anything else (a user's file, a symlink) is only replaced with --force.
+        """
+        if self.force:
+            return
+        keys = {t.out: f"{t.where}.out" for t in (*self.recipe.materials.values(),
+                                                   *self.recipe.previews.values())}
+        for p, outs in self.restore.items():
+            for _out, path, _why in outs:
+                rel = self.recipe.rel(path)
+                if not os.path.lexists(path) or rel in self.state["outputs"]:
+                    continue
+                from mrtool.io import made_by_mrtool
+
+                if os.path.islink(path) or not made_by_mrtool(path):
+                    what = "a symlink" if os.path.islink(path) else "a file mrtool did not make"
+                    raise OutputError(
+                        f"{keys.get(path, p.name)}: {path} exists and is {what}; refusing to "
+                        f"overwrite it (move it away, or pass --force to replace it)")
+
     def decide(self) -> None:
         for p in self.plan.targets.values():
             for out, path in p.target:
@@ -337,7 +361,8 @@ def _show(v) -> str:
 def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
           depfile: str | None = None, force: bool = False, verbosity: int = 1,
           cache: str | None = None, threads: int | None = None,
-          executor: Executor | None = None, stream=None) -> BuildReport:
+          executor: Executor | None = None, stream=None,
+          allow_outside: bool = False) -> BuildReport:
     """Build `targets` of a recipe (all when empty). See mrtool.tasks.build for the options."""
     t0 = time.perf_counter()
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -347,7 +372,8 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if depfile is not None and (os.path.isdir(depfile) or not depfile.strip()):
         raise UsageError(f"--depfile {depfile!r}: give a file name (e.g. out/scene.d), not a folder")
     # --cache is a command-line path: relative to the current folder, not to the recipe
-    recipe = load_recipe(recipe_path, cache=os.path.abspath(cache) if cache else None)
+    recipe = load_recipe(recipe_path, cache=os.path.abspath(cache) if cache else None,
+                         allow_outside=allow_outside)
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
     progress = Progress(stream, verbosity=verbosity)
@@ -358,6 +384,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     report = BuildReport(recipe=recipe_path,
                          targets=list(b.plan.targets), dry_run=dry_run)
     b.decide()
+    b.check_foreign()
     if dry_run:
         for p in b.plan.products:
             if p in b.to_build:

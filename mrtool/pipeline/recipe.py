@@ -147,6 +147,7 @@ class Recipe:
     sources: dict[str, Source]
     materials: dict[str, Material]
     previews: dict[str, Preview]
+    write_root: str = ""               # every output resolves inside it ("" with allow_outside)
 
     @property
     def targets(self) -> list[str]:
@@ -177,7 +178,9 @@ class _Table:
 
     def error(self, message: str, key: str | None) -> RecipeError:
         where = self.where if key is None else (f"{self.where}.{key}" if self.where else key)
-        return RecipeError(f"recipe {self.name}: {where}: {message}")
+        # the document's own top level has no key: no empty "recipe x: : ..." field
+        return RecipeError(f"recipe {self.name}: {where}: {message}" if where
+                           else f"recipe {self.name}: {message}")
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -263,13 +266,48 @@ def _typename(value) -> str:
             int: "an integer", float: "a number"}.get(type(value), type(value).__name__)
 
 
-def _path(table: _Table, root: str, key: str, exts=IMAGE_EXTS, required=False) -> str | None:
+def _path(table: _Table, root: str, key: str, exts=IMAGE_EXTS, required=False,
+          expand=True) -> str | None:
     value = table.get(key, "str", required=required)
     if value is None:
         return None
+    if "\0" in value:
+        raise table.error(f"{value!r} holds a NUL character, which no file name can", key)
     if exts and os.path.splitext(value)[1].lower() not in exts:
         raise table.error(f"{value!r} has an unsupported extension; allowed: {', '.join(exts)}", key)
-    return os.path.normpath(os.path.join(root, os.path.expanduser(value)))
+    if not expand and value.startswith("~"):
+        raise table.error(f"{value!r}: an output path is relative to the recipe's folder and "
+                          f"'~' is not expanded in it; write the path out (and see [build] root)",
+                          key)
+    return os.path.normpath(os.path.join(root, os.path.expanduser(value) if expand else value))
+
+
+def resolved(path: str) -> str:
+    """`path` with `..` and every symlinked folder resolved, the last component kept as written.
+
+    The last component is not followed: writing an output replaces a symlink there by a file
+    (atomic rename), it never writes through it.
+    """
+    folder, base = os.path.split(os.path.abspath(path))
+    return os.path.join(os.path.realpath(folder), base) if base else os.path.realpath(folder)
+
+
+def inside(path: str, root: str) -> bool:
+    """True when the resolved `path` is `root` or lies below it (`root` already resolved)."""
+    try:
+        return os.path.commonpath([resolved(path), root]) == root
+    except ValueError:   # another drive (Windows), or relative vs absolute
+        return False
+
+
+def confine(path: str, root: str, *, recipe: str, key: str, written: str) -> None:
+    """RecipeError unless the output `path` resolves inside `root` (issue 13: a recipe writes only
+    inside its project). `written`: the value as the recipe holds it, for the message."""
+    if not inside(path, root):
+        raise RecipeError(
+            f"recipe {recipe}: {key}: {written!r} resolves to {resolved(path)}, outside "
+            f"{root}; a build writes only inside the recipe's folder (set [build] root to a folder "
+            f"above it, or pass --allow-outside, to write elsewhere)")
 
 
 def _name_ok(table: _Table, name: str) -> None:
@@ -282,8 +320,16 @@ def _name_ok(table: _Table, name: str) -> None:
 # the schema
 
 
-def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
-    """Validate a parsed TOML document. `path` is the recipe file; `cache` overrides [build] cache."""
+def parse_recipe(data: dict, path: str, *, cache: str | None = None,
+                 allow_outside: bool = False) -> Recipe:
+    """Validate a parsed TOML document. `path` is the recipe file; `cache` overrides [build] cache.
+
+    Every output (materials' and previews' `out`, and `[build] out`) must resolve inside the write
+    root: `[build] root` when the recipe sets it (relative to the recipe's folder), else the
+    recipe's folder, after resolving `..` and symlinked folders. `allow_outside` lifts the rule
+    (`mrtool build --allow-outside`). The cache folder is mrtool's own and may be anywhere (a
+    shared farm cache, docs/farm.md).
+    """
     path = os.path.abspath(path)
     root = os.path.dirname(path)
     name = os.path.basename(path)
@@ -295,10 +341,26 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
         raise build.error(f"schema {schema} is not supported; this mrtool reads schema "
                           f"{SCHEMA_VERSION}", "schema")
     cache_dir = build.get("cache", "str", DEFAULT_CACHE)
-    out_dir = build.get("out", "str", DEFAULT_OUT)
+    out_raw = build.get("out", "str", DEFAULT_OUT)
+    root_raw = build.get("root", "str", None)
     build.done()
     cache_dir = os.path.normpath(os.path.join(root, os.path.expanduser(cache or cache_dir)))
-    out_dir = os.path.normpath(os.path.join(root, os.path.expanduser(out_dir)))
+    # `~` is expanded in [build] root only: that key exists to be set on purpose; in an output
+    # path it is an ordinary folder name (a recipe from elsewhere must not reach the home folder)
+    if out_raw.startswith("~"):
+        raise build.error(f"{out_raw!r}: an output folder is relative to the recipe's folder and "
+                          f"'~' is not expanded in it; write the path out (and see [build] root)",
+                          "out")
+    out_dir = os.path.normpath(os.path.join(root, out_raw))
+    write_root = os.path.realpath(os.path.join(root, os.path.expanduser(root_raw or ".")))
+    if root_raw is not None and not os.path.isdir(write_root):
+        raise build.error(f"{root_raw!r} ({write_root}) is not an existing folder", "root")
+
+    def check_out(out: str, key: str, written: str) -> None:
+        if not allow_outside:
+            confine(out, write_root, recipe=name, key=key, written=written)
+
+    check_out(out_dir, "build.out", out_raw)
 
     sources = {}
     for sname, sdata in top.get("sources", "table", {}).items():
@@ -342,7 +404,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
         where = f"materials.{mname}"
         t = _Table(name, where, mdata)
         _name_ok(t, mname)
-        out = _path(t, root, "out") or os.path.join(out_dir, f"{mname}.png")
+        out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{mname}.png")
+        check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
         ext = os.path.splitext(out)[1].lower()
         bits = t.get("bits", "bits", _default_bits(ext))
         bake = _Table(name, f"{where}.bake", t.get("bake", "table", {}))
@@ -411,7 +474,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
                 raise t.error(f"{mesh!r} is neither a built-in mesh ({', '.join(MESH_NAMES)}) "
                               f"nor a mesh file ({', '.join(MESH_EXTS)})", "mesh")
             mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
-        out = _path(t, root, "out") or os.path.join(out_dir, f"{pname}.png")
+        out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{pname}.png")
+        check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
         color = t.get("color", "str")
         if color is not None and color not in sources:
             raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
@@ -449,7 +513,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
                               f"of {outs[target.out]}")
         outs[target.out] = target.where
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
-                  materials=materials, previews=previews)
+                  materials=materials, previews=previews,
+                  write_root="" if allow_outside else write_root)
 
 
 def _derive_table(name: str, where: str, data: dict) -> dict:
@@ -483,8 +548,8 @@ def _check_bits(t: _Table, ext: str, bits: str) -> None:
                       f"{', '.join(ok)}", "bits")
 
 
-def load_recipe(path: str, *, cache: str | None = None) -> Recipe:
+def load_recipe(path: str, *, cache: str | None = None, allow_outside: bool = False) -> Recipe:
     """Read and validate a recipe file (TOML through mrtool.io.read_toml)."""
     from mrtool.io import read_toml
 
-    return parse_recipe(read_toml(path), path, cache=cache)
+    return parse_recipe(read_toml(path), path, cache=cache, allow_outside=allow_outside)

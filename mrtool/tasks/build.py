@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=False,
-          verbosity=1, cache=None, threads=None, stream=None, scheduler=None) -> dict:
+          verbosity=1, cache=None, threads=None, stream=None, scheduler=None,
+          allow_outside=False) -> dict:
     """Build `targets` (material or preview names; all when empty) of the recipe file `recipe`.
 
     jobs: independent products run in that many processes (threads per process: the thread rule's
@@ -15,7 +16,8 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
     stream: where progress goes (stderr). scheduler: run the products on a Dask cluster (issue 8):
     an address string (mrtool.farm.scheduler.parse), a parsed `SchedulerSpec`, or a connected
     `distributed.Client` (left open); None or "none": locally. The environment
-    (MRTOOL_SCHEDULER) is the command line's business, not read here.
+    (MRTOOL_SCHEDULER) is the command line's business, not read here. allow_outside: outputs may
+    resolve outside the recipe's folder (or its [build] root); off by default (docs/recipes.md).
 
     Returns the build report as a dict, with `summary`: the line (or dry-run listing) to print.
     """
@@ -29,7 +31,7 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
         executor = executor_for(scheduler)
     report = run_build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=verbosity, cache=cache, threads=threads, stream=stream,
-                       executor=executor)
+                       executor=executor, allow_outside=allow_outside)
     out = report.as_dict()
     out["summary"] = summary(report)
     return out
