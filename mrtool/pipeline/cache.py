@@ -17,6 +17,13 @@ Reliability rules (issue 7):
 - A per-key lock (flock) makes a second build that needs the same product wait for the first and
   then reuse its entry, instead of computing it twice; the state and stat-cache files are merged
   under a lock and replaced atomically.
+- Readers hold the same lock shared (issue 13): a step reading a dependency's entry, and the copy
+  of a target's entry to its output, run under `lock(key, shared=True)`. A builder holds it
+  exclusively, so an entry is never removed or replaced while another build reads it. A forced
+  rebuild builds beside the entry and swaps it in at the end (`commit`), so the good entry stays
+  readable until then; identical bytes (the usual case: builds are deterministic) leave the entry
+  untouched. Locks are taken in dependency order (own key, then the inputs' keys), so two builds
+  cannot wait for each other.
 """
 
 from __future__ import annotations
@@ -81,8 +88,9 @@ def _file_mode() -> int:
 
 
 @contextlib.contextmanager
-def file_lock(path: str):
-    """An exclusive advisory lock (flock) held for the `with` block; released if we die."""
+def file_lock(path: str, shared: bool = False):
+    """An advisory lock (flock) held for the `with` block; released if we die. Exclusive, or
+    `shared` (any number of shared holders, no exclusive one)."""
     try:
         import fcntl
     except ImportError:   # pragma: no cover - not Unix: atomic renames still keep entries whole
@@ -90,7 +98,7 @@ def file_lock(path: str):
         return
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)       # closing releases the lock
@@ -199,8 +207,17 @@ class Cache:
         except OSError as exc:
             if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
-            # another build committed the same key first: same inputs, same bytes; keep theirs
-            shutil.rmtree(tmpdir, ignore_errors=True)
+            old = self.manifest(key)
+            if old is not None and old.get("files") == files:
+                # the entry holds these very bytes (a forced rebuild, or another build first)
+                shutil.rmtree(tmpdir, ignore_errors=True)
+                return old
+            # a forced rebuild made other bytes: swap the entries. The caller holds the key's
+            # lock exclusively, so no reader is inside the entry; the old one goes to the trash.
+            trash = tempfile.mkdtemp(prefix=f"trash-{key[:16]}.{os.getpid()}.", dir=self.tmp)
+            os.rename(dest, os.path.join(trash, "entry"))
+            os.rename(tmpdir, dest)
+            shutil.rmtree(trash, ignore_errors=True)
         return man
 
     def remove(self, key: str) -> None:
@@ -213,10 +230,27 @@ class Cache:
         shutil.rmtree(trash, ignore_errors=True)
 
     @contextlib.contextmanager
-    def lock(self, key: str):
+    def lock(self, key: str, shared: bool = False):
+        """The key's lock: exclusive for its builder, `shared` for its readers."""
         os.makedirs(self.locks, exist_ok=True)
-        with file_lock(os.path.join(self.locks, f"{key}.lock")):
+        with file_lock(os.path.join(self.locks, f"{key}.lock"), shared=shared):
             yield
+
+    @contextlib.contextmanager
+    def reading(self, keys):
+        """Hold the shared locks of the entries `keys` (sorted: a fixed order) for the block."""
+        with contextlib.ExitStack() as stack:
+            for key in sorted(set(keys)):
+                stack.enter_context(self.lock(key, shared=True))
+            yield
+
+    def key_of_file(self, path: str) -> str | None:
+        """The entry key when `path` is a file inside an entry of this cache, else None."""
+        rel = os.path.relpath(os.path.abspath(path), self.objects)
+        parts = rel.split(os.sep)
+        if len(parts) == 3 and parts[0] != ".." and parts[1].startswith(parts[0]):
+            return parts[1]
+        return None
 
     def clean_stale(self) -> int:
         """Remove temporary folders left by builds that were killed (their process is gone).

@@ -236,7 +236,8 @@ class _Builder:
     def materialise(self, p: Product, report: BuildReport) -> None:
         for out, path, _why in self.restore.pop(p, []):
             src = self.cache.file(p.key, out)
-            atomic_copy(src, path)
+            with self.cache.lock(p.key, shared=True):   # no build replaces the entry meanwhile
+                atomic_copy(src, path)
             st = os.stat(path)
             digest = self.cache.file_hash(p.key, out)
             self.out_records[self.recipe.rel(path)] = {

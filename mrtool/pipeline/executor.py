@@ -61,11 +61,16 @@ def run_job(job: Job) -> JobResult:
     cache = Cache(job.cache_root)
     tmp = None
     try:
-        with cache.lock(job.key):
-            if not job.force and cache.exists(job.key) and cache.verify(job.key, job.outputs)[0]:
+        # own key exclusively (one builder; no reader inside the entry while it may change), then
+        # the inputs' entries shared (no build replaces them while this step reads them)
+        deps = [k for k in map(cache.key_of_file, job.inputs.values()) if k and k != job.key]
+        with cache.lock(job.key), cache.reading(deps):
+            whole = cache.exists(job.key) and cache.verify(job.key, job.outputs)[0]
+            if whole and not job.force:
                 return JobResult(job.key, job.name, True, reused=True,
                                  seconds=time.perf_counter() - t0)
-            cache.remove(job.key)
+            if not whole:
+                cache.remove(job.key)    # damaged: nobody can use it (a good one stays, see commit)
             tmp = cache.new_temp(job.key)
             outs = {name.rsplit(".", 1)[0]: os.path.join(tmp, name) for name in job.outputs}
             info = kinds.get(job.kind).run(dict(job.inputs), outs, dict(job.params)) or {}
