@@ -7,8 +7,11 @@
 
 The empty rules for each prerequisite keep make going when an input is deleted or renamed (the
 next build then reports the missing file itself), exactly like `gcc -MP`. Paths are written
-relative to the current folder (where make runs);
-spaces, '#' and '$' are escaped for make.
+relative to the current folder (where make runs), escaped as GNU make reads them (checked with
+GNU make 4.3, tests/hostile/test_depfile.py): a space, '#' and ':' get a backslash, '$' is
+doubled, '%' gets a backslash in a rule's targets (there it would make a pattern rule) and stays
+as it is among prerequisites, and backslashes right before an escaped character are doubled. A
+name make cannot hold at all (a newline, a tab, a trailing backslash) is refused.
 """
 
 from __future__ import annotations
@@ -18,8 +21,26 @@ import os
 from mrtool.errors import OutputError
 
 
-def make_escape(path: str) -> str:
-    return path.replace("\\", "/").replace("$", "$$").replace("#", "\\#").replace(" ", "\\ ")
+def make_escape(path: str, target: bool = False) -> str:
+    """`path` as GNU make reads it in a rule: among the targets (`target`) or the prerequisites."""
+    if os.sep == "\\":   # Windows: make wants forward slashes
+        path = path.replace("\\", "/")
+    if any(c in path for c in "\n\r\t\0") or path.endswith("\\"):
+        raise OutputError(f"depfile: make cannot name the file {path!r} (a newline, tab or trailing "
+                          f"backslash in its name); rename it or build without --depfile")
+    special = " #:%" if target else " #:"
+    out = []
+    backslashes = 0
+    for ch in path:
+        if ch == "\\":
+            backslashes += 1
+            continue
+        if ch in special:
+            out.append("\\" * (2 * backslashes + 1) + ch)
+        else:
+            out.append("\\" * backslashes + ("$$" if ch == "$" else ch))
+        backslashes = 0
+    return "".join(out)
 
 
 def _rel(path: str) -> str:
@@ -30,10 +51,10 @@ def _rel(path: str) -> str:
 
 
 def depfile_text(targets, deps) -> str:
-    targets = [make_escape(_rel(t)) for t in dict.fromkeys(targets)]
-    deps = [make_escape(_rel(d)) for d in dict.fromkeys(deps)]
-    lines = [" ".join(targets) + ":" + "".join(f" \\\n  {d}" for d in deps), ""]
-    lines += [f"{d}:" for d in deps]
+    targets = [make_escape(_rel(t), target=True) for t in dict.fromkeys(targets)]
+    deps = list(dict.fromkeys(_rel(d) for d in deps))
+    lines = [" ".join(targets) + ":" + "".join(f" \\\n  {make_escape(d)}" for d in deps), ""]
+    lines += [f"{make_escape(d, target=True)}:" for d in deps]   # each one a target here
     return "\n".join(lines) + "\n"
 
 

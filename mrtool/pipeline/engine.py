@@ -386,6 +386,11 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
                          targets=list(b.plan.targets), dry_run=dry_run)
     b.decide()
     b.check_foreign()
+    if depfile:   # a name make cannot hold is refused now, not after the work
+        from mrtool.pipeline.depfile import depfile_text
+
+        depfile_text([path for p in b.plan.targets.values() for _o, path in p.target],
+                     [recipe.path] + b.plan.files)
     if dry_run:
         for p in b.plan.products:
             if p in b.to_build:
