@@ -164,7 +164,8 @@ def test_an_unreachable_scheduler_fails_in_bounded_time_naming_the_address():
     assert time.monotonic() - t0 < 15
     msg = str(e.value)
     assert e.value.exit_code == 1 and not isinstance(e.value, UsageError)
-    assert f"cannot reach a Dask scheduler at tcp://127.0.0.1:{port} within 1 s" in msg
+    # a refused port fails at once (issue 13), saying so
+    assert f"cannot reach a Dask scheduler at tcp://127.0.0.1:{port}: nothing listens there" in msg
     assert msg.startswith(f"--scheduler 127.0.0.1:{port}: ")
 
 

@@ -15,6 +15,12 @@ Accepted forms (the first that applies):
 The option wins over the environment variable. Connecting is bounded: `CONNECT_TIMEOUT_S` to reach
 the scheduler, then `WORKERS_TIMEOUT_S` for at least one worker to be there (``MRTOOL_SCHEDULER_TIMEOUT``
 and ``MRTOOL_WORKERS_TIMEOUT`` override them, in seconds).
+
+Before Dask's client is made, `probe` checks the address with a plain socket (issue 13): a refused
+port fails at once; something that accepts but is not a Dask scheduler (an HTTP server, the
+dashboard port, a silent service) fails within the connect timeout with one line saying it does
+not speak the Dask protocol. Dask's own client, given such a peer, read an HTTP reply as a frame
+length (an "out of memory" error after 21 s) or waited forever.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import socket
+import struct
 import time
 from dataclasses import dataclass
 
@@ -157,6 +165,88 @@ def read_scheduler_file(spec: SchedulerSpec, wait_s: float) -> str:
     return address
 
 
+#: How long a Dask scheduler may take to send its handshake before we ask in HTTP whether a web
+#: server listens there instead (a scheduler sends it within milliseconds of accepting; measured
+#: 3 ms with distributed 2025 on this machine). A third of the connect timeout when that is less.
+HANDSHAKE_WAIT_S = 2.0
+#: Bounds of a Dask TCP handshake message (distributed.comm.tcp: an 8-byte total length, an 8-byte
+#: frame count, the frames' lengths, then a small msgpack map; 58 bytes with distributed 2024-25).
+_HANDSHAKE_BYTES = (16, 1 << 16)
+_HANDSHAKE_FRAMES = (1, 64)
+_NOT_DASK = ("does not speak the Dask protocol (is it the dashboard's port, or another service? a "
+             "scheduler listens on port 8786 by default)")
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    m = _URL.match(address)
+    if not m or not m["port"] or not m["port"].isdigit():
+        return None
+    return m["host"].strip("[]"), int(m["port"])
+
+
+def probe(address: str, timeout: float, where: str) -> None:
+    """Check that a Dask scheduler answers at `address` within `timeout` seconds, with a plain
+    socket. MrtoolError (one line, exit 1) for a refused port (at once), no answer, or a peer that
+    does not speak the Dask protocol. tls/ws/wss addresses are checked up to the TCP connection
+    (their first words belong to the client); ucx/inproc are left to Dask."""
+    proto = address.split("://", 1)[0].lower()
+    hp = _host_port(address)
+    if proto in ("ucx", "inproc") or hp is None:
+        return
+    deadline = time.monotonic() + timeout
+    try:
+        sock = socket.create_connection(hp, timeout=timeout)
+    except ConnectionRefusedError:
+        raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address}: nothing listens "
+                          f"there (connection refused); is `dask scheduler` running there, on "
+                          f"that port?") from None
+    except (TimeoutError, socket.timeout):
+        raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} within "
+                          f"{timeout:g} s (no answer to the connection: a firewall, or a wrong "
+                          f"host?)") from None
+    except OSError as exc:
+        raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} "
+                          f"({exc.strerror or exc})") from None
+    with sock:
+        if proto != "tcp":
+            return
+        data = b""
+        asked_http = False
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise MrtoolError(f"{where}: {address} accepted the connection but sent no Dask "
+                                  f"handshake within {timeout:g} s: it {_NOT_DASK}")
+            wait = left if asked_http else min(left, HANDSHAKE_WAIT_S, timeout / 3)
+            sock.settimeout(wait)
+            try:
+                chunk = sock.recv(4096)
+            except (TimeoutError, socket.timeout):
+                if not asked_http:      # silent so far: a web server waits for a request
+                    asked_http = True
+                    try:
+                        sock.sendall(b"GET / HTTP/1.0\r\n\r\n")
+                    except OSError:
+                        pass
+                continue
+            except OSError as exc:
+                raise MrtoolError(f"{where}: {address} dropped the connection "
+                                  f"({exc.strerror or exc}): it {_NOT_DASK}") from None
+            if not chunk:
+                raise MrtoolError(f"{where}: {address} closed the connection without a Dask "
+                                  f"handshake: it {_NOT_DASK}")
+            data += chunk
+            if data[:5] == b"HTTP/":
+                raise MrtoolError(f"{where}: {address} answers in HTTP: it {_NOT_DASK}")
+            if len(data) >= 16:
+                total, frames = struct.unpack("<QQ", data[:16])
+                if not (_HANDSHAKE_BYTES[0] <= total <= _HANDSHAKE_BYTES[1]
+                        and _HANDSHAKE_FRAMES[0] <= frames <= _HANDSHAKE_FRAMES[1]):
+                    raise MrtoolError(f"{where}: {address} sent something that is not a Dask "
+                                      f"handshake: it {_NOT_DASK}")
+                return
+
+
 def require_distributed():
     """The `distributed` module, or an error that says how to install it."""
     try:
@@ -180,14 +270,19 @@ def connect(spec: SchedulerSpec, *, connect_timeout: float | None = None,
     env_connect, env_workers = timeouts()
     connect_timeout = env_connect if connect_timeout is None else connect_timeout
     workers_timeout = env_workers if workers_timeout is None else workers_timeout
+    t0 = time.monotonic()
     address = spec.address or read_scheduler_file(spec, connect_timeout)
     where = f"{spec.origin} {spec.text}"
+    probe(address, connect_timeout, where)
+    left = max(0.5, connect_timeout - (time.monotonic() - t0))
     try:
-        client = distributed.Client(address, timeout=connect_timeout, set_as_default=False)
+        client = distributed.Client(address, timeout=left, set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} within "
                           f"{connect_timeout:g} s ({exc}); is `dask scheduler` running there, and "
                           f"can this machine reach that port?") from None
+    except (MemoryError, ValueError, TypeError, EOFError) as exc:   # a peer that passed the probe
+        raise MrtoolError(f"{where}: {address} {_NOT_DASK} ({type(exc).__name__})") from None
     try:
         client.wait_for_workers(1, timeout=workers_timeout)
     except (TimeoutError, asyncio.TimeoutError, OSError):   # distinct classes before Python 3.11
