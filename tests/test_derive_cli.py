@@ -139,6 +139,6 @@ def test_info_against_reports_green_and_agreement(mrtool):
 
 
 def test_cli_preset_choices_are_the_library_presets():
-    from mrtool import cli
+    from mrtool.cli import maps
 
-    assert cli._PRESET_NAMES == tuple(dv.PRESETS)
+    assert maps._PRESET_NAMES == tuple(dv.PRESETS)

@@ -1,0 +1,89 @@
+"""The ``mrtool`` command group, its global options and the console-script entry point.
+
+The command modules of this package (maps, ao, combine, preview, build, bench) attach their commands
+to :data:`cli`; ``mrtool/cli/__init__.py`` imports them all before :func:`main` runs.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+import click
+
+from .. import __version__
+from ..errors import MrtoolError, UsageError
+from .options import say
+
+_DEBUG = False
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="mrtool", message="%(prog)s %(version)s")
+@click.option("--threads", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Threads to use (default: $MRTOOL_THREADS, else 1 under make -j, else all cores).")
+@click.option("--debug", is_flag=True, help="Show Python tracebacks on errors.")
+def cli(threads, debug):
+    """Bake relief and meta-relief textures (Limberger, Schetinger and Oliveira 2015).
+
+    Maps follow docs/conventions.md: depth 0 = top, 1 = deepest; OpenGL (Y+) normals unless
+    --green directx; packed textures hold RG = normal XY, B = AO, A = depth.
+    """
+    global _DEBUG
+    _DEBUG = debug
+    from .. import threads as thread_rule
+
+    try:
+        thread_rule.configure(threads)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _on_sigterm(signum, frame):
+    # Unwind like Ctrl-C so that atomic writes remove their temporary files.
+    raise SystemExit(128 + signum)
+
+
+def main(argv=None) -> None:
+    """Console-script entry point: run the group and turn errors into one line and an exit code."""
+    if threading_main():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Abort:
+        say("mrtool: interrupted")
+        sys.exit(130)
+    except MrtoolError as exc:
+        if _DEBUG:
+            raise
+        say(f"mrtool: error: {exc}")
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        say("mrtool: interrupted")
+        sys.exit(130)
+    except BrokenPipeError:
+        # Output piped into `head` and closed: not an error worth a traceback.
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), sys.stdout.fileno())
+        sys.exit(1)
+    except MemoryError:
+        say("mrtool: error: out of memory (try a smaller --size or fewer threads)")
+        sys.exit(1)
+    except Exception as exc:  # a bug: still one line, with a way to see more
+        if _DEBUG:
+            raise
+        say(f"mrtool: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)")
+        sys.exit(1)
+    sys.exit(0)
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()

@@ -1,0 +1,42 @@
+"""The bench command: benchmarks of mrtool.bench (time and error against a reference)."""
+
+from __future__ import annotations
+
+import os
+
+import click
+
+from ..errors import UsageError
+from .app import cli
+from .options import say
+
+
+def _bench_names():
+    from .. import bench
+
+    return bench.names()
+
+
+@cli.command()
+@click.argument("names", nargs=-1, metavar="[NAME]...")
+@click.option("--quick", is_flag=True, help="Smaller inputs and fewer repeats (a smoke test).")
+@click.option("--write", is_flag=True, help="Also update the benchmark's section in the --doc file.")
+@click.option("--doc", default="docs/benchmarks.md", show_default=True, help="Markdown file --write updates.")
+def bench(names, quick, write, doc):
+    """Benchmarks: time and error against a reference. NAME: one of the modules in mrtool/bench
+    (default: all)."""
+    from .. import bench as benchmarks
+
+    known = _bench_names()
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise UsageError(f"bench {', '.join(unknown)}: unknown; available: {', '.join(known)}")
+    for name in names or known:
+        say(f"mrtool bench {name} ...")
+        # figures go beside the doc only when its sections are written
+        figures = os.path.join(os.path.dirname(os.path.abspath(doc)), "bench") if write else None
+        section = benchmarks.run(name, quick=quick, figures=figures)
+        click.echo(section)
+        if write:
+            benchmarks.write_section(doc, name, section)
+            say(f"updated {doc} ({name})")

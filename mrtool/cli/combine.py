@@ -1,0 +1,97 @@
+"""Relief-texture commands: pack, combine (Eqs. 1 and 2) and unpack."""
+
+from __future__ import annotations
+
+import click
+
+from .app import cli
+from .options import bits_option, output_option, say, warn
+
+
+@cli.command()
+@click.option("--normal", required=True, metavar="FILE", help="Normal map (RGB, encoded (c + 1) / 2).")
+@click.option("--depth", required=True, metavar="FILE", help="Depth map (0 = top), or height with --height.")
+@click.option("--ao", default=None, metavar="FILE", help="AO map (visibility, 1 = open). Default: --bake-ao, else 1.")
+@click.option("--bake-ao", is_flag=True, help="Bake the AO from the depth (paper Section IV, 50 directions).")
+@click.option("--depth-scale", type=float, required=True, metavar="S",
+              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
+@output_option
+@click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
+@click.option("--channel", default=None, metavar="NAME",
+              help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
+@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+              help="Green convention of the --normal input: opengl = Y+, directx = Y- (Unreal, most game "
+                   "assets). The packed texture is always OpenGL.")
+@click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
+              help="Also write a PNG of the channels: normal | AO | height | shaded.")
+@bits_option
+def pack(normal, depth, ao, bake_ao, depth_scale, output, height, channel, green, sheet, bits):
+    """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth)."""
+    from ..tasks import combine as task
+
+    r = task.pack(output, normal=normal, depth=depth, ao=ao, bake_ao=bake_ao, depth_scale=depth_scale,
+                  height=height, green=green, bits=bits, sheet=sheet, channel=channel)
+    warn(r["warnings"])
+    w, h = r["size"]
+    say(f"wrote {output} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"
+         + (f" and {sheet}" if sheet else ""))
+
+
+@cli.command()
+@click.argument("layers", nargs=-1, required=True, metavar="LAYER...")
+@output_option
+@click.option("--size", default=None, metavar="WxH", help="Output size. Default: the first layer's.")
+@click.option("--ao", type=click.Choice(("multiply", "min", "rebake")), default="multiply", show_default=True,
+              help="Merge the layers' AO by product or minimum, or bake it from the combined depth.")
+@click.option("--ao-rescale", is_flag=True,
+              help="Before multiply/min, bring each layer's AO to its depth in the result (Eq. 6, "
+                   "k = weight share x tile factor).")
+@click.option("--normals", type=click.Choice(("weighted", "derivative", "from-depth")), default="weighted",
+              show_default=True,
+              help="weighted: Eq. 1; derivative: slopes add (the exact normal of the combined surface); "
+                   "from-depth: central differences of the combined depth.")
+@click.option("--allow-seams", is_flag=True, help="Accept fractional tile factors (the result will not tile).")
+@click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
+              help="Also write a PNG of the channels: normal | AO | height | shaded.")
+@bits_option
+def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, bits):
+    """Bake a meta-relief texture from relief textures (Eqs. 1 and 2).
+
+    LAYER is PATH[:wn=W,wd=W,tile=T] (defaults 1, 1, 1): normal weight, depth weight, and how many
+    times the layer repeats across the output. Weights are relative: a layer with wd=0.3 next to one
+    with wd=1 adds 0.3 of its relief. A layer with wn=0 and wd=0 is not read.
+
+    \b
+    Example (the paper's Shaped Fabric: a base plus a fine fabric at weight 0.3):
+      mrtool combine base.png fabric.png:wn=0.3,wd=0.3,tile=8 --bits 16 -o shaped.png
+    """
+    from ..tasks import combine as task
+
+    r = task.combine(list(layers), output, size=size, ao=ao, normals=normals, allow_seams=allow_seams,
+                     bits=bits, ao_rescale=ao_rescale, sheet=sheet)
+    warn(r["warnings"])
+    w, h = r["size"]
+    extra = f", skipped {', '.join(r['skipped'])}" if r["skipped"] else ""
+    say(f"wrote {output} (meta-relief, {w}x{h}, {r['layers']} layer{'s' if r['layers'] != 1 else ''}{extra}, "
+         f"depth scale {r['depth_scale']:g}, normals {normals}, AO {ao}{' + Eq. 6' if ao_rescale else ''}, "
+         f"{r['bits']}-bit)" + (f" and {sheet}" if sheet else ""))
+    if not r["seamless"]:
+        say("mrtool: warning: fractional tile factor: the result does not tile (--allow-seams)")
+
+
+@cli.command()
+@click.argument("relief", metavar="RELIEF")
+@click.option("--normal", default=None, metavar="FILE", help="Write the normal map (RGB) here.")
+@click.option("--depth", default=None, metavar="FILE", help="Write the depth map (or height, --height) here.")
+@click.option("--ao", default=None, metavar="FILE", help="Write the AO map here.")
+@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+              help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
+                   "directx = Y- (Unreal).")
+@click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
+@bits_option
+def unpack(relief, normal, depth, ao, green, height, bits):
+    """Write a relief texture's normal, depth (or height) and AO as separate maps for engines."""
+    from ..tasks import combine as task
+
+    r = task.unpack(relief, normal=normal, depth=depth, ao=ao, green=green, height=height, bits=bits)
+    say(f"wrote {', '.join(r['written'])}")

@@ -1,0 +1,181 @@
+"""Commands that read, make and convert single maps: info, synth, derive, normals, integrate."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import click
+
+from .app import cli
+from .options import bits_option, bits_word, depth_scale_option, green_option, output_option, say
+
+
+def _fmt(x: float) -> str:
+    if isinstance(x, float) and (math.isnan(x) or math.isinf(x)):
+        return str(x)
+    return f"{x:.6g}"
+
+
+def _print_info(d: dict) -> None:
+    click.echo(f"{d['path']}: {d['width']}x{d['height']}, {len(d['channels'])} channel"
+               f"{'s' if len(d['channels']) != 1 else ''} ({', '.join(d['channels'])}), {d['pixel_type']}"
+               f", colour space {d['colorspace'] or '(none)'}")
+    click.echo(f"  looks like: {d['kind']}")
+    for s in d["stats"]:
+        click.echo(f"  {s['channel']:>6}: min {_fmt(s['min'])}  max {_fmt(s['max'])}  mean {_fmt(s['mean'])}"
+                   + (f"  NaN {s['nan']}" if s["nan"] else "") + (f"  Inf {s['inf']}" if s["inf"] else ""))
+    click.echo(f"  NaN: {d['nan']}  Inf: {d['inf']}")
+    seam = d["seam"]
+    click.echo(f"  tiles: {'yes' if seam['tiles'] else 'no'} (seam score {_fmt(seam['score'])}: "
+               f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
+    if d["quantisation_error"]:
+        click.echo(f"  quantisation error: up to {_fmt(d['quantisation_error'])} per value ({d['pixel_type']})")
+    dq = d.get("depth_quantisation")
+    if dq:
+        line = f"  depth quantisation: {dq['levels_used']} levels used"
+        if "step" in dq:
+            line += (f"; one level = {_fmt(dq['step'])} tile widths = {_fmt(dq['step_texels'])} texels"
+                     + (" (bands: consider --bits 16, docs/combine.md)" if dq["step_texels"] > 0.1 else ""))
+        click.echo(line)
+    if "against" in d:
+        a = d["against"]
+        green = {"opengl": "opengl (Y+)", "directx": "directx (Y-)"}.get(a["green"], "unknown (slopes do not correlate)")
+        click.echo(f"  against {a['depth']}: green {green}; slope correlation x {a['x_correlation']:.3f}, "
+                   f"y {a['y_correlation']:.3f}")
+        if a["depth_inverted"]:
+            click.echo("    the depth map rises where the normals say it falls: it is a height map (white = high)")
+        click.echo(f"    best depth scale {_fmt(a['depth_scale'])}: mean angle {a['mean_angle_deg']:.2f} deg, "
+                   f"median {a['median_angle_deg']:.2f}, within 5 deg {100 * a['within_5deg']:.1f}%, "
+                   f"within 10 deg {100 * a['within_10deg']:.1f}% (a flat map: {a['flat_mean_angle_deg']:.2f} deg)")
+    if d["metadata"]:
+        for key, value in d["metadata"].items():
+            shown = json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
+            click.echo(f"  mrtool:{key} = {shown}")
+    else:
+        click.echo("  mrtool metadata: none")
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, metavar="FILE...")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON list instead of text.")
+@click.option("--against", metavar="DEPTH", default=None,
+              help="Compare each FILE (a normal map) with this depth or height map: green convention "
+                   "(Y+ / Y-) and agreement.")
+def info(files, as_json, against):
+    """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
+    from ..tasks import info as task
+
+    results = task.info(files, as_json=as_json, against=against)
+    if as_json:
+        click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
+    else:
+        for d in results:
+            _print_info(d)
+
+
+def _json_safe(value):
+    """NaN and infinities (an all-NaN channel's mean, an infinite seam score) become null: valid JSON."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (str, int, bool)) or value is None:
+        return value
+    return str(value)
+
+
+@cli.command()
+@click.argument("kind", type=click.Choice(("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")))
+@output_option
+@click.option("--size", type=click.IntRange(1, 16384), default=256, show_default=True, help="Width and height in texels.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
+@bits_option
+def synth(kind, output, size, seed, bits):
+    """Write a tileable synthetic depth map with exactly known depth."""
+    from ..tasks import synth as task
+
+    r = task.synth(kind, output, size=size, seed=seed, bits=bits)
+    say(f"wrote {output} ({kind}, {size}x{size}, {r['bits']}-bit depth)")
+
+
+# derive, normals, integrate; `info --against` is wired into the info command above.
+
+_PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.derive.PRESETS (tested)
+
+
+@cli.command()
+@click.argument("color", metavar="COLOR")
+@click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
+@click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
+@click.option("--relief", "relief_out", metavar="OUT", default=None,
+              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked when mrtool.ao exists).")
+@depth_scale_option(required=False)
+@click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
+              help="Band weights (any subset; overrides the preset's). Bands: fine ~1/256 tile, medium ~1/64, "
+                   "large ~1/16, huge ~1/4 (Gaussian sizes). A negative weight turns that band over.")
+@click.option("--preset", type=click.Choice(_PRESET_NAMES), default=None,
+              help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
+@click.option("--sheet", "sheet_out", metavar="OUT", default=None,
+              help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
+@click.option("--light", type=float, default=None, metavar="AZ",
+              help="The photo has a key light from azimuth AZ degrees (0 = from the right, 90 = from the top, "
+                   "counter-clockwise): integrate its shading too. Look at where shadows fall.")
+@click.option("--light-weight", "light_weight", type=float, default=1.0, show_default=True, metavar="W",
+              help="Weight of the key-light relief against the band relief (with --light).")
+@click.option("--invert", is_flag=True, help="Bright is deep (default: dark is deep).")
+@green_option
+@click.option("--no-wrap", "no_wrap", is_flag=True,
+              help="The photo does not tile: filters mirror at the borders instead of wrapping.")
+@bits_option
+def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light, light_weight, invert,
+           green, no_wrap, bits):
+    """Derive depth, normal and packed relief maps from a colour photo COLOR."""
+    from ..tasks import derive as task
+
+    r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
+                    detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
+                    sheet=sheet_out, light=light, light_weight=light_weight)
+    for warning in r["warnings"]:
+        say(f"mrtool: warning: {warning}")
+    w = r["weights"]
+    bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
+    extra = "" if r["light"] is None else f"; key light from {r['light']:g} deg"
+    extra += "" if r["srgb_decoded"] else "; photo read as linear"
+    say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}{extra})")
+    for path in r["written"]:
+        say(f"wrote {path}")
+    if "ao" in r:
+        say(f"relief AO: {r['ao']}")
+
+
+@cli.command()
+@click.argument("depth", metavar="DEPTH")
+@output_option
+@depth_scale_option(required=True)
+@click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
+@green_option
+@bits_option
+def normals(depth, output, depth_scale, height, green, bits):
+    """Normal map of a depth map (central differences, wrapped, scaled by the resolution)."""
+    from ..tasks import derive as task
+
+    r = task.normals(depth, output, depth_scale=depth_scale, height=height, green=green, bits=bits)
+    say(f"wrote {output} (normals at depth scale {r['depth_scale']:g}, {r['green']}, {bits_word(r['bits'])})")
+
+
+@cli.command()
+@click.argument("normal", metavar="NORMAL")
+@output_option
+@green_option
+@bits_option
+def integrate(normal, output, green, bits):
+    """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map."""
+    from ..tasks import derive as task
+
+    r = task.integrate(normal, output, green=green, bits=bits)
+    for warning in r["warnings"]:
+        say(f"mrtool: warning: {warning}")
+    say(f"wrote {output} (depth scale {r['depth_scale']:.6g}, {bits_word(r['bits'])})")

@@ -1,0 +1,57 @@
+"""Options and output helpers shared by several command groups of ``mrtool.cli``."""
+
+from __future__ import annotations
+
+import click
+
+BITS_CHOICES = ("8", "16", "half", "float")
+
+
+def bits_option(f):
+    return click.option(
+        "--bits", type=click.Choice(BITS_CHOICES), default=None,
+        help="Pixel type of the output: 8 or 16 (PNG, TIFF), half (EXR), float (TIFF, EXR). "
+             "Default: the input's, or the nearest the output format holds.",
+    )(f)
+
+
+def green_option(f):
+    return click.option(
+        "--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+        help="Normal map green channel: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal).",
+    )(f)
+
+
+def output_option(f):
+    return click.option("-o", "--output", "output", required=True, metavar="FILE",
+                        help="Output file; its extension chooses the format (.png .tif .exr).")(f)
+
+
+def scheduler_option(f):
+    """--scheduler ADDRESS (issue 8): run on a Dask cluster; MRTOOL_SCHEDULER is the default."""
+    return click.option(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, HOST[:PORT] "
+             "or a scheduler file; default: $MRTOOL_SCHEDULER; 'none': run here). Needs "
+             "mrtool[farm]; see docs/farm.md.",
+    )(f)
+
+
+def say(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def warn(messages) -> None:
+    for m in messages:
+        say(f"mrtool: warning: {m}")
+
+
+def bits_word(bits: str) -> str:
+    return f"{bits}-bit" if bits in ("8", "16") else bits
+
+
+def depth_scale_option(required):
+    return click.option(
+        "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
+        show_default=not required, metavar="S",
+        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")

@@ -1,0 +1,86 @@
+"""The preview command: render a relief texture on a mesh."""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+from ..errors import UsageError
+from .app import cli
+from .options import output_option, say
+
+
+def _parse_size(text):
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
+    return w, h
+
+
+def _parse_vec3(text, option):
+    if text is None:
+        return None
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    return v
+
+
+@cli.command()
+@click.argument("relief", metavar="RELIEF")
+@output_option
+@click.option("--color", metavar="C", default=None, help="Albedo texture (sRGB), tiled like the base layer. Default: neutral grey.")
+@click.option("--layer", "layers", multiple=True, metavar="PATH[:wn=..,wd=..,tile=..]",
+              help="Add a relief layer, combined per sample (Eq. 1 and 2); repeatable.")
+@click.option("--mesh", default="plane", show_default=True, metavar="plane|cube|sphere|torus|teapot|FILE.obj",
+              help="Mesh to render on.")
+@click.option("--size", default="512x512", show_default=True, metavar="WxH", help="Image size in pixels.")
+@click.option("--tile", type=float, default=1.0, show_default=True, metavar="T", help="Texture repeats per unit of the mesh's texture coordinates.")
+@click.option("--eye", default=None, metavar="X,Y,Z", help="Camera position (default: frames the mesh).")
+@click.option("--target", default=None, metavar="X,Y,Z", help="Point looked at (default: the mesh's centre).")
+@click.option("--up", default=None, metavar="X,Y,Z", help="Up vector (default +z; +y when looking along z).")
+@click.option("--fov", type=float, default=None, metavar="DEG", help="Vertical field of view in degrees (default 40).")
+@click.option("--light", default=None, metavar="X,Y,Z", help="Direction towards the light (default: upper left).")
+@click.option("--depth-scale", type=float, default=None, metavar="S", help="Relief depth in tile widths (default: the texture's; AO follows by Eq. 6).")
+@click.option("--no-ao", "no_ao", is_flag=True, help="Ignore ambient occlusion.")
+@click.option("--no-shadows", "no_shadows", is_flag=True, help="No self-shadowing.")
+@click.option("--search", type=click.Choice(("exact", "linear")), default="exact", show_default=True,
+              help="exact: maximum-mipmap traversal, misses nothing; linear: linear + binary search (Policarpo 2005).")
+@click.option("--steps", type=int, default=None, metavar="N", help="Linear search steps (default 32).")
+@click.option("--refine", type=int, default=None, metavar="N", help="Binary refinement steps after the linear search (default 6).")
+@click.option("--spp", type=int, default=1, show_default=True, metavar="N", help="Samples per pixel: 1, 4, 9, 16, ...")
+@click.option("--aov", default=None, metavar="FILE.exr", help="Also write float channels u, v, depth, hit.")
+@click.option("--stats", is_flag=True, help="Print the time of each stage.")
+@click.option("--sweep", default=None, metavar="NAME=V1,V2,...", help="Render a labelled grid over one parameter (depth-scale, ao, shadows, search, steps, refine, tile, fov, spp, mesh).")
+def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fov, light, depth_scale,
+            no_ao, no_shadows, search, steps, refine, spp, aov, stats, sweep):
+    """Render a relief or meta-relief texture on a mesh (software renderer, no GPU)."""
+    from ..tasks import preview as task
+
+    r = task.preview(
+        relief, output, color=color, layers=layers, mesh=mesh, size=_parse_size(size), tile=tile,
+        eye=_parse_vec3(eye, "--eye"), target=_parse_vec3(target, "--target"), up=_parse_vec3(up, "--up"),
+        fov=fov, light=_parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
+        shadows=not no_shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
+        stats=stats, sweep=sweep,
+    )
+    st = r["stats"]
+    if "note" in st:
+        say(f"note: {st['note']}")
+    say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
+    if stats:
+        say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
+        for key in ("import", "read", "mesh", "jit", "prepare", "raster", "shade", "resolve", "write", "render", "total"):
+            if f"{key}_s" in st:
+                say(f"  {key:>8}  {st[key + '_s'] * 1000:8.1f}  {st.get(key + '_cpu_s', float('nan')) * 1000:8.1f}")
+        say(f"  jit = loading numba and the cached kernels; render = prepare + raster + shade + resolve; "
+             f"total = the task after Python started; "
+             f"{st['samples']} samples, {st['shadow_rays']} shadow rays")
