@@ -22,13 +22,19 @@ from .options import say, scheduler_option
               help="Say what would be built and why (which input or parameter changed); build nothing.")
 @click.option("--depfile", metavar="FILE",
               help="Write a make depfile: the outputs depend on the recipe and every input it read.")
-@click.option("--force", is_flag=True, help="Rebuild everything the targets need, ignoring the cache.")
+@click.option("--force", is_flag=True,
+              help="Rebuild everything the targets need, ignoring the cache; also replace an "
+                   "existing output file that mrtool did not make.")
+@click.option("--allow-outside", "allow_outside", is_flag=True,
+              help="Let outputs resolve outside the recipe's folder (or its [build] root); off by "
+                   "default, see docs/recipes.md.")
 @click.option("--cache", "cache_dir", metavar="DIR",
               help="Cache folder (default: [build] cache in the recipe, else .mrtool-cache beside it).")
 @click.option("-v", "--verbose", is_flag=True, help="One line per product built and output written.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @scheduler_option
-def build_cmd(recipe, targets, jobs, dry_run, depfile, force, cache_dir, verbose, quiet, scheduler):
+def build_cmd(recipe, targets, jobs, dry_run, depfile, force, allow_outside, cache_dir, verbose,
+              quiet, scheduler):
     """Build the materials and previews of a recipe, recomputing only what changed.
 
     TARGETs name materials or previews of the recipe (default: all of them). Intermediates are
@@ -46,7 +52,8 @@ def build_cmd(recipe, targets, jobs, dry_run, depfile, force, cache_dir, verbose
     try:
         r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
-                       threads=current(), stream=sys.stderr, scheduler=spec)
+                       threads=current(), stream=sys.stderr, scheduler=spec,
+                       allow_outside=allow_outside)
     except MrtoolError as exc:
         if app._DEBUG and getattr(exc, "detail", ""):
             say(exc.detail.rstrip())

@@ -73,6 +73,17 @@ def test_build_root_and_allow_outside_opt_in(tmp_path):
         build(str(tiny_recipe(proj, build='root = "nope"')), verbosity=0)
 
 
+def test_allow_outside_through_the_console_script(mrtool, tmp_path):
+    victim = _victim(tmp_path / "shared" / "m.png")
+    recipe = tiny_recipe(tmp_path / "proj", extra='out = "../shared/m.png"')
+    assert mrtool("build", recipe).returncode == 1
+    r = mrtool("build", recipe, "--allow-outside")            # outside allowed, but not a user's file
+    assert_clean_error(r, 1, "did not make")
+    r = mrtool("build", recipe, "--allow-outside", "--force")
+    assert r.returncode == 0, r.stderr
+    assert victim.read_bytes().startswith(b"\x89PNG")
+
+
 def test_a_file_mrtool_did_not_make_is_not_overwritten_without_force(mrtool, tmp_path):
     proj = tmp_path / "proj"
     recipe = tiny_recipe(proj)
