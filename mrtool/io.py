@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import InputError, OutputError, UsageError
+from .errors import InputError, MrtoolError, OutputError, UsageError
 
 if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
     import numpy as np
@@ -76,6 +76,13 @@ _TIFF_MARKER = "mrtool-metadata:"
 #: zlib level for PNG. Measured on a smooth 2048x2048 16-bit RGBA relief: level 6 (the default)
 #: 3.8 s CPU and 21.1 MB, level 1 1.4 s and 22.0 MB. Baking tools write big files often: take speed.
 PNG_COMPRESSION_LEVEL = 1
+
+#: Largest image (width x height) a command reads by default: 16384 x 16384, the largest --size any
+#: command makes. Held as float32 that is 1 GiB per channel (4 GiB for a packed RGBA relief), and
+#: a bake keeps several such arrays. Checked from the header, before any pixel is decoded.
+DEFAULT_MAX_PIXELS = 16384 * 16384
+#: Environment variable (and `mrtool --max-pixels`) overriding it.
+ENV_MAX_PIXELS = "MRTOOL_MAX_PIXELS"
 
 #: OpenImageIO's names for the two colour spaces mrtool cares about.
 SRGB = "srgb_rec709_scene"
@@ -209,6 +216,62 @@ def _parse_metadata(attribs: dict, path: str) -> dict:
     return meta
 
 
+def max_pixels() -> int:
+    """The pixel-count limit: ``$MRTOOL_MAX_PIXELS`` (set by ``mrtool --max-pixels``), else
+    `DEFAULT_MAX_PIXELS`. UsageError naming the variable when it is not a whole number >= 1."""
+    value = os.environ.get(ENV_MAX_PIXELS, "").strip()
+    if not value:
+        return DEFAULT_MAX_PIXELS
+    try:
+        limit = int(value)
+    except ValueError:
+        limit = 0
+    if limit < 1:
+        raise UsageError(f"{ENV_MAX_PIXELS}={value!r}: use a whole number of pixels >= 1 "
+                         f"(default {DEFAULT_MAX_PIXELS} = 16384 x 16384)")
+    return limit
+
+
+def configure_max_pixels(limit: int | None) -> None:
+    """`mrtool --max-pixels N`: the limit for this process and the worker processes it starts."""
+    if limit is not None:
+        os.environ[ENV_MAX_PIXELS] = str(int(limit))
+    max_pixels()   # a bad environment value is refused at once, before any work
+
+
+#: The largest image read so far in this process (path, width, height, channels): an
+#: out-of-memory error names it (mrtool.cli's handler).
+LARGEST_READ: dict = {}
+
+
+def _gib(width: int, height: int, channels: int) -> str:
+    """The size of an image held as float32, in words (for messages)."""
+    n = width * height * channels * 4
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{max(n / 2**20, 0.1):.1f} MiB"
+
+
+def _check_size(path: str, width: int, height: int, channels: int) -> None:
+    limit = max_pixels()
+    if width * height > limit:
+        raise InputError(
+            f"{path}: {width}x{height} pixels ({width * height / 1e6:.3g} Mpixels, "
+            f"{_gib(width, height, channels)} as float) is above the limit of {limit} pixels; "
+            f"raise it with --max-pixels or {ENV_MAX_PIXELS} if this machine has the memory")
+    if width * height >= LARGEST_READ.get("pixels", 0):
+        LARGEST_READ.update(path=path, width=width, height=height, channels=channels,
+                            pixels=width * height)
+
+
+def memory_hint() -> str:
+    """What an out-of-memory error should say: the largest input and its size, when known."""
+    if not LARGEST_READ:
+        return "out of memory"
+    d = LARGEST_READ
+    return (f"out of memory working on {d['path']} ({d['width']}x{d['height']}, "
+            f"{d['channels']} channels, {_gib(d['width'], d['height'], d['channels'])} as float); "
+            f"lower --max-pixels / {ENV_MAX_PIXELS} to refuse such inputs up front")
+
+
 def _check_readable(path: str) -> None:
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file")
@@ -239,7 +302,17 @@ def read_image(path) -> Image:
             pixels = spec = None
         else:
             spec = inp.spec()
-            pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+            try:
+                _check_size(path, spec.width, spec.height, spec.nchannels)   # before any pixel
+                pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+            except MemoryError:
+                inp.close()
+                raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
+                                  f"pixels ({spec.nchannels} channels, "
+                                  f"{_gib(spec.width, spec.height, spec.nchannels)} as float)") from None
+            except BaseException:
+                inp.close()
+                raise
             err = inp.geterror() if pixels is None or inp.has_error else ""
             inp.close()
     if inp is None:

@@ -23,8 +23,11 @@ _DEBUG = False
 @click.version_option(__version__, "--version", prog_name="mrtool", message="%(prog)s %(version)s")
 @click.option("--threads", type=click.IntRange(min=1), default=None, metavar="N",
               help="Threads to use (default: $MRTOOL_THREADS, else 1 under make -j, else all cores).")
+@click.option("--max-pixels", "max_pixels", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Refuse input images of more than N pixels, before reading them (default: "
+                   "$MRTOOL_MAX_PIXELS, else 16384 x 16384 = 268435456).")
 @click.option("--debug", is_flag=True, help="Show Python tracebacks on errors.")
-def cli(threads, debug):
+def cli(threads, max_pixels, debug):
     """Bake relief and meta-relief textures (Limberger, Schetinger and Oliveira 2015).
 
     Maps follow docs/conventions.md: depth 0 = top, 1 = deepest; OpenGL (Y+) normals unless
@@ -38,6 +41,10 @@ def cli(threads, debug):
         thread_rule.configure(threads)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if max_pixels is not None:   # (io is light to import: numpy and OIIO load where used)
+        from .. import io
+
+        io.configure_max_pixels(max_pixels)
 
 
 def _on_sigterm(signum, frame):
@@ -73,7 +80,9 @@ def main(argv=None) -> None:
             os.dup2(devnull.fileno(), sys.stdout.fileno())
         sys.exit(1)
     except MemoryError:
-        say("mrtool: error: out of memory (try a smaller --size or fewer threads)")
+        from .. import io   # names the largest input read, not an option the command lacks
+
+        say(f"mrtool: error: {io.memory_hint()}")
         sys.exit(1)
     except Exception as exc:  # a bug: still one line, with a way to see more
         if _DEBUG:
