@@ -479,6 +479,81 @@ def check_writable(path) -> None:
         raise OutputError(f"{path}: is a directory")
 
 
+#: The temporary file of an output being written: ``.{stem}.{pid}.{random}.mrtool-tmp{ext}``
+#: beside it (hidden, same folder so that the rename is atomic). The pid lets a later write of the
+#: same output remove what a killed writer left (`remove_stale_temps`).
+TEMP_MARK = ".mrtool-tmp"
+#: A temporary file from before temp names carried a pid is stale when older than this (a temp
+#: file only lives during one file write, seconds even for the largest outputs).
+UNTAGGED_TEMP_AGE_S = 3600.0
+
+
+def temp_prefix(path) -> tuple[str, str]:
+    """(prefix, suffix) for `tempfile.mkstemp` of an output's temporary file in its folder."""
+    stem, ext = os.path.splitext(os.path.basename(os.fspath(path)))
+    return f".{stem}.{os.getpid()}.", f"{TEMP_MARK}{ext}"
+
+
+def _process_start(pid: int) -> float | None:
+    """When process `pid` started (seconds since the epoch), from /proc; None if unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        with open("/proc/stat", encoding="ascii") as f:
+            btime = next(int(line.split()[1]) for line in f if line.startswith("btime "))
+        return btime + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def _temp_is_stale(pid: int | None, mtime: float) -> bool:
+    import time
+
+    if pid is None:
+        return time.time() - mtime > UNTAGGED_TEMP_AGE_S
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True                      # its writer is gone
+    except PermissionError:
+        pass                             # alive, another user's
+    start = _process_start(pid)
+    return start is not None and mtime < start - 1.0   # the pid was reused since
+
+
+def remove_stale_temps(path) -> list[str]:
+    """Remove the temporary files an earlier, killed write of the output `path` left beside it:
+    those whose writing process is gone, or that are older than the process now holding that pid.
+    A live writer's file is left alone. Returns the names removed."""
+    import re
+
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(path))
+    pattern = re.compile(r"^\." + re.escape(stem) + r"\.(?:(\d+)\.)?[A-Za-z0-9_]{6,}"
+                         + re.escape(TEMP_MARK + ext) + "$")
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        m = pattern.match(name)
+        if not m:
+            continue
+        full = os.path.join(folder, name)
+        try:
+            mtime = os.lstat(full).st_mtime
+            if _temp_is_stale(int(m[1]) if m[1] else None, mtime):
+                os.unlink(full)
+                removed.append(name)
+        except OSError:
+            continue
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_output(path):
     """Yield a temporary path beside ``path`` (same extension); rename it over ``path`` on success.
@@ -489,8 +564,7 @@ def atomic_output(path):
     path = os.fspath(path)
     check_writable(path)
     folder = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    stem, ext = os.path.splitext(base)
+    prefix, suffix = temp_prefix(path)
     # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would
     # leave it behind: hold both signals back until the block is in force (they arrive right after).
     held = {signal.SIGINT, signal.SIGTERM}
@@ -498,7 +572,7 @@ def atomic_output(path):
     tmp = None
     try:
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+            fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
         except OSError as exc:
             raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
         os.close(fd)
@@ -508,6 +582,8 @@ def atomic_output(path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        tmp = None
+        remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
     except BaseException:
         if tmp is not None:
             with contextlib.suppress(OSError):

@@ -58,12 +58,15 @@ def atomic_write_text(path: str, text: str) -> None:
 
 
 def atomic_copy(src: str, dst: str) -> None:
-    """Copy `src` to `dst` by temp + rename beside `dst`: `dst` is the old file or the new one."""
+    """Copy `src` to `dst` by temp + rename beside `dst`: `dst` is the old file or the new one.
+    The temporary file is named like mrtool.io's, so a later copy removes what a killed one left."""
+    from mrtool.io import remove_stale_temps, temp_prefix
+
     folder = os.path.dirname(os.path.abspath(dst))
+    prefix, suffix = temp_prefix(dst)
     try:
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(dst)}.", suffix=".mrtool-tmp",
-                                   dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
     except OSError as exc:
         raise OutputError(f"output {dst}: cannot write in {folder} ({exc.strerror})") from None
     try:
@@ -71,6 +74,7 @@ def atomic_copy(src: str, dst: str) -> None:
             shutil.copyfileobj(inp, out, 1 << 20)
         os.chmod(tmp, _file_mode())
         os.replace(tmp, dst)
+        remove_stale_temps(dst)
     except OSError as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
