@@ -108,6 +108,20 @@ def file_lock(path: str, shared: bool = False):
         os.close(fd)       # closing releases the lock
 
 
+def _make_dir(path: str) -> None:
+    """`os.makedirs(path)`, first removing a file (or a dangling link) that sits where this folder
+    of mrtool's own cache belongs: a cache damaged by hand is repaired, not refused (issue 13)."""
+    if os.path.lexists(path) and not os.path.isdir(path):
+        os.unlink(path)
+    os.makedirs(path, exist_ok=True)
+
+
+def _clear_folder_at(path: str) -> None:
+    """A folder where one of the cache's own files belongs (a lock, a state file) goes away."""
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path)
+
+
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -127,12 +141,19 @@ class Cache:
         self.state_dir = os.path.join(self.root, "state")
 
     def ensure(self) -> None:
-        try:
-            for d in (self.objects, self.tmp, self.locks, self.state_dir):
-                os.makedirs(d, exist_ok=True)
-        except OSError as exc:
-            raise OutputError(f"cache folder {self.root}: cannot create it ({exc.strerror}); "
-                              f"choose another with --cache DIR or [build] cache") from None
+        """Create the cache's folders, repairing what can be repaired (a file where one of its
+        subfolders belongs is removed). The error names the path that is in the way."""
+        if os.path.lexists(self.root) and not os.path.isdir(self.root):
+            raise OutputError(f"cache folder {self.root}: it is a file, not a folder; move it away, "
+                              f"or choose another cache with --cache DIR or [build] cache")
+        for d in (self.root, self.objects, self.tmp, self.locks, self.state_dir):
+            try:
+                _make_dir(d)
+            except OSError as exc:
+                bad = exc.filename or d
+                raise OutputError(f"cache folder {self.root}: cannot create {bad} "
+                                  f"({exc.strerror}); choose another cache with --cache DIR or "
+                                  f"[build] cache") from None
 
     # -- entries -------------------------------------------------------------------------------
 
@@ -187,7 +208,7 @@ class Cache:
         return man["files"][name].get("sha256")
 
     def new_temp(self, key: str) -> str:
-        os.makedirs(self.tmp, exist_ok=True)
+        _make_dir(self.tmp)
         return tempfile.mkdtemp(prefix=f"{key[:16]}.{os.getpid()}.", dir=self.tmp)
 
     def commit(self, key: str, tmpdir: str, names, extra: dict | None = None) -> dict:
@@ -205,7 +226,9 @@ class Cache:
             os.chmod(os.path.join(tmpdir, name), _file_mode())
         os.chmod(tmpdir, 0o777 & ~_umask())
         dest = self.entry(key)
-        os.makedirs(os.path.dirname(dest), exist_ok=True)
+        _make_dir(os.path.dirname(dest))
+        if os.path.lexists(dest) and not os.path.isdir(dest):
+            os.unlink(dest)             # a file where the entry belongs: damage, not an entry
         try:
             os.rename(tmpdir, dest)     # the commit point
         except OSError as exc:
@@ -236,8 +259,10 @@ class Cache:
     @contextlib.contextmanager
     def lock(self, key: str, shared: bool = False):
         """The key's lock: exclusive for its builder, `shared` for its readers."""
-        os.makedirs(self.locks, exist_ok=True)
-        with file_lock(os.path.join(self.locks, f"{key}.lock"), shared=shared):
+        _make_dir(self.locks)
+        path = os.path.join(self.locks, f"{key}.lock")
+        _clear_folder_at(path)
+        with file_lock(path, shared=shared):
             yield
 
     @contextlib.contextmanager
@@ -305,8 +330,10 @@ class Cache:
     def save_state(self, recipe_path: str, products: dict, outputs: dict) -> None:
         """Merge this build's records into the state file under a lock (concurrent builds)."""
         path = self.state_path(recipe_path)
-        os.makedirs(self.state_dir, exist_ok=True)
+        _make_dir(self.state_dir)
+        _clear_folder_at(path + ".lock")
         with file_lock(path + ".lock"):
+            _clear_folder_at(path)
             state = self.load_state(recipe_path)
             state["products"].update(products)
             state["outputs"].update(outputs)
