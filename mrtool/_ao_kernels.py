@@ -16,6 +16,10 @@ import types
 import numpy as np
 from numba import njit, prange
 
+from mrtool import jit as _jit
+
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
+
 # Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
 # rounded to a multiple of 2**-28 and summed in int32.  Integer addition is
 # associative, so partial sums over any split of the azimuths add up to

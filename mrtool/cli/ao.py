@@ -33,6 +33,7 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     """
     import time
 
+    from .. import jit
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
@@ -43,8 +44,15 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     w, h = r["size"]
     say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
-         f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
+         f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds())})"
          + (f"; and {side_by_side} (depth | AO)" if side_by_side else ""))
+
+
+def _timing(total: float, compiling: float) -> str:
+    """The bake's time without the one-off kernel compilation, which is said apart (issue 13)."""
+    if compiling <= 0.0:
+        return f"{total:.2f} s"
+    return f"{max(total - compiling, 0.0):.2f} s, plus {compiling:.1f} s compiling kernels (once)"
 
 
 @cli.command("rescale-ao")

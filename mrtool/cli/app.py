@@ -58,6 +58,7 @@ def main(argv=None) -> None:
         signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
+        _compiled_notice()
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
@@ -80,7 +81,7 @@ def main(argv=None) -> None:
             os.dup2(devnull.fileno(), sys.stdout.fileno())
         sys.exit(1)
     except MemoryError:
-        from .. import io   # names the largest input read, not an option the command lacks
+        from .. import io  # names the largest input read, not an option the command lacks
 
         say(f"mrtool: error: {io.memory_hint()}")
         sys.exit(1)
@@ -90,6 +91,14 @@ def main(argv=None) -> None:
         say(f"mrtool: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)")
         sys.exit(1)
     sys.exit(0)
+
+
+def _compiled_notice() -> None:
+    """After a command that compiled kernels: how long it took, once, on a terminal (issue 13)."""
+    from .. import jit
+
+    if jit.compiled_kernels() and jit._on_terminal(sys.stderr):
+        say(jit.summary())
 
 
 def threading_main() -> bool:

@@ -200,7 +200,7 @@ def probe(address: str, timeout: float, where: str) -> None:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address}: nothing listens "
                           f"there (connection refused); is `dask scheduler` running there, on "
                           f"that port?") from None
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} within "
                           f"{timeout:g} s (no answer to the connection: a firewall, or a wrong "
                           f"host?)") from None
@@ -221,7 +221,7 @@ def probe(address: str, timeout: float, where: str) -> None:
             sock.settimeout(wait)
             try:
                 chunk = sock.recv(4096)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 if not asked_http:      # silent so far: a web server waits for a request
                     asked_http = True
                     try:

@@ -5,6 +5,10 @@ import math
 import numba as nb
 import numpy as np
 
+from mrtool import jit as _jit
+
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
+
 
 @nb.njit(cache=True, nogil=True)
 def _raster_tri(x0, y0, iz0, x1, y1, iz1, x2, y2, iz2, f, tol, tri_id, zbuf):

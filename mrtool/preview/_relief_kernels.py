@@ -29,6 +29,10 @@ import math
 import numba as nb
 import numpy as np
 
+from mrtool import jit as _jit
+
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
+
 #: Direction bias (texel units) when locating the cell of a point on a cell boundary, so that the
 #: cell the ray is entering is taken. Far below any texel, far above float64 rounding of X ~ 1e5.
 _CELL_BIAS = 1e-7
