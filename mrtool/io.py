@@ -472,6 +472,11 @@ def check_writable(path) -> None:
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
+        up = folder
+        while up and not os.path.lexists(up) and os.path.dirname(up) != up:
+            up = os.path.dirname(up)
+        if os.path.lexists(up) and not os.path.isdir(up):   # -o depth.png/ao.png, depth.png a file
+            raise OutputError(f"{path}: {up} is a file, not a folder")
         raise OutputError(f"{path}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(f"{path}: folder {folder} is not writable")
@@ -552,6 +557,55 @@ def remove_stale_temps(path) -> list[str]:
         except OSError:
             continue
     return removed
+
+
+def check_creatable(path) -> None:
+    """Like `check_writable` for an output whose missing folders will be made (``mrtool build``):
+    OutputError naming the path in the way when the nearest existing folder above is a file or
+    not writable, or the output itself is a folder."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: is a directory")
+    up = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(up) and os.path.dirname(up) != up:
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise OutputError(f"{path}: {up} is a file, not a folder")
+    if not os.access(up, os.W_OK):
+        raise OutputError(f"{path}: folder {up} is not writable")
+
+
+def same_file(a, b) -> bool:
+    """True when paths `a` and `b` name one file: `os.path.samefile` when both exist (hard links,
+    symlinks, ``./``), else the same path once `..` and symlinks are resolved."""
+    a, b = os.fspath(a), os.fspath(b)
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
+    """Before any work: every output can be written (`check_writable`), none is one of the
+    inputs, and no two outputs are the same file.
+
+    ``outputs`` / ``inputs``: {what the user typed it as (option or argument name): path or None}.
+    UsageError naming both for an output that is an input (it would be overwritten by its own
+    result) or two outputs that collide; OutputError for an output that cannot be written.
+    """
+    outs = [(k, os.fspath(v)) for k, v in outputs.items() if v is not None]
+    ins = [(k, os.fspath(v)) for k, v in (inputs or {}).items() if v is not None]
+    for i, (opt, out) in enumerate(outs):
+        for label, inp in ins:
+            if same_file(out, inp):
+                raise UsageError(f"{opt} {out}: is also an input ({label} {inp}); refusing to "
+                                 f"overwrite an input with its own result: write to another file")
+        for opt2, out2 in outs[:i]:
+            if same_file(out, out2):
+                raise UsageError(f"{opt} {out} and {opt2} {out2} are the same file; outputs "
+                                 f"must be different files")
+    for _opt, out in outs:
+        check_writable(out)
 
 
 @contextlib.contextmanager

@@ -212,6 +212,29 @@ class _Builder:
                         f"{keys.get(path, p.name)}: {path} exists and is {what}; refusing to "
                         f"overwrite it (move it away, or pass --force to replace it)")
 
+    def check_outputs(self) -> None:
+        """Before any work: every output of the requested targets can be written (its missing
+        folders can be made) and none is an input of the recipe, also through a symlink."""
+        from mrtool.io import check_creatable, same_file
+
+        keys = {t.out: f"{t.where}.out" for t in (*self.recipe.materials.values(),
+                                                   *self.recipe.previews.values())}
+        inputs = {getattr(src, k): f"sources.{src.name}.{k}"
+                  for src in self.recipe.sources.values()
+                  for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
+        for p in self.plan.targets.values():
+            for _out, path in p.target:
+                key = keys.get(path, p.name)
+                for inp, where in inputs.items():
+                    if same_file(path, inp):
+                        raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: "
+                                          f"{path} is the input {where}; an output must not "
+                                          f"overwrite an input")
+                try:
+                    check_creatable(path)
+                except OutputError as exc:
+                    raise OutputError(f"{key}: {exc}") from None
+
     def decide(self) -> None:
         for p in self.plan.targets.values():
             for out, path in p.target:
@@ -384,6 +407,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     b = _Builder(recipe, targets, cache=store, force=force, progress=progress)
     report = BuildReport(recipe=recipe_path,
                          targets=list(b.plan.targets), dry_run=dry_run)
+    b.check_outputs()
     b.decide()
     b.check_foreign()
     if depfile:   # a name make cannot hold is refused now, not after the work

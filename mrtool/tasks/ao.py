@@ -36,6 +36,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
+    io.check_outputs({"-o": out, "--side-by-side": side_by_side}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
@@ -84,6 +85,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         depth_scale = _scale_option(depth_scale, "--depth-scale")
     if bits is not None:
         io.resolve_bits(bits, None, out)
+    io.check_outputs({"-o": out}, {"AO": src})
     img = io.read_image(src)
     kind = img.metadata.get("kind")
     if kind is not None and kind != "ao":

@@ -39,19 +39,6 @@ def _check_depth_scale(depth_scale) -> float:
     return s
 
 
-def _same_file(a, b) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.abspath(a) == os.path.abspath(b)
-
-
-def _refuse_overwrite(out, inputs, what="input") -> None:
-    for p in inputs:
-        if p is not None and _same_file(out, p):
-            raise UsageError(f"output {out} is also an {what}; write to another file")
-
-
 def content_hash(image) -> str:
     """SHA-256 (first HASH_DIGITS hex digits) of the file an image was read from."""
     from mrtool import io
@@ -117,13 +104,12 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     _check_green(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
-    _refuse_overwrite(out, (normal, depth, ao))
     if bake_ao:
         from mrtool.combine import ao_api
 
         ao_api()
-    if sheet is not None:
-        _refuse_overwrite(sheet, (normal, depth, ao, out))
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -274,9 +260,8 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)
-    _refuse_overwrite(out, [sp.path for sp in used], "input layer")
-    if sheet is not None:
-        _refuse_overwrite(sheet, [sp.path for sp in used] + [out], "input layer or the output")
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
     read = [_read_layer(sp) for sp in used]
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
@@ -319,11 +304,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     outs = [p for p in (normal, depth, ao) if p is not None]
     if not outs:
         raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao")
-    for i, p in enumerate(outs):
-        _refuse_overwrite(p, [src], "input")
-        for q in outs[i + 1:]:
-            if _same_file(p, q):
-                raise UsageError(f"{p} is given for two outputs; give each its own file")
+    io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao}, {"RELIEF": src})
     img = io.read_image(src)
     if img.pixels.shape[2] != 4:
         raise InputError(

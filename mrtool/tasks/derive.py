@@ -92,8 +92,8 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     weights = dv.band_weights(detail, preset)
     light, light_weight = dv.check_light(light, light_weight)
     outs = [p for p in (depth, normal, relief, sheet) if p is not None]
-    if len({os.path.abspath(os.fspath(p)) for p in outs}) != len(outs):
-        raise UsageError("derive: --depth, --normal, --relief and --sheet must be different files")
+    io.check_outputs({"--depth": depth, "--normal": normal, "--relief": relief, "--sheet": sheet},
+                     {"COLOR": src})
     # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
     image = io.read_image(src)
     io.check_finite(image.pixels, image.path)
@@ -165,6 +165,7 @@ def normals(src, out, *, depth_scale, height=False, green="opengl", bits=None) -
 
     green = maps.check_convention(green)
     depth_scale = dv.check_depth_scale(depth_scale)
+    io.check_outputs({"-o": out}, {"DEPTH": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     d = maps.depth_from_image(image, height=height)
@@ -181,6 +182,7 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
     from ..integrate import integrate_normals
 
     green = maps.check_convention(green)
+    io.check_outputs({"-o": out}, {"NORMAL": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)

@@ -96,6 +96,10 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     if sweep_spec and aov:
         raise UsageError("--aov and --sweep cannot be combined: a sweep image has no single set of AOVs")
     specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
+    mesh_file = mesh if isinstance(mesh, str) and mesh.lower().endswith(".obj") else None
+    io.check_outputs({"-o": out, "--aov": aov},
+                     {"RELIEF": src, "--color": color, "--mesh": mesh_file,
+                      **{f"--layer {i + 1}": sp.path for i, sp in enumerate(specs)}})
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
     t, c = time.perf_counter(), time.process_time()

@@ -8,8 +8,9 @@ def synth(kind: str, out, *, size: int = 256, seed: int = 0, bits: str | None = 
     from .. import io
     from .. import synth as synthesis
 
-    depth = synthesis.synth(kind, size, seed=seed)
     bits = io.resolve_bits(bits, None, out, default="16")
+    io.check_outputs({"-o": out})
+    depth = synthesis.synth(kind, size, seed=seed)
     io.write_image(out, depth, bits=bits, metadata={
         "kind": "depth",
         "params": {"synth": kind, "size": size, "seed": seed},
