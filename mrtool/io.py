@@ -602,8 +602,8 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
                                  f"overwrite an input with its own result: write to another file")
         for opt2, out2 in outs[:i]:
             if same_file(out, out2):
-                raise UsageError(f"{opt} {out} and {opt2} {out2} are the same file; outputs "
-                                 f"must be different files")
+                raise UsageError(f"{opt} {out} and {opt2} {out2} are the same file, given for "
+                                 f"two outputs; outputs must be different files")
     for _opt, out in outs:
         check_writable(out)
 
