@@ -62,7 +62,7 @@ def main(argv=None) -> None:
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
-        exc.show()
+        say(f"mrtool: error: {_click_message(exc)}")
         sys.exit(exc.exit_code)
     except click.exceptions.Abort:
         say("mrtool: interrupted")
@@ -91,6 +91,18 @@ def main(argv=None) -> None:
         say(f"mrtool: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)")
         sys.exit(1)
     sys.exit(0)
+
+
+def _click_message(exc: click.ClickException) -> str:
+    """click's usage error as mrtool's one line (issue 13): its message, then where help is.
+
+    click would print four lines (`Usage: ...`, `Try ... for help.`, a blank, `Error: ...`)."""
+    message = " ".join(exc.format_message().split()).rstrip(".")   # one line, whatever click wrapped
+    ctx = getattr(exc, "ctx", None)
+    if isinstance(exc, click.UsageError):
+        path = ctx.command_path if ctx is not None else "mrtool"
+        return f"{message}; see '{path} --help'"
+    return message
 
 
 def _compiled_notice() -> None:
