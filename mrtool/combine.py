@@ -39,11 +39,6 @@ from mrtool.errors import InputError, MrtoolError, UsageError
 AO_MODES = ("multiply", "min", "rebake")
 NORMAL_MODES = ("weighted", "derivative", "from-depth")
 
-#: Smallest normal z used when turning a normal into slopes (x / z, y / z): an 87-degree slope.
-#: Packed textures store only x and y, so a recovered z can be 0 on a vertical wall; without a floor
-#: its slope would be infinite. tan(87 deg) = 19 is steeper than any relief worth baking.
-MIN_SLOPE_Z = math.cos(math.radians(87.0))
-
 #: Tolerance for calling a tile factor whole: tile factors come from text (``tile=3``), and a
 #: float within 1e-9 of an integer repeats within far less than a texel on any texture size.
 WHOLE_TILE_TOL = 1e-9
@@ -224,23 +219,6 @@ def _unit(v):
     return _unit_planes(v[..., 0], v[..., 1], v[..., 2])
 
 
-def slopes_from_normals(normal):
-    """(h, w, 2) slopes (-dz/ds, -dz/dt) = (x / z, y / z) of unit normals, z floored at MIN_SLOPE_Z."""
-    import numpy as np
-
-    n = np.asarray(normal, dtype=np.float32)
-    z = np.maximum(n[..., 2], np.float32(MIN_SLOPE_Z))
-    return np.stack([n[..., 0] / z, n[..., 1] / z], axis=-1).astype(np.float32)
-
-
-def normal_from_slopes(slopes):
-    """Unit normals normalize(p, q, 1) from (..., 2) slopes."""
-    import numpy as np
-
-    p = np.asarray(slopes, dtype=np.float32)
-    return _unit_planes(p[..., 0], p[..., 1], np.ones(p.shape[:-1], np.float32))
-
-
 def eq6_factor(layer_wd_rel: float, tile: float) -> float:
     """Depth rescale factor of a layer's AO inside a combination: weight share times tile factor.
 
@@ -273,6 +251,7 @@ def combine(
     """
     import numpy as np
 
+    from mrtool.maps import slopes_from_normals
     from mrtool.resample import resample_tiled
 
     if ao not in AO_MODES:
@@ -318,8 +297,9 @@ def combine(
                 n = np.asarray(ly.normal, np.float32)
                 chans += [n[..., 0], n[..., 1], n[..., 2]]
             else:
-                p = slopes_from_normals(ly.normal)
-                chans += [p[..., 0], p[..., 1]]
+                # Summed as (-p, -q) = (x / z, y / z), the first two components of (-p, -q, 1).
+                p, q = slopes_from_normals(ly.normal)
+                chans += [(-p).astype(np.float32), (-q).astype(np.float32)]
         stack = resample_tiled(np.stack(chans, axis=-1), shape, tile)
         k = 0
         if u > 0:

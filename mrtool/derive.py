@@ -375,27 +375,6 @@ def check_depth_scale(depth_scale):
     return v
 
 
-def depth_slopes(depth, depth_scale, *, wrap=True):
-    """Slopes (dz/ds, dz/dt) of z = depth_scale * (1 - depth), each (H, W) float64.
-
-    Central differences, W texels per unit along s and H along t (t grows towards row 0).
-    wrap=True wraps around, which is exactly ``maps.normals_from_depth``'s derivative; wrap=False
-    uses one-sided differences at the borders (exact on linear ramps up to the border, for photos
-    that do not tile).
-    """
-    import numpy as np
-
-    if wrap:
-        from mrtool.maps import depth_gradient
-
-        return depth_gradient(depth, depth_scale)
-    z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
-    h, w = z.shape
-    p = np.gradient(z, axis=1) * w if w > 1 else np.zeros_like(z)
-    q = -np.gradient(z, axis=0) * h if h > 1 else np.zeros_like(z)
-    return p, q
-
-
 def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int) -> float:
     """Minimiser of a one-dimensional error on [lo, hi]: a coarse grid picks the bracket around
     the best grid point (the error can have several dips), then golden-section search narrows it.
@@ -421,34 +400,16 @@ def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int)
     return (a + b) / 2.0
 
 
-def normals_from_slopes(p, q):
-    """Unit OpenGL normals (H, W, 3) float32 of slopes p = dz/ds, q = dz/dt: normalize(-p, -q, 1).
-
-    Stable for any finite slope (huge slopes give horizontal normals, never NaN).
-    """
-    import numpy as np
-
-    p = np.asarray(p, dtype=np.float64)
-    q = np.asarray(q, dtype=np.float64)
-    # Divide by the largest component first so that huge slopes cannot overflow the square.
-    m = np.maximum(np.maximum(np.abs(p), np.abs(q)), 1.0)
-    n = np.stack([-p / m, -q / m, 1.0 / m], axis=-1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    return n.astype(np.float32)
-
-
 def normals(depth, depth_scale, *, wrap=True):
     """Unit OpenGL normals (H, W, 3) float32 of a depth map (H, W) in [0, 1] at ``depth_scale``.
 
-    wrap=True is ``maps.normals_from_depth`` (the derivative ``integrate`` inverts); wrap=False
-    differs only in the border texels (one-sided differences instead of wrapping).
+    The one depth -> normals of ``mrtool.maps`` (``normals_from_depth``) after the depth-scale
+    check: wrap=True is the derivative ``integrate`` inverts; wrap=False differs only in the
+    border texels (one-sided differences instead of wrapping).
     """
-    depth_scale = check_depth_scale(depth_scale)
-    if wrap:
-        from mrtool.maps import normals_from_depth
+    from mrtool.maps import normals_from_depth
 
-        return normals_from_depth(depth, depth_scale)
-    return normals_from_slopes(*depth_slopes(depth, depth_scale, wrap=False))
+    return normals_from_depth(depth, check_depth_scale(depth_scale), wrap=wrap)
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
@@ -507,7 +468,7 @@ def compare_normal_depth(normal, depth):
     """
     import numpy as np
 
-    from mrtool.integrate import slopes_from_normals
+    from mrtool.maps import depth_slopes, normals_from_slopes, slopes_from_normals
 
     n = np.asarray(normal, dtype=np.float32)
     d = np.asarray(depth, dtype=np.float32)

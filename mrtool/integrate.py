@@ -32,9 +32,7 @@ Consequences, each checked by the tests:
 
 from __future__ import annotations
 
-import math
-
-from mrtool.errors import InputError, UsageError
+from mrtool.errors import UsageError
 
 
 def _workers():
@@ -45,37 +43,9 @@ def _workers():
     return threads.current()
 
 
-#: Normals steeper than this (angle from the texture plane's normal, degrees) are clamped to it
-#: before the slope -x/z is taken: at z -> 0 the slope is unbounded, and an 8-bit normal map
-#: cannot tell 89 from 90 degrees anyway (one code value of x near 1 spans several degrees).
-MAX_NORMAL_ANGLE_DEG = 89.0
-
 #: The depth scale recorded for a flat result (every depth scale reproduces flat normals); the
 #: project's usual default (CONVENTIONS: typical values 0.02 to 0.2).
 FLAT_DEPTH_SCALE = 0.05
-
-
-def slopes_from_normals(normal):
-    """Slopes (dz/ds, dz/dt) of the surface whose normals are ``normal``.
-
-    normal: (H, W, 3) OpenGL tangent-space normals (need not be exactly unit length; z <= 0 is
-    treated as the steepest allowed slope, see ``MAX_NORMAL_ANGLE_DEG``).
-    Returns two (H, W) float64 arrays, texture-space units per unit (tile widths).
-    """
-    import numpy as np
-
-    n = np.asarray(normal, dtype=np.float64)
-    if n.ndim != 3 or n.shape[2] != 3:
-        raise UsageError(f"normals must have shape (H, W, 3), got {n.shape}")
-    if not np.all(np.isfinite(n)):
-        raise InputError("the normal map holds NaN or infinite values")
-    x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    horiz = np.hypot(x, y)
-    # Clamp the elevation: z >= horiz * cot(max angle); a zero normal (0, 0, 0) reads as flat.
-    zmin = horiz / math.tan(math.radians(MAX_NORMAL_ANGLE_DEG))
-    z = np.maximum(z, zmin)
-    z = np.where(z > 0.0, z, 1.0)
-    return -x / z, -y / z
 
 
 def derivative_response(height, width):
@@ -126,6 +96,8 @@ def integrate_normals(normal):
     or a pure constant tilt) gives depth 0 everywhere and ``FLAT_DEPTH_SCALE``.
     """
     import numpy as np
+
+    from mrtool.maps import slopes_from_normals
 
     p, q = slopes_from_normals(normal)
     z = integrate_slopes(p, q)

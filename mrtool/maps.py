@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import InputError, UsageError
@@ -151,30 +153,82 @@ def texel_centres(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(s[None, :], (height, width)), np.broadcast_to(t[:, None], (height, width))
 
 
-def depth_gradient(depth: np.ndarray, depth_scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """(dz/ds, dz/dt) of z = depth_scale * (1 - d) by wrapped central differences.
+# ----------------------------------------------------------------------------- slopes and normals
+# One home for depth -> slopes -> normals and back. The surface is z(s, t) = depth_scale * (1 - d);
+# its slopes are p = dz/ds, q = dz/dt (texture-space units: tile widths per tile width) and its
+# unit OpenGL normal is normalize(-p, -q, 1); conversely p = -x / z, q = -y / z.
 
-    One texel is 1/W along s and 1/H along t; t grows upwards, i.e. towards row - 1. Central
-    differences are exact on linear ramps and beat Sobel/Scharr on smooth maps (NOTES.md).
+#: The one clamp of ``slopes_from_normals``: a normal tilted further than this from the texture
+#: plane's normal (degrees) gives the slope of this angle, tan(89 deg) = 57.3. At z -> 0 the slope
+#: is unbounded; a 16-bit normal map resolves about 89.5 degrees and an 8-bit one about 83 before
+#: it reaches x = 1 (90 degrees), so nothing a file can hold is lost below the clamp.
+MAX_SLOPE_ANGLE_DEG = 89.0
+
+
+def depth_slopes(depth: np.ndarray, depth_scale: float, *, wrap: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes (p, q) = (dz/ds, dz/dt) of z = depth_scale * (1 - d), each (H, W) float64.
+
+    Central differences: one texel is 1/W along s and 1/H along t; t grows upwards, i.e. towards
+    row - 1. wrap=True wraps around the tile (the derivative ``mrtool.integrate`` inverts);
+    wrap=False uses one-sided differences at the borders, for photos that do not tile. Central
+    differences are exact on linear ramps and beat Sobel/Scharr on smooth maps (docs/derive.md).
     """
     d = np.asarray(depth, dtype=np.float64)
     h, w = d.shape
-    dd_ds = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (w / 2.0)
-    dd_dt = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (h / 2.0)
-    return -depth_scale * dd_ds, -depth_scale * dd_dt
+    if wrap:
+        dd_ds = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (w / 2.0)
+        dd_dt = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (h / 2.0)
+        return -depth_scale * dd_ds, -depth_scale * dd_dt
+    z = depth_scale * (1.0 - d)
+    p = np.gradient(z, axis=1) * w if w > 1 else np.zeros_like(z)
+    q = -np.gradient(z, axis=0) * h if h > 1 else np.zeros_like(z)
+    return p, q
 
 
-def normals_from_depth(depth: np.ndarray, depth_scale: float) -> np.ndarray:
-    """Unit OpenGL normals (H, W, 3) of the depth surface: normalize(-dz/ds, -dz/dt, 1)."""
+def normals_from_slopes(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Unit OpenGL normals (..., 3) float32 of slopes p = dz/ds, q = dz/dt: normalize(-p, -q, 1).
+
+    Stable for any finite slope (huge slopes give horizontal normals, never NaN).
+    """
+    p = np.asarray(p, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    # Divide by the largest component first so that huge slopes cannot overflow the square.
+    m = np.maximum(np.maximum(np.abs(p), np.abs(q)), 1.0)
+    n = np.stack([-p / m, -q / m, 1.0 / m], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return n.astype(np.float32)
+
+
+def slopes_from_normals(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes (p, q) = (dz/ds, dz/dt) = (-x / z, -y / z) of the surface whose normals are ``normal``.
+
+    normal: (H, W, 3) OpenGL tangent-space normals, not necessarily unit length. A normal steeper
+    than ``MAX_SLOPE_ANGLE_DEG`` (z <= 0 included) gives that angle's slope along its own azimuth;
+    a zero normal (0, 0, 0) reads as flat. Returns two (H, W) float64 arrays. The inverse of
+    ``normals_from_slopes`` for normals within the clamp.
+    """
+    n = np.asarray(normal, dtype=np.float64)
+    if n.ndim != 3 or n.shape[2] != 3:
+        raise UsageError(f"normals must have shape (H, W, 3), got {n.shape}")
+    if not np.all(np.isfinite(n)):
+        raise InputError("the normal map holds NaN or infinite values")
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    # Clamp the elevation: z >= horiz * cot(max angle); a zero normal (0, 0, 0) reads as flat.
+    zmin = np.hypot(x, y) / math.tan(math.radians(MAX_SLOPE_ANGLE_DEG))
+    z = np.maximum(z, zmin)
+    z = np.where(z > 0.0, z, 1.0)
+    return -x / z, -y / z
+
+
+def normals_from_depth(depth: np.ndarray, depth_scale: float, *, wrap: bool = True) -> np.ndarray:
+    """Unit OpenGL normals (H, W, 3) float32 of the depth surface: normalize(-dz/ds, -dz/dt, 1),
+    the slopes of ``depth_slopes`` (wrapped unless wrap=False)."""
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 2:
         raise InputError(f"a depth map is (H, W), got shape {depth.shape}")
     if not np.isfinite(depth_scale) or depth_scale < 0:
         raise UsageError(f"--depth-scale {depth_scale}: use a finite value >= 0 (typically 0.02 to 0.2)")
-    gs, gt = depth_gradient(depth, depth_scale)
-    n = np.stack([-gs, -gt, np.ones_like(gs)], axis=-1)
-    n /= np.sqrt(np.sum(n * n, axis=-1, keepdims=True))
-    return n.astype(np.float32)
+    return normals_from_slopes(*depth_slopes(depth, depth_scale, wrap=wrap))
 
 
 def depth_from_image(image, *, channel: str | None = None, height: bool = False) -> np.ndarray:

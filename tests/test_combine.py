@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mrtool.combine import Layer, combine, is_whole, normal_from_slopes, slopes_from_normals
+from mrtool import maps
+from mrtool.combine import Layer, combine, is_whole
 from mrtool.errors import InputError, UsageError
 
 TAU = 2 * np.pi
@@ -111,8 +112,8 @@ def test_derivative_on_same_grid_is_exact_slope_sum():
     a = random_layer(8, 8, 1, wn=1.0, wd=1.0)
     b = random_layer(8, 8, 2, wn=0.5, wd=0.5)
     out = combine([a, b], normals="derivative")
-    p = slopes_from_normals(a.normal) + 0.5 * slopes_from_normals(b.normal)
-    np.testing.assert_allclose(out.normal, normal_from_slopes(p), atol=1e-6)
+    (pa, qa), (pb, qb) = maps.slopes_from_normals(a.normal), maps.slopes_from_normals(b.normal)
+    np.testing.assert_allclose(out.normal, maps.normals_from_slopes(pa + 0.5 * pb, qa + 0.5 * qb), atol=1e-6)
 
 
 def test_ao_multiply_and_min_are_exact():

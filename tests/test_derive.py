@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from mrtool import derive as dv
+from mrtool import maps
 from mrtool.errors import UsageError
 
 
@@ -158,7 +159,7 @@ def test_no_wrap_slopes_are_exact_on_ramps_up_to_the_border():
     s = (np.arange(w) + 0.5) / w
     t = 1.0 - (np.arange(h) + 0.5) / h
     d = (0.2 + 0.3 * s[None, :] + 0.4 * t[:, None]).astype(np.float64)
-    p, q = dv.depth_slopes(d, 0.1, wrap=False)
+    p, q = maps.depth_slopes(d, 0.1, wrap=False)
     # z = 0.1 (1 - d): dz/ds = -0.03, dz/dt = -0.04 everywhere, borders included.
     assert np.allclose(p, -0.03, atol=1e-6) and np.allclose(q, -0.04, atol=1e-6)
 
@@ -291,7 +292,7 @@ def test_results_do_not_depend_on_the_thread_count():
             threads.configure(n)
             d = dv.derive_depth(x, light=45.0)
             m = dv.derive_depth(x, wrap=False)
-            z, ds = integrate_normals(dv.normals_from_slopes(*dv.depth_slopes(d, 0.1)))
+            z, ds = integrate_normals(maps.normals_from_slopes(*maps.depth_slopes(d, 0.1)))
             out.append((d, m, z, ds))
     finally:
         threads.configure(None)

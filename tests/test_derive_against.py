@@ -5,6 +5,7 @@ import pytest
 from scipy import ndimage
 
 from mrtool import derive as dv
+from mrtool import maps
 
 
 def smooth_depth(h, w, seed):
@@ -14,7 +15,7 @@ def smooth_depth(h, w, seed):
 
 
 def opengl_normals(depth, depth_scale):
-    return dv.normals_from_slopes(*dv.depth_slopes(depth, depth_scale))
+    return maps.normals_from_slopes(*maps.depth_slopes(depth, depth_scale))
 
 
 @pytest.mark.parametrize("shape", [(96, 96), (64, 80)])

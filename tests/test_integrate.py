@@ -13,12 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mrtool.integrate import (
-    FLAT_DEPTH_SCALE,
-    integrate_normals,
-    integrate_slopes,
-    slopes_from_normals,
-)
+from mrtool.integrate import FLAT_DEPTH_SCALE, integrate_normals, integrate_slopes
+from mrtool.maps import slopes_from_normals
 
 
 def cd_slopes(z):

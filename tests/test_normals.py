@@ -1,7 +1,11 @@
-"""maps.normals_from_depth against analytic derivatives, and the `mrtool normals` command."""
+"""maps: depth -> slopes -> normals and back, against analytic surfaces; the `mrtool normals` command."""
+
+import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrtool import derive as dv
 from mrtool import io, maps
@@ -66,7 +70,7 @@ def test_agrees_with_derive_and_integrate_inverts_it():
         d = rng.random(shape, dtype=np.float32)
         n = maps.normals_from_depth(d, 0.05)
         assert angle_deg(n, dv.normals(d, 0.05)).max() < 1e-4
-        assert angle_deg(n, dv.normals_from_slopes(*dv.depth_slopes(d, 0.05))).max() < 1e-4
+        assert angle_deg(n, maps.normals_from_slopes(*maps.depth_slopes(d, 0.05))).max() < 1e-4
         depth, ds = integrate_normals(n)
         back = maps.normals_from_depth(depth, ds)
         assert np.radians(angle_deg(n, back)).max() <= 1e-3
@@ -92,6 +96,83 @@ def test_tiny_and_huge_depth_scales_stay_unit_and_finite(depth_scale):
         n = maps.normals_from_depth(d, depth_scale)
     assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-5)
     assert np.all(n[..., 2] >= 0) and np.allclose(n[6:8, 6:8], [0.0, 0.0, 1.0])
+
+
+# ------------------------------------------------------------------ normals -> slopes (the one clamp)
+
+def analytic_surface(h, w):
+    """z = 0.03 sin(2 pi 3 s) cos(2 pi 2 t) + 0.4 s - 0.2 t at texel centres: its exact slopes
+    (p, q) = (dz/ds, dz/dt) and unit normals normalize(-p, -q, 1), all float64."""
+    s, t = maps.texel_centres(h, w)
+    p = 0.03 * 2 * np.pi * 3 * np.cos(2 * np.pi * 3 * s) * np.cos(2 * np.pi * 2 * t) + 0.4
+    q = -0.03 * 2 * np.pi * 2 * np.sin(2 * np.pi * 3 * s) * np.sin(2 * np.pi * 2 * t) - 0.2
+    n = np.stack([-p, -q, np.ones_like(p)], -1)
+    return p, q, n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def test_slopes_of_analytic_normals_are_the_analytic_slopes():
+    p, q, n = analytic_surface(40, 56)
+    gp, gq = maps.slopes_from_normals(n)
+    np.testing.assert_allclose(gp, p, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gq, q, rtol=1e-12, atol=1e-12)
+    # and back: the normals of those slopes are the analytic normals (float32 output)
+    assert angle_deg(maps.normals_from_slopes(gp, gq), n).max() < 1e-4
+    # length does not matter: the slopes of 3 n are the slopes of n
+    gp3, gq3 = maps.slopes_from_normals(3.0 * n)
+    np.testing.assert_allclose(gp3, p, rtol=1e-12, atol=1e-12)
+
+
+def test_depth_slopes_of_a_sampled_surface_match_its_analytic_slopes():
+    # a smooth tiling sine: central differences are second-order accurate (relative error about
+    # (2 pi k / N)^2 / 6 for k periods over N texels: 3 periods over 256 -> 0.09%).
+    h, w = 256, 256
+    s, t = maps.texel_centres(h, w)
+    d = 0.5 + 0.5 * np.sin(2 * np.pi * 3 * s) * np.sin(2 * np.pi * 2 * t)
+    p = -0.1 * 0.5 * 2 * np.pi * 3 * np.cos(2 * np.pi * 3 * s) * np.sin(2 * np.pi * 2 * t)
+    q = -0.1 * 0.5 * 2 * np.pi * 2 * np.sin(2 * np.pi * 3 * s) * np.cos(2 * np.pi * 2 * t)
+    for wrap in (True, False):
+        gp, gq = maps.depth_slopes(d, 0.1, wrap=wrap)
+        rel = (2 * np.pi * 3 / w) ** 2 / 6
+        inner = (slice(1, -1), slice(1, -1))  # wrap=False: one-sided (first-order) at the border
+        assert np.abs(gp - p)[inner].max() <= 1.01 * rel * np.abs(p).max()
+        assert np.abs(gq - q)[inner].max() <= 1.01 * rel * np.abs(p).max()
+
+
+@pytest.mark.parametrize("angle", [89.0, 89.5, 90.0, 95.0, 180.0])
+def test_normals_beyond_the_clamp_give_the_clamp_slope_along_their_azimuth(angle):
+    limit = math.tan(math.radians(maps.MAX_SLOPE_ANGLE_DEG))
+    for azimuth in (0.0, 30.0, 135.0, 250.0):
+        a, e = math.radians(azimuth), math.radians(angle)
+        n = np.array([[[math.sin(e) * math.cos(a), math.sin(e) * math.sin(a), math.cos(e)]]])
+        if angle == 180.0:
+            n = np.array([[[1e-9 * math.cos(a), 1e-9 * math.sin(a), -1.0]]])  # upside down, tilted a hair
+        p, q = maps.slopes_from_normals(n)
+        assert math.hypot(p[0, 0], q[0, 0]) == pytest.approx(limit, rel=1e-9)
+        # the slope points down the normal's tilt: (p, q) = -tan * (cos a, sin a)
+        assert math.atan2(-q[0, 0], -p[0, 0]) == pytest.approx(math.atan2(math.sin(a), math.cos(a)), abs=1e-9)
+
+
+def test_zero_normal_reads_flat_and_bad_normals_are_refused():
+    p, q = maps.slopes_from_normals(np.zeros((2, 3, 3)))
+    assert np.all(p == 0) and np.all(q == 0)
+    from mrtool.errors import InputError, UsageError
+
+    with pytest.raises(UsageError, match="shape"):
+        maps.slopes_from_normals(np.zeros((2, 3)))
+    bad = np.zeros((2, 2, 3))
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        maps.slopes_from_normals(bad)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 88.9), st.floats(-180.0, 180.0))
+def test_slopes_and_normals_invert_each_other_within_the_clamp(angle, azimuth):
+    a, e = math.radians(azimuth), math.radians(angle)
+    n = np.array([[[math.sin(e) * math.cos(a), math.sin(e) * math.sin(a), math.cos(e)]]])
+    p, q = maps.slopes_from_normals(n)
+    assert math.hypot(p[0, 0], q[0, 0]) == pytest.approx(math.tan(e), rel=1e-9, abs=1e-12)
+    assert angle_deg(maps.normals_from_slopes(p, q), n).max() < 2e-3  # float32 output
 
 
 # ------------------------------------------------------------------ the command

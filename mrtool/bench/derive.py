@@ -130,9 +130,10 @@ def naive(pixels):
 
 def mrtool_method(pixels, preset=None, detail=None, levels=255, light=None):
     from mrtool import derive as dv
+    from mrtool import maps
 
     d, _ = dv.derive(pixels, levels=levels, preset=preset, detail=detail, depth_scale=1.0, light=light)
-    return d, dv.depth_slopes(d, 1.0)
+    return d, maps.depth_slopes(d, 1.0)
 
 
 def pearson(a, b):
@@ -151,7 +152,8 @@ def best_scale_error(slopes, ref):
     normals ``ref``, at the best scale (golden-section search on log scale)."""
     import numpy as np
 
-    from mrtool.derive import minimise_1d, normals_from_slopes
+    from mrtool.derive import minimise_1d
+    from mrtool.maps import normals_from_slopes
 
     p, q = slopes
     ref = np.asarray(ref, np.float64)
