@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.maps import check_depth_scale
 
 #: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
 DEFAULT_DIRECTIONS = 50
@@ -103,10 +104,6 @@ def _nonnegative(value, what, hint=""):
     if not math.isfinite(v) or v < 0:
         raise UsageError(f"{what} must be a finite number >= 0{hint}, got {value!r}")
     return v
-
-
-def _check_scale(depth_scale):
-    return _nonnegative(depth_scale, "depth scale", " (typically 0.02 to 0.2)")
 
 
 def _check_directions(directions):
@@ -275,7 +272,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     quality knobs measured in docs/ao.md (defaults: the measured best).
     """
     d = _check_depth(depth)
-    s = _check_scale(depth_scale)
+    s = check_depth_scale(depth_scale)
     n = _check_directions(directions)
     try:
         idx = sorted({int(i) for i in azimuth_indices})

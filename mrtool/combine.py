@@ -107,16 +107,13 @@ def validate_layer(layer: Layer) -> None:
     """Raise InputError / UsageError naming the layer when its arrays or numbers are unusable."""
     import numpy as np
 
+    from mrtool.maps import check_depth_scale
+
     name = layer.name
     _check_number(layer.wn, f"{name}: normal weight wn", positive=False)
     _check_number(layer.wd, f"{name}: depth weight wd", positive=False)
     _check_number(layer.tile, f"{name}: tile factor", positive=True)
-    try:
-        s = float(layer.depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not (math.isfinite(s) and s > 0):
-        raise InputError(f"{name}: depth scale must be a finite number > 0, got {layer.depth_scale!r}")
+    check_depth_scale(layer.depth_scale, f"{name}: depth scale", error=InputError)
     d = np.asarray(layer.depth)
     if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
         raise InputError(f"{name}: depth must be an (H, W) map, got shape {d.shape}")

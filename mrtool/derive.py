@@ -356,25 +356,6 @@ def derive_depth(lum, *, weights=None, invert=False, wrap=True, light=None, ligh
 
 # ----------------------------------------------------------------------------- normals
 
-#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
-#: small enough that slopes times resolution never overflow.
-MAX_DEPTH_SCALE = 1e6
-
-
-def check_depth_scale(depth_scale):
-    """depth_scale as a float; UsageError unless finite, > 0 and <= ``MAX_DEPTH_SCALE``."""
-    try:
-        v = float(depth_scale)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not (math.isfinite(v) and 0.0 < v <= MAX_DEPTH_SCALE):
-        raise UsageError(
-            f"--depth-scale must be a number > 0 and <= {MAX_DEPTH_SCALE:g} (tile widths, typically 0.02 to 0.2), "
-            f"got {depth_scale!r}"
-        )
-    return v
-
-
 def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int) -> float:
     """Minimiser of a one-dimensional error on [lo, hi]: a coarse grid picks the bracket around
     the best grid point (the error can have several dips), then golden-section search narrows it.
@@ -403,13 +384,13 @@ def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int)
 def normals(depth, depth_scale, *, wrap=True):
     """Unit OpenGL normals (H, W, 3) float32 of a depth map (H, W) in [0, 1] at ``depth_scale``.
 
-    The one depth -> normals of ``mrtool.maps`` (``normals_from_depth``) after the depth-scale
-    check: wrap=True is the derivative ``integrate`` inverts; wrap=False differs only in the
+    The one depth -> normals of ``mrtool.maps`` (``normals_from_depth``, which checks the depth
+    scale): wrap=True is the derivative ``integrate`` inverts; wrap=False differs only in the
     border texels (one-sided differences instead of wrapping).
     """
     from mrtool.maps import normals_from_depth
 
-    return normals_from_depth(depth, check_depth_scale(depth_scale), wrap=wrap)
+    return normals_from_depth(depth, depth_scale, wrap=wrap)
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
@@ -420,6 +401,8 @@ def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, pre
     physical depth of d = 1 in tile widths, > 0. detail / preset: see ``band_weights``.
     light, light_weight: see ``derive_depth``.
     """
+    from mrtool.maps import check_depth_scale
+
     depth_scale = check_depth_scale(depth_scale)
     weights = band_weights(detail, preset)
     check_light(light, light_weight)

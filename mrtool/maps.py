@@ -38,6 +38,30 @@ RELIEF_CHANNELS = ("R", "G", "B", "A")
 GREY_AS_RGB_TOLERANCE = 8 / 255
 
 
+#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
+#: small enough that slopes times resolution (up to 16384 texels) never overflow float32.
+MAX_DEPTH_SCALE = 1e6
+
+
+def check_depth_scale(value, name: str = "depth scale", *, error=UsageError) -> float:
+    """The one depth-scale rule: a finite number with 0 < S <= ``MAX_DEPTH_SCALE``, in tile widths.
+
+    Every command and library function that takes or records a depth scale applies it: 0 would be
+    a relief with no depth (its normals flat, its AO 1, nothing to rescale or render), so it is
+    refused like a negative one. Returns the value as a float; otherwise raises ``error`` (a
+    UsageError unless the value came from a file) saying "NAME VALUE: ...". Library functions name
+    the value ("depth scale"); the task layer passes the option it came from ("--depth-scale").
+    """
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not (math.isfinite(v) and 0.0 < v <= MAX_DEPTH_SCALE):
+        raise error(f"{name} {value!r}: must be a finite number > 0 and <= {MAX_DEPTH_SCALE:g} "
+                    f"(the physical depth of d = 1 in tile widths, typically 0.02 to 0.2)")
+    return v
+
+
 def check_convention(name: str, option: str = "--green") -> str:
     if name not in CONVENTIONS:
         raise UsageError(f"{option} {name!r}: use 'opengl' (Y+: Blender, Godot, Unity) or 'directx' (Y-: Unreal)")
@@ -226,8 +250,7 @@ def normals_from_depth(depth: np.ndarray, depth_scale: float, *, wrap: bool = Tr
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 2:
         raise InputError(f"a depth map is (H, W), got shape {depth.shape}")
-    if not np.isfinite(depth_scale) or depth_scale < 0:
-        raise UsageError(f"--depth-scale {depth_scale}: use a finite value >= 0 (typically 0.02 to 0.2)")
+    depth_scale = check_depth_scale(depth_scale)
     return normals_from_slopes(*depth_slopes(depth, depth_scale, wrap=wrap))
 
 

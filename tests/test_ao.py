@@ -121,7 +121,8 @@ def test_flat_and_constant_maps_give_exactly_one(shape, filtered):
         a = ao.bake_ao(np.full(shape, value, np.float32), 0.2, filtered=filtered)
         assert a.dtype == np.float32 and a.shape == shape
         assert np.all(a == 1.0)
-    assert np.all(ao.bake_ao(synth.synth("noise", 16), 0.0) == 1.0)  # no relief at depth scale 0
+    # a tiny relief is almost open sky; depth scale 0 is refused (maps.check_depth_scale)
+    assert ao.bake_ao(synth.synth("noise", 16), 1e-9).min() > 1.0 - 1e-6
 
 
 @pytest.mark.parametrize("n, radius, scale", [(64, 20, 0.1), (128, 32, 0.1), (96, 24, 0.12)])
@@ -156,7 +157,7 @@ finite_maps = st.tuples(st.integers(1, 12), st.integers(1, 12), st.integers(0, 2
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(finite_maps, st.floats(0.0, 0.5), st.sampled_from([3, 8, 50]))
+@given(finite_maps, st.floats(0.0, 0.5, exclude_min=True), st.sampled_from([3, 8, 50]))
 def test_values_in_range_never_nan(d, scale, n):
     a = ao.bake_ao(d, scale, directions=n, filtered=False)
     assert a.shape == d.shape and a.dtype == np.float32

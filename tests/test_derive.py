@@ -178,9 +178,9 @@ def test_detail_parsing_and_presets():
         dv.band_weights("fine=0,medium=0,large=0,huge=0")
     with pytest.raises(UsageError, match="--preset.*stone"):
         dv.band_weights(preset="granite")
-    for bad in (0, -1, math.inf, math.nan, "x", 2 * dv.MAX_DEPTH_SCALE):
-        with pytest.raises(UsageError, match="--depth-scale"):
-            dv.check_depth_scale(bad)
+    for bad in (0, -1, math.inf, math.nan, "x", 2 * maps.MAX_DEPTH_SCALE):
+        with pytest.raises(UsageError, match="^depth scale"):  # the library names the value, not a flag
+            dv.derive(np.zeros((4, 4)), depth_scale=bad)
 
 
 # ------------------------------------------------------------------ stability and invariants
@@ -197,7 +197,7 @@ def test_detail_parsing_and_presets():
     ],
     ids=["1x1", "constant", "noise", "clipped"],
 )
-@pytest.mark.parametrize("depth_scale", [1e-9, 0.05, dv.MAX_DEPTH_SCALE])
+@pytest.mark.parametrize("depth_scale", [1e-9, 0.05, maps.MAX_DEPTH_SCALE])
 def test_stable_finite_in_range_no_warnings(photo, wrap, depth_scale):
     with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
         warnings.simplefilter("error")

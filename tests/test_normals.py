@@ -85,7 +85,7 @@ def test_sinusoid_round_trip_through_integrate_at_256_and_non_square():
         assert np.radians(angle_deg(n, maps.normals_from_depth(depth, ds))).max() <= 1e-3
 
 
-@pytest.mark.parametrize("depth_scale", [1e-9, 1e-3, 1e3, 1e9])
+@pytest.mark.parametrize("depth_scale", [1e-9, 1e-3, 1e3, maps.MAX_DEPTH_SCALE])
 def test_tiny_and_huge_depth_scales_stay_unit_and_finite(depth_scale):
     d = np.random.default_rng(2).random((33, 20), dtype=np.float32)
     d[5:9, 5:9] = 0.5  # a flat patch stays flat at any scale

@@ -227,7 +227,7 @@ def test_runtime_stack_renders_like_its_baked_combine():
 def test_bad_scene_values_are_usage_errors():
     a = np.zeros((4, 4), np.float32)
     for kw, needle in ((dict(size=(0, 10)), "--size"), (dict(tile=0.0), "--tile"),
-                       (dict(depth_scale=-1.0), "--depth-scale"), (dict(fov=0.0), "--fov"),
+                       (dict(depth_scale=-1.0), "^depth scale -1.0"), (dict(fov=0.0), "--fov"),
                        (dict(eye=(0, 0, 0), target=(0, 0, 0)), "--eye"), (dict(up=(0, 0, 0)), "--up"),
                        (dict(search="bogus"), "--search"), (dict(eye=(0, 0, 2), up=(0, 0, 1)), "--up")):
         with pytest.raises(UsageError, match=needle):

@@ -21,12 +21,12 @@ addition (4 bytes/texel: mrtool.ao's int32 sums), 4 bytes/texel back.
 
 from __future__ import annotations
 
-import math
 from concurrent.futures import CancelledError
 
 import numpy as np
 
 from mrtool.errors import MrtoolError, UsageError
+from mrtool.maps import check_depth_scale
 
 #: Bytes of worker memory per texel one share needs at its peak: peak RSS of bake_ao_partial
 #: over 25 of 50 azimuths on a 1024^2 map, one thread, measured 26.3 above the process's base,
@@ -89,12 +89,7 @@ def _check(depth, depth_scale, directions):
         raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
     if not np.all(np.isfinite(d)):
         raise UsageError(f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values")
-    try:
-        s = float(depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not math.isfinite(s) or s < 0:
-        raise UsageError(f"depth scale must be a finite number >= 0, got {depth_scale!r}")
+    check_depth_scale(depth_scale)
     if (isinstance(directions, bool) or not isinstance(directions, (int, np.integer))
             or not ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"directions must be an integer from {ao.MIN_DIRECTIONS} to "

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.maps import check_depth_scale
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
@@ -191,9 +192,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         if not own_scale:
             stats["note"] = (f"the relief records no depth scale; rendering with "
                              f"{FALLBACK_DEPTH_SCALE} (give --depth-scale)")
-    depth_scale = float(depth_scale)
-    if not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise UsageError(f"--depth-scale {depth_scale}: expected a number > 0 (typically 0.02 to 0.2)")
+    depth_scale = check_depth_scale(depth_scale)
     steps, refine = R.check_steps(steps, refine)
     mode = R._mode(search)
 

@@ -28,7 +28,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     cluster; the file is byte-identical to a local bake."""
     from .. import ao, io, maps
 
-    depth_scale = _scale_option(depth_scale, "--depth-scale")
+    depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if isinstance(directions, bool) or not isinstance(directions, int) or not (
             ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"--directions {directions}: use an integer from {ao.MIN_DIRECTIONS} to {ao.MAX_DIRECTIONS} "
@@ -74,14 +74,14 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     """Apply Eq. 6 to the AO map ``src``: by ``scale`` = K, or to the new ``depth_scale`` (the file
     must then record the depth scale it was baked at)."""
-    from .. import ao, io
+    from .. import ao, io, maps
 
     if (scale is None) == (depth_scale is None):
         raise UsageError("rescale-ao: give exactly one of --scale K or --depth-scale S_NEW")
     if scale is not None:
         scale = _scale_option(scale, "--scale", "K = new depth scale / baked depth scale")
     else:
-        depth_scale = _scale_option(depth_scale, "--depth-scale")
+        depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if bits is not None:
         io.resolve_bits(bits, None, out)
     img = io.read_image(src)
@@ -104,9 +104,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         if old is None:
             raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
                              "factor; give --scale K (new depth scale / baked depth scale) instead")
-        if not (isinstance(old, (int, float)) and math.isfinite(old) and old > 0):
-            raise InputError(f"{img.path}: records mrtool:depth_scale {old}; need a value > 0 to rescale "
-                             "to --depth-scale; give --scale K instead")
+        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
         scale = depth_scale / old
     new = old * scale if isinstance(old, (int, float)) else None
     bits = io.resolve_bits(bits, img, out)

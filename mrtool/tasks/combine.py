@@ -26,19 +26,6 @@ def _check_green(green: str, option: str = "--green") -> str:
     return green
 
 
-def _check_depth_scale(depth_scale) -> float:
-    try:
-        s = float(depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not (math.isfinite(s) and s > 0):
-        raise UsageError(
-            f"--depth-scale must be a number > 0 (the depth of d = 1 in tile widths, typically "
-            f"0.02 to 0.2), got {depth_scale!r}"
-        )
-    return s
-
-
 def _same_file(a, b) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -113,7 +100,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     """
     from mrtool import io, maps
 
-    s = _check_depth_scale(depth_scale)
+    s = maps.check_depth_scale(depth_scale, "--depth-scale")
     _check_green(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")

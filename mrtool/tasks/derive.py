@@ -88,7 +88,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if depth is None and normal is None and relief is None and sheet is None:
         raise UsageError("derive: nothing to write; give at least one of --depth, --normal, --relief")
     green = maps.check_convention(green)
-    depth_scale = dv.check_depth_scale(depth_scale)
+    depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     weights = dv.band_weights(detail, preset)
     light, light_weight = dv.check_light(light, light_weight)
     outs = [p for p in (depth, normal, relief, sheet) if p is not None]
@@ -160,11 +160,10 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
 
 def normals(src, out, *, depth_scale, height=False, green="opengl", bits=None) -> dict:
     """Normal map of the depth map ``src`` (a height map with ``height``) at ``depth_scale``."""
-    from .. import derive as dv
     from .. import io, maps
 
     green = maps.check_convention(green)
-    depth_scale = dv.check_depth_scale(depth_scale)
+    depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     d = maps.depth_from_image(image, height=height)

@@ -78,7 +78,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     written and read (for incremental builds), the image size and the stage times (seconds).
     """
     t0, c0 = time.perf_counter(), time.process_time()
-    from .. import io
+    from .. import io, maps
     from ..errors import UsageError
     from ..layers import parse_layer_spec
     from ..preview import render as R
@@ -88,6 +88,8 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     times = {"import_s": time.perf_counter() - t0, "import_cpu_s": time.process_time() - c0}
     # Fail on bad output paths and option values before any work.
     fmt, _ = io.output_format(out)
+    if depth_scale is not None:
+        depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if aov is not None:
         afmt, _ = io.output_format(aov)
         if afmt != "openexr":
