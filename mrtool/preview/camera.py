@@ -26,6 +26,9 @@ FRAME_FILL = 0.92
 #: upper left and in front, so every face the default camera sees is lit (the cube's three faces
 #: get n.l between 0.4 and 0.7) and shadows fall away from the light, to the lower right.
 DEFAULT_LIGHT_CAMERA = (-1.0, 1.5, 1.3)
+#: The plane is flat: its default camera frames its square, not its bounding sphere, this much
+#: closer, so it fills the view.
+PLANE_DIST_FACTOR = 0.74
 #: A view closer than this to +-z (cosine) uses +y as the default up vector (the issue's rule).
 UP_PARALLEL_COS = 0.999
 
@@ -97,8 +100,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
         half_min = min(half, np.arctan(np.tan(half) * width / height))
         dist = mesh_radius / np.sin(half_min) / FRAME_FILL
         if plane:
-            # the plane is flat: frame its square, not its bounding sphere, so it fills the view.
-            dist *= 0.74
+            dist *= PLANE_DIST_FACTOR
         eye = target + dist * view
     eye = np.asarray(eye, float)
     if np.linalg.norm(eye - target) < 1e-12:
