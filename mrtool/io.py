@@ -423,6 +423,15 @@ def atomic_output(path):
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+def write_text(path, text: str) -> Path:
+    """Write a text file (UTF-8, ``\n`` line ends) atomically: the old file or the whole new one."""
+    path = os.fspath(path)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+    return Path(path)
+
+
 def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None = None,
                 colorspace: str | None = None) -> Path:
     """Write ``pixels`` ((H, W) or (H, W, C) float, [0, 1] for 8/16 bits) atomically to ``path``.

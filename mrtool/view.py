@@ -127,14 +127,16 @@ def _mesh_data(mesh) -> dict:
     }
 
 
-def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, fov=None, ao=True,
-               shadows=True, search="exact", steps=None, refine=None, title="mrtool view") -> str:
+def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=None, target=None,
+               up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
+               search="exact", steps=None, refine=None, title="mrtool view") -> str:
     """The HTML text of a self-contained viewer of the layer stack on ``mesh``.
 
     ``layers``: :class:`mrtool.preview.render.Layer` list, base first (up to 4); ``color``: an sRGB
     albedo array (``color_linear`` when it holds linear values). The other options are the page's
-    initial settings; the camera, light and settings also come from the URL fragment
-    (docs/runtime.md). The defaults frame the mesh as ``mrtool preview`` does.
+    initial settings (``eye``, ``target``, ``up``, ``light``: 3-vectors; ``depth_scale``: the
+    stack's own by default); the camera, light and settings also come from the URL fragment
+    (docs/runtime.md). The defaults frame the mesh and light it as ``mrtool preview`` does.
     """
     from mrtool.preview import camera as C
     from mrtool.preview import relief as R
@@ -154,13 +156,24 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, fov=No
     R._mode(search)
     if steps > 4096:
         raise UsageError(f"--steps {steps}: the shader takes at most 4096")
+    initial = {}
+    for key, v in (("eye", eye), ("target", target), ("up", up), ("light", light)):
+        if v is not None:
+            a = np.asarray(v, float).ravel()
+            if a.shape != (3,) or not np.all(np.isfinite(a)) or not np.any(a != 0) and key != "target":
+                raise UsageError(f"--{key} {v!r}: expected three finite numbers X,Y,Z (not all 0)")
+            initial[key] = [float(x) for x in a]
+    if depth_scale is not None:
+        if not (np.isfinite(depth_scale) and depth_scale > 0):
+            raise UsageError(f"--depth-scale {depth_scale}: expected a number > 0 (typically 0.02 to 0.2)")
+        initial["ds"] = float(depth_scale)
     centre, radius = mesh.bounds()
     plane = mesh.name == "plane"
     scene = {
         "layers": [_layer_data(ly, i) for i, ly in enumerate(layers)],
         "color": _color_data(color, color_linear),
         "mesh": _mesh_data(mesh),
-        "tile": float(tile), "ao": bool(ao), "shadows": bool(shadows), "search": search,
+        "initial": initial, "tile": float(tile), "ao": bool(ao), "shadows": bool(shadows), "search": search,
         "steps": int(steps), "refine": int(refine),
         "fallback_depth_scale": PR.FALLBACK_DEPTH_SCALE,
         "background_srgb": float(S.linear_to_srgb(np.float32(S.BACKGROUND))),

@@ -16,7 +16,7 @@ traceback unless ``--debug``. SIGTERM is turned into an orderly exit so that ato
 
 from __future__ import annotations
 
-from . import ao, bench, build, combine, maps, preview  # noqa: F401  (each attaches its commands to cli)
+from . import ao, bench, build, combine, maps, preview, view  # noqa: F401  (each attaches its commands to cli)
 from .app import cli, main
 
 __all__ = ["cli", "main"]

@@ -307,6 +307,7 @@
     search: scene.search, steps: scene.steps, refine: scene.refine, ui: true, bg: null,
     wn: layers.map((l) => l.wn), wd: layers.map((l) => l.wd), ltile: layers.map((l) => l.tile),
   };
+  for (const k of ["eye", "target", "up", "light", "ds"]) if (scene.initial[k] !== undefined) st[k] = scene.initial[k];
   const vec = (s) => { const v = s.split(",").map(Number); return v.length === 3 && v.every(isFinite) ? v : null; };
   function readFragment() {
     const q = new URLSearchParams(location.hash.replace(/^#/, ""));
