@@ -148,9 +148,49 @@ def test_meshes_render_whole_and_finite(name):
     assert np.all(np.isfinite(r.image)) and np.all(np.isfinite(r.aov))
     assert 0.1 < hit.mean() < 0.9  # framed: the mesh fills the view but not all of it
     assert not hit[0].any() and not hit[-1].any()  # margin at top and bottom
-    if name in ("cube", "teapot"):  # every face / patch carries the whole texture once
-        u, v = r.aov[..., 0][hit], r.aov[..., 1][hit]
+    u, v = r.aov[..., 0][hit], r.aov[..., 1][hit]
+    if name == "cube":  # every face carries the whole texture once
         assert u.min() > -0.2 and u.max() < 1.2 and v.min() > -0.2 and v.max() < 1.2
+    if name == "teapot":  # 4 tiles around the body, about 1.2 up it (M.teapot_uv_maps), plus parallax
+        assert u.min() > -0.5 and u.max() < M.TEAPOT_TILES_AROUND + 0.5 and v.min() > -0.5 and v.max() < 3.0
+
+
+def test_teapot_uvs_are_continuous_and_upright():
+    """Where two patches meet (the same point on both), the texture is the same (s, t) modulo whole
+    tiles; t grows upwards on the body; no patch carries its (u, v) literally any more."""
+    patches = np.array(json.load(open(TEAPOT_FILE))["patches"])
+    mesh = M.builtin("teapot", patches)
+    steps = M.TEAPOT_PATCH_STEPS
+    per = (steps + 1) ** 2
+    patch_of = np.arange(len(mesh.positions)) // per
+    key = np.round(mesh.positions, 9)
+    _, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    order = np.argsort(inverse, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(inverse[order])) + 1)
+    off_axis = np.hypot(mesh.positions[:, 0], mesh.positions[:, 1]) > 1e-6
+    # the pieces: body, lid, handle, spout (the handle and spout only touch the body)
+    piece = np.zeros(32, int)
+    for k, ids in enumerate(([*range(0, 12), 28, 29, 30, 31], range(20, 28), range(12, 16), range(16, 20))):
+        piece[list(ids)] = k
+    pairs = 0
+    for g in groups:
+        if len(g) < 2 or not off_axis[g[0]]:
+            continue
+        g = g[piece[patch_of[g]] == piece[patch_of[g[0]]]]
+        if len(set(patch_of[g])) < 2:
+            continue
+        frac = mesh.uv[g] - mesh.uv[g[0]]
+        dist = np.abs(frac - np.round(frac))  # same texel modulo whole tiles
+        assert dist.max() < 1e-9, (patch_of[g].tolist(), mesh.uv[g].tolist())
+        pairs += 1
+    assert pairs > 32 * steps  # every patch border was checked (rings, tubes)
+    body = np.isin(patch_of, range(4, 12))  # upper and lower body
+    # upright: up the body t grows, and around it s runs counter-clockwise (seen from above)
+    assert np.all(mesh.bitangents[body, 2] > 0)
+    radial = mesh.positions[body] * [1, 1, 0]
+    ccw = np.cross([0, 0, 1.0], radial)
+    assert np.all(np.sum(mesh.tangents[body] * ccw, axis=1) > 0)
 
 
 def test_mesh_frames_are_right_handed_outward():

@@ -42,7 +42,7 @@ def textures():
 
 @pytest.fixture(scope="module")
 def teapot():
-    return M.bezier_mesh(io.read_bezier_patches(TEAPOT_FILE))
+    return M.builtin("teapot", io.read_bezier_patches(TEAPOT_FILE))
 
 
 def _check(tmp_path, name, layers, mesh, *, color=None, fragment="", page_opts=None,

@@ -164,14 +164,143 @@ def _bernstein(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return b, db
 
 
-def bezier_mesh(patches: np.ndarray, steps: int = TEAPOT_PATCH_STEPS, name: str = "teapot") -> Mesh:
+#: The Utah teapot's patches in the order of mrtool/data/teapot_bezier.json (Newell's order), as
+#: surfaces of revolution about z: each ring of 4 patches has u running around the axis and v along
+#: the profile; a chain lists its rings from where t = 0 starts, with the patch side (v = 0 or 1)
+#: each ring starts from. Body: bottom (from its centre), lower body, upper body, rim (from the
+#: outside over the lip). Lid: from its edge up to the knob's tip.
+TEAPOT_CHAINS = (
+    (((28, 29, 30, 31), 0), ((8, 9, 10, 11), 1), ((4, 5, 6, 7), 1), ((0, 1, 2, 3), 1)),
+    (((24, 25, 26, 27), 1), ((20, 21, 22, 23), 1)),
+)
+#: Tubes (not about z): handle (upper, then lower part) and spout (body end, then tip), each part
+#: two patches mirrored across y = 0, one param around the tube, the other along it.
+TEAPOT_TUBES = (((12, 13), (14, 15)), ((16, 17), (18, 19)))
+#: Texture tiles around the teapot's body (one per quarter turn: patch borders fall on whole tiles,
+#: so the periodic texture meets itself without a seam) and around a tube.
+TEAPOT_TILES_AROUND = 4
+TUBE_TILES_AROUND = 1
+
+
+def _bezier_eval(cp, u, v):
+    """Points, dP/du and dP/dv of one patch (4, 4, 3) at parameter arrays u, v (same shape)."""
+    bu, dbu = _bernstein(np.ravel(u))
+    bv, dbv = _bernstein(np.ravel(v))
+    p = np.einsum("ni,nj,ijk->nk", bv, bu, cp)
+    du = np.einsum("ni,nj,ijk->nk", bv, dbu, cp)
+    dv = np.einsum("ni,nj,ijk->nk", dbv, bu, cp)
+    return p, du, dv
+
+
+def _curve_length(cp, along_u: bool, at: float = 0.5, n: int = 129) -> float:
+    """Length of the iso-curve of a patch along u (v = at) or along v (u = at)."""
+    x = np.linspace(0.0, 1.0, n)
+    y = np.full(n, at)
+    p = _bezier_eval(cp, x, y)[0] if along_u else _bezier_eval(cp, y, x)[0]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def teapot_uv_maps(patches: np.ndarray) -> np.ndarray:
+    """Per patch, the affine map (s, t) = A @ (u, v, 1), shape (P, 2, 3): continuous, upright texture
+    coordinates across the Utah teapot's patches (docs/preview.md).
+
+    Body and lid: s runs counter-clockwise around z, TEAPOT_TILES_AROUND tiles a turn; t runs up the
+    profile (from the bottom's centre to the rim, from the lid's edge to the knob), in units of the
+    widest ring's quarter turn, so texels are square where the body is widest. Handle and spout:
+    s around the tube (TUBE_TILES_AROUND tiles), t along it in units of the tube's girth. Within a
+    patch (s, t) is affine in (u, v), so the exact patch derivatives give the exact tangent frame.
+    """
+    cp = np.asarray(patches, float).reshape(-1, 4, 4, 3)
+    maps = np.zeros((cp.shape[0], 2, 3))
+    done = np.zeros(cp.shape[0], bool)
+    quarter = TEAPOT_TILES_AROUND / 4.0
+    for chain in TEAPOT_CHAINS:
+        widest = max(float(np.hypot(cp[i][..., 0], cp[i][..., 1]).max()) for ring, _ in chain for i in ring)
+        unit = 0.5 * np.pi * widest  # a quarter turn of the widest ring
+        t0 = 0.0
+        for ring, start in chain:
+            span = max(_curve_length(cp[i], along_u=False) for i in ring) / unit
+            for i in ring:
+                # azimuths of the u = 0 and u = 1 edges (at v = 1/2: never on the axis)
+                pts = _bezier_eval(cp[i], np.array([0.0, 1.0]), np.array([0.5, 0.5]))[0]
+                a0, a1 = np.arctan2(pts[:, 1], pts[:, 0])
+                turn = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi  # +-pi/2: the patch's quarter
+                lo = min(a0, a0 + turn) % (2 * np.pi)
+                k = round(lo / (0.5 * np.pi)) % 4
+                if turn > 0:  # u runs counter-clockwise
+                    s_row = (quarter, quarter * k)
+                else:
+                    s_row = (-quarter, quarter * (k + 1))
+                t_row = (span, t0) if start == 0 else (-span, t0 + span)
+                maps[i] = [[s_row[0], 0.0, s_row[1]], [0.0, t_row[0], t_row[1]]]
+                done[i] = True
+            t0 += span
+    for tube in TEAPOT_TUBES:
+        ids = [i for part in tube for i in part]
+        centroid = cp[ids].reshape(-1, 3).mean(0)
+        # which param runs around: the one whose both edges lie on the mirror plane y = 0
+        first = cp[tube[0][0]]
+        around_u = float(np.abs(first[:, [0, 3], 1]).max()) < 1e-6
+        girth = sum(_curve_length(cp[i], along_u=around_u) for i in tube[0])
+        t0, prev_far = 0.0, None
+        for part in tube:
+            length = _curve_length(cp[part[0]], along_u=not around_u) / girth
+            far = {}
+            for i in part:
+                c = cp[i]
+                # the two ends along the tube: the boundary rows (or columns) of control points
+                ends = [c[0], c[3]] if around_u else [c[:, 0], c[:, 3]]
+                y_neg = float(c[..., 1].mean()) < 0
+                if prev_far is None:  # the tube starts at its end nearer the body's axis
+                    first_end = int(np.argmin([np.hypot(q[:, 0], q[:, 1]).mean() for q in ends]))
+                else:  # where the same side's previous patch ended (a shared boundary)
+                    first_end = int(np.argmin([np.abs(q - prev_far[y_neg]).max() for q in ends]))
+                far[y_neg] = ends[1 - first_end]
+                along = (length, t0) if first_end == 0 else (-length, t0 + length)
+                seams = [c[:, 0], c[:, 3]] if around_u else [c[0], c[3]]
+                outer = int(np.argmax([np.linalg.norm(q - centroid, axis=1).mean() for q in seams]))
+                # around the tube: outer seam -> y < 0 side -> inner seam -> y > 0 side -> outer
+                half = 0.5 * TUBE_TILES_AROUND
+                base = 0.0 if y_neg else half
+                from_outer = (outer == 0) == y_neg
+                rnd = (half, base) if from_outer else (-half, base + half)
+                if around_u:
+                    maps[i] = [[rnd[0], 0.0, rnd[1]], [0.0, along[0], along[1]]]
+                else:
+                    maps[i] = [[0.0, rnd[0], rnd[1]], [along[0], 0.0, along[1]]]
+                done[i] = True
+            t0 += length
+            prev_far = far
+        # handedness: the frame must point out of the tube (away from its centre curve)
+        i = tube[0][0]
+        p, du, dv = _bezier_eval(cp[i], np.array([0.5]), np.array([0.5]))
+        jac = maps[i][:, :2]
+        tb = np.linalg.solve(jac.T, np.stack([du[0], dv[0]]))  # rows dP/ds, dP/dt
+        curve = _bezier_eval(cp[i], *((np.linspace(0, 1, 9), np.full(9, 0.5)) if around_u
+                                      else (np.full(9, 0.5), np.linspace(0, 1, 9))))[0]
+        other = cp[tube[0][1]]
+        curve2 = _bezier_eval(other, *((np.linspace(0, 1, 9), np.full(9, 0.5)) if around_u
+                                       else (np.full(9, 0.5), np.linspace(0, 1, 9))))[0]
+        centre = np.concatenate([curve, curve2]).mean(0)
+        if np.dot(np.cross(tb[0], tb[1]), p[0] - centre) < 0:
+            total = t0
+            for j in ids:  # t -> total - t along the whole tube
+                maps[j][1] = [-maps[j][1][0], -maps[j][1][1], total - maps[j][1][2]]
+    if not done.all():
+        raise InputError(f"teapot patches {np.flatnonzero(~done).tolist()} have no texture mapping")
+    return maps
+
+
+def bezier_mesh(patches: np.ndarray, steps: int = TEAPOT_PATCH_STEPS, name: str = "teapot",
+                uv_maps: np.ndarray | None = None) -> Mesh:
     """Tessellate bicubic Bezier patches, shape (P, 16, 3) (4x4 control points, row-major).
 
-    Each patch carries the whole texture: u follows the control rows' columns (index j), v the rows
-    (index i), and (s, t) = (u, v). The tangent frame is the patch's exact derivative, dP/du and
-    dP/dv. The Utah teapot's patches are ordered so that dP/du x dP/dv points outwards for most of
-    them; a patch whose frame points inwards (seen from its own centroid's direction) gets s = 1 - u,
-    which turns the frame without mirroring the texture.
+    u follows the control rows' columns (index j), v the rows (index i). ``uv_maps`` (P, 2, 3) maps
+    each patch's (u, v, 1) to its texture coordinates (s, t) (:func:`teapot_uv_maps` for the Utah
+    teapot); without it each patch carries the whole texture, (s, t) = (u, v), with s = 1 - u on a
+    patch whose frame points inwards (seen from the model's centre). The tangent frame is exact:
+    (dP/ds, dP/dt) = (dP/du, dP/dv) J^-1 with J = d(s, t)/d(u, v), and the normal is turned to
+    dP/ds x dP/dt's side, so the frame is right-handed seen from outside.
     """
     patches = np.asarray(patches, float)
     if patches.ndim != 3 or patches.shape[1:] != (16, 3):
@@ -198,18 +327,32 @@ def bezier_mesh(patches: np.ndarray, steps: int = TEAPOT_PATCH_STEPS, name: str 
         dv2 = np.einsum("ai,bj,pijk->pabk", dbb, bb, cp, optimize=True)
         n = np.where(bad[..., None], np.cross(du2, dv2), n)
     n = _normalise(n)
-    s = np.broadcast_to(uu, p.shape[:3]).copy()
-    # A patch whose frame points inwards (seen from the model's centre) gets s = 1 - u: dP/ds =
-    # -dP/du turns the frame outwards without mirroring the texture.
-    inward = np.sum(n * (p - centre), axis=(1, 2, 3)) < 0.0
-    s[inward] = 1.0 - s[inward]
-    du[inward] = -du[inward]
-    n[inward] = -n[inward]
-    t = np.broadcast_to(vv, p.shape[:3])
+    if uv_maps is None:
+        s = np.broadcast_to(uu, p.shape[:3]).copy()
+        # A patch whose frame points inwards (seen from the model's centre) gets s = 1 - u: dP/ds =
+        # -dP/du turns the frame outwards without mirroring the texture.
+        inward = np.sum(n * (p - centre), axis=(1, 2, 3)) < 0.0
+        s[inward] = 1.0 - s[inward]
+        du[inward] = -du[inward]
+        n[inward] = -n[inward]
+        t = np.broadcast_to(vv, p.shape[:3])
+        dps, dpt = du, dv
+    else:
+        A = np.asarray(uv_maps, float)
+        if A.shape != (npatch, 2, 3):
+            raise InputError(f"uv_maps must be ({npatch}, 2, 3), got shape {A.shape}")
+        s = A[:, 0, 0, None, None] * uu + A[:, 0, 1, None, None] * vv + A[:, 0, 2, None, None]
+        t = A[:, 1, 0, None, None] * uu + A[:, 1, 1, None, None] * vv + A[:, 1, 2, None, None]
+        inv = np.linalg.inv(A[:, :, :2])  # d(u, v)/d(s, t)
+        # dP/ds = dP/du du/ds + dP/dv dv/ds
+        dps = du * inv[:, 0, 0, None, None, None] + dv * inv[:, 1, 0, None, None, None]
+        dpt = du * inv[:, 0, 1, None, None, None] + dv * inv[:, 1, 1, None, None, None]
+        side = np.sign(np.sum(np.cross(dps, dpt) * n, axis=(1, 2, 3)))
+        n = n * np.where(side < 0, -1.0, 1.0)[:, None, None, None]
     nv = (steps + 1) ** 2
     tri = np.concatenate([_grid_triangles(steps, steps, offset=k * nv) for k in range(npatch)])
     return Mesh(
-        p.reshape(-1, 3), np.stack([s, t], -1).reshape(-1, 2), du.reshape(-1, 3), dv.reshape(-1, 3),
+        p.reshape(-1, 3), np.stack([s, t], -1).reshape(-1, 2), dps.reshape(-1, 3), dpt.reshape(-1, 3),
         n.reshape(-1, 3), tri, name=name,
     )
 
@@ -279,5 +422,5 @@ def builtin(name: str, teapot_patches: np.ndarray | None = None) -> Mesh:
     if name == "teapot":
         if teapot_patches is None:
             raise UsageError("the teapot mesh needs its Bezier patches")
-        return bezier_mesh(teapot_patches)
+        return bezier_mesh(teapot_patches, uv_maps=teapot_uv_maps(teapot_patches))
     raise UsageError(f"--mesh {name!r}: expected one of {', '.join(BUILTIN_MESHES)} or a FILE.obj")
