@@ -61,6 +61,11 @@ def _check(tmp_path, name, layers, mesh, *, color=None, fragment="", page_opts=N
         pytest.fail(f"{name}: the page drew nothing; its DOM: {B.page_title(page, frag)[-2000:]}")
     fig = B.compare(shot, B.coverage(shot), ref.image, ref.aov[..., 3] > 0.5)
     fig["browser_s"] = took
+    # page | preview | 4 x difference, to look at (tmp_path)
+    r8 = np.clip(np.rint(ref.image * 255.0), 0, 255).astype(np.uint8)
+    diff = np.clip(4 * np.abs(shot.astype(int) - r8), 0, 255).astype(np.uint8)
+    io.write_image(tmp_path / f"{name}_page_preview_diff.png",
+                   np.concatenate([shot, r8, diff], axis=1) / 255.0, bits="8")
     print(f"\n{name}: coverage {fig['coverage']:.4%}, within 8/255 {fig['within']:.4%} of "
           f"{fig['covered']} px (mean diff {fig['mean_diff']:.2f}, p99 {fig['p99_diff']:.0f}), "
           f"chromium {took:.1f} s")

@@ -1,0 +1,105 @@
+"""`mrtool view` and `mrtool shader` without a browser: what the page embeds (full precision, offline),
+the shader files, and the commands' errors. tests/test_view_browser.py renders the pages."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrtool import ao, io, maps, synth, view
+from tests.conftest import assert_clean_error
+
+
+def _page_scene(html: str) -> dict:
+    m = re.search(r'<script id="mr-data" type="application/json">(.*?)</script>', html, re.S)
+    assert m, "no embedded scene"
+    return json.loads(m.group(1).replace("<\\/", "</"))
+
+
+def _decode(blob) -> np.ndarray:
+    raw = base64.b64decode(blob["b64"])
+    a = np.frombuffer(raw, {"u1": "u1", "u2": "<u2", "u4": "<u4", "f4": "<f4"}[blob["dtype"]])
+    return a / blob["scale"] if "scale" in blob else a
+
+
+@pytest.fixture(scope="module")
+def relief16(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("view")
+    depth = synth.synth("bricks", 32)
+    packed = maps.pack_relief(maps.normals_from_depth(depth, 0.05), ao.bake_ao(depth, 0.05), depth)
+    path = folder / "bricks.png"
+    io.write_image(path, packed, bits="16", metadata={"kind": "relief", "depth_scale": 0.05})
+    return path
+
+
+def test_page_embeds_16_bit_data_exactly_and_works_offline(mrtool, relief16, tmp_path):
+    out = tmp_path / "page.html"
+    r = mrtool("view", relief16, "-o", out, "--mesh", "cube", "--layer", f"{relief16}:wn=0.3,wd=0.3,tile=2.5",
+               "--depth-scale", "0.08", "--search", "linear", "--steps", "12")
+    assert r.returncode == 0, r.stderr
+    html = out.read_text(encoding="utf-8")
+    # offline: no network address anywhere (no CDN, no server)
+    assert not re.search(r"(src|href)\s*=\s*[\"']?(https?:)?//", html)
+    assert "http://" not in html and "https://" not in html
+    scene = _page_scene(html)
+    stored = io.read_image(relief16).pixels  # the 16-bit file as read
+    for ly in scene["layers"]:
+        assert ly["pixels"]["dtype"] == "u2"  # 16-bit data travels as 16-bit integers
+        got = _decode(ly["pixels"]).reshape(32, 32, 4)
+        np.testing.assert_array_equal(np.rint(got * 65535), np.rint(stored * 65535))
+    assert [ly["tile"] for ly in scene["layers"]] == [1.0, 2.5]
+    assert [ly["wn"] for ly in scene["layers"]] == [1.0, 0.3]
+    assert scene["initial"] == {"ds": 0.08} and scene["search"] == "linear" and scene["steps"] == 12
+    assert len(_decode(scene["mesh"]["triangles"])) == 36  # the cube: 12 triangles
+    # the page carries the packaged shaders verbatim
+    for name in ("meta_relief.vert", "meta_relief.frag", "view.js"):
+        assert view.shader_source(name).strip() in html
+
+
+@settings(max_examples=40, deadline=None)
+@given(bits=st.sampled_from([8, 16]), data=st.lists(st.integers(0, 65535), min_size=1, max_size=50))
+def test_blobs_keep_every_stored_value(bits, data):
+    scale = 255 if bits == 8 else 65535
+    a = (np.array(data) % (scale + 1)).astype(np.float32) / scale
+    blob = view._blob(a, unit=True)
+    assert blob["dtype"] == ("u1" if bits == 8 else "u2") or (bits == 16 and blob["dtype"] == "u1")
+    np.testing.assert_array_equal(np.rint(_decode(blob) * scale), np.rint(a.astype(np.float64) * scale))
+
+
+def test_float_values_travel_as_float32():
+    a = np.array([0.1234567, 0.5, 1.0 / 3.0], np.float32)
+    blob = view._blob(a, unit=True)
+    assert blob["dtype"] == "f4"
+    np.testing.assert_array_equal(_decode(blob), a)
+
+
+def test_shader_command_writes_the_pair_with_headers(mrtool, tmp_path):
+    out = tmp_path / "glsl"
+    r = mrtool("shader", "-o", out)
+    assert r.returncode == 0, r.stderr
+    for name in ("meta_relief.vert", "meta_relief.frag"):
+        text = (out / name).read_text(encoding="utf-8")
+        assert text.startswith("#version 300 es\n")  # GLSL needs #version on the first line
+        assert "mrtool shader" in text.splitlines()[1]
+    frag = (out / "meta_relief.frag").read_text(encoding="utf-8")
+    for needle in ("uDepth0", "uShade0", "uColor", "uDepthScale", "Eq. 6", "sRGB OFF", "RGBA32F", "R32F"):
+        assert needle in frag, needle
+
+
+def test_errors_are_clean(mrtool, relief16, tmp_path):
+    assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.png"), 2, ".html")
+    four = [a for _ in range(4) for a in ("--layer", str(relief16))]
+    assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", *four), 2, "at most 3")
+    assert_clean_error(mrtool("view", tmp_path / "missing.png", "-o", tmp_path / "x.html"), 1, "missing.png")
+    assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", "--depth-scale", "-1"), 2,
+                       "--depth-scale")
+    assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "nodir" / "x.html"), 1, "nodir")
+    assert not list(tmp_path.glob("*.html"))  # nothing half-written
+    (tmp_path / "file").write_text("x")
+    assert_clean_error(mrtool("shader", "-o", tmp_path / "file"), 1, "not a folder")
