@@ -14,7 +14,11 @@ y-major azimuths the caller passes the transposed map.
 import types
 
 import numpy as np
-from numba import njit, prange
+
+from mrtool.threads import import_numba
+
+import_numba()
+from numba import njit, prange  # noqa: E402  (numba readied by import_numba first)
 
 # Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
 # rounded to a multiple of 2**-28 and summed in int32.  Integer addition is

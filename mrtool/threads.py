@@ -51,6 +51,42 @@ def prepare_numba_cache() -> None:
             return
 
 
+def import_numba():
+    """Import numba and ready its compiler; every kernel module imports numba through this.
+
+    Numba's first compile (or first load of a cached kernel) loads its typing and lowering
+    registries, and one of them (``numba.np.arraymath``) probes for BLAS by importing
+    ``scipy.linalg.cython_blas``. With scipy 1.17 that import pulls in scipy.linalg and
+    scipy._lib's array-API layer, which touches every lazy numpy submodule (numpy.f2py,
+    numpy.random, ...): 0.1-0.3 s of CPU, more wall time, in every process that runs a kernel.
+    mrtool's kernels use no BLAS (no np.dot, np.linalg or @: tests/test_startup.py checks
+    the kernel sources), so when scipy is not imported yet it is hidden while numba loads its
+    registries; numba then records that it has no BLAS. A process that has imported scipy
+    already (derive before an AO bake) loads numba as usual. docs/architecture.md, "Start-up".
+    """
+    global _numba_ready
+    if _numba_ready:
+        return sys.modules["numba"]
+    prepare_numba_cache()
+    hide = "scipy" not in sys.modules
+    if hide:
+        sys.modules["scipy"] = None  # `import scipy...` raises ImportError while this stands
+    try:
+        import numba
+        from numba.core.registry import cpu_target
+
+        cpu_target.typing_context.refresh()
+        cpu_target.target_context.refresh()
+    finally:
+        if hide and "scipy" in sys.modules and sys.modules["scipy"] is None:
+            del sys.modules["scipy"]
+    _numba_ready = True
+    return numba
+
+
+_numba_ready = False
+
+
 def available_cores() -> int:
     """Cores this process may run on (affinity-aware)."""
     try:

@@ -17,3 +17,60 @@ def test_version_prints(mrtool):
 
     r = mrtool("--version")
     assert r.returncode == 0 and r.stdout.strip() == f"mrtool {pkg.__version__}"
+
+
+def _small_inputs(mrtool, folder):
+    assert mrtool("synth", "noise", "-o", folder / "d.png", "--size", "32").returncode == 0
+
+
+def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
+    """`info` (and the other numpy-only commands) import neither numba nor scipy (issue 14)."""
+    _small_inputs(mrtool, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert heavy_modules_loaded(["info", "d.png"]) == ["numpy", "OpenImageIO"]
+    assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
+
+
+def test_bake_hides_scipy_from_numba(mrtool, tmp_path, monkeypatch):
+    """numba's BLAS probe would import scipy.linalg (mrtool.threads.import_numba): a bake imports no scipy,
+    and its map is the same bytes as one baked in a process that imported scipy first."""
+    _small_inputs(mrtool, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    loaded = heavy_modules_loaded(["bake-ao", "d.png", "-o", "a.png", "--depth-scale", "0.1"])
+    assert "numba" in loaded and "scipy" not in loaded
+    import subprocess
+    import sys
+
+    code = ("import scipy.linalg, sys; from mrtool.cli import main; "
+            "main(['bake-ao', 'd.png', '-o', 'b.png', '--depth-scale', '0.1'])")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+
+
+def test_kernels_use_no_blas():
+    """import_numba tells numba there is no BLAS; no kernel may need one (np.dot, np.linalg, @)."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "mrtool"
+    blas = re.compile(r"np\.(dot|vdot|matmul|inner|outer|kron|linalg)\b|\w\s@\s\w")
+    sources = [root / "_ao_kernels.py", *sorted((root / "preview").glob("_*kernel*.py"))]
+    assert len(sources) >= 3
+    for path in sources:
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#")[0]
+            assert not blas.search(code), f"{path.name}:{n} uses BLAS: {line.strip()}"
+
+
+def test_console_script_exit_codes_and_output(mrtool, tmp_path):
+    """The console script leaves with os._exit (mrtool._entry): output still complete, codes kept."""
+    _small_inputs(mrtool, tmp_path)
+    ok = mrtool("info", tmp_path / "d.png", "--json")
+    assert ok.returncode == 0
+    import json
+
+    assert json.loads(ok.stdout)[0]["width"] == 32
+    bad = mrtool("info", tmp_path / "missing.png")
+    assert bad.returncode == 1 and bad.stderr.startswith("mrtool: error:")
+    usage = mrtool("bake-ao", "--no-such-option")
+    assert usage.returncode == 2

@@ -2,8 +2,11 @@
 
 import math
 
-import numba as nb
 import numpy as np
+
+from mrtool.threads import import_numba
+
+nb = import_numba()
 
 
 @nb.njit(cache=True, nogil=True)

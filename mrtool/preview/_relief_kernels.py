@@ -26,8 +26,11 @@ d = 1, then `refine` bisections between the last sample above and the first belo
 
 import math
 
-import numba as nb
 import numpy as np
+
+from mrtool.threads import import_numba
+
+nb = import_numba()
 
 #: Direction bias (texel units) when locating the cell of a point on a cell boundary, so that the
 #: cell the ray is entering is taken. Far below any texel, far above float64 rounding of X ~ 1e5.
