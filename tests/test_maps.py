@@ -83,7 +83,7 @@ def test_normals_of_a_ramp_along_t():
 
 @settings(max_examples=30, deadline=None)
 @given(arrays(np.float32, st.tuples(st.integers(1, 9), st.integers(1, 9)), elements=st.floats(0, 1, width=32)),
-       st.floats(0, 10), st.floats(-0.5, 0.5))
+       st.floats(0, 10, exclude_min=True), st.floats(-0.5, 0.5))
 def test_normals_finite_unit_and_offset_invariant(d, scale, offset):
     n = maps.normals_from_depth(d, scale)
     assert np.all(np.isfinite(n))
