@@ -14,9 +14,13 @@ y-major azimuths the caller passes the transposed map.
 import types
 
 import numpy as np
-from numba import njit, prange
 
-from mrtool import jit as _jit
+from mrtool.threads import import_numba
+
+import_numba()
+from numba import njit, prange  # noqa: E402  (numba readied by import_numba first)
+
+from mrtool import jit as _jit  # noqa: E402
 
 _jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from mrtool import derive as dv
+from mrtool import maps
 from mrtool.errors import UsageError
 
 
@@ -158,7 +159,7 @@ def test_no_wrap_slopes_are_exact_on_ramps_up_to_the_border():
     s = (np.arange(w) + 0.5) / w
     t = 1.0 - (np.arange(h) + 0.5) / h
     d = (0.2 + 0.3 * s[None, :] + 0.4 * t[:, None]).astype(np.float64)
-    p, q = dv.depth_slopes(d, 0.1, wrap=False)
+    p, q = maps.depth_slopes(d, 0.1, wrap=False)
     # z = 0.1 (1 - d): dz/ds = -0.03, dz/dt = -0.04 everywhere, borders included.
     assert np.allclose(p, -0.03, atol=1e-6) and np.allclose(q, -0.04, atol=1e-6)
 
@@ -177,9 +178,9 @@ def test_detail_parsing_and_presets():
         dv.band_weights("fine=0,medium=0,large=0,huge=0")
     with pytest.raises(UsageError, match="--preset.*stone"):
         dv.band_weights(preset="granite")
-    for bad in (0, -1, math.inf, math.nan, "x", 2 * dv.MAX_DEPTH_SCALE):
-        with pytest.raises(UsageError, match="--depth-scale"):
-            dv.check_depth_scale(bad)
+    for bad in (0, -1, math.inf, math.nan, "x", 2 * maps.MAX_DEPTH_SCALE):
+        with pytest.raises(UsageError, match="^depth scale"):  # the library names the value, not a flag
+            dv.derive(np.zeros((4, 4)), depth_scale=bad)
 
 
 # ------------------------------------------------------------------ stability and invariants
@@ -196,7 +197,7 @@ def test_detail_parsing_and_presets():
     ],
     ids=["1x1", "constant", "noise", "clipped"],
 )
-@pytest.mark.parametrize("depth_scale", [1e-9, 0.05, dv.MAX_DEPTH_SCALE])
+@pytest.mark.parametrize("depth_scale", [1e-9, 0.05, maps.MAX_DEPTH_SCALE])
 def test_stable_finite_in_range_no_warnings(photo, wrap, depth_scale):
     with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
         warnings.simplefilter("error")
@@ -291,7 +292,7 @@ def test_results_do_not_depend_on_the_thread_count():
             threads.configure(n)
             d = dv.derive_depth(x, light=45.0)
             m = dv.derive_depth(x, wrap=False)
-            z, ds = integrate_normals(dv.normals_from_slopes(*dv.depth_slopes(d, 0.1)))
+            z, ds = integrate_normals(maps.normals_from_slopes(*maps.depth_slopes(d, 0.1)))
             out.append((d, m, z, ds))
     finally:
         threads.configure(None)

@@ -2,11 +2,12 @@
 
 import math
 
-import numba as nb
 import numpy as np
 
 from mrtool import jit as _jit
+from mrtool.threads import import_numba
 
+nb = import_numba()
 _jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 
 

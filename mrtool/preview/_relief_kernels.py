@@ -26,11 +26,12 @@ d = 1, then `refine` bisections between the last sample above and the first belo
 
 import math
 
-import numba as nb
 import numpy as np
 
 from mrtool import jit as _jit
+from mrtool.threads import import_numba
 
+nb = import_numba()
 _jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 
 #: Direction bias (texel units) when locating the cell of a point on a cell boundary, so that the
