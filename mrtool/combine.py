@@ -174,6 +174,20 @@ def check_seams(specs, allow_seams: bool) -> None:
         )
 
 
+def check_tiles(specs, shape) -> None:
+    """Refuse a tile factor that repeats a layer more often than the result has texels (issue 13:
+    `tile=1e9` on a 64x64 output): each repeat would be smaller than one texel, the layer only
+    aliases into noise."""
+    texels = min(int(shape[0]), int(shape[1]))
+    for sp in specs:
+        if float(sp.tile) > texels:
+            name = getattr(sp, "path", getattr(sp, "name", "layer"))
+            raise UsageError(
+                f"layer {name}: tile={float(sp.tile):g} repeats it more often than the "
+                f"{shape[1]}x{shape[0]} result has texels ({texels} across): each repeat would be "
+                f"smaller than one texel; use a tile factor of at most {texels}, or a larger size")
+
+
 def check_size(size) -> tuple[int, int]:
     """(H, W) from (H, W); UsageError if not two positive integers."""
     try:
@@ -269,6 +283,7 @@ def combine(
         size = np.asarray(used[0].depth).shape
     big_h, big_w = check_size(size)
     shape = (big_h, big_w)
+    check_tiles(used, shape)
 
     wd_max = max(float(ly.wd) for ly in used)
     wn_max = max(float(ly.wn) for ly in used)

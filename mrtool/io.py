@@ -671,7 +671,8 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
     fmt, holds = output_format(path)
     bits = str(bits)
     if bits not in holds:
-        raise OutputError(f"{path}: {fmt.upper()} cannot hold {bits}-bit pixels; it holds {' or '.join(holds)}")
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise OutputError(f"{path}: {fmt.upper()} cannot hold {shown} pixels; it holds {' or '.join(holds)}")
     arr = _as_hwc(pixels)
     nch = arr.shape[2]
     if channels is None:

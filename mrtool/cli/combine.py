@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import bits_option, output_option, say, warn
+from .options import bits_option, bits_word, output_option, say, warn
 
 
 @cli.command()
@@ -33,7 +33,7 @@ def pack(normal, depth, ao, bake_ao, depth_scale, output, height, channel, green
                   height=height, green=green, bits=bits, sheet=sheet, channel=channel)
     warn(r["warnings"])
     w, h = r["size"]
-    say(f"wrote {output} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"
+    say(f"wrote {output} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {bits_word(r['bits'])})"
          + (f" and {sheet}" if sheet else ""))
 
 
@@ -74,7 +74,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
     extra = f", skipped {', '.join(r['skipped'])}" if r["skipped"] else ""
     say(f"wrote {output} (meta-relief, {w}x{h}, {r['layers']} layer{'s' if r['layers'] != 1 else ''}{extra}, "
          f"depth scale {r['depth_scale']:g}, normals {normals}, AO {ao}{' + Eq. 6' if ao_rescale else ''}, "
-         f"{r['bits']}-bit)" + (f" and {sheet}" if sheet else ""))
+         f"{bits_word(r['bits'])})" + (f" and {sheet}" if sheet else ""))
     if not r["seamless"]:
         say("mrtool: warning: fractional tile factor: the result does not tile (--allow-seams)")
 

@@ -98,7 +98,7 @@ def synth(kind, output, size, seed, bits):
     from ..tasks import synth as task
 
     r = task.synth(kind, output, size=size, seed=seed, bits=bits)
-    say(f"wrote {output} ({kind}, {size}x{size}, {r['bits']}-bit depth)")
+    say(f"wrote {output} ({kind}, {size}x{size}, {bits_word(r['bits'])} depth)")
 
 
 # derive, normals, integrate; `info --against` is wired into the info command above.

@@ -29,8 +29,11 @@ def _parse_vec3(text, option):
         v = tuple(float(p) for p in str(text).split(","))
     except ValueError:
         v = ()
-    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+    if len(v) != 3:
         raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    if not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: every value must be finite (no nan or inf); expected "
+                         f"three numbers X,Y,Z, for instance 0,-2,1.5")
     return v
 
 

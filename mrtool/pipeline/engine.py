@@ -304,7 +304,8 @@ class _Builder:
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
                     self.progress.finished(p.name, res.seconds,
-                                           warnings=(res.info or {}).get("warnings") or (),
+                                           warnings=[recipe_words(w) for w in
+                                                     (res.info or {}).get("warnings") or ()],
                                            why=self.to_build.get(p, ()))
                     if p in self.restore:
                         self.materialise(p, report)
@@ -357,6 +358,25 @@ class _Builder:
                     if rel in self.out_records:
                         self.out_records[rel] = {**self.out_records[rel],
                                                  "mtime_ns": st.st_mtime_ns}
+
+
+#: The steps are the commands' tasks, whose warnings name command-line flags; a recipe user never
+#: typed those, so `build -v` says the recipe key instead (issue 13).
+_FLAG_TO_KEY = (
+    ("no --ao and no --bake-ao", 'ao = "none"'),
+    ("--bits ", "bits = "),
+    ("--allow-seams", "allow_seams = true"),
+    ("--ao-rescale", "ao_rescale = true"),
+    ("--depth-scale", "depth_scale"),
+    ("--green", "green"),
+)
+
+
+def recipe_words(warning: str) -> str:
+    """A step's warning with the flags it names turned into the recipe keys that set them."""
+    for flag, key in _FLAG_TO_KEY:
+        warning = warning.replace(flag, key)
+    return warning
 
 
 def _flatten(value, prefix="") -> dict:

@@ -31,6 +31,9 @@ DEFAULT_CACHE = ".mrtool-cache"
 DEFAULT_OUT = "out"
 #: Default physical depth of d = 1 in tile widths (docs/conventions.md: typical 0.02 to 0.2).
 DEFAULT_DEPTH_SCALE = 0.05
+#: The one depth-scale rule's upper bound (mrtool.maps.MAX_DEPTH_SCALE; kept here as a copy because
+#: loading a recipe imports no numpy; tests/hostile/test_messages.py checks that they agree).
+MAX_DEPTH_SCALE = 1e6
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
 DEFAULT_AO_DIRECTIONS = 50
 
@@ -186,7 +189,7 @@ class _Table:
         return key in self.data
 
     def get(self, key: str, kind: str, default=None, *, choices=None, minimum=None,
-            above=None, required=False):
+            above=None, maximum=None, required=False):
         self.seen.add(key)
         if key not in self.data:
             if required:
@@ -244,6 +247,8 @@ class _Table:
             raise self.error(f"must be >= {minimum:g}, got {raw!r}", key)
         if above is not None and _num(value) is not None and _num(value) <= above:
             raise self.error(f"must be > {above:g}, got {raw!r}", key)
+        if maximum is not None and _num(value) is not None and _num(value) > maximum:
+            raise self.error(f"must be <= {maximum:g}, got {raw!r}", key)
         return value
 
     def done(self) -> None:
@@ -439,7 +444,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                           "color")
         mat = Material(
             name=mname, layers=tuple(layers), out=out, bits=bits,
-            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0),
+            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "str", "multiply", choices=AO_MODES),
             ao_rescale=t.get("ao_rescale", "bool", False),
             normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
@@ -487,7 +493,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             fov=t.get("fov", "float", None, above=0.0),
             light=t.get("light", "vec3"),
             tile=t.get("tile", "float", 1.0, above=0.0),
-            depth_scale=t.get("depth_scale", "float", None, above=0.0),
+            depth_scale=t.get("depth_scale", "float", None, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),
             shadows=t.get("shadows", "bool", True),
             spp=t.get("spp", "int", 1, minimum=1),
@@ -544,7 +551,8 @@ def _check_bits(t: _Table, ext: str, bits: str) -> None:
     ok = {".png": ("8", "16"), ".jpg": ("8",), ".jpeg": ("8",), ".exr": ("half", "float"),
           ".tif": BITS, ".tiff": BITS}[ext]
     if bits not in ok:
-        raise t.error(f"a {ext} file cannot hold {bits}-bit pixels; allowed for {ext}: "
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise t.error(f"a {ext} file cannot hold {shown} pixels; allowed for {ext}: "
                       f"{', '.join(ok)}", "bits")
 
 
