@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass, field
 
 from mrtool.errors import InputError, MrtoolError, UsageError
+from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
 NORMAL_MODES = ("weighted", "derivative", "from-depth")
@@ -42,24 +43,6 @@ NORMAL_MODES = ("weighted", "derivative", "from-depth")
 #: Tolerance for calling a tile factor whole: tile factors come from text (``tile=3``), and a
 #: float within 1e-9 of an integer repeats within far less than a texel on any texture size.
 WHOLE_TILE_TOL = 1e-9
-
-
-@dataclass
-class Layer:
-    """One decoded relief layer and how it enters the combination.
-
-    normal: (h, w, 3) unit OpenGL normals; ao: (h, w) in [0, 1]; depth: (h, w) in [0, 1];
-    depth_scale: > 0, in tile widths; wn, wd: weights >= 0; tile: > 0; name: for messages only.
-    """
-
-    normal: object
-    ao: object
-    depth: object
-    depth_scale: float
-    wn: float = 1.0
-    wd: float = 1.0
-    tile: float = 1.0
-    name: str = "layer"
 
 
 @dataclass

@@ -1,10 +1,15 @@
-"""Layer specifications ``PATH[:wn=W,wd=W,tile=T]`` for combine and preview (Eq. 1 and 2)."""
+"""Layers of a meta-relief texture (Eqs. 1 and 2): the one home of the concept.
+
+``LayerSpec`` names a layer and how it enters the combination (``PATH[:wn=W,wd=W,tile=T]`` on the
+command line, a ``layers`` entry in a recipe); ``Layer`` is a layer read into arrays, what
+``mrtool.combine`` bakes and ``mrtool.preview.render`` renders.
+"""
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import UsageError
 
@@ -14,12 +19,18 @@ _KEYS = ("wn", "wd", "tile")
 @dataclass(frozen=True)
 class LayerSpec:
     """One layer: ``wn`` weights its normal (Eq. 1), ``wd`` its depth (Eq. 2), both >= 0;
-    ``tile`` > 0 is how many times it repeats across the output (fractional allowed)."""
+    ``tile`` > 0 is how many times it repeats across the output (fractional allowed).
+
+    ``path``: the layer's file (commands), or in a recipe the name of its ``[sources]`` entry.
+    Recipes add ``derive`` (per-layer derive overrides) and ``where`` (the recipe key, for messages).
+    """
 
     path: str
     wn: float = 1.0
     wd: float = 1.0
     tile: float = 1.0
+    derive: dict = field(default_factory=dict, compare=False)
+    where: str = field(default="", compare=False)
 
     @property
     def unused(self) -> bool:
@@ -28,6 +39,28 @@ class LayerSpec:
 
     def __str__(self) -> str:
         return f"{self.path}:wn={self.wn:g},wd={self.wd:g},tile={self.tile:g}"
+
+
+@dataclass
+class Layer:
+    """One relief layer read into arrays, and how it enters the combination (Eqs. 1 and 2).
+
+    normal: (h, w, 3) unit OpenGL normals; ao: (h, w) visibility in [0, 1]; depth: (h, w) in
+    [0, 1] (0 = top); depth_scale: > 0, in tile widths, the scale the maps were made at; wn, wd:
+    weights >= 0; tile: > 0, repeats across the result (relative to the base layer when rendering,
+    may be fractional); name: for messages only. ``mrtool.combine`` needs every map of a layer it
+    uses; the renderer accepts None for maps it does not need (no AO, a weight of 0) and for an
+    unknown depth scale (the base layer's is used).
+    """
+
+    normal: object
+    ao: object = None
+    depth: object = None
+    depth_scale: float | None = None
+    wn: float = 1.0
+    wd: float = 1.0
+    tile: float = 1.0
+    name: str = "layer"
 
 
 def parse_layer_spec(text: str) -> LayerSpec:

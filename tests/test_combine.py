@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mrtool import maps
-from mrtool.combine import Layer, combine, is_whole
+from mrtool.combine import combine, is_whole
 from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 
 TAU = 2 * np.pi
 
@@ -237,7 +238,7 @@ def test_invariants(seed, k, tile, wd, wn, offset, normals, ao):
     assert np.all(out.normal[..., 2] > 0)
     np.testing.assert_allclose(np.linalg.norm(out.normal, axis=-1), 1, atol=1e-5)
     # Shift in, shift out: the output shifted by k texels reads layer a at k and b at tile * k.
-    a2 = Layer(np.roll(a.normal, k, axis=1), np.roll(a.ao, k, axis=1), np.roll(a.depth, k, axis=1), a.depth_scale)
+    a2 = Layer(normal=np.roll(a.normal, k, axis=1), ao=np.roll(a.ao, k, axis=1), depth=np.roll(a.depth, k, axis=1), depth_scale=a.depth_scale)
     kb = tile * k
     b2 = Layer(np.roll(b.normal, kb, axis=1), np.roll(b.ao, kb, axis=1), np.roll(b.depth, kb, axis=1),
                b.depth_scale, wn=wn, wd=wd, tile=tile)

@@ -6,7 +6,8 @@ import numpy as np
 
 from mrtool import ao as ao_mod
 from mrtool import io, maps, synth
-from mrtool.combine import Layer, combine, eq6_factor
+from mrtool.combine import combine, eq6_factor
+from mrtool.layers import Layer
 from mrtool.tasks import combine as task
 
 

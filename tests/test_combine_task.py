@@ -7,6 +7,7 @@ import pytest
 
 from mrtool import io, maps, synth
 from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 from mrtool.tasks import combine as task
 
 from .conftest import FIXTURES, assert_clean_error
@@ -49,7 +50,7 @@ def test_task_matches_library_and_records_layers(layers):
     ls = []
     for img, (wn, tile) in zip(imgs, [(1.0, 1), (0.3, 2)], strict=True):
         n, a, d = maps.unpack_relief(img.pixels)
-        ls.append(lib.Layer(n, a, d, img.metadata["depth_scale"], wn=wn, wd=wn, tile=tile))
+        ls.append(Layer(n, a, d, img.metadata["depth_scale"], wn=wn, wd=wn, tile=tile))
     want = lib.combine(ls)
     np.testing.assert_allclose(out.pixels, maps.pack_relief(want.normal, want.ao, want.depth), atol=1e-6)
 

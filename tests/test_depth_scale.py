@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from mrtool import ao, combine, derive, io, maps, synth
+from mrtool import ao, combine, derive, io, layers, maps, synth
 from mrtool.errors import InputError, UsageError
 
 from .conftest import assert_clean_error
@@ -47,7 +47,7 @@ def test_every_library_entry_applies_the_rule(bad):
     for call in calls:
         with pytest.raises(UsageError, match=r"^depth scale "):
             call()
-    layer = combine.Layer(normal=n, ao=np.ones_like(d), depth=d, depth_scale=bad, name="l.png")
+    layer = layers.Layer(normal=n, ao=np.ones_like(d), depth=d, depth_scale=bad, name="l.png")
     with pytest.raises(InputError, match=r"^l.png: depth scale "):
         combine.combine([layer])
 

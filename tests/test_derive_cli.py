@@ -136,9 +136,3 @@ def test_info_against_reports_green_and_agreement(mrtool):
     assert a["mean_angle_deg"] < 0.5 * a["flat_mean_angle_deg"]
     assert_clean_error(mrtool("info", ROCK / "rock02b_norm.png", "--against", WICKED / "wickedstone5.jpg"), 1,
                        "wickedstone5.jpg")
-
-
-def test_cli_preset_choices_are_the_library_presets():
-    from mrtool.cli import maps
-
-    assert maps._PRESET_NAMES == tuple(dv.PRESETS)

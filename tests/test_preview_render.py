@@ -9,6 +9,7 @@ import pytest
 
 from mrtool import maps, synth
 from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
 from mrtool.preview import render as RR
@@ -25,7 +26,7 @@ FOV = 55.0
 
 
 def _layer(depth, ds=0.05, ao=None):
-    return RR.Layer(normal=maps.normals_from_depth(depth, ds), depth=depth,
+    return Layer(normal=maps.normals_from_depth(depth, ds), depth=depth,
                     ao=np.ones_like(depth) if ao is None else ao, depth_scale=ds)
 
 
@@ -189,9 +190,9 @@ def test_zero_weight_layer_changes_nothing_and_layers_combine():
     a = synth.synth("noise", 16, seed=1)
     b = synth.synth("bricks", 16)
     base = _render([_layer(a)])
-    zero = _render([_layer(a), RR.Layer(None, None, None, 0.05, wn=0.0, wd=0.0, tile=1.7)])
+    zero = _render([_layer(a), Layer(None, depth_scale=0.05, wn=0.0, wd=0.0, tile=1.7)])
     np.testing.assert_array_equal(base.image, zero.image)
-    stack = _render([_layer(a), RR.Layer(maps.normals_from_depth(b, 0.05), b, None, 0.05, wn=0.5, wd=0.5, tile=2.5)])
+    stack = _render([_layer(a), Layer(maps.normals_from_depth(b, 0.05), depth=b, depth_scale=0.05, wn=0.5, wd=0.5, tile=2.5)])
     hit = stack.aov[..., 3] > 0
     u, v = stack.aov[..., 0][hit], stack.aov[..., 1][hit]
     ref = (bilinear_depth(a, u, v) + 0.5 * bilinear_depth(b, 2.5 * u, 2.5 * v)) / 1.5
@@ -207,11 +208,11 @@ def test_runtime_stack_renders_like_its_baked_combine():
 
     a, b = synth.synth("noise", 32, seed=2), synth.synth("bricks", 32)
     sa, sb = 0.06, 0.04
-    la = RR.Layer(maps.normals_from_depth(a, sa), a, A.bake_ao(a, sa), sa)
-    lb = RR.Layer(maps.normals_from_depth(b, sb), b, A.bake_ao(b, sb), sb, wn=0.3, wd=0.3)
-    baked = CB.combine([CB.Layer(la.normal, la.ao, a, sa), CB.Layer(lb.normal, lb.ao, b, sb, wn=0.3, wd=0.3)])
+    la = Layer(maps.normals_from_depth(a, sa), A.bake_ao(a, sa), a, sa)
+    lb = Layer(maps.normals_from_depth(b, sb), A.bake_ao(b, sb), b, sb, wn=0.3, wd=0.3)
+    baked = CB.combine([la, lb])
     assert baked.depth_scale == pytest.approx(sa + 0.3 * sb)
-    one = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)])
+    one = _render([Layer(baked.normal, baked.ao, baked.depth, baked.depth_scale)])
     stack = _render([la, lb])
     assert stack.stats["depth_scale"] == pytest.approx(baked.depth_scale)
     np.testing.assert_array_equal(stack.aov[..., 3], one.aov[..., 3])
@@ -220,7 +221,7 @@ def test_runtime_stack_renders_like_its_baked_combine():
     assert np.abs(stack.image - one.image).mean() < 4e-3
     # the tolerance is tight enough to see a wrong depth scale: the base's alone (the rule preview
     # used before, 17 % shallower here) differs several times more
-    old = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)], depth_scale=sa)
+    old = _render([Layer(baked.normal, baked.ao, baked.depth, baked.depth_scale)], depth_scale=sa)
     assert np.abs(old.image - one.image).mean() > 4 * np.abs(stack.image - one.image).mean()
 
 

@@ -62,7 +62,7 @@ def _layers(spec, ao_mod):
     import numpy as np
 
     from mrtool import maps
-    from mrtool.combine import Layer
+    from mrtool.layers import Layer
 
     out = []
     for name, w, tile in spec:
@@ -83,6 +83,7 @@ def _analytic_block():
     import numpy as np
 
     from mrtool import combine as lib
+    from mrtool.layers import Layer
     from mrtool.maps import texel_centres
 
     tau, scale = 2 * np.pi, 0.05
@@ -103,7 +104,7 @@ def _analytic_block():
     for fn, size, w, tile in ((base, 256, 1.0, 1), (detail, 128, 0.3, 3)):
         s, t = texel_centres(size, size)
         d, gs, gt = fn(s, t)
-        layers.append(lib.Layer(normal=unit(scale * gs, scale * gt), ao=np.ones((size, size), np.float32),
+        layers.append(Layer(normal=unit(scale * gs, scale * gt), ao=np.ones((size, size), np.float32),
                                 depth=d.astype(np.float32), depth_scale=scale, wn=w, wd=w, tile=tile))
     rows = []
     for size in (512, 192):

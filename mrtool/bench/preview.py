@@ -88,13 +88,14 @@ def _accuracy(quick):
 
 def _render_times(quick):
     from mrtool import io, maps
+    from mrtool.layers import Layer
     from mrtool.preview import meshes as M
     from mrtool.preview import render as RR
     from mrtool.synth import synth
     from mrtool.tasks.preview import TEAPOT_FILE
 
     depth = synth("bricks", 256)
-    layer = RR.Layer(maps.normals_from_depth(depth, 0.06), depth, np.ones_like(depth), 0.06)
+    layer = Layer(normal=maps.normals_from_depth(depth, 0.06), depth=depth, ao=np.ones_like(depth), depth_scale=0.06)
     mesh = M.bezier_mesh(io.read_bezier_patches(TEAPOT_FILE))
     RR.render([layer], mesh, size=(64, 64))  # warm
     runs = []

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import click
 
+from ..combine import AO_MODES, NORMAL_MODES  # mrtool.combine imports nothing heavy at module level
 from .app import cli
-from .options import bits_option, output_option, say, warn
+from .options import GREEN_CHOICES, bits_option, output_option, say, warn
 
 
 @cli.command()
@@ -19,7 +20,7 @@ from .options import bits_option, output_option, say, warn
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME",
               help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
-@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
               help="Green convention of the --normal input: opengl = Y+, directx = Y- (Unreal, most game "
                    "assets). The packed texture is always OpenGL.")
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
@@ -41,12 +42,12 @@ def pack(normal, depth, ao, bake_ao, depth_scale, output, height, channel, green
 @click.argument("layers", nargs=-1, required=True, metavar="LAYER...")
 @output_option
 @click.option("--size", default=None, metavar="WxH", help="Output size. Default: the first layer's.")
-@click.option("--ao", type=click.Choice(("multiply", "min", "rebake")), default="multiply", show_default=True,
+@click.option("--ao", type=click.Choice(AO_MODES), default="multiply", show_default=True,
               help="Merge the layers' AO by product or minimum, or bake it from the combined depth.")
 @click.option("--ao-rescale", is_flag=True,
               help="Before multiply/min, bring each layer's AO to its depth in the result (Eq. 6, "
                    "k = weight share x tile factor).")
-@click.option("--normals", type=click.Choice(("weighted", "derivative", "from-depth")), default="weighted",
+@click.option("--normals", type=click.Choice(NORMAL_MODES), default="weighted",
               show_default=True,
               help="weighted: Eq. 1; derivative: slopes add (the exact normal of the combined surface); "
                    "from-depth: central differences of the combined depth.")
@@ -84,7 +85,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 @click.option("--normal", default=None, metavar="FILE", help="Write the normal map (RGB) here.")
 @click.option("--depth", default=None, metavar="FILE", help="Write the depth map (or height, --height) here.")
 @click.option("--ao", default=None, metavar="FILE", help="Write the AO map here.")
-@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
               help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")

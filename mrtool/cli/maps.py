@@ -7,8 +7,17 @@ import math
 
 import click
 
+from ..derive import PRESETS  # mrtool.derive imports nothing heavy at module level
 from .app import cli
-from .options import bits_option, bits_word, depth_scale_option, green_option, output_option, say
+from .options import (
+    SYNTH_KINDS,
+    bits_option,
+    bits_word,
+    depth_scale_option,
+    green_option,
+    output_option,
+    say,
+)
 
 
 def _fmt(x: float) -> str:
@@ -88,7 +97,7 @@ def _json_safe(value):
 
 
 @cli.command()
-@click.argument("kind", type=click.Choice(("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")))
+@click.argument("kind", type=click.Choice(SYNTH_KINDS))
 @output_option
 @click.option("--size", type=click.IntRange(1, 16384), default=256, show_default=True, help="Width and height in texels.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
@@ -103,7 +112,6 @@ def synth(kind, output, size, seed, bits):
 
 # derive, normals, integrate; `info --against` is wired into the info command above.
 
-_PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.derive.PRESETS (tested)
 
 
 @cli.command()
@@ -116,7 +124,7 @@ _PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.deri
 @click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
               help="Band weights (any subset; overrides the preset's). Bands: fine ~1/256 tile, medium ~1/64, "
                    "large ~1/16, huge ~1/4 (Gaussian sizes). A negative weight turns that band over.")
-@click.option("--preset", type=click.Choice(_PRESET_NAMES), default=None,
+@click.option("--preset", type=click.Choice(tuple(PRESETS)), default=None,
               help="Band weights for a material (default: 'default'). Tuned on real and synthetic sets: see docs/derive.md.")
 @click.option("--sheet", "sheet_out", metavar="OUT", default=None,
               help="Also write photo | depth (black = deep) | normal side by side here, to look at.")

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import click
 
-BITS_CHOICES = ("8", "16", "half", "float")
+from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
+
+#: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
+#: test_cli_lists.py checks each against its owner.
+GREEN_CHOICES = ("opengl", "directx")                                       # mrtool.maps.CONVENTIONS
+SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
 
 
 def bits_option(f):
@@ -17,7 +22,7 @@ def bits_option(f):
 
 def green_option(f):
     return click.option(
-        "--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+        "--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
         help="Normal map green channel: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal).",
     )(f)
 

@@ -151,7 +151,7 @@ class _Planner:
     def layer_relief(self, mat: Material, layer, need_ao: bool, *, final_out: str | None,
                      bits: str, final_name: str = ""):
         """The packed relief of one layer: ("file", path) for packed sources, else a product."""
-        src = self.recipe.sources[layer.source]
+        src = self.recipe.sources[layer.path]
         if src.provides == "relief":
             return ("file", src.relief)
         depth, normal, height = self.depth_and_normal(src, mat, layer.derive, layer.where)
@@ -212,8 +212,8 @@ class _Planner:
         color = prev.color or mat.color
         if color is None:
             for layer in mat.active_layers:
-                if self.recipe.sources[layer.source].color:
-                    color = layer.source
+                if self.recipe.sources[layer.path].color:
+                    color = layer.path
                     break
         if color is not None and self.recipe.sources[color].color:
             files["color"] = self.recipe.sources[color].color

@@ -20,7 +20,15 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from mrtool.combine import AO_MODES as COMBINE_AO_MODES
+from mrtool.combine import NORMAL_MODES
+from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import InputError
+from mrtool.io import BITS
+from mrtool.layers import LayerSpec
+from mrtool.maps import CONVENTIONS as GREEN
+from mrtool.preview.meshes import BUILTIN_MESHES as MESH_NAMES
+from mrtool.synth import KINDS as SYNTH_KINDS
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -34,16 +42,10 @@ DEFAULT_DEPTH_SCALE = 0.05
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
 DEFAULT_AO_DIRECTIONS = 50
 
-BITS = ("8", "16", "half", "float")
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
-AO_MODES = ("multiply", "min", "rebake", "none")
-NORMAL_MODES = ("weighted", "derivative", "from-depth")   # "weighted" is Eq. 1
-GREEN = ("opengl", "directx")
-SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
-DETAIL_BANDS = ("fine", "medium", "large", "huge")      # mrtool.derive.BANDS (derive --detail)
+AO_MODES = COMBINE_AO_MODES + ("none",)
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
-MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")   # mrtool.preview.meshes.BUILTIN_MESHES
 MESH_EXTS = (".obj",)
 
 
@@ -80,24 +82,9 @@ class Source:
 
 
 @dataclass(frozen=True)
-class Layer:
-    source: str
-    wn: float = 1.0      # normal weight, Eq. 1, >= 0
-    wd: float = 1.0      # depth weight, Eq. 2, >= 0
-    tile: float = 1.0    # tile factor, > 0
-    derive: dict = field(default_factory=dict)   # per-layer derive overrides
-    where: str = ""      # recipe key, for messages
-
-    @property
-    def unused(self) -> bool:
-        """A layer with both weights zero contributes nothing to Eqs. 1-2 and is never read."""
-        return self.wn == 0.0 and self.wd == 0.0
-
-
-@dataclass(frozen=True)
 class Material:
     name: str
-    layers: tuple[Layer, ...]
+    layers: tuple[LayerSpec, ...]   # path: the name of the layer's [sources] entry
     out: str
     bits: str
     depth_scale: float = DEFAULT_DEPTH_SCALE
@@ -113,7 +100,7 @@ class Material:
     where: str = ""
 
     @property
-    def active_layers(self) -> tuple[Layer, ...]:
+    def active_layers(self) -> tuple[LayerSpec, ...]:
         return tuple(layer for layer in self.layers if not layer.unused)
 
 
@@ -361,8 +348,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
             if src not in sources:
                 raise lt.error(f"unknown source {src!r}; declared sources: "
                                f"{', '.join(sources) or '(none)'}", "source")
-            layers.append(Layer(
-                source=src,
+            layers.append(LayerSpec(
+                path=src,
                 wn=lt.get("wn", "float", 1.0, minimum=0.0),
                 wd=lt.get("wd", "float", 1.0, minimum=0.0),
                 tile=lt.get("tile", "float", 1.0, above=0.0),

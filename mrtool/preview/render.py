@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.layers import Layer  # noqa: F401  (render([Layer, ...]): the one layer type, importable here)
 from mrtool.maps import check_depth_scale
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
@@ -30,23 +31,6 @@ FALLBACK_DEPTH_SCALE = 0.05
 MAX_SIDE = 16384
 #: Supersampling factors accepted by --spp (a k x k grid of samples per pixel, box filtered).
 SPP_VALUES = (1, 4, 9, 16, 25, 36, 49, 64)
-
-
-@dataclass
-class Layer:
-    """One relief layer. normal: (H, W, 3) unit OpenGL tangent normals or None; depth: (H, W) in
-    [0, 1] or None; ao: (H, W) visibility in [0, 1] or None; depth_scale: the scale the maps were
-    made at (None if unknown); wn, wd: Eq. 1 / Eq. 2 weights; tile: tile factor relative to the
-    base layer (may be fractional)."""
-
-    normal: np.ndarray | None
-    depth: np.ndarray | None
-    ao: np.ndarray | None = None
-    depth_scale: float | None = None
-    wn: float = 1.0
-    wd: float = 1.0
-    tile: float = 1.0
-    name: str = ""
 
 
 @dataclass

@@ -212,7 +212,7 @@ def parse_size(size):
 def _read_layer(spec):
     """Read one packed relief layer (never called for a layer whose weights are both zero)."""
     from mrtool import io, maps
-    from mrtool.combine import Layer
+    from mrtool.layers import Layer
 
     img = io.read_image(spec.path)
     if img.pixels.shape[2] != 4:

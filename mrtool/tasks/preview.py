@@ -17,7 +17,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     """
     from .. import io, maps
     from ..errors import InputError
-    from ..preview.render import Layer
+    from ..layers import Layer
 
     img = io.read_image(path)
     io.check_finite(img.pixels, path)
