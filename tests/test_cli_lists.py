@@ -1,8 +1,9 @@
-"""The command line's choice lists are their owners' lists.
+"""The command line's and the recipe reader's choice lists are their owners' lists.
 
 Where the owner imports nothing heavy the CLI imports the list (mrtool.io.BITS, mrtool.combine's
 modes, mrtool.derive.PRESETS); where it imports numpy (mrtool.synth, mrtool.maps) the CLI keeps a
-copy, since ``mrtool --help`` must stay instant, and this test keeps the copy honest.
+copy, since ``mrtool --help`` must stay instant (and pipeline/recipe.py too: a no-op build loads
+no numpy); this test keeps the copies honest.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import click
 from mrtool import combine, derive, io, maps, synth
 from mrtool.cli import app
 from mrtool.cli import options as O
+from mrtool.pipeline import recipe
+from mrtool.preview import meshes
 
 
 def _choices(command: str, param: str) -> tuple:
@@ -24,6 +27,11 @@ def _choices(command: str, param: str) -> tuple:
 def test_copies_match_their_owners():
     assert O.SYNTH_KINDS == synth.KINDS
     assert O.GREEN_CHOICES == maps.CONVENTIONS
+    assert recipe.SYNTH_KINDS == synth.KINDS
+    assert recipe.GREEN == maps.CONVENTIONS
+    assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES
+    assert recipe.BITS is io.BITS and recipe.DETAIL_BANDS is derive.BANDS
+    assert recipe.NORMAL_MODES is combine.NORMAL_MODES and recipe.AO_MODES == combine.AO_MODES + ("none",)
 
 
 def test_every_command_offers_the_owners_choices():

@@ -26,9 +26,6 @@ from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import InputError
 from mrtool.io import BITS
 from mrtool.layers import LayerSpec
-from mrtool.maps import CONVENTIONS as GREEN
-from mrtool.preview.meshes import BUILTIN_MESHES as MESH_NAMES
-from mrtool.synth import KINDS as SYNTH_KINDS
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -45,6 +42,11 @@ DEFAULT_AO_DIRECTIONS = 50
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
 AO_MODES = COMBINE_AO_MODES + ("none",)
+# Copies of lists whose owners import numpy, which a no-op build must not load
+# (tests/test_pipeline_real.py); tests/test_cli_lists.py checks each against its owner.
+GREEN = ("opengl", "directx")                                               # mrtool.maps.CONVENTIONS
+SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
+MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")        # mrtool.preview.meshes.BUILTIN_MESHES
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
 MESH_EXTS = (".obj",)
 
