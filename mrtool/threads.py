@@ -103,6 +103,16 @@ def configure(requested: int | None = None) -> int:
     return n
 
 
+def configure_shared(slots: int) -> int:
+    """Apply the rule for one of ``slots`` tasks that run at once in this process and share its
+    cores (a Dask worker runs its --nthreads tasks in a thread pool): MRTOOL_THREADS if set, else
+    the cores this process may use divided by ``slots``. Call it in every such task: numba's thread
+    count is per calling thread."""
+    if os.environ.get("MRTOOL_THREADS"):
+        return configure(None)
+    return configure(max(1, available_cores() // max(1, int(slots))))
+
+
 def current() -> int:
     """The configured thread count (configuring by the rule on first use)."""
     if _current is None:

@@ -15,6 +15,7 @@ import time
 import pytest
 
 from mrtool.errors import InputError
+from mrtool.farm.executor import executor_for
 from mrtool.pipeline.engine import BuildFailed
 from mrtool.tasks.build import build
 from tests import pipeline_fakes
@@ -54,8 +55,11 @@ def outputs(root):
     return {o: (root / o).read_bytes() for o in OUTS if (root / o).exists()}
 
 
-def quiet_build(recipe, **kw):
+def quiet_build(recipe, scheduler=None, **kw):
+    """build() as the command line calls it: quiet, on the executor for ``scheduler`` (if any)."""
     kw.setdefault("verbosity", 0)
+    if scheduler is not None:
+        kw["executor"] = executor_for(scheduler)
     return build(str(recipe), **kw)
 
 

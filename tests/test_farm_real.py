@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from mrtool.farm.executor import DaskExecutor
+from mrtool.farm.executor import DaskExecutor, executor_for
 from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.executor import InlineExecutor, Job
 from mrtool.tasks.build import build
@@ -98,8 +98,8 @@ def test_a_real_recipe_on_the_cluster_is_the_local_build_and_hits_its_cache(tmp_
         (tmp_path / name).mkdir()
         (tmp_path / name / "scene.toml").write_text(RECIPE)
     build(str(tmp_path / "local" / "scene.toml"), verbosity=0)
-    first = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, scheduler=client)
+    first = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, executor=executor_for(client))
     assert first["built"] and sorted(first["written"]) == ["out/dotted.png", "out/plain.png"]
     assert _outputs(tmp_path / "farm") == _outputs(tmp_path / "local")
-    second = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, scheduler=client)
+    second = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, executor=executor_for(client))
     assert second["nothing_to_do"] and second["built"] == []

@@ -37,9 +37,15 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     from ..tasks import ao as task
 
     t0 = time.perf_counter()
+    spec = resolve(scheduler)
+    bake = None
+    if spec is not None:
+        from ..farm.ao import baker
+
+        bake = baker(spec)
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
                      filtered=not no_filter, height=height, channel=channel, bits=bits,
-                     side_by_side=side_by_side, scheduler=resolve(scheduler))
+                     side_by_side=side_by_side, bake=bake)
     w, h = r["size"]
     say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "

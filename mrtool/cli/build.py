@@ -43,10 +43,15 @@ def build_cmd(recipe, targets, jobs, dry_run, depfile, force, cache_dir, verbose
     if verbose and quiet:
         raise UsageError("-v/--verbose and -q/--quiet contradict each other: give one")
     spec = resolve(scheduler)
+    executor = None
+    if spec is not None:
+        from ..farm.executor import executor_for
+
+        executor = executor_for(spec)
     try:
         r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
-                       threads=current(), stream=sys.stderr, scheduler=spec)
+                       threads=current(), stream=sys.stderr, executor=executor)
     except MrtoolError as exc:
         if app._DEBUG and getattr(exc, "detail", ""):
             say(exc.detail.rstrip())

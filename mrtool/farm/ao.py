@@ -66,10 +66,10 @@ def add_partials(a, b):
 
 
 def _partial(depth, depth_scale, directions, indices, near_steps):
-    from mrtool import ao
-    from mrtool.farm.executor import _configure_threads
+    from mrtool import ao, threads
+    from mrtool.farm.scheduler import worker_slots
 
-    _configure_threads()
+    threads.configure_shared(worker_slots())
     return ao.bake_ao_partial(depth, depth_scale, directions, indices, near_steps=near_steps)
 
 
@@ -185,6 +185,15 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
                      depth_bytes=int(d.nbytes), share_bytes=share_bytes,
                      result_bytes=int(ao.nbytes))
     return ao
+
+
+def baker(scheduler):
+    """A function with ``mrtool.ao.bake_ao``'s signature that bakes on the cluster ``scheduler``
+    names (see ``bake_ao_on``): what the command line hands to ``mrtool.tasks.ao.bake_ao``."""
+    def bake(depth, depth_scale, *, directions=50, filtered=True):
+        return bake_ao_on(scheduler, depth, depth_scale, directions=directions, filtered=filtered)
+
+    return bake
 
 
 def bake_ao_on(scheduler, depth, depth_scale, *, directions=50, filtered=True, parts=None):

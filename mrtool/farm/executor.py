@@ -57,26 +57,6 @@ def _host() -> str:
         return socket.gethostname()
 
 
-def _configure_threads() -> int:
-    """Threads for this task: MRTOOL_THREADS if the worker's environment sets it, else the cores
-    this worker process may use divided by the tasks it runs at once (its --nthreads).
-
-    Called for every task: numba's thread count is per calling thread, and Dask runs tasks in a
-    thread pool.
-    """
-    from mrtool import threads as rule
-
-    if os.environ.get("MRTOOL_THREADS"):
-        return rule.configure(None)
-    try:
-        from distributed import get_worker
-
-        slots = max(1, int(get_worker().state.nthreads))
-    except Exception:
-        slots = 1
-    return rule.configure(max(1, rule.available_cores() // slots))
-
-
 def run_on_worker(job: Job, version: str) -> JobResult:
     """The Dask task of one product: check what a cluster can get wrong, then `run_job`."""
     import mrtool
@@ -97,7 +77,10 @@ def run_on_worker(job: Job, version: str) -> JobResult:
                              error=f"worker {where} does not see input {path} ({role}): put the "
                                    f"recipe's files on a folder every machine mounts at the same "
                                    f"path (docs/farm.md)")
-    _configure_threads()
+    from mrtool import threads
+    from mrtool.farm.scheduler import worker_slots
+
+    threads.configure_shared(worker_slots())
     return run_job(job)
 
 

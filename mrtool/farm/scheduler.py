@@ -102,6 +102,17 @@ def parse(text: str | None, origin: str = "--scheduler") -> SchedulerSpec | None
     raise UsageError(f"{origin} {raw!r}: not an address; accepted: {ACCEPTED}")
 
 
+def worker_slots() -> int:
+    """How many tasks the Dask worker running this code runs at once (its --nthreads); 1 outside
+    a worker. For ``mrtool.threads.configure_shared``."""
+    try:
+        from distributed import get_worker
+
+        return max(1, int(get_worker().state.nthreads))
+    except Exception:   # not inside a worker (tests call the tasks directly)
+        return 1
+
+
 def resolve(option: str | None, environ=None) -> SchedulerSpec | None:
     """The scheduler to use: the option if given, else ``$MRTOOL_SCHEDULER``, else None (local)."""
     env = os.environ if environ is None else environ

@@ -29,71 +29,11 @@ import shutil
 import tempfile
 
 from mrtool.errors import OutputError
+from mrtool.fsutil import atomic_write_text, file_lock, file_mode
 from mrtool.pipeline.hashing import sha256_file
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
-
-
-def atomic_write_text(path: str, text: str) -> None:
-    """Write a small text file by temp + rename in its folder (0644 under the usual umask)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, _file_mode())   # mkstemp makes 0600 files, kept after the rename
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_copy(src: str, dst: str) -> None:
-    """Copy `src` to `dst` by temp + rename beside `dst`: `dst` is the old file or the new one."""
-    folder = os.path.dirname(os.path.abspath(dst))
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(dst)}.", suffix=".mrtool-tmp",
-                                   dir=folder)
-    except OSError as exc:
-        raise OutputError(f"output {dst}: cannot write in {folder} ({exc.strerror})") from None
-    try:
-        with os.fdopen(fd, "wb") as out, open(src, "rb") as inp:
-            shutil.copyfileobj(inp, out, 1 << 20)
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, dst)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise OutputError(f"output {dst}: cannot write it ({exc.strerror})") from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _file_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-@contextlib.contextmanager
-def file_lock(path: str):
-    """An exclusive advisory lock (flock) held for the `with` block; released if we die."""
-    try:
-        import fcntl
-    except ImportError:   # pragma: no cover - not Unix: atomic renames still keep entries whole
-        yield
-        return
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)       # closing releases the lock
 
 
 def _pid_alive(pid: int) -> bool:
@@ -190,7 +130,7 @@ class Cache:
         with open(os.path.join(tmpdir, MANIFEST), "w", encoding="utf-8") as f:
             json.dump(man, f, sort_keys=True, indent=1)
         for name in os.listdir(tmpdir):
-            os.chmod(os.path.join(tmpdir, name), _file_mode())
+            os.chmod(os.path.join(tmpdir, name), file_mode())
         os.chmod(tmpdir, 0o777 & ~_umask())
         dest = self.entry(key)
         os.makedirs(os.path.dirname(dest), exist_ok=True)

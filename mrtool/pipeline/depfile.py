@@ -38,7 +38,7 @@ def depfile_text(targets, deps) -> str:
 
 
 def write_depfile(path: str, targets, deps) -> None:
-    from mrtool.pipeline.cache import atomic_write_text
+    from mrtool.fsutil import atomic_write_text
 
     folder = os.path.dirname(os.path.abspath(path))
     try:

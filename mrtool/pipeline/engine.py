@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 from mrtool import __version__
 from mrtool.errors import MrtoolError, UsageError
-from mrtool.pipeline.cache import Cache, atomic_copy
+from mrtool.fsutil import atomic_copy
+from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.executor import Executor, Job, make_executor
 from mrtool.pipeline.graph import Plan, Product, plan
 from mrtool.pipeline.hashing import FileHasher, sha256_file

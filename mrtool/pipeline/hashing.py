@@ -107,7 +107,7 @@ class FileHasher:
         """Merge with what another build may have saved meanwhile, then replace atomically."""
         if not self.store or not self.dirty:
             return
-        from mrtool.pipeline.cache import atomic_write_text, file_lock
+        from mrtool.fsutil import atomic_write_text, file_lock
 
         os.makedirs(os.path.dirname(self.store), exist_ok=True)
         with file_lock(self.store + ".lock"):

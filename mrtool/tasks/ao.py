@@ -19,13 +19,14 @@ def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
 
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
-            bits=None, side_by_side=None, scheduler=None) -> dict:
+            bits=None, side_by_side=None, bake=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
-    (or any format) showing depth (black = top) | AO, for looking at. ``scheduler`` (issue 8: an
-    address, a SchedulerSpec or a distributed.Client) splits the bake by azimuth over a Dask
-    cluster; the file is byte-identical to a local bake."""
+    (or any format) showing depth (black = top) | AO, for looking at. ``bake``: the function
+    that bakes, with ``mrtool.ao.bake_ao``'s signature (the default); the command line hands in
+    ``mrtool.farm.ao.baker(scheduler)`` to split the bake by azimuth over a Dask cluster (issue 8;
+    the file is byte-identical to a local bake). Tasks do not import mrtool.farm."""
     from .. import ao, io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
@@ -41,13 +42,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, img, out)
     size = (img.width, img.height)
     del img  # a packed 4096 x 4096 source is 256 MiB of pixels the bake no longer needs
-    if scheduler is not None:
-        from ..farm.ao import bake_ao_on
-
-        occlusion = bake_ao_on(scheduler, depth, depth_scale, directions=directions,
-                               filtered=filtered)
-    else:
-        occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
+    bake = ao.bake_ao if bake is None else bake
+    occlusion = bake(depth, depth_scale, directions=directions, filtered=filtered)
     params = {"directions": directions, "filtered": bool(filtered), "source": os.path.basename(os.fspath(src))}
     if channel is not None:
         params["channel"] = channel

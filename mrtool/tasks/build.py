@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=False,
-          verbosity=1, cache=None, threads=None, stream=None, scheduler=None) -> dict:
+          verbosity=1, cache=None, threads=None, stream=None, executor=None) -> dict:
     """Build `targets` (material or preview names; all when empty) of the recipe file `recipe`.
 
     jobs: independent products run in that many processes (threads per process: the thread rule's
@@ -12,21 +12,16 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
     depfile: write a make depfile (outputs: recipe and every input). force: rebuild everything the
     targets need. verbosity: 0 quiet, 1 normal (live progress on a terminal), 2 one line per
     product. cache: cache folder (default: [build] cache of the recipe, `.mrtool-cache` beside it).
-    stream: where progress goes (stderr). scheduler: run the products on a Dask cluster (issue 8):
-    an address string (mrtool.farm.scheduler.parse), a parsed `SchedulerSpec`, or a connected
-    `distributed.Client` (left open); None or "none": locally. The environment
-    (MRTOOL_SCHEDULER) is the command line's business, not read here.
+    stream: where progress goes (stderr). executor: a `mrtool.pipeline.executor.Executor` to run
+    the products on (default: in this process, or `jobs` processes); the command line hands in
+    `mrtool.farm.executor.executor_for(scheduler)` to run them on a Dask cluster (issue 8). Tasks
+    do not import mrtool.farm; the environment (MRTOOL_SCHEDULER) is the command line's business.
 
     Returns the build report as a dict, with `summary`: the line (or dry-run listing) to print.
     """
     from mrtool.pipeline.engine import build as run_build
     from mrtool.pipeline.progress import summary
 
-    executor = None
-    if scheduler is not None:
-        from mrtool.farm.executor import executor_for
-
-        executor = executor_for(scheduler)
     report = run_build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=verbosity, cache=cache, threads=threads, stream=stream,
                        executor=executor)
