@@ -63,8 +63,9 @@ def file_mode() -> int:
 
 
 @contextlib.contextmanager
-def file_lock(path: str):
-    """An exclusive advisory lock (flock) held for the `with` block; released if we die."""
+def file_lock(path: str, shared: bool = False):
+    """An advisory lock (flock) held for the `with` block; released if we die. Exclusive, or
+    `shared` (any number of shared holders, no exclusive one)."""
     try:
         import fcntl
     except ImportError:   # pragma: no cover - not Unix: atomic renames still keep entries whole
@@ -72,7 +73,7 @@ def file_lock(path: str):
         return
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)       # closing releases the lock

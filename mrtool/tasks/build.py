@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=False,
-          verbosity=1, cache=None, threads=None, stream=None, executor=None) -> dict:
+          verbosity=1, cache=None, threads=None, stream=None, executor=None,
+          allow_outside=False) -> dict:
     """Build `targets` (material or preview names; all when empty) of the recipe file `recipe`.
 
     jobs: independent products run in that many processes (threads per process: the thread rule's
@@ -16,6 +17,8 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
     the products on (default: in this process, or `jobs` processes); the command line hands in
     `mrtool.farm.executor.executor_for(scheduler)` to run them on a Dask cluster (issue 8). Tasks
     do not import mrtool.farm; the environment (MRTOOL_SCHEDULER) is the command line's business.
+    allow_outside: outputs may resolve outside the recipe's folder (or its [build] root); off by
+    default (docs/recipes.md).
 
     Returns the build report as a dict, with `summary`: the line (or dry-run listing) to print.
     """
@@ -24,7 +27,7 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
 
     report = run_build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=verbosity, cache=cache, threads=threads, stream=stream,
-                       executor=executor)
+                       executor=executor, allow_outside=allow_outside)
     out = report.as_dict()
     out["summary"] = summary(report)
     return out
