@@ -24,6 +24,15 @@ def camera_coords(positions: np.ndarray, cam) -> tuple[np.ndarray, np.ndarray, n
     return rel @ r, rel @ u, rel @ f
 
 
+def warm() -> None:
+    """Load (or compile) the raster kernel with the signature :func:`rasterise` uses, on an empty
+    image (the renderer times this as its own stage)."""
+    from mrtool.preview._raster_kernel import raster_kernel
+
+    raster_kernel(np.zeros(1), np.zeros(1), np.ones(1), np.zeros((0, 3), np.int32), 1.0, 1.0, 0.0,
+                  0.0, np.full((1, 1), -1, np.int32), np.zeros((1, 1)))
+
+
 def rasterise(positions: np.ndarray, triangles: np.ndarray, cam) -> np.ndarray:
     """Triangle index per pixel ((H, W) int32, -1 where no triangle)."""
     from mrtool.preview._raster_kernel import raster_kernel

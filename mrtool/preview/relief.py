@@ -1,10 +1,11 @@
-"""Relief intersection and filtered lookups: the Python front of the numba kernels.
+"""Relief intersection and filtered lookups: the Python front of the numba relief kernels.
 
 A *depth stack* is the list of depth layers the rays intersect (Eq. 2 at every sample: weights are
 normalised to sum to 1, each layer has its own size and tile factor). A *shading stack* is the list
 of normal + AO layers that shade the hit (Eq. 1 for normals; AO per layer rescaled by Eq. 6 and
 multiplied, as the paper combines meta-relief AO maps). Both are flattened into contiguous arrays
-for the kernels in :mod:`mrtool.preview._relief_kernels`.
+for the kernels in :mod:`mrtool.preview._relief_kernels`, which only this module calls:
+:func:`intersect` (rays against a depth stack) and :class:`ReliefShader` (every pixel of a render).
 
 Texture coordinates: s to the right, t upwards, texel (row, col) centred at ((col + 0.5) / W,
 1 - (row + 0.5) / H), every map toroidal (CONVENTIONS.md).
@@ -13,10 +14,12 @@ Texture coordinates: s to the right, t upwards, texel (row, col) centred at ((co
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.preview import shading as S
 
 SEARCH_MODES = ("exact", "linear")
 #: Layer stacks: each layer's minimum-depth pyramid level with nodes of this many cells a side
@@ -86,9 +89,39 @@ class DepthStack:
     mw: np.ndarray
     nlev: int
 
-    def args(self):
+    def args(self, use_mip: bool = True):
+        """The kernels' depth-stack arguments; ``use_mip=False`` hides the pyramid (nlev = 0)."""
         return (self.dflat, self.doff, self.dh, self.dw, self.dwt, self.dtile, self.dlow,
-                self.mflat, self.moff, self.mh, self.mw, self.nlev)
+                self.mflat, self.moff, self.mh, self.mw, self.nlev if use_mip else 0)
+
+
+class ShadeStack(NamedTuple):
+    """Flattened normal + AO layers (Eq. 1, Eq. 6) for the render kernel: every layer's box
+    pyramid of (nx, ny, AO) texels in ``sflat``; ``soff``, ``sh``, ``sw`` (layers x levels) the
+    offset and size of each level; ``snlev`` the levels per layer; ``stile`` each layer's tile
+    factor, ``swn`` its Eq. 1 normal weight, ``sk`` its Eq. 6 depth factor, ``sao`` 1 where it
+    carries AO."""
+
+    sflat: np.ndarray
+    soff: np.ndarray
+    sh: np.ndarray
+    sw: np.ndarray
+    snlev: np.ndarray
+    stile: np.ndarray
+    swn: np.ndarray
+    sk: np.ndarray
+    sao: np.ndarray
+
+
+class ColorPyramid(NamedTuple):
+    """The albedo's box pyramid in linear light, flattened: ``cflat`` the texels, ``coff``,
+    ``ch``, ``cw`` each level's offset and size, ``cnlev`` the level count."""
+
+    cflat: np.ndarray
+    coff: np.ndarray
+    ch: np.ndarray
+    cw: np.ndarray
+    cnlev: int
 
 
 def depth_stack(layers) -> DepthStack:
@@ -138,7 +171,8 @@ def depth_stack(layers) -> DepthStack:
     return DepthStack(dflat, doff, dh, dw, dwt, dtile, dlow, mflat, moff, mh, mw, nlev)
 
 
-def _mode(search: str) -> int:
+def search_mode(search: str) -> int:
+    """The kernels' code of a ``--search`` mode (an index into SEARCH_MODES); UsageError else."""
     if search not in SEARCH_MODES:
         raise UsageError(f"--search {search!r}: expected one of {', '.join(SEARCH_MODES)}")
     return SEARCH_MODES.index(search)
@@ -164,14 +198,54 @@ def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps
     """
     from mrtool.preview import _relief_kernels as K
 
-    mode = _mode(search)
+    mode = search_mode(search)
     steps, refine = check_steps(steps, refine)
     # writable contiguous float64 copies: a read-only view would make numba compile another version
     s0, t0, sd, td = (np.array(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel(), np.float64)
                       for x in (s0, t0, sd, td))
     out = np.empty(s0.shape[0], np.float64)
-    args = list(stack.args())
-    if not use_mip:
-        args[11] = 0
-    K.intersect_kernel(mode, *args, s0, t0, sd, td, steps, refine, out)
+    K.intersect_kernel(mode, *stack.args(use_mip), s0, t0, sd, td, steps, refine, out)
     return out
+
+
+class ReliefShader:
+    """The one front of the render kernel: it packs the scene (mesh, camera, light), the relief
+    (depth stack, shading stack, colour pyramid, search and depth scale) and the shading constants
+    once; :meth:`shade` then shades every pixel of a triangle-index image.
+
+    mesh: a :class:`mrtool.preview.meshes.Mesh` of contiguous float64 arrays (int32 triangles);
+    cam: the :class:`mrtool.preview.camera.Camera` the triangle indices were rasterised with (a
+    camera with the same eye, basis and aspect serves for another resolution); light: unit
+    direction towards the light; stack: :func:`depth_stack`; shade: :class:`ShadeStack`; color:
+    :class:`ColorPyramid`; depth_scale > 0; tile: texture repeats per unit of the mesh's
+    coordinates. Loading this class's kernel module loads numba and the cached kernels.
+    """
+
+    def __init__(self, mesh, cam, light, stack: DepthStack, shade: ShadeStack, color: ColorPyramid,
+                 *, depth_scale: float, tile: float = 1.0, search: str = "exact", steps=None,
+                 refine=None):
+        from mrtool.preview import _relief_kernels as K
+
+        self._kernel = K.render_kernel
+        steps, refine = check_steps(steps, refine)
+        r, u, f = cam.basis()
+        tx, ty = cam.tan_half()
+        self._scene = (mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
+                       mesh.bitangents, mesh.normals, r, u, f, tx, ty, np.asarray(light, float))
+        self._relief = (search_mode(search), *stack.args(), *shade, *color, depth_scale,
+                        float(tile), steps, refine)
+        self._constants = (S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
+                           S.BACKGROUND)
+
+    def shade(self, tri_id, rgb, aov, counters, *, shadows: bool = True, ao: bool = True) -> None:
+        """Shade the pixels of ``tri_id`` ((H, W) int32, -1 = background) into ``rgb`` ((H, W, 3)
+        float32, linear light) and ``aov`` ((H, W, 4) float32: u, v, depth, hit); ``counters``
+        ((H, 2) int64) receives per row the shadow rays traced and the pixels shaded."""
+        self._kernel(tri_id, *self._scene, *self._relief, bool(shadows), bool(ao), *self._constants,
+                     rgb, aov, counters)
+
+    def warm(self, *, shadows: bool = True, ao: bool = True) -> None:
+        """Run the kernel on one empty pixel: loads (or compiles) it with the exact signature
+        :meth:`shade` uses, so that timing :meth:`shade` measures the rendering alone."""
+        self.shade(np.full((1, 1), -1, np.int32), np.empty((1, 1, 3), np.float32),
+                   np.empty((1, 1, 4), np.float32), np.zeros((1, 2), np.int64), shadows=shadows, ao=ao)

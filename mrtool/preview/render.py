@@ -122,8 +122,8 @@ def _shade_stack(layers, k, use_ao):
             flats.append(lv.ravel())
             pos += lv.size
         nlevs.append(len(pyr))
-    return (np.concatenate(flats).astype(np.float32), soff, sh, sw, np.array(nlevs, np.int64),
-            np.array(tiles, float), np.array(wns, float), np.array(ks, float), np.array(aos, float))
+    return R.ShadeStack(np.concatenate(flats).astype(np.float32), soff, sh, sw, np.array(nlevs, np.int64),
+                        np.array(tiles, float), np.array(wns, float), np.array(ks, float), np.array(aos, float))
 
 
 def _color_pyramid(color, color_linear):
@@ -140,9 +140,9 @@ def _color_pyramid(color, color_linear):
         img = c if color_linear else S.srgb_to_linear(c)
     pyr = R.box_pyramid(img)
     off = np.concatenate([[0], np.cumsum([lv.size for lv in pyr])[:-1]]).astype(np.int64)
-    return (np.concatenate([lv.ravel() for lv in pyr]).astype(np.float32), off,
-            np.array([lv.shape[0] for lv in pyr], np.int64),
-            np.array([lv.shape[1] for lv in pyr], np.int64), len(pyr))
+    return R.ColorPyramid(np.concatenate([lv.ravel() for lv in pyr]).astype(np.float32), off,
+                          np.array([lv.shape[0] for lv in pyr], np.int64),
+                          np.array([lv.shape[1] for lv in pyr], np.int64), len(pyr))
 
 
 def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), tile=1.0, eye=None,
@@ -178,7 +178,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
                              f"{FALLBACK_DEPTH_SCALE} (give --depth-scale)")
     depth_scale = check_depth_scale(depth_scale)
     steps, refine = R.check_steps(steps, refine)
-    mode = R._mode(search)
+    R.search_mode(search)  # refuse a bad --search before any work
 
     t, c = time.perf_counter(), time.process_time()
     stack = R.depth_stack([(ly.depth, ly.tile, w) for ly, w in own])
@@ -205,11 +205,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     # times below are the rendering itself.
     t, c = time.perf_counter(), time.process_time()
     from mrtool.preview import raster
-    from mrtool.preview._raster_kernel import raster_kernel
-    from mrtool.preview._relief_kernels import render_kernel
 
-    raster_kernel(np.zeros(1), np.zeros(1), np.ones(1), np.zeros((0, 3), np.int32), 1.0, 1.0, 0.0,
-                  0.0, np.full((1, 1), -1, np.int32), np.zeros((1, 1)))
+    raster.warm()
     stats["jit_s"] = time.perf_counter() - t
     stats["jit_cpu_s"] = time.process_time() - c
 
@@ -219,28 +216,17 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["raster_cpu_s"] = time.process_time() - c
 
     t, c = time.perf_counter(), time.process_time()
-    r_, u_, f_ = cam.basis()
-    tx, ty = cam.tan_half()
     rgb = np.empty((cam.height, cam.width, 3), np.float32)
     aovb = np.empty((cam.height, cam.width, 4), np.float32)
     counters = np.zeros((cam.height, 2), np.int64)
     tj, cj = time.perf_counter(), time.process_time()
-    render_kernel(np.full((1, 1), -1, np.int32), mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
-                  mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
-                  mode, *stack.args(), *shade, *cpyr,
-                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
-                  S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
-                  S.BACKGROUND, np.empty((1, 1, 3), np.float32), np.empty((1, 1, 4), np.float32),
-                  np.zeros((1, 2), np.int64))
+    shader = R.ReliefShader(mesh, cam, ldir, stack, shade, cpyr, depth_scale=depth_scale, tile=tile,
+                            search=search, steps=steps, refine=refine)
+    shader.warm(shadows=shadows, ao=ao)
     stats["jit_s"] += time.perf_counter() - tj
     stats["jit_cpu_s"] += time.process_time() - cj
     t, c = time.perf_counter(), time.process_time()
-    render_kernel(tri_id, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
-                  mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
-                  mode, *stack.args(), *shade, *cpyr,
-                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
-                  S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
-                  S.BACKGROUND, rgb, aovb, counters)
+    shader.shade(tri_id, rgb, aovb, counters, shadows=shadows, ao=ao)
     stats["shade_s"] = time.perf_counter() - t
     stats["shade_cpu_s"] = time.process_time() - c
 
@@ -258,12 +244,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
             rgb1 = np.empty((height, width, 3), np.float32)
             aovb = np.empty((height, width, 4), np.float32)
             cnt1 = np.zeros((height, 2), np.int64)
-            render_kernel(tri1, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
-                          mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
-                          mode, *stack.args(), *shade, *cpyr,
-                          depth_scale, float(tile), steps, refine, False, False,
-                          S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
-                          S.BACKGROUND, rgb1, aovb, cnt1)
+            # the same shader: cam1 has cam's eye, basis and aspect
+            shader.shade(tri1, rgb1, aovb, cnt1, shadows=False, ao=False)
     image = S.linear_to_srgb(rgb)
     stats["resolve_s"] = time.perf_counter() - t
     stats["resolve_cpu_s"] = time.process_time() - c
