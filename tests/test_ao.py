@@ -1,6 +1,6 @@
 """mrtool.ao: the paper's texture-space AO against a brute-force ground truth, plus hand-worked cases.
 
-The ground truth (tests/naive_ao.py) is the conventions' definition evaluated slowly: 128+ azimuths,
+The ground truth (tests/naive/ao.py) is the conventions' definition evaluated slowly: 128+ azimuths,
 every grid-line crossing and three points inside every cell piece of the bilinear surface, marching
 until nothing farther can rise above the horizon. Accuracy targets are the issue's (D = 50, unfiltered).
 """
@@ -19,7 +19,7 @@ from mrtool import ao, io, maps, synth
 from mrtool.errors import UsageError
 
 from .conftest import FIXTURES
-from .naive_ao import naive_ao
+from .naive.ao import naive_ao
 
 REF_AZIMUTHS = 128
 

@@ -1,7 +1,7 @@
 """The azimuth-split AO bake (issue 8): split, merge, serialisation, and the cluster bake equal,
 byte for byte, to the local mrtool.ao.bake_ao, also when a worker is killed mid-bake.
 
-The merge logic is checked against a slow reference (tests/farm_naive.py: brute-force horizons,
+The merge logic is checked against a slow reference (tests/naive/farm.py: brute-force horizons,
 per-azimuth fixed-point polygon sums) over arbitrary splits, then against mrtool.ao itself.
 """
 
@@ -18,7 +18,7 @@ from mrtool import ao, synth
 from mrtool.errors import UsageError
 from mrtool.farm.ao import add_partials, bake_ao_split, reduce_tree, split_azimuths
 from tests.farm_helpers import local_cluster, start_in_thread, worker_running
-from tests.farm_naive import naive_finish, naive_partial
+from tests.naive.farm import naive_finish, naive_partial
 
 pytestmark = pytest.mark.timeout(240)
 

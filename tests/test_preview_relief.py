@@ -11,7 +11,7 @@ from mrtool import synth
 from mrtool.errors import UsageError
 from mrtool.preview import relief as R
 
-from .preview_reference import bilinear_depth, brute_force_hit, stack_depth
+from .naive.preview import bilinear_depth, brute_force_hit, stack_depth
 
 
 def _rays(n, seed, max_slope):

@@ -17,7 +17,7 @@ from mrtool.preview import shading as S
 from mrtool.preview import sweep as SW
 from mrtool.tasks.preview import TEAPOT_FILE
 
-from .preview_reference import bilinear_depth, brute_force_hit, ray_plane_uv
+from .naive.preview import bilinear_depth, brute_force_hit, ray_plane_uv
 
 EYE = (0.15, -0.9, 0.8)
 TARGET = (0.0, 0.0, 0.0)
@@ -309,3 +309,52 @@ def test_any_view_gives_finite_in_range_pixels(az, el, dist, ds, search, mesh):
     assert np.all(np.isfinite(r.image)) and r.image.min() >= 0.0 and r.image.max() <= 1.0
     hit = r.aov[..., 3] > 0
     assert np.all(np.isfinite(r.aov)) and np.all((r.aov[..., 2][hit] >= 0) & (r.aov[..., 2][hit] <= 1))
+
+
+# ------------------------------------------------------------------ the raster kernel
+
+def _raster_scene():
+    """A tiny scene: the plane, two overlapping tilted triangles in front of it, one triangle
+    crossing the near plane (a vertex behind the eye) and one wholly behind the eye."""
+    rng = np.random.default_rng(11)
+    plane = M.plane()
+    pos = [plane.positions, rng.uniform(-0.4, 0.4, (6, 3)) + [0.0, 0.0, 0.3],
+           np.array([[0.15, -0.95, 0.85], [0.3, 0.2, 0.1], [-0.2, 0.1, 0.2]]),  # first vertex behind the eye
+           np.array([[0.2, -1.3, 1.0], [0.1, -1.2, 1.1], [0.15, -1.25, 1.2]])]
+    tris = [plane.triangles]
+    base = len(plane.positions)
+    tris.append(np.array([[base, base + 1, base + 2], [base + 3, base + 4, base + 5]]))
+    tris.append(np.array([[base + 6, base + 7, base + 8]]))
+    tris.append(np.array([[base + 9, base + 10, base + 11]]))
+    return np.concatenate(pos).astype(np.float64), np.concatenate(tris).astype(np.int32)
+
+
+@pytest.mark.parametrize("size", [(24, 18), (17, 23)])
+def test_raster_kernel_matches_a_per_pixel_per_triangle_reference(size):
+    from mrtool.preview import raster
+
+    from .naive.raster import raster_reference
+
+    pos, tris = _raster_scene()
+    cam = C.Camera(np.array(EYE), np.array(TARGET), np.array(UP), FOV, *size)
+    near = raster.NEAR_FRACTION * float(np.linalg.norm(cam.target - cam.eye))
+    got = raster.rasterise(pos, tris, cam)
+    want, unsure = raster_reference(pos, tris, cam, near)
+    assert got.shape == want.shape == (size[1], size[0])
+    assert unsure.mean() < 0.1                      # the comparison covers most pixels
+    assert len(set(want[~unsure].ravel()) - {-1}) >= 3   # and several triangles, and background
+    assert (want[~unsure] == -1).any()
+    np.testing.assert_array_equal(got[~unsure], want[~unsure])
+
+
+def test_raster_reference_by_hand():
+    from .naive.raster import raster_reference
+
+    # one triangle facing the camera, covering the image's left half at view depth 2
+    cam = C.Camera(np.array([0.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 90.0, 4, 4)
+    pos = np.array([[-10.0, 2.0, -10.0], [0.0, 2.0, -10.0], [-10.0, 2.0, 10.0], [0.0, 2.0, 10.0]])
+    tris = np.array([[0, 1, 3], [0, 3, 2]])
+    tri_id, unsure = raster_reference(pos, tris, cam, 1e-3)
+    # pixel columns 0 and 1 have centres at x = -0.75 and -0.25 (tan 45 = 1): rays at x * 2 < 0
+    assert np.all(tri_id[:, :2] >= 0) and np.all(tri_id[:, 2:] == -1)
+    assert not unsure[:, [0, 3]].any()

@@ -48,16 +48,27 @@ def run(name: str, quick: bool = False, figures: str | None = None) -> str:
 
 
 def test_reference(name: str):
-    """A slow, obviously right reference from the source tree's tests/ (``tests/<name>.py``),
-    loaded by path: benchmarks measure against the same references the tests check with."""
-    import importlib.util
+    """The tests' slow, obviously right reference ``tests.naive.<name>``: benchmarks that report an
+    error (ao, preview) measure against the same references the tests check with.
 
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                        "tests", f"{name}.py")
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    Those live in the source checkout, not in the installed package: the benchmarks that need one
+    run from a checkout (``make bench``, or ``mrtool bench`` with the checkout importable or
+    mrtool installed from it in editable mode); from a wheel they stop with a clear error, and the
+    others (startup, combine, derive, pipeline, farm) run anywhere.
+    """
+    import sys
+
+    from ..errors import MrtoolError
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if os.path.isfile(os.path.join(root, "tests", "naive", "__init__.py")) and root not in sys.path:
+        sys.path.append(root)
+    try:
+        return importlib.import_module(f"tests.naive.{name}")
+    except ImportError:
+        raise MrtoolError(f"this benchmark measures its error against the tests' reference "
+                          f"tests/naive/{name}.py, which only a source checkout of mrtool has: run it "
+                          f"from a checkout (make bench)") from None
 
 
 def timed_command(args, cwd, env=None) -> tuple[float, float]:

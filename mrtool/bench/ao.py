@@ -1,7 +1,7 @@
 """bake-ao: accuracy against the brute-force ground truth, time against error, scaling, Eq. 6, and a
 ray-traced alternative (Embree via ``embreex``).
 
-The ground truth is ``tests/naive_ao.py`` (the conventions' definition by brute force), loaded from
+The ground truth is ``tests/naive/ao.py`` (the conventions' definition by brute force), loaded from
 the source tree. Times are wall and CPU (``time.process_time``) seconds of the bake alone, numba
 cache warm; peak memory is the bake process's maximum resident set (``ru_maxrss``) with the
 interpreter, numpy and the compiled kernels already loaded shown separately.
@@ -24,7 +24,7 @@ PLOT = "ao_time_error.png"  # under docs/bench/ when the section is written (ben
 def _naive():
     from . import test_reference
 
-    return test_reference("naive_ao")
+    return test_reference("ao")
 
 
 def _downscale(a, n):
@@ -192,7 +192,7 @@ def run(quick: bool = False) -> str:
     n_acc = 32 if quick else 64
     ref_az = 128 if quick else 256
     lines = ["## bake-ao", ""]
-    lines.append(f"Ground truth: tests/naive_ao.py, {ref_az} azimuths, bilinear surface, every grid-line crossing "
+    lines.append(f"Ground truth: tests/naive/ao.py, {ref_az} azimuths, bilinear surface, every grid-line crossing "
                  f"plus 3 points per cell piece, marched until nothing farther can rise above the horizon. "
                  f"Maps {n_acc}x{n_acc} (fixtures block-averaged down to that size). D = 50, unfiltered.")
     lines.append("")

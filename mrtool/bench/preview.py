@@ -3,7 +3,7 @@ render / whole-command times of the issue's target scene (512x512 teapot, exact,
 
 Error: the view rays of a 256x256 render of the plane (default camera), moved into tangent space,
 intersected with the same bilinear depth field by tiny steps (4000 per unit depth, then 40
-bisections: ``brute_force_hit`` of tests/preview_reference.py, the tests' own reference). A hit counts as right when it lies within half a texel of the reference's. Times are
+bisections: ``brute_force_hit`` of tests/naive/preview.py, the tests' own reference). A hit counts as right when it lies within half a texel of the reference's. Times are
 medians over repeats, wall clock and process CPU time (the CPU time is less sensitive to other jobs
 on a shared machine).
 """
@@ -65,7 +65,7 @@ def _accuracy(quick):
     size = 128 if quick else 256
     ds = 0.08
     s0, t0, sd, td = _plane_rays(size, ds)
-    brute_force_hit = test_reference("preview_reference").brute_force_hit
+    brute_force_hit = test_reference("preview").brute_force_hit
     rows = []
     maps = {"bricks": synth.synth("bricks", 256), "noise": synth.synth("noise", 256, seed=1),
             "one-texel walls": _walls(256)}

@@ -19,20 +19,7 @@ import math
 
 import numpy as np
 
-
-def bilinear_wrapped(z, rows, cols):
-    """The bilinear surface through texel centres, toroidal: z at fractional (row, col)."""
-    h, w = z.shape
-    r0 = np.floor(rows)
-    c0 = np.floor(cols)
-    fr = rows - r0
-    fc = cols - c0
-    r0 = r0.astype(np.int64) % h
-    c0 = c0.astype(np.int64) % w
-    r1 = (r0 + 1) % h
-    c1 = (c0 + 1) % w
-    return ((1 - fr) * ((1 - fc) * z[r0, c0] + fc * z[r0, c1])
-            + fr * ((1 - fc) * z[r1, c0] + fc * z[r1, c1]))
+from tests.naive import bilinear_wrapped
 
 
 def horizon_tangents(z, phi, *, substeps=3, max_tiles=8.0):

@@ -1,10 +1,12 @@
 """Slow, obviously right per-azimuth AO polygon sums, to check the farm's split and merge (tests).
 
 For azimuths phi_j = 2 pi j / D, the horizon of every texel is found by brute-force marching
-(tests/naive_ao.py: the bilinear, toroidal surface), r_j = cos(horizon elevation) (0 below the
+(tests/naive/ao.py: the bilinear, toroidal surface), r_j = cos(horizon elevation) (0 below the
 horizon plane), and the polygon with vertices r_j at angles phi_j has area
-1/2 sum_j sin(2 pi / D) r_j r_{j+1}. Each triangle is rounded to a fixed-point integer (2**40
-units, like mrtool.ao) so that shares over any split of the azimuths add exactly. A share is an
+1/2 sum_j sin(2 pi / D) r_j r_{j+1}. Each triangle is rounded to a fixed-point integer so that
+shares over any split of the azimuths add exactly, as mrtool.ao's do; the reference uses its own,
+finer unit (one area unit = 2**-40, in int64) where mrtool.ao uses 2**-28 in int32
+(mrtool._ao_kernels.FIXED_SCALE), so the two agree to rounding, not bit for bit. A share is an
 `mrtool.ao.AOPartial`, so the farm's own adding code is what gets checked. Importable by the Dask
 workers (no pytest here).
 """
@@ -13,7 +15,7 @@ import math
 
 import numpy as np
 
-from tests.naive_ao import horizon_tangents
+from tests.naive.ao import horizon_tangents
 
 FIXED = float(2**40)
 
@@ -25,7 +27,7 @@ def radius(depth, depth_scale, directions, j):
 
 
 def naive_partial(depth, depth_scale, directions, indices):
-    """The share of the azimuths `indices`: sum of round(2**40 sin(2 pi/D) r_j r_{j+1})."""
+    """The share of the azimuths `indices`: sum of round(FIXED sin(2 pi/D) r_j r_{j+1})."""
     from mrtool.ao import AOPartial
 
     h, w = np.shape(depth)

@@ -1,30 +1,22 @@
 """Slow, obviously right references for the preview renderer's kernels (pure numpy, small inputs).
 
 The depth field is the bilinear interpolation of texel centres, repeated toroidally; texel (row, col)
-is at s = (col + 0.5) / W, t = 1 - (row + 0.5) / H (CONVENTIONS.md).
+is at s = (col + 0.5) / W, t = 1 - (row + 0.5) / H (docs/conventions.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from tests.naive import bilinear_wrapped
+
 
 def bilinear_depth(depth: np.ndarray, s, t) -> np.ndarray:
     """The bilinear, wrapped depth at texture points (s, t) (any shape)."""
     h, w = depth.shape
-    x = np.asarray(s, float) * w - 0.5
-    y = (1.0 - np.asarray(t, float)) * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = x - x0
-    fy = y - y0
-    c0 = x0.astype(np.int64) % w
-    r0 = y0.astype(np.int64) % h
-    c1 = (c0 + 1) % w
-    r1 = (r0 + 1) % h
-    d = depth.astype(np.float64)
-    return ((1 - fx) * (1 - fy) * d[r0, c0] + fx * (1 - fy) * d[r0, c1]
-            + (1 - fx) * fy * d[r1, c0] + fx * fy * d[r1, c1])
+    rows = (1.0 - np.asarray(t, float)) * h - 0.5
+    cols = np.asarray(s, float) * w - 0.5
+    return bilinear_wrapped(depth.astype(np.float64), rows, cols)
 
 
 def stack_depth(layers, s, t) -> np.ndarray:
