@@ -8,7 +8,7 @@ MRTOOL := $(BIN)/mrtool
 OUT    := out
 
 # Each capability adds its demo step here (and a demo-NAME target below).
-DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-ao demo-pipeline demo-farm
+DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-view demo-ao demo-pipeline demo-farm
 
 .PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
 
@@ -157,6 +157,25 @@ demo-preview: $(VENV)/.installed demo-combine | $(OUT)
 	  --sweep ao=on,off
 	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_search.png --size 320x320 --mesh cube \
 	  --sweep search=exact,linear --steps 8 --refine 2
+
+# --- view (issue 16) ---
+# The paper's runtime in a browser: self-contained WebGL2 pages (open them from disk, no server)
+# of demo-combine's rock base with the stone detail as a live layer stack on the teapot (the
+# paper's Shaped Fabric weights, tile 5.5), its baked meta-relief on the cube, the castle wall with
+# its colour on the teapot; and the shader pair for engines.
+VIEW := $(OUT)/view
+demo-view: $(VENV)/.installed demo-combine | $(OUT)
+	@mkdir -p $(VIEW)/textures
+	$(BIN)/python tools/preview_textures.py $(VIEW)/textures
+	$(MRTOOL) pack --normal $(CASTELL)_nm.jpg --green directx --depth $(CASTELL)_hm.jpg --height \
+	  --depth-scale 0.06 --bake-ao --bits 16 -o $(VIEW)/textures/castell_relief.png
+	$(MRTOOL) view $(CDEMO)/base.png --layer $(CDEMO)/detail.png:wn=0.3,wd=0.3,tile=5.5 --mesh teapot \
+	  -o $(VIEW)/stack_teapot.html
+	$(MRTOOL) view $(CDEMO)/shaped.png --mesh cube -o $(VIEW)/shaped_cube.html
+	$(MRTOOL) view $(VIEW)/textures/castell_relief.png --color $(PV_COL) --mesh teapot -o $(VIEW)/castell_teapot.html
+	$(MRTOOL) view $(VIEW)/textures/bricks_relief.png --mesh plane -o $(VIEW)/bricks_plane.html
+	$(MRTOOL) shader -o $(VIEW)/shaders
+	@echo "open $(VIEW)/*.html in a browser with WebGL2: drag to orbit, wheel to zoom, sliders on the left"
 
 # The example scene (examples/scene.toml) built through examples/Makefile with make -j2: mrtool build
 # per target with depfiles, plus one material made by hand with the individual commands, compared.

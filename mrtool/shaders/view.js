@@ -434,6 +434,7 @@
 
   // ---------------------------------------------------------------- UI
   const panel = document.getElementById("panel");
+  if (window.innerWidth < 900) panel.open = false;  // a small window: the panel starts folded
   let dirty = true;
   function request() { if (!dirty) { dirty = true; requestAnimationFrame(frame); } }
   function frame() { dirty = false; resize(); draw(); }
@@ -521,4 +522,13 @@
   window.addEventListener("hashchange", () => { readFragment(); request(); });
   dirty = false;
   frame();
+  // #bench=N: draw N more frames at once and report the mean time (GPU finished each time) in the
+  // title, for benchmarks (`chromium --dump-dom`)
+  const nBench = +(new URLSearchParams(location.hash.replace(/^#/, "")).get("bench") || 0);
+  if (nBench > 0) {
+    const tb = performance.now();
+    for (let i = 0; i < nBench; i++) draw();
+    const mean = (performance.now() - tb) / nBench;
+    document.title = `mrtool view: ready, ${mean.toFixed(2)} ms a frame over ${nBench}`;
+  }
 })();
