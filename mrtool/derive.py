@@ -356,46 +356,6 @@ def derive_depth(lum, *, weights=None, invert=False, wrap=True, light=None, ligh
 
 # ----------------------------------------------------------------------------- normals
 
-#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
-#: small enough that slopes times resolution never overflow.
-MAX_DEPTH_SCALE = 1e6
-
-
-def check_depth_scale(depth_scale):
-    """depth_scale as a float; UsageError unless finite, > 0 and <= ``MAX_DEPTH_SCALE``."""
-    try:
-        v = float(depth_scale)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not (math.isfinite(v) and 0.0 < v <= MAX_DEPTH_SCALE):
-        raise UsageError(
-            f"--depth-scale must be a number > 0 and <= {MAX_DEPTH_SCALE:g} (tile widths, typically 0.02 to 0.2), "
-            f"got {depth_scale!r}"
-        )
-    return v
-
-
-def depth_slopes(depth, depth_scale, *, wrap=True):
-    """Slopes (dz/ds, dz/dt) of z = depth_scale * (1 - depth), each (H, W) float64.
-
-    Central differences, W texels per unit along s and H along t (t grows towards row 0).
-    wrap=True wraps around, which is exactly ``maps.normals_from_depth``'s derivative; wrap=False
-    uses one-sided differences at the borders (exact on linear ramps up to the border, for photos
-    that do not tile).
-    """
-    import numpy as np
-
-    if wrap:
-        from mrtool.maps import depth_gradient
-
-        return depth_gradient(depth, depth_scale)
-    z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
-    h, w = z.shape
-    p = np.gradient(z, axis=1) * w if w > 1 else np.zeros_like(z)
-    q = -np.gradient(z, axis=0) * h if h > 1 else np.zeros_like(z)
-    return p, q
-
-
 def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int) -> float:
     """Minimiser of a one-dimensional error on [lo, hi]: a coarse grid picks the bracket around
     the best grid point (the error can have several dips), then golden-section search narrows it.
@@ -421,34 +381,16 @@ def minimise_1d(err, lo: float, hi: float, *, grid_points: int, iterations: int)
     return (a + b) / 2.0
 
 
-def normals_from_slopes(p, q):
-    """Unit OpenGL normals (H, W, 3) float32 of slopes p = dz/ds, q = dz/dt: normalize(-p, -q, 1).
-
-    Stable for any finite slope (huge slopes give horizontal normals, never NaN).
-    """
-    import numpy as np
-
-    p = np.asarray(p, dtype=np.float64)
-    q = np.asarray(q, dtype=np.float64)
-    # Divide by the largest component first so that huge slopes cannot overflow the square.
-    m = np.maximum(np.maximum(np.abs(p), np.abs(q)), 1.0)
-    n = np.stack([-p / m, -q / m, 1.0 / m], axis=-1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    return n.astype(np.float32)
-
-
 def normals(depth, depth_scale, *, wrap=True):
     """Unit OpenGL normals (H, W, 3) float32 of a depth map (H, W) in [0, 1] at ``depth_scale``.
 
-    wrap=True is ``maps.normals_from_depth`` (the derivative ``integrate`` inverts); wrap=False
-    differs only in the border texels (one-sided differences instead of wrapping).
+    The one depth -> normals of ``mrtool.maps`` (``normals_from_depth``, which checks the depth
+    scale): wrap=True is the derivative ``integrate`` inverts; wrap=False differs only in the
+    border texels (one-sided differences instead of wrapping).
     """
-    depth_scale = check_depth_scale(depth_scale)
-    if wrap:
-        from mrtool.maps import normals_from_depth
+    from mrtool.maps import normals_from_depth
 
-        return normals_from_depth(depth, depth_scale)
-    return normals_from_slopes(*depth_slopes(depth, depth_scale, wrap=False))
+    return normals_from_depth(depth, depth_scale, wrap=wrap)
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
@@ -459,6 +401,8 @@ def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, pre
     physical depth of d = 1 in tile widths, > 0. detail / preset: see ``band_weights``.
     light, light_weight: see ``derive_depth``.
     """
+    from mrtool.maps import check_depth_scale
+
     depth_scale = check_depth_scale(depth_scale)
     weights = band_weights(detail, preset)
     check_light(light, light_weight)
@@ -507,7 +451,7 @@ def compare_normal_depth(normal, depth):
     """
     import numpy as np
 
-    from mrtool.integrate import slopes_from_normals
+    from mrtool.maps import depth_slopes, normals_from_slopes, slopes_from_normals
 
     n = np.asarray(normal, dtype=np.float32)
     d = np.asarray(depth, dtype=np.float32)
