@@ -164,9 +164,9 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
                 raise UsageError(f"--{key} {v!r}: expected three finite numbers X,Y,Z (not all 0)")
             initial[key] = [float(x) for x in a]
     if depth_scale is not None:
-        if not (np.isfinite(depth_scale) and depth_scale > 0):
-            raise UsageError(f"--depth-scale {depth_scale}: expected a number > 0 (typically 0.02 to 0.2)")
-        initial["ds"] = float(depth_scale)
+        from mrtool.maps import check_depth_scale
+
+        initial["ds"] = check_depth_scale(depth_scale, "--depth-scale")
     centre, radius = mesh.bounds()
     plane = mesh.name == "plane"
     scene = {

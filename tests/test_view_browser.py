@@ -119,3 +119,32 @@ def test_depth_scale_change_follows_eq6(textures, tmp_path):
     old = _check(tmp_path, "depth-scale-vs-recorded", [textures["base"]], M.plane(),
                  eye=(0.0, -0.9, 0.8), fragment=f"ds={new}")
     assert old["within"] < WITHIN_MIN, "a doubled depth scale should not look like the recorded one"
+
+
+def test_commands_end_to_end(mrtool, tmp_path):
+    """`mrtool view` (initial camera and light from its options, a --layer from a file, a 16-bit
+    relief recorded in DirectX convention) against `mrtool preview` of the same files and options."""
+    from PIL import Image
+
+    base = _layer("bricks", 64, BASE_DS)
+    packed = maps.pack_relief(base.normal * [1, -1, 1], base.ao, base.depth)  # stored Y-
+    io.write_image(tmp_path / "base.png", packed, bits="16",
+                   metadata={"kind": "relief", "depth_scale": BASE_DS, "normal_convention": "directx"})
+    det = _layer("weave", 32, DETAIL_DS)
+    io.write_image(tmp_path / "detail.png", maps.pack_relief(det.normal, det.ao, det.depth), bits="16",
+                   metadata={"kind": "relief", "depth_scale": DETAIL_DS})
+    opts = ["--mesh", "sphere", "--layer", f"{tmp_path / 'detail.png'}:wn=0.5,wd=0.4,tile=3",
+            "--eye", "0.4,-1.5,0.9", "--light", "-1,-0.5,1.2", "--depth-scale", "0.05"]
+    r = mrtool("view", tmp_path / "base.png", "-o", tmp_path / "page.html", *opts)
+    assert r.returncode == 0, r.stderr
+    r = mrtool("preview", tmp_path / "base.png", "-o", tmp_path / "ref.png", "--size", "256x256",
+               "--aov", tmp_path / "ref.exr", *opts)
+    assert r.returncode == 0, r.stderr
+    shot, _ = B.screenshot(tmp_path / "page.html", "ui=0&bg=1,0,1", SIZE)
+    ref = np.asarray(Image.open(tmp_path / "ref.png").convert("RGB")) / 255.0
+    hit = io.read_image(tmp_path / "ref.exr")
+    hit = hit.pixels[..., list(hit.channels).index("hit")] > 0.5
+    fig = B.compare(shot, B.coverage(shot), ref, hit)
+    print(f"\ncommands (sphere, stack, DirectX file): coverage {fig['coverage']:.4%}, within 8/255 "
+          f"{fig['within']:.4%} of {fig['covered']} px")
+    _assert_match("commands", fig)

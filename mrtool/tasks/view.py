@@ -24,6 +24,10 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
     if fmt_ext not in (".html", ".htm"):
         raise UsageError(f"-o {out}: the page is HTML; give a .html file")
     io.check_writable(out)
+    if depth_scale is not None:
+        from ..maps import check_depth_scale
+
+        depth_scale = check_depth_scale(depth_scale, "--depth-scale")
     specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
     specs = [s for s in specs if not s.unused]
     if len(specs) + 1 > V.MAX_LAYERS:
