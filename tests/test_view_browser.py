@@ -61,6 +61,7 @@ def _check(tmp_path, name, layers, mesh, *, color=None, fragment="", page_opts=N
         pytest.fail(f"{name}: the page drew nothing; its DOM: {B.page_title(page, frag)[-2000:]}")
     fig = B.compare(shot, B.coverage(shot), ref.image, ref.aov[..., 3] > 0.5)
     fig["browser_s"] = took
+    fig["shot"] = shot
     # page | preview | 4 x difference, to look at (tmp_path)
     r8 = np.clip(np.rint(ref.image * 255.0), 0, 255).astype(np.uint8)
     diff = np.clip(4 * np.abs(shot.astype(int) - r8), 0, 255).astype(np.uint8)
@@ -109,15 +110,24 @@ def test_linear_search_on_cube(textures, tmp_path):
 
 
 def test_depth_scale_change_follows_eq6(textures, tmp_path):
-    """Doubling the depth scale in the page (normal slopes and AO by Eq. 6, live) matches preview
-    at --depth-scale 0.12, whose AO goes through mrtool.ao.rescale_ao (`mrtool rescale-ao`); and
-    the same page does NOT match the relief at its recorded depth scale (the check can fail)."""
+    """Doubling the depth scale in the page (normal slopes by k and AO by Eq. 6, live) matches
+    preview at --depth-scale 0.12; and it matches preview of the relief rebuilt at 0.12 by hand,
+    normals from the depth at 0.12 and AO through mrtool.ao.rescale_ao (what `mrtool normals` and
+    `mrtool rescale-ao` write), drawn at its own depth scale. The same page does NOT match the
+    relief at its recorded depth scale (the check can fail)."""
     new = 2 * BASE_DS
-    fig = _check(tmp_path, "depth-scale", [textures["base"]], M.plane(), depth_scale=new,
-                 eye=(0.0, -0.9, 0.8), fragment=f"ds={new}")
+    base = textures["base"]
+    eye = (0.0, -0.9, 0.8)
+    fig = _check(tmp_path, "depth-scale", [base], M.plane(), depth_scale=new, eye=eye, fragment=f"ds={new}")
     _assert_match("depth-scale", fig)
-    old = _check(tmp_path, "depth-scale-vs-recorded", [textures["base"]], M.plane(),
-                 eye=(0.0, -0.9, 0.8), fragment=f"ds={new}")
+    rebuilt = R.Layer(normal=maps.normals_from_depth(base.depth, new), depth=base.depth,
+                      ao=AO.rescale_ao(base.ao, new / BASE_DS), depth_scale=new, name="rebuilt")
+    ref = R.render([rebuilt], M.plane(), size=SIZE, aov=True, eye=eye)
+    again = B.compare(fig["shot"], B.coverage(fig["shot"]), ref.image, ref.aov[..., 3] > 0.5)
+    print(f"depth-scale vs relief rebuilt at {new} (normals, rescale-ao): coverage {again['coverage']:.4%}, "
+          f"within 8/255 {again['within']:.4%}")
+    _assert_match("depth-scale (rebuilt)", again)
+    old = _check(tmp_path, "depth-scale-vs-recorded", [base], M.plane(), eye=eye, fragment=f"ds={new}")
     assert old["within"] < WITHIN_MIN, "a doubled depth scale should not look like the recorded one"
 
 
