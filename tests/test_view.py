@@ -103,3 +103,11 @@ def test_errors_are_clean(mrtool, relief16, tmp_path):
     assert not list(tmp_path.glob("*.html"))  # nothing half-written
     (tmp_path / "file").write_text("x")
     assert_clean_error(mrtool("shader", "-o", tmp_path / "file"), 1, "not a folder")
+
+
+def test_a_missing_browser_fails_the_browser_tests_not_skips(monkeypatch):
+    from tests import browser as B
+
+    monkeypatch.setattr(B.shutil, "which", lambda name: None)
+    with pytest.raises(pytest.fail.Exception, match="apt-get install chromium"):
+        B.browser()
