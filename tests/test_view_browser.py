@@ -131,6 +131,25 @@ def test_depth_scale_change_follows_eq6(textures, tmp_path):
     assert old["within"] < WITHIN_MIN, "a doubled depth scale should not look like the recorded one"
 
 
+def test_mouse_orbit_turns_the_cube_about_its_up_vector(textures, tmp_path):
+    """A drag (through the page's mouse code, #drag=DX,DY) turns the eye by -DX/100 radians about
+    +z and raises it by DY/100 radians; the light stays where the first view put it. The result
+    must match preview from the eye turned the same way."""
+    cube = M.cube()
+    first = R.render([textures["base"]], cube, size=SIZE)
+    eye0, light0 = np.array(first.stats["eye"]), np.array(first.stats["light"])
+    dx, dy = 80.0, -30.0
+    a = -dx * 0.01
+    rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    v = rot @ eye0  # the cube's centre (the target) is the origin
+    el = np.arcsin(v[2] / np.linalg.norm(v)) + dy * 0.01
+    hz = v * [1, 1, 0] / np.linalg.norm(v[:2])
+    eye = np.linalg.norm(v) * (hz * np.cos(el) + np.array([0, 0, 1.0]) * np.sin(el))
+    fig = _check(tmp_path, "orbit", [textures["base"]], cube, explicit_camera=False,
+                 fragment=f"drag={dx:g},{dy:g}", eye=tuple(eye), light=tuple(light0))
+    _assert_match("orbit", fig)
+
+
 def test_commands_end_to_end(mrtool, tmp_path):
     """`mrtool view` (initial camera and light from its options, a --layer from a file, a 16-bit
     relief recorded in DirectX convention) against `mrtool preview` of the same files and options."""

@@ -495,21 +495,25 @@
   let drag = null;
   canvas.addEventListener("pointerdown", (e) => { drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
   canvas.addEventListener("pointerup", () => { drag = null; });
-  canvas.addEventListener("pointermove", (e) => {
-    if (!drag) return;
-    const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
-    drag = [e.clientX, e.clientY];
+  // orbit: a drag of (dx, dy) pixels turns the eye about the up vector through the target by
+  // -dx / 100 radians and raises it by dy / 100 radians (kept within 83 degrees of the horizon)
+  function orbit(dx, dy) {
     const up = st.up ? unit(st.up) : defaultUp(st.eye, st.target);
     let v = sub(st.eye, st.target);
     const a = -dx * 0.01;
     const c = Math.cos(a), s = Math.sin(a);
-    // rotate v about up by a (Rodrigues), then tilt towards / away from up
-    v = add(add(mul(v, c), mul(cross(up, v), s)), mul(up, dot(up, v) * (1 - c)));
+    v = add(add(mul(v, c), mul(cross(up, v), s)), mul(up, dot(up, v) * (1 - c)));  // Rodrigues
     const rad = norm(v);
     let el = Math.asin(Math.max(-1, Math.min(1, dot(unit(v), up))));
     el = Math.max(-1.45, Math.min(1.45, el + dy * 0.01));
     const hz = unit(sub(v, mul(up, dot(v, up))));
     st.eye = add(st.target, mul(add(mul(hz, Math.cos(el)), mul(up, Math.sin(el))), rad));
+  }
+  canvas.addEventListener("pointermove", (e) => {
+    if (!drag) return;
+    const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
+    drag = [e.clientX, e.clientY];
+    orbit(dx, dy);
     request();
   });
   canvas.addEventListener("wheel", (e) => {
@@ -522,6 +526,12 @@
   window.addEventListener("hashchange", () => { readFragment(); request(); });
   dirty = false;
   frame();
+  // #drag=DX,DY: a mouse drag of that many pixels at load, through the mouse's own code (tests)
+  const dragFrag = new URLSearchParams(location.hash.replace(/^#/, "")).get("drag");
+  if (dragFrag) {
+    const [dx, dy] = dragFrag.split(",").map(Number);
+    if (isFinite(dx) && isFinite(dy)) { orbit(dx, dy); frame(); }
+  }
   // #bench=N: draw N more frames at once and report the mean time (GPU finished each time) in the
   // title, for benchmarks (`chromium --dump-dom`)
   const nBench = +(new URLSearchParams(location.hash.replace(/^#/, "")).get("bench") || 0);
