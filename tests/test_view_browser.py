@@ -61,6 +61,7 @@ def _check(tmp_path, name, layers, mesh, *, color=None, fragment="", page_opts=N
         pytest.fail(f"{name}: the page drew nothing; its DOM: {B.page_title(page, frag)[-2000:]}")
     fig = B.compare(shot, B.coverage(shot), ref.image, ref.aov[..., 3] > 0.5)
     fig["browser_s"] = took
+    fig["shot"] = shot
     # page | preview | 4 x difference, to look at (tmp_path)
     r8 = np.clip(np.rint(ref.image * 255.0), 0, 255).astype(np.uint8)
     diff = np.clip(4 * np.abs(shot.astype(int) - r8), 0, 255).astype(np.uint8)
@@ -109,13 +110,70 @@ def test_linear_search_on_cube(textures, tmp_path):
 
 
 def test_depth_scale_change_follows_eq6(textures, tmp_path):
-    """Doubling the depth scale in the page (normal slopes and AO by Eq. 6, live) matches preview
-    at --depth-scale 0.12, whose AO goes through mrtool.ao.rescale_ao (`mrtool rescale-ao`); and
-    the same page does NOT match the relief at its recorded depth scale (the check can fail)."""
+    """Doubling the depth scale in the page (normal slopes by k and AO by Eq. 6, live) matches
+    preview at --depth-scale 0.12; and it matches preview of the relief rebuilt at 0.12 by hand,
+    normals from the depth at 0.12 and AO through mrtool.ao.rescale_ao (what `mrtool normals` and
+    `mrtool rescale-ao` write), drawn at its own depth scale. The same page does NOT match the
+    relief at its recorded depth scale (the check can fail)."""
     new = 2 * BASE_DS
-    fig = _check(tmp_path, "depth-scale", [textures["base"]], M.plane(), depth_scale=new,
-                 eye=(0.0, -0.9, 0.8), fragment=f"ds={new}")
+    base = textures["base"]
+    eye = (0.0, -0.9, 0.8)
+    fig = _check(tmp_path, "depth-scale", [base], M.plane(), depth_scale=new, eye=eye, fragment=f"ds={new}")
     _assert_match("depth-scale", fig)
-    old = _check(tmp_path, "depth-scale-vs-recorded", [textures["base"]], M.plane(),
-                 eye=(0.0, -0.9, 0.8), fragment=f"ds={new}")
+    rebuilt = R.Layer(normal=maps.normals_from_depth(base.depth, new), depth=base.depth,
+                      ao=AO.rescale_ao(base.ao, new / BASE_DS), depth_scale=new, name="rebuilt")
+    ref = R.render([rebuilt], M.plane(), size=SIZE, aov=True, eye=eye)
+    again = B.compare(fig["shot"], B.coverage(fig["shot"]), ref.image, ref.aov[..., 3] > 0.5)
+    print(f"depth-scale vs relief rebuilt at {new} (normals, rescale-ao): coverage {again['coverage']:.4%}, "
+          f"within 8/255 {again['within']:.4%}")
+    _assert_match("depth-scale (rebuilt)", again)
+    old = _check(tmp_path, "depth-scale-vs-recorded", [base], M.plane(), eye=eye, fragment=f"ds={new}")
     assert old["within"] < WITHIN_MIN, "a doubled depth scale should not look like the recorded one"
+
+
+def test_mouse_orbit_turns_the_cube_about_its_up_vector(textures, tmp_path):
+    """A drag (through the page's mouse code, #drag=DX,DY) turns the eye by -DX/100 radians about
+    +z and raises it by DY/100 radians; the light stays where the first view put it. The result
+    must match preview from the eye turned the same way."""
+    cube = M.cube()
+    first = R.render([textures["base"]], cube, size=SIZE)
+    eye0, light0 = np.array(first.stats["eye"]), np.array(first.stats["light"])
+    dx, dy = 80.0, -30.0
+    a = -dx * 0.01
+    rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    v = rot @ eye0  # the cube's centre (the target) is the origin
+    el = np.arcsin(v[2] / np.linalg.norm(v)) + dy * 0.01
+    hz = v * [1, 1, 0] / np.linalg.norm(v[:2])
+    eye = np.linalg.norm(v) * (hz * np.cos(el) + np.array([0, 0, 1.0]) * np.sin(el))
+    fig = _check(tmp_path, "orbit", [textures["base"]], cube, explicit_camera=False,
+                 fragment=f"drag={dx:g},{dy:g}", eye=tuple(eye), light=tuple(light0))
+    _assert_match("orbit", fig)
+
+
+def test_commands_end_to_end(mrtool, tmp_path):
+    """`mrtool view` (initial camera and light from its options, a --layer from a file, a 16-bit
+    relief recorded in DirectX convention) against `mrtool preview` of the same files and options."""
+    from PIL import Image
+
+    base = _layer("bricks", 64, BASE_DS)
+    packed = maps.pack_relief(base.normal * [1, -1, 1], base.ao, base.depth)  # stored Y-
+    io.write_image(tmp_path / "base.png", packed, bits="16",
+                   metadata={"kind": "relief", "depth_scale": BASE_DS, "normal_convention": "directx"})
+    det = _layer("weave", 32, DETAIL_DS)
+    io.write_image(tmp_path / "detail.png", maps.pack_relief(det.normal, det.ao, det.depth), bits="16",
+                   metadata={"kind": "relief", "depth_scale": DETAIL_DS})
+    opts = ["--mesh", "sphere", "--layer", f"{tmp_path / 'detail.png'}:wn=0.5,wd=0.4,tile=3",
+            "--eye", "0.4,-1.5,0.9", "--light", "-1,-0.5,1.2", "--depth-scale", "0.05"]
+    r = mrtool("view", tmp_path / "base.png", "-o", tmp_path / "page.html", *opts)
+    assert r.returncode == 0, r.stderr
+    r = mrtool("preview", tmp_path / "base.png", "-o", tmp_path / "ref.png", "--size", "256x256",
+               "--aov", tmp_path / "ref.exr", *opts)
+    assert r.returncode == 0, r.stderr
+    shot, _ = B.screenshot(tmp_path / "page.html", "ui=0&bg=1,0,1", SIZE)
+    ref = np.asarray(Image.open(tmp_path / "ref.png").convert("RGB")) / 255.0
+    hit = io.read_image(tmp_path / "ref.exr")
+    hit = hit.pixels[..., list(hit.channels).index("hit")] > 0.5
+    fig = B.compare(shot, B.coverage(shot), ref, hit)
+    print(f"\ncommands (sphere, stack, DirectX file): coverage {fig['coverage']:.4%}, within 8/255 "
+          f"{fig['within']:.4%} of {fig['covered']} px")
+    _assert_match("commands", fig)
