@@ -511,6 +511,22 @@ def _process_start(pid: int) -> float | None:
         return None
 
 
+def pid_alive(pid: int) -> bool:
+    """True while process `pid` runs. A zombie (killed, its parent not yet reaped by init: kill -9
+    of a build's process group leaves its workers so for a moment) counts as gone."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True                      # alive, another user's
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
 def _temp_is_stale(pid: int | None, mtime: float) -> bool:
     import time
 
@@ -518,12 +534,8 @@ def _temp_is_stale(pid: int | None, mtime: float) -> bool:
         return time.time() - mtime > UNTAGGED_TEMP_AGE_S
     if pid == os.getpid():
         return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+    if not pid_alive(pid):
         return True                      # its writer is gone
-    except PermissionError:
-        pass                             # alive, another user's
     start = _process_start(pid)
     return start is not None and mtime < start - 1.0   # the pid was reused since
 

@@ -58,13 +58,9 @@ def _clear_folder_at(path: str) -> None:
 
 
 def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    from mrtool.io import pid_alive
+
+    return pid_alive(pid)
 
 
 class Cache:

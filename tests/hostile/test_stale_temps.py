@@ -82,3 +82,22 @@ def test_build_outputs_too(mrtool, tmp_path):
     r = mrtool("build", recipe)
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(proj / "out")) == ["m.png"], stale
+
+
+def test_a_zombie_writer_counts_as_gone():
+    """kill -9 of a build's process group leaves its workers as zombies until init reaps them: a
+    rerun at once must still see their temp folders and files as stale."""
+    from mrtool import io
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:       # exited, not yet reaped: a zombie
+        with open(f"/proc/{p.pid}/stat") as f:
+            if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                break
+        time.sleep(0.01)
+    try:
+        assert not io.pid_alive(p.pid)
+        assert io.pid_alive(os.getpid())
+    finally:
+        p.wait()
