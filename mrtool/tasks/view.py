@@ -23,13 +23,14 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
     fmt_ext = os.path.splitext(str(out))[1].lower()
     if fmt_ext not in (".html", ".htm"):
         raise UsageError(f"-o {out}: the page is HTML; give a .html file")
-    io.check_writable(out)
+    specs_all = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
+    io.check_outputs({"-o": out}, {"RELIEF": src, "--color": color,
+                                   **{f"--layer {i + 1}": s.path for i, s in enumerate(specs_all)}})
     if depth_scale is not None:
         from ..maps import check_depth_scale
 
         depth_scale = check_depth_scale(depth_scale, "--depth-scale")
-    specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
-    specs = [s for s in specs if not s.unused]
+    specs = [s for s in specs_all if not s.unused]
     if len(specs) + 1 > V.MAX_LAYERS:
         raise UsageError(f"{len(specs)} --layer options: the shader takes at most {V.MAX_LAYERS - 1} "
                          "besides the base")
