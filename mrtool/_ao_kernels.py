@@ -1,7 +1,8 @@
 """Numba kernels behind :mod:`mrtool.ao` (never the API: call ``mrtool.ao``).
 
 All kernels and their ``@njit`` callees live here, in one module, so that the
-numba cache is invalidated together (see NOTES.md).
+numba cache is invalidated together (numba's on-disk cache of a function does
+not notice a change in a callee that lives in another module).
 
 Frame used by the sweep kernel ("oriented frame"): a 2-D array ``A`` (h, w)
 of surface heights; the view direction moves one column per step (towards

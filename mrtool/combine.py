@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mrtool.errors import InputError, MrtoolError, UsageError
+from mrtool.errors import InputError, UsageError
 from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
@@ -54,20 +54,6 @@ class Combined:
     depth: object
     depth_scale: float
     info: dict = field(default_factory=dict)
-
-
-def ao_api():
-    """The AO module (issue 3): ``bake_ao`` and Eq. 6 ``rescale_ao``; a clear error if absent."""
-    try:
-        from mrtool import ao
-    except ImportError:
-        ao = None
-    if ao is None or not hasattr(ao, "bake_ao") or not hasattr(ao, "rescale_ao"):
-        raise MrtoolError(
-            "AO baking and Eq. 6 (--bake-ao, --ao rebake, --ao-rescale) need mrtool.ao, which this "
-            "build lacks; pass AO maps instead (--ao FILE, --ao multiply|min)"
-        )
-    return ao
 
 
 def is_whole(tile: float) -> bool:
@@ -231,6 +217,7 @@ def combine(
     """
     import numpy as np
 
+    from mrtool import ao as ao_lib
     from mrtool.maps import slopes_from_normals
     from mrtool.resample import resample_tiled
 
@@ -240,8 +227,6 @@ def combine(
         raise UsageError(f"--normals must be one of {', '.join(NORMAL_MODES)}, got {normals!r}")
     if ao_rescale and ao == "rebake":
         raise UsageError("--ao-rescale (Eq. 6) applies to --ao multiply or min, not to rebake")
-    if ao == "rebake" or ao_rescale:
-        ao_api()
     layers = list(layers)
     check_weights(layers, normals)
     used = [ly for ly in layers if float(ly.wn) > 0 or float(ly.wd) > 0]
@@ -297,7 +282,7 @@ def combine(
                 k = 2
                 if ao_rescale:
                     k6 = eq6_factor(u, tile)
-                    a = np.clip(np.asarray(ao_api().rescale_ao(a, k6), np.float32), 0, 1)
+                    a = np.clip(np.asarray(ao_lib.rescale_ao(a, k6), np.float32), 0, 1)
                 if ao_acc is None:
                     ao_acc = a.astype(np.float32)
                 elif ao == "multiply":
@@ -333,7 +318,7 @@ def combine(
         normal = np.asarray(normals_from_depth(depth, depth_scale), np.float32)
     if ao == "rebake":
         ao_map = np.asarray(
-            ao_api().bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
+            ao_lib.bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
             np.float32,
         )
     else:

@@ -41,7 +41,7 @@ if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with not
 META_PREFIX = "mrtool:"
 #: Keys understood in ``Image.metadata`` / ``write_image(metadata=...)`` (without the prefix).
 META_KEYS = ("kind", "depth_scale", "normal_convention", "version", "params")
-#: Values of ``mrtool:kind`` (CONVENTIONS.md, Metadata) plus ``height`` for height maps we wrote.
+#: Values of ``mrtool:kind`` (docs/conventions.md, Metadata) plus ``height`` for height maps we wrote.
 KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov")
 
 #: ``--bits`` values and the pixel type each one means.
@@ -595,7 +595,7 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
     try:
         if not out.open(tmp, spec):
             raise OutputError(f"{path}: cannot open for writing ({_first_line(out.geterror())})")
-        # Always (H, W, C): a 2-D array is silently scrambled by write_image (NOTES.md).
+        # Always (H, W, C): OpenImageIO's write_image silently scrambles a 2-D array.
         if not out.write_image(data):
             raise OutputError(f"{path}: write failed ({_first_line(out.geterror())})")
     finally:
@@ -615,7 +615,7 @@ def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> 
         header[META_PREFIX + key] = value
     if colorspace:
         header["oiio:ColorSpace"] = colorspace
-    # Contiguous 2-D planes: OpenEXR writes non-contiguous arrays wrongly (NOTES.md).
+    # Contiguous 2-D planes: the OpenEXR binding writes non-contiguous arrays wrongly.
     planes = {name: np.ascontiguousarray(data[:, :, i]) for i, name in enumerate(channels)}
     try:
         with OpenEXR.File(header, planes) as exr:

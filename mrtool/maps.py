@@ -29,7 +29,7 @@ OPENGL = "opengl"
 DIRECTX = "directx"
 CONVENTIONS = (OPENGL, DIRECTX)
 
-#: Channel names of a packed relief texture, in order (CONVENTIONS.md, Packed relief textures).
+#: Channel names of a packed relief texture, in order (docs/conventions.md, Packed relief textures).
 RELIEF_CHANNELS = ("R", "G", "B", "A")
 
 

@@ -132,7 +132,7 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
                search="exact", steps=None, refine=None, title="mrtool view") -> str:
     """The HTML text of a self-contained viewer of the layer stack on ``mesh``.
 
-    ``layers``: :class:`mrtool.preview.render.Layer` list, base first (up to 4); ``color``: an sRGB
+    ``layers``: :class:`mrtool.layers.Layer` list, base first (up to 4); ``color``: an sRGB
     albedo array (``color_linear`` when it holds linear values). The other options are the page's
     initial settings (``eye``, ``target``, ``up``, ``light``: 3-vectors; ``depth_scale``: the
     stack's own by default); the camera, light and settings also come from the URL fragment
@@ -153,7 +153,7 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     if not (0.5 <= fov <= 170.0):
         raise UsageError(f"--fov {fov}: expected degrees between 0.5 and 170")
     steps, refine = R.check_steps(steps, refine)
-    R._mode(search)
+    R.search_mode(search)
     if steps > 4096:
         raise UsageError(f"--steps {steps}: the shader takes at most 4096")
     initial = {}

@@ -119,7 +119,7 @@ def test_linear_search_misses_thin_walls_exact_does_not():
     exact = _texel_error(depth, s0, t0, sd, td, R.intersect(st_, s0, t0, sd, td), ref)
     lin = _texel_error(depth, s0, t0, sd, td, R.intersect(st_, s0, t0, sd, td, search="linear", steps=16, refine=6), ref)
     assert np.mean(exact <= 0.5) >= 0.995
-    assert np.mean(lin <= 0.5) < 0.9  # the known failure of the linear search (NOTES.md)
+    assert np.mean(lin <= 0.5) < 0.9  # the known failure of the linear search: walls thinner than a step
     # more steps help the linear search
     lin256 = _texel_error(depth, s0, t0, sd, td, R.intersect(st_, s0, t0, sd, td, search="linear", steps=256, refine=6), ref)
     assert np.mean(lin256 <= 0.5) > np.mean(lin <= 0.5)

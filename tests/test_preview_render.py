@@ -281,12 +281,13 @@ def test_sweep_grid_has_a_labelled_cell_per_value():
     a = synth.synth("bricks", 16)
     spec = SW.parse_sweep("depth-scale=0.02,0.05,0.1")
     r = RR.render_preview([_layer(a)], M.plane(), sweep=spec, size=(40, 30))
-    strip = 7 * SW.LABEL_SCALE + 2 * SW.LABEL_PAD
+    strip = SW.LABEL_HEIGHT + 2 * SW.LABEL_PAD
     assert r.image.shape == (30 + strip + 2 * SW.GAP, 3 * 40 + 4 * SW.GAP, 3)
     for k in range(3):
         x0 = SW.GAP + k * (40 + SW.GAP)
         label = r.image[SW.GAP:SW.GAP + strip, x0:x0 + 40, 0]
-        assert (label > 0.9).sum() > 50  # text was drawn
+        ink = (label - SW.GRID_BACKGROUND) / (SW.LABEL_GREY - SW.GRID_BACKGROUND)  # text coverage
+        assert ink.min() > -1e-6 and ink.max() > 0.95 and ink.sum() > 30  # text was drawn
     cells = [r.image[SW.GAP + strip:SW.GAP + strip + 30, SW.GAP + k * 44:SW.GAP + k * 44 + 40] for k in range(3)]
     assert not np.array_equal(cells[0], cells[2])  # the parameter changed the render
     for bad in ("depth-scale", "colour=1,2", "ao=maybe", "steps=1.5", "depth-scale=0.1,,0.2"):

@@ -57,7 +57,7 @@ def data_root():
     """shared/data/textures beside the repository (512 texels) if present, else fixtures/ (256)."""
     shared = os.path.join(os.path.dirname(_repo_root()), "shared", "data", "textures")
     if os.path.isdir(shared):
-        return shared, "../shared/data/textures (512x512)"
+        return shared, "the shared texture set beside the repository (512x512)"
     return os.path.join(_repo_root(), "fixtures"), "fixtures/ (256x256 copies)"
 
 

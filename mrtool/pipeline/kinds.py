@@ -40,10 +40,6 @@ def register(name: str, run, *, version: str = "1", replace: bool = False) -> Ki
     return kind
 
 
-def unregister(name: str) -> None:
-    _REGISTRY.pop(name, None)
-
-
 def get(name: str) -> Kind:
     try:
         return _REGISTRY[name]

@@ -7,7 +7,7 @@ through :mod:`mrtool.preview.relief`.
 The depth field
 ---------------
 Each depth layer is the bilinear interpolation of its texel centres, repeated toroidally (the same
-surface the AO ground truth uses, CONVENTIONS.md). In a layer's cell coordinates X = s W - 1/2,
+surface the AO ground truth uses, docs/conventions.md). In a layer's cell coordinates X = s W - 1/2,
 Y = (1 - t) H - 1/2, texel (row, col) sits at (X, Y) = (col, row) and cell (r, c) spans
 [c, c + 1] x [r, r + 1]. A ray is parametrised by its depth d (0 = the polygon, 1 = deepest):
 X(d) = X0 + kx d, Y(d) = Y0 + ky d. Along a ray, inside one cell, the bilinear patch is a quadratic

@@ -8,7 +8,7 @@ for the kernels in :mod:`mrtool.preview._relief_kernels`, which only this module
 :func:`intersect` (rays against a depth stack) and :class:`ReliefShader` (every pixel of a render).
 
 Texture coordinates: s to the right, t upwards, texel (row, col) centred at ((col + 0.5) / W,
-1 - (row + 0.5) / H), every map toroidal (CONVENTIONS.md).
+1 - (row + 0.5) / H), every map toroidal (docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ SEARCH_MODES = ("exact", "linear")
 #: 8 cells measured fastest on the demo stack (a tile 5.5 detail layer over a 256x256 base).
 STACK_LEVEL_CELLS = 8
 #: Defaults of the linear search (Policarpo, Oliveira and Comba 2005 used 10 linear and 5-6 binary
-#: steps on a GPU; NOTES.md measured 16 + 6 to miss thin walls on most pixels). 32 + 6 is our
+#: steps on a GPU; 16 + 6 missed thin walls on most pixels when we measured it). 32 + 6 is our
 #: default for `--search linear`; `mrtool bench preview` reports the error against steps.
 DEFAULT_STEPS = 32
 DEFAULT_REFINE = 6

@@ -24,7 +24,7 @@ from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
 from mrtool.preview import shading as S
 
-#: Fallback depth scale when neither --depth-scale nor the texture gives one (CONVENTIONS.md's
+#: Fallback depth scale when neither --depth-scale nor the texture gives one (docs/conventions.md's
 #: typical range is 0.02 to 0.2).
 FALLBACK_DEPTH_SCALE = 0.05
 #: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB).
@@ -200,8 +200,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         raise UsageError(f"--light {','.join(f'{x:g}' for x in light)}: must be a non-zero vector")
     ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
 
-    # Importing numba and loading the cached kernels is a fixed cost per process (NOTES.md: about
-    # 0.3 s); do it as its own stage, with empty calls of the exact signatures, so that the stage
+    # Importing numba and loading the cached kernels is a fixed cost per process (about 0.3 s
+    # here: the jit stage of --stats); do it as its own stage, with empty calls of the exact signatures, so that the stage
     # times below are the rendering itself.
     t, c = time.perf_counter(), time.process_time()
     from mrtool.preview import raster

@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from mrtool.errors import UsageError
-from mrtool.preview.font import text_mask
 
 #: name -> (render keyword, value kind)
 SWEEPABLE = {
@@ -29,9 +28,13 @@ SWEEPABLE = {
 }
 _ON = ("on", "yes", "true", "1")
 _OFF = ("off", "no", "false", "0")
-#: Label strip: glyph scale (pixels per font dot) and padding around the text, in pixels.
-LABEL_SCALE = 2
+#: Label strip: the text's line height and the padding around it, in pixels. The text is Pillow's
+#: built-in font (Aileron, bundled with Pillow >= 10.1; no font file is read or fetched) at
+#: LABEL_FONT_SIZE, light grey, antialiased.
+LABEL_HEIGHT = 14
+LABEL_FONT_SIZE = 12
 LABEL_PAD = 4
+LABEL_GREY = 0.92
 #: Gap between cells and the grid's background (sRGB, encoded).
 GAP = 4
 GRID_BACKGROUND = 0.12
@@ -85,13 +88,26 @@ def label_for(name: str, value) -> str:
     return f"{name}={value}"
 
 
+def text_alpha(text: str) -> np.ndarray:
+    """(LABEL_HEIGHT, width) float32 coverage in [0, 1] of ``text`` in Pillow's built-in font."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.load_default(size=LABEL_FONT_SIZE)
+    _, descent = font.getmetrics()
+    width = max(1, int(font.getlength(str(text))) + 1)
+    img = Image.new("L", (width, LABEL_HEIGHT), 0)
+    # baseline so that descenders end on the last row and ascenders stay inside the strip
+    ImageDraw.Draw(img).text((0, LABEL_HEIGHT - descent), str(text), fill=255, font=font, anchor="ls")
+    return np.asarray(img, np.float32) / 255.0
+
+
 def grid(images: list[np.ndarray], labels: list[str]) -> np.ndarray:
     """Lay out equally sized (H, W, 3) sRGB images in rows with a text label above each."""
     h, w = images[0].shape[:2]
     n = len(images)
     cols = min(n, MAX_COLUMNS)
     rows = (n + cols - 1) // cols
-    strip = 7 * LABEL_SCALE + 2 * LABEL_PAD
+    strip = LABEL_HEIGHT + 2 * LABEL_PAD
     cell_h = h + strip
     out = np.full((rows * cell_h + (rows + 1) * GAP, cols * w + (cols + 1) * GAP, 3), GRID_BACKGROUND,
                   np.float32)
@@ -99,9 +115,9 @@ def grid(images: list[np.ndarray], labels: list[str]) -> np.ndarray:
         r, c = divmod(k, cols)
         y0 = GAP + r * (cell_h + GAP)
         x0 = GAP + c * (w + GAP)
-        mask = text_mask(lab, LABEL_SCALE)[:, : max(0, w - 2 * LABEL_PAD)]
+        alpha = text_alpha(lab)[:, : max(0, w - 2 * LABEL_PAD), None]
         ty, tx = y0 + LABEL_PAD, x0 + LABEL_PAD
-        region = out[ty:ty + mask.shape[0], tx:tx + mask.shape[1]]
-        region[mask] = 0.92
+        region = out[ty:ty + alpha.shape[0], tx:tx + alpha.shape[1]]
+        region[...] = region * (1.0 - alpha) + LABEL_GREY * alpha
         out[y0 + strip:y0 + strip + h, x0:x0 + w] = img
     return out

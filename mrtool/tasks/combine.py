@@ -105,10 +105,6 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
     _refuse_overwrite(out, (normal, depth, ao))
-    if bake_ao:
-        from mrtool.combine import ao_api
-
-        ao_api()
     if sheet is not None:
         _refuse_overwrite(sheet, (normal, depth, ao, out))
     nimg = io.read_image(normal)
@@ -151,9 +147,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     elif bake_ao:
         import numpy as np
 
-        from mrtool.combine import ao_api
+        from mrtool import ao as ao_lib
 
-        a = np.asarray(ao_api().bake_ao(d, s), np.float32)
+        a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
         ao_src = "baked"
         params["ao"] = {"baked": True, "directions": 50, "filtered": True}
     else:
@@ -256,8 +252,6 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     if normals not in lib.NORMAL_MODES:
         raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
     shape = parse_size(size)
-    if ao == "rebake" or ao_rescale:
-        lib.ao_api()
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)

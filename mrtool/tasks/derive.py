@@ -15,7 +15,7 @@ _LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
 def photo_is_srgb(image) -> bool:
     """Whether a photo's values are sRGB-encoded: what the file claims, else by pixel type.
 
-    Files without a colour-space tag read as "" (NOTES.md): 8/16-bit photos are then taken as
+    Files without a colour-space tag read as "" (OpenImageIO reports no colour space for them): 8/16-bit photos are then taken as
     sRGB (what cameras and paint programs write), half/float ones as linear (what renderers write).
     """
     cs = (image.colorspace or "").lower()

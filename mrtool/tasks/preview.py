@@ -27,7 +27,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     if nch == 4:
         normal, ao, depth = maps.relief_from_image(img)
     elif nch in (1, 2, 3) and kind not in ("normal", "color"):
-        # a grey map is depth (0 = top) unless its metadata says height (CONVENTIONS.md)
+        # a grey map is depth (0 = top) unless its metadata says height (docs/conventions.md)
         depth = maps.depth_from_image(img)
         ds = ds or depth_scale
         if not ds:
@@ -140,7 +140,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     t, c = time.perf_counter(), time.process_time()
     params = {
-        # basenames only: output bytes must not depend on where the inputs live (CONVENTIONS.md)
+        # basenames only: output bytes must not depend on where the inputs live (docs/conventions.md)
         "relief": os.path.basename(str(src)),
         "layers": [f"{os.path.basename(s.path)}:wn={s.wn:g},wd={s.wd:g},tile={s.tile:g}" for s in specs],
         "mesh": os.path.basename(str(mesh)),

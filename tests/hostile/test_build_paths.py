@@ -22,14 +22,14 @@ def _victim(path):
     return path
 
 
-@pytest.mark.parametrize("out", ["../outside/victim.png", "ABS", "~/victim.png",
-                                 "sub/../../outside/victim.png"])
+@pytest.mark.parametrize("out", ["../elsewhere/victim.png", "ABS", "~/victim.png",
+                                 "sub/../../elsewhere/victim.png"])
 def test_an_output_outside_the_project_is_refused_before_any_work(mrtool, tmp_path, out):
-    victim = _victim(tmp_path / "outside" / "victim.png")
+    victim = _victim(tmp_path / "elsewhere" / "victim.png")
     if out == "ABS":
         out = str(victim)
     recipe = tiny_recipe(tmp_path / "proj", extra=f'out = "{out}"')
-    r = mrtool("build", recipe, env={"HOME": str(tmp_path / "outside")})  # never the real home
+    r = mrtool("build", recipe, env={"HOME": str(tmp_path / "elsewhere")})  # never the real home
     assert_clean_error(r, 1, "materials.m.out", out)
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert victim.read_text() == "the user's own file\n"
@@ -54,15 +54,15 @@ def test_a_symlinked_folder_pointing_outside_is_refused(mrtool, tmp_path):
 
 
 def test_build_root_and_allow_outside_opt_in(tmp_path):
-    shared = tmp_path / "shared"
+    shared = tmp_path / "elsewhere"
     shared.mkdir()
     proj = tmp_path / "proj"
-    recipe = tiny_recipe(proj, extra='out = "../shared/m.png"')
+    recipe = tiny_recipe(proj, extra='out = "../elsewhere/m.png"')
     with pytest.raises(RecipeError, match="outside"):
         build(str(recipe), verbosity=0)
     build(str(recipe), verbosity=0, **{"allow_outside": True})
     assert (shared / "m.png").is_file()
-    recipe = tiny_recipe(proj, extra='out = "../shared/m2.png"', build='root = ".."')
+    recipe = tiny_recipe(proj, extra='out = "../elsewhere/m2.png"', build='root = ".."')
     build(str(recipe), verbosity=0)
     assert (shared / "m2.png").is_file()
     # the root itself is confining: above it is still refused
@@ -74,8 +74,8 @@ def test_build_root_and_allow_outside_opt_in(tmp_path):
 
 
 def test_allow_outside_through_the_console_script(mrtool, tmp_path):
-    victim = _victim(tmp_path / "shared" / "m.png")
-    recipe = tiny_recipe(tmp_path / "proj", extra='out = "../shared/m.png"')
+    victim = _victim(tmp_path / "elsewhere" / "m.png")
+    recipe = tiny_recipe(tmp_path / "proj", extra='out = "../elsewhere/m.png"')
     assert mrtool("build", recipe).returncode == 1
     r = mrtool("build", recipe, "--allow-outside")            # outside allowed, but not a user's file
     assert_clean_error(r, 1, "did not make")
