@@ -92,9 +92,9 @@ def _list_schedule(products, durations, workers):
 def _build_section(client, address, lines):
     from distributed import get_task_stream
 
-    from mrtool.bench.pipeline import _copy_project, _mrtool
+    from mrtool.bench.pipeline import copy_project, mrtool_command
 
-    mrtool = _mrtool()
+    mrtool = mrtool_command()
     env = {"MRTOOL_SCHEDULER": ""}
     lines += ["### Clean build of the example scene", "",
               "After one untimed build (numba compiles its kernels once per machine), each build "
@@ -103,7 +103,7 @@ def _build_section(client, address, lines):
               "| --- | ---: | ---: | --- |"]
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-farm-") as tmp:
         warm = os.path.join(tmp, "warm")
-        _copy_project(warm)
+        copy_project(warm)
         try:
             _cmd(mrtool + ["build", "scene.toml", "-q", "-j", "2"], os.path.join(warm, "examples"), env)
             # ...and each worker process loads them once
@@ -118,7 +118,7 @@ def _build_section(client, address, lines):
                              ("cluster, second build (cache hits)", ["--scheduler", address])):
             work = os.path.join(tmp, "cluster" if label.startswith("cluster") else label[-2:])
             if not os.path.isdir(work):
-                _copy_project(work)
+                copy_project(work)
             ex = os.path.join(work, "examples")
             try:
                 if label.startswith("cluster, 2"):

@@ -32,7 +32,7 @@ def _repo() -> str:
     return root
 
 
-def _copy_project(dest: str) -> str:
+def copy_project(dest: str) -> str:
     root = _repo()
     shutil.copytree(os.path.join(root, "fixtures"), os.path.join(dest, "fixtures"))
     os.makedirs(os.path.join(dest, "examples"))
@@ -41,7 +41,7 @@ def _copy_project(dest: str) -> str:
     return os.path.join(dest, "examples")
 
 
-def _mrtool() -> list[str]:
+def mrtool_command() -> list[str]:
     exe = os.path.join(os.path.dirname(sys.executable), "mrtool")
     return [exe] if os.path.exists(exe) else [sys.executable, "-m", "mrtool.cli"]
 
@@ -61,18 +61,18 @@ def _digests(folder: str) -> dict:
 def run(quick: bool = False) -> str:
     targets = ["castle_wall", "castle_teapot"] if quick else []
     repeats = 3 if quick else 7
-    mr = _mrtool()
+    mr = mrtool_command()
     rows = []
     checks = []
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-pipeline-") as tmp:
         # one numba compile for everyone, so that clean builds time the work, not the compiler
         env = {"MRTOOL_CACHE_DIR": os.path.join(tmp, "user-cache")}
-        warm = _copy_project(os.path.join(tmp, "warm"))
+        warm = copy_project(os.path.join(tmp, "warm"))
         _timed(mr + ["build", "scene.toml", *targets, "-q"], warm, env)
 
         results = {}
         for jobs in (1, 2):
-            proj = _copy_project(os.path.join(tmp, f"j{jobs}"))
+            proj = copy_project(os.path.join(tmp, f"j{jobs}"))
             wall, cpu = _timed(mr + ["build", "scene.toml", *targets, "-q", "-j", str(jobs)], proj,
                              env)
             rows.append((f"clean build, -j{jobs}", wall, cpu))

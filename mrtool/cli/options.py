@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import click
 
+from ..errors import UsageError
 from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
 
 #: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
@@ -60,3 +63,26 @@ def depth_scale_option(required):
         "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
         show_default=not required, metavar="S",
         help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+
+
+def parse_size(text):
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
+    return w, h
+
+
+def parse_vec3(text, option):
+    if text is None:
+        return None
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    return v

@@ -2,36 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import click
 
-from ..errors import UsageError
 from .app import cli
-from .options import output_option, say
-
-
-def _parse_size(text):
-    parts = str(text).lower().split("x")
-    try:
-        w, h = (int(p) for p in parts)
-    except ValueError:
-        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
-    if not (1 <= w <= 16384 and 1 <= h <= 16384):
-        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
-    return w, h
-
-
-def _parse_vec3(text, option):
-    if text is None:
-        return None
-    try:
-        v = tuple(float(p) for p in str(text).split(","))
-    except ValueError:
-        v = ()
-    if len(v) != 3 or not all(math.isfinite(x) for x in v):
-        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
-    return v
+from .options import output_option, parse_size, parse_vec3, say
 
 
 @cli.command()
@@ -66,9 +40,9 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
     from ..tasks import preview as task
 
     r = task.preview(
-        relief, output, color=color, layers=layers, mesh=mesh, size=_parse_size(size), tile=tile,
-        eye=_parse_vec3(eye, "--eye"), target=_parse_vec3(target, "--target"), up=_parse_vec3(up, "--up"),
-        fov=fov, light=_parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
+        relief, output, color=color, layers=layers, mesh=mesh, size=parse_size(size), tile=tile,
+        eye=parse_vec3(eye, "--eye"), target=parse_vec3(target, "--target"), up=parse_vec3(up, "--up"),
+        fov=fov, light=parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
         shadows=not no_shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
         stats=stats, sweep=sweep,
     )

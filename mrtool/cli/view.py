@@ -6,8 +6,7 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import say
-from .preview import _parse_vec3
+from .options import parse_vec3, say
 
 
 @cli.command()
@@ -39,9 +38,9 @@ def view(relief, output, color, layers, mesh, tile, eye, target, up, fov, light,
     from ..tasks import view as task
 
     r = task.view(
-        relief, output, color=color, layers=layers, mesh=mesh, tile=tile, eye=_parse_vec3(eye, "--eye"),
-        target=_parse_vec3(target, "--target"), up=_parse_vec3(up, "--up"), fov=fov,
-        light=_parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
+        relief, output, color=color, layers=layers, mesh=mesh, tile=tile, eye=parse_vec3(eye, "--eye"),
+        target=parse_vec3(target, "--target"), up=parse_vec3(up, "--up"), fov=fov,
+        light=parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
         shadows=not no_shadows, search=search, steps=steps, refine=refine,
     )
     say(f"wrote {output} ({r['bytes'] / 1e6:.1f} MB, {r['layers']} layer{'s' if r['layers'] != 1 else ''}; "

@@ -9,7 +9,7 @@ import time
 TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
 
 
-def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
+def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     """Read one packed relief texture (or a grey depth map) into a render Layer.
 
     Only what the render needs is kept: no normal when wn = 0, no depth when wd = 0, no AO when
@@ -48,7 +48,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     )
 
 
-def _mesh(name, cache):
+def load_mesh(name, cache):
     from .. import io
     from ..errors import UsageError
     from ..preview import meshes
@@ -101,7 +101,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
     t, c = time.perf_counter(), time.process_time()
-    base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
+    base = load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
                        depth_scale=depth_scale)
     stack = [base]
     read = [str(src)]
@@ -109,7 +109,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         if spec.unused:
             continue  # zero weights: never read
         read.append(str(spec.path))
-        stack.append(_load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
+        stack.append(load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
                                  use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
     albedo, albedo_linear = None, False
     if color is not None:
@@ -123,10 +123,10 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     t, c = time.perf_counter(), time.process_time()
     cache: dict = {}
-    m = _mesh(mesh, cache)
+    m = load_mesh(mesh, cache)
     if sweep_spec and sweep_spec[1] == "mesh":
         for v in sweep_spec[2]:
-            _mesh(v, cache)
+            load_mesh(v, cache)
     read += [TEAPOT_FILE if n == "teapot" else str(n) for n in cache if n == "teapot" or str(n).lower().endswith(".obj")]
     times["mesh_s"] = time.perf_counter() - t
     times["mesh_cpu_s"] = time.process_time() - c

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from .preview import TEAPOT_FILE, _load_layer, _mesh
+from .preview import TEAPOT_FILE, load_layer, load_mesh
 
 
 def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, target=None, up=None,
@@ -31,7 +31,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
                          "besides the base")
 
     def load(path, wn, wd, layer_tile):
-        ly = _load_layer(path, wn=1.0, wd=1.0, tile=layer_tile, use_ao=True, name=str(path),
+        ly = load_layer(path, wn=1.0, wd=1.0, tile=layer_tile, use_ao=True, name=str(path),
                          depth_scale=depth_scale)
         ly.wn, ly.wd = wn, wd
         return ly
@@ -45,7 +45,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
         io.check_finite(cimg.pixels, color)
         albedo = cimg.pixels
         albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
-    m = _mesh(mesh, {})
+    m = load_mesh(mesh, {})
     if mesh == "teapot":
         read.append(TEAPOT_FILE)
     page = V.build_page(stack, m, color=albedo, color_linear=albedo_linear, tile=tile, eye=eye,
