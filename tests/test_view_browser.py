@@ -150,6 +150,31 @@ def test_mouse_orbit_turns_the_cube_about_its_up_vector(textures, tmp_path):
     _assert_match("orbit", fig)
 
 
+def _fetches(shot):
+    covered = shot[..., 2] == 0  # the cost output has B = 0; the magenta background B = 255
+    return (shot[..., 0].astype(int) + 256 * shot[..., 1].astype(int))[covered]
+
+
+def test_texel_fetches_per_fragment_hand_worked(tmp_path):
+    """#cost=1 outputs each fragment's texel fetch count. A flat 128 x 128 relief (every ray hits
+    the polygon at once; the minimum-depth pyramid has 8 levels) on the plane, grey albedo (a 1 x 1
+    colour: one bilinear, 4 fetches), shading trilinear (8) where the footprint exceeds a texel,
+    else bilinear (4):
+    exact: the global minimum (1) + one node per level from 6 down to 1 (6) + the cell (4) = 11;
+    linear, 32 steps + 6 bisections: the first step (4) + 6 x 4 = 28; the hit lies 1/2048 below the
+    polygon, under the shadow bias, so no shadow ray."""
+    flat = np.zeros((128, 128), np.float32)
+    layer = R.Layer(normal=maps.normals_from_depth(flat, BASE_DS), depth=flat, ao=np.ones_like(flat),
+                    depth_scale=BASE_DS, name="flat")
+    page = tmp_path / "flat.html"
+    page.write_text(view.build_page([layer], M.plane()), encoding="utf-8")
+    for search, trace in (("exact", 11), ("linear", 28)):
+        shot, _ = B.screenshot(page, f"ui=0&bg=1,0,1&cost=1&search={search}", SIZE)
+        n = _fetches(shot)
+        assert n.size > 0.4 * SIZE[0] * SIZE[1]
+        assert set(np.unique(n).tolist()) <= {trace + 4 + 4, trace + 8 + 4}, (search, np.unique(n))
+
+
 def test_commands_end_to_end(mrtool, tmp_path):
     """`mrtool view` (initial camera and light from its options, a --layer from a file, a 16-bit
     relief recorded in DirectX convention) against `mrtool preview` of the same files and options."""

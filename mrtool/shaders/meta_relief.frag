@@ -93,6 +93,10 @@ uniform float uSpecular;
 uniform float uShininess;
 uniform float uShadowBias;    // in units of the full relief depth
 uniform float uMinCos;        // grazing limit of the view ray against the polygon
+uniform int uCost;            // 1: output the fragment's texel fetch count instead of colour
+                              // (R = count mod 256, G = count / 256, B = 0; docs/runtime.md)
+
+int gFetches = 0;             // texel fetches of this fragment (for uCost)
 
 // ---------------------------------------------------------------------------------------------
 // texel fetches (a sampler array cannot be indexed by a variable in GLSL ES 3.00)
@@ -100,6 +104,7 @@ uniform float uMinCos;        // grazing limit of the view ray against the polyg
 float dTexel(int layer, int entry, int col, int row) {
     ivec4 r = uDRect[layer * MAX_LEVELS + entry];
     ivec2 p = r.xy + ivec2(col, row);
+    gFetches++;
     if (layer == 0) return texelFetch(uDepth0, p, 0).r;
     if (layer == 1) return texelFetch(uDepth1, p, 0).r;
     if (layer == 2) return texelFetch(uDepth2, p, 0).r;
@@ -109,6 +114,7 @@ float dTexel(int layer, int entry, int col, int row) {
 vec3 sTexel(int layer, int level, int col, int row) {
     ivec4 r = uSRect[layer * MAX_LEVELS + level];
     ivec2 p = r.xy + ivec2(col, row);
+    gFetches++;
     if (layer == 0) return texelFetch(uShade0, p, 0).rgb;
     if (layer == 1) return texelFetch(uShade1, p, 0).rgb;
     if (layer == 2) return texelFetch(uShade2, p, 0).rgb;
@@ -414,6 +420,7 @@ vec3 sTrilinear(int layer, float s, float t, float lod) {
 
 vec3 cBilinear(int level, float s, float t) {
     ivec4 r = uCRect[level];
+    gFetches += 4;
     float x = s * float(r.z) - 0.5;
     float y = (1.0 - t) * float(r.w) - 0.5;
     float fx = floor(x);
@@ -544,4 +551,7 @@ void main() {
     vec3 albedo = cTrilinear(sh, th, lodc);
     float lit = uAmbient * ao + uDiffuse * ndl * vis;
     fragColor = vec4(linearToSrgb(albedo * lit + spec), 1.0);
+    if (uCost == 1) {
+        fragColor = vec4(float(gFetches % 256) / 255.0, float(min(gFetches / 256, 255)) / 255.0, 0.0, 1.0);
+    }
 }

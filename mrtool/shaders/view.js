@@ -304,13 +304,14 @@
   const st = {
     eye: null, target: scene.camera.centre.slice(), up: null, fov: scene.camera.fov,
     light: null, ds: null, tile: scene.tile, ao: scene.ao, shadows: scene.shadows,
-    search: scene.search, steps: scene.steps, refine: scene.refine, ui: true, bg: null,
+    search: scene.search, steps: scene.steps, refine: scene.refine, ui: true, bg: null, cost: false,
     wn: layers.map((l) => l.wn), wd: layers.map((l) => l.wd), ltile: layers.map((l) => l.tile),
   };
   for (const k of ["eye", "target", "up", "light", "ds"]) if (scene.initial[k] !== undefined) st[k] = scene.initial[k];
   const vec = (s) => { const v = s.split(",").map(Number); return v.length === 3 && v.every(isFinite) ? v : null; };
   function readFragment() {
     const q = new URLSearchParams(location.hash.replace(/^#/, ""));
+    if (q.has("cost")) st.cost = q.get("cost") !== "0";  // texel fetches per fragment instead of colour
     if (q.has("bg")) st.bg = vec(q.get("bg"));  // background colour, sRGB in [0, 1] (tests: a coverage mask)
     for (const k of ["eye", "target", "up", "light"]) if (q.has(k)) st[k] = vec(q.get(k)) || st[k];
     for (const k of ["fov", "ds", "tile"]) if (q.has(k) && isFinite(+q.get(k)) && +q.get(k) > 0) st[k] = +q.get(k);
@@ -389,6 +390,7 @@
     set("uRefine", "uniform1i", st.refine);
     set("uShadows", "uniform1i", st.shadows ? 1 : 0);
     set("uAO", "uniform1i", st.ao ? 1 : 0);
+    set("uCost", "uniform1i", st.cost ? 1 : 0);
     // projection * view; the pinhole of mrtool.preview.camera (vertical fov, square pixels)
     const [r, u, f] = basis(eye, target, up);
     const dist = norm(sub(scene.camera.centre, eye));
