@@ -153,7 +153,7 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     if not (0.5 <= fov <= 170.0):
         raise UsageError(f"--fov {fov}: expected degrees between 0.5 and 170")
     steps, refine = R.check_steps(steps, refine)
-    R._mode(search)
+    R.search_mode(search)
     if steps > 4096:
         raise UsageError(f"--steps {steps}: the shader takes at most 4096")
     initial = {}
