@@ -21,6 +21,10 @@ from mrtool.threads import import_numba
 import_numba()
 from numba import njit, prange  # noqa: E402  (numba readied by import_numba first)
 
+from mrtool import jit as _jit  # noqa: E402
+
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
+
 # Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
 # rounded to a multiple of 2**-28 and summed in int32.  Integer addition is
 # associative, so partial sums over any split of the azimuths add up to

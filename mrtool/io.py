@@ -472,11 +472,152 @@ def check_writable(path) -> None:
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
+        up = folder
+        while up and not os.path.lexists(up) and os.path.dirname(up) != up:
+            up = os.path.dirname(up)
+        if os.path.lexists(up) and not os.path.isdir(up):   # -o depth.png/ao.png, depth.png a file
+            raise OutputError(f"{path}: {up} is a file, not a folder")
         raise OutputError(f"{path}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(f"{path}: folder {folder} is not writable")
     if os.path.isdir(path):
         raise OutputError(f"{path}: is a directory")
+
+
+#: The temporary file of an output being written: ``.{stem}.{pid}.{random}.mrtool-tmp{ext}``
+#: beside it (hidden, same folder so that the rename is atomic). The pid lets a later write of the
+#: same output remove what a killed writer left (`remove_stale_temps`).
+TEMP_MARK = ".mrtool-tmp"
+#: A temporary file from before temp names carried a pid is stale when older than this (a temp
+#: file only lives during one file write, seconds even for the largest outputs).
+UNTAGGED_TEMP_AGE_S = 3600.0
+
+
+def temp_prefix(path) -> tuple[str, str]:
+    """(prefix, suffix) for `tempfile.mkstemp` of an output's temporary file in its folder."""
+    stem, ext = os.path.splitext(os.path.basename(os.fspath(path)))
+    return f".{stem}.{os.getpid()}.", f"{TEMP_MARK}{ext}"
+
+
+def _process_start(pid: int) -> float | None:
+    """When process `pid` started (seconds since the epoch), from /proc; None if unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        with open("/proc/stat", encoding="ascii") as f:
+            btime = next(int(line.split()[1]) for line in f if line.startswith("btime "))
+        return btime + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def pid_alive(pid: int) -> bool:
+    """True while process `pid` runs. A zombie (killed, its parent not yet reaped by init: kill -9
+    of a build's process group leaves its workers so for a moment) counts as gone."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True                      # alive, another user's
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _temp_is_stale(pid: int | None, mtime: float) -> bool:
+    import time
+
+    if pid is None:
+        return time.time() - mtime > UNTAGGED_TEMP_AGE_S
+    if pid == os.getpid():
+        return False
+    if not pid_alive(pid):
+        return True                      # its writer is gone
+    start = _process_start(pid)
+    return start is not None and mtime < start - 1.0   # the pid was reused since
+
+
+def remove_stale_temps(path) -> list[str]:
+    """Remove the temporary files an earlier, killed write of the output `path` left beside it:
+    those whose writing process is gone, or that are older than the process now holding that pid.
+    A live writer's file is left alone. Returns the names removed."""
+    import re
+
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(path))
+    pattern = re.compile(r"^\." + re.escape(stem) + r"\.(?:(\d+)\.)?[A-Za-z0-9_]{6,}"
+                         + re.escape(TEMP_MARK + ext) + "$")
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        m = pattern.match(name)
+        if not m:
+            continue
+        full = os.path.join(folder, name)
+        try:
+            mtime = os.lstat(full).st_mtime
+            if _temp_is_stale(int(m[1]) if m[1] else None, mtime):
+                os.unlink(full)
+                removed.append(name)
+        except OSError:
+            continue
+    return removed
+
+
+def check_creatable(path) -> None:
+    """Like `check_writable` for an output whose missing folders will be made (``mrtool build``):
+    OutputError naming the path in the way when the nearest existing folder above is a file or
+    not writable, or the output itself is a folder."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: is a directory")
+    up = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(up) and os.path.dirname(up) != up:
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise OutputError(f"{path}: {up} is a file, not a folder")
+    if not os.access(up, os.W_OK):
+        raise OutputError(f"{path}: folder {up} is not writable")
+
+
+def same_file(a, b) -> bool:
+    """True when paths `a` and `b` name one file: `os.path.samefile` when both exist (hard links,
+    symlinks, ``./``), else the same path once `..` and symlinks are resolved."""
+    a, b = os.fspath(a), os.fspath(b)
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
+    """Before any work: every output can be written (`check_writable`), none is one of the
+    inputs, and no two outputs are the same file.
+
+    ``outputs`` / ``inputs``: {what the user typed it as (option or argument name): path or None}.
+    UsageError naming both for an output that is an input (it would be overwritten by its own
+    result) or two outputs that collide; OutputError for an output that cannot be written.
+    """
+    outs = [(k, os.fspath(v)) for k, v in outputs.items() if v is not None]
+    ins = [(k, os.fspath(v)) for k, v in (inputs or {}).items() if v is not None]
+    for i, (opt, out) in enumerate(outs):
+        for label, inp in ins:
+            if same_file(out, inp):
+                raise UsageError(f"{opt} {out}: is also an input ({label} {inp}); refusing to "
+                                 f"overwrite an input with its own result: write to another file")
+        for opt2, out2 in outs[:i]:
+            if same_file(out, out2):
+                raise UsageError(f"{opt} {out} and {opt2} {out2} are the same file, given for "
+                                 f"two outputs; outputs must be different files")
+    for _opt, out in outs:
+        check_writable(out)
 
 
 @contextlib.contextmanager
@@ -489,8 +630,7 @@ def atomic_output(path):
     path = os.fspath(path)
     check_writable(path)
     folder = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    stem, ext = os.path.splitext(base)
+    prefix, suffix = temp_prefix(path)
     # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would
     # leave it behind: hold both signals back until the block is in force (they arrive right after).
     held = {signal.SIGINT, signal.SIGTERM}
@@ -498,7 +638,7 @@ def atomic_output(path):
     tmp = None
     try:
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+            fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
         except OSError as exc:
             raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
         os.close(fd)
@@ -508,6 +648,8 @@ def atomic_output(path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        tmp = None
+        remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
     except BaseException:
         if tmp is not None:
             with contextlib.suppress(OSError):
@@ -541,7 +683,8 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
     fmt, holds = output_format(path)
     bits = str(bits)
     if bits not in holds:
-        raise OutputError(f"{path}: {fmt.upper()} cannot hold {bits}-bit pixels; it holds {' or '.join(holds)}")
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise OutputError(f"{path}: {fmt.upper()} cannot hold {shown} pixels; it holds {' or '.join(holds)}")
     arr = _as_hwc(pixels)
     nch = arr.shape[2]
     if channels is None:
