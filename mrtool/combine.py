@@ -34,37 +34,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mrtool.errors import InputError, MrtoolError, UsageError
+from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
 NORMAL_MODES = ("weighted", "derivative", "from-depth")
 
-#: Smallest normal z used when turning a normal into slopes (x / z, y / z): an 87-degree slope.
-#: Packed textures store only x and y, so a recovered z can be 0 on a vertical wall; without a floor
-#: its slope would be infinite. tan(87 deg) = 19 is steeper than any relief worth baking.
-MIN_SLOPE_Z = math.cos(math.radians(87.0))
-
 #: Tolerance for calling a tile factor whole: tile factors come from text (``tile=3``), and a
 #: float within 1e-9 of an integer repeats within far less than a texel on any texture size.
 WHOLE_TILE_TOL = 1e-9
-
-
-@dataclass
-class Layer:
-    """One decoded relief layer and how it enters the combination.
-
-    normal: (h, w, 3) unit OpenGL normals; ao: (h, w) in [0, 1]; depth: (h, w) in [0, 1];
-    depth_scale: > 0, in tile widths; wn, wd: weights >= 0; tile: > 0; name: for messages only.
-    """
-
-    normal: object
-    ao: object
-    depth: object
-    depth_scale: float
-    wn: float = 1.0
-    wd: float = 1.0
-    tile: float = 1.0
-    name: str = "layer"
 
 
 @dataclass
@@ -76,20 +54,6 @@ class Combined:
     depth: object
     depth_scale: float
     info: dict = field(default_factory=dict)
-
-
-def ao_api():
-    """The AO module (issue 3): ``bake_ao`` and Eq. 6 ``rescale_ao``; a clear error if absent."""
-    try:
-        from mrtool import ao
-    except ImportError:
-        ao = None
-    if ao is None or not hasattr(ao, "bake_ao") or not hasattr(ao, "rescale_ao"):
-        raise MrtoolError(
-            "AO baking and Eq. 6 (--bake-ao, --ao rebake, --ao-rescale) need mrtool.ao, which this "
-            "build lacks; pass AO maps instead (--ao FILE, --ao multiply|min)"
-        )
-    return ao
 
 
 def is_whole(tile: float) -> bool:
@@ -112,16 +76,13 @@ def validate_layer(layer: Layer) -> None:
     """Raise InputError / UsageError naming the layer when its arrays or numbers are unusable."""
     import numpy as np
 
+    from mrtool.maps import check_depth_scale
+
     name = layer.name
     _check_number(layer.wn, f"{name}: normal weight wn", positive=False)
     _check_number(layer.wd, f"{name}: depth weight wd", positive=False)
     _check_number(layer.tile, f"{name}: tile factor", positive=True)
-    try:
-        s = float(layer.depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not (math.isfinite(s) and s > 0):
-        raise InputError(f"{name}: depth scale must be a finite number > 0, got {layer.depth_scale!r}")
+    check_depth_scale(layer.depth_scale, f"{name}: depth scale", error=InputError)
     d = np.asarray(layer.depth)
     if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
         raise InputError(f"{name}: depth must be an (H, W) map, got shape {d.shape}")
@@ -182,6 +143,20 @@ def check_seams(specs, allow_seams: bool) -> None:
         )
 
 
+def check_tiles(specs, shape) -> None:
+    """Refuse a tile factor that repeats a layer more often than the result has texels (issue 13:
+    `tile=1e9` on a 64x64 output): each repeat would be smaller than one texel, the layer only
+    aliases into noise."""
+    texels = min(int(shape[0]), int(shape[1]))
+    for sp in specs:
+        if float(sp.tile) > texels:
+            name = getattr(sp, "path", getattr(sp, "name", "layer"))
+            raise UsageError(
+                f"layer {name}: tile={float(sp.tile):g} repeats it more often than the "
+                f"{shape[1]}x{shape[0]} result has texels ({texels} across): each repeat would be "
+                f"smaller than one texel; use a tile factor of at most {texels}, or a larger size")
+
+
 def check_size(size) -> tuple[int, int]:
     """(H, W) from (H, W); UsageError if not two positive integers."""
     try:
@@ -224,23 +199,6 @@ def _unit(v):
     return _unit_planes(v[..., 0], v[..., 1], v[..., 2])
 
 
-def slopes_from_normals(normal):
-    """(h, w, 2) slopes (-dz/ds, -dz/dt) = (x / z, y / z) of unit normals, z floored at MIN_SLOPE_Z."""
-    import numpy as np
-
-    n = np.asarray(normal, dtype=np.float32)
-    z = np.maximum(n[..., 2], np.float32(MIN_SLOPE_Z))
-    return np.stack([n[..., 0] / z, n[..., 1] / z], axis=-1).astype(np.float32)
-
-
-def normal_from_slopes(slopes):
-    """Unit normals normalize(p, q, 1) from (..., 2) slopes."""
-    import numpy as np
-
-    p = np.asarray(slopes, dtype=np.float32)
-    return _unit_planes(p[..., 0], p[..., 1], np.ones(p.shape[:-1], np.float32))
-
-
 def eq6_factor(layer_wd_rel: float, tile: float) -> float:
     """Depth rescale factor of a layer's AO inside a combination: weight share times tile factor.
 
@@ -273,6 +231,8 @@ def combine(
     """
     import numpy as np
 
+    from mrtool import ao as ao_lib
+    from mrtool.maps import slopes_from_normals
     from mrtool.resample import resample_tiled
 
     if ao not in AO_MODES:
@@ -281,8 +241,6 @@ def combine(
         raise UsageError(f"--normals must be one of {', '.join(NORMAL_MODES)}, got {normals!r}")
     if ao_rescale and ao == "rebake":
         raise UsageError("--ao-rescale (Eq. 6) applies to --ao multiply or min, not to rebake")
-    if ao == "rebake" or ao_rescale:
-        ao_api()
     layers = list(layers)
     check_weights(layers, normals)
     used = [ly for ly in layers if float(ly.wn) > 0 or float(ly.wd) > 0]
@@ -293,6 +251,7 @@ def combine(
         size = np.asarray(used[0].depth).shape
     big_h, big_w = check_size(size)
     shape = (big_h, big_w)
+    check_tiles(used, shape)
 
     wd_max = max(float(ly.wd) for ly in used)
     wn_max = max(float(ly.wn) for ly in used)
@@ -318,8 +277,9 @@ def combine(
                 n = np.asarray(ly.normal, np.float32)
                 chans += [n[..., 0], n[..., 1], n[..., 2]]
             else:
-                p = slopes_from_normals(ly.normal)
-                chans += [p[..., 0], p[..., 1]]
+                # Summed as (-p, -q) = (x / z, y / z), the first two components of (-p, -q, 1).
+                p, q = slopes_from_normals(ly.normal)
+                chans += [(-p).astype(np.float32), (-q).astype(np.float32)]
         stack = resample_tiled(np.stack(chans, axis=-1), shape, tile)
         k = 0
         if u > 0:
@@ -337,7 +297,7 @@ def combine(
                 k = 2
                 if ao_rescale:
                     k6 = eq6_factor(u, tile)
-                    a = np.clip(np.asarray(ao_api().rescale_ao(a, k6), np.float32), 0, 1)
+                    a = np.clip(np.asarray(ao_lib.rescale_ao(a, k6), np.float32), 0, 1)
                 if ao_acc is None:
                     ao_acc = a.astype(np.float32)
                 elif ao == "multiply":
@@ -373,7 +333,7 @@ def combine(
         normal = np.asarray(normals_from_depth(depth, depth_scale), np.float32)
     if ao == "rebake":
         ao_map = np.asarray(
-            ao_api().bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
+            ao_lib.bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
             np.float32,
         )
     else:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import InputError, OutputError, UsageError
+from .errors import InputError, MrtoolError, OutputError, UsageError
 
 if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
     import numpy as np
@@ -41,7 +41,7 @@ if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with not
 META_PREFIX = "mrtool:"
 #: Keys understood in ``Image.metadata`` / ``write_image(metadata=...)`` (without the prefix).
 META_KEYS = ("kind", "depth_scale", "normal_convention", "version", "params")
-#: Values of ``mrtool:kind`` (CONVENTIONS.md, Metadata) plus ``height`` for height maps we wrote.
+#: Values of ``mrtool:kind`` (docs/conventions.md, Metadata) plus ``height`` for height maps we wrote.
 KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov")
 
 #: ``--bits`` values and the pixel type each one means.
@@ -76,6 +76,13 @@ _TIFF_MARKER = "mrtool-metadata:"
 #: zlib level for PNG. Measured on a smooth 2048x2048 16-bit RGBA relief: level 6 (the default)
 #: 3.8 s CPU and 21.1 MB, level 1 1.4 s and 22.0 MB. Baking tools write big files often: take speed.
 PNG_COMPRESSION_LEVEL = 1
+
+#: Largest image (width x height) a command reads by default: 16384 x 16384, the largest --size any
+#: command makes. Held as float32 that is 1 GiB per channel (4 GiB for a packed RGBA relief), and
+#: a bake keeps several such arrays. Checked from the header, before any pixel is decoded.
+DEFAULT_MAX_PIXELS = 16384 * 16384
+#: Environment variable (and `mrtool --max-pixels`) overriding it.
+ENV_MAX_PIXELS = "MRTOOL_MAX_PIXELS"
 
 #: OpenImageIO's names for the two colour spaces mrtool cares about.
 SRGB = "srgb_rec709_scene"
@@ -209,6 +216,62 @@ def _parse_metadata(attribs: dict, path: str) -> dict:
     return meta
 
 
+def max_pixels() -> int:
+    """The pixel-count limit: ``$MRTOOL_MAX_PIXELS`` (set by ``mrtool --max-pixels``), else
+    `DEFAULT_MAX_PIXELS`. UsageError naming the variable when it is not a whole number >= 1."""
+    value = os.environ.get(ENV_MAX_PIXELS, "").strip()
+    if not value:
+        return DEFAULT_MAX_PIXELS
+    try:
+        limit = int(value)
+    except ValueError:
+        limit = 0
+    if limit < 1:
+        raise UsageError(f"{ENV_MAX_PIXELS}={value!r}: use a whole number of pixels >= 1 "
+                         f"(default {DEFAULT_MAX_PIXELS} = 16384 x 16384)")
+    return limit
+
+
+def configure_max_pixels(limit: int | None) -> None:
+    """`mrtool --max-pixels N`: the limit for this process and the worker processes it starts."""
+    if limit is not None:
+        os.environ[ENV_MAX_PIXELS] = str(int(limit))
+    max_pixels()   # a bad environment value is refused at once, before any work
+
+
+#: The largest image read so far in this process (path, width, height, channels): an
+#: out-of-memory error names it (mrtool.cli's handler).
+LARGEST_READ: dict = {}
+
+
+def _gib(width: int, height: int, channels: int) -> str:
+    """The size of an image held as float32, in words (for messages)."""
+    n = width * height * channels * 4
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{max(n / 2**20, 0.1):.1f} MiB"
+
+
+def _check_size(path: str, width: int, height: int, channels: int) -> None:
+    limit = max_pixels()
+    if width * height > limit:
+        raise InputError(
+            f"{path}: {width}x{height} pixels ({width * height / 1e6:.3g} Mpixels, "
+            f"{_gib(width, height, channels)} as float) is above the limit of {limit} pixels; "
+            f"raise it with --max-pixels or {ENV_MAX_PIXELS} if this machine has the memory")
+    if width * height >= LARGEST_READ.get("pixels", 0):
+        LARGEST_READ.update(path=path, width=width, height=height, channels=channels,
+                            pixels=width * height)
+
+
+def memory_hint() -> str:
+    """What an out-of-memory error should say: the largest input and its size, when known."""
+    if not LARGEST_READ:
+        return "out of memory"
+    d = LARGEST_READ
+    return (f"out of memory working on {d['path']} ({d['width']}x{d['height']}, "
+            f"{d['channels']} channels, {_gib(d['width'], d['height'], d['channels'])} as float); "
+            f"lower --max-pixels / {ENV_MAX_PIXELS} to refuse such inputs up front")
+
+
 def _check_readable(path: str) -> None:
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file")
@@ -239,7 +302,17 @@ def read_image(path) -> Image:
             pixels = spec = None
         else:
             spec = inp.spec()
-            pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+            try:
+                _check_size(path, spec.width, spec.height, spec.nchannels)   # before any pixel
+                pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+            except MemoryError:
+                inp.close()
+                raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
+                                  f"pixels ({spec.nchannels} channels, "
+                                  f"{_gib(spec.width, spec.height, spec.nchannels)} as float)") from None
+            except BaseException:
+                inp.close()
+                raise
             err = inp.geterror() if pixels is None or inp.has_error else ""
             inp.close()
     if inp is None:
@@ -264,6 +337,27 @@ def read_image(path) -> Image:
         metadata=_parse_metadata(attribs, path),
         path=path,
     )
+
+
+def made_by_mrtool(path) -> bool:
+    """True when ``path`` is an image whose header carries mrtool's metadata (``mrtool:version``,
+    written into every file mrtool makes). Reads the header only, never the pixels; False for
+    anything that is not a readable image."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        return False
+    oiio = _oiio()
+    with _captured_stderr():
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            oiio.geterror()
+            return False
+        attribs = {a.name: a.value for a in inp.spec().extra_attribs}
+        inp.close()
+    try:
+        return "version" in _parse_metadata(attribs, path)
+    except InputError:
+        return False
 
 
 def _first_line(text: str) -> str:
@@ -378,11 +472,152 @@ def check_writable(path) -> None:
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
+        up = folder
+        while up and not os.path.lexists(up) and os.path.dirname(up) != up:
+            up = os.path.dirname(up)
+        if os.path.lexists(up) and not os.path.isdir(up):   # -o depth.png/ao.png, depth.png a file
+            raise OutputError(f"{path}: {up} is a file, not a folder")
         raise OutputError(f"{path}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(f"{path}: folder {folder} is not writable")
     if os.path.isdir(path):
         raise OutputError(f"{path}: is a directory")
+
+
+#: The temporary file of an output being written: ``.{stem}.{pid}.{random}.mrtool-tmp{ext}``
+#: beside it (hidden, same folder so that the rename is atomic). The pid lets a later write of the
+#: same output remove what a killed writer left (`remove_stale_temps`).
+TEMP_MARK = ".mrtool-tmp"
+#: A temporary file from before temp names carried a pid is stale when older than this (a temp
+#: file only lives during one file write, seconds even for the largest outputs).
+UNTAGGED_TEMP_AGE_S = 3600.0
+
+
+def temp_prefix(path) -> tuple[str, str]:
+    """(prefix, suffix) for `tempfile.mkstemp` of an output's temporary file in its folder."""
+    stem, ext = os.path.splitext(os.path.basename(os.fspath(path)))
+    return f".{stem}.{os.getpid()}.", f"{TEMP_MARK}{ext}"
+
+
+def _process_start(pid: int) -> float | None:
+    """When process `pid` started (seconds since the epoch), from /proc; None if unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        with open("/proc/stat", encoding="ascii") as f:
+            btime = next(int(line.split()[1]) for line in f if line.startswith("btime "))
+        return btime + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def pid_alive(pid: int) -> bool:
+    """True while process `pid` runs. A zombie (killed, its parent not yet reaped by init: kill -9
+    of a build's process group leaves its workers so for a moment) counts as gone."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True                      # alive, another user's
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _temp_is_stale(pid: int | None, mtime: float) -> bool:
+    import time
+
+    if pid is None:
+        return time.time() - mtime > UNTAGGED_TEMP_AGE_S
+    if pid == os.getpid():
+        return False
+    if not pid_alive(pid):
+        return True                      # its writer is gone
+    start = _process_start(pid)
+    return start is not None and mtime < start - 1.0   # the pid was reused since
+
+
+def remove_stale_temps(path) -> list[str]:
+    """Remove the temporary files an earlier, killed write of the output `path` left beside it:
+    those whose writing process is gone, or that are older than the process now holding that pid.
+    A live writer's file is left alone. Returns the names removed."""
+    import re
+
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(path))
+    pattern = re.compile(r"^\." + re.escape(stem) + r"\.(?:(\d+)\.)?[A-Za-z0-9_]{6,}"
+                         + re.escape(TEMP_MARK + ext) + "$")
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        m = pattern.match(name)
+        if not m:
+            continue
+        full = os.path.join(folder, name)
+        try:
+            mtime = os.lstat(full).st_mtime
+            if _temp_is_stale(int(m[1]) if m[1] else None, mtime):
+                os.unlink(full)
+                removed.append(name)
+        except OSError:
+            continue
+    return removed
+
+
+def check_creatable(path) -> None:
+    """Like `check_writable` for an output whose missing folders will be made (``mrtool build``):
+    OutputError naming the path in the way when the nearest existing folder above is a file or
+    not writable, or the output itself is a folder."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: is a directory")
+    up = os.path.dirname(os.path.abspath(path))
+    while not os.path.lexists(up) and os.path.dirname(up) != up:
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise OutputError(f"{path}: {up} is a file, not a folder")
+    if not os.access(up, os.W_OK):
+        raise OutputError(f"{path}: folder {up} is not writable")
+
+
+def same_file(a, b) -> bool:
+    """True when paths `a` and `b` name one file: `os.path.samefile` when both exist (hard links,
+    symlinks, ``./``), else the same path once `..` and symlinks are resolved."""
+    a, b = os.fspath(a), os.fspath(b)
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
+    """Before any work: every output can be written (`check_writable`), none is one of the
+    inputs, and no two outputs are the same file.
+
+    ``outputs`` / ``inputs``: {what the user typed it as (option or argument name): path or None}.
+    UsageError naming both for an output that is an input (it would be overwritten by its own
+    result) or two outputs that collide; OutputError for an output that cannot be written.
+    """
+    outs = [(k, os.fspath(v)) for k, v in outputs.items() if v is not None]
+    ins = [(k, os.fspath(v)) for k, v in (inputs or {}).items() if v is not None]
+    for i, (opt, out) in enumerate(outs):
+        for label, inp in ins:
+            if same_file(out, inp):
+                raise UsageError(f"{opt} {out}: is also an input ({label} {inp}); refusing to "
+                                 f"overwrite an input with its own result: write to another file")
+        for opt2, out2 in outs[:i]:
+            if same_file(out, out2):
+                raise UsageError(f"{opt} {out} and {opt2} {out2} are the same file, given for "
+                                 f"two outputs; outputs must be different files")
+    for _opt, out in outs:
+        check_writable(out)
 
 
 @contextlib.contextmanager
@@ -395,8 +630,7 @@ def atomic_output(path):
     path = os.fspath(path)
     check_writable(path)
     folder = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    stem, ext = os.path.splitext(base)
+    prefix, suffix = temp_prefix(path)
     # Ctrl-C or SIGTERM between creating the temporary file and entering the clean-up block would
     # leave it behind: hold both signals back until the block is in force (they arrive right after).
     held = {signal.SIGINT, signal.SIGTERM}
@@ -404,7 +638,7 @@ def atomic_output(path):
     tmp = None
     try:
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".mrtool-tmp{ext}", dir=folder)
+            fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
         except OSError as exc:
             raise OutputError(f"{path}: cannot create a file in {folder} ({exc.strerror})") from None
         os.close(fd)
@@ -414,6 +648,8 @@ def atomic_output(path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        tmp = None
+        remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
     except BaseException:
         if tmp is not None:
             with contextlib.suppress(OSError):
@@ -421,6 +657,15 @@ def atomic_output(path):
         raise
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def write_text(path, text: str) -> Path:
+    """Write a text file (UTF-8, ``\n`` line ends) atomically: the old file or the whole new one."""
+    path = os.fspath(path)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+    return Path(path)
 
 
 def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None = None,
@@ -438,7 +683,8 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
     fmt, holds = output_format(path)
     bits = str(bits)
     if bits not in holds:
-        raise OutputError(f"{path}: {fmt.upper()} cannot hold {bits}-bit pixels; it holds {' or '.join(holds)}")
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise OutputError(f"{path}: {fmt.upper()} cannot hold {shown} pixels; it holds {' or '.join(holds)}")
     arr = _as_hwc(pixels)
     nch = arr.shape[2]
     if channels is None:
@@ -492,7 +738,7 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
     try:
         if not out.open(tmp, spec):
             raise OutputError(f"{path}: cannot open for writing ({_first_line(out.geterror())})")
-        # Always (H, W, C): a 2-D array is silently scrambled by write_image (NOTES.md).
+        # Always (H, W, C): OpenImageIO's write_image silently scrambles a 2-D array.
         if not out.write_image(data):
             raise OutputError(f"{path}: write failed ({_first_line(out.geterror())})")
     finally:
@@ -512,7 +758,7 @@ def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> 
         header[META_PREFIX + key] = value
     if colorspace:
         header["oiio:ColorSpace"] = colorspace
-    # Contiguous 2-D planes: OpenEXR writes non-contiguous arrays wrongly (NOTES.md).
+    # Contiguous 2-D planes: the OpenEXR binding writes non-contiguous arrays wrongly.
     planes = {name: np.ascontiguousarray(data[:, :, i]) for i, name in enumerate(channels)}
     try:
         with OpenEXR.File(header, planes) as exr:

@@ -5,8 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mrtool.combine import Layer, combine, is_whole, normal_from_slopes, slopes_from_normals
+from mrtool import maps
+from mrtool.combine import combine, is_whole
 from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 
 TAU = 2 * np.pi
 
@@ -111,8 +113,8 @@ def test_derivative_on_same_grid_is_exact_slope_sum():
     a = random_layer(8, 8, 1, wn=1.0, wd=1.0)
     b = random_layer(8, 8, 2, wn=0.5, wd=0.5)
     out = combine([a, b], normals="derivative")
-    p = slopes_from_normals(a.normal) + 0.5 * slopes_from_normals(b.normal)
-    np.testing.assert_allclose(out.normal, normal_from_slopes(p), atol=1e-6)
+    (pa, qa), (pb, qb) = maps.slopes_from_normals(a.normal), maps.slopes_from_normals(b.normal)
+    np.testing.assert_allclose(out.normal, maps.normals_from_slopes(pa + 0.5 * pb, qa + 0.5 * qb), atol=1e-6)
 
 
 def test_ao_multiply_and_min_are_exact():
@@ -236,7 +238,7 @@ def test_invariants(seed, k, tile, wd, wn, offset, normals, ao):
     assert np.all(out.normal[..., 2] > 0)
     np.testing.assert_allclose(np.linalg.norm(out.normal, axis=-1), 1, atol=1e-5)
     # Shift in, shift out: the output shifted by k texels reads layer a at k and b at tile * k.
-    a2 = Layer(np.roll(a.normal, k, axis=1), np.roll(a.ao, k, axis=1), np.roll(a.depth, k, axis=1), a.depth_scale)
+    a2 = Layer(normal=np.roll(a.normal, k, axis=1), ao=np.roll(a.ao, k, axis=1), depth=np.roll(a.depth, k, axis=1), depth_scale=a.depth_scale)
     kb = tile * k
     b2 = Layer(np.roll(b.normal, kb, axis=1), np.roll(b.ao, kb, axis=1), np.roll(b.depth, kb, axis=1),
                b.depth_scale, wn=wn, wd=wd, tile=tile)

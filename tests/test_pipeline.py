@@ -360,7 +360,7 @@ def _with(path, value):
     ("materials.m.layers.0.wieght", 1, r"materials\.m\.layers\[0\]: unknown key 'wieght'; "
                                        r"allowed here: derive, source, tile, wd, wn"),
     ("materials.m.bits", 32, r"materials\.m\.bits: 32 is not allowed; allowed: 8, 16"),
-    ("materials.m.bits", "float", r"a \.png file cannot hold float-bit pixels; allowed for "
+    ("materials.m.bits", "float", r"a \.png file cannot hold float pixels; allowed for "
                                   r"\.png: 8, 16"),
     ("materials.m.ao", "max", r"materials\.m\.ao: 'max' is not allowed; allowed: multiply, min, "
                               r"rebake, none"),

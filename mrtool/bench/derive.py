@@ -58,7 +58,7 @@ def data_root():
     """shared/data/textures beside the repository (512 texels) if present, else fixtures/ (256)."""
     shared = os.path.join(os.path.dirname(_repo_root()), "shared", "data", "textures")
     if os.path.isdir(shared):
-        return shared, "../shared/data/textures (512x512)"
+        return shared, "the shared texture set beside the repository (512x512)"
     return os.path.join(_repo_root(), "fixtures"), "fixtures/ (256x256 copies)"
 
 
@@ -131,9 +131,10 @@ def naive(pixels):
 
 def mrtool_method(pixels, preset=None, detail=None, levels=255, light=None):
     from mrtool import derive as dv
+    from mrtool import maps
 
     d, _ = dv.derive(pixels, levels=levels, preset=preset, detail=detail, depth_scale=1.0, light=light)
-    return d, dv.depth_slopes(d, 1.0)
+    return d, maps.depth_slopes(d, 1.0)
 
 
 def pearson(a, b):
@@ -152,7 +153,8 @@ def best_scale_error(slopes, ref):
     normals ``ref``, at the best scale (golden-section search on log scale)."""
     import numpy as np
 
-    from mrtool.derive import minimise_1d, normals_from_slopes
+    from mrtool.derive import minimise_1d
+    from mrtool.maps import normals_from_slopes
 
     p, q = slopes
     ref = np.asarray(ref, np.float64)
@@ -455,9 +457,9 @@ def _corpus_methods(photo):
 def _normal_error(height, ref):
     """Mean angular error (degrees) of the normals of a height (white = high) against ``ref`` at
     the best depth scale, on every NORMAL_STRIDE-th texel."""
-    from mrtool import derive as dv
+    from mrtool import maps
 
-    p, q = dv.depth_slopes(1.0 - height, 1.0)
+    p, q = maps.depth_slopes(1.0 - height, 1.0)
     sub = (slice(None, None, NORMAL_STRIDE), slice(None, None, NORMAL_STRIDE))
     return best_scale_error((p[sub], q[sub]), ref[sub])[0]
 

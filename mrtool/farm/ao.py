@@ -21,12 +21,12 @@ addition (4 bytes/texel: mrtool.ao's int32 sums), 4 bytes/texel back.
 
 from __future__ import annotations
 
-import math
 from concurrent.futures import CancelledError
 
 import numpy as np
 
 from mrtool.errors import MrtoolError, UsageError
+from mrtool.maps import check_depth_scale
 
 #: Bytes of worker memory per texel one share needs at its peak: peak RSS of bake_ao_partial
 #: over 25 of 50 azimuths on a 1024^2 map, one thread, measured 26.3 above the process's base,
@@ -66,10 +66,10 @@ def add_partials(a, b):
 
 
 def _partial(depth, depth_scale, directions, indices, near_steps):
-    from mrtool import ao
-    from mrtool.farm.executor import _configure_threads
+    from mrtool import ao, threads
+    from mrtool.farm.scheduler import worker_slots
 
-    _configure_threads()
+    threads.configure_shared(worker_slots())
     return ao.bake_ao_partial(depth, depth_scale, directions, indices, near_steps=near_steps)
 
 
@@ -89,12 +89,7 @@ def _check(depth, depth_scale, directions):
         raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
     if not np.all(np.isfinite(d)):
         raise UsageError(f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values")
-    try:
-        s = float(depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not math.isfinite(s) or s < 0:
-        raise UsageError(f"depth scale must be a finite number >= 0, got {depth_scale!r}")
+    check_depth_scale(depth_scale)
     if (isinstance(directions, bool) or not isinstance(directions, (int, np.integer))
             or not ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"directions must be an integer from {ao.MIN_DIRECTIONS} to "
@@ -190,6 +185,15 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
                      depth_bytes=int(d.nbytes), share_bytes=share_bytes,
                      result_bytes=int(ao.nbytes))
     return ao
+
+
+def baker(scheduler):
+    """A function with ``mrtool.ao.bake_ao``'s signature that bakes on the cluster ``scheduler``
+    names (see ``bake_ao_on``): what the command line hands to ``mrtool.tasks.ao.bake_ao``."""
+    def bake(depth, depth_scale, *, directions=50, filtered=True):
+        return bake_ao_on(scheduler, depth, depth_scale, directions=directions, filtered=filtered)
+
+    return bake
 
 
 def bake_ao_on(scheduler, depth, depth_scale, *, directions=50, filtered=True, parts=None):

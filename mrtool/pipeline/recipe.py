@@ -20,7 +20,12 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from mrtool.combine import AO_MODES as COMBINE_AO_MODES
+from mrtool.combine import NORMAL_MODES
+from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import InputError
+from mrtool.io import BITS
+from mrtool.layers import LayerSpec
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -31,19 +36,21 @@ DEFAULT_CACHE = ".mrtool-cache"
 DEFAULT_OUT = "out"
 #: Default physical depth of d = 1 in tile widths (docs/conventions.md: typical 0.02 to 0.2).
 DEFAULT_DEPTH_SCALE = 0.05
+#: The one depth-scale rule's upper bound (mrtool.maps.MAX_DEPTH_SCALE; kept here as a copy because
+#: loading a recipe imports no numpy; tests/hostile/test_messages.py checks that they agree).
+MAX_DEPTH_SCALE = 1e6
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
 DEFAULT_AO_DIRECTIONS = 50
 
-BITS = ("8", "16", "half", "float")
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
-AO_MODES = ("multiply", "min", "rebake", "none")
-NORMAL_MODES = ("weighted", "derivative", "from-depth")   # "weighted" is Eq. 1
-GREEN = ("opengl", "directx")
+AO_MODES = COMBINE_AO_MODES + ("none",)
+# Copies of lists whose owners import numpy, which a no-op build must not load
+# (tests/test_pipeline_real.py); tests/test_cli_lists.py checks each against its owner.
+GREEN = ("opengl", "directx")                                               # mrtool.maps.CONVENTIONS
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
-DETAIL_BANDS = ("fine", "medium", "large", "huge")      # mrtool.derive.BANDS (derive --detail)
+MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")        # mrtool.preview.meshes.BUILTIN_MESHES
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
-MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")   # mrtool.preview.meshes.BUILTIN_MESHES
 MESH_EXTS = (".obj",)
 
 
@@ -80,24 +87,9 @@ class Source:
 
 
 @dataclass(frozen=True)
-class Layer:
-    source: str
-    wn: float = 1.0      # normal weight, Eq. 1, >= 0
-    wd: float = 1.0      # depth weight, Eq. 2, >= 0
-    tile: float = 1.0    # tile factor, > 0
-    derive: dict = field(default_factory=dict)   # per-layer derive overrides
-    where: str = ""      # recipe key, for messages
-
-    @property
-    def unused(self) -> bool:
-        """A layer with both weights zero contributes nothing to Eqs. 1-2 and is never read."""
-        return self.wn == 0.0 and self.wd == 0.0
-
-
-@dataclass(frozen=True)
 class Material:
     name: str
-    layers: tuple[Layer, ...]
+    layers: tuple[LayerSpec, ...]   # path: the name of the layer's [sources] entry
     out: str
     bits: str
     depth_scale: float = DEFAULT_DEPTH_SCALE
@@ -113,7 +105,7 @@ class Material:
     where: str = ""
 
     @property
-    def active_layers(self) -> tuple[Layer, ...]:
+    def active_layers(self) -> tuple[LayerSpec, ...]:
         return tuple(layer for layer in self.layers if not layer.unused)
 
 
@@ -147,6 +139,7 @@ class Recipe:
     sources: dict[str, Source]
     materials: dict[str, Material]
     previews: dict[str, Preview]
+    write_root: str = ""               # every output resolves inside it ("" with allow_outside)
 
     @property
     def targets(self) -> list[str]:
@@ -177,13 +170,15 @@ class _Table:
 
     def error(self, message: str, key: str | None) -> RecipeError:
         where = self.where if key is None else (f"{self.where}.{key}" if self.where else key)
-        return RecipeError(f"recipe {self.name}: {where}: {message}")
+        # the document's own top level has no key: no empty "recipe x: : ..." field
+        return RecipeError(f"recipe {self.name}: {where}: {message}" if where
+                           else f"recipe {self.name}: {message}")
 
     def has(self, key: str) -> bool:
         return key in self.data
 
     def get(self, key: str, kind: str, default=None, *, choices=None, minimum=None,
-            above=None, required=False):
+            above=None, maximum=None, required=False):
         self.seen.add(key)
         if key not in self.data:
             if required:
@@ -241,6 +236,8 @@ class _Table:
             raise self.error(f"must be >= {minimum:g}, got {raw!r}", key)
         if above is not None and _num(value) is not None and _num(value) <= above:
             raise self.error(f"must be > {above:g}, got {raw!r}", key)
+        if maximum is not None and _num(value) is not None and _num(value) > maximum:
+            raise self.error(f"must be <= {maximum:g}, got {raw!r}", key)
         return value
 
     def done(self) -> None:
@@ -263,13 +260,48 @@ def _typename(value) -> str:
             int: "an integer", float: "a number"}.get(type(value), type(value).__name__)
 
 
-def _path(table: _Table, root: str, key: str, exts=IMAGE_EXTS, required=False) -> str | None:
+def _path(table: _Table, root: str, key: str, exts=IMAGE_EXTS, required=False,
+          expand=True) -> str | None:
     value = table.get(key, "str", required=required)
     if value is None:
         return None
+    if "\0" in value:
+        raise table.error(f"{value!r} holds a NUL character, which no file name can", key)
     if exts and os.path.splitext(value)[1].lower() not in exts:
         raise table.error(f"{value!r} has an unsupported extension; allowed: {', '.join(exts)}", key)
-    return os.path.normpath(os.path.join(root, os.path.expanduser(value)))
+    if not expand and value.startswith("~"):
+        raise table.error(f"{value!r}: an output path is relative to the recipe's folder and "
+                          f"'~' is not expanded in it; write the path out (and see [build] root)",
+                          key)
+    return os.path.normpath(os.path.join(root, os.path.expanduser(value) if expand else value))
+
+
+def resolved(path: str) -> str:
+    """`path` with `..` and every symlinked folder resolved, the last component kept as written.
+
+    The last component is not followed: writing an output replaces a symlink there by a file
+    (atomic rename), it never writes through it.
+    """
+    folder, base = os.path.split(os.path.abspath(path))
+    return os.path.join(os.path.realpath(folder), base) if base else os.path.realpath(folder)
+
+
+def inside(path: str, root: str) -> bool:
+    """True when the resolved `path` is `root` or lies below it (`root` already resolved)."""
+    try:
+        return os.path.commonpath([resolved(path), root]) == root
+    except ValueError:   # another drive (Windows), or relative vs absolute
+        return False
+
+
+def confine(path: str, root: str, *, recipe: str, key: str, written: str) -> None:
+    """RecipeError unless the output `path` resolves inside `root` (issue 13: a recipe writes only
+    inside its project). `written`: the value as the recipe holds it, for the message."""
+    if not inside(path, root):
+        raise RecipeError(
+            f"recipe {recipe}: {key}: {written!r} resolves to {resolved(path)}, outside "
+            f"{root}; a build writes only inside the recipe's folder (set [build] root to a folder "
+            f"above it, or pass --allow-outside, to write elsewhere)")
 
 
 def _name_ok(table: _Table, name: str) -> None:
@@ -282,8 +314,16 @@ def _name_ok(table: _Table, name: str) -> None:
 # the schema
 
 
-def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
-    """Validate a parsed TOML document. `path` is the recipe file; `cache` overrides [build] cache."""
+def parse_recipe(data: dict, path: str, *, cache: str | None = None,
+                 allow_outside: bool = False) -> Recipe:
+    """Validate a parsed TOML document. `path` is the recipe file; `cache` overrides [build] cache.
+
+    Every output (materials' and previews' `out`, and `[build] out`) must resolve inside the write
+    root: `[build] root` when the recipe sets it (relative to the recipe's folder), else the
+    recipe's folder, after resolving `..` and symlinked folders. `allow_outside` lifts the rule
+    (`mrtool build --allow-outside`). The cache folder is mrtool's own and may be anywhere (a
+    shared farm cache, docs/farm.md).
+    """
     path = os.path.abspath(path)
     root = os.path.dirname(path)
     name = os.path.basename(path)
@@ -295,10 +335,26 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
         raise build.error(f"schema {schema} is not supported; this mrtool reads schema "
                           f"{SCHEMA_VERSION}", "schema")
     cache_dir = build.get("cache", "str", DEFAULT_CACHE)
-    out_dir = build.get("out", "str", DEFAULT_OUT)
+    out_raw = build.get("out", "str", DEFAULT_OUT)
+    root_raw = build.get("root", "str", None)
     build.done()
     cache_dir = os.path.normpath(os.path.join(root, os.path.expanduser(cache or cache_dir)))
-    out_dir = os.path.normpath(os.path.join(root, os.path.expanduser(out_dir)))
+    # `~` is expanded in [build] root only: that key exists to be set on purpose; in an output
+    # path it is an ordinary folder name (a recipe from elsewhere must not reach the home folder)
+    if out_raw.startswith("~"):
+        raise build.error(f"{out_raw!r}: an output folder is relative to the recipe's folder and "
+                          f"'~' is not expanded in it; write the path out (and see [build] root)",
+                          "out")
+    out_dir = os.path.normpath(os.path.join(root, out_raw))
+    write_root = os.path.realpath(os.path.join(root, os.path.expanduser(root_raw or ".")))
+    if root_raw is not None and not os.path.isdir(write_root):
+        raise build.error(f"{root_raw!r} ({write_root}) is not an existing folder", "root")
+
+    def check_out(out: str, key: str, written: str) -> None:
+        if not allow_outside:
+            confine(out, write_root, recipe=name, key=key, written=written)
+
+    check_out(out_dir, "build.out", out_raw)
 
     sources = {}
     for sname, sdata in top.get("sources", "table", {}).items():
@@ -342,7 +398,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
         where = f"materials.{mname}"
         t = _Table(name, where, mdata)
         _name_ok(t, mname)
-        out = _path(t, root, "out") or os.path.join(out_dir, f"{mname}.png")
+        out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{mname}.png")
+        check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
         ext = os.path.splitext(out)[1].lower()
         bits = t.get("bits", "bits", _default_bits(ext))
         bake = _Table(name, f"{where}.bake", t.get("bake", "table", {}))
@@ -361,8 +418,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
             if src not in sources:
                 raise lt.error(f"unknown source {src!r}; declared sources: "
                                f"{', '.join(sources) or '(none)'}", "source")
-            layers.append(Layer(
-                source=src,
+            layers.append(LayerSpec(
+                path=src,
                 wn=lt.get("wn", "float", 1.0, minimum=0.0),
                 wd=lt.get("wd", "float", 1.0, minimum=0.0),
                 tile=lt.get("tile", "float", 1.0, above=0.0),
@@ -376,7 +433,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
                           "color")
         mat = Material(
             name=mname, layers=tuple(layers), out=out, bits=bits,
-            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0),
+            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "str", "multiply", choices=AO_MODES),
             ao_rescale=t.get("ao_rescale", "bool", False),
             normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
@@ -411,7 +469,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
                 raise t.error(f"{mesh!r} is neither a built-in mesh ({', '.join(MESH_NAMES)}) "
                               f"nor a mesh file ({', '.join(MESH_EXTS)})", "mesh")
             mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
-        out = _path(t, root, "out") or os.path.join(out_dir, f"{pname}.png")
+        out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{pname}.png")
+        check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
         color = t.get("color", "str")
         if color is not None and color not in sources:
             raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
@@ -423,7 +482,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
             fov=t.get("fov", "float", None, above=0.0),
             light=t.get("light", "vec3"),
             tile=t.get("tile", "float", 1.0, above=0.0),
-            depth_scale=t.get("depth_scale", "float", None, above=0.0),
+            depth_scale=t.get("depth_scale", "float", None, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),
             shadows=t.get("shadows", "bool", True),
             spp=t.get("spp", "int", 1, minimum=1),
@@ -449,7 +509,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None) -> Recipe:
                               f"of {outs[target.out]}")
         outs[target.out] = target.where
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
-                  materials=materials, previews=previews)
+                  materials=materials, previews=previews,
+                  write_root="" if allow_outside else write_root)
 
 
 def _derive_table(name: str, where: str, data: dict) -> dict:
@@ -479,12 +540,13 @@ def _check_bits(t: _Table, ext: str, bits: str) -> None:
     ok = {".png": ("8", "16"), ".jpg": ("8",), ".jpeg": ("8",), ".exr": ("half", "float"),
           ".tif": BITS, ".tiff": BITS}[ext]
     if bits not in ok:
-        raise t.error(f"a {ext} file cannot hold {bits}-bit pixels; allowed for {ext}: "
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise t.error(f"a {ext} file cannot hold {shown} pixels; allowed for {ext}: "
                       f"{', '.join(ok)}", "bits")
 
 
-def load_recipe(path: str, *, cache: str | None = None) -> Recipe:
+def load_recipe(path: str, *, cache: str | None = None, allow_outside: bool = False) -> Recipe:
     """Read and validate a recipe file (TOML through mrtool.io.read_toml)."""
     from mrtool.io import read_toml
 
-    return parse_recipe(read_toml(path), path, cache=cache)
+    return parse_recipe(read_toml(path), path, cache=cache, allow_outside=allow_outside)

@@ -7,7 +7,7 @@ through :mod:`mrtool.preview.relief`.
 The depth field
 ---------------
 Each depth layer is the bilinear interpolation of its texel centres, repeated toroidally (the same
-surface the AO ground truth uses, CONVENTIONS.md). In a layer's cell coordinates X = s W - 1/2,
+surface the AO ground truth uses, docs/conventions.md). In a layer's cell coordinates X = s W - 1/2,
 Y = (1 - t) H - 1/2, texel (row, col) sits at (X, Y) = (col, row) and cell (r, c) spans
 [c, c + 1] x [r, r + 1]. A ray is parametrised by its depth d (0 = the polygon, 1 = deepest):
 X(d) = X0 + kx d, Y(d) = Y0 + ky d. Along a ray, inside one cell, the bilinear patch is a quadratic
@@ -26,8 +26,13 @@ d = 1, then `refine` bisections between the last sample above and the first belo
 
 import math
 
-import numba as nb
 import numpy as np
+
+from mrtool import jit as _jit
+from mrtool.threads import import_numba
+
+nb = import_numba()
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 
 #: Direction bias (texel units) when locating the cell of a point on a cell boundary, so that the
 #: cell the ray is entering is taken. Far below any texel, far above float64 rounding of X ~ 1e5.

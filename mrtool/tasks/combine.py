@@ -26,32 +26,6 @@ def _check_green(green: str, option: str = "--green") -> str:
     return green
 
 
-def _check_depth_scale(depth_scale) -> float:
-    try:
-        s = float(depth_scale)
-    except (TypeError, ValueError):
-        s = float("nan")
-    if not (math.isfinite(s) and s > 0):
-        raise UsageError(
-            f"--depth-scale must be a number > 0 (the depth of d = 1 in tile widths, typically "
-            f"0.02 to 0.2), got {depth_scale!r}"
-        )
-    return s
-
-
-def _same_file(a, b) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.abspath(a) == os.path.abspath(b)
-
-
-def _refuse_overwrite(out, inputs, what="input") -> None:
-    for p in inputs:
-        if p is not None and _same_file(out, p):
-            raise UsageError(f"output {out} is also an {what}; write to another file")
-
-
 def content_hash(image) -> str:
     """SHA-256 (first HASH_DIGITS hex digits) of the file an image was read from."""
     from mrtool import io
@@ -113,17 +87,12 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     """
     from mrtool import io, maps
 
-    s = _check_depth_scale(depth_scale)
+    s = maps.check_depth_scale(depth_scale, "--depth-scale")
     _check_green(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
-    _refuse_overwrite(out, (normal, depth, ao))
-    if bake_ao:
-        from mrtool.combine import ao_api
-
-        ao_api()
-    if sheet is not None:
-        _refuse_overwrite(sheet, (normal, depth, ao, out))
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -164,9 +133,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     elif bake_ao:
         import numpy as np
 
-        from mrtool.combine import ao_api
+        from mrtool import ao as ao_lib
 
-        a = np.asarray(ao_api().bake_ao(d, s), np.float32)
+        a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
         ao_src = "baked"
         params["ao"] = {"baked": True, "directions": 50, "filtered": True}
     else:
@@ -225,7 +194,7 @@ def parse_size(size):
 def _read_layer(spec):
     """Read one packed relief layer (never called for a layer whose weights are both zero)."""
     from mrtool import io, maps
-    from mrtool.combine import Layer
+    from mrtool.layers import Layer
 
     img = io.read_image(spec.path)
     if img.pixels.shape[2] != 4:
@@ -269,14 +238,11 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     if normals not in lib.NORMAL_MODES:
         raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
     shape = parse_size(size)
-    if ao == "rebake" or ao_rescale:
-        lib.ao_api()
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)
-    _refuse_overwrite(out, [sp.path for sp in used], "input layer")
-    if sheet is not None:
-        _refuse_overwrite(sheet, [sp.path for sp in used] + [out], "input layer or the output")
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
     read = [_read_layer(sp) for sp in used]
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
@@ -319,11 +285,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     outs = [p for p in (normal, depth, ao) if p is not None]
     if not outs:
         raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao")
-    for i, p in enumerate(outs):
-        _refuse_overwrite(p, [src], "input")
-        for q in outs[i + 1:]:
-            if _same_file(p, q):
-                raise UsageError(f"{p} is given for two outputs; give each its own file")
+    io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao}, {"RELIEF": src})
     img = io.read_image(src)
     if img.pixels.shape[2] != 4:
         raise InputError(

@@ -1,0 +1,91 @@
+"""Options and output helpers shared by several command groups of ``mrtool.cli``."""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+from ..errors import UsageError
+from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
+
+#: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
+#: test_cli_lists.py checks each against its owner.
+GREEN_CHOICES = ("opengl", "directx")                                       # mrtool.maps.CONVENTIONS
+SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
+
+
+def bits_option(f):
+    return click.option(
+        "--bits", type=click.Choice(BITS_CHOICES), default=None,
+        help="Pixel type of the output: 8 or 16 (PNG, TIFF), half (EXR), float (TIFF, EXR). "
+             "Default: the input's, or the nearest the output format holds.",
+    )(f)
+
+
+def green_option(f):
+    return click.option(
+        "--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
+        help="Normal map green channel: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal).",
+    )(f)
+
+
+def output_option(f):
+    return click.option("-o", "--output", "output", required=True, metavar="FILE",
+                        help="Output file; its extension chooses the format (.png .tif .exr).")(f)
+
+
+def scheduler_option(f):
+    """--scheduler ADDRESS (issue 8): run on a Dask cluster; MRTOOL_SCHEDULER is the default."""
+    return click.option(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, HOST[:PORT] "
+             "or a scheduler file; default: $MRTOOL_SCHEDULER; 'none': run here). Needs "
+             "mrtool[farm]; see docs/farm.md.",
+    )(f)
+
+
+def say(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def warn(messages) -> None:
+    for m in messages:
+        say(f"mrtool: warning: {m}")
+
+
+def bits_word(bits: str) -> str:
+    return f"{bits}-bit" if bits in ("8", "16") else bits
+
+
+def depth_scale_option(required):
+    return click.option(
+        "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
+        show_default=not required, metavar="S",
+        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+
+
+def parse_size(text):
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
+    return w, h
+
+
+def parse_vec3(text, option):
+    if text is None:
+        return None
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    if not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: every value must be finite (no nan or inf); expected "
+                         f"three numbers X,Y,Z, for instance 0,-2,1.5")
+    return v
