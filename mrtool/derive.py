@@ -540,30 +540,20 @@ def check_light(light, light_weight):
 
 def box_mean(x, radius, *, wrap=True):
     """Mean of x over the (2 ry + 1) x (2 rx + 1) box around each texel (H, W) float32: wrapped on
-    the torus, or mirrored at the borders (half-sample symmetric) with ``wrap=False``. Cumulative
-    sums, so the cost does not depend on the radius. radius: texels >= 0, one int or (ry, rx)."""
+    the torus, or mirrored at the borders (half-sample symmetric) with ``wrap=False``. Running
+    sums (scipy.ndimage.uniform_filter1d), so the cost does not depend on the radius. radius:
+    texels >= 0, one int or (ry, rx)."""
     import numpy as np
+    from scipy import ndimage
 
     radii = (radius, radius) if np.ndim(radius) == 0 else tuple(radius)
-    out = np.asarray(x, dtype=np.float64)
+    out = np.asarray(x, dtype=np.float32)
+    mode = "grid-wrap" if wrap else "reflect"
     for axis in (0, 1):
         r = int(radii[axis])
-        if r <= 0:
-            continue
-        n = out.shape[axis]
-        idx = np.arange(-r - 1, n + r)
-        if wrap:
-            idx = idx % n
-        else:
-            period = 2 * n
-            idx = idx % period
-            idx = np.where(idx >= n, period - 1 - idx, idx)
-        padded = np.take(out, idx, axis=axis)
-        c = np.cumsum(padded, axis=axis)
-        hi = np.take(c, np.arange(2 * r + 1, 2 * r + 1 + n), axis=axis)
-        lo = np.take(c, np.arange(0, n), axis=axis)
-        out = (hi - lo) / (2 * r + 1)
-    return out.astype(np.float32)
+        if r > 0:
+            out = ndimage.uniform_filter1d(out, 2 * r + 1, axis=axis, mode=mode)
+    return np.asarray(out, dtype=np.float32)
 
 
 def guided_filter(p, guide, radius, eps, *, wrap=True):

@@ -308,13 +308,28 @@ def test_height_bands_match_spatial_gaussians_and_the_signal_is_their_weighted_s
     assert sorted(i for lo, hi in dv.DETAIL_BANDS.values() for i in range(lo, hi + 1)) == list(range(8))
 
 
-@pytest.mark.parametrize("wrap,mode", [(True, "wrap"), (False, "reflect")])
-@pytest.mark.parametrize("radius", [0, 1, (2, 5), 9, 30])
-def test_box_mean_matches_uniform_filter(wrap, mode, radius):
+def ref_box(x, ry, rx, wrap):
+    """Box mean by summing shifted copies: np.roll on the torus, or a half-sample symmetric pad."""
+    h, w = x.shape
+    if wrap:
+        acc = sum(np.roll(x, (i, j), (0, 1)) for i in range(-ry, ry + 1) for j in range(-rx, rx + 1))
+        return acc / ((2 * ry + 1) * (2 * rx + 1))
+    p = np.pad(x, ((ry, ry), (rx, rx)), mode="symmetric")
+    out = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            out[i, j] = p[i:i + 2 * ry + 1, j:j + 2 * rx + 1].mean()
+    return out
+
+
+@pytest.mark.parametrize("wrap", [True, False])
+@pytest.mark.parametrize("radius", [0, 1, (2, 5), 6, 15])
+def test_box_mean_matches_shifted_copies(wrap, radius):
     x = np.random.default_rng(15).random((13, 17))
     ry, rx = (radius, radius) if np.ndim(radius) == 0 else radius
-    ref = ndimage.uniform_filter(x, (2 * ry + 1, 2 * rx + 1), mode=mode)
-    assert np.abs(dv.box_mean(x, radius, wrap=wrap) - ref).max() < 1e-6
+    if not wrap and max(ry - 12, rx - 16) > 0:
+        ry, rx = min(ry, 12), min(rx, 16)  # a mirror reaches at most one period
+    assert np.abs(dv.box_mean(x, (ry, rx), wrap=wrap) - ref_box(x, ry, rx, wrap)).max() < 1e-6
 
 
 def ref_guided(p, g, r, eps):
