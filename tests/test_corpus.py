@@ -120,3 +120,16 @@ def test_unknown_package_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as e:
         corpus.main(["--packages", "quake-data"])
     assert e.value.code == 2 and "unknown package" in capsys.readouterr().err
+
+
+def test_licences_from_both_copyright_formats(tmp_path):
+    dep5 = tmp_path / "a"
+    dep5.write_text("Files: *\nCopyright: x\nLicense: CC-BY-3.0\n\nFiles: b/*\nLicense: GPL-2+\n License text\n"
+                    "Files: c/*\nLicense: CC-BY-3.0\n")
+    assert corpus.licences_of(str(dep5)) == ["CC-BY-3.0", "GPL-2+"]
+    old = tmp_path / "b"
+    old.write_text("This program is free software; you can redistribute it under the terms of the GNU General\n"
+                   "Public License as published by the Free Software Foundation; either version 2\n"
+                   "of the License, or (at your option) any later version.\n")
+    assert corpus.licences_of(str(old)) == ["GPL-2+"]
+    assert corpus.licences_of(str(tmp_path / "missing")) == []

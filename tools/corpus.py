@@ -296,6 +296,28 @@ def _run(cmd, **kw):
     return subprocess.run(cmd, check=True, capture_output=True, text=True, **kw)
 
 
+def licences_of(copyright_path):
+    """Licence names of a debian/copyright file: its ``License:`` lines (machine-readable format),
+    else "GPL-N" / "GPL-N+" read from the GNU GPL notice of an older free-form file."""
+    licences = []
+    if not os.path.exists(copyright_path):
+        return licences
+    with open(copyright_path, encoding="utf-8", errors="replace") as f:
+        text = f.read()
+    for line in text.splitlines():
+        if line.startswith("License:"):
+            lic = line.split(":", 1)[1].strip()
+            if lic and lic not in licences:
+                licences.append(lic)
+    if not licences:
+        flat = " ".join(text.split())
+        m = re.search(r"GNU General Public License.{0,200}?version (\d)", flat)
+        if m:
+            later = "any later version" in flat[m.start():m.start() + 400]
+            licences.append(f"GPL-{m.group(1)}" + ("+" if later else ""))
+    return licences
+
+
 def fetch(root, package):
     """Download (if needed) and extract one package; returns its manifest entry and directory."""
     debs = os.path.join(root, "debs")
@@ -314,15 +336,7 @@ def fetch(root, package):
     if not os.path.isdir(os.path.join(dest, "usr")):
         os.makedirs(dest, exist_ok=True)
         _run(["dpkg-deb", "-x", deb, dest])
-    copyright_path = os.path.join(dest, "usr", "share", "doc", package, "copyright")
-    licences = []
-    if os.path.exists(copyright_path):
-        with open(copyright_path, encoding="utf-8", errors="replace") as f:
-            for line in f:
-                if line.startswith("License:"):
-                    lic = line.split(":", 1)[1].strip()
-                    if lic and lic not in licences:
-                        licences.append(lic)
+    licences = licences_of(os.path.join(dest, "usr", "share", "doc", package, "copyright"))
     return {"package": package, "version": version, "deb": os.path.basename(deb), "sha256": h.hexdigest(),
             "split": PACKAGES[package], "licences": licences,
             "copyright": f"/usr/share/doc/{package}/copyright"}, dest
