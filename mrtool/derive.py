@@ -1,18 +1,22 @@
 """Colour photo -> depth and normal maps; normal map <-> depth map agreement.
 
-The photo's luminance (linear light, Rec. 709 weights) is split into four frequency bands of
-detail sizes, as CrazyBump and Knald expose them, weighted per band and summed; dark means deep
-(``invert`` flips it); the sum is normalised robustly to a depth map in [0, 1]; the normal map
-follows from the depth at the chosen depth scale. Why this works at all: under sky light a
-cavity is darker the deeper it is relative to its surroundings (ambient occlusion), so
+The height estimate: image channels of the photo (``colour_channels``; the shipped presets use
+the log of linear luminance) are split into eight frequency bands (differences of Gaussians a
+factor 2 apart, ``HEIGHT_SIGMA_TILE``), weighted per band with weights fitted on about 1000 game
+materials' height maps (``PRESETS``; tools/fit_derive.py on the corpus of tools/corpus.py) and
+summed; a guided filter of the sum by itself turns speckle into plateaus (``plateaus``); dark
+means deep (``invert`` flips it); the result is normalised robustly to a depth map in [0, 1]; the
+normal map follows from the depth at the chosen depth scale. Why this works at all: under sky
+light a cavity is darker the deeper it is relative to its surroundings (ambient occlusion), so
 luminance is roughly a high-passed height, and weighting the coarser bands up undoes the
 high-pass. Albedo variation and key-light shading are what it gets wrong (docs/derive.md); a
 key light whose direction is known is integrated back (``shading_signal``, ``--light``).
 
-Bands (``BANDS``) are differences of Gaussians. Their sizes are fractions of the tile, not
-texels, so the same photo at 512 or 2048 texels gives the same relief. Filters run in the
-frequency domain: the DFT on the torus (the texture tiles), or the DCT-II with ``wrap=False``,
-which is filtering with the photo mirrored at its borders (half-sample symmetric extension).
+Band sizes are fractions of the tile, not texels, so the same photo at 512 or 2048 texels gives
+the same relief. Filters run in the frequency domain: the DFT on the torus (the texture tiles),
+or the DCT-II with ``wrap=False``, which is filtering with the photo mirrored at its borders
+(half-sample symmetric extension). The four ``BANDS`` (``decompose``, ``--detail``) are pairs of
+the eight.
 """
 
 from __future__ import annotations

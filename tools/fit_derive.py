@@ -90,9 +90,9 @@ def split_stats(root, split, cache=True):
     manifest's hash of the set's pixels)."""
     import hashlib
 
+    import corpus
     import numpy as np
 
-    import corpus
     from mrtool import derive as dv
 
     recs = [r for r in corpus.read_manifest()["sets"] if r["split"] == split]
@@ -104,7 +104,7 @@ def split_stats(root, split, cache=True):
         out["recs"] = recs
         return out
     gs, cs, base = [], [], []
-    for rec, photo, height in corpus.load_split(root, split, 256):
+    for _rec, photo, height in corpus.load_split(root, split, 256):
         g, c = set_stats(photo, height, dv.HEIGHT_CHANNELS)
         gs.append(g)
         cs.append(c)
@@ -229,15 +229,13 @@ def shipped_r(photo, height, weights, plateau):
 
 def fit(root, log=print):
     """Everything the presets are made from; returns the dict written to tools/derive_fit.json."""
-    import numpy as np
-
     import corpus
+    import numpy as np
 
     tr = split_stats(root, "train")
     va = split_stats(root, "validate")
     out = {"train_sets": len(tr["recs"]), "validate_sets": len(va["recs"]), "channels": {}, "plateau": {}}
     log(f"train {len(tr['recs'])} sets, validate {len(va['recs'])}")
-    best, best_w, best_mean = None, None, -2.0
     fits = {}
     for name, chans in CHANNEL_CANDIDATES.items():
         m = channel_mask(chans)
