@@ -337,14 +337,14 @@ def run(quick: bool = False) -> str:
 
     # (c) the corpus, when it has been built (tools/corpus.py)
     if corpus_manifest() and os.path.isdir(os.path.join(corpus_root(), "sets")):
-        results = corpus_results(splits=("validate", "test") if quick else SPLITS, limit=8 if quick else None)
+        corpus_res = corpus_results(splits=("validate", "test") if quick else SPLITS, limit=8 if quick else None)
         sheet = None
         if not quick:
             from . import figure_path
 
             sheet = figure_path("derive_corpus.jpg")
             labels = corpus_sheet(sheet)
-        lines += corpus_section(results, sheet)
+        lines += corpus_section(corpus_res, sheet)
         if sheet:
             lines += ["", "Rows: " + "; ".join(labels) + "."]
         first = corpus_sets("test")[0][1]
@@ -507,7 +507,7 @@ def corpus_section(results, sheet_path=None):
     import numpy as np
 
     m = corpus_manifest()
-    lines = ["", "### (c) the corpus: about 1400 game materials with the artists' heights (tools/corpus.py)", "",
+    lines = ["", f"### (c) the corpus: {len(m['sets'])} game materials with the artists' heights (tools/corpus.py)", "",
              "Pearson r of each method's height with the artist's height map, per set at 256x256; mean, median "
              "and the share of sets where the method beats the sRGB grey value and linear luminance. Splits: "
              "**train** = nexuiz + ufoai (weights fitted here), **validate** = redeclipse (channels and the "
