@@ -195,16 +195,18 @@ def _host_port(address: str) -> tuple[str, int] | None:
     return m["host"].strip("[]"), int(m["port"])
 
 
-def probe(address: str, timeout: float, where: str) -> None:
+def probe(address: str, timeout: float, where: str, said: float | None = None) -> None:
     """Check that a Dask scheduler answers at `address` within `timeout` seconds, with a plain
     socket. MrtoolError (one line, exit 1) for a refused port (at once), no answer, or a peer that
     does not speak the Dask protocol. tls/ws/wss addresses are checked up to the TCP connection
-    (their first words belong to the client); ucx/inproc are left to Dask."""
+    (their first words belong to the client); ucx/inproc are left to Dask. `said`: the timeout
+    the messages name (the whole contact's; default `timeout`)."""
     proto = address.split("://", 1)[0].lower()
     hp = _host_port(address)
     if proto in ("ucx", "inproc") or hp is None:
         return
     deadline = time.monotonic() + timeout
+    said = timeout if said is None else said
     try:
         sock = socket.create_connection(hp, timeout=timeout)
     except ConnectionRefusedError:
@@ -213,7 +215,7 @@ def probe(address: str, timeout: float, where: str) -> None:
                           f"that port?") from None
     except TimeoutError:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} within "
-                          f"{timeout:g} s (no answer to the connection: a firewall, or a wrong "
+                          f"{said:g} s (no answer to the connection: a firewall, or a wrong "
                           f"host?)") from None
     except OSError as exc:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} "
@@ -227,7 +229,7 @@ def probe(address: str, timeout: float, where: str) -> None:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise MrtoolError(f"{where}: {address} accepted the connection but sent no Dask "
-                                  f"handshake within {timeout:g} s: it {_NOT_DASK}")
+                                  f"handshake within {said:g} s: it {_NOT_DASK}")
             wait = left if asked_http else min(left, HANDSHAKE_WAIT_S, timeout / 3)
             sock.settimeout(wait)
             try:
@@ -284,7 +286,8 @@ def connect(spec: SchedulerSpec, *, connect_timeout: float | None = None,
     t0 = time.monotonic()
     address = spec.address or read_scheduler_file(spec, connect_timeout)
     where = f"{spec.origin} {spec.text}"
-    probe(address, connect_timeout, where)
+    # one budget for the whole contact: the scheduler file's wait, the probe and Dask's client
+    probe(address, max(0.5, connect_timeout - (time.monotonic() - t0)), where, connect_timeout)
     left = max(0.5, connect_timeout - (time.monotonic() - t0))
     try:
         client = distributed.Client(address, timeout=left, set_as_default=False)
