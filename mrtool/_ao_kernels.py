@@ -602,3 +602,72 @@ def _renamed(dispatcher, suffix):
 
 sweep_batch_serial = njit(cache=True, error_model="numpy")(_renamed(sweep_batch, "_serial"))
 accumulate_serial = njit(cache=True, error_model="numpy")(_renamed(accumulate, "_serial"))
+
+
+# Bent normals (issue 17): an extra pass over each batch's radii, only when a bent normal is asked
+# for (plain bakes never call it, so their bytes and time are unchanged).
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def accumulate_bent(acc, coef, src, slots, t):
+    """acc (3, h, w) int32 += the bent normal's quadrature terms of the azimuths b of one batch.
+
+    Per azimuth b (radii r = cos(horizon elevation) in src[slots[b]], (h, w), or (w, h) read
+    transposed when t) and coefficients coef[b] = (w_b cos phi_b, w_b sin phi_b, w_b):
+    acc[0] += w_b cos phi_b (r^3 - 1), acc[1] += w_b sin phi_b (r^3 - 1),
+    acc[2] += w_b (1 - (1 - r^2)^(3/2)), each rounded to a multiple of 2**-28 (round half up), so
+    any split of the azimuths and any thread count give the same sums.  (r^3 - 1 instead of r^3:
+    the unoccluded part integrates to 0 exactly, so open sky adds exactly 0 whatever the rounded
+    azimuths' spread; docs/ao.md.)  Tiles of ACC_TILE x ACC_TILE, every azimuth of the batch per
+    tile, so the three sums are read and written once per batch."""
+    h, w = acc.shape[1], acc.shape[2]
+    nb = slots.shape[0]
+    nty = (h + ACC_TILE - 1) // ACC_TILE
+    for ty in prange(nty):
+        y0 = ty * ACC_TILE
+        ny = min(ACC_TILE, h - y0)
+        buf = np.empty((ACC_TILE, ACC_TILE), np.float32)
+        for x0 in range(0, w, ACC_TILE):
+            nx = min(ACC_TILE, w - x0)
+            for b in range(nb):
+                _tile(src[slots[b]], t, y0, x0, ny, nx, buf)
+                cx = coef[b, 0] * FIXED_SCALE
+                cy = coef[b, 1] * FIXED_SCALE
+                cz = coef[b, 2] * FIXED_SCALE
+                for j in range(ny):
+                    ax = acc[0, y0 + j, x0:x0 + nx]
+                    ay = acc[1, y0 + j, x0:x0 + nx]
+                    az = acc[2, y0 + j, x0:x0 + nx]
+                    pb = buf[j]
+                    for i in range(nx):
+                        r = np.float64(pb[i])
+                        c3 = r * r * r - 1.0
+                        s2 = max(0.0, 1.0 - r * r)
+                        s3 = s2 * np.sqrt(s2)
+                        ax[i] += np.int32(np.floor(cx * c3 + 0.5))
+                        ay[i] += np.int32(np.floor(cy * c3 + 0.5))
+                        az[i] += np.int32(np.floor(cz * (1.0 - s3) + 0.5))
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def finish_bent(acc, out):
+    """out (h, w, 3) float32 = the unit vector along acc (3, h, w) (fixed point, any common scale);
+    z >= 0 by construction; a texel whose z sum is 0 (every horizon at the zenith) gets (0, 0, 1)
+    unless its horizontal sum says otherwise."""
+    h, w = acc.shape[1], acc.shape[2]
+    for y in prange(h):
+        for x in range(w):
+            bx = np.float64(acc[0, y, x])
+            by = np.float64(acc[1, y, x])
+            bz = max(np.float64(acc[2, y, x]), 0.0)
+            n = np.sqrt(bx * bx + by * by + bz * bz)
+            if n > 0.0:
+                out[y, x, 0] = bx / n
+                out[y, x, 1] = by / n
+                out[y, x, 2] = bz / n
+            else:
+                out[y, x, 0] = 0.0
+                out[y, x, 1] = 0.0
+                out[y, x, 2] = 1.0
+
+
+accumulate_bent_serial = njit(cache=True, error_model="numpy")(_renamed(accumulate_bent, "_serial"))

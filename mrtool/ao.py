@@ -265,14 +265,17 @@ class AOPartial:
     depth_scale: float
 
 
-def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear"):
+def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear",
+                    _extras=None):
     """Partial polygon sums over the azimuths ``azimuth_indices`` (each in [0, directions)).
 
     depth: (H, W) depth in [0, 1] (any finite values are accepted; only
     differences matter).  depth_scale >= 0 in tile widths.  The sum over a
     partition of range(directions), through :func:`finish_ao`, is
     bit-identical to :func:`bake_ao`.  near_steps and sampling are the
-    quality knobs measured in docs/ao.md (defaults: the measured best).
+    quality knobs measured in docs/ao.md (defaults: the measured best).  ``_extras``: an
+    :class:`_Extras` that also collects bent-normal sums and horizon maps from the same sweep
+    (:func:`bake_ao_outputs`); None (every plain bake) runs exactly the plain path.
     """
     d = _check_depth(depth)
     s = _check_scale(depth_scale)
@@ -308,7 +311,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     zp = np.pad(z, pad, mode="wrap")
     del z
     frames = {"x": (zp[pad:pad + h, pad:pad + w], zp, pad)}
-    if any(a.frame == "y" for a in plan):
+    if any(a.frame == "y" for a in plan) or (_extras is not None and _extras.needs_y()):
         ztp = np.ascontiguousarray(zp.T)
         frames["y"] = (ztp[pad:pad + w, pad:pad + h], ztp, pad)
     sel = set(idx)
@@ -360,6 +363,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         fh, fw = (h, w) if frame == "x" else (w, h)
         _radii(kern, frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
                pool.reshape(len(pool), fh, fw))
+        if _extras is not None:
+            _extras.take(kern, [p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
+                         pool.reshape(len(pool), fh, fw), slot_of, frame == "y")
         done.update(batch)
         for a, (pa, pb) in tri.items():
             if pa in done and pb in done and (pa in batch or pb in batch):
@@ -367,6 +373,8 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
+    if _extras is not None:
+        _extras.rest(kern, frames, scratch, near, nearest, pool)
     return AOPartial(sums, n, tuple(idx), s)
 
 
@@ -474,3 +482,137 @@ def rescale_ao(ao, k):
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
     return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+# --- bent normals and horizon maps from the same sweep (issue 17) -------------------------------
+
+#: Horizon-map azimuths: 8, 45 degrees apart counter-clockwise from +s, as in Sloan and Cohen's
+#: horizon maps (2000); packed as two RGBA textures (azimuths 0-3, 4-7), or one EXR.
+HORIZON_AZIMUTHS = 8
+
+
+@dataclass(frozen=True)
+class AOBake:
+    """Everything one sweep gives (:func:`bake_ao_outputs`).
+
+    ao: (H, W) float32 visibility in [0, 1], the same bytes as :func:`bake_ao`.
+    bent_normal: (H, W, 3) float32 unit vectors, tangent space, OpenGL convention (x along +s,
+    y along +t, z > 0 up), or None: the normalised integral of the unoccluded directions weighted
+    by cos(theta) (docs/ao.md); exactly (0, 0, 1) where nothing is occluded.
+    horizons: (H, W, 8) float32 sin(horizon elevation) in [0, 1] (elevations below 0 count as 0)
+    at ``horizon_azimuths``, or None.  horizon_azimuths: the directions actually swept, degrees
+    counter-clockwise from +s (45 m, each rounded to a line that closes on the torus: at most
+    1/(2 W) radian off).
+    """
+
+    ao: np.ndarray
+    bent_normal: np.ndarray | None
+    horizons: np.ndarray | None
+    horizon_azimuths: tuple
+
+
+def _bent_coefficients(plan):
+    """(D, 3): w_j cos phi_j, w_j sin phi_j, w_j with w_j the trapezoid weight of azimuth j (half
+    the angle to each neighbour, on the rounded angles); the w_j sum to 2 pi."""
+    n = len(plan)
+    out = np.empty((n, 3), np.float64)
+    for j in range(n):
+        before = (plan[j].phi - plan[j - 1].phi) % (2.0 * math.pi)
+        after = (plan[(j + 1) % n].phi - plan[j].phi) % (2.0 * math.pi)
+        wt = 0.5 * (before + after)
+        out[j] = (wt * math.cos(plan[j].phi), wt * math.sin(plan[j].phi), wt)
+    return out
+
+
+def _sines(radii, transposed):
+    """sin(elevation) from r = cos(elevation), as float32 (h, w) in the map's frame."""
+    r = radii.astype(np.float64)
+    s = np.sqrt(np.maximum(0.0, 1.0 - r * r)).astype(np.float32)
+    return np.ascontiguousarray(s.T) if transposed else s
+
+
+class _Extras:
+    """Collects bent-normal sums and horizon maps while :func:`bake_ao_partial` sweeps.
+
+    The bent normal reads each azimuth's radii once (:func:`mrtool._ao_kernels.accumulate_bent`,
+    one call per batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
+    copied from it; the others are swept once more at the end, through the same kernels.
+    """
+
+    def __init__(self, h, w, directions, bent, horizons):
+        self.h, self.w = h, w
+        plan = _plan(h, w, directions)
+        self.coef = _bent_coefficients(plan)
+        self.acc = np.zeros((3, h, w), np.int32) if bent else None
+        self.hplan = _plan(h, w, HORIZON_AZIMUTHS) if horizons else []
+        self.hz = np.zeros((len(self.hplan), h, w), np.float32) if horizons else None
+        key = {}
+        for j, a in enumerate(plan):
+            key.setdefault((a.frame, a.k, a.flip), j)
+        # horizon m -> the AO azimuth with the same lines (None: swept at the end)
+        self.source = [key.get((a.frame, a.k, a.flip)) for a in self.hplan]
+        self.have = set()
+
+    def needs_y(self):
+        return any(a.frame == "y" for a in self.hplan)
+
+    def take(self, kern, positions, seq, plan, pool, slot_of, transposed):
+        """After a batch: add its azimuths (positions, each azimuth's first computation) to the
+        bent sums; copy the horizons it swept."""
+        if not positions:
+            return
+        if self.acc is not None:
+            coef = np.ascontiguousarray(self.coef[[seq[p] for p in positions]])
+            slots = np.array([slot_of[p] for p in positions], np.int64)
+            fn = kern.accumulate_bent if self.h * self.w >= PARALLEL_MIN_TEXELS else kern.accumulate_bent_serial
+            fn(self.acc, coef, pool, slots, transposed)
+        for m, j in enumerate(self.source):
+            if j is None or m in self.have:
+                continue
+            for p in positions:
+                if seq[p] == j:
+                    self.hz[m] = _sines(pool[slot_of[p]], transposed)
+                    self.have.add(m)
+                    break
+
+    def rest(self, kern, frames, scratch, near, nearest, pool):
+        """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
+        h, w = self.h, self.w
+        for frame in ("x", "y"):
+            todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have]
+            fh, fw = (h, w) if frame == "x" else (w, h)
+            view = pool.reshape(len(pool), fh, fw)
+            for i in range(0, len(todo), len(pool)):
+                chunk = todo[i:i + len(pool)]
+                _radii(kern, frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
+                for s, m in enumerate(chunk):
+                    self.hz[m] = _sines(view[s], frame == "y")
+                    self.have.add(m)
+
+    def bent_normal(self, kern):
+        out = np.empty((self.h, self.w, 3), np.float32)
+        kern.finish_bent(self.acc, out)
+        return out
+
+
+def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, bent_normal=True,
+                    horizons=True, near_steps=None) -> AOBake:
+    """AO plus, from the same sweep, the bent normal and/or the 8-azimuth horizon map.
+
+    Arguments as :func:`bake_ao` (the AO is the same bytes).  bent_normal, horizons: which extra
+    outputs to make (the other field of the result is None).  The bent normal is not filtered.
+    Costs (docs/ao.md): the bent normal one pass over each batch's radii; horizons a copy of the
+    azimuths the AO already sweeps (0 and 180 degrees at D = 50, all 8 when 8 divides D) and one
+    sweep for each of the others.
+    """
+    n = _check_directions(directions)
+    d = _check_depth(depth)
+    h, w = d.shape
+    ex = _Extras(h, w, n, bool(bent_normal), bool(horizons))
+    part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)
+    occlusion = finish_ao(part, filtered=filtered)
+    kern = _kernels()
+    bent = ex.bent_normal(kern) if bent_normal else None
+    hz = np.ascontiguousarray(np.moveaxis(ex.hz, 0, -1)) if horizons else None
+    az = tuple(math.degrees(a.phi) for a in ex.hplan)
+    return AOBake(occlusion, bent, hz, az)

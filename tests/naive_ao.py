@@ -86,3 +86,34 @@ def naive_ao(depth, depth_scale, *, azimuths=256, substeps=3, max_tiles=8.0):
         t = np.maximum(horizon_tangents(z, phi, substeps=substeps, max_tiles=max_tiles), 0.0)
         acc += 1.0 / (1.0 + t * t)  # cos^2(atan t)
     return acc / azimuths
+
+
+def naive_bent_normal(depth, depth_scale, *, azimuths=256, substeps=3, max_tiles=8.0):
+    """Ground-truth bent normal, (H, W, 3) float64 unit vectors (x along +s, y along +t, z up).
+
+    The normalised integral over the unblocked upper hemisphere of omega cos(theta) d omega. In
+    azimuth phi with horizon elevation e_h = max(0, elevation), directions omega = (cos e cos phi,
+    cos e sin phi, sin e) from e_h to pi/2, cos(theta) = sin e, d omega = cos e de dphi:
+    the elevation integrals are cos^3(e_h) / 3 (horizontal, along (cos phi, sin phi)) and
+    (1 - sin^3(e_h)) / 3 (up); the azimuth integral is a mean over ``azimuths`` equally spaced
+    directions (midpoints), the horizons marched by :func:`horizon_tangents`.
+    """
+    z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
+    acc = np.zeros(z.shape + (3,))
+    for a in range(azimuths):
+        phi = 2.0 * math.pi * (a + 0.5) / azimuths
+        e = np.arctan(np.maximum(horizon_tangents(z, phi, substeps=substeps, max_tiles=max_tiles), 0.0))
+        c3 = np.cos(e) ** 3
+        acc[..., 0] += c3 * math.cos(phi)
+        acc[..., 1] += c3 * math.sin(phi)
+        acc[..., 2] += 1.0 - np.sin(e) ** 3
+    return acc / np.linalg.norm(acc, axis=-1, keepdims=True)
+
+
+def naive_horizon_elevations(depth, depth_scale, phis, *, substeps=3, max_tiles=8.0):
+    """Ground-truth horizon elevation (radians, negative counted as 0), (H, W, len(phis)), at the
+    azimuths ``phis`` (radians from +s towards +t)."""
+    z = depth_scale * (1.0 - np.asarray(depth, dtype=np.float64))
+    out = [np.arctan(np.maximum(horizon_tangents(z, phi, substeps=substeps, max_tiles=max_tiles), 0.0))
+           for phi in phis]
+    return np.stack(out, axis=-1)

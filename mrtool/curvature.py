@@ -1,0 +1,71 @@
+"""Signed mean curvature of the relief surface, as a grey mask (issue 17).
+
+Public API::
+
+    curvature(depth, depth_scale, *, radius=DEFAULT_RADIUS) -> (H, W) float32 in [0, 1]
+    mean_curvature(depth, depth_scale) -> (H, W) float64, 1 / tile widths
+
+Conventions (docs/conventions.md): the surface is z(s, t) = depth_scale (1 - d(s, t)) in tile
+widths, periodic.  Its mean curvature, signed so that convex is positive (ridges, bumps, edges:
+where texturing tools put edge wear) and concave negative (pits, grooves: cavity dirt):
+
+    kappa = -((1 + z_t^2) z_ss - 2 z_s z_t z_st + (1 + z_s^2) z_tt) / (2 (1 + z_s^2 + z_t^2)^(3/2))
+
+(a sphere cap of radius R seen from above has kappa = 1 / R).  Derivatives are wrapped central
+differences, the same ones as the normals (docs/conventions.md, Normals): z_s = (z[c+1] - z[c-1])
+W / 2, z_ss = (z[c+1] - 2 z + z[c-1]) W^2, t towards row - 1, z_st from the four diagonal
+neighbours.  The mask is 0.5 + kappa R / 2, clipped to [0, 1], with R = ``radius`` texels of
+the map's width (radius / W tile widths): 0.5 is flat (exactly), 1 a convex radius of R or
+tighter, 0 a concave one.  Error on smooth relief: second order in the texel size ((k/W)^2 / 6
+relative for a sine of k radians per tile; 0.4 % at 24 texels per period).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import UsageError
+
+#: Radius of curvature (texels) that the mask saturates at (0 or 1).  4 texels: the edge of a
+#: brick at depth scale 0.05 on a 1024 map saturates, gentle 1/f relief stays mid-grey.
+DEFAULT_RADIUS = 4.0
+
+
+def _check(depth, depth_scale):
+    from .ao import _check_depth, _check_scale
+
+    return np.asarray(_check_depth(depth), dtype=np.float64), _check_scale(depth_scale)
+
+
+def mean_curvature(depth, depth_scale) -> np.ndarray:
+    """kappa (1 / tile widths, convex > 0) of z = depth_scale (1 - depth), (H, W) float64;
+    exactly 0 on flat maps."""
+    d, s = _check(depth, depth_scale)
+    h, w = d.shape
+    z = s * (1.0 - d)
+    right, left = np.roll(z, -1, axis=1), np.roll(z, 1, axis=1)
+    up, down = np.roll(z, 1, axis=0), np.roll(z, -1, axis=0)  # t grows towards row - 1
+    zs = (right - left) * (w / 2.0)
+    zt = (up - down) * (h / 2.0)
+    zss = (right - 2.0 * z + left) * (w * w)
+    ztt = (up - 2.0 * z + down) * (h * h)
+    up_r, up_l = np.roll(right, 1, axis=0), np.roll(left, 1, axis=0)
+    dn_r, dn_l = np.roll(right, -1, axis=0), np.roll(left, -1, axis=0)
+    zst = (up_r - up_l - dn_r + dn_l) * (w * h / 4.0)
+    g = 1.0 + zs * zs + zt * zt
+    num = (1.0 + zt * zt) * zss - 2.0 * zs * zt * zst + (1.0 + zs * zs) * ztt
+    return -num / (2.0 * g * np.sqrt(g))
+
+
+def curvature(depth, depth_scale, *, radius=DEFAULT_RADIUS) -> np.ndarray:
+    """The curvature mask, (H, W) float32 in [0, 1]: 0.5 + kappa R / 2 clipped, R = radius / W
+    (radius > 0 in texels); 0.5 exactly where the relief is flat."""
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise UsageError(f"curvature radius must be a number of texels > 0, got {radius!r}") from None
+    if not np.isfinite(r) or r <= 0:
+        raise UsageError(f"curvature radius must be a finite number of texels > 0, got {radius!r}")
+    k = mean_curvature(depth, depth_scale)
+    big_r = r / k.shape[1]
+    return np.clip(0.5 + 0.5 * big_r * k, 0.0, 1.0).astype(np.float32)
