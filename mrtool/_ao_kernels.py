@@ -607,52 +607,48 @@ accumulate_serial = njit(cache=True, error_model="numpy")(_renamed(accumulate, "
 # Bent normals (issue 17): an extra pass over each batch's radii, only when a bent normal is asked
 # for (plain bakes never call it, so their bytes and time are unchanged).
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def accumulate_bent(acc, coef, src, slots, t):
-    """acc (3, h, w) int32 += the bent normal's quadrature terms of the azimuths b of one batch.
+@njit(cache=True, error_model="numpy", inline="always")
+def _bent_terms(pb, X, Y, Z, n, cx, cy, cz):
+    """X, Y, Z [:n] += the bent normal's terms of the radii pb [:n] (see accumulate_bent)."""
+    for i in range(n):
+        r = pb[i]
+        c3 = r * r * r - np.float32(1.0)
+        s2 = max(np.float32(0.0), np.float32(1.0) - r * r)
+        X[i] += cx * c3
+        Y[i] += cy * c3
+        Z[i] += cz * (np.float32(1.0) - s2 * np.sqrt(s2))
 
-    Per azimuth b (radii r = cos(horizon elevation) in src[slots[b]], (h, w), or (w, h) read
-    transposed when t) and coefficients coef[b] = (w_b cos phi_b, w_b sin phi_b, w_b):
-    acc[0] += w_b cos phi_b (r^3 - 1), acc[1] += w_b sin phi_b (r^3 - 1),
-    acc[2] += w_b (1 - (1 - r^2)^(3/2)), each rounded to a multiple of 2**-28 (round half up), so
-    any split of the azimuths and any thread count give the same sums.  (r^3 - 1 instead of r^3:
-    the unoccluded part integrates to 0 exactly, so open sky adds exactly 0 whatever the rounded
-    azimuths' spread; docs/ao.md.)  Tiles of ACC_TILE x ACC_TILE, every azimuth of the batch per
-    tile, so the three sums are read and written once per batch."""
-    h, w = acc.shape[1], acc.shape[2]
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def accumulate_bent(ax, ay, az, coef, src, slots):
+    """ax, ay, az (h, w) float32 += the bent normal's quadrature terms of the azimuths b of a batch.
+
+    Per azimuth b (radii r = cos(horizon elevation) in src[slots[b]], (h, w) in the same frame as
+    the sums: an azimuth swept in the transposed frame goes into sums of the transposed shape,
+    added at the end) and coefficients coef[b] = (w_b cos phi_b, w_b sin phi_b, w_b):
+    ax += w_b cos phi_b (r^3 - 1), ay += w_b sin phi_b (r^3 - 1), az += w_b (1 - (1 - r^2)^(3/2)).
+    (r^3 - 1 rather than r^3: the unoccluded part integrates to 0 exactly, so open sky adds
+    exactly 0 whatever the rounded azimuths' spread; docs/ao.md.)  Each texel's terms are added
+    in the same order (batches in turn, a batch's azimuths in order) whatever the thread count,
+    so the float32 sums are the same bytes.  Every azimuth of the batch is added to a row before
+    the next row, so the sums are read and written once per batch (measured: 2x faster than
+    64 x 64 tiles read transposed)."""
+    h, w = ax.shape
     nb = slots.shape[0]
-    nty = (h + ACC_TILE - 1) // ACC_TILE
-    for ty in prange(nty):
-        y0 = ty * ACC_TILE
-        ny = min(ACC_TILE, h - y0)
-        buf = np.empty((ACC_TILE, ACC_TILE), np.float32)
-        for x0 in range(0, w, ACC_TILE):
-            nx = min(ACC_TILE, w - x0)
-            for b in range(nb):
-                _tile(src[slots[b]], t, y0, x0, ny, nx, buf)
-                cx = coef[b, 0] * FIXED_SCALE
-                cy = coef[b, 1] * FIXED_SCALE
-                cz = coef[b, 2] * FIXED_SCALE
-                for j in range(ny):
-                    ax = acc[0, y0 + j, x0:x0 + nx]
-                    ay = acc[1, y0 + j, x0:x0 + nx]
-                    az = acc[2, y0 + j, x0:x0 + nx]
-                    pb = buf[j]
-                    for i in range(nx):
-                        r = np.float64(pb[i])
-                        c3 = r * r * r - 1.0
-                        s2 = max(0.0, 1.0 - r * r)
-                        s3 = s2 * np.sqrt(s2)
-                        ax[i] += np.int32(np.floor(cx * c3 + 0.5))
-                        ay[i] += np.int32(np.floor(cy * c3 + 0.5))
-                        az[i] += np.int32(np.floor(cz * (1.0 - s3) + 0.5))
+    for y in prange(h):
+        X = ax[y]
+        Y = ay[y]
+        Z = az[y]
+        for b in range(nb):
+            _bent_terms(src[slots[b], y], X, Y, Z, w, np.float32(coef[b, 0]), np.float32(coef[b, 1]),
+                        np.float32(coef[b, 2]))
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def finish_bent(acc, out):
-    """out (h, w, 3) float32 = the unit vector along acc (3, h, w) (fixed point, any common scale);
-    z >= 0 by construction; a texel whose z sum is 0 (every horizon at the zenith) gets (0, 0, 1)
-    unless its horizontal sum says otherwise."""
+    """out (h, w, 3) float32 = the unit vector along acc (3, h, w) (the sums of accumulate_bent);
+    z >= 0 by construction; a texel whose sums are all 0 (every horizon at the zenith) gets
+    (0, 0, 1)."""
     h, w = acc.shape[1], acc.shape[2]
     for y in prange(h):
         for x in range(w):
@@ -668,6 +664,35 @@ def finish_bent(acc, out):
                 out[y, x, 0] = 0.0
                 out[y, x, 1] = 0.0
                 out[y, x, 2] = 1.0
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def horizon_sines(src, t, out):
+    """out (h, w) float32 = sin(elevation) = sqrt(1 - r^2) (in float64) from the radii r =
+    cos(elevation) in src, (h, w), or (w, h) read transposed when t (in tiles)."""
+    h, w = out.shape
+    if not t:
+        for y in prange(h):
+            o = out[y]
+            p = src[y]
+            for x in range(w):
+                r = np.float64(p[x])
+                o[x] = np.sqrt(max(0.0, 1.0 - r * r))
+        return
+    nty = (h + ACC_TILE - 1) // ACC_TILE
+    for ty in prange(nty):
+        y0 = ty * ACC_TILE
+        ny = min(ACC_TILE, h - y0)
+        buf = np.empty((ACC_TILE, ACC_TILE), np.float32)
+        for x0 in range(0, w, ACC_TILE):
+            nx = min(ACC_TILE, w - x0)
+            _tile(src, t, y0, x0, ny, nx, buf)
+            for j in range(ny):
+                o = out[y0 + j, x0:x0 + nx]
+                pb = buf[j]
+                for i in range(nx):
+                    r = np.float64(pb[i])
+                    o[i] = np.sqrt(max(0.0, 1.0 - r * r))
 
 
 accumulate_bent_serial = njit(cache=True, error_model="numpy")(_renamed(accumulate_bent, "_serial"))

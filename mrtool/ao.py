@@ -524,11 +524,6 @@ def _bent_coefficients(plan):
     return out
 
 
-def _sines(radii, transposed):
-    """sin(elevation) from r = cos(elevation), as float32 (h, w) in the map's frame."""
-    r = radii.astype(np.float64)
-    s = np.sqrt(np.maximum(0.0, 1.0 - r * r)).astype(np.float32)
-    return np.ascontiguousarray(s.T) if transposed else s
 
 
 class _Extras:
@@ -543,7 +538,8 @@ class _Extras:
         self.h, self.w = h, w
         plan = _plan(h, w, directions)
         self.coef = _bent_coefficients(plan)
-        self.acc = np.zeros((3, h, w), np.int32) if bent else None
+        self.bent = bent
+        self.acc = {}  # frame -> (3, h, w) float32 sums in that frame (transposed for "y")
         self.hplan = _plan(h, w, HORIZON_AZIMUTHS) if horizons else []
         self.hz = np.zeros((len(self.hplan), h, w), np.float32) if horizons else None
         key = {}
@@ -561,17 +557,20 @@ class _Extras:
         bent sums; copy the horizons it swept."""
         if not positions:
             return
-        if self.acc is not None:
+        if self.bent:
             coef = np.ascontiguousarray(self.coef[[seq[p] for p in positions]])
             slots = np.array([slot_of[p] for p in positions], np.int64)
             fn = kern.accumulate_bent if self.h * self.w >= PARALLEL_MIN_TEXELS else kern.accumulate_bent_serial
-            fn(self.acc, coef, pool, slots, transposed)
+            acc = self.acc.get(transposed)
+            if acc is None:
+                acc = self.acc[transposed] = np.zeros((3,) + pool.shape[1:], np.float32)
+            fn(acc[0], acc[1], acc[2], coef, pool, slots)
         for m, j in enumerate(self.source):
             if j is None or m in self.have:
                 continue
             for p in positions:
                 if seq[p] == j:
-                    self.hz[m] = _sines(pool[slot_of[p]], transposed)
+                    kern.horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
                     self.have.add(m)
                     break
 
@@ -586,12 +585,17 @@ class _Extras:
                 chunk = todo[i:i + len(pool)]
                 _radii(kern, frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
                 for s, m in enumerate(chunk):
-                    self.hz[m] = _sines(view[s], frame == "y")
+                    kern.horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
 
     def bent_normal(self, kern):
+        acc = self.acc.get(False)
+        if acc is None:
+            acc = np.zeros((3, self.h, self.w), np.float32)
+        if True in self.acc:
+            acc = acc + self.acc[True].transpose(0, 2, 1)
         out = np.empty((self.h, self.w, 3), np.float32)
-        kern.finish_bent(self.acc, out)
+        kern.finish_bent(np.ascontiguousarray(acc), out)
         return out
 
 
