@@ -26,9 +26,10 @@ import numpy as np
 
 from .errors import UsageError
 
-#: Radius of curvature (texels) that the mask saturates at (0 or 1).  4 texels: the edge of a
-#: brick at depth scale 0.05 on a 1024 map saturates, gentle 1/f relief stays mid-grey.
-DEFAULT_RADIUS = 4.0
+#: Radius of curvature (texels) that the mask saturates at (0 or 1).  1 texel: on the fixtures'
+#: height maps at depth scale 0.05 (256 x 256) the mask spans 0.07 to 0.96, stone edges bright
+#: and mortar dark; 4 texels saturated most of the wall (looked at in docs/ao.md's sheet).
+DEFAULT_RADIUS = 1.0
 
 
 def _check(depth, depth_scale):

@@ -134,6 +134,27 @@ def depth_quantisation(image, kind: str) -> dict | None:
     return out
 
 
+def kind_note(image, kind: str) -> str | None:
+    """What a bake-ao / curvature extra output holds (issue 17), from its recorded parameters, in
+    one line; None for other kinds."""
+    params = image.metadata.get("params") or {}
+    if kind == "bent-normal":
+        conv = image.metadata.get("normal_convention", "opengl")
+        return (f"bent normal ({conv}): mean unoccluded direction, cosine-weighted, encoded (c + 1) / 2; "
+                f"{params.get('directions', '?')} azimuths")
+    if kind == "horizon":
+        degs = params.get("channels_deg")
+        if degs is None:
+            degs = [45 * i for i in range(image.pixels.shape[2])]
+        which = ", ".join(f"{c} = {d} deg" for c, d in zip(image.channels, degs, strict=False))
+        part = f" (part {params['part']} of 2)" if "part" in params else ""
+        return f"horizon map{part}: sin(horizon elevation) at azimuths from +s, {which}"
+    if kind == "curvature":
+        return (f"curvature: 0.5 = flat, convex brighter; saturates at a radius of "
+                f"{params.get('radius', '?')} texels")
+    return None
+
+
 def describe(image) -> dict:
     """Everything ``mrtool info`` prints, as a JSON-ready dict."""
     h, w, c = image.pixels.shape
@@ -157,4 +178,5 @@ def describe(image) -> dict:
         "quantisation_error": step / 2 if step else 0.0,
         "depth_quantisation": depth_quantisation(image, kind),
         "metadata": image.metadata,
+        "note": kind_note(image, kind),
     }

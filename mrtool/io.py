@@ -41,8 +41,10 @@ if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with not
 META_PREFIX = "mrtool:"
 #: Keys understood in ``Image.metadata`` / ``write_image(metadata=...)`` (without the prefix).
 META_KEYS = ("kind", "depth_scale", "normal_convention", "version", "params")
-#: Values of ``mrtool:kind`` (CONVENTIONS.md, Metadata) plus ``height`` for height maps we wrote.
-KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov")
+#: Values of ``mrtool:kind`` (CONVENTIONS.md, Metadata) plus ``height`` for height maps we wrote, and
+#: the extra outputs of bake-ao and curvature (issue 17, docs/ao.md).
+KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov", "bent-normal", "horizon",
+         "curvature")
 
 #: ``--bits`` values and the pixel type each one means.
 BITS = ("8", "16", "half", "float")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import bits_option, bits_word, output_option, say, scheduler_option
+from .options import bits_option, bits_word, green_option, output_option, say, scheduler_option
 
 
 @cli.command("bake-ao")
@@ -23,8 +23,20 @@ from .options import bits_option, bits_word, output_option, say, scheduler_optio
 @click.option("--side-by-side", "side_by_side", default=None, metavar="FILE",
               help="Also write an 8-bit picture of depth (black = top) | AO, for looking at.")
 @scheduler_option
+@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+              help="Also write the bent normal (mean unoccluded direction, cosine-weighted; RGB normal map) "
+                   "from the same sweep.")
+@click.option("--horizons", default=None, metavar="FILE",
+              help="Also write the horizon map: sin(horizon elevation) at 8 azimuths (0, 45, ... 315 degrees "
+                   "from +s), as one EXR (channels az000 ... az315) or two RGBA files FILE_0, FILE_1 "
+                   "(PNG, TIFF).")
+@green_option
+@click.option("--curvature", default=None, metavar="FILE",
+              help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
+@click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
+              help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
 def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
-            scheduler):
+            scheduler, bent_normal, horizons, green, curvature, curvature_radius):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
@@ -39,12 +51,43 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     t0 = time.perf_counter()
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
                      filtered=not no_filter, height=height, channel=channel, bits=bits,
-                     side_by_side=side_by_side, scheduler=resolve(scheduler))
+                     side_by_side=side_by_side, scheduler=resolve(scheduler), bent_normal=bent_normal,
+                     horizons=horizons, green=green, curvature=curvature, curvature_radius=curvature_radius)
     w, h = r["size"]
     say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
          f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
-         + (f"; and {side_by_side} (depth | AO)" if side_by_side else ""))
+         + (f"; and {side_by_side} (side by side)" if side_by_side else ""))
+    if bent_normal:
+        say(f"wrote {bent_normal} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
+    if horizons:
+        files = [p for p in r["written"] if p not in (output, bent_normal, curvature, side_by_side)]
+        say(f"wrote {', '.join(files)} (horizons at 8 azimuths, sin(elevation); highest {r['horizon_max_deg']:.1f} deg)")
+    if curvature:
+        lo, hi = r["curvature_range"]
+        say(f"wrote {curvature} (curvature, 0.5 = flat; range {lo:.3f} to {hi:.3f})")
+
+
+@cli.command("curvature")
+@click.argument("depth", metavar="DEPTH")
+@output_option
+@click.option("--depth-scale", type=float, required=True, metavar="S",
+              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
+@click.option("--radius", type=float, default=None, metavar="TEXELS",
+              help="Radius of curvature that saturates the mask to 0 (concave) or 1 (convex); default 1 texel.")
+@click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
+@click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
+@bits_option
+def curvature(depth, output, depth_scale, radius, height, channel, bits):
+    """Write the curvature mask of a depth map: signed mean curvature of the relief at its depth
+    scale, 0.5 = flat, brighter where convex (edges, bumps), darker where concave (cavities)."""
+    from ..tasks import ao as task
+
+    r = task.curvature(depth, output, depth_scale=depth_scale, radius=radius, height=height, channel=channel,
+                       bits=bits)
+    w, h = r["size"]
+    say(f"wrote {output} (curvature {w}x{h}, depth scale {r['depth_scale']:g}, radius {r['radius']:g} texels, "
+        f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
 
 
 @cli.command("rescale-ao")

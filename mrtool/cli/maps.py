@@ -22,6 +22,8 @@ def _print_info(d: dict) -> None:
                f"{'s' if len(d['channels']) != 1 else ''} ({', '.join(d['channels'])}), {d['pixel_type']}"
                f", colour space {d['colorspace'] or '(none)'}")
     click.echo(f"  looks like: {d['kind']}")
+    if d.get("note"):
+        click.echo(f"  holds: {d['note']}")
     for s in d["stats"]:
         click.echo(f"  {s['channel']:>6}: min {_fmt(s['min'])}  max {_fmt(s['max'])}  mean {_fmt(s['mean'])}"
                    + (f"  NaN {s['nan']}" if s["nan"] else "") + (f"  Inf {s['inf']}" if s["inf"] else ""))

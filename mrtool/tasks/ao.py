@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 import os
+import types
 
 from ..errors import InputError, UsageError
+from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
 def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
@@ -18,17 +20,57 @@ def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
     return v
 
 
+
+
+def horizon_paths(out, count=2):
+    """The files a horizon map is written to: ``out`` itself for EXR (one channel per azimuth),
+    else ``NAME_0.ext``, ``NAME_1.ext`` (RGBA, four azimuths each)."""
+    from .. import io
+
+    fmt, _ = io.output_format(out)
+    if fmt == "openexr":
+        return [os.fspath(out)]
+    root, ext = os.path.splitext(os.fspath(out))
+    return [f"{root}_{i}{ext}" for i in range(count)]
+
+
+def horizon_channel(azimuth_index):
+    """EXR channel name of horizon azimuth m: ``az000``, ``az045``, ... (nominal degrees)."""
+    return f"az{45 * azimuth_index:03d}"
+
+
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
-            bits=None, side_by_side=None, scheduler=None) -> dict:
+            bits=None, side_by_side=None, scheduler=None, bent_normal=None, horizons=None, green="opengl",
+            curvature=None, curvature_radius=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
     (or any format) showing depth (black = top) | AO, for looking at. ``scheduler`` (issue 8: an
     address, a SchedulerSpec or a distributed.Client) splits the bake by azimuth over a Dask
-    cluster; the file is byte-identical to a local bake."""
+    cluster; the file is byte-identical to a local bake.
+
+    Issue 17, from the same sweep: ``bent_normal`` (a file: RGB normal map, convention ``green``),
+    ``horizons`` (EXR with channels az000 ... az315, or two RGBA files NAME_0, NAME_1 holding
+    sin(horizon elevation) at azimuths 0-135 and 180-315 degrees); ``curvature`` (a file: the
+    grey curvature mask, ``curvature_radius`` texels saturating).  Each records its kind and
+    parameters."""
     from .. import ao, io, maps
 
     depth_scale = _scale_option(depth_scale, "--depth-scale")
+    extras = bent_normal is not None or horizons is not None
+    if extras and scheduler is not None:
+        raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
+    green = maps.check_convention(green)
+    if curvature_radius is not None and curvature is None:
+        raise UsageError("--curvature-radius needs --curvature FILE")
+    extra_paths = [p for p in [bent_normal, curvature] if p is not None]
+    if horizons is not None:
+        extra_paths += horizon_paths(horizons)
+    for p in extra_paths:
+        io.output_format(p)
+        if bits is not None:
+            io.resolve_bits(bits, None, p)
+        io.check_writable(p)
     if isinstance(directions, bool) or not isinstance(directions, int) or not (
             ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"--directions {directions}: use an integer from {ao.MIN_DIRECTIONS} to {ao.MAX_DIRECTIONS} "
@@ -38,14 +80,27 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         io.output_format(side_by_side)
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
+    requested_bits = bits
+    like = types.SimpleNamespace(bits=img.bits)  # what the extra outputs' pixel types follow
     bits = io.resolve_bits(bits, img, out)
     size = (img.width, img.height)
     del img  # a packed 4096 x 4096 source is 256 MiB of pixels the bake no longer needs
+    curv = None
+    if curvature is not None:  # first: it refuses a bad radius before the sweep
+        from .. import curvature as curvature_mod
+
+        radius = curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius
+        curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
+    result = None
     if scheduler is not None:
         from ..farm.ao import bake_ao_on
 
         occlusion = bake_ao_on(scheduler, depth, depth_scale, directions=directions,
                                filtered=filtered)
+    elif extras:
+        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, filtered=filtered,
+                                    bent_normal=bent_normal is not None, horizons=horizons is not None)
+        occlusion = result.ao
     else:
         occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
     params = {"directions": directions, "filtered": bool(filtered), "source": os.path.basename(os.fspath(src))}
@@ -57,18 +112,103 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
     written = [os.fspath(out)]
+    if result is not None and bent_normal is not None:
+        n = maps.convert_convention(result.bent_normal, "opengl", green)
+        io.write_image(bent_normal, maps.encode_normal(n), bits=io.resolve_bits(requested_bits, like, bent_normal),
+                       metadata={"kind": KIND_BENT_NORMAL, "depth_scale": depth_scale, "normal_convention": green,
+                                 "params": dict(params, filtered=False)})
+        written.append(os.fspath(bent_normal))
+    if result is not None and horizons is not None:
+        written += write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
+                                  params=params, bits=requested_bits, like=like)
+    if curv is not None:
+        io.write_image(curvature, curv, bits=io.resolve_bits(requested_bits, like, curvature),
+                       metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
+                                 "params": {"radius": float(radius), "source": params["source"],
+                                            **({"height": True} if height else {}),
+                                            **({"channel": channel} if channel is not None else {})}})
+        written.append(os.fspath(curvature))
     if side_by_side is not None:
         import numpy as np
 
         gap = np.full((depth.shape[0], max(2, depth.shape[1] // 64)), 0.5, np.float32)
-        sheet = np.concatenate([depth, gap, occlusion], axis=1)
+        panels, names = [depth, occlusion], ["depth", "ao"]
+        if result is not None and result.bent_normal is not None:
+            panels.append(maps.encode_normal(result.bent_normal))
+            names.append("bent normal (opengl)")
+        if curv is not None:
+            panels.append(curv)
+            names.append("curvature")
+        if len(panels) > 2:  # colour panels: every panel as RGB
+            panels = [p if p.ndim == 3 else np.repeat(p[:, :, None], 3, axis=2) for p in panels]
+            gap = np.repeat(gap[:, :, None], 3, axis=2)
+        parts = []
+        for p in panels:
+            parts += [p, gap]
+        sheet = np.concatenate(parts[:-1], axis=1)
         io.write_image(side_by_side, sheet, bits="8", metadata={
             "kind": "color", "depth_scale": depth_scale,
-            "params": dict(params, sheet="depth | ao")})
+            "params": dict(params, sheet=" | ".join(names))})
         written.append(os.fspath(side_by_side))
-    return {"written": written, "bits": bits, "size": size,
+    import numpy as np
+
+    extra = {}
+    if result is not None and result.bent_normal is not None:
+        extra["bent_tilt_deg"] = float(np.degrees(np.arccos(np.clip(result.bent_normal[..., 2], -1, 1))).mean())
+    if result is not None and result.horizons is not None:
+        extra["horizon_max_deg"] = float(np.degrees(np.arcsin(result.horizons.max())))
+    if curv is not None:
+        extra["curvature_range"] = (float(curv.min()), float(curv.max()))
+    return {**extra, "written": written, "bits": bits, "size": size,
             "depth_scale": depth_scale, "directions": directions, "filtered": bool(filtered),
             "min": float(occlusion.min()), "mean": float(occlusion.mean())}
+
+
+def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=None):
+    """Write the (H, W, 8) horizon sines: EXR channels az000 ... az315, or RGBA NAME_0, NAME_1.
+    Returns the paths written."""
+    from .. import io
+
+    paths = horizon_paths(out)
+    params = {k: v for k, v in params.items() if k != "filtered"}  # the filter is the AO's only
+    meta = {"encoding": "sin(elevation)", "azimuths_deg": [round(a, 6) for a in azimuths]}
+    written = []
+    if len(paths) == 1:
+        io.write_image(paths[0], hz, bits=io.resolve_bits(bits, like, paths[0]),
+                       channels=[horizon_channel(m) for m in range(hz.shape[2])],
+                       metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": dict(params, **meta)})
+        return paths
+    for i, p in enumerate(paths):
+        part = dict(params, **meta, part=i, channels_deg=[45 * m for m in range(4 * i, 4 * i + 4)])
+        io.write_image(p, hz[:, :, 4 * i:4 * i + 4], bits=io.resolve_bits(bits, like, p),
+                       metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": part})
+        written.append(p)
+    return written
+
+
+def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None, bits=None) -> dict:
+    """``mrtool curvature``: the curvature mask of the depth in ``src`` (0.5 = flat, convex
+    brighter; :mod:`mrtool.curvature`), recording kind ``curvature``, the depth scale and radius."""
+    from .. import curvature as curvature_mod
+    from .. import io, maps
+
+    depth_scale = _scale_option(depth_scale, "--depth-scale")
+    radius = curvature_mod.DEFAULT_RADIUS if radius is None else radius
+    bits = io.resolve_bits(bits, None, out) if bits is not None else None
+    io.check_writable(out)
+    img = io.read_image(src)
+    depth = maps.depth_from_image(img, channel=channel, height=height)
+    bits = io.resolve_bits(bits, img, out)
+    result = curvature_mod.curvature(depth, depth_scale, radius=radius)
+    params = {"radius": float(radius), "source": os.path.basename(os.fspath(src))}
+    if channel is not None:
+        params["channel"] = channel
+    if height:
+        params["height"] = True
+    io.write_image(out, result, bits=bits, metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
+                                                     "params": params})
+    return {"written": [os.fspath(out)], "bits": bits, "size": (img.width, img.height), "depth_scale": depth_scale,
+            "radius": float(radius), "min": float(result.min()), "max": float(result.max())}
 
 
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
@@ -86,6 +226,10 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         io.resolve_bits(bits, None, out)
     img = io.read_image(src)
     kind = img.metadata.get("kind")
+    if kind == KIND_BENT_NORMAL:
+        raise InputError(f"{img.path}: is a bent normal map; Eq. 6 has no counterpart for bent normals "
+                         "(their direction depends on which horizons rise, docs/ao.md): re-bake it with "
+                         "bake-ao --bent-normal at the new depth scale")
     if kind is not None and kind != "ao":
         raise InputError(f"{img.path}: records mrtool:kind {kind}; rescale-ao takes an AO map")
     if img.pixels.shape[2] == 1:
