@@ -1,0 +1,120 @@
+"""bake-ao --bent-normal / --horizons / --curvature and mrtool curvature as a user runs them (issue 17)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mrtool import ao, curvature, io, maps, synth
+
+from .conftest import assert_clean_error, run_mrtool
+
+
+@pytest.fixture(scope="module")
+def depth_png(tmp_path_factory):
+    p = tmp_path_factory.mktemp("extras") / "depth.png"
+    io.write_image(p, synth.synth("bricks", 40), bits="16", metadata={"kind": "depth"})
+    return p
+
+
+@pytest.fixture(scope="module")
+def expected(depth_png):
+    d = maps.depth_from_image(io.read_image(depth_png))
+    return d, ao.bake_ao_outputs(d, 0.1)
+
+
+def test_one_bake_writes_every_output_with_its_kind(depth_png, expected, tmp_path):
+    d, want = expected
+    out, bn, hz, cv = tmp_path / "ao.png", tmp_path / "bn.png", tmp_path / "hz.png", tmp_path / "cv.png"
+    r = run_mrtool("bake-ao", depth_png, "-o", out, "--depth-scale", "0.1", "--bent-normal", bn,
+                   "--horizons", hz, "--curvature", cv)
+    assert r.returncode == 0, r.stderr
+    a = io.read_image(out)
+    assert np.max(np.abs(a.pixels[:, :, 0] - want.ao)) <= 0.5 / 65535 + 1e-7  # the AO is unchanged
+    b = io.read_image(bn)
+    assert b.metadata["kind"] == "bent-normal" and b.metadata["normal_convention"] == "opengl"
+    assert b.metadata["depth_scale"] == 0.1 and b.metadata["params"]["directions"] == 50
+    got = maps.decode_normal(b.pixels)
+    assert np.degrees(np.arccos(np.clip((got * want.bent_normal).sum(-1), -1, 1))).max() < 0.1
+    assert not (tmp_path / "hz.png").exists()
+    for i in (0, 1):
+        h = io.read_image(tmp_path / f"hz_{i}.png")
+        assert h.metadata["kind"] == "horizon" and h.channels == ("R", "G", "B", "A")
+        assert h.metadata["params"]["channels_deg"] == [45 * m for m in range(4 * i, 4 * i + 4)]
+        assert h.metadata["params"]["encoding"] == "sin(elevation)"
+        assert np.max(np.abs(h.pixels - want.horizons[:, :, 4 * i:4 * i + 4])) <= 0.5 / 65535 + 1e-7
+    c = io.read_image(cv)
+    assert c.metadata["kind"] == "curvature" and c.metadata["params"]["radius"] == curvature.DEFAULT_RADIUS
+    assert np.max(np.abs(c.pixels[:, :, 0] - curvature.curvature(d, 0.1))) <= 0.5 / 65535 + 1e-7
+    for f in (bn, tmp_path / "hz_0.png", cv):
+        assert str(f) in r.stderr
+
+
+def test_directx_bent_normal_and_exr_horizons(depth_png, expected, tmp_path):
+    _, want = expected
+    bn, hz = tmp_path / "bn.tif", tmp_path / "hz.exr"
+    r = run_mrtool("bake-ao", depth_png, "-o", tmp_path / "ao.exr", "--depth-scale", "0.1", "--bent-normal", bn,
+                   "--green", "directx", "--horizons", hz)
+    assert r.returncode == 0, r.stderr
+    b = io.read_image(bn)
+    assert b.metadata["normal_convention"] == "directx"
+    n = maps.decode_normal(b.pixels)
+    assert np.allclose(n[..., 1], -want.bent_normal[..., 1], atol=1e-4)
+    h = io.read_image(hz)
+    assert h.channels == tuple(f"az{45 * m:03d}" for m in range(8))
+    assert h.metadata["params"]["azimuths_deg"] == [45.0 * m for m in range(8)]
+    assert np.allclose(h.pixels, want.horizons, atol=1e-6)
+
+
+def test_curvature_command_and_info(depth_png, tmp_path):
+    out = tmp_path / "c.exr"
+    r = run_mrtool("curvature", depth_png, "-o", out, "--depth-scale", "0.1", "--radius", "2")
+    assert r.returncode == 0, r.stderr
+    d = maps.depth_from_image(io.read_image(depth_png))
+    got = io.read_image(out)
+    assert np.allclose(got.pixels[:, :, 0], curvature.curvature(d, 0.1, radius=2.0), atol=1e-6)
+    assert got.metadata["kind"] == "curvature" and got.metadata["params"]["radius"] == 2.0
+    info = run_mrtool("info", "--json", out)
+    assert info.returncode == 0, info.stderr
+    desc = json.loads(info.stdout)[0]
+    assert desc["kind"] == "curvature" and "0.5 = flat" in desc["note"]
+    text = run_mrtool("info", out).stdout
+    assert "holds: curvature" in text
+
+
+def test_flat_map_outputs_exactly(tmp_path):
+    flat = tmp_path / "flat.png"
+    io.write_image(flat, np.full((16, 24), 0.25, np.float32), bits="16")
+    r = run_mrtool("bake-ao", flat, "-o", tmp_path / "a.exr", "--depth-scale", "0.1", "--bent-normal",
+                   tmp_path / "b.exr", "--horizons", tmp_path / "h.exr", "--curvature", tmp_path / "c.exr")
+    assert r.returncode == 0, r.stderr
+    b = io.read_image(tmp_path / "b.exr").pixels
+    assert np.all(b == np.array([0.5, 0.5, 1.0], np.float32))  # (0, 0, 1) encoded
+    assert np.all(io.read_image(tmp_path / "h.exr").pixels == 0.0)
+    assert np.all(io.read_image(tmp_path / "c.exr").pixels == 0.5)
+
+
+def test_rescale_ao_refuses_a_bent_normal_and_says_why(depth_png, tmp_path):
+    bn = tmp_path / "bn.png"
+    assert run_mrtool("bake-ao", depth_png, "-o", tmp_path / "ao.png", "--depth-scale", "0.1",
+                      "--bent-normal", bn).returncode == 0
+    r = run_mrtool("rescale-ao", bn, "-o", tmp_path / "x.png", "--scale", "2")
+    assert_clean_error(r, 1, str(bn), "bent normal", "re-bake")
+    assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("args, code, needles", [
+    (["--bent-normal", "{t}/b.xyz"], 2, ["b.xyz"]),
+    (["--horizons", "{t}/nofolder/h.png"], 1, ["nofolder"]),
+    (["--green", "sideways", "--bent-normal", "{t}/b.png"], 2, ["--green"]),
+    (["--curvature", "{t}/c.png", "--curvature-radius", "0"], 2, ["radius"]),
+    (["--curvature-radius", "2"], 2, ["--curvature"]),
+    (["--bent-normal", "{t}/b.jpg", "--bits", "16"], 2, ["--bits"]),
+])
+def test_bad_extra_options_are_clean_errors_and_write_nothing(depth_png, tmp_path, args, code, needles):
+    out = tmp_path / "ao.png"
+    r = run_mrtool("bake-ao", depth_png, "-o", out, "--depth-scale", "0.1", *[a.format(t=tmp_path) for a in args])
+    assert_clean_error(r, code, *needles)
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
