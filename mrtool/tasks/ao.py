@@ -20,8 +20,6 @@ def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
     return v
 
 
-
-
 def horizon_paths(out, count=2):
     """The files a horizon map is written to: ``out`` itself for EXR (one channel per azimuth),
     else ``NAME_0.ext``, ``NAME_1.ext`` (RGBA, four azimuths each)."""
@@ -56,7 +54,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     parameters."""
     from .. import ao, io, maps
 
-    depth_scale = _scale_option(depth_scale, "--depth-scale")
+    depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     extras = bent_normal is not None or horizons is not None
     if extras and scheduler is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
@@ -192,7 +190,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
     from .. import curvature as curvature_mod
     from .. import io, maps
 
-    depth_scale = _scale_option(depth_scale, "--depth-scale")
+    depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     radius = curvature_mod.DEFAULT_RADIUS if radius is None else radius
     bits = io.resolve_bits(bits, None, out) if bits is not None else None
     io.check_writable(out)
@@ -214,14 +212,14 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     """Apply Eq. 6 to the AO map ``src``: by ``scale`` = K, or to the new ``depth_scale`` (the file
     must then record the depth scale it was baked at)."""
-    from .. import ao, io
+    from .. import ao, io, maps
 
     if (scale is None) == (depth_scale is None):
         raise UsageError("rescale-ao: give exactly one of --scale K or --depth-scale S_NEW")
     if scale is not None:
         scale = _scale_option(scale, "--scale", "K = new depth scale / baked depth scale")
     else:
-        depth_scale = _scale_option(depth_scale, "--depth-scale")
+        depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if bits is not None:
         io.resolve_bits(bits, None, out)
     img = io.read_image(src)
@@ -248,9 +246,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         if old is None:
             raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
                              "factor; give --scale K (new depth scale / baked depth scale) instead")
-        if not (isinstance(old, (int, float)) and math.isfinite(old) and old > 0):
-            raise InputError(f"{img.path}: records mrtool:depth_scale {old}; need a value > 0 to rescale "
-                             "to --depth-scale; give --scale K instead")
+        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
         scale = depth_scale / old
     new = old * scale if isinstance(old, (int, float)) else None
     bits = io.resolve_bits(bits, img, out)
