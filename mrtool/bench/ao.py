@@ -340,6 +340,11 @@ def run(quick: bool = False) -> str:
                   f"{t50:.3f} s for mrtool. Rays at mrtool's D = 8 error ({_errors(ao.bake_ao(d, s, directions=8, filtered=False), ref)[0]:.4f}) would still "
                   f"need about {r1 * (e1 / max(_errors(ao.bake_ao(d, s, directions=8, filtered=False), ref)[0], 1e-9)) ** 2:,.0f}.", ""]
 
+    # 6. bent normals, horizon maps, curvature (issue 17) -------------------------------------------
+    from ._ao_extras import run_rows
+
+    extra_lines = run_rows(cases, quick=quick)
+
     # plot ------------------------------------------------------------------------------------------
     try:
         import matplotlib
@@ -375,7 +380,7 @@ def run(quick: bool = False) -> str:
         lines += [f"![time against error](bench/{PLOT})", ""]
     except ImportError:
         lines += ["(matplotlib not installed: no plot)", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + extra_lines)
 
 
 def _threads():

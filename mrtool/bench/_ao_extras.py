@@ -1,0 +1,123 @@
+"""Rows of ``mrtool bench ao`` for issue 17: bent normals, horizon maps and curvature.
+
+Accuracy against the tests' brute-force references (tests/naive_ao.py: ``naive_bent_normal``,
+``naive_horizon_elevations``, marching the bilinear surface), curvature against the closed form of
+a sine surface, and the cost of the extra outputs over a plain bake in the same process (CPU and
+wall seconds, interleaved, best of 3).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+
+def _timed(fn):
+    t0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def _sine(n, fs, ft, scale, amp=0.4):
+    import numpy as np
+
+    s = (np.arange(n) + 0.5) / n
+    t = 1.0 - (np.arange(n) + 0.5) / n
+    S, T = np.meshgrid(s, t)
+    a, b = 2 * math.pi * fs, 2 * math.pi * ft
+    d = 0.5 + amp * np.sin(a * S) * np.cos(b * T)
+    zs = -scale * amp * a * np.cos(a * S) * np.cos(b * T)
+    zt = scale * amp * b * np.sin(a * S) * np.sin(b * T)
+    zss = scale * amp * a * a * np.sin(a * S) * np.cos(b * T)
+    ztt = scale * amp * b * b * np.sin(a * S) * np.cos(b * T)
+    zst = scale * amp * a * b * np.cos(a * S) * np.sin(b * T)
+    g = 1 + zs ** 2 + zt ** 2
+    return d, -((1 + zt ** 2) * zss - 2 * zs * zt * zst + (1 + zs ** 2) * ztt) / (2 * g ** 1.5)
+
+
+def run_rows(cases, quick=False) -> list[str]:
+    """Markdown lines. cases: (name, group, depth, depth_scale) as in :func:`mrtool.bench.ao._maps`."""
+    import numpy as np
+
+    from .. import ao, curvature, synth
+    from . import test_reference
+
+    naive = test_reference("naive_ao")
+    ref_az = 64 if quick else 128
+    smooth = [c for c in cases if c[1] == "smooth"]
+    rough = [c for c in cases if c[1] == "edges" and c[3] == 0.1]
+    pick = smooth[:2] + rough[:1] if quick else smooth + rough
+    lines = ["### Bent normals, horizon maps, curvature (issue 17)", "",
+             f"Bent normal against `naive_bent_normal` ({ref_az} azimuths, the normalised integral of the "
+             "unoccluded cos-weighted directions, horizons marched on the bilinear surface); horizons against "
+             "`naive_horizon_elevations` at the 8 swept azimuths. Same maps as above, depth scale 0.1, D = 50. "
+             "Angles in degrees; targets: bent normal mean 1 (smooth) / 3 (rough), horizon 0.5.", "",
+             "| map | bent: mean | p99 | max | horizon: mean | p99 | max |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    worst = {"smooth": 0.0, "edges": 0.0, "horizon": 0.0}
+    t_ref = 0.0
+    for name, group, d, s in pick:
+        t0 = time.perf_counter()
+        ref = naive.naive_bent_normal(d, s, azimuths=ref_az)
+        b = ao.bake_ao_outputs(d, s, filtered=False)
+        he = naive.naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
+        t_ref += time.perf_counter() - t0
+        e = np.degrees(np.arccos(np.clip((ref * b.bent_normal).sum(-1), -1, 1)))
+        eh = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - he))
+        worst[group] = max(worst[group], float(e.mean()))
+        worst["horizon"] = max(worst["horizon"], float(eh.mean()))
+        lines.append(f"| {name.rsplit(' ', 1)[0] if group == 'edges' else name} | {e.mean():.3f} | "
+                     f"{np.percentile(e, 99):.3f} | {e.max():.3f} | {eh.mean():.3f} | {np.percentile(eh, 99):.3f} | "
+                     f"{eh.max():.3f} |")
+    ok = worst["smooth"] <= 1.0 and worst["edges"] <= 3.0 and worst["horizon"] <= 0.5
+    lines += ["", f"Worst mean: bent normal {worst['smooth']:.3f} smooth, {worst['edges']:.3f} rough; horizon "
+              f"{worst['horizon']:.3f}: targets {'met' if ok else 'NOT met'}. (References: {t_ref:.0f} s.) The "
+              "largest horizon errors are single texels whose far horizon the sweep reads on the parallel line "
+              "half a texel away (docs/ao.md, Sampling).", ""]
+
+    flat = ao.bake_ao_outputs(np.zeros((64, 48), np.float32), 0.1)
+    exact = (bool(np.all(flat.bent_normal == np.array([0, 0, 1], np.float32))) and bool(np.all(flat.horizons == 0))
+             and bool(np.all(curvature.curvature(np.zeros((64, 48)), 0.1) == 0.5)))
+    lines += [f"Flat 64 x 48 map: bent normal (0, 0, 1), horizons 0, curvature 0.5 exactly: {'yes' if exact else 'NO'}.",
+              "", "| curvature: sine surface | texels per period (s, t) | max error / peak curvature |",
+              "| --- | --- | --- |"]
+    for n, fs, ft, s in ((128, 2, 3, 0.05), (96, 1, 1, 0.2), (200, 4, 2, 0.1), (64, 4, 4, 0.1)):
+        d, kappa = _sine(n, fs, ft, s)
+        err = np.abs(curvature.mean_curvature(d, s) - kappa).max() / np.abs(kappa).max()
+        lines.append(f"| {n}x{n}, depth scale {s} | {n / fs:.0f}, {n / ft:.0f} | {100 * err:.2f} % |")
+    lines += ["", "Target 1 %; the error is the central differences' (k/W)^2/6, so 16 texels per period reach it.", ""]
+
+    # cost ----------------------------------------------------------------------------------------
+    n = 256 if quick else 1024
+    dn = synth.synth("noise", n, seed=1)
+    ao.bake_ao_outputs(synth.synth("noise", 64), 0.1)  # compiled kernels loaded
+    runs = {
+        "plain AO": lambda D: ao.bake_ao(dn, 0.1, directions=D),
+        "+ bent normal": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D, horizons=False),
+        "+ horizons": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D, bent_normal=False),
+        "+ bent normal + horizons": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D),
+        "curvature alone": lambda D: curvature.curvature(dn, 0.1),
+    }
+    lines += [f"Cost over a plain bake: {n}x{n} 1/f noise at 0.1, same process, runs interleaved, best of 5 "
+              "(the machine is shared: single runs vary by 10-20 %).", "",
+              "| D | output | wall s | CPU s | CPU over plain |", "| --- | --- | --- | --- | --- |"]
+    for D in (50, 48):
+        best = {k: (math.inf, math.inf) for k in runs}
+        for _ in range(3 if quick else 5):
+            for k, fn in runs.items():
+                if D != 50 and k == "curvature alone":
+                    continue
+                wall, cpu = _timed(lambda fn=fn: fn(D))
+                best[k] = (min(best[k][0], wall), min(best[k][1], cpu))
+        base = best["plain AO"][1]
+        for k, (wall, cpu) in best.items():
+            if math.isinf(wall):
+                continue
+            over = "" if k == "plain AO" else f"{100 * (cpu / base - 1):+.0f} %"
+            if k == "curvature alone":
+                over = f"{100 * cpu / base:.0f} % of it"
+            lines.append(f"| {D} | {k} | {wall:.3f} | {cpu:.3f} | {over} |")
+    lines += ["", "At D = 50 only azimuths 0 and 180 degrees of the horizon map are among the AO's; the other six "
+              "are swept once more (6/50 of a bake). With D a multiple of 8 (48 here) every horizon azimuth is "
+              "one of the AO's and horizons cost only their copy.", ""]
+    return lines
