@@ -122,7 +122,11 @@ demo-ao: $(VENV)/.installed | $(OUT)
 	    $(MRTOOL) bake-ao $(ADEMO)/synth_$$k.png --depth-scale 0.1 \
 	        -o $(ADEMO)/synth_$${k}_ao.png --side-by-side $(ADEMO)/synth_$${k}_sheet.png || exit 1; done
 	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
-	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
+	$(MRTOOL) bake-ao $(CASTELL)_hm.jpg --height --depth-scale 0.05 -o $(ADEMO)/castell_wall_ao16.png --bits 16 \
+	    --bent-normal $(ADEMO)/castell_wall_bent.png --horizons $(ADEMO)/castell_wall_horizon.png \
+	    --curvature $(ADEMO)/castell_wall_curvature.png --side-by-side $(ADEMO)/castell_wall_extras_sheet.png
+	$(MRTOOL) curvature $(ADEMO)/synth_bricks.png --depth-scale 0.1 -o $(ADEMO)/synth_bricks_curvature.png
+	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png; depth | AO | bent normal | curvature in $(ADEMO)/castell_wall_extras_sheet.png"
 
 # --- preview (issue 5) ---
 # Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like
