@@ -51,7 +51,10 @@ def _parse_vec3(text, option):
 @click.option("--light", default=None, metavar="X,Y,Z", help="Direction towards the light (default: upper left).")
 @click.option("--depth-scale", type=float, default=None, metavar="S", help="Relief depth in tile widths (default: the texture's; AO follows by Eq. 6).")
 @click.option("--no-ao", "no_ao", is_flag=True, help="Ignore ambient occlusion.")
-@click.option("--no-shadows", "no_shadows", is_flag=True, help="No self-shadowing.")
+@click.option("--no-shadows", "no_shadows", is_flag=True, help="No self-shadowing (same as --shadows off).")
+@click.option("--shadows", "shadows", type=click.Choice(("ray", "horizon", "off")), default="ray", show_default=True,
+              help="Self-shadowing: ray = a shadow ray through the relief; horizon = the 8-azimuth horizon map "
+                   "(baked from the depth, Sloan and Cohen 2000; one relief layer); off.")
 @click.option("--search", type=click.Choice(("exact", "linear")), default="exact", show_default=True,
               help="exact: maximum-mipmap traversal, misses nothing; linear: linear + binary search (Policarpo 2005).")
 @click.option("--steps", type=int, default=None, metavar="N", help="Linear search steps (default 32).")
@@ -61,7 +64,7 @@ def _parse_vec3(text, option):
 @click.option("--stats", is_flag=True, help="Print the time of each stage.")
 @click.option("--sweep", default=None, metavar="NAME=V1,V2,...", help="Render a labelled grid over one parameter (depth-scale, ao, shadows, search, steps, refine, tile, fov, spp, mesh).")
 def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fov, light, depth_scale,
-            no_ao, no_shadows, search, steps, refine, spp, aov, stats, sweep):
+            no_ao, no_shadows, shadows, search, steps, refine, spp, aov, stats, sweep):
     """Render a relief or meta-relief texture on a mesh (software renderer, no GPU)."""
     from ..tasks import preview as task
 
@@ -69,7 +72,7 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
         relief, output, color=color, layers=layers, mesh=mesh, size=_parse_size(size), tile=tile,
         eye=_parse_vec3(eye, "--eye"), target=_parse_vec3(target, "--target"), up=_parse_vec3(up, "--up"),
         fov=fov, light=_parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
-        shadows=not no_shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
+        shadows="off" if no_shadows else shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
         stats=stats, sweep=sweep,
     )
     st = r["stats"]

@@ -433,6 +433,30 @@ def _bary(pos, a, b, c, o, dx, dy, dz, out):
     return True
 
 
+@nb.njit(cache=True, nogil=True)
+def _horizon_at(hz, s, t, az):
+    """sin(horizon elevation) at texture point (s, t) (bilinear, wrapped) and azimuth az in units
+    of 45 degrees, [0, 8) (linear between the two nearest of the map's 8 azimuths); hz (H, W, 8)
+    from :func:`mrtool.ao.bake_ao_outputs`."""
+    h, w = hz.shape[0], hz.shape[1]
+    m0 = int(math.floor(az))
+    fa = az - m0
+    m0 = m0 % 8
+    m1 = (m0 + 1) % 8
+    x = s * w - 0.5
+    y = (1.0 - t) * h - 0.5
+    fx = math.floor(x)
+    fy = math.floor(y)
+    u = x - fx
+    v = y - fy
+    c0, c1, r0, r1 = _corners(fx, fy, h, w)
+    out = 0.0
+    for m, wm in ((m0, 1.0 - fa), (m1, fa)):
+        out += wm * ((1 - u) * (1 - v) * hz[r0, c0, m] + u * (1 - v) * hz[r0, c1, m]
+                     + (1 - u) * v * hz[r1, c0, m] + u * v * hz[r1, c1, m])
+    return out
+
+
 @nb.njit(cache=True, parallel=True)
 def render_kernel(tri_id, pos, eye, tris, uv, tan, bit, nor,
                   cam_r, cam_u, cam_f, tanx, tany, light,
@@ -441,8 +465,12 @@ def render_kernel(tri_id, pos, eye, tris, uv, tan, bit, nor,
                   cflat, coff, ch, cw, cnlev,
                   depth_scale, tile, steps, refine, use_shadows, use_ao,
                   ambient, diffuse, specular, shininess, shadow_bias, min_cos, background,
-                  rgb, aov, counters):
+                  rgb, aov, counters, hmap):
     """Shade every pixel: relief intersection, self-shadow ray, normal (Eq. 1), AO (Eq. 6), colour.
+
+    use_shadows: 0 none, 1 a shadow ray through the relief, 2 the horizon map hmap (H, W, 8)
+    (issue 17: the light is blocked where its elevation is below the horizon interpolated at its
+    azimuth; hmap is ignored otherwise).
 
     rgb: (H, W, 3) linear output; aov: (H, W, 4) u, v, depth, hit; counters: (H, 2) per row,
     [shadow rays traced, pixels shaded].
@@ -608,7 +636,20 @@ def render_kernel(tri_id, pos, eye, tris, uv, tan, bit, nor,
             vis = 0.0
             if ndl > 0.0:
                 vis = 1.0
-                if use_shadows and _solve3(T, B, N, light, lsol):
+                if use_shadows == 2 and _solve3(T, B, N, light, lsol):
+                    if lsol[2] <= 0.0:
+                        vis = 0.0
+                    elif dhit > shadow_bias:  # as for rays: nothing is above the top
+                        # the light in texture units (s, t, and depth in texture units): the
+                        # horizon map's frame
+                        ll = math.sqrt(lsol[0] * lsol[0] + lsol[1] * lsol[1] + lsol[2] * lsol[2])
+                        az = math.atan2(lsol[1], lsol[0]) / (0.25 * math.pi)
+                        if az < 0.0:
+                            az += 8.0
+                        n_shadow += 1
+                        if lsol[2] / ll < _horizon_at(hmap, sh_, th_, az):
+                            vis = 0.0
+                elif use_shadows == 1 and _solve3(T, B, N, light, lsol):
                     if lsol[2] <= 0.0:
                         vis = 0.0  # the light is below the polygon: the relief cannot see it
                     elif dhit > shadow_bias:

@@ -161,6 +161,33 @@ def _color_pyramid(color, color_linear):
             np.array([lv.shape[1] for lv in pyr], np.int64), len(pyr))
 
 
+#: ``shadows`` values of :func:`render`, and the kernel's codes for them.
+SHADOW_MODES = {"off": 0, "ray": 1, "horizon": 2}
+
+
+def _shadow_mode(shadows):
+    if shadows is True or shadows is False:
+        return int(bool(shadows))
+    if shadows in SHADOW_MODES:
+        return SHADOW_MODES[shadows]
+    raise UsageError(f"--shadows {shadows!r}: use one of {', '.join(SHADOW_MODES)}")
+
+
+def _horizon_map(own, k, stats):
+    """The (H, W, 8) horizon map (sin of elevation) of a one-layer stack's depth at its rendered
+    depth scale (k times its own), from :func:`mrtool.ao.bake_ao_outputs`."""
+    from mrtool import ao as ao_mod
+
+    if len(own) != 1 or own[0][0].tile != 1.0:
+        raise UsageError("--shadows horizon needs one relief layer at tile factor 1 (a horizon map "
+                         "belongs to one depth map); bake the stack with mrtool combine first")
+    layer, scale = own[0]
+    t = time.perf_counter()
+    hz = ao_mod.bake_ao_outputs(layer.depth, scale * k, bent_normal=False).horizons
+    stats["horizon_bake_s"] = time.perf_counter() - t
+    return np.ascontiguousarray(hz, np.float32)
+
+
 def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), tile=1.0, eye=None,
            target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
            search="exact", steps=None, refine=None, spp=1, aov=False) -> Result:
@@ -171,6 +198,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     normals by Eq. 1, AO maps multiplied. ``depth_scale`` defaults to the stack's own (the base's
     recorded one for a single layer); another value scales the whole stack's relief, its normal
     slopes and (Eq. 6) its AO. ``tile`` multiplies every layer's texture coordinates.
+    ``shadows``: True or "ray" (a shadow ray through the relief), "horizon" (issue 17: the 8-azimuth
+    horizon map of the depth at the rendered depth scale, baked here; one relief layer), or False.
     """
     stats: dict = {}
     t_all, c_all = time.perf_counter(), time.process_time()
@@ -195,12 +224,16 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     depth_scale = check_depth_scale(depth_scale)
     steps, refine = R.check_steps(steps, refine)
     mode = R._mode(search)
+    shadow_mode = _shadow_mode(shadows)
 
     t, c = time.perf_counter(), time.process_time()
     stack = R.depth_stack([(ly.depth, ly.tile, w) for ly, w in own])
     # a relief that records no depth scale has normals and AO of unknown depth: used as they are
     shade = _shade_stack(layers, depth_scale / own_scale if own_scale else 1.0, ao)
     cpyr = _color_pyramid(color, color_linear)
+    hz = np.zeros((1, 1, 8), np.float32)
+    if shadow_mode == 2:
+        hz = _horizon_map(own, depth_scale / own_scale if own_scale else 1.0, stats)
     stats["prepare_s"] = time.perf_counter() - t
     stats["prepare_cpu_s"] = time.process_time() - c
 
@@ -244,19 +277,19 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     render_kernel(np.full((1, 1), -1, np.int32), mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
                   mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                   mode, *stack.args(), *shade, *cpyr,
-                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
+                  depth_scale, float(tile), steps, refine, shadow_mode, bool(ao),
                   S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
                   S.BACKGROUND, np.empty((1, 1, 3), np.float32), np.empty((1, 1, 4), np.float32),
-                  np.zeros((1, 2), np.int64))
+                  np.zeros((1, 2), np.int64), hz)
     stats["jit_s"] += time.perf_counter() - tj
     stats["jit_cpu_s"] += time.process_time() - cj
     t, c = time.perf_counter(), time.process_time()
     render_kernel(tri_id, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents, mesh.bitangents,
                   mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                   mode, *stack.args(), *shade, *cpyr,
-                  depth_scale, float(tile), steps, refine, bool(shadows), bool(ao),
+                  depth_scale, float(tile), steps, refine, shadow_mode, bool(ao),
                   S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
-                  S.BACKGROUND, rgb, aovb, counters)
+                  S.BACKGROUND, rgb, aovb, counters, hz)
     stats["shade_s"] = time.perf_counter() - t
     stats["shade_cpu_s"] = time.process_time() - c
 
@@ -277,9 +310,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
             render_kernel(tri1, mesh.positions, cam.eye, mesh.triangles, mesh.uv, mesh.tangents,
                           mesh.bitangents, mesh.normals, r_, u_, f_, tx, ty, np.asarray(ldir, float),
                           mode, *stack.args(), *shade, *cpyr,
-                          depth_scale, float(tile), steps, refine, False, False,
+                          depth_scale, float(tile), steps, refine, 0, False,
                           S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
-                          S.BACKGROUND, rgb1, aovb, cnt1)
+                          S.BACKGROUND, rgb1, aovb, cnt1, hz)
     image = S.linear_to_srgb(rgb)
     stats["resolve_s"] = time.perf_counter() - t
     stats["resolve_cpu_s"] = time.process_time() - c

@@ -67,6 +67,13 @@ def _mesh(name, cache):
     return m
 
 
+def _shadows_param(shadows):
+    """How the metadata records ``shadows``: True / False as before, "horizon" by name."""
+    if shadows in ("ray", "off"):
+        return shadows == "ray"
+    return shadows if shadows == "horizon" else bool(shadows)
+
+
 def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), tile=1.0, eye=None,
             target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
             search="exact", steps=None, refine=None, spp=1, aov=None, stats=False, sweep=None) -> dict:
@@ -145,7 +152,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         "layers": [f"{os.path.basename(s.path)}:wn={s.wn:g},wd={s.wd:g},tile={s.tile:g}" for s in specs],
         "mesh": os.path.basename(str(mesh)),
         "size": list(size), "tile": tile, "depth_scale": result.stats.get("depth_scale"),
-        "ao": bool(ao), "shadows": bool(shadows), "search": search, "steps": steps, "refine": refine,
+        "ao": bool(ao), "shadows": _shadows_param(shadows), "search": search, "steps": steps, "refine": refine,
         "spp": spp, "sweep": sweep,
     }
     if fmt == "openexr":
