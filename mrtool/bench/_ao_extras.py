@@ -120,4 +120,58 @@ def run_rows(cases, quick=False) -> list[str]:
     lines += ["", "At D = 50 only azimuths 0 and 180 degrees of the horizon map are among the AO's; the other six "
               "are swept once more (6/50 of a bake). With D a multiple of 8 (48 here) every horizon azimuth is "
               "one of the AO's and horizons cost only their copy.", ""]
+    lines += _shadow_rows(cases, quick)
+    return lines
+
+
+#: A low light (about 20 degrees of elevation) for the shadow comparison: at the preview's default
+#: (higher) light the noise and real maps at depth scale 0.05 cast almost no shadow.
+LIGHT = (-0.8, 0.5, 0.34)
+
+
+def _shadow_rows(cases, quick):
+    """preview --shadows horizon against the shadow rays of the same render."""
+    import numpy as np
+
+    from .. import ao, maps, synth
+    from ..preview import meshes, render
+
+    n, px = (64, 128) if quick else (128, 256)
+    lines = [f"`preview --shadows horizon` against `--shadows ray` (exact shadow rays through the relief): "
+             f"{n}x{n} maps at depth scale 0.05 on the plane, {px}x{px} pixels, light {LIGHT} (about 20 degrees "
+             "above the plane, so that every map casts shadows); a pixel's shadow "
+             "is read off the render (it differs from the unshadowed render exactly where the light is blocked). "
+             "Agreement = share of covered pixels whose shadow agrees; precision = horizon-shadowed pixels that "
+             "the rays shadow too; recall = ray-shadowed pixels the horizon map finds. Shading times: the "
+             "kernel's stage, best of 3 (the horizon map's bake is in `prepare`, listed separately).", "",
+             "| map | ray-shadowed | agreement | precision | recall | shade s: ray | horizon | off | horizon bake s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    maps_ = [("bricks", synth.synth("bricks", n)), ("pits", synth.synth("pits", n)),
+             ("1/f noise", synth.synth("noise", n, seed=1))]
+    real = [c for c in cases if c[0].startswith("castell") and c[3] == 0.05]
+    if real:
+        maps_.append(("castell_wall_hm", real[0][2]))
+    for name, d in maps_:
+        s = 0.05
+        ly = render.Layer(normal=maps.normals_from_depth(d, s), depth=d, ao=ao.bake_ao(d, s), depth_scale=s)
+        img, shade, bake = {}, {}, 0.0
+        for mode in ("off", "ray", "horizon"):
+            best = None
+            for _ in range(3):
+                r = render.render([ly], meshes.plane(), size=(px, px), shadows=mode, light=LIGHT)
+                best = r.stats["shade_s"] if best is None else min(best, r.stats["shade_s"])
+                if mode == "horizon":
+                    bake = r.stats.get("horizon_bake_s", 0.0)
+            img[mode], shade[mode] = r.image, best
+        cov = np.any(img["off"] != img["off"][0, 0], axis=2)
+        ray = np.any(img["ray"] != img["off"], axis=2)
+        hor = np.any(img["horizon"] != img["off"], axis=2)
+        agree = ((ray == hor) & cov).sum() / max(1, cov.sum())
+        prec = (ray & hor).sum() / max(1, hor.sum())
+        rec = (ray & hor).sum() / max(1, ray.sum())
+        lines.append(f"| {name} | {100 * ray.sum() / max(1, cov.sum()):.1f} % | {100 * agree:.1f} % | "
+                     f"{100 * prec:.0f} % | {100 * rec:.0f} % | {shade['ray']:.3f} | {shade['horizon']:.3f} | "
+                     f"{shade['off']:.3f} | {bake:.3f} |")
+    lines += ["", "The horizon map misses thin slivers of shadow (8 azimuths interpolated linearly, the map read "
+              "bilinearly at the hit) and costs one texture lookup per lit pixel instead of a ray march.", ""]
     return lines
