@@ -118,3 +118,58 @@ def test_bad_extra_options_are_clean_errors_and_write_nothing(depth_png, tmp_pat
     r = run_mrtool("bake-ao", depth_png, "-o", out, "--depth-scale", "0.1", *[a.format(t=tmp_path) for a in args])
     assert_clean_error(r, code, *needles)
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def _relief(tmp_path, d, s=0.08):
+    rgba = maps.pack_relief(maps.normals_from_depth(d, s), ao.bake_ao(d, s), d)
+    p = tmp_path / "relief.png"
+    io.write_image(p, rgba, bits="16", metadata={"kind": "relief", "depth_scale": s})
+    return p
+
+
+def test_unpack_bakes_the_extras_from_the_packed_depth(tmp_path):
+    relief = _relief(tmp_path, synth.synth("pits", 32, radius=8))
+    d = maps.depth_from_image(io.read_image(relief))
+    r = run_mrtool("unpack", relief, "--normal", tmp_path / "n.png", "--bent-normal", tmp_path / "b.exr",
+                   "--horizons", tmp_path / "h.exr", "--curvature", tmp_path / "c.exr")
+    assert r.returncode == 0, r.stderr
+    want = ao.bake_ao_outputs(d, 0.08)
+    b = io.read_image(tmp_path / "b.exr")
+    assert b.metadata["kind"] == "bent-normal" and b.metadata["depth_scale"] == 0.08
+    assert np.allclose(maps.decode_normal(b.pixels), want.bent_normal, atol=1e-3)
+    assert np.allclose(io.read_image(tmp_path / "h.exr").pixels, want.horizons, atol=1e-3)
+    assert np.allclose(io.read_image(tmp_path / "c.exr").pixels[:, :, 0], curvature.curvature(d, 0.08), atol=1e-3)
+    # a relief that records no depth scale cannot say how deep its relief is: refused, nothing written
+    bare = tmp_path / "bare.png"
+    io.write_image(bare, io.read_image(relief).pixels, bits="16")
+    r = run_mrtool("unpack", bare, "--normal", tmp_path / "n2.png", "--bent-normal", tmp_path / "b2.png")
+    assert_clean_error(r, 1, "depth_scale")
+    assert not (tmp_path / "n2.png").exists() and not (tmp_path / "b2.png").exists()
+
+
+def test_recipe_material_names_the_extras(tmp_path):
+    (tmp_path / "r.toml").write_text(
+        '[build]\nout = "out"\n[sources.pits]\nsynth = "pits"\nsize = 32\n'
+        '[materials.m]\nlayers = [{ source = "pits" }]\nout = "out/m.png"\ndepth_scale = 0.08\n'
+        'bent_normal = "out/m_bent.png"\nbent_normal_green = "directx"\nhorizons = "out/m_hz.png"\n'
+        'curvature = "out/m_curv.exr"\n')
+    r = run_mrtool("build", tmp_path / "r.toml")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "out"
+    relief = io.read_image(out / "m.png")
+    d = maps.depth_from_image(relief)
+    want = ao.bake_ao_outputs(d, relief.metadata["depth_scale"])
+    b = io.read_image(out / "m_bent.png")
+    assert b.metadata["kind"] == "bent-normal" and b.metadata["normal_convention"] == "directx"
+    got = maps.convert_convention(maps.decode_normal(b.pixels), "directx", "opengl")
+    assert np.allclose(got, want.bent_normal, atol=2e-3)
+    for i in (0, 1):
+        h = io.read_image(out / f"m_hz_{i}.png")
+        assert np.allclose(h.pixels, want.horizons[:, :, 4 * i:4 * i + 4], atol=1e-4)
+    assert io.read_image(out / "m_curv.exr").metadata["kind"] == "curvature"
+    again = run_mrtool("build", tmp_path / "r.toml")
+    assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[sources.pits]\nsynth = "pits"\n[materials.m]\nlayers = [{ source = "pits" }]\n'
+                   'bent_normal = "b.xyz"\n')
+    assert_clean_error(run_mrtool("build", bad), 1, "materials.m.bent_normal")

@@ -107,7 +107,7 @@ def run_rows(cases, quick=False) -> list[str]:
             for k, fn in runs.items():
                 if D != 50 and k == "curvature alone":
                     continue
-                wall, cpu = _timed(lambda fn=fn: fn(D))
+                wall, cpu = _timed(lambda fn=fn, D=D: fn(D))
                 best[k] = (min(best[k][0], wall), min(best[k][1], cpu))
         base = best["plain AO"][1]
         for k, (wall, cpu) in best.items():

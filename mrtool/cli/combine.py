@@ -88,10 +88,16 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
               help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
+@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+              help="Bake and write the bent normal of the texture's depth (at its recorded depth scale).")
+@click.option("--horizons", default=None, metavar="FILE",
+              help="Bake and write the 8-azimuth horizon map (EXR, or two RGBA files FILE_0, FILE_1).")
+@click.option("--curvature", default=None, metavar="FILE", help="Write the curvature mask (0.5 = flat).")
 @bits_option
-def unpack(relief, normal, depth, ao, green, height, bits):
+def unpack(relief, normal, depth, ao, green, height, bent_normal, horizons, curvature, bits):
     """Write a relief texture's normal, depth (or height) and AO as separate maps for engines."""
     from ..tasks import combine as task
 
-    r = task.unpack(relief, normal=normal, depth=depth, ao=ao, green=green, height=height, bits=bits)
+    r = task.unpack(relief, normal=normal, depth=depth, ao=ao, green=green, height=height, bits=bits,
+                    bent_normal=bent_normal, horizons=horizons, curvature=curvature)
     say(f"wrote {', '.join(r['written'])}")

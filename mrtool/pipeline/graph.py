@@ -204,6 +204,25 @@ class _Planner:
              "allow_seams": mat.allow_seams, "bits": mat.bits},
             files=files, deps=deps, outputs=("relief" + ext,), where=mat.where)
 
+    def extras(self, mat: Material, relief: Product) -> tuple[Product, list[tuple[str, str]]]:
+        """Issue 17: the bent normal, horizon map and curvature of a material's relief, one bake.
+        Returns the product and its (output, target path) pairs."""
+        outputs, pairs = [], []
+        for key, path in mat.extras.items():
+            ext = os.path.splitext(path)[1].lower()
+            if key == "horizons" and ext != EXR:
+                root = os.path.splitext(path)[0]
+                for i in (0, 1):
+                    outputs.append(f"horizons_{i}{ext}")
+                    pairs.append((outputs[-1], f"{root}_{i}{ext}"))
+            else:
+                outputs.append(key + ext)
+                pairs.append((outputs[-1], path))
+        p = self.product(mat.name + ".extras", "bake_extras",
+                         {"directions": mat.directions, "green": mat.bent_normal_green},
+                         deps={"relief": (relief, relief.outputs[0])}, outputs=tuple(outputs), where=mat.where)
+        return p, pairs
+
     def preview(self, prev: Preview) -> Product:
         mat = self.recipe.materials[prev.material]
         mp = self.material(mat, need_ao=prev.ao, variant="" if prev.ao else "[no-ao]")
@@ -250,6 +269,12 @@ def plan(recipe: Recipe, targets=(), *, hasher: FileHasher | None = None) -> Pla
             mat = recipe.materials[t]
             p = planner.material(mat, need_ao=True)
             _set_target(p, mat.out, t)
+            if mat.extras:
+                ex, pairs = planner.extras(mat, p)
+                for out, path in pairs:
+                    if (out, path) not in ex.target:
+                        ex.target.append((out, path))
+                chosen[f"{t}.extras"] = ex
         else:
             prev = recipe.previews[t]
             p = planner.preview(prev)

@@ -112,6 +112,21 @@ def _combine(inputs, outputs, p):
                    ao_rescale=p["ao_rescale"])
 
 
+def _bake_extras(inputs, outputs, p):
+    """Issue 17: bent normal / horizon map / curvature of a material's relief (its depth channel at
+    the depth scale it records)."""
+    import os
+
+    from mrtool.tasks.ao import bake_extras
+
+    horizons = outputs.get("horizons")
+    if horizons is None and "horizons_0" in outputs:  # two RGBA files: name them by their root
+        root, ext = os.path.splitext(outputs["horizons_0"])
+        horizons = root[: -len("_0")] + ext
+    return bake_extras(inputs["relief"], bent_normal=outputs.get("bent_normal"), horizons=horizons,
+                       curvature=outputs.get("curvature"), green=p["green"], directions=p["directions"])
+
+
 PREVIEW_KEYS = ("size", "tile", "eye", "target", "up", "fov", "light", "depth_scale", "ao",
                 "shadows", "spp")
 
@@ -133,6 +148,7 @@ def _builtin():
     register("pack", _pack)
     register("combine", _combine)
     register("preview", _preview)
+    register("bake_extras", _bake_extras)
 
 
 _builtin()

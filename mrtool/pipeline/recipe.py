@@ -111,6 +111,16 @@ class Material:
     filtered: bool = True
     derive: dict = field(default_factory=dict)
     where: str = ""
+    # issue 17: extra maps baked from the material's relief (its depth at its depth scale)
+    bent_normal: str | None = None    # bent normal map (RGB)
+    bent_normal_green: str = "opengl"
+    horizons: str | None = None       # horizon map: one EXR, or NAME_0 / NAME_1 RGBA files
+    curvature: str | None = None      # curvature mask (0.5 = flat)
+
+    @property
+    def extras(self) -> dict:
+        """The issue-17 outputs this material asks for: {"bent_normal": path, ...}."""
+        return {k: getattr(self, k) for k in ("bent_normal", "horizons", "curvature") if getattr(self, k)}
 
     @property
     def active_layers(self) -> tuple[Layer, ...]:
@@ -433,6 +443,13 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 where=lw,
             ))
             lt.done()
+        extra_out = {}
+        for key in ("bent_normal", "horizons", "curvature"):
+            path = _path(t, root, key, expand=False)
+            if path is not None:
+                check_out(path, f"{where}.{key}", t.data.get(key))
+                extra_out[key] = path
+        bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
         color = t.get("color", "str")
         if color is not None and color not in sources:
             raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
@@ -446,6 +463,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             size=t.get("size", "int", None, minimum=1),
             allow_seams=t.get("allow_seams", "bool", False),
             color=color, directions=directions, filtered=filtered, derive=derive, where=where,
+            bent_normal_green=bent_green, **extra_out,
         )
         t.done()
         if sum(layer.wn for layer in layers) == 0.0:
@@ -476,6 +494,13 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
         out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{pname}.png")
         check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
+        extra_out = {}
+        for key in ("bent_normal", "horizons", "curvature"):
+            path = _path(t, root, key, expand=False)
+            if path is not None:
+                check_out(path, f"{where}.{key}", t.data.get(key))
+                extra_out[key] = path
+        bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
         color = t.get("color", "str")
         if color is not None and color not in sources:
             raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",

@@ -58,17 +58,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     extras = bent_normal is not None or horizons is not None
     if extras and scheduler is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
-    green = maps.check_convention(green)
-    if curvature_radius is not None and curvature is None:
-        raise UsageError("--curvature-radius needs --curvature FILE")
-    extra_paths = [p for p in [bent_normal, curvature] if p is not None]
-    if horizons is not None:
-        extra_paths += horizon_paths(horizons)
-    for p in extra_paths:
-        io.output_format(p)
-        if bits is not None:
-            io.resolve_bits(bits, None, p)
-        io.check_writable(p)
+    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     if isinstance(directions, bool) or not isinstance(directions, int) or not (
             ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"--directions {directions}: use an integer from {ao.MIN_DIRECTIONS} to {ao.MAX_DIRECTIONS} "
@@ -110,22 +100,9 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
     written = [os.fspath(out)]
-    if result is not None and bent_normal is not None:
-        n = maps.convert_convention(result.bent_normal, "opengl", green)
-        io.write_image(bent_normal, maps.encode_normal(n), bits=io.resolve_bits(requested_bits, like, bent_normal),
-                       metadata={"kind": KIND_BENT_NORMAL, "depth_scale": depth_scale, "normal_convention": green,
-                                 "params": dict(params, filtered=False)})
-        written.append(os.fspath(bent_normal))
-    if result is not None and horizons is not None:
-        written += write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
-                                  params=params, bits=requested_bits, like=like)
-    if curv is not None:
-        io.write_image(curvature, curv, bits=io.resolve_bits(requested_bits, like, curvature),
-                       metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
-                                 "params": {"radius": float(radius), "source": params["source"],
-                                            **({"height": True} if height else {}),
-                                            **({"channel": channel} if channel is not None else {})}})
-        written.append(os.fspath(curvature))
+    written += _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                             green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
+                             radius=radius if curv is not None else None)
     if side_by_side is not None:
         import numpy as np
 
@@ -207,6 +184,96 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
                                                      "params": params})
     return {"written": [os.fspath(out)], "bits": bits, "size": (img.width, img.height), "depth_scale": depth_scale,
             "radius": float(radius), "min": float(result.min()), "max": float(result.max())}
+
+
+def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
+                  radius):
+    """Write the bent normal, horizon map and curvature mask that were asked for; returns the paths."""
+    from .. import io, maps
+
+    written = []
+    if result is not None and bent_normal is not None:
+        n = maps.convert_convention(result.bent_normal, "opengl", green)
+        io.write_image(bent_normal, maps.encode_normal(n), bits=io.resolve_bits(bits, like, bent_normal),
+                       metadata={"kind": KIND_BENT_NORMAL, "depth_scale": depth_scale, "normal_convention": green,
+                                 "params": dict(params, filtered=False)})
+        written.append(os.fspath(bent_normal))
+    if result is not None and horizons is not None:
+        written += write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
+                                  params=params, bits=bits, like=like)
+    if curv is not None:
+        cparams = {k: v for k, v in params.items() if k not in ("directions", "filtered")}
+        io.write_image(curvature, curv, bits=io.resolve_bits(bits, like, curvature),
+                       metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
+                                 "params": dict(cparams, radius=float(radius))})
+        written.append(os.fspath(curvature))
+    return written
+
+
+def _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
+    """Refuse bad extra-output options before any work (usage errors, unwritable folders)."""
+    import numpy as np
+
+    from .. import io, maps
+
+    maps.check_convention(green)
+    if curvature_radius is not None and curvature is None:
+        raise UsageError("--curvature-radius needs --curvature FILE")
+    paths = [p for p in [bent_normal, curvature] if p is not None]
+    if horizons is not None:
+        paths += horizon_paths(horizons)
+    for p in paths:
+        io.output_format(p)
+        if bits is not None:
+            io.resolve_bits(bits, None, p)
+        io.check_writable(p)
+    if curvature is not None:
+        from .. import curvature as curvature_mod
+
+        curvature_mod.curvature(np.zeros((1, 1), np.float32), 0.1,
+                                radius=curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius)
+    return paths
+
+
+def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
+                directions=50, curvature_radius=None, height=False, channel=None, bits=None) -> dict:
+    """The bent normal, horizon map and/or curvature of the depth in ``src`` (a grey depth map, or
+    a packed relief's A channel), without writing the AO: for ``unpack`` and recipes.  depth_scale
+    defaults to the one ``src`` records (required otherwise)."""
+    from .. import ao, io, maps
+
+    if bent_normal is None and horizons is None and curvature is None:
+        raise UsageError("nothing to write: give --bent-normal, --horizons or --curvature")
+    if depth_scale is not None:
+        depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
+    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    img = io.read_image(src)
+    if depth_scale is None:
+        recorded = img.metadata.get("depth_scale")
+        if recorded is None:
+            raise InputError(f"{img.path}: records no mrtool:depth_scale; give --depth-scale")
+        depth_scale = maps.check_depth_scale(recorded, f"{img.path}: mrtool:depth_scale", error=InputError)
+    depth = maps.depth_from_image(img, channel=channel, height=height)
+    like = types.SimpleNamespace(bits=img.bits)
+    del img
+    result = None
+    if bent_normal is not None or horizons is not None:
+        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, bent_normal=bent_normal is not None,
+                                    horizons=horizons is not None)
+    curv, radius = None, None
+    if curvature is not None:
+        from .. import curvature as curvature_mod
+
+        radius = curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius
+        curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
+    params = {"directions": directions, "source": os.path.basename(os.fspath(src))}
+    if channel is not None:
+        params["channel"] = channel
+    if height:
+        params["height"] = True
+    written = _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                            green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
+    return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
 
 
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:

@@ -291,12 +291,15 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
             "read": [sp.path for sp in used], "written": [str(out)] + ([str(sheet)] if sheet else [])}
 
 
-def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None) -> dict:
+def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None,
+           bent_normal=None, horizons=None, curvature=None) -> dict:
     """Write a relief texture's maps as separate files for engines.
 
     normal: encoded RGB normal map in the ``green`` convention (directx for Unreal, opengl for
     Blender, Unity, Godot); depth: grey depth map, or height (white = high) with ``height``;
-    ao: grey AO map. At least one output is needed. Returns {"src", "read", "written", "bits"}.
+    ao: grey AO map. bent_normal, horizons, curvature (issue 17): baked from the texture's depth at
+    the depth scale it records (:func:`mrtool.tasks.ao.bake_extras`; a packed texture holds no
+    bent normal). At least one output is needed. Returns {"src", "read", "written", "bits"}.
     """
     import numpy as np
 
@@ -304,8 +307,16 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
 
     _check_green(green)
     outs = [p for p in (normal, depth, ao) if p is not None]
-    if not outs:
-        raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao")
+    extras = [p for p in (bent_normal, horizons, curvature) if p is not None]
+    if not outs and not extras:
+        raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao, --bent-normal, "
+                         "--horizons, --curvature")
+    for p in extras:
+        _refuse_overwrite(p, [src], "input")
+    if extras:
+        from .ao import _check_extra_outputs
+
+        _check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
     for i, p in enumerate(outs):
         _refuse_overwrite(p, [src], "input")
         for q in outs[i + 1:]:
@@ -318,6 +329,9 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
             "(RGBA: normal x, normal y, AO, depth)"
         )
     io.check_finite(img.pixels, img.path)
+    if extras and not img.metadata.get("depth_scale"):
+        raise InputError(f"{img.path}: records no mrtool:depth_scale, which --bent-normal, --horizons and "
+                         "--curvature need; use bake-ao on its depth with --depth-scale S instead")
     n, a, d = maps.relief_from_image(img)
     bits_for = {p: io.resolve_bits(bits, img, p) for p in outs}
     base = {"depth_scale": img.metadata.get("depth_scale")} if img.metadata.get("depth_scale") else {}
@@ -339,4 +353,9 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
         io.write_image(ao, np.asarray(a, np.float32)[:, :, None], bits=bits_for[ao], channels=("Y",),
                        metadata={"kind": "ao", **base, "params": params})
         written.append(str(ao))
+    if extras:
+        from .ao import bake_extras
+
+        written += bake_extras(src, bent_normal=bent_normal, horizons=horizons, curvature=curvature, green=green,
+                               bits=bits)["written"]
     return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values()))}
