@@ -486,6 +486,10 @@ def rescale_ao(ao, k):
 #: Horizon-map azimuths: 8, 45 degrees apart counter-clockwise from +s, as in Sloan and Cohen's
 #: horizon maps (2000); packed as two RGBA textures (azimuths 0-3, 4-7), or one EXR.
 HORIZON_AZIMUTHS = 8
+#: Where the horizon map's azimuths come from: "compass" = exactly 0, 45, ... 315 degrees (those
+#: the AO does not sweep are swept once more); "swept" = the AO's own azimuths nearest to them (no
+#: extra sweep; at D = 50 up to 3.6 degrees off, the angles recorded).  docs/ao.md, Cost.
+HORIZON_MODES = ("compass", "swept")
 
 
 @dataclass(frozen=True)
@@ -531,13 +535,19 @@ class _Extras:
     copied from it; the others are swept once more at the end, through the same kernels.
     """
 
-    def __init__(self, h, w, directions, bent, horizons):
+    def __init__(self, h, w, directions, bent, horizons, horizon_mode="compass"):
         self.h, self.w = h, w
         plan = _plan(h, w, directions)
         self.coef = _bent_coefficients(plan)
         self.bent = bent
         self.acc = {}  # frame -> (3, h, w) float32 sums in that frame (transposed for "y")
-        self.hplan = _plan(h, w, HORIZON_AZIMUTHS) if horizons else []
+        if not horizons:
+            self.hplan = []
+        elif horizon_mode == "swept":
+            self.hplan = [plan[int(math.floor(m * directions / HORIZON_AZIMUTHS + 0.5)) % directions]
+                          for m in range(HORIZON_AZIMUTHS)]
+        else:
+            self.hplan = _plan(h, w, HORIZON_AZIMUTHS)
         self.hz = np.zeros((len(self.hplan), h, w), np.float32) if horizons else None
         key = {}
         for j, a in enumerate(plan):
@@ -597,19 +607,24 @@ class _Extras:
 
 
 def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, bent_normal=True,
-                    horizons=True, near_steps=None) -> AOBake:
+                    horizons=True, horizon_azimuths="compass", near_steps=None) -> AOBake:
     """AO plus, from the same sweep, the bent normal and/or the 8-azimuth horizon map.
 
     Arguments as :func:`bake_ao` (the AO is the same bytes).  bent_normal, horizons: which extra
     outputs to make (the other field of the result is None).  The bent normal is not filtered.
     Costs (docs/ao.md): the bent normal one pass over each batch's radii; horizons a copy of the
     azimuths the AO already sweeps (0 and 180 degrees at D = 50, all 8 when 8 divides D) and one
-    sweep for each of the others.
+    sweep for each of the others.  horizon_azimuths="swept" takes the AO's own azimuths nearest to
+    45 m degrees instead (no extra sweep; needs D >= 8; the angles are in the result).
     """
     n = _check_directions(directions)
+    if horizon_azimuths not in HORIZON_MODES:
+        raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
+    if horizons and horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
+        raise UsageError(f"horizon azimuths 'swept' need at least {HORIZON_AZIMUTHS} directions, got {n}")
     d = _check_depth(depth)
     h, w = d.shape
-    ex = _Extras(h, w, n, bool(bent_normal), bool(horizons))
+    ex = _Extras(h, w, n, bool(bent_normal), bool(horizons), horizon_azimuths)
     part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)
     occlusion = finish_ao(part, filtered=filtered)
     kern = _kernels()

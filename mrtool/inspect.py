@@ -148,7 +148,7 @@ def kind_note(image, kind: str) -> str | None:
     if kind == "horizon":
         degs = params.get("channels_deg")
         if degs is None:
-            degs = [45 * i for i in range(image.pixels.shape[2])]
+            degs = [round(a) % 360 for a in params.get("azimuths_deg", [45 * i for i in range(image.pixels.shape[2])])]
         which = ", ".join(f"{c} = {d} deg" for c, d in zip(image.channels, degs, strict=False))
         part = f" (part {params['part']} of 2)" if "part" in params else ""
         return f"horizon map{part}: sin(horizon elevation) at azimuths from +s, {which}"

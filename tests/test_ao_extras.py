@@ -280,3 +280,23 @@ def test_curvature_of_a_sphere_cap_is_one_over_its_radius():
 def test_curvature_refuses_bad_radius(radius):
     with pytest.raises(UsageError, match="radius"):
         curvature.curvature(np.zeros((4, 4)), 0.1, radius=radius)
+
+
+def test_swept_horizon_azimuths_reuse_the_aos_own_sweeps():
+    d, s = case("noise-0.1")
+    compass = ao.bake_ao_outputs(d, s, bent_normal=False)
+    swept = ao.bake_ao_outputs(d, s, bent_normal=False, horizon_azimuths="swept")
+    step = 360.0 / 50
+    for m, a in enumerate(swept.horizon_azimuths):
+        assert abs((a - 45.0 * m + 180.0) % 360.0 - 180.0) <= step / 2 + 0.1, (m, a)
+        assert any(abs(a - p) < 1e-9 for p in (math.degrees(x.phi) for x in ao._plan(*d.shape, 50)))
+    # 0 and 180 degrees are the same lines either way: the same bytes
+    for m in (0, 4):
+        assert swept.horizons[..., m].tobytes() == compass.horizons[..., m].tobytes()
+    ref = naive_horizon_elevations(d, s, [math.radians(a) for a in swept.horizon_azimuths])
+    e = np.degrees(np.abs(np.arcsin(swept.horizons.astype(np.float64)) - ref))
+    assert e.mean() <= 0.5
+    with pytest.raises(UsageError, match="at least 8"):
+        ao.bake_ao_outputs(d, s, directions=7, horizon_azimuths="swept")
+    with pytest.raises(UsageError, match="horizon azimuths"):
+        ao.bake_ao_outputs(d, s, horizon_azimuths="north")

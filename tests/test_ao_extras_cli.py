@@ -173,3 +173,20 @@ def test_recipe_material_names_the_extras(tmp_path):
     bad.write_text('[sources.pits]\nsynth = "pits"\n[materials.m]\nlayers = [{ source = "pits" }]\n'
                    'bent_normal = "b.xyz"\n')
     assert_clean_error(run_mrtool("build", bad), 1, "materials.m.bent_normal")
+
+
+def test_swept_horizon_azimuths_name_their_channels_by_angle(depth_png, tmp_path):
+    hz = tmp_path / "h.exr"
+    r = run_mrtool("bake-ao", depth_png, "-o", tmp_path / "a.exr", "--depth-scale", "0.1", "--horizons", hz,
+                   "--horizon-azimuths", "swept")
+    assert r.returncode == 0, r.stderr
+    h = io.read_image(hz)
+    assert h.channels == ("az000", "az043", "az094", "az137", "az180", "az223", "az274", "az317")
+    d = maps.depth_from_image(io.read_image(depth_png))
+    want = ao.bake_ao_outputs(d, 0.1, bent_normal=False, horizon_azimuths="swept")
+    assert np.allclose(h.pixels, want.horizons, atol=1e-6)
+    assert h.metadata["params"]["azimuths_deg"] == [round(a, 6) for a in want.horizon_azimuths]
+    bad = run_mrtool("bake-ao", depth_png, "-o", tmp_path / "b.exr", "--depth-scale", "0.1", "--horizons",
+                     tmp_path / "h2.exr", "--horizon-azimuths", "swept", "--directions", "6")
+    assert_clean_error(bad, 2, "--horizon-azimuths")
+    assert not (tmp_path / "b.exr").exists()

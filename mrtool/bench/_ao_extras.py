@@ -96,6 +96,8 @@ def run_rows(cases, quick=False) -> list[str]:
         "+ bent normal": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D, horizons=False),
         "+ horizons": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D, bent_normal=False),
         "+ bent normal + horizons": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D),
+        "+ bent normal + horizons (swept azimuths)": lambda D: ao.bake_ao_outputs(dn, 0.1, directions=D,
+                                                                                horizon_azimuths="swept"),
         "curvature alone": lambda D: curvature.curvature(dn, 0.1),
     }
     lines += [f"Cost over a plain bake: {n}x{n} 1/f noise at 0.1, same process, runs interleaved, best of 5 "
@@ -105,7 +107,7 @@ def run_rows(cases, quick=False) -> list[str]:
         best = {k: (math.inf, math.inf) for k in runs}
         for _ in range(3 if quick else 5):
             for k, fn in runs.items():
-                if D != 50 and k == "curvature alone":
+                if D != 50 and (k == "curvature alone" or "swept" in k):
                     continue
                 wall, cpu = _timed(lambda fn=fn, D=D: fn(D))
                 best[k] = (min(best[k][0], wall), min(best[k][1], cpu))
@@ -119,7 +121,9 @@ def run_rows(cases, quick=False) -> list[str]:
             lines.append(f"| {D} | {k} | {wall:.3f} | {cpu:.3f} | {over} |")
     lines += ["", "At D = 50 only azimuths 0 and 180 degrees of the horizon map are among the AO's; the other six "
               "are swept once more (6/50 of a bake). With D a multiple of 8 (48 here) every horizon azimuth is "
-              "one of the AO's and horizons cost only their copy.", ""]
+              "one of the AO's and horizons cost only their copy. `--horizon-azimuths swept` takes the AO's own "
+              "azimuths nearest to the compass directions (at D = 50 up to 3.6 degrees off, recorded), so no "
+              "horizon costs a sweep.", ""]
     lines += _shadow_rows(cases, quick)
     return lines
 

@@ -30,13 +30,18 @@ from .options import bits_option, bits_word, green_option, output_option, say, s
               help="Also write the horizon map: sin(horizon elevation) at 8 azimuths (0, 45, ... 315 degrees "
                    "from +s), as one EXR (channels az000 ... az315) or two RGBA files FILE_0, FILE_1 "
                    "(PNG, TIFF).")
+@click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(("compass", "swept")), default="compass",
+              show_default=True,
+              help="compass: exactly 0, 45, ... 315 degrees (at D = 50 six of them cost an extra sweep each); swept: "
+                   "the bake's own azimuths nearest to them (no extra cost; up to half a direction step off, "
+                   "recorded in the file).")
 @green_option
 @click.option("--curvature", default=None, metavar="FILE",
               help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
 @click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
 def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
-            scheduler, bent_normal, horizons, green, curvature, curvature_radius):
+            scheduler, bent_normal, horizons, horizon_azimuths, green, curvature, curvature_radius):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
@@ -52,7 +57,8 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
                      filtered=not no_filter, height=height, channel=channel, bits=bits,
                      side_by_side=side_by_side, scheduler=resolve(scheduler), bent_normal=bent_normal,
-                     horizons=horizons, green=green, curvature=curvature, curvature_radius=curvature_radius)
+                     horizons=horizons, green=green, curvature=curvature, curvature_radius=curvature_radius,
+                     horizon_azimuths=horizon_azimuths)
     w, h = r["size"]
     say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "

@@ -32,14 +32,14 @@ def horizon_paths(out, count=2):
     return [f"{root}_{i}{ext}" for i in range(count)]
 
 
-def horizon_channel(azimuth_index):
-    """EXR channel name of horizon azimuth m: ``az000``, ``az045``, ... (nominal degrees)."""
-    return f"az{45 * azimuth_index:03d}"
+def horizon_channel(azimuth_deg):
+    """EXR channel name of a horizon azimuth: ``az000``, ``az045``, ... (whole degrees)."""
+    return f"az{round(azimuth_deg) % 360:03d}"
 
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, scheduler=None, bent_normal=None, horizons=None, green="opengl",
-            curvature=None, curvature_radius=None) -> dict:
+            curvature=None, curvature_radius=None, horizon_azimuths="compass") -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
@@ -49,7 +49,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
 
     Issue 17, from the same sweep: ``bent_normal`` (a file: RGB normal map, convention ``green``),
     ``horizons`` (EXR with channels az000 ... az315, or two RGBA files NAME_0, NAME_1 holding
-    sin(horizon elevation) at azimuths 0-135 and 180-315 degrees); ``curvature`` (a file: the
+    sin(horizon elevation) at azimuths 0-135 and 180-315 degrees; ``horizon_azimuths`` "compass" or
+    "swept", :func:`mrtool.ao.bake_ao_outputs`); ``curvature`` (a file: the
     grey curvature mask, ``curvature_radius`` texels saturating).  Each records its kind and
     parameters."""
     from .. import ao, io, maps
@@ -59,6 +60,11 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     if extras and scheduler is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
     _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    if horizon_azimuths not in ao.HORIZON_MODES:
+        raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
+    if horizons is not None and horizon_azimuths == "swept" and isinstance(directions, int) \
+            and directions < ao.HORIZON_AZIMUTHS:
+        raise UsageError(f"--horizon-azimuths swept needs --directions {ao.HORIZON_AZIMUTHS} or more")
     if isinstance(directions, bool) or not isinstance(directions, int) or not (
             ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
         raise UsageError(f"--directions {directions}: use an integer from {ao.MIN_DIRECTIONS} to {ao.MAX_DIRECTIONS} "
@@ -87,7 +93,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
                                filtered=filtered)
     elif extras:
         result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, filtered=filtered,
-                                    bent_normal=bent_normal is not None, horizons=horizons is not None)
+                                    bent_normal=bent_normal is not None, horizons=horizons is not None,
+                                    horizon_azimuths=horizon_azimuths)
         occlusion = result.ao
     else:
         occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
@@ -150,11 +157,11 @@ def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=No
     written = []
     if len(paths) == 1:
         io.write_image(paths[0], hz, bits=io.resolve_bits(bits, like, paths[0]),
-                       channels=[horizon_channel(m) for m in range(hz.shape[2])],
+                       channels=[horizon_channel(a) for a in azimuths],
                        metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": dict(params, **meta)})
         return paths
     for i, p in enumerate(paths):
-        part = dict(params, **meta, part=i, channels_deg=[45 * m for m in range(4 * i, 4 * i + 4)])
+        part = dict(params, **meta, part=i, channels_deg=[round(a) % 360 for a in azimuths[4 * i:4 * i + 4]])
         io.write_image(p, hz[:, :, 4 * i:4 * i + 4], bits=io.resolve_bits(bits, like, p),
                        metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": part})
         written.append(p)
