@@ -502,8 +502,8 @@ class AOBake:
     by cos(theta) (docs/ao.md); exactly (0, 0, 1) where nothing is occluded.
     horizons: (H, W, 8) float32 sin(horizon elevation) in [0, 1] (elevations below 0 count as 0)
     at ``horizon_azimuths``, or None.  horizon_azimuths: the directions actually swept, degrees
-    counter-clockwise from +s (45 m, each rounded to a line that closes on the torus: at most
-    1/(2 W) radian off).
+    counter-clockwise from +s: 45 m, each rounded to a line that closes on the torus (at most
+    1/(2 W) radian off), or with ``horizon_azimuths="swept"`` the AO's own azimuths nearest to them.
     """
 
     ao: np.ndarray
