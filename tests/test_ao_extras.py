@@ -1,6 +1,6 @@
 """Bent normals, horizon maps (mrtool.ao.bake_ao_outputs) and curvature (mrtool.curvature), issue 17.
 
-References: tests/naive_ao.py marches the bilinear surface (every grid-line crossing, three points
+References: tests/naive/ao.py marches the bilinear surface (every grid-line crossing, three points
 inside each cell piece) in 128 azimuths for the bent normal, and at the swept horizon azimuths for
 the horizon maps; the curvature is checked against the closed-form mean curvature of a sine surface.
 Targets are the issue's (D = 50).
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from mrtool import ao, curvature, synth
 from mrtool.errors import UsageError
 
-from .naive_ao import naive_bent_normal, naive_horizon_elevations
+from .naive.ao import naive_bent_normal, naive_horizon_elevations
 from .test_ao import case
 
 REF_AZIMUTHS = 128

@@ -1,6 +1,6 @@
 """Rows of ``mrtool bench ao`` for issue 17: bent normals, horizon maps and curvature.
 
-Accuracy against the tests' brute-force references (tests/naive_ao.py: ``naive_bent_normal``,
+Accuracy against the tests' brute-force references (tests/naive/ao.py: ``naive_bent_normal``,
 ``naive_horizon_elevations``, marching the bilinear surface), curvature against the closed form of
 a sine surface, and the cost of the extra outputs over a plain bake in the same process (CPU and
 wall seconds, interleaved, best of 3).
@@ -42,7 +42,7 @@ def run_rows(cases, quick=False) -> list[str]:
     from .. import ao, curvature, synth
     from . import test_reference
 
-    naive = test_reference("naive_ao")
+    naive = test_reference("ao")
     ref_az = 64 if quick else 128
     smooth = [c for c in cases if c[1] == "smooth"]
     rough = [c for c in cases if c[1] == "edges" and c[3] == 0.1]

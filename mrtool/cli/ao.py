@@ -54,9 +54,15 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     from ..tasks import ao as task
 
     t0 = time.perf_counter()
+    spec = resolve(scheduler)
+    bake = None
+    if spec is not None:
+        from ..farm.ao import baker
+
+        bake = baker(spec)
     r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
                      filtered=not no_filter, height=height, channel=channel, bits=bits,
-                     side_by_side=side_by_side, scheduler=resolve(scheduler), bent_normal=bent_normal,
+                     side_by_side=side_by_side, bake=bake, bent_normal=bent_normal,
                      horizons=horizons, green=green, curvature=curvature, curvature_radius=curvature_radius,
                      horizon_azimuths=horizon_azimuths)
     w, h = r["size"]

@@ -38,26 +38,27 @@ def horizon_channel(azimuth_deg):
 
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
-            bits=None, side_by_side=None, scheduler=None, bent_normal=None, horizons=None, green="opengl",
+            bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
             curvature=None, curvature_radius=None, horizon_azimuths="compass") -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
-    (or any format) showing depth (black = top) | AO, for looking at. ``scheduler`` (issue 8: an
-    address, a SchedulerSpec or a distributed.Client) splits the bake by azimuth over a Dask
-    cluster; the file is byte-identical to a local bake.
+    (or any format) showing depth (black = top) | AO, for looking at. ``bake``: the function
+    that bakes, with ``mrtool.ao.bake_ao``'s signature (the default); the command line hands in
+    ``mrtool.farm.ao.baker(scheduler)`` to split the bake by azimuth over a Dask cluster (issue 8;
+    the file is byte-identical to a local bake). Tasks do not import mrtool.farm.
 
     Issue 17, from the same sweep: ``bent_normal`` (a file: RGB normal map, convention ``green``),
     ``horizons`` (EXR with channels az000 ... az315, or two RGBA files NAME_0, NAME_1 holding
     sin(horizon elevation) at azimuths 0-135 and 180-315 degrees; ``horizon_azimuths`` "compass" or
-    "swept", :func:`mrtool.ao.bake_ao_outputs`); ``curvature`` (a file: the
-    grey curvature mask, ``curvature_radius`` texels saturating).  Each records its kind and
-    parameters."""
+    "swept", :func:`mrtool.ao.bake_ao_outputs`); ``curvature`` (a file: the grey curvature mask,
+    ``curvature_radius`` texels saturating).  Each records its kind and parameters.  They are baked
+    here, never through ``bake``."""
     from .. import ao, io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     extras = bent_normal is not None or horizons is not None
-    if extras and scheduler is not None:
+    if extras and bake is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
     _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     if horizon_azimuths not in ao.HORIZON_MODES:
@@ -86,18 +87,14 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         radius = curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius
         curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
     result = None
-    if scheduler is not None:
-        from ..farm.ao import bake_ao_on
-
-        occlusion = bake_ao_on(scheduler, depth, depth_scale, directions=directions,
-                               filtered=filtered)
-    elif extras:
+    if extras:
         result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, filtered=filtered,
                                     bent_normal=bent_normal is not None, horizons=horizons is not None,
                                     horizon_azimuths=horizon_azimuths)
         occlusion = result.ao
     else:
-        occlusion = ao.bake_ao(depth, depth_scale, directions=directions, filtered=filtered)
+        bake = ao.bake_ao if bake is None else bake
+        occlusion = bake(depth, depth_scale, directions=directions, filtered=filtered)
     params = {"directions": directions, "filtered": bool(filtered), "source": os.path.basename(os.fspath(src))}
     if channel is not None:
         params["channel"] = channel

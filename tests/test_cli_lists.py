@@ -1,0 +1,47 @@
+"""The command line's and the recipe reader's choice lists are their owners' lists.
+
+Where the owner imports nothing heavy the CLI imports the list (mrtool.io.BITS, mrtool.combine's
+modes, mrtool.derive.PRESETS); where it imports numpy (mrtool.synth, mrtool.maps) the CLI keeps a
+copy, since ``mrtool --help`` must stay instant (and pipeline/recipe.py too: a no-op build loads
+no numpy); this test keeps the copies honest.
+"""
+
+from __future__ import annotations
+
+import click
+
+from mrtool import combine, derive, io, maps, synth
+from mrtool.cli import app
+from mrtool.cli import options as O
+from mrtool.pipeline import recipe
+from mrtool.preview import meshes
+
+
+def _choices(command: str, param: str) -> tuple:
+    cmd = app.cli.commands[command]
+    (p,) = [p for p in cmd.params if p.name == param]
+    assert isinstance(p.type, click.Choice)
+    return tuple(p.type.choices)
+
+
+def test_copies_match_their_owners():
+    assert O.SYNTH_KINDS == synth.KINDS
+    assert O.GREEN_CHOICES == maps.CONVENTIONS
+    assert recipe.SYNTH_KINDS == synth.KINDS
+    assert recipe.GREEN == maps.CONVENTIONS
+    assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES
+    assert recipe.BITS is io.BITS and recipe.DETAIL_BANDS is derive.BANDS
+    assert recipe.NORMAL_MODES is combine.NORMAL_MODES and recipe.AO_MODES == combine.AO_MODES + ("none",)
+
+
+def test_every_command_offers_the_owners_choices():
+    import mrtool.cli  # noqa: F401  (attaches every command)
+
+    assert _choices("synth", "kind") == synth.KINDS
+    assert _choices("derive", "preset") == tuple(derive.PRESETS)
+    assert _choices("combine", "ao") == combine.AO_MODES
+    assert _choices("combine", "normals") == combine.NORMAL_MODES
+    for command in ("pack", "unpack", "normals", "integrate", "derive"):
+        assert _choices(command, "green") == maps.CONVENTIONS, command
+    for command in ("synth", "bake-ao", "pack", "combine", "unpack", "derive", "normals", "integrate"):
+        assert _choices(command, "bits") == io.BITS, command
