@@ -434,10 +434,10 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             lt.done()
         extra_out = {}
         for key in ("bent_normal", "horizons", "curvature"):
-            path = _path(t, root, key, expand=False)
-            if path is not None:
-                check_out(path, f"{where}.{key}", t.data.get(key))
-                extra_out[key] = path
+            extra = _path(t, root, key, expand=False)
+            if extra is not None:
+                check_out(extra, f"{where}.{key}", t.data.get(key))
+                extra_out[key] = extra
         bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
         color = t.get("color", "str")
         if color is not None and color not in sources:
@@ -483,13 +483,6 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
         out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{pname}.png")
         check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
-        extra_out = {}
-        for key in ("bent_normal", "horizons", "curvature"):
-            path = _path(t, root, key, expand=False)
-            if path is not None:
-                check_out(path, f"{where}.{key}", t.data.get(key))
-                extra_out[key] = path
-        bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
         color = t.get("color", "str")
         if color is not None and color not in sources:
             raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
