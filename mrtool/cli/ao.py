@@ -50,6 +50,7 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     """
     import time
 
+    from .. import jit
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
@@ -68,7 +69,7 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     w, h = r["size"]
     say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
          f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
-         f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
+         f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds())})"
          + (f"; and {side_by_side} (side by side)" if side_by_side else ""))
     if bent_normal:
         say(f"wrote {bent_normal} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
@@ -100,6 +101,15 @@ def curvature(depth, output, depth_scale, radius, height, channel, bits):
     w, h = r["size"]
     say(f"wrote {output} (curvature {w}x{h}, depth scale {r['depth_scale']:g}, radius {r['radius']:g} texels, "
         f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
+
+
+
+
+def _timing(total: float, compiling: float) -> str:
+    """The bake's time without the one-off kernel compilation, which is said apart (issue 13)."""
+    if compiling <= 0.0:
+        return f"{total:.2f} s"
+    return f"{max(total - compiling, 0.0):.2f} s, plus {compiling:.1f} s compiling kernels (once)"
 
 
 @cli.command("rescale-ao")

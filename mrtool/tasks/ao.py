@@ -73,6 +73,10 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
+    hz_paths = horizon_paths(horizons) if horizons is not None else []
+    io.check_outputs({"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
+                      "--curvature": curvature, **{"--horizons": p for p in hz_paths[:1]},
+                      **{f"--horizons ({os.path.basename(p)})": p for p in hz_paths[1:]}}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     requested_bits = bits
@@ -174,7 +178,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     radius = curvature_mod.DEFAULT_RADIUS if radius is None else radius
     bits = io.resolve_bits(bits, None, out) if bits is not None else None
-    io.check_writable(out)
+    io.check_outputs({"-o": out}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
@@ -293,6 +297,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if bits is not None:
         io.resolve_bits(bits, None, out)
+    io.check_outputs({"-o": out}, {"AO": src})
     img = io.read_image(src)
     kind = img.metadata.get("kind")
     if kind == KIND_BENT_NORMAL:

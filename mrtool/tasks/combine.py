@@ -26,19 +26,6 @@ def _check_green(green: str, option: str = "--green") -> str:
     return green
 
 
-def _same_file(a, b) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.abspath(a) == os.path.abspath(b)
-
-
-def _refuse_overwrite(out, inputs, what="input") -> None:
-    for p in inputs:
-        if p is not None and _same_file(out, p):
-            raise UsageError(f"output {out} is also an {what}; write to another file")
-
-
 def content_hash(image) -> str:
     """SHA-256 (first HASH_DIGITS hex digits) of the file an image was read from."""
     from mrtool import io
@@ -104,13 +91,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     _check_green(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
-    _refuse_overwrite(out, (normal, depth, ao))
-    if bake_ao:
-        from mrtool.combine import ao_api
-
-        ao_api()
-    if sheet is not None:
-        _refuse_overwrite(sheet, (normal, depth, ao, out))
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -151,9 +133,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     elif bake_ao:
         import numpy as np
 
-        from mrtool.combine import ao_api
+        from mrtool import ao as ao_lib
 
-        a = np.asarray(ao_api().bake_ao(d, s), np.float32)
+        a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
         ao_src = "baked"
         params["ao"] = {"baked": True, "directions": 50, "filtered": True}
     else:
@@ -256,14 +238,11 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     if normals not in lib.NORMAL_MODES:
         raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
     shape = parse_size(size)
-    if ao == "rebake" or ao_rescale:
-        lib.ao_api()
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)
-    _refuse_overwrite(out, [sp.path for sp in used], "input layer")
-    if sheet is not None:
-        _refuse_overwrite(sheet, [sp.path for sp in used] + [out], "input layer or the output")
+    io.check_outputs({"-o": out, "--contact-sheet": sheet},
+                     {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
     read = [_read_layer(sp) for sp in used]
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
@@ -311,17 +290,12 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     if not outs and not extras:
         raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao, --bent-normal, "
                          "--horizons, --curvature")
-    for p in extras:
-        _refuse_overwrite(p, [src], "input")
+    io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao, "--bent-normal": bent_normal,
+                      "--horizons": horizons, "--curvature": curvature}, {"RELIEF": src})
     if extras:
         from .ao import _check_extra_outputs
 
         _check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
-    for i, p in enumerate(outs):
-        _refuse_overwrite(p, [src], "input")
-        for q in outs[i + 1:]:
-            if _same_file(p, q):
-                raise UsageError(f"{p} is given for two outputs; give each its own file")
     img = io.read_image(src)
     if img.pixels.shape[2] != 4:
         raise InputError(

@@ -15,7 +15,7 @@ _LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
 def photo_is_srgb(image) -> bool:
     """Whether a photo's values are sRGB-encoded: what the file claims, else by pixel type.
 
-    Files without a colour-space tag read as "" (NOTES.md): 8/16-bit photos are then taken as
+    Files without a colour-space tag read as "" (OpenImageIO reports no colour space for them): 8/16-bit photos are then taken as
     sRGB (what cameras and paint programs write), half/float ones as linear (what renderers write).
     """
     cs = (image.colorspace or "").lower()
@@ -92,8 +92,8 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     weights = dv.band_weights(detail, preset)
     light, light_weight = dv.check_light(light, light_weight)
     outs = [p for p in (depth, normal, relief, sheet) if p is not None]
-    if len({os.path.abspath(os.fspath(p)) for p in outs}) != len(outs):
-        raise UsageError("derive: --depth, --normal, --relief and --sheet must be different files")
+    io.check_outputs({"--depth": depth, "--normal": normal, "--relief": relief, "--sheet": sheet},
+                     {"COLOR": src})
     # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
     image = io.read_image(src)
     io.check_finite(image.pixels, image.path)
@@ -164,6 +164,7 @@ def normals(src, out, *, depth_scale, height=False, green="opengl", bits=None) -
 
     green = maps.check_convention(green)
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
+    io.check_outputs({"-o": out}, {"DEPTH": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     d = maps.depth_from_image(image, height=height)
@@ -180,6 +181,7 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
     from ..integrate import integrate_normals
 
     green = maps.check_convention(green)
+    io.check_outputs({"-o": out}, {"NORMAL": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
     n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)
