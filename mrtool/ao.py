@@ -262,14 +262,17 @@ class AOPartial:
     depth_scale: float
 
 
-def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear"):
+def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_steps=None, sampling="bilinear",
+                    _extras=None):
     """Partial polygon sums over the azimuths ``azimuth_indices`` (each in [0, directions)).
 
     depth: (H, W) depth in [0, 1] (any finite values are accepted; only
     differences matter).  depth_scale >= 0 in tile widths.  The sum over a
     partition of range(directions), through :func:`finish_ao`, is
     bit-identical to :func:`bake_ao`.  near_steps and sampling are the
-    quality knobs measured in docs/ao.md (defaults: the measured best).
+    quality knobs measured in docs/ao.md (defaults: the measured best).  ``_extras``: an
+    :class:`_Extras` that also collects bent-normal sums and horizon maps from the same sweep
+    (:func:`bake_ao_outputs`); None (every plain bake) runs exactly the plain path.
     """
     d = _check_depth(depth)
     s = check_depth_scale(depth_scale)
@@ -305,7 +308,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     zp = np.pad(z, pad, mode="wrap")
     del z
     frames = {"x": (zp[pad:pad + h, pad:pad + w], zp, pad)}
-    if any(a.frame == "y" for a in plan):
+    if any(a.frame == "y" for a in plan) or (_extras is not None and _extras.needs_y()):
         ztp = np.ascontiguousarray(zp.T)
         frames["y"] = (ztp[pad:pad + w, pad:pad + h], ztp, pad)
     sel = set(idx)
@@ -357,6 +360,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         fh, fw = (h, w) if frame == "x" else (w, h)
         _radii(kern, frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
                pool.reshape(len(pool), fh, fw))
+        if _extras is not None:
+            _extras.take(kern, [p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
+                         pool.reshape(len(pool), fh, fw), slot_of, frame == "y")
         done.update(batch)
         for a, (pa, pb) in tri.items():
             if pa in done and pb in done and (pa in batch or pb in batch):
@@ -364,6 +370,8 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
+    if _extras is not None:
+        _extras.rest(kern, frames, scratch, near, nearest, pool)
     return AOPartial(sums, n, tuple(idx), s)
 
 
@@ -471,3 +479,156 @@ def rescale_ao(ao, k):
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
     return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+# --- bent normals and horizon maps from the same sweep (issue 17) -------------------------------
+
+#: Horizon-map azimuths: 8, 45 degrees apart counter-clockwise from +s, as in Sloan and Cohen's
+#: horizon maps (2000); packed as two RGBA textures (azimuths 0-3, 4-7), or one EXR.
+HORIZON_AZIMUTHS = 8
+#: Where the horizon map's azimuths come from: "compass" = exactly 0, 45, ... 315 degrees (those
+#: the AO does not sweep are swept once more); "swept" = the AO's own azimuths nearest to them (no
+#: extra sweep; at D = 50 up to 3.6 degrees off, the angles recorded).  docs/ao.md, Cost.
+HORIZON_MODES = ("compass", "swept")
+
+
+@dataclass(frozen=True)
+class AOBake:
+    """Everything one sweep gives (:func:`bake_ao_outputs`).
+
+    ao: (H, W) float32 visibility in [0, 1], the same bytes as :func:`bake_ao`.
+    bent_normal: (H, W, 3) float32 unit vectors, tangent space, OpenGL convention (x along +s,
+    y along +t, z > 0 up), or None: the normalised integral of the unoccluded directions weighted
+    by cos(theta) (docs/ao.md); exactly (0, 0, 1) where nothing is occluded.
+    horizons: (H, W, 8) float32 sin(horizon elevation) in [0, 1] (elevations below 0 count as 0)
+    at ``horizon_azimuths``, or None.  horizon_azimuths: the directions actually swept, degrees
+    counter-clockwise from +s: 45 m, each rounded to a line that closes on the torus (at most
+    1/(2 W) radian off), or with ``horizon_azimuths="swept"`` the AO's own azimuths nearest to them.
+    """
+
+    ao: np.ndarray
+    bent_normal: np.ndarray | None
+    horizons: np.ndarray | None
+    horizon_azimuths: tuple
+
+
+def _bent_coefficients(plan):
+    """(D, 3): w_j cos phi_j, w_j sin phi_j, w_j with w_j the trapezoid weight of azimuth j (half
+    the angle to each neighbour, on the rounded angles); the w_j sum to 2 pi."""
+    n = len(plan)
+    out = np.empty((n, 3), np.float64)
+    for j in range(n):
+        before = (plan[j].phi - plan[j - 1].phi) % (2.0 * math.pi)
+        after = (plan[(j + 1) % n].phi - plan[j].phi) % (2.0 * math.pi)
+        wt = 0.5 * (before + after)
+        out[j] = (wt * math.cos(plan[j].phi), wt * math.sin(plan[j].phi), wt)
+    return out
+
+
+
+
+class _Extras:
+    """Collects bent-normal sums and horizon maps while :func:`bake_ao_partial` sweeps.
+
+    The bent normal reads each azimuth's radii once (:func:`mrtool._ao_kernels.accumulate_bent`,
+    one call per batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
+    copied from it; the others are swept once more at the end, through the same kernels.
+    """
+
+    def __init__(self, h, w, directions, bent, horizons, horizon_mode="compass"):
+        self.h, self.w = h, w
+        plan = _plan(h, w, directions)
+        self.coef = _bent_coefficients(plan)
+        self.bent = bent
+        self.acc = {}  # frame -> (3, h, w) float32 sums in that frame (transposed for "y")
+        if not horizons:
+            self.hplan = []
+        elif horizon_mode == "swept":
+            self.hplan = [plan[int(math.floor(m * directions / HORIZON_AZIMUTHS + 0.5)) % directions]
+                          for m in range(HORIZON_AZIMUTHS)]
+        else:
+            self.hplan = _plan(h, w, HORIZON_AZIMUTHS)
+        self.hz = np.zeros((len(self.hplan), h, w), np.float32) if horizons else None
+        key = {}
+        for j, a in enumerate(plan):
+            key.setdefault((a.frame, a.k, a.flip), j)
+        # horizon m -> the AO azimuth with the same lines (None: swept at the end)
+        self.source = [key.get((a.frame, a.k, a.flip)) for a in self.hplan]
+        self.have = set()
+
+    def needs_y(self):
+        return any(a.frame == "y" for a in self.hplan)
+
+    def take(self, kern, positions, seq, plan, pool, slot_of, transposed):
+        """After a batch: add its azimuths (positions, each azimuth's first computation) to the
+        bent sums; copy the horizons it swept."""
+        if not positions:
+            return
+        if self.bent:
+            coef = np.ascontiguousarray(self.coef[[seq[p] for p in positions]])
+            slots = np.array([slot_of[p] for p in positions], np.int64)
+            fn = kern.accumulate_bent if self.h * self.w >= PARALLEL_MIN_TEXELS else kern.accumulate_bent_serial
+            acc = self.acc.get(transposed)
+            if acc is None:
+                acc = self.acc[transposed] = np.zeros((3,) + pool.shape[1:], np.float32)
+            fn(acc[0], acc[1], acc[2], coef, pool, slots)
+        for m, j in enumerate(self.source):
+            if j is None or m in self.have:
+                continue
+            for p in positions:
+                if seq[p] == j:
+                    kern.horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
+                    self.have.add(m)
+                    break
+
+    def rest(self, kern, frames, scratch, near, nearest, pool):
+        """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
+        h, w = self.h, self.w
+        for frame in ("x", "y"):
+            todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have]
+            fh, fw = (h, w) if frame == "x" else (w, h)
+            view = pool.reshape(len(pool), fh, fw)
+            for i in range(0, len(todo), len(pool)):
+                chunk = todo[i:i + len(pool)]
+                _radii(kern, frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
+                for s, m in enumerate(chunk):
+                    kern.horizon_sines(view[s], frame == "y", self.hz[m])
+                    self.have.add(m)
+
+    def bent_normal(self, kern):
+        acc = self.acc.get(False)
+        if acc is None:
+            acc = np.zeros((3, self.h, self.w), np.float32)
+        if True in self.acc:
+            acc = acc + self.acc[True].transpose(0, 2, 1)
+        out = np.empty((self.h, self.w, 3), np.float32)
+        kern.finish_bent(np.ascontiguousarray(acc), out)
+        return out
+
+
+def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, bent_normal=True,
+                    horizons=True, horizon_azimuths="compass", near_steps=None) -> AOBake:
+    """AO plus, from the same sweep, the bent normal and/or the 8-azimuth horizon map.
+
+    Arguments as :func:`bake_ao` (the AO is the same bytes).  bent_normal, horizons: which extra
+    outputs to make (the other field of the result is None).  The bent normal is not filtered.
+    Costs (docs/ao.md): the bent normal one pass over each batch's radii; horizons a copy of the
+    azimuths the AO already sweeps (0 and 180 degrees at D = 50, all 8 when 8 divides D) and one
+    sweep for each of the others.  horizon_azimuths="swept" takes the AO's own azimuths nearest to
+    45 m degrees instead (no extra sweep; needs D >= 8; the angles are in the result).
+    """
+    n = _check_directions(directions)
+    if horizon_azimuths not in HORIZON_MODES:
+        raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
+    if horizons and horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
+        raise UsageError(f"horizon azimuths 'swept' need at least {HORIZON_AZIMUTHS} directions, got {n}")
+    d = _check_depth(depth)
+    h, w = d.shape
+    ex = _Extras(h, w, n, bool(bent_normal), bool(horizons), horizon_azimuths)
+    part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)
+    occlusion = finish_ao(part, filtered=filtered)
+    kern = _kernels()
+    bent = ex.bent_normal(kern) if bent_normal else None
+    hz = np.ascontiguousarray(np.moveaxis(ex.hz, 0, -1)) if horizons else None
+    az = tuple(math.degrees(a.phi) for a in ex.hplan)
+    return AOBake(occlusion, bent, hz, az)

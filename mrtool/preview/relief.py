@@ -208,6 +208,22 @@ def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps
     return out
 
 
+#: ``shadows`` values of the renderer and the kernel's codes for them: no self-shadowing, a
+#: shadow ray through the relief, the horizon map (issue 17; True / False mean ray / off).
+SHADOW_MODES = {"off": 0, "ray": 1, "horizon": 2}
+
+
+def shadow_code(shadows) -> int:
+    """0, 1 or 2 for ``shadows`` (True, False, a name of SHADOW_MODES or a code); UsageError else."""
+    if shadows is True or shadows is False:
+        return int(shadows)
+    if isinstance(shadows, int) and shadows in SHADOW_MODES.values():
+        return shadows
+    if shadows in SHADOW_MODES:
+        return SHADOW_MODES[shadows]
+    raise UsageError(f"--shadows {shadows!r}: use one of {', '.join(SHADOW_MODES)}")
+
+
 class ReliefShader:
     """The one front of the render kernel: it packs the scene (mesh, camera, light), the relief
     (depth stack, shading stack, colour pyramid, search and depth scale) and the shading constants
@@ -218,12 +234,14 @@ class ReliefShader:
     camera with the same eye, basis and aspect serves for another resolution); light: unit
     direction towards the light; stack: :func:`depth_stack`; shade: :class:`ShadeStack`; color:
     :class:`ColorPyramid`; depth_scale > 0; tile: texture repeats per unit of the mesh's
-    coordinates. Loading this class's kernel module loads numba and the cached kernels.
+    coordinates; horizons: the (H, W, 8) horizon map (sin of elevation, :func:`mrtool.ao.bake_ao_outputs`)
+    that ``shadows="horizon"`` reads, or None. Loading this class's kernel module loads numba and
+    the cached kernels.
     """
 
     def __init__(self, mesh, cam, light, stack: DepthStack, shade: ShadeStack, color: ColorPyramid,
                  *, depth_scale: float, tile: float = 1.0, search: str = "exact", steps=None,
-                 refine=None):
+                 refine=None, horizons=None):
         from mrtool.preview import _relief_kernels as K
 
         self._kernel = K.render_kernel
@@ -236,15 +254,22 @@ class ReliefShader:
                         float(tile), steps, refine)
         self._constants = (S.AMBIENT, S.DIFFUSE, S.SPECULAR, S.SHININESS, S.SHADOW_BIAS, S.MIN_COS,
                            S.BACKGROUND)
+        self._hmap = (np.zeros((1, 1, 8), np.float32) if horizons is None
+                      else np.ascontiguousarray(horizons, np.float32))
+        self._has_horizons = horizons is not None
 
-    def shade(self, tri_id, rgb, aov, counters, *, shadows: bool = True, ao: bool = True) -> None:
+    def shade(self, tri_id, rgb, aov, counters, *, shadows=True, ao: bool = True) -> None:
         """Shade the pixels of ``tri_id`` ((H, W) int32, -1 = background) into ``rgb`` ((H, W, 3)
         float32, linear light) and ``aov`` ((H, W, 4) float32: u, v, depth, hit); ``counters``
-        ((H, 2) int64) receives per row the shadow rays traced and the pixels shaded."""
-        self._kernel(tri_id, *self._scene, *self._relief, bool(shadows), bool(ao), *self._constants,
-                     rgb, aov, counters)
+        ((H, 2) int64) receives per row the shadow rays traced (or horizon lookups) and the pixels
+        shaded. ``shadows``: see :func:`shadow_code`; "horizon" needs the shader's horizon map."""
+        code = shadow_code(shadows)
+        if code == 2 and not self._has_horizons:
+            raise UsageError("shadows from the horizon map need ReliefShader(..., horizons=...)")
+        self._kernel(tri_id, *self._scene, *self._relief, code, bool(ao), *self._constants,
+                     rgb, aov, counters, self._hmap)
 
-    def warm(self, *, shadows: bool = True, ao: bool = True) -> None:
+    def warm(self, *, shadows=True, ao: bool = True) -> None:
         """Run the kernel on one empty pixel: loads (or compiles) it with the exact signature
         :meth:`shade` uses, so that timing :meth:`shade` measures the rendering alone."""
         self.shade(np.full((1, 1), -1, np.int32), np.empty((1, 1, 3), np.float32),

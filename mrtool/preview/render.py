@@ -145,6 +145,26 @@ def _color_pyramid(color, color_linear):
                           np.array([lv.shape[1] for lv in pyr], np.int64), len(pyr))
 
 
+def _shadow_mode(shadows):
+    """The kernel's code for ``shadows`` (:data:`mrtool.preview.relief.SHADOW_MODES`)."""
+    return R.shadow_code(shadows)
+
+
+def _horizon_map(own, k, stats):
+    """The (H, W, 8) horizon map (sin of elevation) of a one-layer stack's depth at its rendered
+    depth scale (k times its own), from :func:`mrtool.ao.bake_ao_outputs`."""
+    from mrtool import ao as ao_mod
+
+    if len(own) != 1 or own[0][0].tile != 1.0:
+        raise UsageError("--shadows horizon needs one relief layer at tile factor 1 (a horizon map "
+                         "belongs to one depth map); bake the stack with mrtool combine first")
+    layer, scale = own[0]
+    t = time.perf_counter()
+    hz = ao_mod.bake_ao_outputs(layer.depth, scale * k, bent_normal=False).horizons
+    stats["horizon_bake_s"] = time.perf_counter() - t
+    return np.ascontiguousarray(hz, np.float32)
+
+
 def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), tile=1.0, eye=None,
            target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
            search="exact", steps=None, refine=None, spp=1, aov=False) -> Result:
@@ -155,6 +175,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     normals by Eq. 1, AO maps multiplied. ``depth_scale`` defaults to the stack's own (the base's
     recorded one for a single layer); another value scales the whole stack's relief, its normal
     slopes and (Eq. 6) its AO. ``tile`` multiplies every layer's texture coordinates.
+    ``shadows``: True or "ray" (a shadow ray through the relief), "horizon" (issue 17: the 8-azimuth
+    horizon map of the depth at the rendered depth scale, baked here; one relief layer), or False.
     """
     stats: dict = {}
     t_all, c_all = time.perf_counter(), time.process_time()
@@ -179,12 +201,16 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     depth_scale = check_depth_scale(depth_scale)
     steps, refine = R.check_steps(steps, refine)
     R.search_mode(search)  # refuse a bad --search before any work
+    shadow_mode = _shadow_mode(shadows)
 
     t, c = time.perf_counter(), time.process_time()
     stack = R.depth_stack([(ly.depth, ly.tile, w) for ly, w in own])
     # a relief that records no depth scale has normals and AO of unknown depth: used as they are
     shade = _shade_stack(layers, depth_scale / own_scale if own_scale else 1.0, ao)
     cpyr = _color_pyramid(color, color_linear)
+    hz = None
+    if shadow_mode == 2:
+        hz = _horizon_map(own, depth_scale / own_scale if own_scale else 1.0, stats)
     stats["prepare_s"] = time.perf_counter() - t
     stats["prepare_cpu_s"] = time.process_time() - c
 
@@ -221,12 +247,12 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     counters = np.zeros((cam.height, 2), np.int64)
     tj, cj = time.perf_counter(), time.process_time()
     shader = R.ReliefShader(mesh, cam, ldir, stack, shade, cpyr, depth_scale=depth_scale, tile=tile,
-                            search=search, steps=steps, refine=refine)
-    shader.warm(shadows=shadows, ao=ao)
+                            search=search, steps=steps, refine=refine, horizons=hz)
+    shader.warm(shadows=shadow_mode, ao=ao)
     stats["jit_s"] += time.perf_counter() - tj
     stats["jit_cpu_s"] += time.process_time() - cj
     t, c = time.perf_counter(), time.process_time()
-    shader.shade(tri_id, rgb, aovb, counters, shadows=shadows, ao=ao)
+    shader.shade(tri_id, rgb, aovb, counters, shadows=shadow_mode, ao=ao)
     stats["shade_s"] = time.perf_counter() - t
     stats["shade_cpu_s"] = time.process_time() - c
 
