@@ -60,7 +60,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     extras = bent_normal is not None or horizons is not None
     if extras and bake is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
-    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     if horizon_azimuths not in ao.HORIZON_MODES:
         raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
     if horizons is not None and horizon_azimuths == "swept" and isinstance(directions, int) \
@@ -218,7 +218,7 @@ def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, dept
     return written
 
 
-def _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
+def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
     """Refuse bad extra-output options before any work (usage errors, unwritable folders)."""
     import numpy as np
 
@@ -254,7 +254,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         raise UsageError("nothing to write: give --bent-normal, --horizons or --curvature")
     if depth_scale is not None:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
-    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     img = io.read_image(src)
     if depth_scale is None:
         recorded = img.metadata.get("depth_scale")
