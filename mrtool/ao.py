@@ -81,7 +81,9 @@ def _kernels():
     return _ao_kernels
 
 
-def _check_depth(depth):
+def check_depth(depth):
+    """The depth map as an array, refused (UsageError) unless it is 2-D, real and finite (the
+    NaN/Inf count and the first position named)."""
     d = np.asarray(depth)
     if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
         raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")
@@ -274,7 +276,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     :class:`_Extras` that also collects bent-normal sums and horizon maps from the same sweep
     (:func:`bake_ao_outputs`); None (every plain bake) runs exactly the plain path.
     """
-    d = _check_depth(depth)
+    d = check_depth(depth)
     s = check_depth_scale(depth_scale)
     n = _check_directions(directions)
     try:
@@ -622,7 +624,7 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
         raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
     if horizons and horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
         raise UsageError(f"horizon azimuths 'swept' need at least {HORIZON_AZIMUTHS} directions, got {n}")
-    d = _check_depth(depth)
+    d = check_depth(depth)
     h, w = d.shape
     ex = _Extras(h, w, n, bool(bent_normal), bool(horizons), horizon_azimuths)
     part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)

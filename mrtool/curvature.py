@@ -33,10 +33,10 @@ DEFAULT_RADIUS = 1.0
 
 
 def _check(depth, depth_scale):
-    from .ao import _check_depth
+    from .ao import check_depth
     from .maps import check_depth_scale
 
-    return np.asarray(_check_depth(depth), dtype=np.float64), check_depth_scale(depth_scale)
+    return np.asarray(check_depth(depth), dtype=np.float64), check_depth_scale(depth_scale)
 
 
 def mean_curvature(depth, depth_scale) -> np.ndarray:

@@ -60,7 +60,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     extras = bent_normal is not None or horizons is not None
     if extras and bake is not None:
         raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
-    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     if horizon_azimuths not in ao.HORIZON_MODES:
         raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
     if horizons is not None and horizon_azimuths == "swept" and isinstance(directions, int) \
@@ -73,10 +73,10 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
-    hz_paths = horizon_paths(horizons) if horizons is not None else []
-    io.check_outputs({"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
-                      "--curvature": curvature, **{"--horizons": p for p in hz_paths[:1]},
-                      **{f"--horizons ({os.path.basename(p)})": p for p in hz_paths[1:]}}, {"DEPTH": src})
+    outputs = {"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal, "--curvature": curvature}
+    for p in horizon_paths(horizons) if horizons is not None else []:
+        outputs[f"--horizons ({os.path.basename(p)})"] = p
+    io.check_outputs(outputs, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     requested_bits = bits
@@ -218,7 +218,7 @@ def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, dept
     return written
 
 
-def _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
+def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
     """Refuse bad extra-output options before any work (usage errors, unwritable folders)."""
     import numpy as np
 
@@ -254,7 +254,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         raise UsageError("nothing to write: give --bent-normal, --horizons or --curvature")
     if depth_scale is not None:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
-    _check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     img = io.read_image(src)
     if depth_scale is None:
         recorded = img.metadata.get("depth_scale")

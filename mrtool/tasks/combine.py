@@ -293,9 +293,9 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao, "--bent-normal": bent_normal,
                       "--horizons": horizons, "--curvature": curvature}, {"RELIEF": src})
     if extras:
-        from .ao import _check_extra_outputs
+        from .ao import check_extra_outputs
 
-        _check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
+        check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
     img = io.read_image(src)
     if img.pixels.shape[2] != 4:
         raise InputError(
