@@ -82,6 +82,8 @@ def _kernels():
 
 
 def check_depth(depth):
+    """The depth map as an array, refused (UsageError) unless it is 2-D, real and finite (the
+    NaN/Inf count and the first position named)."""
     d = np.asarray(depth)
     if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
         raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")

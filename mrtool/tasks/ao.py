@@ -73,10 +73,10 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
-    hz_paths = horizon_paths(horizons) if horizons is not None else []
-    io.check_outputs({"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
-                      "--curvature": curvature, **{"--horizons": p for p in hz_paths[:1]},
-                      **{f"--horizons ({os.path.basename(p)})": p for p in hz_paths[1:]}}, {"DEPTH": src})
+    outputs = {"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal, "--curvature": curvature}
+    for p in horizon_paths(horizons) if horizons is not None else []:
+        outputs[f"--horizons ({os.path.basename(p)})"] = p
+    io.check_outputs(outputs, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     requested_bits = bits
