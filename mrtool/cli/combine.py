@@ -5,17 +5,20 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import bits_option, output_option, say, warn
+from .options import batch_output_options, batch_plan, bits_option, output_option, say, warn
 
 
 @cli.command()
-@click.option("--normal", required=True, metavar="FILE", help="Normal map (RGB, encoded (c + 1) / 2).")
-@click.option("--depth", required=True, metavar="FILE", help="Depth map (0 = top), or height with --height.")
-@click.option("--ao", default=None, metavar="FILE", help="AO map (visibility, 1 = open). Default: --bake-ao, else 1.")
+@click.option("--normal", "normals", required=True, multiple=True, metavar="FILE",
+              help="Normal map (RGB, encoded (c + 1) / 2). Repeat with --depth to pack several textures.")
+@click.option("--depth", "depths", required=True, multiple=True, metavar="FILE",
+              help="Depth map (0 = top), or height with --height; the k-th goes with the k-th --normal.")
+@click.option("--ao", "aos", multiple=True, metavar="FILE",
+              help="AO map (visibility, 1 = open), one per --depth. Default: --bake-ao, else 1.")
 @click.option("--bake-ao", is_flag=True, help="Bake the AO from the depth (paper Section IV, 50 directions).")
 @click.option("--depth-scale", type=float, required=True, metavar="S",
               help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
-@output_option
+@batch_output_options("{stem}_relief.png")
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME",
               help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
@@ -25,16 +28,30 @@ from .options import bits_option, output_option, say, warn
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
               help="Also write a PNG of the channels: normal | AO | height | shaded.")
 @bits_option
-def pack(normal, depth, ao, bake_ao, depth_scale, output, height, channel, green, sheet, bits):
-    """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth)."""
+def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits):
+    """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
+
+    Several textures in one run: repeat --normal and --depth (and --ao) in matching order and name
+    the outputs with a pattern of each depth file's {stem}, {name} or {dir} (-o '{stem}_relief.png')
+    or --out-dir DIR.
+    """
+    from ..errors import UsageError
     from ..tasks import combine as task
 
-    r = task.pack(output, normal=normal, depth=depth, ao=ao, bake_ao=bake_ao, depth_scale=depth_scale,
-                  height=height, green=green, bits=bits, sheet=sheet, channel=channel)
-    warn(r["warnings"])
-    w, h = r["size"]
-    say(f"wrote {output} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"
-         + (f" and {sheet}" if sheet else ""))
+    if len(normals) != len(depths) or (aos and len(aos) != len(depths)):
+        raise UsageError(f"pack: {len(normals)} --normal, {len(depths)} --depth and {len(aos)} --ao files: "
+                         "give one --normal (and one --ao, if any) per --depth")
+    jobs = batch_plan(depths, {"-o": output, "--contact-sheet": sheet}, out_dir, main="-o",
+                      example="{stem}_relief.png", also_read=(*normals, *aos))
+    for k, (depth, outs) in enumerate(jobs):
+        out = outs["-o"]
+        r = task.pack(out, normal=normals[k], depth=depth, ao=aos[k] if aos else None, bake_ao=bake_ao,
+                      depth_scale=depth_scale, height=height, green=green, bits=bits, sheet=outs["--contact-sheet"],
+                      channel=channel)
+        warn(r["warnings"])
+        w, h = r["size"]
+        say(f"wrote {out} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"
+            + (f" and {outs['--contact-sheet']}" if outs["--contact-sheet"] else ""))
 
 
 @cli.command()
@@ -80,7 +97,9 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 
 
 @cli.command()
-@click.argument("relief", metavar="RELIEF")
+@click.argument("reliefs", nargs=-1, required=True, metavar="RELIEF...")
+@click.option("--out-dir", "out_dir", default=None, metavar="DIR",
+              help="Write the outputs into DIR (made if missing).")
 @click.option("--normal", default=None, metavar="FILE", help="Write the normal map (RGB) here.")
 @click.option("--depth", default=None, metavar="FILE", help="Write the depth map (or height, --height) here.")
 @click.option("--ao", default=None, metavar="FILE", help="Write the AO map here.")
@@ -89,9 +108,17 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
 @bits_option
-def unpack(relief, normal, depth, ao, green, height, bits):
-    """Write a relief texture's normal, depth (or height) and AO as separate maps for engines."""
+def unpack(reliefs, out_dir, normal, depth, ao, green, height, bits):
+    """Write a relief texture's normal, depth (or height) and AO as separate maps for engines.
+
+    Several RELIEF files: give the outputs as patterns ({stem}, {name}, {dir} of each texture,
+    e.g. --normal '{stem}_n.png'), relative to --out-dir DIR if given.
+    """
     from ..tasks import combine as task
 
-    r = task.unpack(relief, normal=normal, depth=depth, ao=ao, green=green, height=height, bits=bits)
-    say(f"wrote {', '.join(r['written'])}")
+    jobs = batch_plan(reliefs, {"--normal": normal, "--depth": depth, "--ao": ao}, out_dir,
+                      example="{stem}_normal.png")
+    for relief, outs in jobs:
+        r = task.unpack(relief, normal=outs["--normal"], depth=outs["--depth"], ao=outs["--ao"], green=green,
+                        height=height, bits=bits)
+        say(f"wrote {', '.join(r['written'])}")

@@ -8,7 +8,16 @@ import math
 import click
 
 from .app import cli
-from .options import bits_option, bits_word, depth_scale_option, green_option, output_option, say
+from .options import (
+    batch_output_options,
+    batch_plan,
+    bits_option,
+    bits_word,
+    depth_scale_option,
+    green_option,
+    output_option,
+    say,
+)
 
 
 def _fmt(x: float) -> str:
@@ -107,7 +116,9 @@ _PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.deri
 
 
 @cli.command()
-@click.argument("color", metavar="COLOR")
+@click.argument("colors", nargs=-1, required=True, metavar="COLOR...")
+@click.option("--out-dir", "out_dir", default=None, metavar="DIR",
+              help="Write the outputs into DIR (made if missing).")
 @click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
 @click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
 @click.option("--relief", "relief_out", metavar="OUT", default=None,
@@ -130,14 +141,27 @@ _PRESET_NAMES = ("default", "stone", "bricks", "fabric", "metal")  # mrtool.deri
 @click.option("--no-wrap", "no_wrap", is_flag=True,
               help="The photo does not tile: filters mirror at the borders instead of wrapping.")
 @bits_option
-def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light, light_weight, invert,
-           green, no_wrap, bits):
-    """Derive depth, normal and packed relief maps from a colour photo COLOR."""
+def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light,
+           light_weight, invert, green, no_wrap, bits):
+    """Derive depth, normal and packed relief maps from a colour photo COLOR.
+
+    Several COLOR files: give the outputs as patterns ({stem}, {name}, {dir} of each photo, e.g.
+    --depth '{stem}_depth.png'), relative to --out-dir DIR if given.
+    """
     from ..tasks import derive as task
 
-    r = task.derive(color, depth=depth_out, normal=normal_out, relief=relief_out, depth_scale=depth_scale,
-                    detail=detail, preset=preset, invert=invert, green=green, wrap=not no_wrap, bits=bits,
-                    sheet=sheet_out, light=light, light_weight=light_weight)
+    jobs = batch_plan(colors, {"--depth": depth_out, "--normal": normal_out, "--relief": relief_out,
+                               "--sheet": sheet_out}, out_dir, example="{stem}_depth.png")
+    for color, outs in jobs:
+        _derive_one(task, color, outs, depth_scale=depth_scale, detail=detail, preset=preset, invert=invert,
+                    green=green, no_wrap=no_wrap, bits=bits, light=light, light_weight=light_weight)
+
+
+def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green, no_wrap, bits, light,
+                light_weight):
+    r = task.derive(color, depth=outs["--depth"], normal=outs["--normal"], relief=outs["--relief"],
+                    depth_scale=depth_scale, detail=detail, preset=preset, invert=invert, green=green,
+                    wrap=not no_wrap, bits=bits, sheet=outs["--sheet"], light=light, light_weight=light_weight)
     for warning in r["warnings"]:
         say(f"mrtool: warning: {warning}")
     w = r["weights"]
@@ -152,30 +176,36 @@ def derive(color, depth_out, normal_out, relief_out, depth_scale, detail, preset
 
 
 @cli.command()
-@click.argument("depth", metavar="DEPTH")
-@output_option
+@click.argument("depths", nargs=-1, required=True, metavar="DEPTH...")
+@batch_output_options("{stem}_normal.png")
 @depth_scale_option(required=True)
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
 @green_option
 @bits_option
-def normals(depth, output, depth_scale, height, green, bits):
-    """Normal map of a depth map (central differences, wrapped, scaled by the resolution)."""
+def normals(depths, output, out_dir, depth_scale, height, green, bits):
+    """Normal map of a depth map (central differences, wrapped, scaled by the resolution).
+    Several DEPTH files: -o PATTERN or --out-dir DIR."""
     from ..tasks import derive as task
 
-    r = task.normals(depth, output, depth_scale=depth_scale, height=height, green=green, bits=bits)
-    say(f"wrote {output} (normals at depth scale {r['depth_scale']:g}, {r['green']}, {bits_word(r['bits'])})")
+    for depth, outs in batch_plan(depths, {"-o": output}, out_dir, main="-o", example="{stem}_normal.png"):
+        out = outs["-o"]
+        r = task.normals(depth, out, depth_scale=depth_scale, height=height, green=green, bits=bits)
+        say(f"wrote {out} (normals at depth scale {r['depth_scale']:g}, {r['green']}, {bits_word(r['bits'])})")
 
 
 @cli.command()
-@click.argument("normal", metavar="NORMAL")
-@output_option
+@click.argument("normal_maps", nargs=-1, required=True, metavar="NORMAL...")
+@batch_output_options("{stem}_depth.png")
 @green_option
 @bits_option
-def integrate(normal, output, green, bits):
-    """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map."""
+def integrate(normal_maps, output, out_dir, green, bits):
+    """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map.
+    Several NORMAL files: -o PATTERN or --out-dir DIR."""
     from ..tasks import derive as task
 
-    r = task.integrate(normal, output, green=green, bits=bits)
-    for warning in r["warnings"]:
-        say(f"mrtool: warning: {warning}")
-    say(f"wrote {output} (depth scale {r['depth_scale']:.6g}, {bits_word(r['bits'])})")
+    for normal, outs in batch_plan(normal_maps, {"-o": output}, out_dir, main="-o", example="{stem}_depth.png"):
+        out = outs["-o"]
+        r = task.integrate(normal, out, green=green, bits=bits)
+        for warning in r["warnings"]:
+            say(f"mrtool: warning: {warning}")
+        say(f"wrote {out} (depth scale {r['depth_scale']:.6g}, {bits_word(r['bits'])})")

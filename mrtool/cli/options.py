@@ -55,3 +55,29 @@ def depth_scale_option(required):
         "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
         show_default=not required, metavar="S",
         help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+
+
+def batch_output_options(example: str):
+    """-o FILE|PATTERN and --out-dir DIR for a command that takes several inputs (mrtool.batch)."""
+
+    def deco(f):
+        f = click.option("--out-dir", "out_dir", default=None, metavar="DIR",
+                         help="Write the outputs into DIR (made if missing); -o defaults to {name} there.")(f)
+        return click.option(
+            "-o", "--output", "output", default=None, metavar="FILE|PATTERN",
+            help="Output file; its extension chooses the format (.png .tif .exr). For several inputs a "
+                 f"pattern: {{stem}}, {{name}}, {{dir}} of each input (e.g. '{example}').")(f)
+
+    return deco
+
+
+def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out.png", also_read=()):
+    """mrtool.batch.plan, and --out-dir made: [(input, {option: path})]."""
+    import os
+
+    from ..batch import plan
+
+    jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read)
+    if out_dir is not None:
+        os.makedirs(out_dir, exist_ok=True)
+    return jobs

@@ -1,0 +1,171 @@
+"""Several inputs in one process (issue 14): mrtool.batch.plan and the per-map commands' batch mode."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mrtool.batch import expand, fields, plan
+from mrtool.errors import UsageError
+from tests.conftest import assert_clean_error
+
+
+def test_fields_and_expand():
+    assert fields("maps/rock.png") == {"stem": "rock", "name": "rock.png", "dir": "maps"}
+    assert fields("rock.tar.png")["stem"] == "rock.tar"
+    assert fields("rock.png")["dir"] == "."
+    assert expand("{dir}/{stem}_ao.png", "maps/rock.png") == "maps/rock_ao.png"
+    assert expand("out/{name}", "a/b.exr") == "out/b.exr"
+    with pytest.raises(UsageError, match=r"unknown placeholder \{sterm\}"):
+        expand("{sterm}.png", "a.png")
+
+
+def test_plan_single_input_is_a_plain_file_name():
+    assert plan(["a.png"], {"-o": "b.png", "--side-by-side": None}, main="-o") == [
+        ("a.png", {"-o": "b.png", "--side-by-side": None})]
+
+
+def test_plan_patterns_and_out_dir():
+    jobs = plan(["x/a.png", "y/b.png"], {"-o": "{stem}_ao.png", "--sheet": "{dir}/{stem}_s.png"}, main="-o")
+    assert jobs == [("x/a.png", {"-o": "a_ao.png", "--sheet": "x/a_s.png"}),
+                    ("y/b.png", {"-o": "b_ao.png", "--sheet": "y/b_s.png"})]
+    jobs = plan(["x/a.png", "y/b.png"], {"-o": None}, "out", main="-o")
+    assert [o["-o"] for _, o in jobs] == [os.path.join("out", "a.png"), os.path.join("out", "b.png")]
+
+
+@pytest.mark.parametrize("inputs, outputs, out_dir, needle", [
+    (["a.png", "b.png"], {"-o": "same.png"}, None, "would all write -o same.png"),
+    (["x/a.png", "y/a.png"], {"-o": "{stem}_ao.png"}, None, "would both write a_ao.png"),
+    (["x/a.png", "y/a.png"], {"-o": None}, "out", "would both write"),
+    (["a.png", "b.png"], {"-o": "{stem}_x.png", "--depth": "{stem}.png", "--normal": "{stem}.png"}, None,
+     "would both write"),
+    (["a.png", "a_ao.png"], {"-o": "{stem}_ao.png"}, None, "another input of this run"),
+    (["a.png", "b.png"], {"-o": "{sterm}.png"}, None, "unknown placeholder {sterm}"),
+    (["a.png"], {"-o": None}, None, "give -o FILE"),
+    ([], {"-o": "x.png"}, None, "no input files"),
+])
+def test_plan_refuses(inputs, outputs, out_dir, needle):
+    with pytest.raises(UsageError) as e:
+        plan(inputs, outputs, out_dir, main="-o")
+    assert needle in str(e.value)
+
+
+def test_plan_refuses_overwriting_other_inputs():
+    with pytest.raises(UsageError, match="another input"):
+        plan(["a.png", "b.png"], {"-o": "{stem}_r.png"}, main="-o", also_read=["b_r.png"])
+
+
+@given(st.lists(st.from_regex(r"[a-z]{1,6}", fullmatch=True), min_size=1, max_size=8, unique=True),
+       st.sampled_from(["{stem}_ao.png", "{dir}/{name}", "o/{stem}.{stem}.exr"]))
+def test_plan_distinct_stems_give_distinct_outputs(stems, pattern):
+    inputs = [f"in/{s}.png" for s in stems]
+    jobs = plan(inputs, {"-o": pattern}, main="-o")
+    outs = [o["-o"] for _, o in jobs]
+    assert [src for src, _ in jobs] == inputs
+    assert len(set(outs)) == len(outs) and all(s in o for s, o in zip(stems, outs, strict=True))
+
+
+# --- the commands --------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory):
+    from tests.conftest import run_mrtool
+
+    d = tmp_path_factory.mktemp("batch")
+    for kind, sub in (("noise", "a"), ("bricks", "b"), ("weave", "c")):
+        (d / sub).mkdir()
+        r = run_mrtool("synth", kind, "-o", d / sub / "m.png", "--size", "32")
+        assert r.returncode == 0, r.stderr
+    return d
+
+
+def _same_as_single(mrtool, tmp_path, batch_out, single_args):
+    single = tmp_path / ("single" + batch_out.suffix)
+    r = mrtool(*single_args, "-o", single)
+    assert r.returncode == 0, r.stderr
+    assert batch_out.read_bytes() == single.read_bytes()
+
+
+def test_bake_ao_batch_matches_single_runs(mrtool, maps, tmp_path):
+    srcs = [maps / s / "m.png" for s in "abc"]
+    r = mrtool("bake-ao", *srcs, "-o", "{dir}/{stem}_ao.png", "--depth-scale", "0.1")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("wrote ") == 3
+    for src in srcs:
+        _same_as_single(mrtool, tmp_path, src.parent / "m_ao.png", ["bake-ao", src, "--depth-scale", "0.1"])
+
+
+def test_normals_integrate_rescale_batch_with_out_dir(mrtool, maps, tmp_path):
+    srcs = [maps / s / "m.png" for s in "ab"]
+    out = tmp_path / "n"
+    r = mrtool("normals", *srcs, "-o", "{stem}_{name}", "--out-dir", out, "--depth-scale", "0.05")
+    assert r.returncode == 2 and "would both write" in r.stderr and not out.exists()
+    r = mrtool("normals", srcs[0], srcs[1], "-o", "{stem}.png", "--out-dir", tmp_path / "n0")
+    assert r.returncode == 2  # --depth-scale missing: click's own usage error
+    r = mrtool("normals", *srcs, "-o", "n_{stem}.png", "--out-dir", out, "--depth-scale", "0.05")
+    assert r.returncode == 2  # both stems are "m"
+    (tmp_path / "x").mkdir()
+    a, b = tmp_path / "x" / "a.png", tmp_path / "x" / "b.png"
+    a.write_bytes(srcs[0].read_bytes())
+    b.write_bytes(srcs[1].read_bytes())
+    r = mrtool("normals", a, b, "--out-dir", out, "-o", "{stem}_n.png", "--depth-scale", "0.05")
+    assert r.returncode == 0, r.stderr
+    _same_as_single(mrtool, tmp_path, out / "b_n.png", ["normals", b, "--depth-scale", "0.05"])
+    r = mrtool("integrate", out / "a_n.png", out / "b_n.png", "-o", "{dir}/{stem}_z.tif", "--bits", "float")
+    assert r.returncode == 0, r.stderr
+    _same_as_single(mrtool, tmp_path, out / "a_n_z.tif", ["integrate", out / "a_n.png", "--bits", "float"])
+
+
+def test_rescale_unpack_pack_derive_batch(mrtool, maps, tmp_path):
+    srcs = [maps / s / "m.png" for s in "ab"]
+    for i, src in enumerate(srcs):
+        r = mrtool("bake-ao", src, "-o", tmp_path / f"ao{i}.png", "--depth-scale", "0.1")
+        assert r.returncode == 0, r.stderr
+        r = mrtool("normals", src, "-o", tmp_path / f"n{i}.png", "--depth-scale", "0.1")
+        assert r.returncode == 0, r.stderr
+    aos = [tmp_path / "ao0.png", tmp_path / "ao1.png"]
+    r = mrtool("rescale-ao", *aos, "-o", "{dir}/{stem}_x2.png", "--scale", "2")
+    assert r.returncode == 0, r.stderr
+    _same_as_single(mrtool, tmp_path, tmp_path / "ao1_x2.png", ["rescale-ao", aos[1], "--scale", "2"])
+
+    # pack: the k-th --normal and --ao go with the k-th --depth; outputs named after the depth file
+    d0, d1 = tmp_path / "d0.png", tmp_path / "d1.png"
+    d0.write_bytes(srcs[0].read_bytes())
+    d1.write_bytes(srcs[1].read_bytes())
+    r = mrtool("pack", "--normal", tmp_path / "n0.png", "--depth", d0, "--ao", aos[0],
+               "--normal", tmp_path / "n1.png", "--depth", d1, "--ao", aos[1],
+               "--depth-scale", "0.1", "-o", "{dir}/{stem}_relief.png")
+    assert r.returncode == 0, r.stderr
+    _same_as_single(mrtool, tmp_path, tmp_path / "d1_relief.png",
+                    ["pack", "--normal", tmp_path / "n1.png", "--depth", d1, "--ao", aos[1], "--depth-scale", "0.1"])
+    r = mrtool("pack", "--normal", tmp_path / "n0.png", "--depth", d0, "--depth", d1,
+               "--depth-scale", "0.1", "-o", "{stem}_r.png")
+    assert_clean_error(r, 2, "--normal", "--depth")
+
+    reliefs = [tmp_path / "d0_relief.png", tmp_path / "d1_relief.png"]
+    r = mrtool("unpack", *reliefs, "--out-dir", tmp_path / "u", "--ao", "{stem}_ao.png", "--normal", "{stem}_n.png")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path / "u")) == ["d0_relief_ao.png", "d0_relief_n.png", "d1_relief_ao.png",
+                                                  "d1_relief_n.png"]
+    single = tmp_path / "single_ao.png"
+    assert mrtool("unpack", reliefs[1], "--ao", single).returncode == 0
+    assert (tmp_path / "u" / "d1_relief_ao.png").read_bytes() == single.read_bytes()
+
+    r = mrtool("derive", d0, d1, "--depth", "{dir}/{stem}_depth.png", "--normal", "{stem}_normal.png",
+               "--out-dir", tmp_path / "dv")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "dv" / "d1_normal.png").exists()
+    assert (tmp_path / "d1_depth.png").exists()  # {dir} of an absolute input is absolute: not under --out-dir
+    assert mrtool("derive", d1, "--normal", tmp_path / "single_normal.png").returncode == 0
+    assert (tmp_path / "dv" / "d1_normal.png").read_bytes() == (tmp_path / "single_normal.png").read_bytes()
+
+
+def test_batch_refusal_writes_nothing(mrtool, maps, tmp_path):
+    srcs = [maps / s / "m.png" for s in "ab"]
+    r = mrtool("bake-ao", *srcs, "-o", tmp_path / "{stem}.png", "--depth-scale", "0.1")
+    assert_clean_error(r, 2, "would both write")
+    assert os.listdir(tmp_path) == []
