@@ -20,6 +20,8 @@ $(VENV)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,farm]'
+	@# compile the numba kernels now, not in the first bake-ao or preview (mrtool/warm.py)
+	$(BIN)/python -m mrtool.warm
 	@touch $@
 
 $(VENV)/.bench-installed: $(VENV)/.installed

@@ -74,3 +74,15 @@ def test_console_script_exit_codes_and_output(mrtool, tmp_path):
     assert bad.returncode == 1 and bad.stderr.startswith("mrtool: error:")
     usage = mrtool("bake-ao", "--no-such-option")
     assert usage.returncode == 2
+
+
+def test_warm_runs_every_kernel_path():
+    """python -m mrtool.warm (make venv's compile-at-install step) runs the bakes and previews."""
+    import io
+
+    from mrtool.warm import warm
+
+    out = io.StringIO()
+    assert warm(out) > 0
+    text = out.getvalue()
+    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text and "preview kernels" in text
