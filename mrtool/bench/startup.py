@@ -56,8 +56,11 @@ FIRST_BAKE_TARGET_S = 2.0
 
 
 def _probe(args: list[str], cwd: str | None = None, env: dict | None = None) -> tuple[list[str], int]:
+    env = dict(env or {})
+    if "MRTOOL_CACHE_DIR" in env:  # as timed_command does
+        env.setdefault("NUMBA_CACHE_DIR", os.path.join(env["MRTOOL_CACHE_DIR"], "numba"))
     out = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, check=True,
-                         cwd=cwd, env={**os.environ, **(env or {})}).stdout
+                         cwd=cwd, env={**os.environ, **env}).stdout
     heavy = [ln for ln in out.splitlines() if ln.startswith("HEAVY=")][-1][len("HEAVY="):]
     kernels = int([ln for ln in out.splitlines() if ln.startswith("KERNELS=")][-1][len("KERNELS="):])
     return [m for m in heavy.split(",") if m], kernels
