@@ -1,7 +1,8 @@
 """Numba kernels behind :mod:`mrtool.ao` (never the API: call ``mrtool.ao``).
 
 All kernels and their ``@njit`` callees live here, in one module, so that the
-numba cache is invalidated together (see NOTES.md).
+numba cache is invalidated together (numba's on-disk cache of a function does
+not notice a change in a callee that lives in another module).
 
 Frame used by the sweep kernel ("oriented frame"): a 2-D array ``A`` (h, w)
 of surface heights; the view direction moves one column per step (towards
@@ -19,6 +20,10 @@ from mrtool.threads import import_numba
 
 import_numba()
 from numba import njit, prange  # noqa: E402  (numba readied by import_numba first)
+
+from mrtool import jit as _jit  # noqa: E402
+
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 
 # Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is
 # rounded to a multiple of 2**-28 and summed in int32.  Integer addition is

@@ -34,7 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mrtool.errors import InputError, MrtoolError, UsageError
+from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
 NORMAL_MODES = ("weighted", "derivative", "from-depth")
@@ -42,24 +43,6 @@ NORMAL_MODES = ("weighted", "derivative", "from-depth")
 #: Tolerance for calling a tile factor whole: tile factors come from text (``tile=3``), and a
 #: float within 1e-9 of an integer repeats within far less than a texel on any texture size.
 WHOLE_TILE_TOL = 1e-9
-
-
-@dataclass
-class Layer:
-    """One decoded relief layer and how it enters the combination.
-
-    normal: (h, w, 3) unit OpenGL normals; ao: (h, w) in [0, 1]; depth: (h, w) in [0, 1];
-    depth_scale: > 0, in tile widths; wn, wd: weights >= 0; tile: > 0; name: for messages only.
-    """
-
-    normal: object
-    ao: object
-    depth: object
-    depth_scale: float
-    wn: float = 1.0
-    wd: float = 1.0
-    tile: float = 1.0
-    name: str = "layer"
 
 
 @dataclass
@@ -71,20 +54,6 @@ class Combined:
     depth: object
     depth_scale: float
     info: dict = field(default_factory=dict)
-
-
-def ao_api():
-    """The AO module (issue 3): ``bake_ao`` and Eq. 6 ``rescale_ao``; a clear error if absent."""
-    try:
-        from mrtool import ao
-    except ImportError:
-        ao = None
-    if ao is None or not hasattr(ao, "bake_ao") or not hasattr(ao, "rescale_ao"):
-        raise MrtoolError(
-            "AO baking and Eq. 6 (--bake-ao, --ao rebake, --ao-rescale) need mrtool.ao, which this "
-            "build lacks; pass AO maps instead (--ao FILE, --ao multiply|min)"
-        )
-    return ao
 
 
 def is_whole(tile: float) -> bool:
@@ -174,6 +143,20 @@ def check_seams(specs, allow_seams: bool) -> None:
         )
 
 
+def check_tiles(specs, shape) -> None:
+    """Refuse a tile factor that repeats a layer more often than the result has texels (issue 13:
+    `tile=1e9` on a 64x64 output): each repeat would be smaller than one texel, the layer only
+    aliases into noise."""
+    texels = min(int(shape[0]), int(shape[1]))
+    for sp in specs:
+        if float(sp.tile) > texels:
+            name = getattr(sp, "path", getattr(sp, "name", "layer"))
+            raise UsageError(
+                f"layer {name}: tile={float(sp.tile):g} repeats it more often than the "
+                f"{shape[1]}x{shape[0]} result has texels ({texels} across): each repeat would be "
+                f"smaller than one texel; use a tile factor of at most {texels}, or a larger size")
+
+
 def check_size(size) -> tuple[int, int]:
     """(H, W) from (H, W); UsageError if not two positive integers."""
     try:
@@ -248,6 +231,7 @@ def combine(
     """
     import numpy as np
 
+    from mrtool import ao as ao_lib
     from mrtool.maps import slopes_from_normals
     from mrtool.resample import resample_tiled
 
@@ -257,8 +241,6 @@ def combine(
         raise UsageError(f"--normals must be one of {', '.join(NORMAL_MODES)}, got {normals!r}")
     if ao_rescale and ao == "rebake":
         raise UsageError("--ao-rescale (Eq. 6) applies to --ao multiply or min, not to rebake")
-    if ao == "rebake" or ao_rescale:
-        ao_api()
     layers = list(layers)
     check_weights(layers, normals)
     used = [ly for ly in layers if float(ly.wn) > 0 or float(ly.wd) > 0]
@@ -269,6 +251,7 @@ def combine(
         size = np.asarray(used[0].depth).shape
     big_h, big_w = check_size(size)
     shape = (big_h, big_w)
+    check_tiles(used, shape)
 
     wd_max = max(float(ly.wd) for ly in used)
     wn_max = max(float(ly.wn) for ly in used)
@@ -314,7 +297,7 @@ def combine(
                 k = 2
                 if ao_rescale:
                     k6 = eq6_factor(u, tile)
-                    a = np.clip(np.asarray(ao_api().rescale_ao(a, k6), np.float32), 0, 1)
+                    a = np.clip(np.asarray(ao_lib.rescale_ao(a, k6), np.float32), 0, 1)
                 if ao_acc is None:
                     ao_acc = a.astype(np.float32)
                 elif ao == "multiply":
@@ -350,7 +333,7 @@ def combine(
         normal = np.asarray(normals_from_depth(depth, depth_scale), np.float32)
     if ao == "rebake":
         ao_map = np.asarray(
-            ao_api().bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
+            ao_lib.bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
             np.float32,
         )
     else:

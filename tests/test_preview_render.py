@@ -9,6 +9,7 @@ import pytest
 
 from mrtool import maps, synth
 from mrtool.errors import InputError, UsageError
+from mrtool.layers import Layer
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
 from mrtool.preview import render as RR
@@ -16,7 +17,7 @@ from mrtool.preview import shading as S
 from mrtool.preview import sweep as SW
 from mrtool.tasks.preview import TEAPOT_FILE
 
-from .preview_reference import bilinear_depth, brute_force_hit, ray_plane_uv
+from .naive.preview import bilinear_depth, brute_force_hit, ray_plane_uv
 
 EYE = (0.15, -0.9, 0.8)
 TARGET = (0.0, 0.0, 0.0)
@@ -25,7 +26,7 @@ FOV = 55.0
 
 
 def _layer(depth, ds=0.05, ao=None):
-    return RR.Layer(normal=maps.normals_from_depth(depth, ds), depth=depth,
+    return Layer(normal=maps.normals_from_depth(depth, ds), depth=depth,
                     ao=np.ones_like(depth) if ao is None else ao, depth_scale=ds)
 
 
@@ -229,9 +230,9 @@ def test_zero_weight_layer_changes_nothing_and_layers_combine():
     a = synth.synth("noise", 16, seed=1)
     b = synth.synth("bricks", 16)
     base = _render([_layer(a)])
-    zero = _render([_layer(a), RR.Layer(None, None, None, 0.05, wn=0.0, wd=0.0, tile=1.7)])
+    zero = _render([_layer(a), Layer(None, depth_scale=0.05, wn=0.0, wd=0.0, tile=1.7)])
     np.testing.assert_array_equal(base.image, zero.image)
-    stack = _render([_layer(a), RR.Layer(maps.normals_from_depth(b, 0.05), b, None, 0.05, wn=0.5, wd=0.5, tile=2.5)])
+    stack = _render([_layer(a), Layer(maps.normals_from_depth(b, 0.05), depth=b, depth_scale=0.05, wn=0.5, wd=0.5, tile=2.5)])
     hit = stack.aov[..., 3] > 0
     u, v = stack.aov[..., 0][hit], stack.aov[..., 1][hit]
     ref = (bilinear_depth(a, u, v) + 0.5 * bilinear_depth(b, 2.5 * u, 2.5 * v)) / 1.5
@@ -247,11 +248,11 @@ def test_runtime_stack_renders_like_its_baked_combine():
 
     a, b = synth.synth("noise", 32, seed=2), synth.synth("bricks", 32)
     sa, sb = 0.06, 0.04
-    la = RR.Layer(maps.normals_from_depth(a, sa), a, A.bake_ao(a, sa), sa)
-    lb = RR.Layer(maps.normals_from_depth(b, sb), b, A.bake_ao(b, sb), sb, wn=0.3, wd=0.3)
-    baked = CB.combine([CB.Layer(la.normal, la.ao, a, sa), CB.Layer(lb.normal, lb.ao, b, sb, wn=0.3, wd=0.3)])
+    la = Layer(maps.normals_from_depth(a, sa), A.bake_ao(a, sa), a, sa)
+    lb = Layer(maps.normals_from_depth(b, sb), A.bake_ao(b, sb), b, sb, wn=0.3, wd=0.3)
+    baked = CB.combine([la, lb])
     assert baked.depth_scale == pytest.approx(sa + 0.3 * sb)
-    one = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)])
+    one = _render([Layer(baked.normal, baked.ao, baked.depth, baked.depth_scale)])
     stack = _render([la, lb])
     assert stack.stats["depth_scale"] == pytest.approx(baked.depth_scale)
     np.testing.assert_array_equal(stack.aov[..., 3], one.aov[..., 3])
@@ -260,7 +261,7 @@ def test_runtime_stack_renders_like_its_baked_combine():
     assert np.abs(stack.image - one.image).mean() < 4e-3
     # the tolerance is tight enough to see a wrong depth scale: the base's alone (the rule preview
     # used before, 17 % shallower here) differs several times more
-    old = _render([RR.Layer(baked.normal, baked.depth, baked.ao, baked.depth_scale)], depth_scale=sa)
+    old = _render([Layer(baked.normal, baked.ao, baked.depth, baked.depth_scale)], depth_scale=sa)
     assert np.abs(old.image - one.image).mean() > 4 * np.abs(stack.image - one.image).mean()
 
 
@@ -280,12 +281,13 @@ def test_sweep_grid_has_a_labelled_cell_per_value():
     a = synth.synth("bricks", 16)
     spec = SW.parse_sweep("depth-scale=0.02,0.05,0.1")
     r = RR.render_preview([_layer(a)], M.plane(), sweep=spec, size=(40, 30))
-    strip = 7 * SW.LABEL_SCALE + 2 * SW.LABEL_PAD
+    strip = SW.LABEL_HEIGHT + 2 * SW.LABEL_PAD
     assert r.image.shape == (30 + strip + 2 * SW.GAP, 3 * 40 + 4 * SW.GAP, 3)
     for k in range(3):
         x0 = SW.GAP + k * (40 + SW.GAP)
         label = r.image[SW.GAP:SW.GAP + strip, x0:x0 + 40, 0]
-        assert (label > 0.9).sum() > 50  # text was drawn
+        ink = (label - SW.GRID_BACKGROUND) / (SW.LABEL_GREY - SW.GRID_BACKGROUND)  # text coverage
+        assert ink.min() > -1e-6 and ink.max() > 0.95 and ink.sum() > 30  # text was drawn
     cells = [r.image[SW.GAP + strip:SW.GAP + strip + 30, SW.GAP + k * 44:SW.GAP + k * 44 + 40] for k in range(3)]
     assert not np.array_equal(cells[0], cells[2])  # the parameter changed the render
     for bad in ("depth-scale", "colour=1,2", "ao=maybe", "steps=1.5", "depth-scale=0.1,,0.2"):
@@ -308,3 +310,52 @@ def test_any_view_gives_finite_in_range_pixels(az, el, dist, ds, search, mesh):
     assert np.all(np.isfinite(r.image)) and r.image.min() >= 0.0 and r.image.max() <= 1.0
     hit = r.aov[..., 3] > 0
     assert np.all(np.isfinite(r.aov)) and np.all((r.aov[..., 2][hit] >= 0) & (r.aov[..., 2][hit] <= 1))
+
+
+# ------------------------------------------------------------------ the raster kernel
+
+def _raster_scene():
+    """A tiny scene: the plane, two overlapping tilted triangles in front of it, one triangle
+    crossing the near plane (a vertex behind the eye) and one wholly behind the eye."""
+    rng = np.random.default_rng(11)
+    plane = M.plane()
+    pos = [plane.positions, rng.uniform(-0.4, 0.4, (6, 3)) + [0.0, 0.0, 0.3],
+           np.array([[0.15, -0.95, 0.85], [0.3, 0.2, 0.1], [-0.2, 0.1, 0.2]]),  # first vertex behind the eye
+           np.array([[0.2, -1.3, 1.0], [0.1, -1.2, 1.1], [0.15, -1.25, 1.2]])]
+    tris = [plane.triangles]
+    base = len(plane.positions)
+    tris.append(np.array([[base, base + 1, base + 2], [base + 3, base + 4, base + 5]]))
+    tris.append(np.array([[base + 6, base + 7, base + 8]]))
+    tris.append(np.array([[base + 9, base + 10, base + 11]]))
+    return np.concatenate(pos).astype(np.float64), np.concatenate(tris).astype(np.int32)
+
+
+@pytest.mark.parametrize("size", [(24, 18), (17, 23)])
+def test_raster_kernel_matches_a_per_pixel_per_triangle_reference(size):
+    from mrtool.preview import raster
+
+    from .naive.raster import raster_reference
+
+    pos, tris = _raster_scene()
+    cam = C.Camera(np.array(EYE), np.array(TARGET), np.array(UP), FOV, *size)
+    near = raster.NEAR_FRACTION * float(np.linalg.norm(cam.target - cam.eye))
+    got = raster.rasterise(pos, tris, cam)
+    want, unsure = raster_reference(pos, tris, cam, near)
+    assert got.shape == want.shape == (size[1], size[0])
+    assert unsure.mean() < 0.1                      # the comparison covers most pixels
+    assert len(set(want[~unsure].ravel()) - {-1}) >= 3   # and several triangles, and background
+    assert (want[~unsure] == -1).any()
+    np.testing.assert_array_equal(got[~unsure], want[~unsure])
+
+
+def test_raster_reference_by_hand():
+    from .naive.raster import raster_reference
+
+    # one triangle facing the camera, covering the image's left half at view depth 2
+    cam = C.Camera(np.array([0.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 90.0, 4, 4)
+    pos = np.array([[-10.0, 2.0, -10.0], [0.0, 2.0, -10.0], [-10.0, 2.0, 10.0], [0.0, 2.0, 10.0]])
+    tris = np.array([[0, 1, 3], [0, 3, 2]])
+    tri_id, unsure = raster_reference(pos, tris, cam, 1e-3)
+    # pixel columns 0 and 1 have centres at x = -0.75 and -0.25 (tan 45 = 1): rays at x * 2 < 0
+    assert np.all(tri_id[:, :2] >= 0) and np.all(tri_id[:, 2:] == -1)
+    assert not unsure[:, [0, 3]].any()

@@ -77,10 +77,10 @@ def test_console_script_exit_codes_and_output(mrtool, tmp_path):
 
 
 def test_warm_runs_every_kernel_path():
-    """python -m mrtool.warm (make venv's compile-at-install step) runs the bakes and previews."""
+    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes and previews."""
     import io
 
-    from mrtool.warm import warm
+    from mrtool.tasks.warm import warm
 
     out = io.StringIO()
     assert warm(out) > 0

@@ -37,23 +37,36 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     """
     import time
 
+    from .. import jit
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
     jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side}, out_dir, main="-o",
                       example="{stem}_ao.png")
-    address = resolve(scheduler)
+    spec = resolve(scheduler)
+    bake = None
+    if spec is not None:
+        from ..farm.ao import baker
+
+        bake = baker(spec)
     for depth, outs in jobs:
-        t0 = time.perf_counter()
+        t0, compiling0 = time.perf_counter(), jit.compile_seconds()
         out, sbs = outs["-o"], outs["--side-by-side"]
         r = task.bake_ao(depth, out, depth_scale=depth_scale, directions=directions,
                          filtered=not no_filter, height=height, channel=channel, bits=bits,
-                         side_by_side=sbs, scheduler=address)
+                         side_by_side=sbs, bake=bake)
         w, h = r["size"]
         say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
             f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
-            f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
+            f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds() - compiling0)})"
             + (f"; and {sbs} (depth | AO)" if sbs else ""))
+
+
+def _timing(total: float, compiling: float) -> str:
+    """The bake's time without the one-off kernel compilation, which is said apart (issue 13)."""
+    if compiling <= 0.0:
+        return f"{total:.2f} s"
+    return f"{max(total - compiling, 0.0):.2f} s, plus {compiling:.1f} s compiling kernels (once)"
 
 
 @cli.command("rescale-ao")

@@ -4,8 +4,18 @@ from __future__ import annotations
 
 import click
 
+from ..combine import AO_MODES, NORMAL_MODES  # mrtool.combine imports nothing heavy at module level
 from .app import cli
-from .options import batch_output_options, batch_plan, bits_option, output_option, say, warn
+from .options import (
+    GREEN_CHOICES,
+    batch_output_options,
+    batch_plan,
+    bits_option,
+    bits_word,
+    output_option,
+    say,
+    warn,
+)
 
 
 @cli.command()
@@ -22,7 +32,7 @@ from .options import batch_output_options, batch_plan, bits_option, output_optio
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME",
               help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
-@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
               help="Green convention of the --normal input: opengl = Y+, directx = Y- (Unreal, most game "
                    "assets). The packed texture is always OpenGL.")
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
@@ -50,7 +60,7 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
                       channel=channel)
         warn(r["warnings"])
         w, h = r["size"]
-        say(f"wrote {out} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {r['bits']}-bit)"
+        say(f"wrote {out} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {bits_word(r['bits'])})"
             + (f" and {outs['--contact-sheet']}" if outs["--contact-sheet"] else ""))
 
 
@@ -58,12 +68,12 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
 @click.argument("layers", nargs=-1, required=True, metavar="LAYER...")
 @output_option
 @click.option("--size", default=None, metavar="WxH", help="Output size. Default: the first layer's.")
-@click.option("--ao", type=click.Choice(("multiply", "min", "rebake")), default="multiply", show_default=True,
+@click.option("--ao", type=click.Choice(AO_MODES), default="multiply", show_default=True,
               help="Merge the layers' AO by product or minimum, or bake it from the combined depth.")
 @click.option("--ao-rescale", is_flag=True,
               help="Before multiply/min, bring each layer's AO to its depth in the result (Eq. 6, "
                    "k = weight share x tile factor).")
-@click.option("--normals", type=click.Choice(("weighted", "derivative", "from-depth")), default="weighted",
+@click.option("--normals", type=click.Choice(NORMAL_MODES), default="weighted",
               show_default=True,
               help="weighted: Eq. 1; derivative: slopes add (the exact normal of the combined surface); "
                    "from-depth: central differences of the combined depth.")
@@ -91,7 +101,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
     extra = f", skipped {', '.join(r['skipped'])}" if r["skipped"] else ""
     say(f"wrote {output} (meta-relief, {w}x{h}, {r['layers']} layer{'s' if r['layers'] != 1 else ''}{extra}, "
          f"depth scale {r['depth_scale']:g}, normals {normals}, AO {ao}{' + Eq. 6' if ao_rescale else ''}, "
-         f"{r['bits']}-bit)" + (f" and {sheet}" if sheet else ""))
+         f"{bits_word(r['bits'])})" + (f" and {sheet}" if sheet else ""))
     if not r["seamless"]:
         say("mrtool: warning: fractional tile factor: the result does not tile (--allow-seams)")
 
@@ -103,7 +113,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 @click.option("--normal", default=None, metavar="FILE", help="Write the normal map (RGB) here.")
 @click.option("--depth", default=None, metavar="FILE", help="Write the depth map (or height, --height) here.")
 @click.option("--ao", default=None, metavar="FILE", help="Write the AO map here.")
-@click.option("--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
               help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")

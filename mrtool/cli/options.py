@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import click
 
-BITS_CHOICES = ("8", "16", "half", "float")
+from ..errors import UsageError
+from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
+
+#: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
+#: test_cli_lists.py checks each against its owner.
+GREEN_CHOICES = ("opengl", "directx")                                       # mrtool.maps.CONVENTIONS
+SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
 
 
 def bits_option(f):
@@ -17,7 +25,7 @@ def bits_option(f):
 
 def green_option(f):
     return click.option(
-        "--green", type=click.Choice(("opengl", "directx")), default="opengl", show_default=True,
+        "--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
         help="Normal map green channel: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal).",
     )(f)
 
@@ -81,3 +89,29 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
     return jobs
+
+
+def parse_size(text):
+    parts = str(text).lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
+    return w, h
+
+
+def parse_vec3(text, option):
+    if text is None:
+        return None
+    try:
+        v = tuple(float(p) for p in str(text).split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise UsageError(f"{option} {text!r}: expected three numbers X,Y,Z, for instance 0,-2,1.5")
+    if not all(math.isfinite(x) for x in v):
+        raise UsageError(f"{option} {text!r}: every value must be finite (no nan or inf); expected "
+                         f"three numbers X,Y,Z, for instance 0,-2,1.5")
+    return v

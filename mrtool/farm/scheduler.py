@@ -110,6 +110,17 @@ def parse(text: str | None, origin: str = "--scheduler") -> SchedulerSpec | None
     raise UsageError(f"{origin} {raw!r}: not an address; accepted: {ACCEPTED}")
 
 
+def worker_slots() -> int:
+    """How many tasks the Dask worker running this code runs at once (its --nthreads); 1 outside
+    a worker. For ``mrtool.threads.configure_shared``."""
+    try:
+        from distributed import get_worker
+
+        return max(1, int(get_worker().state.nthreads))
+    except Exception:   # not inside a worker (tests call the tasks directly)
+        return 1
+
+
 def resolve(option: str | None, environ=None) -> SchedulerSpec | None:
     """The scheduler to use: the option if given, else ``$MRTOOL_SCHEDULER``, else None (local)."""
     env = os.environ if environ is None else environ
@@ -200,7 +211,7 @@ def probe(address: str, timeout: float, where: str) -> None:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address}: nothing listens "
                           f"there (connection refused); is `dask scheduler` running there, on "
                           f"that port?") from None
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         raise MrtoolError(f"{where}: cannot reach a Dask scheduler at {address} within "
                           f"{timeout:g} s (no answer to the connection: a firewall, or a wrong "
                           f"host?)") from None
@@ -221,7 +232,7 @@ def probe(address: str, timeout: float, where: str) -> None:
             sock.settimeout(wait)
             try:
                 chunk = sock.recv(4096)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 if not asked_http:      # silent so far: a web server waits for a request
                     asked_http = True
                     try:

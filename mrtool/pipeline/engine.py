@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 from mrtool import __version__
 from mrtool.errors import MrtoolError, OutputError, UsageError
-from mrtool.pipeline.cache import Cache, atomic_copy
+from mrtool.fsutil import atomic_copy
+from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.executor import Executor, Job, make_executor
 from mrtool.pipeline.graph import Plan, Product, plan
 from mrtool.pipeline.hashing import FileHasher, sha256_file
@@ -212,6 +213,29 @@ class _Builder:
                         f"{keys.get(path, p.name)}: {path} exists and is {what}; refusing to "
                         f"overwrite it (move it away, or pass --force to replace it)")
 
+    def check_outputs(self) -> None:
+        """Before any work: every output of the requested targets can be written (its missing
+        folders can be made) and none is an input of the recipe, also through a symlink."""
+        from mrtool.io import check_creatable, same_file
+
+        keys = {t.out: f"{t.where}.out" for t in (*self.recipe.materials.values(),
+                                                   *self.recipe.previews.values())}
+        inputs = {getattr(src, k): f"sources.{src.name}.{k}"
+                  for src in self.recipe.sources.values()
+                  for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
+        for p in self.plan.targets.values():
+            for _out, path in p.target:
+                key = keys.get(path, p.name)
+                for inp, where in inputs.items():
+                    if same_file(path, inp):
+                        raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: "
+                                          f"{path} is the input {where}; an output must not "
+                                          f"overwrite an input")
+                try:
+                    check_creatable(path)
+                except OutputError as exc:
+                    raise OutputError(f"{key}: {exc}") from None
+
     def decide(self) -> None:
         for p in self.plan.targets.values():
             for out, path in p.target:
@@ -281,7 +305,8 @@ class _Builder:
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
                     self.progress.finished(p.name, res.seconds,
-                                           warnings=(res.info or {}).get("warnings") or (),
+                                           warnings=[recipe_words(w) for w in
+                                                     (res.info or {}).get("warnings") or ()],
                                            why=self.to_build.get(p, ()))
                     if p in self.restore:
                         self.materialise(p, report)
@@ -336,6 +361,25 @@ class _Builder:
                                                  "mtime_ns": st.st_mtime_ns}
 
 
+#: The steps are the commands' tasks, whose warnings name command-line flags; a recipe user never
+#: typed those, so `build -v` says the recipe key instead (issue 13).
+_FLAG_TO_KEY = (
+    ("no --ao and no --bake-ao", 'ao = "none"'),
+    ("--bits ", "bits = "),
+    ("--allow-seams", "allow_seams = true"),
+    ("--ao-rescale", "ao_rescale = true"),
+    ("--depth-scale", "depth_scale"),
+    ("--green", "green"),
+)
+
+
+def recipe_words(warning: str) -> str:
+    """A step's warning with the flags it names turned into the recipe keys that set them."""
+    for flag, key in _FLAG_TO_KEY:
+        warning = warning.replace(flag, key)
+    return warning
+
+
 def _flatten(value, prefix="") -> dict:
     if isinstance(value, dict):
         out = {}
@@ -384,6 +428,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     b = _Builder(recipe, targets, cache=store, force=force, progress=progress)
     report = BuildReport(recipe=recipe_path,
                          targets=list(b.plan.targets), dry_run=dry_run)
+    b.check_outputs()
     b.decide()
     b.check_foreign()
     if depfile:   # a name make cannot hold is refused now, not after the work

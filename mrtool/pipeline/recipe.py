@@ -20,7 +20,12 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from mrtool.combine import AO_MODES as COMBINE_AO_MODES
+from mrtool.combine import NORMAL_MODES
+from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import InputError
+from mrtool.io import BITS
+from mrtool.layers import LayerSpec
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -31,19 +36,21 @@ DEFAULT_CACHE = ".mrtool-cache"
 DEFAULT_OUT = "out"
 #: Default physical depth of d = 1 in tile widths (docs/conventions.md: typical 0.02 to 0.2).
 DEFAULT_DEPTH_SCALE = 0.05
+#: The one depth-scale rule's upper bound (mrtool.maps.MAX_DEPTH_SCALE; kept here as a copy because
+#: loading a recipe imports no numpy; tests/hostile/test_messages.py checks that they agree).
+MAX_DEPTH_SCALE = 1e6
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
 DEFAULT_AO_DIRECTIONS = 50
 
-BITS = ("8", "16", "half", "float")
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
-AO_MODES = ("multiply", "min", "rebake", "none")
-NORMAL_MODES = ("weighted", "derivative", "from-depth")   # "weighted" is Eq. 1
-GREEN = ("opengl", "directx")
+AO_MODES = COMBINE_AO_MODES + ("none",)
+# Copies of lists whose owners import numpy, which a no-op build must not load
+# (tests/test_pipeline_real.py); tests/test_cli_lists.py checks each against its owner.
+GREEN = ("opengl", "directx")                                               # mrtool.maps.CONVENTIONS
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
-DETAIL_BANDS = ("fine", "medium", "large", "huge")      # mrtool.derive.BANDS (derive --detail)
+MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")        # mrtool.preview.meshes.BUILTIN_MESHES
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
-MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")   # mrtool.preview.meshes.BUILTIN_MESHES
 MESH_EXTS = (".obj",)
 
 
@@ -80,24 +87,9 @@ class Source:
 
 
 @dataclass(frozen=True)
-class Layer:
-    source: str
-    wn: float = 1.0      # normal weight, Eq. 1, >= 0
-    wd: float = 1.0      # depth weight, Eq. 2, >= 0
-    tile: float = 1.0    # tile factor, > 0
-    derive: dict = field(default_factory=dict)   # per-layer derive overrides
-    where: str = ""      # recipe key, for messages
-
-    @property
-    def unused(self) -> bool:
-        """A layer with both weights zero contributes nothing to Eqs. 1-2 and is never read."""
-        return self.wn == 0.0 and self.wd == 0.0
-
-
-@dataclass(frozen=True)
 class Material:
     name: str
-    layers: tuple[Layer, ...]
+    layers: tuple[LayerSpec, ...]   # path: the name of the layer's [sources] entry
     out: str
     bits: str
     depth_scale: float = DEFAULT_DEPTH_SCALE
@@ -113,7 +105,7 @@ class Material:
     where: str = ""
 
     @property
-    def active_layers(self) -> tuple[Layer, ...]:
+    def active_layers(self) -> tuple[LayerSpec, ...]:
         return tuple(layer for layer in self.layers if not layer.unused)
 
 
@@ -186,7 +178,7 @@ class _Table:
         return key in self.data
 
     def get(self, key: str, kind: str, default=None, *, choices=None, minimum=None,
-            above=None, required=False):
+            above=None, maximum=None, required=False):
         self.seen.add(key)
         if key not in self.data:
             if required:
@@ -244,6 +236,8 @@ class _Table:
             raise self.error(f"must be >= {minimum:g}, got {raw!r}", key)
         if above is not None and _num(value) is not None and _num(value) <= above:
             raise self.error(f"must be > {above:g}, got {raw!r}", key)
+        if maximum is not None and _num(value) is not None and _num(value) > maximum:
+            raise self.error(f"must be <= {maximum:g}, got {raw!r}", key)
         return value
 
     def done(self) -> None:
@@ -424,8 +418,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             if src not in sources:
                 raise lt.error(f"unknown source {src!r}; declared sources: "
                                f"{', '.join(sources) or '(none)'}", "source")
-            layers.append(Layer(
-                source=src,
+            layers.append(LayerSpec(
+                path=src,
                 wn=lt.get("wn", "float", 1.0, minimum=0.0),
                 wd=lt.get("wd", "float", 1.0, minimum=0.0),
                 tile=lt.get("tile", "float", 1.0, above=0.0),
@@ -439,7 +433,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                           "color")
         mat = Material(
             name=mname, layers=tuple(layers), out=out, bits=bits,
-            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0),
+            depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "str", "multiply", choices=AO_MODES),
             ao_rescale=t.get("ao_rescale", "bool", False),
             normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
@@ -487,7 +482,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             fov=t.get("fov", "float", None, above=0.0),
             light=t.get("light", "vec3"),
             tile=t.get("tile", "float", 1.0, above=0.0),
-            depth_scale=t.get("depth_scale", "float", None, above=0.0),
+            depth_scale=t.get("depth_scale", "float", None, above=0.0,
+                              maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),
             shadows=t.get("shadows", "bool", True),
             spp=t.get("spp", "int", 1, minimum=1),
@@ -544,7 +540,8 @@ def _check_bits(t: _Table, ext: str, bits: str) -> None:
     ok = {".png": ("8", "16"), ".jpg": ("8",), ".jpeg": ("8",), ".exr": ("half", "float"),
           ".tif": BITS, ".tiff": BITS}[ext]
     if bits not in ok:
-        raise t.error(f"a {ext} file cannot hold {bits}-bit pixels; allowed for {ext}: "
+        shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
+        raise t.error(f"a {ext} file cannot hold {shown} pixels; allowed for {ext}: "
                       f"{', '.join(ok)}", "bits")
 
 

@@ -4,9 +4,11 @@ import math
 
 import numpy as np
 
+from mrtool import jit as _jit
 from mrtool.threads import import_numba
 
 nb = import_numba()
+_jit.watch()   # a compilation is announced on a terminal and timed apart (issue 13)
 
 
 @nb.njit(cache=True, nogil=True)

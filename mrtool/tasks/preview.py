@@ -9,7 +9,7 @@ import time
 TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
 
 
-def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
+def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     """Read one packed relief texture (or a grey depth map) into a render Layer.
 
     Only what the render needs is kept: no normal when wn = 0, no depth when wd = 0, no AO when
@@ -17,7 +17,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     """
     from .. import io, maps
     from ..errors import InputError
-    from ..preview.render import Layer
+    from ..layers import Layer
 
     img = io.read_image(path)
     io.check_finite(img.pixels, path)
@@ -27,7 +27,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     if nch == 4:
         normal, ao, depth = maps.relief_from_image(img)
     elif nch in (1, 2, 3) and kind not in ("normal", "color"):
-        # a grey map is depth (0 = top) unless its metadata says height (CONVENTIONS.md)
+        # a grey map is depth (0 = top) unless its metadata says height (docs/conventions.md)
         depth = maps.depth_from_image(img)
         ds = ds or depth_scale
         if not ds:
@@ -48,7 +48,7 @@ def _load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     )
 
 
-def _mesh(name, cache):
+def load_mesh(name, cache):
     from .. import io
     from ..errors import UsageError
     from ..preview import meshes
@@ -98,10 +98,14 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     if sweep_spec and aov:
         raise UsageError("--aov and --sweep cannot be combined: a sweep image has no single set of AOVs")
     specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
+    mesh_file = mesh if isinstance(mesh, str) and mesh.lower().endswith(".obj") else None
+    io.check_outputs({"-o": out, "--aov": aov},
+                     {"RELIEF": src, "--color": color, "--mesh": mesh_file,
+                      **{f"--layer {i + 1}": sp.path for i, sp in enumerate(specs)}})
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
     t, c = time.perf_counter(), time.process_time()
-    base = _load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
+    base = load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
                        depth_scale=depth_scale)
     stack = [base]
     read = [str(src)]
@@ -109,7 +113,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         if spec.unused:
             continue  # zero weights: never read
         read.append(str(spec.path))
-        stack.append(_load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
+        stack.append(load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
                                  use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
     albedo, albedo_linear = None, False
     if color is not None:
@@ -123,10 +127,10 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     t, c = time.perf_counter(), time.process_time()
     cache: dict = {}
-    m = _mesh(mesh, cache)
+    m = load_mesh(mesh, cache)
     if sweep_spec and sweep_spec[1] == "mesh":
         for v in sweep_spec[2]:
-            _mesh(v, cache)
+            load_mesh(v, cache)
     read += [TEAPOT_FILE if n == "teapot" else str(n) for n in cache if n == "teapot" or str(n).lower().endswith(".obj")]
     times["mesh_s"] = time.perf_counter() - t
     times["mesh_cpu_s"] = time.process_time() - c
@@ -140,7 +144,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
 
     t, c = time.perf_counter(), time.process_time()
     params = {
-        # basenames only: output bytes must not depend on where the inputs live (CONVENTIONS.md)
+        # basenames only: output bytes must not depend on where the inputs live (docs/conventions.md)
         "relief": os.path.basename(str(src)),
         "layers": [f"{os.path.basename(s.path)}:wn={s.wn:g},wd={s.wd:g},tile={s.tile:g}" for s in specs],
         "mesh": os.path.basename(str(mesh)),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from .preview import TEAPOT_FILE, _load_layer, _mesh
+from .preview import TEAPOT_FILE, load_layer, load_mesh
 
 
 def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, target=None, up=None,
@@ -23,15 +23,20 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
     fmt_ext = os.path.splitext(str(out))[1].lower()
     if fmt_ext not in (".html", ".htm"):
         raise UsageError(f"-o {out}: the page is HTML; give a .html file")
-    io.check_writable(out)
-    specs = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
-    specs = [s for s in specs if not s.unused]
+    specs_all = [parse_layer_spec(s) if isinstance(s, str) else s for s in layers]
+    io.check_outputs({"-o": out}, {"RELIEF": src, "--color": color,
+                                   **{f"--layer {i + 1}": s.path for i, s in enumerate(specs_all)}})
+    if depth_scale is not None:
+        from ..maps import check_depth_scale
+
+        depth_scale = check_depth_scale(depth_scale, "--depth-scale")
+    specs = [s for s in specs_all if not s.unused]
     if len(specs) + 1 > V.MAX_LAYERS:
         raise UsageError(f"{len(specs)} --layer options: the shader takes at most {V.MAX_LAYERS - 1} "
                          "besides the base")
 
     def load(path, wn, wd, layer_tile):
-        ly = _load_layer(path, wn=1.0, wd=1.0, tile=layer_tile, use_ao=True, name=str(path),
+        ly = load_layer(path, wn=1.0, wd=1.0, tile=layer_tile, use_ao=True, name=str(path),
                          depth_scale=depth_scale)
         ly.wn, ly.wd = wn, wd
         return ly
@@ -45,7 +50,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
         io.check_finite(cimg.pixels, color)
         albedo = cimg.pixels
         albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
-    m = _mesh(mesh, {})
+    m = load_mesh(mesh, {})
     if mesh == "teapot":
         read.append(TEAPOT_FILE)
     page = V.build_page(stack, m, color=albedo, color_linear=albedo_linear, tile=tile, eye=eye,
