@@ -118,7 +118,7 @@ def _rule_startup(folder: str, env: dict, mr: list[str]) -> dict:
 def many_materials(n: int, env: dict, tmp: str) -> tuple[list, dict]:
     """[(label, wall, cpu)] of ``make -j2`` (one process per map) and ``mrtool build -j2`` on ``n``
     materials, and each rule's CPU on its map and on a 1x1 map (its start-up)."""
-    mr = _mrtool()
+    mr = mrtool_command()
     rows = []
     for label, args, name in (("make -j2, one rule per map", ["make", "-s", "-j2"], "make"),
                               ("mrtool build -j2", mr + ["build", "scene.toml", "-q", "-j", "2"], "build")):
