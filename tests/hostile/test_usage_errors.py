@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 CASES = [
-    (["bake-ao"], "Missing argument 'DEPTH'", "mrtool bake-ao --help"),
+    (["bake-ao"], "Missing argument 'DEPTH...'", "mrtool bake-ao --help"),
     (["bake-ao", "x.png", "-o", "y.png", "--depth-scale", "abc"],
      "Invalid value for '--depth-scale': 'abc' is not a valid float", "mrtool bake-ao --help"),
     (["nosuch"], "No such command 'nosuch'", "mrtool --help"),
