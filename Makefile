@@ -10,7 +10,7 @@ OUT    := out
 # Each capability adds its demo step here (and a demo-NAME target below).
 DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-view demo-ao demo-pipeline demo-farm
 
-.PHONY: all demo test bench lint clean distclean venv $(DEMO_TARGETS)
+.PHONY: all demo test bench lint clean distclean venv corpus fit-derive $(DEMO_TARGETS)
 
 all: test
 
@@ -38,6 +38,15 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.bench-installed
 	$(MRTOOL) bench --write
+
+# The derive corpus (issue 12): about 1.8 GB of Debian game-data packages fetched with apt-get
+# download into .corpus/ (git-ignored), sets written at 256 and 512 texels, tools/corpus_manifest.json
+# rewritten. Never needed by `make test` or `make demo`. fit-derive refits derive's presets on it.
+corpus: $(VENV)/.installed
+	$(BIN)/python tools/corpus.py
+
+fit-derive: $(VENV)/.installed
+	$(BIN)/python tools/fit_derive.py
 
 demo: $(DEMO_TARGETS)
 	@echo
@@ -124,7 +133,11 @@ demo-ao: $(VENV)/.installed | $(OUT)
 	    $(MRTOOL) bake-ao $(ADEMO)/synth_$$k.png --depth-scale 0.1 \
 	        -o $(ADEMO)/synth_$${k}_ao.png --side-by-side $(ADEMO)/synth_$${k}_sheet.png || exit 1; done
 	$(MRTOOL) rescale-ao $(ADEMO)/wickedstone5_ao.png --depth-scale 0.1 -o $(ADEMO)/wickedstone5_ao_x2.png
-	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png"
+	$(MRTOOL) bake-ao $(CASTELL)_hm.jpg --height --depth-scale 0.05 -o $(ADEMO)/castell_wall_ao16.png --bits 16 \
+	    --bent-normal $(ADEMO)/castell_wall_bent.png --horizons $(ADEMO)/castell_wall_horizon.png \
+	    --curvature $(ADEMO)/castell_wall_curvature.png --side-by-side $(ADEMO)/castell_wall_extras_sheet.png
+	$(MRTOOL) curvature $(ADEMO)/synth_bricks.png --depth-scale 0.1 -o $(ADEMO)/synth_bricks_curvature.png
+	@echo "wrote $(ADEMO)/*_ao.png and the depth | AO pictures $(ADEMO)/*_sheet.png; depth | AO | bent normal | curvature in $(ADEMO)/castell_wall_extras_sheet.png"
 
 # --- preview (issue 5) ---
 # Renders what pack and combine make: demo-combine's rock relief (base.png) and its Shaped-Fabric-like

@@ -5,7 +5,16 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import batch_output_options, batch_plan, bits_option, bits_word, say, scheduler_option
+from .options import (
+    batch_output_options,
+    batch_plan,
+    bits_option,
+    bits_word,
+    green_option,
+    output_option,
+    say,
+    scheduler_option,
+)
 
 
 @cli.command("bake-ao")
@@ -21,11 +30,27 @@ from .options import batch_output_options, batch_plan, bits_option, bits_word, s
 @click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
 @bits_option
 @click.option("--side-by-side", "side_by_side", default=None, metavar="FILE",
-              help="Also write an 8-bit picture of depth (black = top) | AO, for looking at (a pattern "
-                   "like -o for several inputs).")
+              help="Also write an 8-bit picture of depth (black = top) | AO, for looking at.")
 @scheduler_option
+@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+              help="Also write the bent normal (mean unoccluded direction, cosine-weighted; RGB normal map) "
+                   "from the same sweep.")
+@click.option("--horizons", default=None, metavar="FILE",
+              help="Also write the horizon map: sin(horizon elevation) at 8 azimuths (0, 45, ... 315 degrees "
+                   "from +s), as one EXR (channels az000 ... az315) or two RGBA files FILE_0, FILE_1 "
+                   "(PNG, TIFF).")
+@click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(("compass", "swept")), default="compass",
+              show_default=True,
+              help="compass: exactly 0, 45, ... 315 degrees (at D = 50 six of them cost an extra sweep each); swept: "
+                   "the bake's own azimuths nearest to them (no extra cost; up to half a direction step off, "
+                   "recorded in the file).")
+@green_option
+@click.option("--curvature", default=None, metavar="FILE",
+              help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
+@click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
+              help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
 def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
-            scheduler):
+            scheduler, bent_normal, horizons, horizon_azimuths, green, curvature, curvature_radius):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
@@ -33,7 +58,8 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     and whether it was filtered. Horizons are exact over the whole tiling.
 
     Several DEPTH files are baked one after the other in this process: -o '{stem}_ao.png' or
-    --out-dir DIR names each output.
+    --out-dir DIR names each output (and --side-by-side, --bent-normal, --horizons, --curvature
+    take patterns the same way).
     """
     import time
 
@@ -41,7 +67,8 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
-    jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side}, out_dir, main="-o",
+    jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
+                               "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",
                       example="{stem}_ao.png")
     spec = resolve(scheduler)
     bake = None
@@ -51,15 +78,51 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
         bake = baker(spec)
     for depth, outs in jobs:
         t0, compiling0 = time.perf_counter(), jit.compile_seconds()
-        out, sbs = outs["-o"], outs["--side-by-side"]
+        out, sbs, bent, hor, curv = (outs[k] for k in ("-o", "--side-by-side", "--bent-normal", "--horizons",
+                                                       "--curvature"))
         r = task.bake_ao(depth, out, depth_scale=depth_scale, directions=directions,
                          filtered=not no_filter, height=height, channel=channel, bits=bits,
-                         side_by_side=sbs, bake=bake)
+                         side_by_side=sbs, bake=bake, bent_normal=bent,
+                         horizons=hor, green=green, curvature=curv, curvature_radius=curvature_radius,
+                         horizon_azimuths=horizon_azimuths)
         w, h = r["size"]
         say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
             f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
             f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds() - compiling0)})"
-            + (f"; and {sbs} (depth | AO)" if sbs else ""))
+            + (f"; and {sbs} (side by side)" if sbs else ""))
+        if bent:
+            say(f"wrote {bent} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
+        if hor:
+            files = [p for p in r["written"] if p not in (out, bent, curv, sbs)]
+            say(f"wrote {', '.join(files)} (horizons at 8 azimuths, sin(elevation); highest "
+                f"{r['horizon_max_deg']:.1f} deg)")
+        if curv:
+            lo, hi = r["curvature_range"]
+            say(f"wrote {curv} (curvature, 0.5 = flat; range {lo:.3f} to {hi:.3f})")
+
+
+@cli.command("curvature")
+@click.argument("depth", metavar="DEPTH")
+@output_option
+@click.option("--depth-scale", type=float, required=True, metavar="S",
+              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
+@click.option("--radius", type=float, default=None, metavar="TEXELS",
+              help="Radius of curvature that saturates the mask to 0 (concave) or 1 (convex); default 1 texel.")
+@click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
+@click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
+@bits_option
+def curvature(depth, output, depth_scale, radius, height, channel, bits):
+    """Write the curvature mask of a depth map: signed mean curvature of the relief at its depth
+    scale, 0.5 = flat, brighter where convex (edges, bumps), darker where concave (cavities)."""
+    from ..tasks import ao as task
+
+    r = task.curvature(depth, output, depth_scale=depth_scale, radius=radius, height=height, channel=channel,
+                       bits=bits)
+    w, h = r["size"]
+    say(f"wrote {output} (curvature {w}x{h}, depth scale {r['depth_scale']:g}, radius {r['radius']:g} texels, "
+        f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
+
+
 
 
 def _timing(total: float, compiling: float) -> str:

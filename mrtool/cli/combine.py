@@ -117,8 +117,13 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
               help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
+@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+              help="Bake and write the bent normal of the texture's depth (at its recorded depth scale).")
+@click.option("--horizons", default=None, metavar="FILE",
+              help="Bake and write the 8-azimuth horizon map (EXR, or two RGBA files FILE_0, FILE_1).")
+@click.option("--curvature", default=None, metavar="FILE", help="Write the curvature mask (0.5 = flat).")
 @bits_option
-def unpack(reliefs, out_dir, normal, depth, ao, green, height, bits):
+def unpack(reliefs, out_dir, normal, depth, ao, green, height, bent_normal, horizons, curvature, bits):
     """Write a relief texture's normal, depth (or height) and AO as separate maps for engines.
 
     Several RELIEF files: give the outputs as patterns ({stem}, {name}, {dir} of each texture,
@@ -126,9 +131,11 @@ def unpack(reliefs, out_dir, normal, depth, ao, green, height, bits):
     """
     from ..tasks import combine as task
 
-    jobs = batch_plan(reliefs, {"--normal": normal, "--depth": depth, "--ao": ao}, out_dir,
+    jobs = batch_plan(reliefs, {"--normal": normal, "--depth": depth, "--ao": ao, "--bent-normal": bent_normal,
+                                "--horizons": horizons, "--curvature": curvature}, out_dir,
                       example="{stem}_normal.png")
     for relief, outs in jobs:
         r = task.unpack(relief, normal=outs["--normal"], depth=outs["--depth"], ao=outs["--ao"], green=green,
-                        height=height, bits=bits)
+                        height=height, bits=bits, bent_normal=outs["--bent-normal"], horizons=outs["--horizons"],
+                        curvature=outs["--curvature"])
         say(f"wrote {', '.join(r['written'])}")
