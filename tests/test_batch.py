@@ -169,3 +169,22 @@ def test_batch_refusal_writes_nothing(mrtool, maps, tmp_path):
     r = mrtool("bake-ao", *srcs, "-o", tmp_path / "{stem}.png", "--depth-scale", "0.1")
     assert_clean_error(r, 2, "would both write")
     assert os.listdir(tmp_path) == []
+
+
+def test_bake_ao_batch_extra_outputs_take_patterns(mrtool, maps, tmp_path):
+    srcs = [maps / s / "m.png" for s in "ab"]
+    r = mrtool("bake-ao", *srcs, "--out-dir", tmp_path, "-o", "{stem}_{dir}.png", "--depth-scale", "0.1",
+               "--curvature", "c_{stem}.png")
+    assert_clean_error(r, 2, "would both write")  # {dir} is the whole folder path: c_m.png twice
+    r = mrtool("bake-ao", srcs[0], srcs[1], "-o", str(tmp_path / "{stem}_ao.png"), "--depth-scale", "0.1")
+    assert_clean_error(r, 2, "would both write")
+    (tmp_path / "x").mkdir()
+    b = tmp_path / "x" / "b.png"
+    b.write_bytes(srcs[1].read_bytes())
+    r = mrtool("bake-ao", srcs[0], b, "--out-dir", tmp_path / "o", "--depth-scale", "0.1",
+               "--curvature", "{stem}_curv.png")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path / "o")) == ["b.png", "b_curv.png", "m.png", "m_curv.png"]
+    single = tmp_path / "single_curv.png"
+    assert mrtool("bake-ao", b, "-o", tmp_path / "s.png", "--depth-scale", "0.1", "--curvature", single).returncode == 0
+    assert (tmp_path / "o" / "b_curv.png").read_bytes() == single.read_bytes()
