@@ -5,12 +5,21 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import bits_option, bits_word, green_option, output_option, say, scheduler_option
+from .options import (
+    batch_output_options,
+    batch_plan,
+    bits_option,
+    bits_word,
+    green_option,
+    output_option,
+    say,
+    scheduler_option,
+)
 
 
 @cli.command("bake-ao")
-@click.argument("depth", metavar="DEPTH")
-@output_option
+@click.argument("depths", nargs=-1, required=True, metavar="DEPTH...")
+@batch_output_options("{stem}_ao.png")
 @click.option("--depth-scale", type=float, required=True, metavar="S",
               help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
 @click.option("--directions", type=int, default=50, show_default=True, metavar="N",
@@ -40,13 +49,17 @@ from .options import bits_option, bits_word, green_option, output_option, say, s
               help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
 @click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
-def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
+def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
             scheduler, bent_normal, horizons, horizon_azimuths, green, curvature, curvature_radius):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
 
     DEPTH is a grey depth map, a packed relief texture (its A channel) or, with --height, a height
     map. The output is a grey AO map (1 = open sky) recording the depth scale, the direction count
     and whether it was filtered. Horizons are exact over the whole tiling.
+
+    Several DEPTH files are baked one after the other in this process: -o '{stem}_ao.png' or
+    --out-dir DIR names each output (and --side-by-side, --bent-normal, --horizons, --curvature
+    take patterns the same way).
     """
     import time
 
@@ -54,31 +67,38 @@ def bake_ao(depth, output, depth_scale, directions, no_filter, height, channel, 
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
-    t0 = time.perf_counter()
+    jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
+                               "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",
+                      example="{stem}_ao.png")
     spec = resolve(scheduler)
     bake = None
     if spec is not None:
         from ..farm.ao import baker
 
         bake = baker(spec)
-    r = task.bake_ao(depth, output, depth_scale=depth_scale, directions=directions,
-                     filtered=not no_filter, height=height, channel=channel, bits=bits,
-                     side_by_side=side_by_side, bake=bake, bent_normal=bent_normal,
-                     horizons=horizons, green=green, curvature=curvature, curvature_radius=curvature_radius,
-                     horizon_azimuths=horizon_azimuths)
-    w, h = r["size"]
-    say(f"wrote {output} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
-         f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
-         f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds())})"
-         + (f"; and {side_by_side} (side by side)" if side_by_side else ""))
-    if bent_normal:
-        say(f"wrote {bent_normal} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
-    if horizons:
-        files = [p for p in r["written"] if p not in (output, bent_normal, curvature, side_by_side)]
-        say(f"wrote {', '.join(files)} (horizons at 8 azimuths, sin(elevation); highest {r['horizon_max_deg']:.1f} deg)")
-    if curvature:
-        lo, hi = r["curvature_range"]
-        say(f"wrote {curvature} (curvature, 0.5 = flat; range {lo:.3f} to {hi:.3f})")
+    for depth, outs in jobs:
+        t0, compiling0 = time.perf_counter(), jit.compile_seconds()
+        out, sbs, bent, hor, curv = (outs[k] for k in ("-o", "--side-by-side", "--bent-normal", "--horizons",
+                                                       "--curvature"))
+        r = task.bake_ao(depth, out, depth_scale=depth_scale, directions=directions,
+                         filtered=not no_filter, height=height, channel=channel, bits=bits,
+                         side_by_side=sbs, bake=bake, bent_normal=bent,
+                         horizons=hor, green=green, curvature=curv, curvature_radius=curvature_radius,
+                         horizon_azimuths=horizon_azimuths)
+        w, h = r["size"]
+        say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
+            f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
+            f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds() - compiling0)})"
+            + (f"; and {sbs} (side by side)" if sbs else ""))
+        if bent:
+            say(f"wrote {bent} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
+        if hor:
+            files = [p for p in r["written"] if p not in (out, bent, curv, sbs)]
+            say(f"wrote {', '.join(files)} (horizons at 8 azimuths, sin(elevation); highest "
+                f"{r['horizon_max_deg']:.1f} deg)")
+        if curv:
+            lo, hi = r["curvature_range"]
+            say(f"wrote {curv} (curvature, 0.5 = flat; range {lo:.3f} to {hi:.3f})")
 
 
 @cli.command("curvature")
@@ -113,18 +133,20 @@ def _timing(total: float, compiling: float) -> str:
 
 
 @cli.command("rescale-ao")
-@click.argument("ao_map", metavar="AO")
-@output_option
+@click.argument("ao_maps", nargs=-1, required=True, metavar="AO...")
+@batch_output_options("{stem}_rescaled.png")
 @click.option("--scale", type=float, default=None, metavar="K",
               help="Depth scaled by K = new depth scale / baked depth scale.")
 @click.option("--depth-scale", type=float, default=None, metavar="S_NEW",
               help="The new depth scale (the AO file must record the one it was baked at).")
 @bits_option
-def rescale_ao(ao_map, output, scale, depth_scale, bits):
+def rescale_ao(ao_maps, output, out_dir, scale, depth_scale, bits):
     """Update an AO map for a new relief depth with the paper's Eq. 6:
-    AO' = AO / (K^2 (1 - AO) + AO)."""
+    AO' = AO / (K^2 (1 - AO) + AO). Several AO files: -o PATTERN or --out-dir DIR."""
     from ..tasks import ao as task
 
-    r = task.rescale_ao(ao_map, output, scale=scale, depth_scale=depth_scale, bits=bits)
-    new = f", depth scale now {r['depth_scale']:g}" if r["depth_scale"] is not None else ""
-    say(f"wrote {output} (AO rescaled by K = {r['scale']:g}{new}; min {r['min']:.3f}, mean {r['mean']:.3f})")
+    for ao_map, outs in batch_plan(ao_maps, {"-o": output}, out_dir, main="-o", example="{stem}_rescaled.png"):
+        out = outs["-o"]
+        r = task.rescale_ao(ao_map, out, scale=scale, depth_scale=depth_scale, bits=bits)
+        new = f", depth scale now {r['depth_scale']:g}" if r["depth_scale"] is not None else ""
+        say(f"wrote {out} (AO rescaled by K = {r['scale']:g}{new}; min {r['min']:.3f}, mean {r['mean']:.3f})")
