@@ -49,6 +49,30 @@ BAND_SIGMA_TILE = (1.0 / 256.0, 1.0 / 64.0, 1.0 / 16.0, 1.0 / 4.0)
 #: (to 1/4): the same edges as ``BAND_SIGMA_TILE``. ``--detail`` multiplies a range's fitted weights.
 DETAIL_BANDS = {"fine": (0, 1), "medium": (2, 3), "large": (4, 5), "huge": (6, 7)}
 
+#: Image channels whose bands the height estimate weights (``colour_channels``): grey = the sRGB
+#: grey value (Rec. 709 weights on the encoded values, what an image editor's greyscale gives),
+#: log = log of linear luminance, lum = linear luminance (``luminance``), sat = max - min of the
+#: encoded R, G, B, rg = R - G, yb = (R + G) / 2 - B (encoded; opponent colour axes).
+HEIGHT_CHANNELS = ("grey", "log", "lum", "sat", "rg", "yb")
+
+#: The fitted rows of log luminance (finest band first). Every other channel weighs 0 in every
+#: preset: the colour channels fitted train better and validation worse (docs/derive.md).
+FITTED_LOG_WEIGHTS = {
+    "default": (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # all train sets
+    "metal": (-0.081, 0.661, 0.646, 1, 0.85, 0.997, 0.97, 0.987),  # metal train sets
+    "wood": (-0.127, 0.295, 0.313, 0.738, 0.781, 1, 0.426, -0.029),  # wood train sets
+    "ground": (-0.015, 0.625, 0.698, 1, 0.92, 0.982, 0.66, 0.59),  # ground train sets
+}
+
+#: Older preset names whose groups have too few train sets to fit (under 20): the default's row.
+DEFAULT_ALIASES = ("stone", "bricks", "fabric")
+
+
+def _log_only(row):
+    """A preset's (len(HEIGHT_CHANNELS), 8) weights: ``row`` for log luminance, 0 elsewhere."""
+    return {"weights": tuple(tuple(row) if ch == "log" else (0,) * len(row) for ch in HEIGHT_CHANNELS)}
+
+
 #: Presets: weights of the height estimate, one row of 8 band weights (finest first) per
 #: ``HEIGHT_CHANNELS`` entry (grey, log, lum, sat, rg, yb). Fitted by tools/fit_derive.py on the
 #: train split of the corpus (tools/corpus.py; nexuiz + ufoai), maximising the mean Pearson r with
@@ -57,77 +81,19 @@ DETAIL_BANDS = {"fine": (0, 1), "medium": (2, 3), "large": (4, 5), "huge": (6, 7
 #: default's weights. The channels and the edge-preserving step were chosen on the validation
 #: split (redeclipse); the test split (cube2) is only reported (docs/derive.md).
 PRESETS = {
-    'default': {  # all train sets
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'stone': {  # the default's weights
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'bricks': {  # the default's weights
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'fabric': {  # the default's weights
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.034, 0.516, 0.516, 0.891, 0.82, 1, 0.8, 0.674),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'metal': {  # metal train sets
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.081, 0.661, 0.646, 1, 0.85, 0.997, 0.97, 0.987),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'wood': {  # wood train sets
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.127, 0.295, 0.313, 0.738, 0.781, 1, 0.426, -0.029),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
-    'ground': {  # ground train sets
-        "weights": (
-            (0, 0, 0, 0, 0, 0, 0, 0),  # grey
-            (-0.015, 0.625, 0.698, 1, 0.92, 0.982, 0.66, 0.59),  # log
-            (0, 0, 0, 0, 0, 0, 0, 0),  # lum
-            (0, 0, 0, 0, 0, 0, 0, 0),  # sat
-            (0, 0, 0, 0, 0, 0, 0, 0),  # rg
-            (0, 0, 0, 0, 0, 0, 0, 0),  # yb
-        ),
-    },
+    "default": _log_only(FITTED_LOG_WEIGHTS["default"]),
+    **{name: _log_only(FITTED_LOG_WEIGHTS["default"]) for name in DEFAULT_ALIASES},
+    **{name: _log_only(row) for name, row in FITTED_LOG_WEIGHTS.items() if name != "default"},
 }
+
+
+def preset_name(preset) -> str:
+    """The preset's key in ``PRESETS`` ("default" for None); an unknown name is a UsageError."""
+    name = "default" if preset is None else str(preset).strip().lower()
+    if name not in PRESETS:
+        raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return name
+
 
 #: Robust normalisation: these percentiles of the weighted band sum map to depth 1 and 0, the
 #: tails are clipped, so a few specks of black or a specular glint do not flatten the rest.
@@ -230,9 +196,7 @@ def band_weights(detail=None, preset=None):
     negative gain turns that range's relief over); not all may be zero. Returns a dict in
     ``BANDS`` order.
     """
-    name = "default" if preset is None else str(preset).strip().lower()
-    if name not in PRESETS:
-        raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    preset_name(preset)  # checks the name
     weights = dict.fromkeys(BANDS, 1.0)
     if isinstance(detail, str):
         detail = parse_detail(detail)
@@ -333,12 +297,6 @@ def relief_signal(lum, weights, *, wrap=True):
 #: power spectrum -- were measured too: 0.463 against 0.471 mean r on validation; docs/derive.md.)
 HEIGHT_SIGMA_TILE = tuple(2.0**k / 512.0 for k in range(8))
 
-
-#: Image channels whose bands the height estimate weights (``colour_channels``): grey = the sRGB
-#: grey value (Rec. 709 weights on the encoded values, what an image editor's greyscale gives),
-#: log = log of linear luminance, lum = linear luminance (``luminance``), sat = max - min of the encoded R, G, B, rg = R - G,
-#: yb = (R + G) / 2 - B (encoded; opponent colour axes).
-HEIGHT_CHANNELS = ("grey", "log", "lum", "sat", "rg", "yb")
 
 #: Offset inside the log of ``colour_channels``' log channel (linear luminance units): keeps
 #: black finite and the noise of near-black texels from dominating (about 8-bit sRGB value 13).
@@ -610,9 +568,7 @@ def height_weights(preset=None, gains=None):
     """
     import numpy as np
 
-    name = "default" if preset is None else str(preset).strip().lower()
-    if name not in PRESETS:
-        raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    name = preset_name(preset)
     w = np.array(PRESETS[name]["weights"], dtype=np.float64)
     for band, g in (gains or {}).items():
         lo, hi = DETAIL_BANDS[band]

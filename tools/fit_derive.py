@@ -302,21 +302,30 @@ def fit(root, log=print):
 
 
 def presets_literal(out):
-    """``PRESETS = {...}`` as Python source, one channel row per line."""
+    """``FITTED_LOG_WEIGHTS`` and ``DEFAULT_ALIASES`` as Python source for mrtool/derive.py.
+
+    The shipped table holds log luminance rows only; a fit that weighs another channel stops here
+    (mrtool.derive's table would have to grow a row per channel first).
+    """
     from mrtool import derive as dv
 
-    lines = ["PRESETS = {"]
+    log = dv.HEIGHT_CHANNELS.index("log")
+    default = out["presets"]["default"]
+    rows, aliases = {}, []
     for name, w in out["presets"].items():
-        row = out["groups"].get(name, {})
-        note = "all train sets" if name == "default" else (
-            f"{row['group']} train sets" if row.get("shipped_own_weights") else "the default's weights")
-        lines.append(f"    {name!r}: {{  # {note}")
-        lines.append("        \"weights\": (")
-        for ch, r in zip(dv.HEIGHT_CHANNELS, w, strict=True):
-            lines.append(f"            ({', '.join(f'{v:g}' for v in r)}),  # {ch}")
-        lines.append("        ),")
-        lines.append("    },")
+        if any(v != 0 for i, r in enumerate(w) if i != log for v in r):
+            raise SystemExit(f"preset {name}: weighs a channel other than log luminance; "
+                             "widen mrtool.derive's preset table first")
+        if name != "default" and w == default:
+            aliases.append(name)
+        else:
+            rows[name] = w[log]
+    lines = ["FITTED_LOG_WEIGHTS = {"]
+    for name, r in rows.items():
+        note = "all train sets" if name == "default" else f"{out['groups'].get(name, {}).get('group', name)} train sets"
+        lines.append(f"    {name!r}: ({', '.join(f'{v:g}' for v in r)}),  # {note}")
     lines.append("}")
+    lines.append(f"DEFAULT_ALIASES = {tuple(aliases)!r}")
     return "\n".join(lines)
 
 
@@ -332,7 +341,7 @@ def main(argv=None):
         json.dump(out, f, indent=1)
         f.write("\n")
     print(f"wrote {a.out}")
-    print("PRESETS (paste into mrtool/derive.py):")
+    print("FITTED_LOG_WEIGHTS and DEFAULT_ALIASES (paste into mrtool/derive.py):")
     print(presets_literal(out))
     shipped = {k: [list(r) for r in v["weights"]] for k, v in dv.PRESETS.items()}
     same = all(shipped.get(k) == v for k, v in out["presets"].items())
