@@ -214,13 +214,9 @@ def band_weights(detail=None, preset=None):
 
 # ----------------------------------------------------------------------------- bands
 
-def _gaussians(shape, wrap):
-    """Transfer functions of the band-edge Gaussians on the grid of the transform used.
-
-    Frequencies are in cycles per tile (texture space is one unit per tile along s and t, so a
-    non-square texture gets a Gaussian that is round in texture space). The DFT (wrap) has
-    integer frequencies k; the DCT-II (mirror) has k / 2.
-    """
+def _frequency_sq(shape, wrap):
+    """Squared frequency (cycles per tile) on the transform's grid, float32 (plenty for a transfer
+    function): the rfft grid of the torus with ``wrap``, else the DCT-II's (k / 2)."""
     import numpy as np
 
     h, w = shape
@@ -230,7 +226,19 @@ def _gaussians(shape, wrap):
     else:
         fy = (np.arange(h) / 2.0)[:, None]
         fx = (np.arange(w) / 2.0)[None, :]
-    f2 = (fx * fx + fy * fy).astype(np.float32)  # float32 is plenty for a transfer function
+    return (fx * fx + fy * fy).astype(np.float32)
+
+
+def _gaussians(shape, wrap):
+    """Transfer functions of the band-edge Gaussians on the grid of the transform used.
+
+    Frequencies are in cycles per tile (texture space is one unit per tile along s and t, so a
+    non-square texture gets a Gaussian that is round in texture space). The DFT (wrap) has
+    integer frequencies k; the DCT-II (mirror) has k / 2.
+    """
+    import numpy as np
+
+    f2 = _frequency_sq(shape, wrap)
     return [np.exp(np.float32(-2.0 * np.pi**2 * s * s) * f2) for s in BAND_SIGMA_TILE]
 
 
@@ -355,14 +363,7 @@ def _height_transfers(shape, wrap):
     in cycles per tile, as ``_gaussians``): list of 8 arrays, finest first."""
     import numpy as np
 
-    h, w = shape
-    if wrap:
-        fy = np.fft.fftfreq(h, 1.0 / h)[:, None]
-        fx = np.fft.rfftfreq(w, 1.0 / w)[None, :]
-    else:
-        fy = (np.arange(h) / 2.0)[:, None]
-        fx = (np.arange(w) / 2.0)[None, :]
-    f2 = (fx * fx + fy * fy).astype(np.float32)
+    f2 = _frequency_sq(shape, wrap)
     prev = np.float32(1.0)
     out = []
     for s in HEIGHT_SIGMA_TILE:

@@ -48,6 +48,18 @@ def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     )
 
 
+def load_albedo(color):
+    """The colour texture at path ``color`` (None: none): (pixels, linear) where linear says the
+    file holds linear light (half/float pixels or a lin_* colour space) rather than sRGB codes."""
+    if color is None:
+        return None, False
+    from .. import io
+
+    cimg = io.read_image(color)
+    io.check_finite(cimg.pixels, color)
+    return cimg.pixels, cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
+
+
 def load_mesh(name, cache):
     from .. import io
     from ..errors import UsageError
@@ -122,13 +134,9 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         read.append(str(spec.path))
         stack.append(load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
                                  use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
-    albedo, albedo_linear = None, False
+    albedo, albedo_linear = load_albedo(color)
     if color is not None:
-        cimg = io.read_image(color)
         read.append(str(color))
-        io.check_finite(cimg.pixels, color)
-        albedo = cimg.pixels
-        albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
     times["read_s"] = time.perf_counter() - t
     times["read_cpu_s"] = time.process_time() - c
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from .preview import TEAPOT_FILE, load_layer, load_mesh
+from .preview import TEAPOT_FILE, load_albedo, load_layer, load_mesh
 
 
 def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, target=None, up=None,
@@ -43,13 +43,9 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
 
     stack = [load(src, 1.0, 1.0, 1.0)] + [load(s.path, s.wn, s.wd, s.tile) for s in specs]
     read = [str(src)] + [str(s.path) for s in specs]
-    albedo, albedo_linear = None, False
+    albedo, albedo_linear = load_albedo(color)
     if color is not None:
-        cimg = io.read_image(color)
         read.append(str(color))
-        io.check_finite(cimg.pixels, color)
-        albedo = cimg.pixels
-        albedo_linear = cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
     m = load_mesh(mesh, {})
     if mesh == "teapot":
         read.append(TEAPOT_FILE)
