@@ -15,8 +15,11 @@ DEMO_TARGETS := demo-info demo-synth demo-combine demo-derive demo-preview demo-
 all: test
 
 # The install line below is part of what the environment depends on: a change to the extras it
-# names must reinstall, so the stamp depends on this Makefile too.
-$(VENV)/.installed: pyproject.toml Makefile
+# names must reinstall, so the stamp depends on this Makefile too. The editable install also
+# compiles the native kernels (setup.py: mrtool/_native/*.c, a C99 compiler is a prerequisite), so
+# a change to their sources reinstalls as well.
+NATIVE_SRC := setup.py $(wildcard mrtool/_native/*.c mrtool/_native/*.h)
+$(VENV)/.installed: pyproject.toml Makefile $(NATIVE_SRC)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,farm]'
