@@ -57,8 +57,8 @@ NEAR_MIDPOINTS = True
 SAMPLINGS = ("bilinear", "nearest")
 
 
-#: Maps smaller than this run the serial twins of the parallel kernels: below it a parallel
-#: region's hand-off costs more than it saves (measured in the benchmark's 64 x 64 rows).
+#: Maps smaller than this run the kernels on one thread: below it a parallel region's hand-off
+#: costs more than it saves (measured in the benchmark's 64 x 64 rows).
 PARALLEL_MIN_TEXELS = 256 * 256
 
 #: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
@@ -68,17 +68,76 @@ MAX_RELIEF = 1e6
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
 STACK_START = 1 << 14
-#: Sweep in line order (:func:`mrtool._ao_kernels._sweep_sheared`, docs/ao.md "Memory order");
+#: Sweep in line order (``sweep_sheared`` in mrtool/_native/ao.c, docs/ao.md "Memory order");
 #: False selects the direct sweep, which gives the same bytes (tested) and is what maps narrower
 #: than the near field use.  The line order costs 4 bytes of scratch per texel per thread.
 LINE_ORDER = True
 
 
-def _kernels():
-    # importing mrtool has pointed NUMBA_CACHE_DIR at a writable folder (mrtool.threads)
-    from mrtool import _ao_kernels
+def _native():
+    from mrtool._native import ao as kernels
 
-    return _ao_kernels
+    return kernels
+
+
+def _threads_for(texels):
+    """Threads a kernel runs on: mrtool.threads' count, or 1 below PARALLEL_MIN_TEXELS."""
+    from mrtool import threads
+
+    return threads.current() if texels >= PARALLEL_MIN_TEXELS else 1
+
+
+# --- the kernels (mrtool/_native/ao.c), one Python function each -------------------------------
+# The callers below build every array with the dtype, shape and layout the kernel needs; these
+# functions only make the small index arrays int32 and pass the thread count.
+
+
+def _i32(a):
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
+def _sweep_batch(Ap, h, w, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
+                 cap0, line_order, Pzs, bufs, slots, out):
+    """cos(horizon elevation) for the azimuths (ks, flips) of one frame into out[slots[b]] (any, h,
+    w) float32: the far field swept over the whole torus, then the near field's stencils
+    (docs/ao.md). Ap: the frame's heights padded toroidally by pad, (h + 2 pad, w + 2 pad) float32.
+    Each azimuth is computed whole by one thread: the bytes do not depend on the thread count."""
+    _native().sweep_batch(Ap, h, w, pad, _i32(ks), _i32(flips), kfar, bool(nearest), st_t, _i32(st_c), _i32(st_r),
+                          st_fx, st_fy, _i32(st_n), inv_lens, cap0, bool(line_order), Pzs, bufs, _i32(slots), out,
+                          _threads_for(h * w))
+
+
+def _accumulate(acc, wt, ra, ta, rb, tb):
+    """acc (h, w) int32 += round(wt * ra * rb * FIXED_SCALE), exactly; ra, rb float32 (h, w), or
+    (w, h) read transposed when ta / tb."""
+    _native().accumulate(acc, float(wt), ra, bool(ta), rb, bool(tb), _threads_for(acc.size))
+
+
+def _finish(acc, norm, out):
+    """out (h, w) float32 = clip(acc / norm, 0, 1)."""
+    _native().finish(acc, float(norm), out, _threads_for(acc.size))
+
+
+def _lowpass_occluded(a, out):
+    """out = the 3x3 binomial of a (wrapped) where a < 1, else exactly 1; float32 (h, w)."""
+    _native().lowpass_occluded(a, out, _threads_for(a.size))
+
+
+def _accumulate_bent(ax, ay, az, coef, src, slots):
+    """ax, ay, az (h, w) float32 += the bent normal's terms of the radii src[slots[b]] with
+    coefficients coef[b] (w cos phi, w sin phi, w); see _Extras."""
+    _native().accumulate_bent(ax, ay, az, np.ascontiguousarray(coef, np.float64), src, _i32(slots),
+                              _threads_for(ax.size))
+
+
+def _finish_bent(acc, out):
+    """out (h, w, 3) float32 = unit vectors along the sums acc (3, h, w); (0, 0, 1) where all are 0."""
+    _native().finish_bent(acc, out, _threads_for(out.shape[0] * out.shape[1]))
+
+
+def _horizon_sines(src, transposed, out):
+    """out (h, w) float32 = sqrt(1 - r^2) of the radii src, (h, w) or (w, h) when transposed."""
+    _native().horizon_sines(src, bool(transposed), out, _threads_for(out.size))
 
 
 def check_depth(depth):
@@ -204,15 +263,13 @@ def _stencil(k, w, h, near):
 
 
 def _nthreads():
-    from numba import get_num_threads
+    from mrtool import threads
 
-    return max(1, get_num_threads())
+    return max(1, threads.current())
 
 
 def _batch_size(h, w):
-    from numba import get_num_threads
-
-    nthreads = max(1, get_num_threads())
+    nthreads = _nthreads()
     # several azimuths per thread even out the threads' work (their costs differ by up to 25 %);
     # each slab is h * w float32, and the batch stays within 128 MiB (2 slabs at 4096), but
     # never below one azimuth per thread: at 8192 the cap alone left one core idle
@@ -220,7 +277,7 @@ def _batch_size(h, w):
     return max(nthreads, min(4 * nthreads, cap))
 
 
-def _radii(kern, frames, scratch, items, near, nearest, pool):
+def _radii(frames, scratch, items, near, nearest, pool):
     """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
     into pool[slot] ((h, w) in that frame)."""
     A, Ap, pad = frames[items[0][0].frame]
@@ -243,9 +300,8 @@ def _radii(kern, frames, scratch, items, near, nearest, pool):
     inv = np.array([a.inv_len for a, _ in items], np.float64)
     slots = np.array([slot for _, slot in items], np.int64)
     Pzs, bufs = scratch[items[0][0].frame]
-    sweep = kern.sweep_batch if h * w >= PARALLEL_MIN_TEXELS else kern.sweep_batch_serial
-    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, LINE_ORDER,
-          Pzs, bufs, slots, pool)
+    _sweep_batch(Ap, h, w, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START,
+                 LINE_ORDER, Pzs, bufs, slots, pool)
 
 
 @dataclass(frozen=True)
@@ -295,7 +351,6 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     sums = np.zeros((h, w), np.int32)
     if not idx:
         return AOPartial(sums, n, (), s)
-    kern = _kernels()
     plan = _plan(h, w, n)
     wts = _weights(plan)
     # heights below the top, float32 (only differences matter; float32 halves the memory)
@@ -336,7 +391,6 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     pool = np.empty((bsize + 2, h * w), np.float32)
     free = list(range(bsize + 2))
     slot_of = {}  # position -> slot
-    kern_acc = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
 
     def radius(pos):
         # the radii of the computation at pos in its own frame, and whether that is transposed
@@ -346,8 +400,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     # line-order scratch, one set per worker, shared by both frames (same texel count)
     nworkers = min(_nthreads(), bsize) if LINE_ORDER else 0
     Pzs = np.empty((nworkers, h, w), np.float32)
-    scratch = {"x": (Pzs, np.empty((nworkers, h, kern.UNSHEAR_STRIP), np.float32)),
-               "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, kern.UNSHEAR_STRIP), np.float32))}
+    strip = _native().UNSHEAR_STRIP
+    scratch = {"x": (Pzs, np.empty((nworkers, h, strip), np.float32)),
+               "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, strip), np.float32))}
     done = set()
     pos = 0
     while pos < len(seq):
@@ -360,20 +415,20 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         for p in batch:
             slot_of[p] = free.pop()
         fh, fw = (h, w) if frame == "x" else (w, h)
-        _radii(kern, frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
+        _radii(frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
                pool.reshape(len(pool), fh, fw))
         if _extras is not None:
-            _extras.take(kern, [p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
+            _extras.take([p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
                          pool.reshape(len(pool), fh, fw), slot_of, frame == "y")
         done.update(batch)
         for a, (pa, pb) in tri.items():
             if pa in done and pb in done and (pa in batch or pb in batch):
-                kern_acc(sums, wts[a], *radius(pa), *radius(pb))
+                _accumulate(sums, wts[a], *radius(pa), *radius(pb))
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
     if _extras is not None:
-        _extras.rest(kern, frames, scratch, near, nearest, pool)
+        _extras.rest(frames, scratch, near, nearest, pool)
     return AOPartial(sums, n, tuple(idx), s)
 
 
@@ -399,9 +454,8 @@ def _order(n, sel, texels):
 
 def _norm(h, w, directions):
     wts = _weights(_plan(h, w, directions))
-    from mrtool._ao_kernels import FIXED_SCALE
-
-    return float(sum(int(wt * 1.0 * 1.0 * FIXED_SCALE + 0.5) for wt in wts))
+    scale = _native().FIXED_SCALE
+    return float(sum(int(wt * 1.0 * 1.0 * scale + 0.5) for wt in wts))
 
 
 def finish_ao(*partials, filtered=True):
@@ -433,16 +487,15 @@ def finish_ao(*partials, filtered=True):
         raise UsageError(
             f"partials must cover azimuths 0..{n - 1} exactly once (missing {missing[:10]}, repeated {dup[:10]})"
         )
-    kern = _kernels()
     total = p0.sums.copy()
     for p in partials[1:]:
         total += p.sums
     h, w = total.shape
     ao = np.empty((h, w), np.float32)
-    kern.finish(total, _norm(h, w, n), ao)
+    _finish(total, _norm(h, w, n), ao)
     if filtered:
         out = np.empty_like(ao)
-        kern.lowpass_occluded(ao, out)
+        _lowpass_occluded(ao, out)
         ao = out
     return ao
 
@@ -532,8 +585,8 @@ def _bent_coefficients(plan):
 class _Extras:
     """Collects bent-normal sums and horizon maps while :func:`bake_ao_partial` sweeps.
 
-    The bent normal reads each azimuth's radii once (:func:`mrtool._ao_kernels.accumulate_bent`,
-    one call per batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
+    The bent normal reads each azimuth's radii once (:func:`_accumulate_bent`, one call per
+    batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
     copied from it; the others are swept once more at the end, through the same kernels.
     """
 
@@ -561,7 +614,7 @@ class _Extras:
     def needs_y(self):
         return any(a.frame == "y" for a in self.hplan)
 
-    def take(self, kern, positions, seq, plan, pool, slot_of, transposed):
+    def take(self, positions, seq, plan, pool, slot_of, transposed):
         """After a batch: add its azimuths (positions, each azimuth's first computation) to the
         bent sums; copy the horizons it swept."""
         if not positions:
@@ -569,21 +622,20 @@ class _Extras:
         if self.bent:
             coef = np.ascontiguousarray(self.coef[[seq[p] for p in positions]])
             slots = np.array([slot_of[p] for p in positions], np.int64)
-            fn = kern.accumulate_bent if self.h * self.w >= PARALLEL_MIN_TEXELS else kern.accumulate_bent_serial
             acc = self.acc.get(transposed)
             if acc is None:
                 acc = self.acc[transposed] = np.zeros((3,) + pool.shape[1:], np.float32)
-            fn(acc[0], acc[1], acc[2], coef, pool, slots)
+            _accumulate_bent(acc[0], acc[1], acc[2], coef, pool, slots)
         for m, j in enumerate(self.source):
             if j is None or m in self.have:
                 continue
             for p in positions:
                 if seq[p] == j:
-                    kern.horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
+                    _horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
                     self.have.add(m)
                     break
 
-    def rest(self, kern, frames, scratch, near, nearest, pool):
+    def rest(self, frames, scratch, near, nearest, pool):
         """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
         h, w = self.h, self.w
         for frame in ("x", "y"):
@@ -592,19 +644,19 @@ class _Extras:
             view = pool.reshape(len(pool), fh, fw)
             for i in range(0, len(todo), len(pool)):
                 chunk = todo[i:i + len(pool)]
-                _radii(kern, frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
+                _radii(frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
                 for s, m in enumerate(chunk):
-                    kern.horizon_sines(view[s], frame == "y", self.hz[m])
+                    _horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
 
-    def bent_normal(self, kern):
+    def bent_normal(self):
         acc = self.acc.get(False)
         if acc is None:
             acc = np.zeros((3, self.h, self.w), np.float32)
         if True in self.acc:
             acc = acc + self.acc[True].transpose(0, 2, 1)
         out = np.empty((self.h, self.w, 3), np.float32)
-        kern.finish_bent(np.ascontiguousarray(acc), out)
+        _finish_bent(np.ascontiguousarray(acc), out)
         return out
 
 
@@ -629,8 +681,7 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
     ex = _Extras(h, w, n, bool(bent_normal), bool(horizons), horizon_azimuths)
     part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)
     occlusion = finish_ao(part, filtered=filtered)
-    kern = _kernels()
-    bent = ex.bent_normal(kern) if bent_normal else None
+    bent = ex.bent_normal() if bent_normal else None
     hz = np.ascontiguousarray(np.moveaxis(ex.hz, 0, -1)) if horizons else None
     az = tuple(math.degrees(a.phi) for a in ex.hplan)
     return AOBake(occlusion, bent, hz, az)

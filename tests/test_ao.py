@@ -260,20 +260,20 @@ def test_finish_refuses_incomplete_or_mixed_partials():
 
 
 def test_thread_count_does_not_change_a_byte(monkeypatch):
-    import numba
+    from mrtool import threads
 
     d = synth.synth("weave", 64)
-    serial = ao.bake_ao(d, 0.1)  # small maps run the serial twins of the kernels
-    monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)  # force the parallel kernels
-    old = numba.get_num_threads()
+    serial = ao.bake_ao(d, 0.1)  # small maps run the kernels on one thread
+    monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)  # threads from the first texel on
+    old = threads.current()
     try:
-        numba.set_num_threads(1)
-        one = ao.bake_ao(d, 0.1)
-        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-        two = ao.bake_ao(d, 0.1)
+        runs = []
+        for n in (1, 2, 3, 5):  # more threads than azimuths per batch, and odd splits
+            threads.configure(n)
+            runs.append(ao.bake_ao(d, 0.1).tobytes())
     finally:
-        numba.set_num_threads(old)
-    assert one.tobytes() == two.tobytes() == serial.tobytes()
+        threads.configure(old)
+    assert all(r == serial.tobytes() for r in runs)
 
 
 def test_stack_regrowth_gives_the_same_result(monkeypatch):
@@ -401,10 +401,10 @@ def test_radii_pool_stays_small(monkeypatch):
     calls = []
     real = ao._radii
 
-    def spy(kern, frames, scratch, items, near, nearest, pool):
+    def spy(frames, scratch, items, near, nearest, pool):
         calls.append(len(items))
         assert pool.shape[0] == ao._batch_size(*frames[items[0][0].frame][0].shape) + 2
-        return real(kern, frames, scratch, items, near, nearest, pool)
+        return real(frames, scratch, items, near, nearest, pool)
 
     monkeypatch.setattr(ao, "_radii", spy)
     d = synth.synth("noise", 24, seed=3)
@@ -413,25 +413,3 @@ def test_radii_pool_stays_small(monkeypatch):
     calls.clear()
     ao.bake_ao_partial(d, 0.1, 16, [1, 5, 9, 15])
     assert sum(calls) == 8  # each chosen azimuth and its successor
-
-
-def test_serial_twins_have_their_own_cache_entries(tmp_path):
-    """The small-map serial kernels must not share the parallel kernels' numba cache entries
-    (numba keys its cache by function name and line, not by the parallel option): bake a small
-    and a large map in a fresh cache and check that each kernel wrote its own index."""
-    import os
-    import subprocess
-    import sys
-
-    code = ("import numpy as np\n"
-            "from mrtool import ao, synth\n"
-            "ao.bake_ao(synth.synth('noise', 32), 0.1)\n"
-            "ao.bake_ao(synth.synth('noise', 256), 0.1)\n")  # 256 x 256 = ao.PARALLEL_MIN_TEXELS
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env["MRTOOL_CACHE_DIR"] = str(tmp_path)
-    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=900)
-    names = [f for _, _, fs in os.walk(tmp_path) for f in fs if f.endswith(".nbi")]
-    for kernel in ("sweep_batch", "accumulate"):
-        parallel = [n for n in names if n.split("-")[0].endswith(f".{kernel}")]
-        serial = [n for n in names if n.split("-")[0].endswith(f".{kernel}_serial")]
-        assert parallel and serial, (kernel, sorted(names))

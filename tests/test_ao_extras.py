@@ -164,19 +164,19 @@ def test_shared_and_extra_horizon_sweeps_give_the_same_bytes():
 
 
 def test_thread_count_and_sweep_kind_do_not_change_a_byte(monkeypatch):
-    import numba
+    from mrtool import threads
 
     d = synth.synth("weave", 64)
     serial = ao.bake_ao_outputs(d, 0.1)
     monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)
-    old = numba.get_num_threads()
+    old = threads.current()
     try:
-        numba.set_num_threads(1)
+        threads.configure(1)
         one = ao.bake_ao_outputs(d, 0.1)
-        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        threads.configure(3)
         two = ao.bake_ao_outputs(d, 0.1)
     finally:
-        numba.set_num_threads(old)
+        threads.configure(old)
     monkeypatch.setattr(ao, "LINE_ORDER", False)
     direct = ao.bake_ao_outputs(d, 0.1)
     for r in (one, two, direct):

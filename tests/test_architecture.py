@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "mrtool"
 
 #: Kernel modules and the one front allowed to import each.
 KERNEL_FRONTS = {
-    "mrtool._ao_kernels": "mrtool.ao",
+    "mrtool._native.ao": "mrtool.ao",
     "mrtool.preview._relief_kernels": "mrtool.preview.relief",
     "mrtool.preview._raster_kernel": "mrtool.preview.raster",
 }

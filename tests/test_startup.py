@@ -31,13 +31,13 @@ def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
     assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
 
 
-def test_bake_hides_scipy_from_numba(mrtool, tmp_path, monkeypatch):
-    """numba's BLAS probe would import scipy.linalg (mrtool.threads.import_numba): a bake imports no scipy,
-    and its map is the same bytes as one baked in a process that imported scipy first."""
+def test_bake_imports_neither_numba_nor_scipy(mrtool, tmp_path, monkeypatch):
+    """The AO kernels are native (mrtool/_native/ao.c, issue 14): a bake imports neither numba nor
+    scipy, and its map is the same bytes as one baked in a process that imported scipy first."""
     _small_inputs(mrtool, tmp_path)
     monkeypatch.chdir(tmp_path)
     loaded = heavy_modules_loaded(["bake-ao", "d.png", "-o", "a.png", "--depth-scale", "0.1"])
-    assert "numba" in loaded and "scipy" not in loaded
+    assert "numba" not in loaded and "scipy" not in loaded
     import subprocess
     import sys
 
@@ -54,8 +54,8 @@ def test_kernels_use_no_blas():
 
     root = Path(__file__).resolve().parents[1] / "mrtool"
     blas = re.compile(r"np\.(dot|vdot|matmul|inner|outer|kron|linalg)\b|\w\s@\s\w")
-    sources = [root / "_ao_kernels.py", *sorted((root / "preview").glob("_*kernel*.py"))]
-    assert len(sources) >= 3
+    sources = sorted((root / "preview").glob("_*kernel*.py"))
+    assert len(sources) >= 2
     for path in sources:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             code = line.split("#")[0]

@@ -2,8 +2,8 @@
 ray-traced alternative (Embree via ``embreex``).
 
 The ground truth is ``tests/naive/ao.py`` (the conventions' definition by brute force), loaded from
-the source tree. Times are wall and CPU (``time.process_time``) seconds of the bake alone, numba
-cache warm; peak memory is the bake process's maximum resident set (``ru_maxrss``) with the
+the source tree. Times are wall and CPU (``time.process_time``) seconds of the bake alone (the
+native kernels, mrtool/_native/ao.c, loaded); peak memory is the bake process's maximum resident set (``ru_maxrss``) with the
 interpreter, numpy and the compiled kernels already loaded shown separately.
 """
 
@@ -93,7 +93,7 @@ def hwm_kib():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 path, D = sys.argv[1], int(sys.argv[2])
-ao.bake_ao(synth.synth("noise", 16), 0.1, directions=D)  # load the compiled kernels
+ao.bake_ao(synth.synth("noise", 16), 0.1, directions=D)  # load the native kernels
 d = np.load(path)  # made by the parent: synth's own temporaries would hide the bake's peak
 base = hwm_kib()
 t0, c0 = time.perf_counter(), time.process_time()
@@ -101,7 +101,7 @@ a = ao.bake_ao(d, 0.1, directions=D)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 peak = hwm_kib()
 print(json.dumps({"wall": wall, "cpu": cpu, "base_mib": base / 1024, "peak_mib": peak / 1024,
-                  "threads": __import__("numba").get_num_threads()}))
+                  "threads": __import__("mrtool.threads").threads.current()}))
 """
 
 
@@ -242,7 +242,7 @@ def run(quick: bool = False) -> str:
     from .. import synth
 
     dtime = synth.synth("noise", n_time, seed=1)
-    ao.bake_ao(synth.synth("noise", 16), 0.1, directions=8)  # compiled kernels loaded
+    ao.bake_ao(synth.synth("noise", 16), 0.1, directions=8)  # native kernels loaded
     knobs = [(D, 3, "bilinear") for D in (8, 16, 32, 50, 100)]
     knobs += [(50, 1, "bilinear"), (50, 2, "bilinear"), (50, 4, "bilinear"), (50, 1, "nearest"), (50, 3, "nearest")]
     lines += [f"Time against error: error over the maps above (mean of the per-map mean errors, worst p99); "
@@ -267,7 +267,7 @@ def run(quick: bool = False) -> str:
     # 3. scaling with N ---------------------------------------------------------------------------
     sizes = (256, 512) if quick else (256, 512, 1024, 2048, 4096)
     lines += ["Scaling (D = 50, 1/f noise, fresh process per size; peak = the process's maximum resident set, "
-              "base = the same before the bake: interpreter, numpy, numba, the kernels and the input map, read from a file):", "",
+              "base = the same before the bake: interpreter, numpy, the kernels and the input map, read from a file):", "",
               "| size | wall s | CPU s | ns per texel per direction (CPU) | peak MiB | base MiB |",
               "| --- | --- | --- | --- | --- | --- |"]
     scaled = {}
@@ -384,6 +384,6 @@ def run(quick: bool = False) -> str:
 
 
 def _threads():
-    import numba
+    from .. import threads
 
-    return numba.get_num_threads()
+    return threads.current()

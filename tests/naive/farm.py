@@ -6,7 +6,7 @@ horizon plane), and the polygon with vertices r_j at angles phi_j has area
 1/2 sum_j sin(2 pi / D) r_j r_{j+1}. Each triangle is rounded to a fixed-point integer so that
 shares over any split of the azimuths add exactly, as mrtool.ao's do; the reference uses its own,
 finer unit (one area unit = 2**-40, in int64) where mrtool.ao uses 2**-28 in int32
-(mrtool._ao_kernels.FIXED_SCALE), so the two agree to rounding, not bit for bit. A share is an
+(FIXED_SCALE in mrtool/_native/ao.c), so the two agree to rounding, not bit for bit. A share is an
 `mrtool.ao.AOPartial`, so the farm's own adding code is what gets checked. Importable by the Dask
 workers (no pytest here).
 """

@@ -1,0 +1,920 @@
+/* The AO kernels behind mrtool.ao (paper Section IV; docs/ao.md has the method and measurements).
+ *
+ * Never the API: every function here sits behind one Python function in mrtool/ao.py, which
+ * validates and lays out the arrays (C-contiguous, the dtypes named below) and passes the thread
+ * count from mrtool.threads. Each kernel releases the GIL while it runs.
+ *
+ * Frame used by the sweeps ("oriented frame"): a 2-D array A (h, w) of surface heights, float32,
+ * read as the interior of its toroidally padded copy Ap (h + 2 pad, w + 2 pad): A[r][c] is
+ * Ap[r + pad][c + pad]. The view direction moves one column per step (towards increasing columns,
+ * or decreasing ones when `flip` is set) and k / w rows per step, |k| <= w. After w steps the line
+ * has moved exactly k rows, so it closes on the torus. The map's rows stay rows; for y-major
+ * azimuths the caller passes the transposed map.
+ *
+ * Every result is computed in a fixed order whatever the thread count: an azimuth is swept whole
+ * by one thread into its own slab, and each texel's sums are added in the same order, so the
+ * output is the same bytes for any thread count (tests/test_ao.py).
+ *
+ * Arithmetic: line heights are rounded to float32 (the line-order scratch is half the size and all
+ * sweeps give the same bytes); the hull and its tangents are float64 (positions are whole steps,
+ * exact in a double); the near field is float32 up to its last step, which is float64. No
+ * -ffast-math (setup.py): the comparisons and roundings are IEEE's.
+ */
+#include "common.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+/* Fixed-point scale for the polygon sums: every term w_j r_j r_{j+1} (<= 1) is rounded to a
+ * multiple of 2**-28 and summed in int32. Integer addition is associative, so partial sums over
+ * any split of the azimuths add up to exactly the local bake, whatever the thread count. The
+ * weights sin(dphi) sum to at most 2 pi, so a texel's sum stays below 2 pi 2**28 + D / 2 < 2**31
+ * for any D <= 4096; each term is off by at most 2**-29 (1.9e-9), far below float32's step near 1
+ * (6e-8) times the weights' sum. int32 halves the memory. */
+#define FIXED_SCALE 268435456.0
+/* Columns per strip in shear(): 1 KiB of each row per strip (float32). Measured at 4096 (numba
+ * kernels): 16 columns (one cache line) left the reads latency-bound, 10 ns per texel; 256 keeps
+ * a few rows' worth of lines in flight and the window of rows read still fits the L2 cache. */
+#define SHEAR_STRIP 256
+/* Columns per strip in unshear(): its buffer is h x UNSHEAR_STRIP float32 per worker. */
+#define UNSHEAR_STRIP 64
+/* Texels per chunk of a row in near(): 9 stencil rows of 512 float32 stay in L1. */
+#define NEAR_CHUNK 512
+/* Tile edge of accumulate() and horizon_sines(): two float32 tiles of 16 KiB stay in L1. */
+#define ACC_TILE 64
+
+typedef int64_t i64;
+
+static inline i64 floordiv(i64 a, i64 b) { i64 q = a / b; return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q; }
+static inline i64 floormod(i64 a, i64 b) { i64 m = a % b; return (m != 0 && ((m < 0) != (b < 0))) ? m + b : m; }
+static inline i64 imin(i64 a, i64 b) { return a < b ? a : b; }
+
+static i64 gcd64(i64 a, i64 b)
+{
+    a = a < 0 ? -a : a;
+    b = b < 0 ? -b : b;
+    while (b) { i64 t = a % b; a = b; b = t; }
+    return a;
+}
+
+/* One frame: padded heights and the interior's size. */
+typedef struct {
+    const float *Ap;
+    i64 h, w, pad, ws; /* ws: row stride of Ap (w + 2 pad) */
+} Frame;
+
+static inline const float *A_row(const Frame *F, i64 r) { return F->Ap + (r + F->pad) * F->ws + F->pad; }
+
+/* Per-step tables of the line family y = r + c k / w (each w entries): flm[c] = floor(c k / w)
+ * wrapped to [0, h) and fr[c] its fraction (the two rows the line crosses at step c, and the
+ * bilinear weight between them); rnm[c] = the nearest row offset, wrapped: the texel
+ * (r + rnm[c], c) observes on the line of row r. nearest: read texel centres on digital lines
+ * instead (a measurement knob, docs/ao.md). */
+static void line_tables(i64 h, i64 w, i64 k, int nearest, i64 *flm, double *fr, i64 *rnm)
+{
+    for (i64 c = 0; c < w; c++) {
+        i64 q = floordiv(c * k, w);
+        flm[c] = floormod(q, h);
+        fr[c] = (double)(c * k - q * w) / (double)w;
+        rnm[c] = floormod(floordiv(2 * c * k + w, 2 * w), h);
+        if (nearest) {
+            flm[c] = rnm[c];
+            fr[c] = 0.0;
+        }
+    }
+}
+
+/* Bilinear height between rows row0 and row0 + 1 (wrapped) of column cc, rounded to float32. */
+static inline float line_height(const Frame *F, i64 row0, double f, i64 cc)
+{
+    i64 row1 = row0 + 1;
+    if (row1 == F->h) row1 = 0;
+    return (float)((1.0 - f) * (double)A_row(F, row0)[cc] + f * (double)A_row(F, row1)[cc]);
+}
+
+/* Push the point (q, z) onto the upper convex hull sx, sz [0..top] of the points ahead (Andrew's
+ * chain, right to left: first drop the top while it lies on or below q -> next). Returns the new
+ * top, or -1 when the stack (cap entries) is full: the caller redoes the azimuth with a larger
+ * one. Positions are whole numbers held in doubles (exact). */
+static inline i64 push(double *sx, double *sz, i64 cap, i64 top, double q, double z)
+{
+    while (top >= 1) {
+        if ((sz[top] - z) * (sx[top - 1] - q) <= (sz[top - 1] - z) * (sx[top] - q))
+            top--;
+        else
+            break;
+    }
+    top++;
+    if (top == cap) return -1;
+    sx[top] = q;
+    sz[top] = z;
+    return top;
+}
+
+/* Slope from the observer (P, z0) to hull point n-1 beats that to point n. */
+static inline int better(const double *sx, const double *sz, i64 n, double P, double z0)
+{
+    return (sz[n - 1] - z0) * (sx[n] - P) > (sz[n] - z0) * (sx[n - 1] - P);
+}
+
+/* Largest slope from the observer (P, z0) to the hull sx, sz [0..top] (all ahead of P).
+ *
+ * Slopes along the hull are unimodal, so the answer is the first hull point n (from the top, the
+ * nearest) that beats n - 1. On 1/f noise at 1024 it is the top, or 1, 2, 3 below it, for 18, 45,
+ * 27 and 10 % of the texels, and deeper for under 1 %: the first three tests are made without
+ * branching on them (their outcomes are as good as random), then deeper answers are found by
+ * galloping and bisecting. */
+static inline double tangent(const double *sx, const double *sz, i64 top, double P, double z0)
+{
+    i64 n = top;
+    if (n >= 3) {
+        int c1 = better(sx, sz, n, P, z0);
+        int c2 = better(sx, sz, n - 1, P, z0) & c1;
+        int c3 = better(sx, sz, n - 2, P, z0) & c2;
+        if (!c3) {
+            n -= (i64)c1 + (i64)c2;
+            return (sz[n] - z0) / (sx[n] - P);
+        }
+        n -= 3;
+    }
+    if (n >= 1 && better(sx, sz, n, P, z0)) {
+        i64 hi = n, step = 1, lo = n - 1;
+        while (lo >= 1 && better(sx, sz, lo, P, z0)) {
+            hi = lo;
+            step *= 2;
+            lo = hi - step;
+        }
+        if (lo < 0) lo = 0;
+        i64 a = lo, b = hi - 1;
+        while (a < b) {
+            i64 mid = (a + b + 1) / 2;
+            if (better(sx, sz, mid, P, z0))
+                b = mid - 1;
+            else
+                a = mid;
+        }
+        n = a;
+    }
+    return (sz[n] - z0) / (sx[n] - P);
+}
+
+/* Far-field horizon slope of every texel for one azimuth, reading the map directly.
+ *
+ * k: rows moved per w steps. flip: view towards decreasing columns. kfar: the far field is the
+ * upper hull of the ideal line from kfar steps ahead on (nearer than that, near() reads the
+ * texel's own line exactly). sx, sz: hull stack storage (cap entries). far: (h, w) float32,
+ * receives max (z - z0) / steps over the far field. Returns 0 (call again with a larger stack)
+ * when the hull outgrew sx, sz.
+ *
+ * Each closed line (cycle of C steps) is swept once, backwards, starting at its highest point M
+ * with the hull holding M alone. That is exact over the whole torus: from an observer lower than
+ * M, any point beyond the first M ahead is no higher and farther, so it cannot set the horizon;
+ * from an observer as high as M every far slope is <= 0, and elevations below 0 count as 0.
+ *
+ * This is the plain form of sweep_sheared() (same points, same order, same arithmetic, same
+ * bytes: tested); it is used where the map is too narrow for the line-order form (w <= kfar) and
+ * as its check. */
+static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
+                        const i64 *rnm, double *sx, double *sz, i64 cap, float *far)
+{
+    const i64 h = F->h, w = F->w;
+    const i64 g = k != 0 ? gcd64(k, h) : h;
+    const i64 nlines = h / g;
+    const i64 C = nlines * w;
+    const i64 kmod = floormod(k, h);
+    for (i64 c0 = 0; c0 < g; c0++) {
+        /* 1. the highest point of this closed line (the first one met) */
+        i64 qr = c0, M = 0, pos = 0;
+        double zbest = -INFINITY;
+        for (i64 m = 0; m < nlines; m++) {
+            for (i64 qc = 0; qc < w; qc++) {
+                i64 row0 = qr + flm[qc];
+                if (row0 >= h) row0 -= h;
+                float z = line_height(F, row0, fr[qc], flip ? w - 1 - qc : qc);
+                if (z > zbest) {
+                    zbest = z;
+                    M = pos;
+                }
+                pos++;
+            }
+            qr += kmod;
+            if (qr >= h) qr -= h;
+        }
+        /* 2. sweep back one period from M: push q, then observe P = q - kfar */
+        i64 q = M, qm = M / w, qc = M - qm * w;
+        qr = (c0 + qm * kmod) % h;
+        i64 P0 = floormod(M - kfar, C), pm = P0 / w, pc = P0 - pm * w;
+        i64 pr = (c0 + pm * kmod) % h;
+        i64 top = -1;
+        for (i64 it = 0; it < C; it++) {
+            i64 row0 = qr + flm[qc];
+            if (row0 >= h) row0 -= h;
+            double z = line_height(F, row0, fr[qc], flip ? w - 1 - qc : qc);
+            top = push(sx, sz, cap, top, (double)q, z);
+            if (top < 0) return 0;
+            /* the texel that observes at P = q - kfar (column pc, line row pr) */
+            i64 j = pr + rnm[pc];
+            if (j >= h) j -= h;
+            i64 ci = flip ? w - 1 - pc : pc;
+            far[j * w + ci] = (float)tangent(sx, sz, top, (double)(q - kfar), (double)A_row(F, j)[ci]);
+            /* step both positions one back along the line */
+            q--;
+            if (--qc < 0) {
+                qc = w - 1;
+                qr -= kmod;
+                if (qr < 0) qr += h;
+            }
+            if (--pc < 0) {
+                pc = w - 1;
+                pr -= kmod;
+                if (pr < 0) pr += h;
+            }
+        }
+    }
+    return 1;
+}
+
+/* Line order: Pz[r][cc] = height (float32) of the ideal line of row r at the step c whose column
+ * is cc (cc = c, or w - 1 - c when flipped); Z0[r][cc] = height of the texel that observes there.
+ *
+ * Read along a steep line, every step is another row of A: one cache line per texel, each line of
+ * A fetched again by up to 16 lines swept far apart in time. Built here in strips of columns over
+ * all rows, the reads of A slide down a window of rows that stays in cache; the sweep then reads
+ * whole rows of Pz and Z0. Keeping the map's columns (cc) makes the way back a rotation of each
+ * column (unshear()), which can be done in place. */
+static void shear(const Frame *F, int flip, const i64 *flm, const double *fr, const i64 *rnm, float *Pz,
+                  float *Z0)
+{
+    const i64 h = F->h, w = F->w;
+    for (i64 s0 = 0; s0 < w; s0 += SHEAR_STRIP) {
+        i64 s1 = imin(s0 + SHEAR_STRIP, w);
+        for (i64 r = 0; r < h; r++) {
+            float *pr = Pz + r * w;
+            float *zr = Z0 + r * w;
+            for (i64 c = s0; c < s1; c++) {
+                i64 row0 = r + flm[c];
+                if (row0 >= h) row0 -= h;
+                i64 cc = flip ? w - 1 - c : c;
+                pr[cc] = line_height(F, row0, fr[c], cc);
+                i64 j = r + rnm[c];
+                if (j >= h) j -= h;
+                zr[cc] = A_row(F, j)[cc];
+            }
+        }
+    }
+}
+
+/* In place, from line order back to the texels: column cc moves down by rnm[c] rows (the texel
+ * (r + rnm[c], cc) observes on the line of row r), a strip of columns at a time through buf
+ * (h, UNSHEAR_STRIP); rot: w entries of scratch. */
+static void unshear(float *Fo, i64 h, i64 w, int flip, const i64 *rnm, float *buf, i64 *rot)
+{
+    for (i64 c = 0; c < w; c++) rot[flip ? w - 1 - c : c] = rnm[c];
+    for (i64 s0 = 0; s0 < w; s0 += UNSHEAR_STRIP) {
+        i64 n = imin(UNSHEAR_STRIP, w - s0);
+        for (i64 r = 0; r < h; r++) {
+            const float *fr_ = Fo + r * w + s0;
+            float *br = buf + r * UNSHEAR_STRIP;
+            for (i64 i = 0; i < n; i++) br[i] = fr_[i];
+        }
+        for (i64 j = 0; j < h; j++) {
+            float *fo = Fo + j * w + s0;
+            for (i64 i = 0; i < n; i++) {
+                i64 r = j - rot[s0 + i];
+                if (r < 0) r += h;
+                fo[i] = buf[r * UNSHEAR_STRIP + i];
+            }
+        }
+    }
+}
+
+/* sweep_direct() through line-order buffers: same points, same order, same arithmetic, same
+ * bytes (tested). The lines' heights (Pz, (h, w) scratch) and their observers' heights (in far
+ * itself) are first laid out in line order (shear(): row r = the line through row r at step 0);
+ * the hull loop then reads whole rows and writes each result over the observer height it has just
+ * used, and unshear() rotates the columns of far back to the texels in place (buf: its strip
+ * buffer). Needs w > kfar (the pushed point is at most one line ahead of the observer). */
+static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
+                         const i64 *rnm, double *sx, double *sz, i64 cap, float *far, float *Pz, float *buf,
+                         i64 *rot)
+{
+    const i64 h = F->h, w = F->w;
+    const i64 g = k != 0 ? gcd64(k, h) : h;
+    const i64 nlines = h / g;
+    const i64 C = nlines * w;
+    const i64 kmod = floormod(k, h);
+    shear(F, flip, flm, fr, rnm, Pz, far);
+    /* column of step c: cb + cd * c */
+    const i64 cb = flip ? w - 1 : 0, cd = flip ? -1 : 1;
+    for (i64 c0 = 0; c0 < g; c0++) {
+        /* 1. the highest point of this closed line (the first one met, as in sweep_direct) */
+        i64 r = c0, M = 0;
+        float zbest = -INFINITY;
+        for (i64 m = 0; m < nlines; m++) {
+            const float *zl = Pz + r * w;
+            if (flip) {
+                for (i64 c = 0; c < w; c++)
+                    if (zl[w - 1 - c] > zbest) { zbest = zl[w - 1 - c]; M = m * w + c; }
+            } else {
+                for (i64 c = 0; c < w; c++)
+                    if (zl[c] > zbest) { zbest = zl[c]; M = m * w + c; }
+            }
+            r += kmod;
+            if (r >= h) r -= h;
+        }
+        /* 2. observers P from M - kfar down, one period; before observing P push P + kfar */
+        i64 P0 = floormod(M - kfar, C), m1 = P0 / w, c1 = P0 - m1 * w;
+        i64 r1 = (c0 + m1 * kmod) % h;
+        i64 rn1 = r1 + kmod;
+        if (rn1 >= h) rn1 -= h;
+        const float *znxt = Pz + rn1 * w;
+        i64 top = -1;
+        double P = (double)(M - kfar); /* unrolled x of the observer (pushes are at P + kfar) */
+        const double dk = (double)kfar;
+        r = r1;
+        for (i64 visit = 0; visit <= nlines; visit++) {
+            i64 chi, clo;
+            if (visit == 0) { chi = c1; clo = 0; }
+            else if (visit == nlines) { chi = w - 1; clo = c1 + 1; }
+            else { chi = w - 1; clo = 0; }
+            const float *zcur = Pz + r * w;
+            float *fcur = far + r * w; /* observer heights in, results out */
+            for (i64 c = chi; c >= clo; c--) {
+                i64 cp = c + kfar;
+                double z = cp < w ? zcur[cb + cd * cp] : znxt[cb + cd * (cp - w)];
+                top = push(sx, sz, cap, top, P + dk, z);
+                if (top < 0) return 0;
+                i64 i = cb + cd * c;
+                fcur[i] = (float)tangent(sx, sz, top, P, (double)fcur[i]);
+                P -= 1.0;
+            }
+            znxt = zcur;
+            r -= kmod;
+            if (r < 0) r += h;
+        }
+    }
+    unshear(far, h, w, flip, rnm, buf, rot);
+    return 1;
+}
+
+/* One azimuth's stencil: ns points (st_t: distance in steps, st_c >= 0 / st_r signed: the cell
+ * corner's offset in steps along / rows across, st_fx, st_fy: bilinear fractions). */
+typedef struct {
+    const double *t, *fx, *fy;
+    const int32_t *c, *r;
+    i64 n;
+} Stencil;
+
+/* Near field, combined with the far field; writes r = cos(elevation) over far (h, w).
+ *
+ * The texel's own line, within the near field, is read exactly from the bilinear surface: the
+ * slope at t -> 0+ inside its own cell (there the slope from the texel is linear in t, so the
+ * cell's two ends bound it), then every stencil point. Inner loops run along rows over contiguous
+ * memory (SIMD); a row is done in chunks, so that the stencil's rows stay in L1 over its points. */
+static void near_field(const Frame *F, int flip, i64 k, const Stencil *st, double inv_len, float *far)
+{
+    const i64 h = F->h, w = F->w, ws = F->ws, pad = F->pad;
+    const i64 dx = flip ? -1 : 1;
+    const i64 sgn = k > 0 ? 1 : (k < 0 ? -1 : 0);
+    const float sig = (float)((double)(k < 0 ? -k : k) / (double)w);
+    float best[NEAR_CHUNK];
+    for (i64 y = 0; y < h; y++) {
+        for (i64 x0 = 0; x0 < w; x0 += NEAR_CHUNK) {
+            const i64 n = imin(NEAR_CHUNK, w - x0);
+            const i64 p0 = pad + x0;
+            const float *z0 = F->Ap + (y + pad) * ws + p0;
+            const float *zx = z0 + dx;
+            const float *zy = z0 + sgn * ws;
+            float *fy0 = far + y * w + x0;
+            for (i64 x = 0; x < n; x++) {
+                float s0 = (zx[x] - z0[x]) + sig * (zy[x] - z0[x]);
+                best[x] = fy0[x] > s0 ? fy0[x] : s0;
+            }
+            for (i64 s = 0; s < st->n; s++) {
+                const i64 ca = p0 + dx * st->c[s];
+                const i64 r = y + pad + st->r[s];
+                const float *a0 = F->Ap + r * ws + ca;
+                const float *a1 = a0 + dx;
+                const float *b0 = a0 + ws;
+                const float *b1 = a1 + ws;
+                const double fx = st->fx[s], fy = st->fy[s];
+                const float it = (float)(1.0 / st->t[s]);
+                const float w00 = (float)((1.0 - fx) * (1.0 - fy));
+                const float w01 = (float)(fx * (1.0 - fy));
+                const float w10 = (float)((1.0 - fx) * fy);
+                const float w11 = (float)(fx * fy);
+                /* a point on a grid line has two taps of weight 0; leaving them out gives the same
+                 * sum (heights are >= 0, so the dropped terms are +0.0) */
+                if (fx == 0.0) {
+                    for (i64 x = 0; x < n; x++) {
+                        float v = (w00 * a0[x] + w10 * b0[x] - z0[x]) * it;
+                        best[x] = v > best[x] ? v : best[x];
+                    }
+                } else if (fy == 0.0) {
+                    for (i64 x = 0; x < n; x++) {
+                        float v = (w00 * a0[x] + w01 * a1[x] - z0[x]) * it;
+                        best[x] = v > best[x] ? v : best[x];
+                    }
+                } else {
+                    for (i64 x = 0; x < n; x++) {
+                        float v = (w00 * a0[x] + w01 * a1[x] + w10 * b0[x] + w11 * b1[x] - z0[x]) * it;
+                        best[x] = v > best[x] ? v : best[x];
+                    }
+                }
+            }
+            /* b <= 0 (open sky) gives tn = 0 and exactly 1; branch-free, so the loop vectorises */
+            for (i64 x = 0; x < n; x++) {
+                double tn = (double)(best[x] > 0.0f ? best[x] : 0.0f) * inv_len;
+                fy0[x] = (float)(1.0 / sqrt(1.0 + tn * tn));
+            }
+        }
+    }
+}
+
+/* Everything one batch of sweeps reads. */
+typedef struct {
+    Frame F;
+    const int32_t *ks, *flips, *st_c, *st_r, *st_n, *slots;
+    const double *st_t, *st_fx, *st_fy, *inv_lens;
+    i64 nmax, kfar, cap0, nb, nt;
+    int nearest, line_order;
+    float *Pzs, *bufs, *out;
+} Batch;
+
+/* Azimuth b of a batch, on worker t (its scratch Pzs[t], bufs[t]), into out[slots[b]] (h, w).
+ * Returns 0 when out of memory. */
+static int one_azimuth(const Batch *B, i64 t, i64 b)
+{
+    const Frame *F = &B->F;
+    const i64 h = F->h, w = F->w;
+    float *out = B->out + (i64)B->slots[b] * h * w;
+    const i64 k = B->ks[b];
+    const int flip = B->flips[b] != 0;
+    i64 *flm = malloc(sizeof(i64) * (size_t)w * 3);
+    double *fr = malloc(sizeof(double) * (size_t)w);
+    if (!flm || !fr) { free(flm); free(fr); return 0; }
+    i64 *rnm = flm + w, *rot = flm + 2 * w;
+    line_tables(h, w, k, B->nearest, flm, fr, rnm);
+    i64 cap = B->cap0;
+    int ok = 0;
+    for (;;) {
+        double *sx = malloc(sizeof(double) * (size_t)cap * 2);
+        if (!sx) break;
+        double *sz = sx + cap;
+        if (B->line_order && w > B->kfar)
+            ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
+                               B->bufs + t * h * UNSHEAR_STRIP, rot);
+        else
+            ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out);
+        free(sx);
+        if (ok) break;
+        if (cap >= h * w + B->kfar + 2) break; /* cannot happen: a hull holds at most C points */
+        /* the hull outgrew the stack (rare: long concave profiles); redo this azimuth with room
+         * for every point of the longest line */
+        cap = h * w + B->kfar + 2;
+    }
+    free(flm);
+    free(fr);
+    if (!ok) return 0;
+    Stencil st = {B->st_t + b * B->nmax, B->st_fx + b * B->nmax, B->st_fy + b * B->nmax,
+                  B->st_c + b * B->nmax, B->st_r + b * B->nmax, B->st_n[b]};
+    near_field(F, flip, k, &st, B->inv_lens[b], out);
+    return 1;
+}
+
+#define GET(obj, view, name, fmt, nd, wr) \
+    if (mr_buffer(obj, &view, name, fmt, nd, wr) != 0) goto fail; \
+    nviews++;
+
+/* sweep_batch(Ap, h, w, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n,
+ *             inv_lens, cap0, line_order, Pzs, bufs, slots, out, nthreads)
+ *
+ * cos(horizon elevation) for nb = len(ks) azimuths of one frame, in parallel. Ap: padded heights
+ * (h + 2 pad, w + 2 pad) float32. ks, flips, st_n, slots: int32 (nb,); st_*: (nb, nmax) stencils
+ * (st_c, st_r int32, the others float64), st_n their lengths; inv_lens: float64 (nb,) 1 / the
+ * texture-space length of one step. cap0: the hull stack's first size. line_order: use
+ * sweep_sheared() where the map is wide enough (same result, faster from 512 up); it needs one
+ * set of scratch per worker: Pzs (nt, h, w) and bufs (nt, h, UNSHEAR_STRIP) float32, allocated by
+ * the caller and reused over batches (nt = Pzs.shape[0] workers run, at least one). out: (any, h,
+ * w) float32; azimuth b goes to out[slots[b]], computed whole by one worker (worker t takes
+ * azimuths t, t + nt, ...), so the result does not depend on the thread count. */
+static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
+{
+    PyObject *o_Ap, *o_ks, *o_flips, *o_st_t, *o_st_c, *o_st_r, *o_st_fx, *o_st_fy, *o_st_n, *o_inv, *o_Pzs,
+        *o_bufs, *o_slots, *o_out;
+    Py_ssize_t h, w, pad, kfar, cap0;
+    int nearest, line_order, nthreads;
+    if (!PyArg_ParseTuple(args, "OnnnOOnpOOOOOOOnpOOOOi", &o_Ap, &h, &w, &pad, &o_ks, &o_flips, &kfar, &nearest,
+                          &o_st_t, &o_st_c, &o_st_r, &o_st_fx, &o_st_fy, &o_st_n, &o_inv, &cap0, &line_order,
+                          &o_Pzs, &o_bufs, &o_slots, &o_out, &nthreads))
+        return NULL;
+    Py_buffer v[14];
+    int nviews = 0;
+    GET(o_Ap, v[0], "Ap", "f", 2, 0);
+    GET(o_ks, v[1], "ks", "i", 1, 0);
+    GET(o_flips, v[2], "flips", "i", 1, 0);
+    GET(o_st_t, v[3], "st_t", "d", 2, 0);
+    GET(o_st_c, v[4], "st_c", "i", 2, 0);
+    GET(o_st_r, v[5], "st_r", "i", 2, 0);
+    GET(o_st_fx, v[6], "st_fx", "d", 2, 0);
+    GET(o_st_fy, v[7], "st_fy", "d", 2, 0);
+    GET(o_st_n, v[8], "st_n", "i", 1, 0);
+    GET(o_inv, v[9], "inv_lens", "d", 1, 0);
+    GET(o_Pzs, v[10], "Pzs", "f", 3, 1);
+    GET(o_bufs, v[11], "bufs", "f", 3, 1);
+    GET(o_slots, v[12], "slots", "i", 1, 0);
+    GET(o_out, v[13], "out", "f", 3, 1);
+    {
+        const i64 nb = v[1].shape[0];
+        if (v[0].shape[0] != h + 2 * pad || v[0].shape[1] != w + 2 * pad || h < 1 || w < 1 ||
+            v[2].shape[0] != nb || v[8].shape[0] != nb || v[9].shape[0] != nb || v[12].shape[0] != nb ||
+            v[3].shape[0] != nb || v[4].shape[0] != nb || v[5].shape[0] != nb || v[6].shape[0] != nb ||
+            v[7].shape[0] != nb || v[13].shape[1] != h || v[13].shape[2] != w ||
+            (line_order && (v[10].shape[1] != h || v[10].shape[2] != w || v[11].shape[0] != v[10].shape[0] ||
+                            v[11].shape[1] != h || v[11].shape[2] != UNSHEAR_STRIP))) {
+            PyErr_SetString(PyExc_ValueError, "sweep_batch: inconsistent shapes");
+            goto fail;
+        }
+        Batch B;
+        B.F.Ap = v[0].buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
+        B.ks = v[1].buf; B.flips = v[2].buf; B.st_t = v[3].buf; B.st_c = v[4].buf; B.st_r = v[5].buf;
+        B.st_fx = v[6].buf; B.st_fy = v[7].buf; B.st_n = v[8].buf; B.inv_lens = v[9].buf;
+        B.Pzs = v[10].buf; B.bufs = v[11].buf; B.slots = v[12].buf; B.out = v[13].buf;
+        B.nmax = v[3].shape[1]; B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
+        B.nearest = nearest; B.line_order = line_order && v[10].shape[0] > 0;
+        for (i64 b = 0; b < nb; b++) {
+            if (B.slots[b] < 0 || B.slots[b] >= v[13].shape[0] || B.st_n[b] > B.nmax ||
+                B.ks[b] < -w || B.ks[b] > w) {
+                PyErr_SetString(PyExc_ValueError, "sweep_batch: slot, stencil length or k out of range");
+                goto fail;
+            }
+        }
+        i64 nt = nthreads > 0 ? nthreads : 1;
+        if (B.line_order && v[10].shape[0] < nt) nt = v[10].shape[0];
+        nt = nt < nb ? nt : nb;
+        if (nt < 1) nt = 1;
+        B.nt = nt;
+        int failed = 0;
+        int nth = (int)nt;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nth)
+        for (i64 t = 0; t < nt; t++) {
+            for (i64 b = t; b < nb; b += nt) {
+                if (!one_azimuth(&B, t, b)) failed = 1;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        if (failed) {
+            PyErr_NoMemory();
+            goto fail;
+        }
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* buf[:ny, :nx] = the tile at (y0, x0) of src seen as (h, w): src itself (row stride w), or the
+ * transpose of the (w, h) array src when t (read along its rows, written down the tile's
+ * columns). */
+static inline void tile(const float *src, int t, i64 h, i64 w, i64 y0, i64 x0, i64 ny, i64 nx, float *buf)
+{
+    if (t) {
+        for (i64 i = 0; i < nx; i++) {
+            const float *s = src + (x0 + i) * h + y0;
+            for (i64 j = 0; j < ny; j++) buf[j * ACC_TILE + i] = s[j];
+        }
+    } else {
+        for (i64 j = 0; j < ny; j++) {
+            const float *s = src + (y0 + j) * w + x0;
+            for (i64 i = 0; i < nx; i++) buf[j * ACC_TILE + i] = s[i];
+        }
+    }
+}
+
+/* accumulate(acc, wt, ra, ta, rb, tb, nthreads): acc += round(wt * ra * rb * 2**28), texel by
+ * texel (int32, exact). acc is (h, w) int32; ra is (h, w), or (w, h) and read transposed when ta
+ * (an azimuth swept in the transposed frame); likewise rb, tb; float32. Done in 64 x 64 tiles, so
+ * transposed reads cost little more than straight ones. */
+static PyObject *py_accumulate(PyObject *self, PyObject *args)
+{
+    PyObject *o_acc, *o_ra, *o_rb;
+    double wt;
+    int ta, tb, nthreads;
+    if (!PyArg_ParseTuple(args, "OdOpOpi", &o_acc, &wt, &o_ra, &ta, &o_rb, &tb, &nthreads)) return NULL;
+    Py_buffer v[3];
+    int nviews = 0;
+    GET(o_acc, v[0], "acc", "i", 2, 1);
+    GET(o_ra, v[1], "ra", "f", 2, 0);
+    GET(o_rb, v[2], "rb", "f", 2, 0);
+    {
+        const i64 h = v[0].shape[0], w = v[0].shape[1];
+        if (v[1].shape[0] != (ta ? w : h) || v[1].shape[1] != (ta ? h : w) || v[2].shape[0] != (tb ? w : h) ||
+            v[2].shape[1] != (tb ? h : w)) {
+            PyErr_SetString(PyExc_ValueError, "accumulate: shapes disagree");
+            goto fail;
+        }
+        int32_t *acc = v[0].buf;
+        const float *ra = v[1].buf, *rb = v[2].buf;
+        const i64 nty = (h + ACC_TILE - 1) / ACC_TILE;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 ty = 0; ty < nty; ty++) {
+            float ba[ACC_TILE * ACC_TILE], bb[ACC_TILE * ACC_TILE];
+            const i64 y0 = ty * ACC_TILE, ny = imin(ACC_TILE, h - y0);
+            for (i64 x0 = 0; x0 < w; x0 += ACC_TILE) {
+                const i64 nx = imin(ACC_TILE, w - x0);
+                tile(ra, ta, h, w, y0, x0, ny, nx, ba);
+                tile(rb, tb, h, w, y0, x0, ny, nx, bb);
+                for (i64 j = 0; j < ny; j++) {
+                    int32_t *ay = acc + (y0 + j) * w + x0;
+                    const float *pa = ba + j * ACC_TILE, *pb = bb + j * ACC_TILE;
+                    for (i64 i = 0; i < nx; i++)
+                        ay[i] += (int32_t)(wt * (double)pa[i] * (double)pb[i] * FIXED_SCALE + 0.5);
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* finish(acc, norm, out, nthreads): out = acc / norm as float32 in [0, 1]; acc (h, w) int32. */
+static PyObject *py_finish(PyObject *self, PyObject *args)
+{
+    PyObject *o_acc, *o_out;
+    double norm;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OdOi", &o_acc, &norm, &o_out, &nthreads)) return NULL;
+    Py_buffer v[2];
+    int nviews = 0;
+    GET(o_acc, v[0], "acc", "i", 2, 0);
+    GET(o_out, v[1], "out", "f", 2, 1);
+    {
+        if (v[1].shape[0] != v[0].shape[0] || v[1].shape[1] != v[0].shape[1]) {
+            PyErr_SetString(PyExc_ValueError, "finish: shapes disagree");
+            goto fail;
+        }
+        const i64 h = v[0].shape[0], w = v[0].shape[1];
+        const int32_t *acc = v[0].buf;
+        float *out = v[1].buf;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 y = 0; y < h; y++) {
+            for (i64 x = 0; x < w; x++) {
+                double a = acc[y * w + x] / norm;
+                out[y * w + x] = (float)(a > 1.0 ? 1.0 : (a < 0.0 ? 0.0 : a));
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* lowpass_occluded(ao, out, nthreads): 3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where
+ * ao < 1 (elsewhere exactly 1); float32 (h, w), summed in float64. */
+static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
+{
+    PyObject *o_ao, *o_out;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOi", &o_ao, &o_out, &nthreads)) return NULL;
+    Py_buffer v[2];
+    int nviews = 0;
+    GET(o_ao, v[0], "ao", "f", 2, 0);
+    GET(o_out, v[1], "out", "f", 2, 1);
+    {
+        if (v[1].shape[0] != v[0].shape[0] || v[1].shape[1] != v[0].shape[1]) {
+            PyErr_SetString(PyExc_ValueError, "lowpass_occluded: shapes disagree");
+            goto fail;
+        }
+        const i64 h = v[0].shape[0], w = v[0].shape[1];
+        const float *ao = v[0].buf;
+        float *out = v[1].buf;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 y = 0; y < h; y++) {
+            const float *rm = ao + (y > 0 ? y - 1 : h - 1) * w;
+            const float *r0 = ao + y * w;
+            const float *rp = ao + (y < h - 1 ? y + 1 : 0) * w;
+            for (i64 x = 0; x < w; x++) {
+                const float c = r0[x];
+                if (c >= 1.0f) {
+                    out[y * w + x] = 1.0f;
+                    continue;
+                }
+                const i64 xm = x > 0 ? x - 1 : w - 1, xp = x < w - 1 ? x + 1 : 0;
+                double s = 4.0 * c + 2.0 * ((double)rm[x] + rp[x] + r0[xm] + r0[xp]) + (double)rm[xm] + rm[xp] +
+                           rp[xm] + rp[xp];
+                out[y * w + x] = (float)(s / 16.0);
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* accumulate_bent(ax, ay, az, coef, src, slots, nthreads): ax, ay, az (h, w) float32 += the bent
+ * normal's quadrature terms of the azimuths b of a batch.
+ *
+ * Per azimuth b (radii r = cos(horizon elevation) in src[slots[b]], (h, w) in the same frame as
+ * the sums: an azimuth swept in the transposed frame goes into sums of the transposed shape,
+ * added at the end) and coefficients coef[b] = (w_b cos phi_b, w_b sin phi_b, w_b), float64
+ * (nb, 3): ax += w_b cos phi_b (r^3 - 1), ay += w_b sin phi_b (r^3 - 1), az += w_b (1 - (1 -
+ * r^2)^(3/2)), in float32. (r^3 - 1 rather than r^3: the unoccluded part integrates to 0 exactly,
+ * so open sky adds exactly 0 whatever the rounded azimuths' spread; docs/ao.md.) Each texel's
+ * terms are added in the same order (batches in turn, a batch's azimuths in order) whatever the
+ * thread count. Every azimuth of the batch is added to a row before the next row, so the sums are
+ * read and written once per batch. */
+static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
+{
+    PyObject *o_ax, *o_ay, *o_az, *o_coef, *o_src, *o_slots;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOOOi", &o_ax, &o_ay, &o_az, &o_coef, &o_src, &o_slots, &nthreads))
+        return NULL;
+    Py_buffer v[6];
+    int nviews = 0;
+    GET(o_ax, v[0], "ax", "f", 2, 1);
+    GET(o_ay, v[1], "ay", "f", 2, 1);
+    GET(o_az, v[2], "az", "f", 2, 1);
+    GET(o_coef, v[3], "coef", "d", 2, 0);
+    GET(o_src, v[4], "src", "f", 3, 0);
+    GET(o_slots, v[5], "slots", "i", 1, 0);
+    {
+        const i64 h = v[0].shape[0], w = v[0].shape[1], nb = v[5].shape[0];
+        int bad = v[3].shape[0] != nb || v[3].shape[1] != 3 || v[4].shape[1] != h || v[4].shape[2] != w;
+        for (int i = 1; i < 3; i++) bad |= v[i].shape[0] != h || v[i].shape[1] != w;
+        const int32_t *slots = v[5].buf;
+        for (i64 b = 0; b < nb && !bad; b++) bad |= slots[b] < 0 || slots[b] >= v[4].shape[0];
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError, "accumulate_bent: inconsistent shapes or slots");
+            goto fail;
+        }
+        float *ax = v[0].buf, *ay = v[1].buf, *az = v[2].buf;
+        const double *coef = v[3].buf;
+        const float *src = v[4].buf;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 y = 0; y < h; y++) {
+            float *X = ax + y * w, *Y = ay + y * w, *Z = az + y * w;
+            for (i64 b = 0; b < nb; b++) {
+                const float *pb = src + ((i64)slots[b] * h + y) * w;
+                const float cx = (float)coef[3 * b], cy = (float)coef[3 * b + 1], cz = (float)coef[3 * b + 2];
+                for (i64 i = 0; i < w; i++) {
+                    const float r = pb[i];
+                    const float c3 = r * r * r - 1.0f;
+                    const float t = 1.0f - r * r;
+                    const float s2 = t > 0.0f ? t : 0.0f;
+                    X[i] += cx * c3;
+                    Y[i] += cy * c3;
+                    Z[i] += cz * (1.0f - s2 * sqrtf(s2));
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* finish_bent(acc, out, nthreads): out (h, w, 3) float32 = the unit vector along acc (3, h, w)
+ * float32 (the sums of accumulate_bent), in float64; z >= 0 by construction; a texel whose sums
+ * are all 0 (every horizon at the zenith) gets (0, 0, 1). */
+static PyObject *py_finish_bent(PyObject *self, PyObject *args)
+{
+    PyObject *o_acc, *o_out;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOi", &o_acc, &o_out, &nthreads)) return NULL;
+    Py_buffer v[2];
+    int nviews = 0;
+    GET(o_acc, v[0], "acc", "f", 3, 0);
+    GET(o_out, v[1], "out", "f", 3, 1);
+    {
+        const i64 h = v[0].shape[1], w = v[0].shape[2];
+        if (v[0].shape[0] != 3 || v[1].shape[0] != h || v[1].shape[1] != w || v[1].shape[2] != 3) {
+            PyErr_SetString(PyExc_ValueError, "finish_bent: shapes disagree");
+            goto fail;
+        }
+        const float *acc = v[0].buf;
+        float *out = v[1].buf;
+        const i64 hw = h * w;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 y = 0; y < h; y++) {
+            for (i64 x = 0; x < w; x++) {
+                const i64 i = y * w + x;
+                const double bx = acc[i], by = acc[hw + i];
+                const double bz = acc[2 * hw + i] > 0.0f ? (double)acc[2 * hw + i] : 0.0;
+                const double n = sqrt(bx * bx + by * by + bz * bz);
+                float *o = out + 3 * i;
+                if (n > 0.0) {
+                    o[0] = (float)(bx / n);
+                    o[1] = (float)(by / n);
+                    o[2] = (float)(bz / n);
+                } else {
+                    o[0] = 0.0f;
+                    o[1] = 0.0f;
+                    o[2] = 1.0f;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+/* horizon_sines(src, t, out, nthreads): out (h, w) float32 = sin(elevation) = sqrt(1 - r^2) (in
+ * float64) from the radii r = cos(elevation) in src, (h, w), or (w, h) read transposed when t (in
+ * tiles). */
+static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
+{
+    PyObject *o_src, *o_out;
+    int t, nthreads;
+    if (!PyArg_ParseTuple(args, "OpOi", &o_src, &t, &o_out, &nthreads)) return NULL;
+    Py_buffer v[2];
+    int nviews = 0;
+    GET(o_src, v[0], "src", "f", 2, 0);
+    GET(o_out, v[1], "out", "f", 2, 1);
+    {
+        const i64 h = v[1].shape[0], w = v[1].shape[1];
+        if (v[0].shape[0] != (t ? w : h) || v[0].shape[1] != (t ? h : w)) {
+            PyErr_SetString(PyExc_ValueError, "horizon_sines: shapes disagree");
+            goto fail;
+        }
+        const float *src = v[0].buf;
+        float *out = v[1].buf;
+        const i64 nty = (h + ACC_TILE - 1) / ACC_TILE;
+        Py_BEGIN_ALLOW_THREADS
+        MR_OMP_FOR(nthreads)
+        for (i64 ty = 0; ty < nty; ty++) {
+            float buf[ACC_TILE * ACC_TILE];
+            const i64 y0 = ty * ACC_TILE, ny = imin(ACC_TILE, h - y0);
+            for (i64 x0 = 0; x0 < w; x0 += ACC_TILE) {
+                const i64 nx = imin(ACC_TILE, w - x0);
+                tile(src, t, h, w, y0, x0, ny, nx, buf);
+                for (i64 j = 0; j < ny; j++) {
+                    float *o = out + (y0 + j) * w + x0;
+                    const float *pb = buf + j * ACC_TILE;
+                    for (i64 i = 0; i < nx; i++) {
+                        const double r = pb[i], s = 1.0 - r * r;
+                        o[i] = (float)sqrt(s > 0.0 ? s : 0.0);
+                    }
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    Py_RETURN_NONE;
+fail:
+    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    return NULL;
+}
+
+static PyMethodDef methods[] = {
+    {"sweep_batch", py_sweep_batch, METH_VARARGS, "cos(horizon elevation) for a batch of azimuths of one frame"},
+    {"accumulate", py_accumulate, METH_VARARGS, "acc += round(wt * ra * rb * FIXED_SCALE) (int32)"},
+    {"finish", py_finish, METH_VARARGS, "out = clip(acc / norm, 0, 1)"},
+    {"lowpass_occluded", py_lowpass_occluded, METH_VARARGS, "3x3 binomial, wrapped, where ao < 1"},
+    {"accumulate_bent", py_accumulate_bent, METH_VARARGS, "bent-normal quadrature sums of a batch"},
+    {"finish_bent", py_finish_bent, METH_VARARGS, "unit vectors from the bent-normal sums"},
+    {"horizon_sines", py_horizon_sines, METH_VARARGS, "sin(elevation) from cos(elevation)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "mrtool._native.ao",
+                                       "AO kernels behind mrtool.ao (C99; mrtool/_native/ao.c).", -1, methods};
+
+PyMODINIT_FUNC PyInit_ao(void)
+{
+    PyObject *m = PyModule_Create(&moduledef);
+    if (!m) return NULL;
+    if (PyModule_AddObject(m, "FIXED_SCALE", PyFloat_FromDouble(FIXED_SCALE)) < 0 ||
+        PyModule_AddIntConstant(m, "UNSHEAR_STRIP", UNSHEAR_STRIP) < 0 ||
+        PyModule_AddIntConstant(m, "HAVE_OPENMP", mr_have_openmp()) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
