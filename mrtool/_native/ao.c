@@ -46,6 +46,15 @@
 
 typedef int64_t i64;
 
+/* The vector loops (near field) compiled twice, for AVX2 and for the baseline, picked at load time
+ * (GCC's target_clones; glibc's ifunc). The same IEEE operations in the same order either way: no
+ * FMA contraction under -std=c99, so the bytes do not depend on the CPU. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && !defined(MR_NO_CLONES)
+#define MR_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define MR_CLONES
+#endif
+
 static inline i64 floordiv(i64 a, i64 b) { i64 q = a / b; return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q; }
 static inline i64 floormod(i64 a, i64 b) { i64 m = a % b; return (m != 0 && ((m < 0) != (b < 0))) ? m + b : m; }
 static inline i64 imin(i64 a, i64 b) { return a < b ? a : b; }
@@ -244,23 +253,36 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
  * whole rows of Pz and Z0. Keeping the map's columns (cc) makes the way back a rotation of each
  * column (unshear()), which can be done in place. */
 static void shear(const Frame *F, int flip, const i64 *flm, const double *fr, const i64 *rnm, float *Pz,
-                  float *Z0)
+                  float *Z0, float *rbest, i64 *rarg)
 {
     const i64 h = F->h, w = F->w;
+    for (i64 r = 0; r < h; r++) {
+        rbest[r] = -INFINITY;
+        rarg[r] = 0;
+    }
     for (i64 s0 = 0; s0 < w; s0 += SHEAR_STRIP) {
         i64 s1 = imin(s0 + SHEAR_STRIP, w);
         for (i64 r = 0; r < h; r++) {
             float *pr = Pz + r * w;
             float *zr = Z0 + r * w;
+            float best = rbest[r];
+            i64 arg = rarg[r];
             for (i64 c = s0; c < s1; c++) {
                 i64 row0 = r + flm[c];
                 if (row0 >= h) row0 -= h;
                 i64 cc = flip ? w - 1 - c : c;
-                pr[cc] = line_height(F, row0, fr[c], cc);
+                float z = line_height(F, row0, fr[c], cc);
+                pr[cc] = z;
+                if (z > best) { /* the line's highest point, first in step order (sweep_direct) */
+                    best = z;
+                    arg = c;
+                }
                 i64 j = r + rnm[c];
                 if (j >= h) j -= h;
                 zr[cc] = A_row(F, j)[cc];
             }
+            rbest[r] = best;
+            rarg[r] = arg;
         }
     }
 }
@@ -297,28 +319,25 @@ static void unshear(float *Fo, i64 h, i64 w, int flip, const i64 *rnm, float *bu
  * buffer). Needs w > kfar (the pushed point is at most one line ahead of the observer). */
 static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
                          const i64 *rnm, double *sx, double *sz, i64 cap, float *far, float *Pz, float *buf,
-                         i64 *rot)
+                         i64 *rot, float *rbest, i64 *rarg)
 {
     const i64 h = F->h, w = F->w;
     const i64 g = k != 0 ? gcd64(k, h) : h;
     const i64 nlines = h / g;
     const i64 C = nlines * w;
     const i64 kmod = floormod(k, h);
-    shear(F, flip, flm, fr, rnm, Pz, far);
+    shear(F, flip, flm, fr, rnm, Pz, far, rbest, rarg);
     /* column of step c: cb + cd * c */
     const i64 cb = flip ? w - 1 : 0, cd = flip ? -1 : 1;
     for (i64 c0 = 0; c0 < g; c0++) {
-        /* 1. the highest point of this closed line (the first one met, as in sweep_direct) */
+        /* 1. the highest point of this closed line (the first one met, as in sweep_direct), from
+         * the rows' highest points that shear() found */
         i64 r = c0, M = 0;
         float zbest = -INFINITY;
         for (i64 m = 0; m < nlines; m++) {
-            const float *zl = Pz + r * w;
-            if (flip) {
-                for (i64 c = 0; c < w; c++)
-                    if (zl[w - 1 - c] > zbest) { zbest = zl[w - 1 - c]; M = m * w + c; }
-            } else {
-                for (i64 c = 0; c < w; c++)
-                    if (zl[c] > zbest) { zbest = zl[c]; M = m * w + c; }
+            if (rbest[r] > zbest) {
+                zbest = rbest[r];
+                M = m * w + rarg[r];
             }
             r += kmod;
             if (r >= h) r -= h;
@@ -372,7 +391,7 @@ typedef struct {
  * slope at t -> 0+ inside its own cell (there the slope from the texel is linear in t, so the
  * cell's two ends bound it), then every stencil point. Inner loops run along rows over contiguous
  * memory (SIMD); a row is done in chunks, so that the stencil's rows stay in L1 over its points. */
-static void near_field(const Frame *F, int flip, i64 k, const Stencil *st, double inv_len, float *far)
+MR_CLONES static void near_field(const Frame *F, int flip, i64 k, const Stencil *st, double inv_len, float *far)
 {
     const i64 h = F->h, w = F->w, ws = F->ws, pad = F->pad;
     const i64 dx = flip ? -1 : 1;
@@ -451,10 +470,11 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     float *out = B->out + (i64)B->slots[b] * h * w;
     const i64 k = B->ks[b];
     const int flip = B->flips[b] != 0;
-    i64 *flm = malloc(sizeof(i64) * (size_t)w * 3);
+    i64 *flm = malloc(sizeof(i64) * (size_t)(3 * w + h));
     double *fr = malloc(sizeof(double) * (size_t)w);
-    if (!flm || !fr) { free(flm); free(fr); return 0; }
-    i64 *rnm = flm + w, *rot = flm + 2 * w;
+    float *rbest = malloc(sizeof(float) * (size_t)h);
+    if (!flm || !fr || !rbest) { free(flm); free(fr); free(rbest); return 0; }
+    i64 *rnm = flm + w, *rot = flm + 2 * w, *rarg = flm + 3 * w;
     line_tables(h, w, k, B->nearest, flm, fr, rnm);
     i64 cap = B->cap0;
     int ok = 0;
@@ -464,7 +484,7 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
         double *sz = sx + cap;
         if (B->line_order && w > B->kfar)
             ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
-                               B->bufs + t * h * UNSHEAR_STRIP, rot);
+                               B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg);
         else
             ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out);
         free(sx);
@@ -476,6 +496,7 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     }
     free(flm);
     free(fr);
+    free(rbest);
     if (!ok) return 0;
     Stencil st = {B->st_t + b * B->nmax, B->st_fx + b * B->nmax, B->st_fy + b * B->nmax,
                   B->st_c + b * B->nmax, B->st_r + b * B->nmax, B->st_n[b]};
