@@ -442,9 +442,11 @@ MR_CLONES static void near_field(const Frame *F, int flip, i64 k, const Stencil 
                     }
                 }
             }
-            /* b <= 0 (open sky) gives tn = 0 and exactly 1; branch-free, so the loop vectorises */
+            /* b <= 0 (open sky) gives tn = 0 and exactly 1; branch-free, in two loops so that both
+             * vectorise (GCC 12 if-converts the clamp only in a loop of its own) */
+            for (i64 x = 0; x < n; x++) best[x] = best[x] > 0.0f ? best[x] : 0.0f;
             for (i64 x = 0; x < n; x++) {
-                double tn = (double)(best[x] > 0.0f ? best[x] : 0.0f) * inv_len;
+                const double tn = (double)best[x] * inv_len;
                 fy0[x] = (float)(1.0 / sqrt(1.0 + tn * tn));
             }
         }
