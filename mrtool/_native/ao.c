@@ -794,17 +794,24 @@ static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
         MR_OMP_FOR(nthreads)
         for (i64 y = 0; y < h; y++) {
             float *X = ax + y * w, *Y = ay + y * w, *Z = az + y * w;
+            float s2[NEAR_CHUNK];
             for (i64 b = 0; b < nb; b++) {
                 const float *pb = src + ((i64)slots[b] * h + y) * w;
                 const float cx = (float)coef[3 * b], cy = (float)coef[3 * b + 1], cz = (float)coef[3 * b + 2];
-                for (i64 i = 0; i < w; i++) {
-                    const float r = pb[i];
-                    const float c3 = r * r * r - 1.0f;
-                    const float t = 1.0f - r * r;
-                    const float s2 = t > 0.0f ? t : 0.0f;
-                    X[i] += cx * c3;
-                    Y[i] += cy * c3;
-                    Z[i] += cz * (1.0f - s2 * sqrtf(s2));
+                /* in chunks, the clamp in a loop of its own: so every loop vectorises (GCC 12) */
+                for (i64 i0 = 0; i0 < w; i0 += NEAR_CHUNK) {
+                    const i64 n = imin(NEAR_CHUNK, w - i0);
+                    const float *p = pb + i0;
+                    for (i64 i = 0; i < n; i++) s2[i] = 1.0f - p[i] * p[i];
+                    for (i64 i = 0; i < n; i++) s2[i] = s2[i] > 0.0f ? s2[i] : 0.0f;
+                    float *Xi = X + i0, *Yi = Y + i0, *Zi = Z + i0;
+                    for (i64 i = 0; i < n; i++) {
+                        const float r = p[i];
+                        const float c3 = r * r * r - 1.0f;
+                        Xi[i] += cx * c3;
+                        Yi[i] += cy * c3;
+                        Zi[i] += cz * (1.0f - s2[i] * sqrtf(s2[i]));
+                    }
                 }
             }
         }
@@ -899,10 +906,10 @@ static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
                 for (i64 j = 0; j < ny; j++) {
                     float *o = out + (y0 + j) * w + x0;
                     const float *pb = buf + j * ACC_TILE;
-                    for (i64 i = 0; i < nx; i++) {
-                        const double r = pb[i], s = 1.0 - r * r;
-                        o[i] = (float)sqrt(s > 0.0 ? s : 0.0);
-                    }
+                    double s[ACC_TILE];
+                    for (i64 i = 0; i < nx; i++) s[i] = 1.0 - (double)pb[i] * (double)pb[i];
+                    for (i64 i = 0; i < nx; i++) s[i] = s[i] > 0.0 ? s[i] : 0.0;
+                    for (i64 i = 0; i < nx; i++) o[i] = (float)sqrt(s[i]);
                 }
             }
         }
