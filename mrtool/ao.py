@@ -52,6 +52,15 @@ NEAR_STEPS = 3
 #: (the surface is quadratic along a line inside a cell; this catches most of
 #: the interior maxima).
 NEAR_MIDPOINTS = True
+#: Points read inside each piece of the near field's line between two crossings (fractions of the
+#: piece): the midpoint; on diagonal lines (|k| = W: through texel centres, every step a cell
+#: corner to corner, where the bilinear surface is a parabola that can rise above both ends) the
+#: quarter points as well, as the far field reads the same three points inside each concave cell
+#: (mrtool/_native/ao.c, sweep_direct). Measured (docs/benchmarks.md, issue 17): the horizon map's
+#: 45-degree azimuths were up to 2.7 degrees low against the marched reference with midpoints
+#: only, 0.08 with these; the compass horizons of a square map are all on such lines or on rows.
+INNER = (0.5,)
+DIAGONAL_INNER = (0.25, 0.5, 0.75)
 #: How the far field reads the surface: "bilinear" (the ground truth's surface) or "nearest"
 #: (texel centres on digital lines; biased, kept for the measurement in docs/ao.md).
 SAMPLINGS = ("bilinear", "nearest")
@@ -220,14 +229,15 @@ def _weights(plan):
     return out
 
 
-def _stencil(k, w, h, near):
+def _stencil(k, w, h, near, inner=INNER):
     """Exact bilinear sample points on the texel's own line within ``near`` steps.
 
     Returns (t, col0, row0, fx, fy): step distance, the cell's corner offset
     (steps along, signed rows across) and the bilinear fractions.  Points: every
     column crossing, every row crossing, and the midpoints between consecutive
     crossings after the first (inside the first cell the slope from the texel
-    is linear in t, so its ends suffice; the t -> 0+ end is done in the kernel).
+    is linear in t, so its ends suffice; the t -> 0+ end is done in the kernel),
+    or the points at the fractions ``inner`` of each such piece.
     """
     sgn = (k > 0) - (k < 0)
     ak = abs(k)
@@ -247,12 +257,13 @@ def _stencil(k, w, h, near):
     ts = sorted(pts)
     if NEAR_MIDPOINTS:
         for a, b in zip(ts[:-1], ts[1:], strict=True):
-            t = 0.5 * (a + b)
-            x = t
-            y = t * k / w
-            c0 = math.floor(x)
-            r0 = math.floor(y)
-            pts[t] = (c0, x - c0, r0, y - r0)
+            for f in inner:
+                t = a + f * (b - a)
+                x = t
+                y = t * k / w
+                c0 = math.floor(x)
+                r0 = math.floor(y)
+                pts[t] = (c0, x - c0, r0, y - r0)
     ts = sorted(pts)
     arr_t = np.array(ts, np.float64)
     arr_c = np.array([pts[t][0] for t in ts], np.int64)
@@ -282,7 +293,7 @@ def _radii(frames, scratch, items, near, nearest, pool):
     into pool[slot] ((h, w) in that frame)."""
     A, Ap, pad = frames[items[0][0].frame]
     h, w = A.shape
-    sts = [_stencil(a.k, w, h, near) for a, _ in items]
+    sts = [_stencil(a.k, w, h, near, DIAGONAL_INNER if abs(a.k) == w else INNER) for a, _ in items]
     nmax = max(1, max(len(s[0]) for s in sts))
     nb = len(items)
     st_t = np.ones((nb, nmax), np.float64)

@@ -100,6 +100,10 @@ def test_horizons_match_the_marched_horizon_at_the_swept_azimuths(name):
     b = baked(name)
     ref = naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
     e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    # every texel within 0.5 degrees (issue 17): the 45-degree azimuths of a square map run on
+    # diagonal lines, where the sweep reads the cells' inner points as the reference does
+    if d.shape[0] == d.shape[1]:
+        assert e.max() <= 0.5, (name, e.max(), np.unravel_index(np.argmax(e), e.shape))
     assert e.mean() <= 0.5, (name, e.mean())
     assert np.percentile(e, 99) <= 2.0, (name, np.percentile(e, 99))
 

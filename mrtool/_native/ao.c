@@ -177,13 +177,63 @@ static inline double tangent(const double *sx, const double *sz, i64 top, double
  * when the hull outgrew sx, sz.
  *
  * Each closed line (cycle of C steps) is swept once, backwards, starting at its highest point M
- * with the hull holding M alone. That is exact over the whole torus: from an observer lower than
+ * with the hull holding M alone (on diagonal lines M may be a cell's peak, diag_peak()). That is exact over the whole torus: from an observer lower than
  * M, any point beyond the first M ahead is no higher and farther, so it cannot set the horizon;
  * from an observer as high as M every far slope is <= 0, and elevations below 0 count as 0.
  *
  * This is the plain form of sweep_sheared() (same points, same order, same arithmetic, same
- * bytes: tested); it is used where the map is too narrow for the line-order form (w <= kfar) and
- * as its check. */
+ * bytes: tested); it is used where the map is too narrow for the line-order form (w <= kfar), as
+ * its check, and on diagonal lines (|k| = w), where it also pushes three points inside every
+ * concave cell and the cell's peak (diag_corners(): the surface along the line is a parabola
+ * there; the near field reads the quarter points of its pieces likewise, mrtool.ao.DIAGONAL_INNER),
+ * which the horizon map's 45-degree azimuths need (docs/ao.md). */
+/* Along a diagonal line (|k| = w: one row and one column per step, through texel centres) the
+ * bilinear surface between the centres at steps q and q + 1 crosses one cell: with a, d its heights
+ * there and b, c the cell's other two corners, z(t) = a (1 - t)^2 + (b + c) t (1 - t) + d t^2,
+ * which can peak inside the cell, above both ends (a ridge or a bump across the line). The far field
+ * pushes that peak (q + t, z) onto the hull too. Returns 1 and the peak when there is one. */
+static inline int cell_peak(double a, double b, double c, double d, double *t, double *z)
+{
+    const double A2 = a + d - b - c, B1 = b + c - 2.0 * a;
+    if (!(A2 < 0.0)) return 0;
+    const double ts = -B1 / (2.0 * A2);
+    if (!(ts > 0.0 && ts < 1.0)) return 0;
+    *t = ts;
+    *z = a + (B1 + A2 * ts) * ts;
+    return 1;
+}
+
+/* The peak of the cell from the texel (row, col) one step on along a diagonal line (rows + s,
+ * columns + dx, wrapped); see cell_peak(). */
+static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *t, double *z)
+{
+    i64 r1 = row + s, c1 = col + dx;
+    if (r1 < 0) r1 += F->h;
+    if (r1 >= F->h) r1 -= F->h;
+    if (c1 < 0) c1 += F->w;
+    if (c1 >= F->w) c1 -= F->w;
+    const float *A0 = A_row(F, row), *A1 = A_row(F, r1);
+    return cell_peak(A0[col], A0[c1], A1[col], A1[c1], t, z);
+}
+
+/* The four corners of that cell (a: the texel, d: the next one on the line, b, c: the others);
+ * returns 1 when the cell is concave along the line (its points can rise above the chord). */
+static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *a, double *b, double *c,
+                               double *d)
+{
+    i64 r1 = row + s, c1 = col + dx;
+    if (r1 < 0) r1 += F->h;
+    if (r1 >= F->h) r1 -= F->h;
+    if (c1 < 0) c1 += F->w;
+    if (c1 >= F->w) c1 -= F->w;
+    const float *A0 = A_row(F, row), *A1 = A_row(F, r1);
+    *a = A0[col];
+    *b = A0[c1];
+    *c = A1[col];
+    *d = A1[c1];
+    return *a + *d - *b - *c < 0.0;
+}
+
 static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
                         const i64 *rnm, double *sx, double *sz, i64 cap, float *far)
 {
@@ -192,18 +242,31 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
     const i64 nlines = h / g;
     const i64 C = nlines * w;
     const i64 kmod = floormod(k, h);
+    /* diagonal lines: the cells' peaks join the far field (cell_peak); the highest point may be one */
+    const int diag = (k == w || k == -w) && h > 1 && w > 1;
+    const i64 ds = k > 0 ? 1 : -1, dx = flip ? -1 : 1;
+    double pt, pz;
     for (i64 c0 = 0; c0 < g; c0++) {
-        /* 1. the highest point of this closed line (the first one met) */
+        /* 1. the highest point of this closed line (the first one met; a vertex before the peak
+         * of the cell that follows it) */
         i64 qr = c0, M = 0, pos = 0;
+        int Mpeak = 0;
         double zbest = -INFINITY;
         for (i64 m = 0; m < nlines; m++) {
             for (i64 qc = 0; qc < w; qc++) {
                 i64 row0 = qr + flm[qc];
                 if (row0 >= h) row0 -= h;
-                float z = line_height(F, row0, fr[qc], flip ? w - 1 - qc : qc);
+                const i64 col = flip ? w - 1 - qc : qc;
+                float z = line_height(F, row0, fr[qc], col);
                 if (z > zbest) {
                     zbest = z;
                     M = pos;
+                    Mpeak = 0;
+                }
+                if (diag && diag_peak(F, row0, col, ds, dx, &pt, &pz) && pz > zbest) {
+                    zbest = pz;
+                    M = pos;
+                    Mpeak = 1;
                 }
                 pos++;
             }
@@ -219,7 +282,37 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
         for (i64 it = 0; it < C; it++) {
             i64 row0 = qr + flm[qc];
             if (row0 >= h) row0 -= h;
-            double z = line_height(F, row0, fr[qc], flip ? w - 1 - qc : qc);
+            const i64 col = flip ? w - 1 - qc : qc;
+            double z = line_height(F, row0, fr[qc], col);
+            /* a concave cell between q and q + 1 (pushed last time round): its peak and three
+             * points inside, farthest first (at the start, when the peak is the line's highest
+             * point, only the peak and what lies before it) */
+            if (diag && (it > 0 || Mpeak)) {
+                double ca, cb, cc_, cd_;
+                if (diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_)) {
+                    const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
+                    const double tp = -B1 / (2.0 * A2);
+                    const int haspeak = tp > 0.0 && tp < 1.0;
+                    const double tlim = it > 0 ? 1.0 : tp; /* at the start: nothing beyond the peak */
+                    int peaked = !haspeak;
+                    for (int j = 3; j >= 1; j--) {
+                        const double tj = 0.25 * j;
+                        if (!peaked && tp >= tj) {
+                            top = push(sx, sz, cap, top, (double)q + tp, ca + (B1 + A2 * tp) * tp);
+                            if (top < 0) return 0;
+                            peaked = 1;
+                        }
+                        if (tj < tlim) {
+                            top = push(sx, sz, cap, top, (double)q + tj, ca + (B1 + A2 * tj) * tj);
+                            if (top < 0) return 0;
+                        }
+                    }
+                    if (!peaked) {
+                        top = push(sx, sz, cap, top, (double)q + tp, ca + (B1 + A2 * tp) * tp);
+                        if (top < 0) return 0;
+                    }
+                }
+            }
             top = push(sx, sz, cap, top, (double)q, z);
             if (top < 0) return 0;
             /* the texel that observes at P = q - kfar (column pc, line row pr) */
@@ -484,17 +577,18 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
         double *sx = malloc(sizeof(double) * (size_t)cap * 2);
         if (!sx) break;
         double *sz = sx + cap;
-        if (B->line_order && w > B->kfar)
+        /* diagonal lines (|k| = w) push their cells' peaks too: sweep_direct() does that */
+        if (B->line_order && w > B->kfar && k != w && k != -w)
             ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
                                B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg);
         else
             ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out);
         free(sx);
         if (ok) break;
-        if (cap >= h * w + B->kfar + 2) break; /* cannot happen: a hull holds at most C points */
+        if (cap >= 5 * h * w + B->kfar + 2) break; /* cannot happen: a hull holds at most 5 C points */
         /* the hull outgrew the stack (rare: long concave profiles); redo this azimuth with room
-         * for every point of the longest line */
-        cap = h * w + B->kfar + 2;
+         * for every point of the longest line (and its cells' inner points) */
+        cap = 5 * h * w + B->kfar + 2;
     }
     free(flm);
     free(fr);
