@@ -15,8 +15,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "mrtool"
 #: Kernel modules and the one front allowed to import each.
 KERNEL_FRONTS = {
     "mrtool._ao_kernels": "mrtool.ao",
-    "mrtool.preview._relief_kernels": "mrtool.preview.relief",
-    "mrtool.preview._raster_kernel": "mrtool.preview.raster",
+    "mrtool._native.relief": "mrtool.preview.relief",
+    "mrtool._native.raster": "mrtool.preview.raster",
 }
 #: Third-party modules and the only modules that may import them.
 OWNED = {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from mrtool.errors import InputError, UsageError
 from mrtool.layers import Layer
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
+from mrtool.preview import relief as R
 from mrtool.preview import render as RR
 from mrtool.preview import shading as S
 from mrtool.preview import sweep as SW
@@ -359,3 +361,60 @@ def test_raster_reference_by_hand():
     # pixel columns 0 and 1 have centres at x = -0.75 and -0.25 (tan 45 = 1): rays at x * 2 < 0
     assert np.all(tri_id[:, :2] >= 0) and np.all(tri_id[:, 2:] == -1)
     assert not unsure[:, [0, 3]].any()
+
+
+def test_render_is_the_same_on_any_thread_count_and_uses_the_rule(monkeypatch):
+    """The kernels take mrtool.threads' count as an argument (rows and rays are independent, so the
+    bytes do not depend on it): 1 and 3 threads give the same image, AOVs and counters."""
+    from mrtool import threads
+    from mrtool._native import raster as KR
+    from mrtool._native import relief as K
+
+    seen = []
+    for mod, name in ((K, "render"), (K, "intersect"), (KR, "raster")):
+        real = getattr(mod, name)
+        monkeypatch.setattr(mod, name, lambda *a, _real=real, _name=name: (seen.append((_name, a[-1])), _real(*a))[1])
+    monkeypatch.setattr(threads, "_current", threads._current)   # restored afterwards
+    monkeypatch.setenv("NUMBA_NUM_THREADS", os.environ.get("NUMBA_NUM_THREADS", "1"))
+    depth = synth.synth("bricks", 32)
+    out = {}
+    for n in (1, 3):
+        threads.configure(n)
+        seen.clear()
+        out[n] = _render([_layer(depth, 0.08)], size=(40, 36), spp=4, shadows="ray")
+        rays = R.intersect(R.depth_stack([(depth, 1.0, 1.0)]), np.linspace(0, 1, 50), 0.3, 0.7, -0.4)
+        out[n].stats["rays"] = rays
+        assert {name for name, _ in seen} == {"render", "intersect", "raster"}
+        assert all(count == n for _, count in seen)
+    np.testing.assert_array_equal(out[1].image, out[3].image)
+    np.testing.assert_array_equal(out[1].aov, out[3].aov)
+    np.testing.assert_array_equal(out[1].stats["rays"], out[3].stats["rays"])
+    assert out[1].stats["shadow_rays"] == out[3].stats["shadow_rays"] > 0
+
+
+def test_kernels_refuse_arrays_of_the_wrong_kind():
+    """The C kernels check format, rank, writability and lengths (a wrong call raises, it never
+    reads past an array)."""
+    from mrtool._native import raster as KR
+    from mrtool._native import relief as K
+
+    st_ = R.depth_stack([(synth.synth("noise", 8), 1.0, 1.0)])
+    ok = [np.zeros(4) for _ in range(4)]
+    K.intersect(0, *st_.args(), *ok, 8, 2, np.empty(4), 1)     # the right call runs
+    with pytest.raises(TypeError, match="s0"):
+        K.intersect(0, *st_.args(), np.zeros(4, np.float32), *ok[1:], 8, 2, np.empty(4), 1)
+    with pytest.raises(TypeError, match="out"):
+        K.intersect(0, *st_.args(), *ok, 8, 2, np.empty(4)[::-1], 1)   # not contiguous
+    with pytest.raises(ValueError, match="same length"):
+        K.intersect(0, *st_.args(), *ok, 8, 2, np.empty(5), 1)
+    args = list(st_.args())
+    args[1] = np.array([60], np.int64)                       # doff: the layer past dflat's end
+    with pytest.raises(ValueError, match="outside dflat"):
+        K.intersect(0, *args, *ok, 8, 2, np.empty(4), 1)
+    tri_id = np.full((2, 2), -1, np.int32)
+    with pytest.raises(ValueError, match="vertex"):
+        KR.raster(np.zeros(3), np.zeros(3), np.ones(3), np.array([[0, 1, 3]], np.int32), 1.0, 1.0,
+                  0.1, 0.0, tri_id, np.zeros((2, 2)), 1)
+    with pytest.raises(TypeError, match="tri_id"):
+        KR.raster(np.zeros(3), np.zeros(3), np.ones(3), np.array([[0, 1, 2]], np.int32), 1.0, 1.0,
+                  0.1, 0.0, tri_id.astype(np.int64), np.zeros((2, 2)), 1)

@@ -54,8 +54,8 @@ def test_kernels_use_no_blas():
 
     root = Path(__file__).resolve().parents[1] / "mrtool"
     blas = re.compile(r"np\.(dot|vdot|matmul|inner|outer|kron|linalg)\b|\w\s@\s\w")
-    sources = [root / "_ao_kernels.py", *sorted((root / "preview").glob("_*kernel*.py"))]
-    assert len(sources) >= 3
+    sources = sorted(root.rglob("_*kernels.py"))   # the numba kernel modules left
+    assert sources
     for path in sources:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             code = line.split("#")[0]
@@ -77,7 +77,8 @@ def test_console_script_exit_codes_and_output(mrtool, tmp_path):
 
 
 def test_warm_runs_every_kernel_path():
-    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes and previews."""
+    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes (the preview's
+    kernels are C and need no warming)."""
     import io
 
     from mrtool.tasks.warm import warm
@@ -85,4 +86,4 @@ def test_warm_runs_every_kernel_path():
     out = io.StringIO()
     assert warm(out) > 0
     text = out.getvalue()
-    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text and "preview kernels" in text
+    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text

@@ -118,8 +118,8 @@ def _command_times(quick):
         exe = os.path.join(os.path.dirname(sys.executable), "mrtool")
         cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "mrtool"]
         cmd += ["preview", src, "-o", os.path.join(tmp, "t.png"), "--mesh", "teapot", "--stats"]
-        subprocess.run(cmd, capture_output=True, check=True)  # warm the JIT cache
-        walls, cpus, jits = [], [], []
+        subprocess.run(cmd, capture_output=True, check=True)  # warm the file cache
+        walls, cpus, imports = [], [], []
         for _ in range(2 if quick else REPEATS):
             t = time.perf_counter()
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -129,10 +129,10 @@ def _command_times(quick):
             cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
             for line in r.stderr.splitlines():
                 parts = line.split()
-                if len(parts) == 3 and parts[0] == "jit":
-                    jits.append(float(parts[1]) / 1000)
+                if len(parts) == 3 and parts[0] == "import":
+                    imports.append(float(parts[2]) / 1000)
         return (statistics.median(walls), statistics.median(cpus),
-                statistics.median(jits) if jits else float("nan"))
+                statistics.median(imports) if imports else float("nan"))
 
 
 def _plot(curves):
@@ -169,7 +169,7 @@ def run(quick: bool = False) -> str:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     size, nrays, rows, curves = _accuracy(quick)
     med, last = _render_times(quick)
-    cmd_wall, cmd_cpu, cmd_jit = _command_times(quick)
+    cmd_wall, cmd_cpu, cmd_import = _command_times(quick)
     plot = _plot(curves)
     lines = [
         "## Preview (software relief renderer)",
@@ -186,8 +186,8 @@ def run(quick: bool = False) -> str:
         lines.append(f"| {name} | {mode} | {ok:.2f} | {mean:.4f} | {mx:.2f} | {wall:.1f} | {cpu:.1f} |")
     lines += [
         "",
-        "Target scene: 512x512 teapot, bricks relief, exact search, shadows and AO, 1 sample per pixel, JIT "
-        "cache warm (median wall / CPU ms; the issue's limit is 300 ms of rendering):",
+        "Target scene: 512x512 teapot, bricks relief, exact search, shadows and AO, 1 sample per pixel, in "
+        "process (median wall / CPU ms; the issue's limit is 300 ms of rendering):",
         "",
         "| stage | wall ms | cpu ms |",
         "| --- | ---: | ---: |",
@@ -197,10 +197,10 @@ def run(quick: bool = False) -> str:
     lines += [
         "",
         f"Covered pixels {last['pixels_covered']}, shadow rays {last['shadow_rays']}.",
-        f"Whole command (`mrtool preview RELIEF -o x.png --mesh teapot`, a fresh process, warm JIT cache): "
-        f"median {cmd_wall:.2f} s wall, {cmd_cpu:.2f} s CPU (user + system, all threads); about "
-        f"{cmd_jit:.2f} s of the wall time is importing numba and loading the cached kernels "
-        "(the issue's limit is 1.5 s).",
+        f"Whole command (`mrtool preview RELIEF -o x.png --mesh teapot`, a fresh process, files cached): "
+        f"median {cmd_wall:.2f} s wall, {cmd_cpu:.2f} s CPU (user + system, all threads), of which "
+        f"{cmd_import:.2f} s CPU is the task's imports (the `import` stage of --stats; issue 14's limit "
+        "is 0.5 s CPU for the whole command).",
     ]
     if plot:
         lines += ["", f"![time against error](bench/{os.path.basename(plot)})"]

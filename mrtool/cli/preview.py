@@ -55,9 +55,9 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
     say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
     if stats:
         say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
-        for key in ("import", "read", "mesh", "jit", "prepare", "raster", "shade", "resolve", "write", "render", "total"):
+        for key in ("import", "read", "mesh", "prepare", "raster", "shade", "resolve", "write", "render", "total"):
             if f"{key}_s" in st:
                 say(f"  {key:>8}  {st[key + '_s'] * 1000:8.1f}  {st.get(key + '_cpu_s', float('nan')) * 1000:8.1f}")
-        say(f"  jit = loading numba and the cached kernels; render = prepare + raster + shade + resolve; "
+        say(f"  render = prepare + raster + shade + resolve; "
              f"total = the task after Python started; "
              f"{st['samples']} samples, {st['shadow_rays']} shadow rays")

@@ -1,11 +1,13 @@
-"""Relief intersection and filtered lookups: the Python front of the numba relief kernels.
+"""Relief intersection and filtered lookups: the Python front of the relief kernels (C).
 
 A *depth stack* is the list of depth layers the rays intersect (Eq. 2 at every sample: weights are
 normalised to sum to 1, each layer has its own size and tile factor). A *shading stack* is the list
 of normal + AO layers that shade the hit (Eq. 1 for normals; AO per layer rescaled by Eq. 6 and
 multiplied, as the paper combines meta-relief AO maps). Both are flattened into contiguous arrays
-for the kernels in :mod:`mrtool.preview._relief_kernels`, which only this module calls:
-:func:`intersect` (rays against a depth stack) and :class:`ReliefShader` (every pixel of a render).
+for the kernels in ``mrtool/_native/relief.c`` (the extension ``mrtool._native.relief``, which
+describes the traversal), which only this module calls: :func:`intersect` (rays against a depth
+stack) and :class:`ReliefShader` (every pixel of a render). Both pass the thread count of
+:mod:`mrtool.threads`; pixels and rays are independent, so the result does not depend on it.
 
 Texture coordinates: s to the right, t upwards, texel (row, col) centred at ((col + 0.5) / W,
 1 - (row + 0.5) / H), every map toroidal (docs/conventions.md).
@@ -18,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mrtool import threads
 from mrtool.errors import UsageError
 from mrtool.preview import shading as S
 
@@ -196,15 +199,15 @@ def intersect(stack: DepthStack, s0, t0, sd, td, *, search: str = "exact", steps
     per unit of depth. Returns d in [0, 1] per ray (float64). ``use_mip=False`` forces the
     pyramid-free exact traversal (for tests of both paths; with a stack, the plain cell walk).
     """
-    from mrtool.preview import _relief_kernels as K
+    from mrtool._native import relief as K
 
     mode = search_mode(search)
     steps, refine = check_steps(steps, refine)
-    # writable contiguous float64 copies: a read-only view would make numba compile another version
-    s0, t0, sd, td = (np.array(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel(), np.float64)
+    # contiguous float64 rays of one shape (the kernel checks format and contiguity, not values)
+    s0, t0, sd, td = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), np.shape(s0)).ravel())
                       for x in (s0, t0, sd, td))
     out = np.empty(s0.shape[0], np.float64)
-    K.intersect_kernel(mode, *stack.args(use_mip), s0, t0, sd, td, steps, refine, out)
+    K.intersect(mode, *stack.args(use_mip), s0, t0, sd, td, steps, refine, out, threads.current())
     return out
 
 
@@ -235,16 +238,15 @@ class ReliefShader:
     direction towards the light; stack: :func:`depth_stack`; shade: :class:`ShadeStack`; color:
     :class:`ColorPyramid`; depth_scale > 0; tile: texture repeats per unit of the mesh's
     coordinates; horizons: the (H, W, 8) horizon map (sin of elevation, :func:`mrtool.ao.bake_ao_outputs`)
-    that ``shadows="horizon"`` reads, or None. Loading this class's kernel module loads numba and
-    the cached kernels.
+    that ``shadows="horizon"`` reads, or None.
     """
 
     def __init__(self, mesh, cam, light, stack: DepthStack, shade: ShadeStack, color: ColorPyramid,
                  *, depth_scale: float, tile: float = 1.0, search: str = "exact", steps=None,
                  refine=None, horizons=None):
-        from mrtool.preview import _relief_kernels as K
+        from mrtool._native import relief as K
 
-        self._kernel = K.render_kernel
+        self._kernel = K.render
         steps, refine = check_steps(steps, refine)
         r, u, f = cam.basis()
         tx, ty = cam.tan_half()
@@ -266,11 +268,5 @@ class ReliefShader:
         code = shadow_code(shadows)
         if code == 2 and not self._has_horizons:
             raise UsageError("shadows from the horizon map need ReliefShader(..., horizons=...)")
-        self._kernel(tri_id, *self._scene, *self._relief, code, bool(ao), *self._constants,
-                     rgb, aov, counters, self._hmap)
-
-    def warm(self, *, shadows=True, ao: bool = True) -> None:
-        """Run the kernel on one empty pixel: loads (or compiles) it with the exact signature
-        :meth:`shade` uses, so that timing :meth:`shade` measures the rendering alone."""
-        self.shade(np.full((1, 1), -1, np.int32), np.empty((1, 1, 3), np.float32),
-                   np.empty((1, 1, 4), np.float32), np.zeros((1, 2), np.int64), shadows=shadows, ao=ao)
+        self._kernel(tri_id, *self._scene, *self._relief, code, int(bool(ao)), *self._constants,
+                     rgb, aov, counters, self._hmap, threads.current())

@@ -215,7 +215,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["prepare_cpu_s"] = time.process_time() - c
 
     k = int(round(np.sqrt(spp)))
-    # stable kernel argument types (contiguous, writable, fixed dtypes): one cached compilation
+    # the kernels' argument types: contiguous float64 arrays, int32 triangles
     mesh = M.Mesh(*(np.array(a, np.float64, order="C") for a in
                     (mesh.positions, mesh.uv, mesh.tangents, mesh.bitangents, mesh.normals)),
                   triangles=np.array(mesh.triangles, np.int32, order="C"), name=mesh.name)
@@ -226,15 +226,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         raise UsageError(f"--light {','.join(f'{x:g}' for x in light)}: must be a non-zero vector")
     ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
 
-    # Importing numba and loading the cached kernels is a fixed cost per process (about 0.3 s
-    # here: the jit stage of --stats); do it as its own stage, with empty calls of the exact signatures, so that the stage
-    # times below are the rendering itself.
-    t, c = time.perf_counter(), time.process_time()
     from mrtool.preview import raster
-
-    raster.warm()
-    stats["jit_s"] = time.perf_counter() - t
-    stats["jit_cpu_s"] = time.process_time() - c
 
     t, c = time.perf_counter(), time.process_time()
     tri_id = raster.rasterise(mesh.positions, mesh.triangles, cam)
@@ -245,13 +237,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     rgb = np.empty((cam.height, cam.width, 3), np.float32)
     aovb = np.empty((cam.height, cam.width, 4), np.float32)
     counters = np.zeros((cam.height, 2), np.int64)
-    tj, cj = time.perf_counter(), time.process_time()
     shader = R.ReliefShader(mesh, cam, ldir, stack, shade, cpyr, depth_scale=depth_scale, tile=tile,
                             search=search, steps=steps, refine=refine, horizons=hz)
-    shader.warm(shadows=shadow_mode, ao=ao)
-    stats["jit_s"] += time.perf_counter() - tj
-    stats["jit_cpu_s"] += time.process_time() - cj
-    t, c = time.perf_counter(), time.process_time()
     shader.shade(tri_id, rgb, aovb, counters, shadows=shadow_mode, ao=ao)
     stats["shade_s"] = time.perf_counter() - t
     stats["shade_cpu_s"] = time.process_time() - c
@@ -275,9 +262,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     image = S.linear_to_srgb(rgb)
     stats["resolve_s"] = time.perf_counter() - t
     stats["resolve_cpu_s"] = time.process_time() - c
-    # rendering proper: everything but the one-off kernel loading
-    stats["render_s"] = time.perf_counter() - t_all - stats["jit_s"]
-    stats["render_cpu_s"] = time.process_time() - c_all - stats["jit_cpu_s"]
+    stats["render_s"] = time.perf_counter() - t_all
+    stats["render_cpu_s"] = time.process_time() - c_all
     stats["pixels_covered"] = int(counters[:, 1].sum())
     stats["shadow_rays"] = int(counters[:, 0].sum())
     stats["samples"] = int(cam.width * cam.height)

@@ -1,11 +1,12 @@
 """Compile mrtool's numba kernels into the user's kernel cache now: ``python -m mrtool.tasks.warm``.
 
 Numba compiles a kernel the first time it runs and caches it (``$MRTOOL_CACHE_DIR/numba``, else
-``~/.cache/mrtool/numba``, :mod:`mrtool.threads`), so the first ``bake-ao`` or ``preview`` after an
-install spends 25-60 s compiling. ``make venv`` runs this once after installing (the "compile at
-install" of issue 14), so later commands start warm; after a ``pip install`` run it by hand. It
-runs the real tasks on small maps in a scratch folder: the AO bake on a map below and one above
-:data:`mrtool.ao.PARALLEL_MIN_TEXELS` (the serial and the threaded kernels) and a preview.
+``~/.cache/mrtool/numba``, :mod:`mrtool.threads`), so the first ``bake-ao`` after an install spends
+25 s or more compiling. ``make venv`` runs this once after installing (the "compile at install" of
+issue 14), so later commands start warm; after a ``pip install`` run it by hand. It runs the real
+AO bake on small maps in a scratch folder: one below and one above
+:data:`mrtool.ao.PARALLEL_MIN_TEXELS` (the serial and the threaded kernels). The preview's kernels
+are C, compiled by the package build (mrtool/_native/), and need no warming.
 """
 
 from __future__ import annotations
@@ -20,8 +21,7 @@ def warm(stream=sys.stderr) -> float:
     """Compile (or load) every kernel the commands use; returns the seconds it took."""
     from .. import ao, threads
     from . import ao as ao_task
-    from . import combine, preview, synth
-    from . import derive as derive_task
+    from . import synth
 
     threads.configure(None)
     t0 = time.perf_counter()
@@ -34,11 +34,6 @@ def warm(stream=sys.stderr) -> float:
             synth.synth("noise", p(f"d{size}.png"), size=size)
             ao_task.bake_ao(p(f"d{size}.png"), p(f"a{size}.png"), depth_scale=0.05)
             print(f"mrtool.tasks.warm: AO kernels for {size}x{size} ready ({time.perf_counter() - t0:.1f} s)", file=stream)
-        derive_task.normals(p(f"d{big}.png"), p("n.png"), depth_scale=0.05)
-        combine.pack(p("r.png"), normal=p("n.png"), depth=p(f"d{big}.png"), ao=p(f"a{big}.png"), depth_scale=0.05)
-        for mesh in ("plane", "teapot"):
-            preview.preview(p("r.png"), p(f"pv_{mesh}.png"), mesh=mesh, size=(24, 24))
-        print(f"mrtool.tasks.warm: preview kernels ready ({time.perf_counter() - t0:.1f} s)", file=stream)
     return time.perf_counter() - t0
 
 
