@@ -123,3 +123,31 @@ def test_task_is_deterministic_and_records_no_folders(relief, tmp_path):
     params = io.read_image(a).metadata["params"]
     assert str(tmp_path) not in str(params) and str(relief.parent) not in str(params)
     assert params["layers"] == [f"{relief.name}:wn=0.5,wd=0.5,tile=1.5"]
+
+
+def _modules_after(args, cwd) -> set[str]:
+    """The modules a fresh interpreter has imported after running ``mrtool ARGS`` (in ``cwd``)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom mrtool.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n"
+            "    assert not e.code, e.code\nprint(' '.join(sorted(sys.modules)))\n")
+    out = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True,
+                         cwd=cwd, check=True).stdout
+    return set(out.split("\n")[-2].split())
+
+
+@pytest.mark.parametrize("mesh", ["plane", "teapot"])
+def test_a_preview_imports_only_what_it_needs(relief, tmp_path, mesh):
+    """Issue 14: the kernels are C (no numba, nothing compiled); the built-in meshes need no trimesh
+    (only reading an OBJ does) and no scipy; without AO and shadows nothing of mrtool.ao loads,
+    while a horizon-shadowed preview does need it (it bakes the horizon map)."""
+    plain = _modules_after(["preview", relief, "-o", "a.png", "--size", "16x16", "--mesh", mesh,
+                            "--no-ao", "--no-shadows"], tmp_path)
+    assert {"mrtool._native.relief", "mrtool._native.raster"} <= plain
+    assert not {"numba", "scipy", "trimesh", "mrtool.ao"} & plain
+    default = _modules_after(["preview", relief, "-o", "b.png", "--size", "16x16", "--mesh", mesh], tmp_path)
+    assert not {"numba", "scipy", "trimesh"} & default
+    horizon = _modules_after(["preview", relief, "-o", "c.png", "--size", "16x16", "--mesh", mesh,
+                              "--shadows", "horizon"], tmp_path)
+    assert "mrtool.ao" in horizon and "trimesh" not in horizon

@@ -50,6 +50,7 @@ TARGETS_CPU_S = {
     "combine two 256": 0.3,
     "derive 512": 0.3,
     "info 64": 0.15,
+    "preview 512 teapot": 0.5,
 }
 #: The issue's target for the first bake-ao after an install (empty kernel cache).
 FIRST_BAKE_TARGET_S = 2.0
@@ -96,6 +97,7 @@ COMMANDS = [
     ("preview 64x64 of 256", ["preview", "r256a.png", "-o", "pv.png", "--size", "64x64"]),
     ("preview 64x64 of 256, --no-ao --no-shadows", ["preview", "r256a.png", "-o", "pvn.png", "--size", "64x64",
                                                     "--no-ao", "--no-shadows"]),
+    ("preview 512 teapot", ["preview", "r256a.png", "-o", "pvt.png", "--mesh", "teapot"]),
 ]
 
 
