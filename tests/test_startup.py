@@ -86,3 +86,22 @@ def test_warm_runs_every_kernel_path():
     assert warm(out) > 0
     text = out.getvalue()
     assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text and "preview kernels" in text
+
+
+def test_openblas_one_thread_unless_set(mrtool, tmp_path):
+    """The CLI starts OpenBLAS with one thread (its spinning pool costs 0.06 s of CPU per command),
+    before numpy loads, and keeps a count the user set."""
+    import os
+    import subprocess
+    import sys
+
+    _small_inputs(mrtool, tmp_path)
+    code = ("import os, sys; from mrtool.cli import main\n"
+            "try:\n    main(['info', 'd.png'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'))\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "1"
+    env["OPENBLAS_NUM_THREADS"] = "3"
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "3"

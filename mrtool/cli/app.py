@@ -18,6 +18,9 @@ from .options import say
 
 _DEBUG = False
 
+#: OpenBLAS's thread count (read once, when numpy or scipy loads their OpenBLAS).
+OPENBLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
+
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, "--version", prog_name="mrtool", message="%(prog)s %(version)s")
@@ -35,6 +38,10 @@ def cli(threads, max_pixels, debug):
     """
     global _DEBUG
     _DEBUG = debug
+    # Before numpy loads: OpenBLAS starts one spinning thread per core at load time, 0.06 s of CPU
+    # in every command that imports numpy (docs/architecture.md "Start-up"); mrtool's own work
+    # does no BLAS-sized products, so one thread is enough. A value the user set is kept.
+    os.environ.setdefault(OPENBLAS_THREADS_ENV, "1")
     from .. import threads as thread_rule
 
     try:
