@@ -6,8 +6,14 @@ All functions take arrays (and the :class:`mrtool.io.Image` record) and return p
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy is imported inside the functions that need it: `mrtool info` describes a file from
+# OpenImageIO's statistics (mrtool.io.ImageStats) and imports numpy only to guess the kind of a
+# 3- or 4-channel file that records none (docs/architecture.md "Start-up").
 
 #: A map tiles when the jump across its wrap-around border is no larger than this many times its
 #: typical jump between neighbouring interior rows/columns. Real tileable photos measure 0.8-1.3;
@@ -22,7 +28,12 @@ NORMAL_UP_FRACTION = 0.98
 
 
 def channel_stats(pixels: np.ndarray, channels) -> list[dict]:
-    """Per channel: min, max, mean over finite values, and the NaN and Inf counts."""
+    """Per channel: min, max, mean over finite values, and the NaN and Inf counts.
+
+    The array form; ``mrtool info`` gets the same figures from OpenImageIO without numpy
+    (:meth:`mrtool.io.ImageStats.channel_stats`, checked against this in tests/test_inspect.py)."""
+    import numpy as np
+
     out = []
     for i, name in enumerate(channels):
         plane = pixels[:, :, i]
@@ -39,6 +50,51 @@ def channel_stats(pixels: np.ndarray, channels) -> list[dict]:
     return out
 
 
+class ArrayStats:
+    """The statistics :func:`describe` needs, computed with numpy from an :class:`mrtool.io.Image`
+    (or any object with ``pixels``, ``channels``, ``pixel_type``, ``colorspace``, ``metadata``,
+    ``path``). :class:`mrtool.io.ImageStats` offers the same methods from OpenImageIO for ``mrtool
+    info``; this is the reference the tests hold it to."""
+
+    def __init__(self, image):
+        import numpy as np
+
+        self.image = image
+        self.pixels_array = np.asarray(image.pixels)
+        self.height, self.width, self.nchannels = self.pixels_array.shape
+        for key in ("channels", "pixel_type", "colorspace", "metadata", "path"):
+            setattr(self, key, getattr(image, key, "" if key != "metadata" else {}))
+        self._finite = None
+
+    def channel_stats(self) -> list[dict]:
+        return channel_stats(self.pixels_array, self.channels)
+
+    def mean_abs_diff(self, axis: int, a0: int, b0: int, count: int = 1) -> float:
+        """Mean over ``count`` lines (rows for axis 0, columns for axis 1) and all channels of
+        |line a0 + k - line b0 + k|, non-finite values as 0, in float64."""
+        import numpy as np
+
+        if self._finite is None:
+            p = self.pixels_array
+            self._finite = np.where(np.isfinite(p), p, 0.0).astype(np.float64)
+        p = self._finite
+        a = np.take(p, range(a0, a0 + count), axis=axis)
+        b = np.take(p, range(b0, b0 + count), axis=axis)
+        return float(np.mean(np.abs(a - b)))
+
+    def levels_used(self, channel: int, levels: int) -> int:
+        """Distinct values of round(v * levels) in one channel (integer files hold no NaN)."""
+        # by sorting (np.unique would import numpy.ma, 10 ms of start-up)
+        import numpy as np
+
+        plane = self.pixels_array[:, :, channel]
+        v = np.sort(np.round(plane * np.float64(levels)), axis=None)
+        return int(v.size and 1 + np.count_nonzero(v[1:] != v[:-1]))
+
+    def read_pixels(self) -> np.ndarray:
+        return self.pixels_array
+
+
 def seam_score(pixels: np.ndarray) -> dict:
     """How well an image tiles: the mean absolute jump across the wrap-around border divided by the
     jump between the neighbouring interior rows (or columns) on either side of it.
@@ -50,19 +106,27 @@ def seam_score(pixels: np.ndarray) -> dict:
     "score": max, "tiles": bool}``; ratios near 1 mean the border is no different from the inside.
     A constant image scores 1; non-finite values are ignored; an axis under 3 texels scores 1.
     """
-    p = np.where(np.isfinite(pixels), pixels, 0.0).astype(np.float64)
+    import numpy as np
+
+    return seam_score_of(ArrayStats(_Pixels(np.asarray(pixels))))
+
+
+class _Pixels:
+    def __init__(self, pixels):
+        self.pixels = pixels
+        self.channels = tuple(f"C{i}" for i in range(pixels.shape[2]))
+
+
+def seam_score_of(stats) -> dict:
+    """:func:`seam_score` from an :class:`ArrayStats` or :class:`mrtool.io.ImageStats`."""
 
     def ratio(axis: int) -> float:
-        n = p.shape[axis]
+        n = stats.height if axis == 0 else stats.width
         if n < 3:
             return 1.0
-
-        def jump(i, j):
-            return float(np.mean(np.abs(np.take(p, i, axis=axis) - np.take(p, j, axis=axis))))
-
-        border = jump(0, n - 1)
-        beside = 0.5 * (jump(0, 1) + jump(n - 2, n - 1))
-        overall = float(np.mean(np.abs(np.diff(p, axis=axis))))
+        border = stats.mean_abs_diff(axis, 0, n - 1)
+        beside = 0.5 * (stats.mean_abs_diff(axis, 0, 1) + stats.mean_abs_diff(axis, n - 2, n - 1))
+        overall = stats.mean_abs_diff(axis, 0, 1, n - 1)
         denom = max(beside, 0.5 * overall)
         if denom <= 1e-12:
             return 1.0 if border <= 1e-12 else math.inf
@@ -74,6 +138,16 @@ def seam_score(pixels: np.ndarray) -> dict:
     return {"horizontal": horizontal, "vertical": vertical, "score": score, "tiles": score < SEAM_TILES_BELOW}
 
 
+def kind_without_pixels(metadata: dict, channels) -> str | None:
+    """What :func:`guess_kind` answers without looking at pixels: the recorded ``mrtool:kind``, or
+    ``grey`` for one channel (or grey + alpha); None when the pixels must decide."""
+    if "kind" in metadata:
+        return metadata["kind"]
+    if len(channels) == 1 or (len(channels) == 2 and channels[1] == "A"):
+        return "grey"
+    return None
+
+
 def guess_kind(image) -> str:
     """The kind of map an image looks like: the recorded ``mrtool:kind`` if any, else a guess.
 
@@ -81,13 +155,14 @@ def guess_kind(image) -> str:
     decode to unit vectors with z > 0 -> ``normal``; 1 channel -> ``grey`` (depth, height or AO: the
     pixels alone cannot tell); anything else -> ``color``.
     """
-    if "kind" in image.metadata:
-        return image.metadata["kind"]
+    known = kind_without_pixels(image.metadata, image.channels)
+    if known is not None:
+        return known
+    import numpy as np
+
     p = image.pixels
     nch = p.shape[2]
     finite = np.all(np.isfinite(p))
-    if nch == 1 or (nch == 2 and image.channels[1] == "A"):
-        return "grey"
     if not finite:
         return "color"
     if nch == 3 and float(np.ptp(p, axis=2).max()) <= 8 / 255:
@@ -113,27 +188,27 @@ def quantisation_step(pixel_type: str) -> float | None:
     return {"uint8": 1 / 255, "uint16": 1 / 65535}.get(pixel_type)
 
 
-def depth_quantisation(image, kind: str) -> dict | None:
+def depth_quantisation(image, kind: str, stats=None) -> dict | None:
     """How an integer depth channel bands the relief (issue 4), or None (float file, no depth).
 
     For depth, height, relief and meta-relief maps stored as 8 or 16 bits: ``levels_used`` (distinct
     depth values), and with a recorded ``depth_scale`` S, ``step`` = one level in tile widths
     (S / 255 or S / 65535) and ``step_texels`` = the same in texels of this map's width. Relief
     mapping and every normal or AO made from depth see each level as a step (docs/combine.md).
+    ``stats``: the image's :class:`ArrayStats` or :class:`mrtool.io.ImageStats` (default: an
+    ArrayStats of ``image``).
     """
     step = quantisation_step(image.pixel_type)
     if step is None or kind not in ("depth", "height", "relief", "meta-relief"):
         return None
-    p = image.pixels
-    plane = p[:, :, 3] if kind in ("relief", "meta-relief") and p.shape[2] == 4 else p[:, :, 0]
-    # distinct levels by sorting (np.unique would import numpy.ma, 10 ms of `mrtool info`'s start-up);
-    # integer files hold no NaN
-    levels = np.sort(np.round(plane / step), axis=None)
-    out = {"levels_used": int(levels.size and 1 + np.count_nonzero(levels[1:] != levels[:-1]))}
+    if stats is None:
+        stats = ArrayStats(image)
+    channel = 3 if kind in ("relief", "meta-relief") and stats.nchannels == 4 else 0
+    out = {"levels_used": stats.levels_used(channel, round(1 / step))}
     scale = image.metadata.get("depth_scale")
     if isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0:
         out["step"] = float(scale) * step
-        out["step_texels"] = float(scale) * step * p.shape[1]
+        out["step_texels"] = float(scale) * step * stats.width
     return out
 
 
@@ -148,7 +223,7 @@ def kind_note(image, kind: str) -> str | None:
     if kind == "horizon":
         degs = params.get("channels_deg")
         if degs is None:
-            degs = [round(a) % 360 for a in params.get("azimuths_deg", [45 * i for i in range(image.pixels.shape[2])])]
+            degs = [round(a) % 360 for a in params.get("azimuths_deg", [45 * i for i in range(len(image.channels))])]
         which = ", ".join(f"{c} = {d} deg" for c, d in zip(image.channels, degs, strict=False))
         part = f" (part {params['part']} of 2)" if "part" in params else ""
         return f"horizon map{part}: sin(horizon elevation) at azimuths from +s, {which}"
@@ -158,28 +233,53 @@ def kind_note(image, kind: str) -> str | None:
     return None
 
 
+def shown_colorspace(image) -> str:
+    """The colour space ``mrtool info`` reports: OpenImageIO's name, except for a data map mrtool
+    wrote (its ``mrtool:kind`` is not ``color``), which holds plain numbers: "" then. OpenImageIO
+    reads every PNG without a colour chunk as ``srgb_rec709_scene``, and mrtool writes data maps
+    without one (docs/conventions.md), so that name would be a default, not a tag."""
+    kind = image.metadata.get("kind")
+    if "version" in image.metadata and kind is not None and kind != "color":
+        return ""
+    return image.colorspace
+
+
 def describe(image) -> dict:
-    """Everything ``mrtool info`` prints, as a JSON-ready dict."""
-    h, w, c = image.pixels.shape
-    stats = channel_stats(image.pixels, image.channels)
-    seam = seam_score(image.pixels)
+    """Everything ``mrtool info`` prints, as a JSON-ready dict.
+
+    ``image``: an :class:`mrtool.io.ImageStats` (what ``mrtool info`` reads: no numpy unless the kind
+    must be guessed from the pixels) or an :class:`mrtool.io.Image` (numpy, :class:`ArrayStats`)."""
+    stats = image if hasattr(image, "mean_abs_diff") else ArrayStats(image)
+    channel = stats.channel_stats()
+    seam = seam_score_of(stats)
     step = quantisation_step(image.pixel_type)
-    kind = guess_kind(image)
+    kind = kind_without_pixels(image.metadata, image.channels)
+    if kind is None:
+        kind = guess_kind(_Guess(stats))
     return {
         "path": image.path,
-        "width": w,
-        "height": h,
+        "width": stats.width,
+        "height": stats.height,
         "channels": list(image.channels),
         "pixel_type": image.pixel_type,
-        "colorspace": image.colorspace,
+        "colorspace": shown_colorspace(image),
         "kind": kind,
-        "stats": stats,
-        "nan": sum(s["nan"] for s in stats),
-        "inf": sum(s["inf"] for s in stats),
+        "stats": channel,
+        "nan": sum(s["nan"] for s in channel),
+        "inf": sum(s["inf"] for s in channel),
         "seam": seam,
         # Storing a value rounds it by at most half a step (depth banding for 8-bit files).
         "quantisation_error": step / 2 if step else 0.0,
-        "depth_quantisation": depth_quantisation(image, kind),
+        "depth_quantisation": depth_quantisation(image, kind, stats),
         "metadata": image.metadata,
         "note": kind_note(image, kind),
     }
+
+
+class _Guess:
+    """What guess_kind reads, from either statistics source (the pixels read on demand)."""
+
+    def __init__(self, stats):
+        self.pixels = stats.read_pixels()
+        self.channels = stats.channels
+        self.metadata = stats.metadata

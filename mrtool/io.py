@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import tempfile
@@ -339,6 +340,142 @@ def read_image(path) -> Image:
         metadata=_parse_metadata(attribs, path),
         path=path,
     )
+
+
+class ImageStats:
+    """An image file read for statistics only (``mrtool info``): OpenImageIO's ImageBufAlgo computes
+    them, so numpy is never imported unless :meth:`read_pixels` is called (a 64x64 ``info`` then costs
+    about half the CPU; docs/architecture.md "Start-up").
+
+    The header fields are those of :class:`Image` (``channels``, ``pixel_type``, ``colorspace``,
+    ``metadata``, ``path``) plus ``width`` and ``height``. Pixels are held as float32, the values
+    :func:`read_image` returns; the sums below are accumulated in float64 by OpenImageIO.
+    Make one with :func:`read_image_stats`.
+    """
+
+    def __init__(self, buf, channels, pixel_type, colorspace, metadata, path):
+        self._buf = buf
+        self._finite_buf = None
+        self.channels = channels
+        self.pixel_type = pixel_type
+        self.colorspace = colorspace
+        self.metadata = metadata
+        self.path = path
+        spec = buf.spec()
+        self.width, self.height, self.nchannels = spec.width, spec.height, spec.nchannels
+        self._stats = None
+
+    def _pixel_stats(self):
+        if self._stats is None:
+            oiio = _oiio()
+            self._stats = oiio.ImageBufAlgo.computePixelStats(self._buf)
+        return self._stats
+
+    def channel_stats(self) -> list[dict]:
+        """Per channel: ``min``, ``max`` and ``mean`` of the finite values (NaN when there are none),
+        ``nan`` and ``inf`` counts; as :func:`mrtool.inspect.channel_stats` computes them from arrays.
+        min and max are exact; the mean is OpenImageIO's float64 sum over the finite count."""
+        st = self._pixel_stats()
+        out = []
+        for i, name in enumerate(self.channels):
+            n = int(st.finitecount[i])
+            out.append({
+                "channel": name,
+                "min": float(st.min[i]) if n else math.nan,
+                "max": float(st.max[i]) if n else math.nan,
+                "mean": float(st.sum[i]) / n if n else math.nan,
+                "nan": int(st.nancount[i]),
+                "inf": int(st.infcount[i]),
+            })
+        return out
+
+    def _finite(self):
+        """The pixels with NaN and Inf replaced by 0 (the buffer itself when all are finite)."""
+        if self._finite_buf is None:
+            st = self._pixel_stats()
+            if sum(st.nancount) + sum(st.infcount):
+                oiio = _oiio()
+                self._finite_buf = oiio.ImageBufAlgo.fixNonFinite(self._buf, mode=oiio.NONFINITE_BLACK)
+            else:
+                self._finite_buf = self._buf
+        return self._finite_buf
+
+    def _lines(self, axis: int, first: int, stop: int):
+        """Rows (axis 0) or columns (axis 1) [first, stop) as a buffer whose origin is (0, 0)."""
+        oiio = _oiio()
+        w, h = self.width, self.height
+        roi = oiio.ROI(0, w, first, stop, 0, 1, 0, self.nchannels) if axis == 0 else \
+            oiio.ROI(first, stop, 0, h, 0, 1, 0, self.nchannels)
+        return oiio.ImageBufAlgo.cut(self._finite(), roi)
+
+    def mean_abs_diff(self, axis: int, a0: int, b0: int, count: int = 1) -> float:
+        """Mean over ``count`` lines and all channels of |line a0 + k - line b0 + k| (rows for axis 0,
+        columns for axis 1), NaN and Inf counted as 0."""
+        oiio = _oiio()
+        iba = oiio.ImageBufAlgo
+        diff = iba.absdiff(self._lines(axis, a0, a0 + count), self._lines(axis, b0, b0 + count))
+        st = iba.computePixelStats(diff)
+        return sum(st.sum) / max(1, sum(st.finitecount))
+
+    def levels_used(self, channel: int, levels: int) -> int:
+        """How many distinct values of ``round(v * levels)`` channel ``channel`` holds, for an
+        integer file (``levels`` = 255 or 65535): one histogram bin per storage level, so exact."""
+        oiio = _oiio()
+        half = 0.5 / levels
+        counts = oiio.ImageBufAlgo.histogram(self._buf, channel, levels + 1, -half, 1.0 + half)
+        return len(counts) - counts.count(0)
+
+    def read_pixels(self):
+        """float32 (H, W, C) numpy array of the pixels, as :func:`read_image` returns (imports numpy)."""
+        import numpy as np
+
+        oiio = _oiio()
+        px = np.ascontiguousarray(self._buf.get_pixels(oiio.FLOAT), dtype=np.float32)
+        return px.reshape(self.height, self.width, self.nchannels)
+
+
+def read_image_stats(path) -> ImageStats:
+    """Read an image for :class:`ImageStats` (``mrtool info``) without numpy; the same checks and
+    one-line InputErrors as :func:`read_image` (missing, directory, empty, not an image, too big,
+    truncated)."""
+    path = os.fspath(path)
+    _check_readable(path)
+    oiio = _oiio()
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    with _captured_stderr() as noise:
+        buf = oiio.ImageBuf(path, 0, 0, config)
+        spec = buf.spec()
+        header_err = buf.geterror() if buf.has_error else ""
+        err = ""
+        if not header_err:
+            _check_size(path, spec.width, spec.height, spec.nchannels)   # before any pixel
+            try:
+                ok = buf.read(0, 0, True, oiio.FLOAT)
+            except MemoryError:
+                raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
+                                  f"pixels ({spec.nchannels} channels, "
+                                  f"{_gib(spec.width, spec.height, spec.nchannels)} as float)") from None
+            if not ok or buf.has_error:
+                err = buf.geterror() or "read failed"
+        native = buf.nativespec()
+        if header_err or err:
+            while buf.has_error:   # OpenImageIO prints errors left unread when the buffer goes
+                buf.geterror()
+            del buf
+    if header_err:
+        detail = _first_line(header_err) or _first_line(noise[0] if noise else "")
+        raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
+    if err:
+        detail = _first_line(err) or _first_line(noise[0] if noise else "")
+        raise InputError(f"{path}: truncated or corrupt image data ({detail or 'read failed'})")
+    attribs = {a.name: a.value for a in native.extra_attribs}
+    nch = native.nchannels
+    channels = tuple(native.channelnames) or _DEFAULT_CHANNELS.get(nch, ())
+    if len(channels) != nch:
+        channels = tuple(f"C{i}" for i in range(nch))
+    return ImageStats(buf, channels, _pixel_type(native.format), str(attribs.get("oiio:ColorSpace", "") or ""),
+                      _parse_metadata(attribs, path), path)
 
 
 def made_by_mrtool(path) -> bool:

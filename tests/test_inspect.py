@@ -75,3 +75,72 @@ def test_info_text_mentions_metadata(mrtool, tmp_path):
     r = mrtool("info", tmp_path / "p.tif")
     assert r.returncode == 0
     assert "mrtool:kind = depth" in r.stdout and '"synth": "pits"' in r.stdout and "32x32" in r.stdout
+
+
+def _odd_files(folder):
+    """Files that exercise every statistics path: 8/16-bit, half/float, 1-4 channels, NaN and Inf,
+    flat bands (zero jumps), non-square, 2 texels wide."""
+    rng = np.random.default_rng(3)
+    io.write_image(folder / "d16.png", synth.synth("noise", 48), bits="16", metadata={"kind": "depth", "depth_scale": 0.1})
+    io.write_image(folder / "y8.png", rng.random((20, 33), np.float32), bits="8")
+    n = maps.normals_from_depth(synth.synth("bricks", 40), 0.1)
+    io.write_image(folder / "relief.png", maps.pack_relief(n, np.ones((40, 40)), synth.synth("bricks", 40)), bits="16",
+                   metadata={"kind": "relief", "depth_scale": 0.05})
+    io.write_image(folder / "n8.png", maps.encode_normal(n), bits="8")
+    io.write_image(folder / "ya.png", rng.random((9, 2, 2), np.float32), bits="16")
+    bad = rng.standard_normal((17, 13, 3)).astype(np.float32) * 100
+    bad[3, 4, 0], bad[5, 0, 2], bad[16, 12, 1], bad[0, 0, 0] = np.nan, np.inf, -np.inf, np.nan
+    io.write_image(folder / "bad.exr", bad, bits="float")
+    io.write_image(folder / "h.exr", rng.random((8, 8, 4), np.float32), bits="half")
+    io.write_image(folder / "f.tif", rng.random((11, 7), np.float32) - 0.5, bits="float")
+    return sorted(folder.iterdir())
+
+
+def test_openimageio_statistics_match_numpy(tmp_path):
+    """`mrtool info` reads files as io.ImageStats (OpenImageIO's ImageBufAlgo, no numpy): the same
+    description as the numpy reference (inspect.ArrayStats) of the same file. Counts, min, max,
+    levels and the guessed kind exactly; means to float64 rounding; seam jumps to float32 rounding
+    (OpenImageIO subtracts in float32, numpy in float64)."""
+    files = _odd_files(tmp_path) + sorted(p for p in FIXTURES.rglob("*") if p.suffix in (".png", ".jpg"))
+    for f in files:
+        fast = inspect.describe(io.read_image_stats(f))
+        ref = inspect.describe(io.read_image(f))
+        seam_f, seam_r = fast.pop("seam"), ref.pop("seam")
+        stats_f, stats_r = fast.pop("stats"), ref.pop("stats")
+        assert fast == ref, f.name
+        assert seam_f["tiles"] == seam_r["tiles"], f.name
+        for key in ("horizontal", "vertical", "score"):
+            assert seam_f[key] == pytest.approx(seam_r[key], rel=1e-6, abs=1e-12), (f.name, key)
+        for a, b in zip(stats_f, stats_r, strict=True):
+            mean_a, mean_b = a.pop("mean"), b.pop("mean")
+            assert a == pytest.approx(b, nan_ok=True), f.name
+            assert mean_a == pytest.approx(mean_b, rel=1e-12, nan_ok=True), f.name
+
+
+def test_openimageio_jumps_and_levels_hand_worked(tmp_path):
+    """Jumps and levels on a 3x4 16-bit map worked by hand."""
+    levels = np.array([[0, 10, 20, 30], [5, 10, 65535, 30], [0, 0, 0, 1]], np.float64)
+    io.write_image(tmp_path / "h.png", (levels / 65535).astype(np.float32), bits="16")
+    st = io.read_image_stats(tmp_path / "h.png")
+    # rows 0 and 2: |0-0| + |10-0| + |20-0| + |30-1| = 59 levels over 4 texels
+    assert st.mean_abs_diff(0, 0, 2) == pytest.approx(59 / 4 / 65535, rel=1e-6)
+    # columns 0 and 1, all rows: |0-10| + |5-10| + |0-0| = 15 over 3
+    assert st.mean_abs_diff(1, 0, 1) == pytest.approx(15 / 3 / 65535, rel=1e-6)
+    assert st.levels_used(0, 65535) == len(np.unique(levels))
+    s = st.channel_stats()[0]
+    assert (s["min"], s["max"], s["nan"], s["inf"]) == (0.0, 1.0, 0, 0)
+    assert s["mean"] == pytest.approx(levels.mean() / 65535, rel=1e-7)
+
+
+def test_info_colour_space_of_data_maps(mrtool, tmp_path):
+    """A 16-bit data map mrtool wrote has no colour space (OpenImageIO reads any untagged PNG as
+    sRGB); a colour image keeps the name OpenImageIO reports."""
+    assert mrtool("synth", "noise", "--size", "16", "-o", tmp_path / "d.png").returncode == 0
+    r = mrtool("info", tmp_path / "d.png")
+    assert r.returncode == 0 and "colour space (none)" in r.stdout and "srgb" not in r.stdout
+    assert json.loads(mrtool("info", "--json", tmp_path / "d.png").stdout)[0]["colorspace"] == ""
+    io.write_image(tmp_path / "c.png", np.zeros((4, 4, 3), np.float32), bits="8", metadata={"kind": "color"},
+                   colorspace=io.SRGB)
+    assert json.loads(mrtool("info", "--json", tmp_path / "c.png").stdout)[0]["colorspace"] == io.SRGB
+    photo = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    assert json.loads(mrtool("info", "--json", photo).stdout)[0]["colorspace"] == io.read_image(photo).colorspace != ""

@@ -6,6 +6,8 @@ import pytest
 
 from mrtool.bench.startup import heavy_modules_loaded
 
+from .conftest import FIXTURES
+
 
 @pytest.mark.parametrize("args", [["--help"], ["--version"], ["info", "--help"], ["synth", "--help"], ["bench", "--help"]])
 def test_no_heavy_imports(args):
@@ -24,10 +26,17 @@ def _small_inputs(mrtool, folder):
 
 
 def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
-    """`info` (and the other numpy-only commands) import neither numba nor scipy (issue 14)."""
+    """`info` imports no numpy for a map that records its kind (OpenImageIO computes the statistics,
+    mrtool.io.ImageStats), and numpy only to guess the kind of an untagged colour file; the other
+    numpy-only commands import neither numba nor scipy (issue 14)."""
     _small_inputs(mrtool, tmp_path)
     monkeypatch.chdir(tmp_path)
-    assert heavy_modules_loaded(["info", "d.png"]) == ["numpy", "OpenImageIO"]
+    assert heavy_modules_loaded(["info", "d.png"]) == ["OpenImageIO"]
+    assert heavy_modules_loaded(["info", "--json", "d.png"]) == ["OpenImageIO"]
+    photo = FIXTURES / "skimage" / "brick.png"   # one grey channel, no metadata: still no pixels to guess from
+    assert heavy_modules_loaded(["info", str(photo)]) == ["OpenImageIO"]
+    colour = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    assert heavy_modules_loaded(["info", str(colour)]) == ["numpy", "OpenImageIO"]
     assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
 
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 
 def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
-    """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file."""
+    """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file.
+
+    The files are read as :class:`mrtool.io.ImageStats`: OpenImageIO computes the statistics, and
+    numpy is imported only to guess the kind of a 3- or 4-channel file that records none."""
     from .. import inspect, io
 
-    results = [inspect.describe(io.read_image(p)) for p in paths]
+    results = [inspect.describe(io.read_image_stats(p)) for p in paths]
     if against is not None:
         from .derive import against as compare  # issue 6
 
