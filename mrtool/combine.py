@@ -231,7 +231,6 @@ def combine(
     """
     import numpy as np
 
-    from mrtool import ao as ao_lib
     from mrtool.maps import slopes_from_normals
     from mrtool.resample import resample_tiled
 
@@ -296,6 +295,10 @@ def combine(
                 a = np.clip(stack[..., 1], 0.0, 1.0)
                 k = 2
                 if ao_rescale:
+                    from mrtool import (
+                        ao as ao_lib,  # only here and for rebake: --ao multiply bakes nothing
+                    )
+
                     k6 = eq6_factor(u, tile)
                     a = np.clip(np.asarray(ao_lib.rescale_ao(a, k6), np.float32), 0, 1)
                 if ao_acc is None:
@@ -332,6 +335,8 @@ def combine(
 
         normal = np.asarray(normals_from_depth(depth, depth_scale), np.float32)
     if ao == "rebake":
+        from mrtool import ao as ao_lib
+
         ao_map = np.asarray(
             ao_lib.bake_ao(depth, depth_scale, directions=ao_directions, filtered=ao_filtered),
             np.float32,

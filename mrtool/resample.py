@@ -23,8 +23,9 @@ Filtering is separable. Along an axis, one output step covers ``a = tile * n / N
 Both kernels have negative lobes: a sharp step overshoots by a few percent. Callers clip values
 with a fixed range (depth, AO) after resampling.
 
-The filter is applied as two sparse matrices (N x n, columns then rows), so the cost is
-O(taps * pixels) and whole tile factors, fractional ones and different sizes are one code path.
+The filter is applied as taps (per output line, the layer lines and their weights; columns, then
+rows), one small matrix-vector product per output line, so the cost is O(taps * pixels) and whole
+tile factors, fractional ones and different sizes are one code path.
 """
 
 from __future__ import annotations
@@ -74,13 +75,12 @@ def axis_positions(n_out: int, n_in: int, tile: float, *, flip: bool):
     return p
 
 
-def axis_weights(n_out: int, n_in: int, tile: float, *, flip: bool):
-    """Sparse (n_out x n_in) matrix of filter weights for one axis; rows sum to 1.
-
-    Indices wrap modulo ``n_in`` (toroidal); a tap that wraps onto an index already used adds to it.
+def axis_taps(n_out: int, n_in: int, tile: float, *, flip: bool):
+    """One axis's filter as taps: ``(idx, w)``, (n_out, taps) layer indices (wrapped modulo
+    ``n_in``: toroidal) and float32 weights whose rows sum to 1; None when every output texel is
+    the layer's mean (below). A tap that wraps onto an index already used simply adds to it.
     """
     import numpy as np
-    import scipy.sparse as sp
 
     p = axis_positions(n_out, n_in, tile, flip=flip)
     a = tile * n_in / n_out
@@ -89,7 +89,7 @@ def axis_weights(n_out: int, n_in: int, tile: float, *, flip: bool):
         # the wrapped taps, is flat to within its response at >= 1 cycle per footprint (Lanczos-3:
         # 0.003), so every output texel is the layer's mean. This also bounds the taps (and memory)
         # for absurd tile factors.
-        return sp.csr_matrix(np.full((n_out, n_in), 1.0 / n_in, np.float32))
+        return None
     if a <= 1.0:
         scale, radius, kernel = 1.0, KEYS_RADIUS, keys_kernel
     else:
@@ -99,11 +99,27 @@ def axis_weights(n_out: int, n_in: int, tile: float, *, flip: bool):
     idx = first[:, None] + np.arange(taps, dtype=np.int64)[None, :]
     w = kernel((idx - p[:, None]) / scale)
     w /= w.sum(axis=1, keepdims=True)
-    rows = np.repeat(np.arange(n_out, dtype=np.int64), taps)
-    m = sp.coo_matrix(
-        (w.ravel().astype(np.float32), (rows, (idx % n_in).ravel())), shape=(n_out, n_in)
-    )
-    return m.tocsr()  # duplicates (wrapped taps) are summed here
+    return idx % n_in, w.astype(np.float32)
+
+
+def _filter_rows(x, n_out: int, tile: float, *, flip: bool):
+    """``x`` (n, M) float32, each row a layer line, filtered onto ``n_out`` rows: per output row
+    the weighted sum of its taps' rows (one small matrix-vector product each; numpy only, where
+    scipy.sparse cost 0.18 s of every combine's start-up)."""
+    import numpy as np
+
+    taps = axis_taps(n_out, x.shape[0], tile, flip=flip)
+    if taps is None:
+        mean = x.mean(axis=0, dtype=np.float64).astype(np.float32)
+        return np.ascontiguousarray(np.broadcast_to(mean, (n_out, x.shape[1])))
+    idx, w = taps
+    n, k = x.shape[0], idx.shape[1]
+    out = np.empty((n_out, x.shape[1]), np.float32)
+    for j in range(n_out):
+        first = int(idx[j, 0])   # the taps are consecutive lines modulo n: a view unless they wrap
+        lines = x[first:first + k] if first + k <= n else x[idx[j]]
+        np.matmul(w[j], lines, out=out[j])
+    return out
 
 
 def _integer_shift(n_out: int, n_in: int, tile: float, *, flip: bool):
@@ -147,19 +163,17 @@ def resample_tiled(img, out_shape: tuple[int, int], tile: float = 1.0):
     h, w, c = arr.shape
 
     # Columns first, on the layer's own rows: the only transposed array is (h, W, C), never the
-    # (H, W, C) output, whose rows then come straight out of one sparse product (or a row gather).
+    # (H, W, C) output, whose rows then come straight out of one filter pass (or a row gather).
     cols = _integer_shift(big_w, w, tile, flip=False)
     if cols is not None:
         tmp = arr[:, cols]
     else:
-        ax = axis_weights(big_w, w, tile, flip=False)
         t2 = np.ascontiguousarray(arr.transpose(1, 0, 2)).reshape(w, h * c)
-        tmp = np.ascontiguousarray((ax @ t2).reshape(big_w, h, c).transpose(1, 0, 2))
+        tmp = np.ascontiguousarray(_filter_rows(t2, big_w, tile, flip=False).reshape(big_w, h, c).transpose(1, 0, 2))
     rows = _integer_shift(big_h, h, tile, flip=True)
     if rows is not None:
         out = tmp[rows]
     else:
-        ay = axis_weights(big_h, h, tile, flip=True)
-        out = (ay @ tmp.reshape(h, big_w * c)).reshape(big_h, big_w, c)
+        out = _filter_rows(tmp.reshape(h, big_w * c), big_h, tile, flip=True).reshape(big_h, big_w, c)
     out = np.ascontiguousarray(out, dtype=np.float32)
     return out[:, :, 0] if squeeze else out

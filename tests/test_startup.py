@@ -114,3 +114,31 @@ def test_openblas_one_thread_unless_set(mrtool, tmp_path):
     env["OPENBLAS_NUM_THREADS"] = "3"
     got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
     assert got.stdout.strip().splitlines()[-1] == "3"
+
+
+def _modules_after(args, cwd) -> set[str]:
+    """Every module a fresh interpreter holds after running ``mrtool ARGS`` in ``cwd``."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mrtool.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(' '.join(sorted(sys.modules)))\n")
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True, text=True, check=True).stdout
+    return set(out.split("\n")[-2].split())
+
+
+def test_combine_multiply_bakes_and_imports_nothing_it_does_not_need(mrtool, tmp_path):
+    """`combine --ao multiply` (the default) of a tiled layer imports neither scipy (the resampler is
+    numpy: scipy.sparse cost 0.18 s) nor the AO module, nor numba (issue 14)."""
+    for name in ("a", "b"):
+        assert mrtool("synth", "bricks", "--size", "32", "-o", tmp_path / f"d{name}.png").returncode == 0
+        assert mrtool("normals", tmp_path / f"d{name}.png", "-o", tmp_path / f"n{name}.png",
+                      "--depth-scale", "0.05").returncode == 0
+        assert mrtool("pack", "--normal", tmp_path / f"n{name}.png", "--depth", tmp_path / f"d{name}.png",
+                      "--depth-scale", "0.05", "-o", tmp_path / f"r{name}.png").returncode == 0
+    mods = _modules_after(["combine", "ra.png", "rb.png:wn=0.5,wd=0.5,tile=2", "-o", "c.png"], tmp_path)
+    assert "mrtool.resample" in mods and "numpy" in mods   # it did resample
+    assert not {"scipy", "numba", "mrtool.ao", "mrtool._ao_kernels"} & mods
+    mods = _modules_after(["combine", "ra.png", "rb.png:tile=3", "--ao", "min", "-o", "c.png"], tmp_path)
+    assert not {"scipy", "numba", "mrtool.ao"} & mods
