@@ -295,9 +295,8 @@ def combine(
                 a = np.clip(stack[..., 1], 0.0, 1.0)
                 k = 2
                 if ao_rescale:
-                    from mrtool import (
-                        ao as ao_lib,  # only here and for rebake: --ao multiply bakes nothing
-                    )
+                    # mrtool.ao only here and for rebake: --ao multiply bakes nothing
+                    from mrtool import ao as ao_lib
 
                     k6 = eq6_factor(u, tile)
                     a = np.clip(np.asarray(ao_lib.rescale_ao(a, k6), np.float32), 0, 1)
