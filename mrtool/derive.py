@@ -13,7 +13,9 @@ high-pass. Albedo variation and key-light shading are what it gets wrong (docs/d
 key light whose direction is known is integrated back (``shading_signal``, ``--light``).
 
 Band sizes are fractions of the tile, not texels, so the same photo at 512 or 2048 texels gives
-the same relief. Filters run in the frequency domain: the DFT on the torus (the texture tiles),
+the same relief; the tile is the photo's fundamental period (``fundamental_period``: the whole
+photo, unless it repeats exactly), so a photo tiled 2 x 2 gives exactly the relief of one tile,
+tiled 2 x 2. Filters run in the frequency domain: the DFT on the torus (the texture tiles),
 or the DCT-II with ``wrap=False``, which is filtering with the photo mirrored at its borders
 (half-sample symmetric extension). The four ``BANDS`` (``decompose``, ``--detail``) are pairs of
 the eight.
@@ -214,15 +216,64 @@ def band_weights(detail=None, preset=None):
 
 # ----------------------------------------------------------------------------- bands
 
-def _frequency_sq(shape, wrap):
+#: Two texels count as equal in ``fundamental_period`` when they differ by at most this (values
+#: in [0, 1]): decoded 8- or 16-bit copies are exactly equal, float rounding is far below it, and
+#: a repeat that was re-encoded lossily (JPEG) is not a repeat.
+PERIOD_TOLERANCE = 1e-6
+
+
+def _prime_factors(n):
+    out, q = [], 2
+    while q * q <= n:
+        while n % q == 0:
+            out.append(q)
+            n //= q
+        q += 1
+    return out + ([n] if n > 1 else [])
+
+
+def fundamental_period(x, *, tolerance=PERIOD_TOLERANCE):
+    """(py, px): the smallest periods, in texels, with which the (H, W[, C]) image x repeats
+    exactly on the torus; (H, W) for an image that does not repeat (every photo that is not a
+    tiling of a smaller one).
+
+    This is derive's *tile*: every size in tile widths (bands, plateau radius) is a fraction of the
+    fundamental period and the depth is normalised over one period, so a photo tiled n x m
+    gives exactly the relief of one tile, tiled n x m, while the same photo at another resolution
+    still gives the same relief (both tested). The periods of x that divide H form the multiples
+    of the fundamental one, so dividing H by each prime factor while x still repeats finds it.
+    """
+    import numpy as np
+
+    x = np.asarray(x, dtype=np.float32)
+    out = []
+    for axis in (0, 1):
+        n = x.shape[axis]
+        p = n
+        for q in dict.fromkeys(_prime_factors(n)):
+            while p % q == 0:
+                c = p // q
+                a = np.moveaxis(x, axis, 0)
+                # cheap rejection on a few lines first, then every texel
+                if (np.abs(a[c:c + 1] - a[:1]).max() > tolerance
+                        or np.abs(a[c:] - a[:n - c]).max() > tolerance):
+                    break
+                p = c
+        out.append(p)
+    return tuple(out)
+
+
+def _frequency_sq(shape, wrap, period=None):
     """Squared frequency (cycles per tile) on the transform's grid, float32 (plenty for a transfer
-    function): the rfft grid of the torus with ``wrap``, else the DCT-II's (k / 2)."""
+    function): the rfft grid of the torus with ``wrap``, else the DCT-II's (k / 2). period: the
+    tile in texels, (py, px) (``fundamental_period``; None: the whole image)."""
     import numpy as np
 
     h, w = shape
     if wrap:
-        fy = np.fft.fftfreq(h, 1.0 / h)[:, None]
-        fx = np.fft.rfftfreq(w, 1.0 / w)[None, :]
+        py, px = (h, w) if period is None else period
+        fy = np.fft.fftfreq(h)[:, None] * py
+        fx = np.fft.rfftfreq(w)[None, :] * px
     else:
         fy = (np.arange(h) / 2.0)[:, None]
         fx = (np.arange(w) / 2.0)[None, :]
@@ -300,7 +351,8 @@ def relief_signal(lum, weights, *, wrap=True):
 #: apart, band i between G(sigma[i-1]) and G(sigma[i]) (sigma[-1] = 0: the image itself), sigma
 #: in tile widths: 1/512 to 1/4 tile, 0.5 to 64 texels at 256, 1 to 128 at 512. What is coarser
 #: than the last one (about one cycle per tile) is illumination fall-off and is dropped. Sizes
-#: follow the tile, not the texel, so the same photo at 512 or 2048 texels gives the same relief.
+#: follow the tile (``fundamental_period``), not the texel, so the same photo at 512 or 2048
+#: texels gives the same relief, and a photo tiled 2 x 2 the tiled relief.
 #: (Sizes that follow the photo's own feature scale instead -- 1 / the median frequency of its
 #: power spectrum -- were measured too: 0.463 against 0.471 mean r on validation; docs/derive.md.)
 HEIGHT_SIGMA_TILE = tuple(2.0**k / 512.0 for k in range(8))
@@ -358,12 +410,13 @@ def colour_channels(pixels, *, srgb=True, levels=None, channels=HEIGHT_CHANNELS)
     return np.stack(out, axis=-1).astype(np.float32)
 
 
-def _height_transfers(shape, wrap):
+def _height_transfers(shape, wrap, period=None):
     """Transfer functions of the ``HEIGHT_SIGMA_TILE`` bands on the transform's grid (frequencies
-    in cycles per tile, as ``_gaussians``): list of 8 arrays, finest first."""
+    in cycles per tile, as ``_gaussians``; period as ``_frequency_sq``): list of 8 arrays, finest
+    first."""
     import numpy as np
 
-    f2 = _frequency_sq(shape, wrap)
+    f2 = _frequency_sq(shape, wrap, period)
     prev = np.float32(1.0)
     out = []
     for s in HEIGHT_SIGMA_TILE:
@@ -373,14 +426,15 @@ def _height_transfers(shape, wrap):
     return out
 
 
-def height_bands(chans, *, wrap=True):
+def height_bands(chans, *, wrap=True, period=None):
     """The eight bands of each channel: (H, W, C * 8) float32, channel-major (channel c's band b
-    at c * 8 + b). chans: (H, W, C) from ``colour_channels``."""
+    at c * 8 + b). chans: (H, W, C) from ``colour_channels``; period: the tile in texels
+    (``fundamental_period``; None: the whole image)."""
     import numpy as np
 
     chans = np.asarray(chans, dtype=np.float32)
     shape = chans.shape[:2]
-    ts = _height_transfers(shape, wrap)
+    ts = _height_transfers(shape, wrap, period if wrap else None)
     out = []
     for c in range(chans.shape[2]):
         spec = _forward(chans[..., c], wrap)
@@ -388,13 +442,14 @@ def height_bands(chans, *, wrap=True):
     return np.stack(out, axis=-1).astype(np.float32)
 
 
-def height_signal(chans, weights, *, wrap=True):
+def height_signal(chans, weights, *, wrap=True, period=None):
     """The linear height estimate (H, W) float32, high = high: the sum over channels c and bands b
     of weights[c, b] * band_cb (``height_bands``), i.e. one linear filter per channel.
 
     chans: (H, W, C) (``colour_channels``); weights: (C, 8) array-like. One forward transform per
     channel with a non-zero weight and one inverse: the bands are linear, so their weighted
-    transfer functions are summed first.
+    transfer functions are summed first. period: the tile in texels (``fundamental_period``; None:
+    the whole image; only with ``wrap``).
     """
     import numpy as np
 
@@ -403,7 +458,7 @@ def height_signal(chans, weights, *, wrap=True):
     shape = chans.shape[:2]
     if wts.shape != (chans.shape[2], len(HEIGHT_SIGMA_TILE)):
         raise UsageError(f"height weights must be ({chans.shape[2]}, {len(HEIGHT_SIGMA_TILE)}), got {wts.shape}")
-    ts = _height_transfers(shape, wrap)
+    ts = _height_transfers(shape, wrap, period if wrap else None)
     total = None
     for c in range(chans.shape[2]):
         if not np.any(wts[c]):
@@ -425,7 +480,7 @@ def height_signal(chans, weights, *, wrap=True):
 LIGHT_REGULARISATION = 0.2
 
 
-def shading_signal(lum, azimuth_deg, *, wrap=True):
+def shading_signal(lum, azimuth_deg, *, wrap=True, period=None):
     """Height (H, W) float32, zero mean, whose slope away from a key light is the photo's shading.
 
     Under a directional light, a wall facing the light is bright: luminance ~ -dh/dl (l the
@@ -435,7 +490,8 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
     azimuth_deg: where the light comes from, counter-clockwise from +s: 0 = from the right,
     90 = from the top (+t), 135 = upper left. wrap=False mirrors the photo (2x2 symmetric
     extension) first; the mirrored copies are lit from the mirrored side, which disturbs a
-    border strip, so prefer tiling photos for this.
+    border strip, so prefer tiling photos for this. period: the tile in texels
+    (``fundamental_period``; None: the whole image; only with ``wrap``).
     """
     import numpy as np
     import scipy.fft as sfft
@@ -445,8 +501,9 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
     x = lum if wrap else np.block([[lum, lum[:, ::-1]], [lum[::-1, :], lum[::-1, ::-1]]])
     hh, ww = x.shape
     # Frequencies in cycles per tile (the tile is the original h x w, even when mirrored).
-    ky = np.fft.fftfreq(hh, 1.0 / hh)[:, None] * (h / hh)
-    kx = np.fft.rfftfreq(ww, 1.0 / ww)[None, :] * (w / ww)
+    py, px = (h, w) if period is None or not wrap else period
+    ky = np.fft.fftfreq(hh)[:, None] * py
+    kx = np.fft.rfftfreq(ww)[None, :] * px
     a = math.radians(float(azimuth_deg))
     # t grows towards row 0, so the t-frequency of a row frequency ky is -ky.
     kl = 2.0 * np.pi * (kx * math.cos(a) - ky * math.sin(a))
@@ -460,20 +517,23 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
     return np.ascontiguousarray(out[:h, :w], dtype=np.float32)
 
 
-def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES):
+def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES, period=None):
     """Height-like signal -> depth (H, W) float32 in [0, 1]: the high percentile maps to 0 (top),
     the low one to 1 (deepest), the tails are clipped; ``invert`` swaps them.
 
     When the percentiles coincide (a constant image with a few odd texels) the extremes are used
-    instead; a constant signal gives depth 0 everywhere (a flat map).
+    instead; a constant signal gives depth 0 everywhere (a flat map). period: (py, px), the
+    percentiles are taken over the first py x px texels (one tile of a repeating signal: the same
+    values, so a tiled signal normalises exactly like one tile); None: all of them.
     """
     import numpy as np
 
     x = np.asarray(signal, dtype=np.float32)
-    lo, hi = (float(v) for v in np.percentile(x, percentiles))
+    ref = x if period is None else x[:period[0], :period[1]]
+    lo, hi = (float(v) for v in np.percentile(ref, percentiles))
     scale = max(abs(lo), abs(hi), 1e-30)
     if not hi - lo > 1e-6 * scale:
-        lo, hi = float(x.min()), float(x.max())
+        lo, hi = float(ref.min()), float(ref.max())
         if not hi - lo > 1e-6 * scale:
             return np.zeros(x.shape, dtype=np.float32)
     if invert:
@@ -545,15 +605,16 @@ PLATEAU_RADIUS_TILE = 1.0 / 64.0
 PLATEAU_EPS = 1.0
 
 
-def plateaus(signal, *, radius_tile=PLATEAU_RADIUS_TILE, eps=PLATEAU_EPS, wrap=True):
+def plateaus(signal, *, radius_tile=PLATEAU_RADIUS_TILE, eps=PLATEAU_EPS, wrap=True, period=None):
     """The height estimate with its speckle flattened and its steps kept: ``guided_filter`` of the
-    signal by itself, box radius round(radius_tile x size) texels along each axis, eps = ``eps``
-    times the signal's variance (so the result does not depend on its scale). A radius that
-    rounds to 0 texels on both axes returns the signal unchanged."""
+    signal by itself, box radius round(radius_tile x tile) texels along each axis (the tile: the
+    whole image, or ``period`` (py, px) with ``wrap``), eps = ``eps`` times the signal's variance
+    (so the result does not depend on its scale). A radius that rounds to 0 texels on both axes
+    returns the signal unchanged."""
     import numpy as np
 
     x = np.asarray(signal, dtype=np.float32)
-    h, w = x.shape
+    h, w = x.shape if period is None or not wrap else period
     radius = (int(round(radius_tile * h)), int(round(radius_tile * w)))
     var = float(x.var())
     if max(radius) <= 0 or not var > 0:
@@ -584,7 +645,9 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     photo: (H, W) or (H, W, C) values in [0, 1] (``colour_channels``; srgb and levels as
     ``luminance``). preset: whose fitted weights (``PRESETS``); weights: the four band gains
     (``band_weights``; None: all 1). Dark is deep unless ``invert``. wrap: filters wrap around (a
-    tiling photo); False mirrors at the borders. light: azimuth (degrees) of the photo's key light,
+    tiling photo; sizes are fractions of its ``fundamental_period``, so deriving a photo tiled
+    n x m gives the derived tile, tiled n x m); False mirrors at the borders (sizes are fractions of
+    the whole photo). light: azimuth (degrees) of the photo's key light,
     if known: its shading is integrated (``shading_signal``) and added, at ``light_weight`` times
     the estimate's spread (both are scaled to unit standard deviation first).
     """
@@ -594,14 +657,15 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     w = height_weights(preset, weights)
     used = [c for c, row in zip(HEIGHT_CHANNELS, w, strict=True) if np.any(row)] or ["grey"]
     chans = colour_channels(photo, srgb=srgb, levels=levels, channels=used)
-    signal = height_signal(chans, w[[HEIGHT_CHANNELS.index(c) for c in used]], wrap=wrap)
-    signal = plateaus(signal, wrap=wrap)
+    period = fundamental_period(photo) if wrap else None
+    signal = height_signal(chans, w[[HEIGHT_CHANNELS.index(c) for c in used]], wrap=wrap, period=period)
+    signal = plateaus(signal, wrap=wrap, period=period)
     if light is not None and light_weight > 0:
-        shade = shading_signal(luminance(photo, srgb=srgb, levels=levels), light, wrap=wrap)
+        shade = shading_signal(luminance(photo, srgb=srgb, levels=levels), light, wrap=wrap, period=period)
         s0, s1 = float(signal.std()), float(shade.std())
         if s1 > 0:
             signal = (signal / s0 if s0 > 0 else signal) + np.float32(light_weight / s1) * shade
-    return normalize_depth(signal, invert=invert)
+    return normalize_depth(signal, invert=invert, period=period)
 
 
 # ----------------------------------------------------------------------------- normals

@@ -253,6 +253,60 @@ def test_tiling_photo_gives_tiling_depth():
         assert np.abs(d4 - np.roll(d4, (128, 192), (0, 1))).max() < 1e-3, preset
 
 
+@pytest.mark.parametrize("reps", [(2, 2), (3, 3)])
+def test_deriving_a_tiled_photo_equals_tiling_the_derived_map(reps):
+    # The contract: derive(2 x 2 tiled photo) == 2 x 2 tiling of derive(photo), max
+    # difference 1e-3, every preset, with and without the key light. Sizes are fractions of the
+    # fundamental period, which for the tiled photo is the original tile. Normals too, at the same
+    # depth relative to the features: the depth scale is in widths of the whole texture, and the
+    # tiled one spans r tiles, so its depth scale is the tile's / r.
+    rng = np.random.default_rng(21)
+    photo = ndimage.gaussian_filter(rng.random((96, 80, 3)), (1.5, 1.5, 0), mode="grid-wrap").astype(np.float32)
+    photo[20:40, 10:30] *= 0.3  # a dark pit: structure at the plateau scale, not just noise
+    tiled = np.tile(photo, reps + (1,))
+    assert dv.fundamental_period(photo) == (96, 80)
+    assert dv.fundamental_period(tiled) == (96, 80)
+    for preset in dv.PRESETS:
+        for light in (None, 135.0):
+            d, n = dv.derive(photo, preset=preset, light=light, depth_scale=0.06)
+            d4, n4 = dv.derive(tiled, preset=preset, light=light, depth_scale=0.06 / reps[1])
+            assert np.abs(d4 - np.tile(d, reps)).max() < 1e-3, (preset, light)
+            assert np.abs(n4 - np.tile(n, reps + (1,))).max() < 1e-3, (preset, light)
+    # at the 8-bit levels a photo file gives, and tiled differently along s and t
+    q = np.round(photo * 255) / 255
+    d = dv.derive_depth(q, levels=255)
+    for r in (reps, (reps[0], 1), (1, reps[1])):
+        assert np.abs(dv.derive_depth(np.tile(q, r + (1,)), levels=255) - np.tile(d, r)).max() < 1e-3, r
+
+
+def ref_period(x, axis):
+    # the smallest p dividing n with x[i] == x[i + p] for all i: try every divisor, smallest first
+    n = x.shape[axis]
+    return next(p for p in range(1, n + 1) if n % p == 0 and np.array_equal(np.roll(x, p, axis), x))
+
+
+@given(st.integers(1, 4), st.integers(1, 5), st.integers(1, 6), st.integers(1, 6), st.integers(0, 10**6))
+@settings(max_examples=60, deadline=None)
+def test_fundamental_period_is_the_smallest_exact_repeat(ry, rx, ty, tx, seed):
+    rng = np.random.default_rng(seed)
+    tile = rng.integers(0, 3, size=(ty, tx)).astype(np.float32) / 2
+    x = np.tile(tile, (ry, rx))
+    assert dv.fundamental_period(x) == (ref_period(x, 0), ref_period(x, 1))
+    assert dv.fundamental_period(x[..., None].repeat(3, 2)) == (ref_period(x, 0), ref_period(x, 1))
+
+
+def test_fundamental_period_of_a_photo_is_the_photo_unless_it_repeats_exactly():
+    rng = np.random.default_rng(3)
+    photo = rng.random((64, 48, 3)).astype(np.float32)
+    assert dv.fundamental_period(photo) == (64, 48)
+    t = np.tile(photo, (2, 3, 1))
+    assert dv.fundamental_period(t) == (64, 48)
+    t[5, 7, 1] += 1e-3  # one texel off: no longer a repeat
+    assert dv.fundamental_period(t) == (128, 144)
+    # a flat photo repeats with period 1
+    assert dv.fundamental_period(np.full((8, 6), 0.5, np.float32)) == (1, 1)
+
+
 # ------------------------------------------------------------------ height estimate
 
 def test_colour_channels_hand_worked():
