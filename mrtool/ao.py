@@ -537,7 +537,7 @@ class _Extras:
     copied from it; the others are swept once more at the end, through the same kernels.
     """
 
-    def __init__(self, h, w, directions, bent, horizons, horizon_mode="compass"):
+    def __init__(self, h, w, directions, bent, horizons, horizon_mode="compass", only=None):
         self.h, self.w = h, w
         plan = _plan(h, w, directions)
         self.coef = _bent_coefficients(plan)
@@ -550,7 +550,9 @@ class _Extras:
                           for m in range(HORIZON_AZIMUTHS)]
         else:
             self.hplan = _plan(h, w, HORIZON_AZIMUTHS)
-        self.hz = np.zeros((len(self.hplan), h, w), np.float32) if horizons else None
+        # the horizon indices this sweep makes (``only``: a farm share makes some of them)
+        self.want = set(range(len(self.hplan))) if only is None else {int(m) for m in only} & set(range(len(self.hplan)))
+        self.hz = {m: np.zeros((h, w), np.float32) for m in sorted(self.want)}
         key = {}
         for j, a in enumerate(plan):
             key.setdefault((a.frame, a.k, a.flip), j)
@@ -575,7 +577,7 @@ class _Extras:
                 acc = self.acc[transposed] = np.zeros((3,) + pool.shape[1:], np.float32)
             fn(acc[0], acc[1], acc[2], coef, pool, slots)
         for m, j in enumerate(self.source):
-            if j is None or m in self.have:
+            if j is None or m in self.have or m not in self.want:
                 continue
             for p in positions:
                 if seq[p] == j:
@@ -587,7 +589,7 @@ class _Extras:
         """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
         h, w = self.h, self.w
         for frame in ("x", "y"):
-            todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have]
+            todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have and m in self.want]
             fh, fw = (h, w) if frame == "x" else (w, h)
             view = pool.reshape(len(pool), fh, fw)
             for i in range(0, len(todo), len(pool)):
@@ -597,14 +599,18 @@ class _Extras:
                     kern.horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
 
-    def bent_normal(self, kern):
+    def bent_sums(self):
+        """(3, h, w) float32: the bent normal's sums over the azimuths swept (both frames)."""
         acc = self.acc.get(False)
         if acc is None:
             acc = np.zeros((3, self.h, self.w), np.float32)
         if True in self.acc:
             acc = acc + self.acc[True].transpose(0, 2, 1)
+        return np.ascontiguousarray(acc)
+
+    def bent_normal(self, kern):
         out = np.empty((self.h, self.w, 3), np.float32)
-        kern.finish_bent(np.ascontiguousarray(acc), out)
+        kern.finish_bent(self.bent_sums(), out)
         return out
 
 
@@ -631,6 +637,107 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
     occlusion = finish_ao(part, filtered=filtered)
     kern = _kernels()
     bent = ex.bent_normal(kern) if bent_normal else None
-    hz = np.ascontiguousarray(np.moveaxis(ex.hz, 0, -1)) if horizons else None
+    hz = np.stack([ex.hz[m] for m in range(len(ex.hplan))], axis=-1) if horizons else None
     az = tuple(math.degrees(a.phi) for a in ex.hplan)
     return AOBake(occlusion, bent, hz, az)
+
+
+# --- the same outputs from a share of the azimuths (the farm, mrtool.farm.ao) ------------------
+
+
+@dataclass(frozen=True)
+class OutputsPartial:
+    """What :func:`bake_outputs_partial` sweeps for a share of the azimuths; picklable.
+
+    ao: the share's :class:`AOPartial`.  bent: (3, H, W) float32 sums of the bent normal's
+    quadrature terms over the share's azimuths (tangent space, unnormalised), or None.
+    horizons: {m: (H, W) float32 sin(horizon elevation)} for the horizon indices m this share
+    made (each horizon is one azimuth's, so it is made by exactly one share).
+    horizon_azimuths: the 8 horizon directions, degrees (as :class:`AOBake`).
+    """
+
+    ao: AOPartial
+    bent: np.ndarray | None
+    horizons: dict
+    horizon_azimuths: tuple
+
+
+def horizon_sources(shape, directions=DEFAULT_DIRECTIONS, horizon_azimuths="compass"):
+    """For each of the 8 horizon azimuths of a (H, W) map: the AO azimuth index whose sweep it is
+    copied from, or None when it is swept on its own (compass directions the AO does not
+    sweep).  A share that sweeps that AO azimuth makes the horizon for nothing."""
+    h, w = shape
+    n = _check_directions(directions)
+    if horizon_azimuths not in HORIZON_MODES:
+        raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
+    if horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
+        raise UsageError(f"horizon azimuths 'swept' need at least {HORIZON_AZIMUTHS} directions, got {n}")
+    return list(_Extras(h, w, n, False, True, horizon_azimuths, only=()).source)
+
+
+def bake_outputs_partial(depth, depth_scale, directions, azimuth_indices, *, bent_normal=True, horizons=(),
+                         horizon_azimuths="compass", near_steps=None) -> OutputsPartial:
+    """:func:`bake_ao_partial` plus the bent normal's sums over the same azimuths and the horizon
+    maps ``horizons`` (indices 0-7; each copied from the share's own sweep when its azimuth is
+    among the share's, see :func:`horizon_sources`, else swept once more).  azimuth_indices must
+    not be empty.  Shares over a partition of range(directions), with every horizon made once,
+    give :func:`bake_ao_outputs`'s result through :func:`finish_outputs`: the AO and horizons the
+    same bytes, the bent normal to float32 rounding of the sums' order."""
+    n = _check_directions(directions)
+    horizon_sources((1, 1), n, horizon_azimuths)  # refuses a bad mode before work
+    d = check_depth(depth)
+    try:
+        want = sorted({int(m) for m in horizons})
+    except (TypeError, ValueError):
+        raise UsageError(f"horizon indices must be integers 0 to {HORIZON_AZIMUTHS - 1}, got {horizons!r}") from None
+    if any(m < 0 or m >= HORIZON_AZIMUTHS for m in want):
+        raise UsageError(f"horizon indices must be 0 to {HORIZON_AZIMUTHS - 1}, got {want}")
+    if not list(azimuth_indices):
+        raise UsageError("a share of the outputs needs at least one AO azimuth")
+    h, w = d.shape
+    ex = _Extras(h, w, n, bool(bent_normal), bool(want), horizon_azimuths, only=want)
+    part = bake_ao_partial(d, depth_scale, n, azimuth_indices, near_steps=near_steps, _extras=ex)
+    plan_az = _Extras(h, w, n, False, True, horizon_azimuths, only=()).hplan
+    return OutputsPartial(part, ex.bent_sums() if bent_normal else None, dict(ex.hz),
+                          tuple(math.degrees(a.phi) for a in plan_az))
+
+
+def add_outputs(a, b) -> OutputsPartial:
+    """Two shares of disjoint azimuths and horizons as one (the AO's integer sums exactly, the bent
+    sums in float32)."""
+    if a.horizon_azimuths != b.horizon_azimuths or (a.bent is None) != (b.bent is None):
+        raise UsageError("shares of different bakes cannot be added (horizon azimuths or bent normal differ)")
+    if a.ao.sums.shape != b.ao.sums.shape or a.ao.directions != b.ao.directions \
+            or a.ao.depth_scale != b.ao.depth_scale:
+        raise UsageError("shares of different bakes cannot be added")
+    if set(a.ao.indices) & set(b.ao.indices):
+        raise UsageError(f"shares overlap in azimuths {sorted(set(a.ao.indices) & set(b.ao.indices))[:10]}")
+    if set(a.horizons) & set(b.horizons):
+        raise UsageError(f"shares both made horizons {sorted(set(a.horizons) & set(b.horizons))}")
+    part = AOPartial(a.ao.sums + b.ao.sums, a.ao.directions, tuple(sorted(a.ao.indices + b.ao.indices)),
+                     a.ao.depth_scale)
+    bent = None if a.bent is None else a.bent + b.bent
+    return OutputsPartial(part, bent, {**a.horizons, **b.horizons}, a.horizon_azimuths)
+
+
+def finish_outputs(*partials, filtered=True) -> AOBake:
+    """:class:`AOBake` from shares that together cover every azimuth once (and each horizon they
+    hold once): AO as :func:`finish_ao`, the bent normal normalised, the horizons stacked (None
+    when no share holds any)."""
+    if not partials:
+        raise UsageError("finish_outputs needs at least one OutputsPartial")
+    total = partials[0]
+    for p in partials[1:]:
+        total = add_outputs(total, p)
+    if total.horizons and sorted(total.horizons) != list(range(HORIZON_AZIMUTHS)):
+        raise UsageError(f"shares hold horizons {sorted(total.horizons)}, not all {HORIZON_AZIMUTHS}")
+    occlusion = finish_ao(total.ao, filtered=filtered)
+    bent = None
+    if total.bent is not None:
+        h, w = total.bent.shape[1:]
+        bent = np.empty((h, w, 3), np.float32)
+        _kernels().finish_bent(np.ascontiguousarray(total.bent, np.float32), bent)
+    hz = None
+    if total.horizons:
+        hz = np.stack([total.horizons[m] for m in range(HORIZON_AZIMUTHS)], axis=-1)
+    return AOBake(occlusion, bent, hz, total.horizon_azimuths if hz is not None else ())

@@ -16,7 +16,14 @@ from hypothesis import strategies as st
 
 from mrtool import ao, synth
 from mrtool.errors import UsageError
-from mrtool.farm.ao import add_partials, bake_ao_split, reduce_tree, split_azimuths
+from mrtool.farm.ao import (
+    add_partials,
+    assign_horizons,
+    bake_ao_split,
+    bake_outputs_split,
+    reduce_tree,
+    split_azimuths,
+)
 from tests.farm_helpers import local_cluster, start_in_thread, worker_running
 from tests.naive.farm import naive_finish, naive_partial
 
@@ -118,6 +125,70 @@ def test_shares_survive_dask_serialisation_exactly_and_without_bloat():
     assert sum(memoryview(f).nbytes for f in frames) < share.sums.nbytes + 4096
 
 
+# --- issue 17's extra outputs from the same split -----------------------------------------------
+
+
+def test_assign_horizons_by_hand():
+    # D = 50: only 0 and 180 degrees are AO azimuths (0 and 25); the six others go to the lighter task
+    chunks = split_azimuths(50, 2)
+    assert assign_horizons(chunks, [0, None, None, None, 25, None, None, None]) == [[0, 1, 3, 6], [4, 2, 5, 7]]
+    # 3 tasks of 16, 17, 17 azimuths (17, 18, 18 sweeps): the short one takes the first free horizon,
+    # then ties go to the first task; every task ends at 20 sweeps
+    assert assign_horizons(split_azimuths(50, 3), [0] + [None] * 7) == [[0, 1, 2, 5], [3, 6], [4, 7]]
+    # D = 48: every horizon is an AO azimuth (6 m) and costs nothing where it is swept
+    assert assign_horizons(split_azimuths(48, 4), [6 * m for m in range(8)]) == [[0, 1], [2, 3], [4, 5], [6, 7]]
+
+
+@given(st.integers(8, 120), st.integers(1, 60), st.sampled_from(["compass", "swept"]))
+@settings(max_examples=40, deadline=None)
+def test_every_horizon_is_made_by_one_task_the_one_that_sweeps_its_azimuth(directions, parts, mode):
+    chunks = split_azimuths(directions, parts)
+    sources = ao.horizon_sources((37, 53), directions, mode)
+    got = assign_horizons(chunks, sources)
+    assert sorted(m for ms in got for m in ms) == list(range(8))
+    for i, ms in enumerate(got):
+        for m in ms:
+            assert sources[m] is None or sources[m] in chunks[i]
+    sweeps = [len(c) + 1 + sum(sources[m] is None for m in ms) for c, ms in zip(chunks, got, strict=True)]
+    assert max(sweeps) - min(sweeps) <= 2
+
+
+def _shares(d, scale, directions, parts, mode, bent=True):
+    chunks = split_azimuths(directions, parts)
+    owners = assign_horizons(chunks, ao.horizon_sources(d.shape, directions, mode))
+    return [ao.bake_outputs_partial(d, scale, directions, c, bent_normal=bent, horizons=hz, horizon_azimuths=mode)
+            for c, hz in zip(chunks, owners, strict=True)]
+
+
+@pytest.mark.parametrize("directions, parts, mode", [(50, 1, "compass"), (50, 2, "compass"), (50, 7, "compass"),
+                                                     (13, 13, "compass"), (48, 5, "compass"), (50, 3, "swept")])
+def test_extra_shares_added_give_the_local_bake(directions, parts, mode):
+    d = synth.synth("noise", 40, seed=3)[:, :33]
+    want = ao.bake_ao_outputs(d, 0.08, directions=directions, horizon_azimuths=mode)
+    got = ao.finish_outputs(*_shares(d, 0.08, directions, parts, mode))
+    assert got.ao.tobytes() == want.ao.tobytes()
+    assert got.horizons.tobytes() == want.horizons.tobytes() and got.horizon_azimuths == want.horizon_azimuths
+    # float32 sums added in another order: equal to rounding, and the very bytes for one share
+    err = np.abs(got.bent_normal - want.bent_normal).max()
+    assert err <= 3e-7 and (parts > 1 or err == 0.0)
+
+
+def test_extra_shares_refuse_what_does_not_add_up():
+    d = synth.synth("pits", 16, radius=4)
+    a, b = _shares(d, 0.1, 50, 2, "compass")
+    with pytest.raises(UsageError, match="overlap"):
+        ao.add_outputs(a, a)
+    with pytest.raises(UsageError, match="horizon"):
+        ao.finish_outputs(a)  # misses azimuths and four horizons: refused, never a half map
+    with pytest.raises(UsageError, match="horizon indices"):
+        ao.bake_outputs_partial(d, 0.1, 50, range(5), horizons=[8])
+    with pytest.raises(UsageError, match="at least one AO azimuth"):
+        ao.bake_outputs_partial(d, 0.1, 50, [], horizons=[1])
+    (plain,) = _shares(d, 0.1, 50, 1, "compass", bent=False)
+    with pytest.raises(UsageError, match="different bakes"):
+        ao.add_outputs(plain, b)
+
+
 # --- on a cluster -------------------------------------------------------------------------------
 
 
@@ -204,6 +275,28 @@ def test_split_bake_survives_a_worker_killed_mid_bake(cluster):
     assert pids[victim] not in set(client.run(os.getpid).values())
 
 
+@pytest.mark.parametrize("directions, parts, bent, horizons, mode", [
+    (50, None, True, True, "compass"), (50, 7, True, False, "compass"), (48, 3, False, True, "compass"),
+    (50, 2, True, True, "swept")])
+def test_extras_on_the_cluster_are_the_local_bake(cluster, directions, parts, bent, horizons, mode):
+    _, client = cluster
+    d = synth.synth("bricks", 48)[:, :40]
+    want = ao.bake_ao_outputs(d, 0.1, directions=directions, bent_normal=bent, horizons=horizons,
+                              horizon_azimuths=mode)
+    stats = {}
+    got = bake_outputs_split(d, 0.1, directions=directions, bent_normal=bent, horizons=horizons,
+                             horizon_azimuths=mode, client=client, parts=parts, stats=stats)
+    assert got.ao.tobytes() == want.ao.tobytes()
+    assert (got.bent_normal is None) == (not bent) and (got.horizons is None) == (not horizons)
+    if bent:
+        assert np.abs(got.bent_normal - want.bent_normal).max() <= 3e-7
+    if horizons:
+        assert got.horizons.tobytes() == want.horizons.tobytes() and got.horizon_azimuths == want.horizon_azimuths
+        assert sorted(m for ms in stats["horizons_by_task"] for m in ms) == list(range(8))
+    per_texel = 4 + 12 * bent + 4 * 8 * horizons  # AO sums, bent sums, horizon maps
+    assert stats["share_bytes"] == d.size * per_texel and stats["parts"] == min(parts or 2, directions)
+
+
 def test_random_splits_on_the_cluster(cluster):
     _, client = cluster
     rnd = random.Random(5)
@@ -241,6 +334,34 @@ def test_bake_ao_scheduler_writes_the_local_files_bytes(cluster, tmp_path):
     assert r2.returncode == 0, r2.stderr
     local = (tmp_path / "local.png").read_bytes()
     assert (tmp_path / "farm.png").read_bytes() == local == (tmp_path / "env.png").read_bytes()
+
+
+def test_bake_ao_scheduler_writes_the_extra_outputs_as_a_local_bake(cluster, tmp_path):
+    from mrtool import io, maps
+
+    cl, _ = cluster
+    src = tmp_path / "d.png"
+    assert _mrtool("synth", "pits", "-o", str(src), "--size", "64").returncode == 0
+    files = {}
+    for where, extra in (("local", {"MRTOOL_SCHEDULER": ""}), ("farm", {"MRTOOL_SCHEDULER": cl.scheduler_address})):
+        out = {k: tmp_path / f"{where}_{k}" for k in ("ao.png", "bn.png", "hz.exr", "hz.png", "cv.png")}
+        r = _mrtool("bake-ao", str(src), "-o", str(out["ao.png"]), "--depth-scale", "0.1", "--bent-normal",
+                    str(out["bn.png"]), "--horizons", str(out["hz.exr"]), "--curvature", str(out["cv.png"]), env=extra)
+        assert r.returncode == 0, r.stderr
+        r = _mrtool("bake-ao", str(src), "-o", str(tmp_path / f"{where}_2.exr"), "--depth-scale", "0.1",
+                    "--horizons", str(out["hz.png"]), env=extra)
+        assert r.returncode == 0, r.stderr
+        files[where] = out
+    for k in ("ao.png", "hz.exr", "cv.png"):
+        assert files["farm"][k].read_bytes() == files["local"][k].read_bytes(), k
+    for i in (0, 1):
+        assert (tmp_path / f"farm_hz.png_{i}.png").exists() is False  # NAME_0: the extension is kept
+        assert (tmp_path / f"farm_hz_{i}.png").read_bytes() == (tmp_path / f"local_hz_{i}.png").read_bytes()
+    a, b = (io.read_image(files[w]["bn.png"]) for w in ("local", "farm"))
+    assert a.metadata == b.metadata
+    # 16-bit bent normals: the float32 sums' order can move a value across a rounding boundary
+    assert np.abs(a.pixels - b.pixels).max() <= 1.5 / 65535
+    assert np.abs(maps.decode_normal(a.pixels) - maps.decode_normal(b.pixels)).max() < 1e-4
 
 
 def test_bad_scheduler_values_are_one_line_errors(tmp_path):

@@ -71,11 +71,11 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
                                "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",
                       example="{stem}_ao.png")
     spec = resolve(scheduler)
-    bake = None
+    bake = bake_outputs = None
     if spec is not None:
-        from ..farm.ao import baker
+        from ..farm.ao import baker, outputs_baker
 
-        bake = baker(spec)
+        bake, bake_outputs = baker(spec), outputs_baker(spec)
     for depth, outs in jobs:
         t0, compiling0 = time.perf_counter(), jit.compile_seconds()
         out, sbs, bent, hor, curv = (outs[k] for k in ("-o", "--side-by-side", "--bent-normal", "--horizons",
@@ -84,7 +84,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
                          filtered=not no_filter, height=height, channel=channel, bits=bits,
                          side_by_side=sbs, bake=bake, bent_normal=bent,
                          horizons=hor, green=green, curvature=curv, curvature_radius=curvature_radius,
-                         horizon_azimuths=horizon_azimuths)
+                         horizon_azimuths=horizon_azimuths, bake_outputs=bake_outputs)
         w, h = r["size"]
         say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
             f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "

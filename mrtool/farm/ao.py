@@ -17,6 +17,12 @@ rounded to a fixed-point integer, so partial sums over any split of the azimuths
 The result is bit-identical to `mrtool.ao.bake_ao` on the same inputs, for any split (tests).
 Transfers: the depth map once per worker that needs it (4 bytes/texel as float32), one share per
 addition (4 bytes/texel: mrtool.ao's int32 sums), 4 bytes/texel back.
+
+Issue 17's extra outputs come out of the same split (`bake_outputs_split`): a share also carries
+the bent normal's quadrature sums over its azimuths (3 float32 per texel; float sums, so the bent
+normal agrees with the local bake to float32 rounding, not bit for bit) and the horizon maps it
+makes (each horizon is one azimuth's sweep: made by exactly one task, bit-identical). Curvature
+needs no sweep (a 3x3 stencil of the depth); the command computes it where it runs.
 """
 
 from __future__ import annotations
@@ -33,6 +39,12 @@ from mrtool.maps import check_depth_scale
 #: plus the 4-byte map the worker holds (heights and their transpose, sums and their transpose,
 #: radii in flight). Used to say how much memory a killed worker lacked.
 BYTES_PER_TEXEL_PER_TASK = 30
+#: The same for a task that also makes the bent normal's sums and horizon maps
+#: (`bake_outputs_split`): bake_outputs_partial over 25 of 50 azimuths with the bent normal and
+#: 4 of the 8 horizons, 1024^2, one thread, measured 100 above the process's base, plus the map.
+#: (The plain share measured 58 in the same run, on the sweep of 2026-12-17: the figure above
+#: predates it.)
+BYTES_PER_TEXEL_EXTRAS = 104
 #: Whole-bake attempts when the worker holding the scattered depth map dies (Dask cannot
 #: recompute scattered data; a task lost with its worker is rerun by Dask itself).
 ATTEMPTS = 3
@@ -79,6 +91,45 @@ def _finish(total, filtered):
     return ao.finish_ao(total, filtered=filtered)
 
 
+def _outputs_partial(depth, depth_scale, directions, indices, near_steps, bent_normal, horizons, horizon_azimuths):
+    from mrtool import ao, threads
+    from mrtool.farm.scheduler import worker_slots
+
+    threads.configure_shared(worker_slots())
+    return ao.bake_outputs_partial(depth, depth_scale, directions, indices, bent_normal=bent_normal,
+                                   horizons=horizons, horizon_azimuths=horizon_azimuths, near_steps=near_steps)
+
+
+def _add_outputs(a, b):
+    from mrtool import ao
+
+    return ao.add_outputs(a, b)
+
+
+def _finish_outputs(total, filtered):
+    from mrtool import ao
+
+    return ao.finish_outputs(total, filtered=filtered)
+
+
+def assign_horizons(chunks, sources) -> list[list[int]]:
+    """Which share makes each of the 8 horizon maps: the share that sweeps its source azimuth
+    (``sources``: :func:`mrtool.ao.horizon_sources`; free there), and those swept on their own
+    dealt out one at a time to the share with the fewest sweeps so far (a share of m azimuths
+    sweeps m + 1). Returns, per chunk, the horizon indices it makes."""
+    out = [[] for _ in chunks]
+    load = [len(c) + 1 for c in chunks]
+    for m, j in enumerate(sources):
+        if j is not None:
+            out[next(i for i, c in enumerate(chunks) if j in c)].append(m)
+    for m, j in enumerate(sources):
+        if j is None:
+            i = min(range(len(chunks)), key=lambda i: (load[i], i))
+            out[i].append(m)
+            load[i] += 1
+    return out
+
+
 def _check(depth, depth_scale, directions):
     from mrtool import ao
 
@@ -120,10 +171,15 @@ def _nonce() -> str:
 
 
 def _nbytes(share):
-    return int(share.sums.nbytes)
+    if hasattr(share, "sums"):
+        return int(share.sums.nbytes)
+    return int(share.ao.sums.nbytes + (0 if share.bent is None else share.bent.nbytes)
+               + sum(h.nbytes for h in share.horizons.values()))
 
 
-def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered):
+def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered, extras=None):
+    """One try of the split bake. ``extras``: None (plain AO), or (bent_normal, horizons per
+    chunk, horizon_azimuths) to make :class:`mrtool.ao.OutputsPartial` shares instead."""
     tag = f"mrtool-ao-{_nonce()}"
     [dref] = client.scatter([d], hash=False)
     # Deal the tasks out over the workers: left to itself, the scheduler puts every task on the
@@ -131,13 +187,20 @@ def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered)
     # duration, so work stealing never kicks in) and the tasks run one after another there.
     # allow_other_workers: a task still runs elsewhere if its worker is busy or dies.
     workers = sorted(client.nthreads())
-    futures = [client.submit(_partial, dref, depth_scale, directions, chunk, near_steps,
-                             pure=False, key=f"{tag}-azimuths-{chunk[0]}-{chunk[-1]}",
+
+    def task(i, chunk):  # the function and arguments of share i
+        if extras is None:
+            return _partial, dref, depth_scale, directions, chunk, near_steps
+        bent, hz, mode = extras
+        return _outputs_partial, dref, depth_scale, directions, chunk, near_steps, bent, hz[i], mode
+
+    futures = [client.submit(*task(i, chunk), pure=False, key=f"{tag}-azimuths-{chunk[0]}-{chunk[-1]}",
                              workers=[workers[i % len(workers)]] if workers else None,
                              allow_other_workers=True)
                for i, chunk in enumerate(chunks)]
-    total = reduce_tree(client, futures, add_partials, label=tag)
-    result = client.submit(_finish, total, filtered, pure=False, key=f"{tag}-finish")
+    add, finish = (add_partials, _finish) if extras is None else (_add_outputs, _finish_outputs)
+    total = reduce_tree(client, futures, add, label=tag)
+    result = client.submit(finish, total, filtered, pure=False, key=f"{tag}-finish")
     try:
         share_bytes = client.submit(_nbytes, total, pure=False, key=f"{tag}-nbytes").result()
         return result.result(), share_bytes
@@ -157,13 +220,43 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
     bytes moved (for the benchmark).
     """
     d = _check(depth, depth_scale, directions)
+    return _split_bake(client, d, depth_scale, directions, filtered, parts, near_steps, stats, None)
+
+
+def bake_outputs_split(depth, depth_scale, *, directions=50, filtered=True, bent_normal=True, horizons=True,
+                       horizon_azimuths="compass", client, parts=None, near_steps=None, stats=None):
+    """`mrtool.ao.bake_ao_outputs` (AO, bent normal, 8-azimuth horizon map) with its azimuths
+    spread over the Dask cluster of `client`, as `bake_ao_split`.
+
+    Each task sweeps a run of azimuths and returns its share of the AO sums, of the bent normal's
+    sums (3 float32 per texel) and the horizon maps whose azimuth it sweeps anyway (one float32
+    per texel each); the compass horizons no AO azimuth shares (six at D = 50) are dealt out to
+    the tasks with the fewest sweeps (`assign_horizons`). Returns a `mrtool.ao.AOBake`: the AO and
+    the horizons bit-identical to the local bake, the bent normal within float32 rounding of the
+    sums' order (1e-7 per component, tested).
+    """
+    from mrtool import ao
+
+    d = _check(depth, depth_scale, directions)
+    sources = ao.horizon_sources(d.shape, int(directions), horizon_azimuths) if horizons else []
+    if not bent_normal and not horizons:
+        return ao.AOBake(bake_ao_split(d, depth_scale, directions=directions, filtered=filtered, client=client,
+                                       parts=parts, near_steps=near_steps, stats=stats), None, None, ())
+    return _split_bake(client, d, depth_scale, directions, filtered, parts, near_steps, stats,
+                       (bool(bent_normal), sources, horizon_azimuths))
+
+
+def _split_bake(client, d, depth_scale, directions, filtered, parts, near_steps, stats, extras):
     if parts is None:
         parts = max(1, sum(client.nthreads().values()))
     chunks = split_azimuths(int(directions), parts)
+    if extras is not None:
+        bent, sources, mode = extras
+        extras = (bent, assign_horizons(chunks, sources), mode)
     for attempt in range(1, ATTEMPTS + 1):
         try:
-            ao, share_bytes = _bake_once(client, d, float(depth_scale), int(directions), chunks, near_steps,
-                            bool(filtered))
+            result, share_bytes = _bake_once(client, d, float(depth_scale), int(directions), chunks, near_steps,
+                                             bool(filtered), extras)
             break
         except CancelledError:
             # The worker holding the scattered map died: Dask cannot recompute data it was given,
@@ -175,16 +268,20 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
             from distributed import KilledWorker
 
             if isinstance(exc, KilledWorker):
-                need = d.size * BYTES_PER_TEXEL_PER_TASK / 2**30
+                need = d.size * (BYTES_PER_TEXEL_PER_TASK if extras is None else BYTES_PER_TEXEL_EXTRAS) / 2**30
                 raise MrtoolError(f"the Dask workers baking AO died repeatedly (out of memory? one "
                                   f"task on a {d.shape[1]}x{d.shape[0]} map needs about "
                                   f"{need:.1f} GiB per worker thread): {exc}") from None
             raise
     if stats is not None:
+        arrays = [result] if extras is None else [a for a in (result.ao, result.bent_normal, result.horizons)
+                                                  if a is not None]
         stats.update(attempts=attempt, parts=len(chunks), chunks=[(c[0], c[-1]) for c in chunks],
                      depth_bytes=int(d.nbytes), share_bytes=share_bytes,
-                     result_bytes=int(ao.nbytes))
-    return ao
+                     result_bytes=int(sum(a.nbytes for a in arrays)))
+        if extras is not None:
+            stats["horizons_by_task"] = extras[1]
+    return result
 
 
 def baker(scheduler):
@@ -192,6 +289,33 @@ def baker(scheduler):
     names (see ``bake_ao_on``): what the command line hands to ``mrtool.tasks.ao.bake_ao``."""
     def bake(depth, depth_scale, *, directions=50, filtered=True):
         return bake_ao_on(scheduler, depth, depth_scale, directions=directions, filtered=filtered)
+
+    return bake
+
+
+def outputs_baker(scheduler):
+    """A function with ``mrtool.ao.bake_ao_outputs``'s signature that bakes on the cluster
+    ``scheduler`` names (``bake_outputs_split``): what the command line hands to
+    ``mrtool.tasks.ao.bake_ao`` as ``bake_outputs``."""
+    def bake(depth, depth_scale, *, directions=50, filtered=True, bent_normal=True, horizons=True,
+             horizon_azimuths="compass", near_steps=None):
+        from mrtool.farm.scheduler import SchedulerSpec, connect, parse
+
+        spec = parse(scheduler) if isinstance(scheduler, str) else scheduler
+        kw = dict(directions=directions, filtered=filtered, bent_normal=bent_normal, horizons=horizons,
+                  horizon_azimuths=horizon_azimuths, near_steps=near_steps)
+        if spec is None:
+            from mrtool import ao
+
+            return ao.bake_ao_outputs(depth, depth_scale, **kw)
+        if not isinstance(spec, SchedulerSpec):
+            return bake_outputs_split(depth, depth_scale, client=spec, **kw)
+        _check(depth, depth_scale, directions)      # refuse bad input before connecting
+        client = connect(spec)
+        try:
+            return bake_outputs_split(depth, depth_scale, client=client, **kw)
+        finally:
+            client.close()
 
     return bake
 

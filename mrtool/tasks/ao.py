@@ -39,7 +39,7 @@ def horizon_channel(azimuth_deg):
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
-            curvature=None, curvature_radius=None, horizon_azimuths="compass") -> dict:
+            curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
@@ -52,14 +52,14 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     ``horizons`` (EXR with channels az000 ... az315, or two RGBA files NAME_0, NAME_1 holding
     sin(horizon elevation) at azimuths 0-135 and 180-315 degrees; ``horizon_azimuths`` "compass" or
     "swept", :func:`mrtool.ao.bake_ao_outputs`); ``curvature`` (a file: the grey curvature mask,
-    ``curvature_radius`` texels saturating).  Each records its kind and parameters.  They are baked
-    here, never through ``bake``."""
+    ``curvature_radius`` texels saturating).  Each records its kind and parameters.  The bent normal
+    and horizons are baked by ``bake_outputs``, a function with ``mrtool.ao.bake_ao_outputs``'s
+    signature (the default; the command line hands in ``mrtool.farm.ao.outputs_baker(scheduler)``),
+    never through ``bake``; the curvature (no sweep) here."""
     from .. import ao, io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     extras = bent_normal is not None or horizons is not None
-    if extras and bake is not None:
-        raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
     check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     if horizon_azimuths not in ao.HORIZON_MODES:
         raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
@@ -92,9 +92,10 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
     result = None
     if extras:
-        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, filtered=filtered,
-                                    bent_normal=bent_normal is not None, horizons=horizons is not None,
-                                    horizon_azimuths=horizon_azimuths)
+        bake_outputs = ao.bake_ao_outputs if bake_outputs is None else bake_outputs
+        result = bake_outputs(depth, depth_scale, directions=directions, filtered=filtered,
+                              bent_normal=bent_normal is not None, horizons=horizons is not None,
+                              horizon_azimuths=horizon_azimuths)
         occlusion = result.ao
     else:
         bake = ao.bake_ao if bake is None else bake
