@@ -191,3 +191,67 @@ def test_swept_horizon_azimuths_name_their_channels_by_angle(depth_png, tmp_path
                      tmp_path / "h2.exr", "--horizon-azimuths", "swept", "--directions", "6")
     assert_clean_error(bad, 2, "--horizon-azimuths")
     assert not (tmp_path / "b.exr").exists()
+
+
+@pytest.fixture(scope="module")
+def normal_png(depth_png):
+    p = depth_png.parent / "normal.png"
+    d = maps.depth_from_image(io.read_image(depth_png))
+    io.write_image(p, maps.encode_normal(maps.normals_from_depth(d, 0.1)), bits="16", metadata={"kind": "normal"})
+    return p
+
+
+def test_pack_bakes_the_extras_in_the_sweep_that_fills_b(depth_png, normal_png, expected, tmp_path):
+    d, want = expected
+    plain, out = tmp_path / "plain.png", tmp_path / "r.png"
+    base = ["pack", "--normal", normal_png, "--depth", depth_png, "--depth-scale", "0.1", "--bake-ao"]
+    assert run_mrtool(*base, "-o", plain).returncode == 0
+    r = run_mrtool(*base, "-o", out, "--bent-normal", tmp_path / "bn.png", "--bent-normal-green", "directx",
+                   "--horizons", tmp_path / "hz.exr", "--curvature", tmp_path / "cv.png")
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes() == plain.read_bytes()  # the packed RGBA contract is untouched: same bytes
+    relief = io.read_image(out)
+    assert np.abs(relief.pixels[:, :, 2] - want.ao).max() <= 0.5 / 65535 + 1e-7
+    b = io.read_image(tmp_path / "bn.png")
+    assert b.metadata["kind"] == "bent-normal" and b.metadata["normal_convention"] == "directx"
+    assert b.metadata["params"]["source"] == "depth.png" and b.bits == relief.bits
+    got = maps.convert_convention(maps.decode_normal(b.pixels), "directx", "opengl")
+    assert np.abs(got - want.bent_normal).max() < 1e-4
+    h = io.read_image(tmp_path / "hz.exr")
+    assert h.channels == tuple(f"az{45 * m:03d}" for m in range(8)) and np.allclose(h.pixels, want.horizons, atol=1e-6)
+    c = io.read_image(tmp_path / "cv.png")
+    assert c.metadata["kind"] == "curvature"
+    assert np.abs(c.pixels[:, :, 0] - curvature.curvature(d, 0.1)).max() <= 0.5 / 65535 + 1e-7
+    assert "bent normal (directx), horizons, curvature" in r.stderr
+
+
+def test_pack_with_an_ao_file_still_bakes_the_extras_and_keeps_the_file_in_b(depth_png, normal_png, expected,
+                                                                             tmp_path):
+    d, want = expected
+    aofile = tmp_path / "ao.png"
+    io.write_image(aofile, np.full(d.shape, 0.75, np.float32), bits="16", metadata={"kind": "ao", "depth_scale": 0.1})
+    r = run_mrtool("pack", "--normal", normal_png, "--depth", depth_png, "--depth-scale", "0.1", "--ao", aofile,
+                   "-o", tmp_path / "r.png", "--bent-normal", tmp_path / "bn.exr", "--horizons", tmp_path / "hz.tif")
+    assert r.returncode == 0, r.stderr
+    assert np.all(np.abs(io.read_image(tmp_path / "r.png").pixels[:, :, 2] - 0.75) < 1e-4)
+    assert np.allclose(maps.decode_normal(io.read_image(tmp_path / "bn.exr").pixels), want.bent_normal, atol=1e-6)
+    for i in (0, 1):
+        assert np.allclose(io.read_image(tmp_path / f"hz_{i}.tif").pixels, want.horizons[:, :, 4 * i:4 * i + 4],
+                           atol=1e-4)
+
+
+def test_pack_names_its_extras_by_pattern_for_several_textures(depth_png, normal_png, tmp_path):
+    r = run_mrtool("pack", "--normal", normal_png, "--depth", depth_png, "--normal", normal_png, "--depth",
+                   depth_png.parent / "depth.png", "--depth-scale", "0.1", "-o", tmp_path / "{stem}_r.png",
+                   "--curvature", tmp_path / "{stem}_cv.png")
+    # the same depth twice names the same outputs twice: refused before any work
+    assert_clean_error(r, 2, "{stem}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    other = tmp_path / "other.png"
+    other.write_bytes(depth_png.read_bytes())
+    r = run_mrtool("pack", "--normal", normal_png, "--depth", depth_png, "--normal", normal_png, "--depth", other,
+                   "--depth-scale", "0.1", "-o", tmp_path / "{stem}_r.png", "--curvature", tmp_path / "{stem}_cv.png")
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in tmp_path.iterdir()} == {"other.png", "depth_r.png", "depth_cv.png", "other_r.png",
+                                                    "other_cv.png"}
+    assert (tmp_path / "depth_cv.png").read_bytes() != b""

@@ -38,8 +38,21 @@ from .options import (
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
               help="Also write a PNG of the channels: normal | AO | height | shaded.")
 @bits_option
-def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits):
+@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+              help="Also write the bent normal of the depth (RGB normal map; with --bake-ao from the sweep that "
+                   "fills B). The packed texture holds no bent normal.")
+@click.option("--bent-normal-green", "bent_normal_green", type=click.Choice(GREEN_CHOICES), default="opengl",
+              show_default=True, help="Green convention of the written bent normal.")
+@click.option("--horizons", default=None, metavar="FILE",
+              help="Also write the 8-azimuth horizon map of the depth (EXR, or two RGBA files FILE_0, FILE_1).")
+@click.option("--curvature", default=None, metavar="FILE",
+              help="Also write the curvature mask of the depth (0.5 = flat, convex brighter).")
+def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits,
+         bent_normal, bent_normal_green, horizons, curvature):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
+
+    --bent-normal, --horizons and --curvature write those maps of the depth beside it (at
+    --depth-scale; with --bake-ao out of the same sweep as the AO).
 
     Several textures in one run: repeat --normal and --depth (and --ao) in matching order and name
     the outputs with a pattern of each depth file's {stem}, {name} or {dir} (-o '{stem}_relief.png')
@@ -51,17 +64,24 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
     if len(normals) != len(depths) or (aos and len(aos) != len(depths)):
         raise UsageError(f"pack: {len(normals)} --normal, {len(depths)} --depth and {len(aos)} --ao files: "
                          "give one --normal (and one --ao, if any) per --depth")
-    jobs = batch_plan(depths, {"-o": output, "--contact-sheet": sheet}, out_dir, main="-o",
+    jobs = batch_plan(depths, {"-o": output, "--contact-sheet": sheet, "--bent-normal": bent_normal,
+                               "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",
                       example="{stem}_relief.png", also_read=(*normals, *aos))
     for k, (depth, outs) in enumerate(jobs):
         out = outs["-o"]
         r = task.pack(out, normal=normals[k], depth=depth, ao=aos[k] if aos else None, bake_ao=bake_ao,
                       depth_scale=depth_scale, height=height, green=green, bits=bits, sheet=outs["--contact-sheet"],
-                      channel=channel)
+                      channel=channel, bent_normal=outs["--bent-normal"], horizons=outs["--horizons"],
+                      curvature=outs["--curvature"], bent_normal_green=bent_normal_green)
         warn(r["warnings"])
         w, h = r["size"]
         say(f"wrote {out} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {bits_word(r['bits'])})"
             + (f" and {outs['--contact-sheet']}" if outs["--contact-sheet"] else ""))
+        extra = [p for p in r["written"] if p not in (str(out), str(outs["--contact-sheet"]))]
+        if extra:
+            kinds = [w for w, p in (("bent normal (" + bent_normal_green + ")", outs["--bent-normal"]),
+                                    ("horizons", outs["--horizons"]), ("curvature", outs["--curvature"])) if p]
+            say(f"wrote {', '.join(extra)} ({', '.join(kinds)} of {depth})")
 
 
 @cli.command()

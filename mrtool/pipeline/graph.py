@@ -78,6 +78,7 @@ class _Planner:
         self.names: set[str] = set()
         self.order: list[Product] = []
         self.files: dict[str, None] = {}
+        self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
 
     # -- products ------------------------------------------------------------------------------
 
@@ -149,8 +150,10 @@ class _Planner:
         return depth, ("dep", (p, "normal" + EXR)), height
 
     def layer_relief(self, mat: Material, layer, need_ao: bool, *, final_out: str | None,
-                     bits: str, final_name: str = ""):
-        """The packed relief of one layer: ("file", path) for packed sources, else a product."""
+                     bits: str, final_name: str = "", extras: bool = False):
+        """The packed relief of one layer: ("file", path) for packed sources, else a product.
+        ``extras``: the layer is the whole material, whose bent normal / horizons / curvature come
+        out of the sweep that bakes this layer's AO (`extra_outputs`)."""
         src = self.recipe.sources[layer.path]
         if src.provides == "relief":
             return ("file", src.relief)
@@ -161,11 +164,18 @@ class _Planner:
                 refs["ao"] = ("file", src.ao)
             else:
                 files, deps = _split({"depth": depth})
-                p = self.product(f"{src.name}.ao", "bake_ao",
-                                 {"depth_scale": mat.depth_scale, "directions": mat.directions,
-                                  "filtered": mat.filtered, "height": height, "bits": FLOAT},
-                                 files=files, deps=deps, outputs=("ao" + EXR,),
+                params = {"depth_scale": mat.depth_scale, "directions": mat.directions,
+                          "filtered": mat.filtered, "height": height, "bits": FLOAT}
+                outputs, pairs = ("ao" + EXR,), []
+                if extras and mat.extras:  # one sweep: the AO and the material's extra maps
+                    names, pairs = extra_outputs(mat)
+                    outputs += tuple(names)
+                    params.update(green=mat.bent_normal_green, extra_bits=mat.bits)
+                p = self.product(f"{src.name}.ao", "bake_ao", params,
+                                 files=files, deps=deps, outputs=outputs,
                                  where=layer.where, alt=f"{src.name}.ao@{mat.name}")
+                if pairs:
+                    self.extras_of[mat.name] = (p, pairs)
                 refs["ao"] = ("dep", (p, "ao" + EXR))
         files, deps = _split(refs)
         ext = os.path.splitext(final_out)[1].lower() if final_out else EXR
@@ -186,7 +196,7 @@ class _Planner:
         layer_ao = need_ao and (single or mat.ao != "rebake")
         if single:
             ref = self.layer_relief(mat, active[0], layer_ao, final_out=mat.out, bits=mat.bits,
-                                    final_name=mat.name + variant)
+                                    final_name=mat.name + variant, extras=True)
             if ref[0] == "dep":
                 return ref[1][0]
             # a packed relief used as it is still goes through combine, which writes the
@@ -205,19 +215,14 @@ class _Planner:
             files=files, deps=deps, outputs=("relief" + ext,), where=mat.where)
 
     def extras(self, mat: Material, relief: Product) -> tuple[Product, list[tuple[str, str]]]:
-        """Issue 17: the bent normal, horizon map and curvature of a material's relief, one bake.
-        Returns the product and its (output, target path) pairs."""
-        outputs, pairs = [], []
-        for key, path in mat.extras.items():
-            ext = os.path.splitext(path)[1].lower()
-            if key == "horizons" and ext != EXR:
-                root = os.path.splitext(path)[0]
-                for i in (0, 1):
-                    outputs.append(f"horizons_{i}{ext}")
-                    pairs.append((outputs[-1], f"{root}_{i}{ext}"))
-            else:
-                outputs.append(key + ext)
-                pairs.append((outputs[-1], path))
+        """Issue 17: the bent normal, horizon map and curvature of a material. Returns the product
+        and its (output, target path) pairs: the sweep that baked the relief's AO when that was
+        the material's one layer at its depth scale (`layer_relief`), else one bake of the
+        material's relief (its depth at the depth scale it records: a combined material's
+        extras describe the combined surface)."""
+        if mat.name in self.extras_of:
+            return self.extras_of[mat.name]
+        outputs, pairs = extra_outputs(mat)
         p = self.product(mat.name + ".extras", "bake_extras",
                          {"directions": mat.directions, "green": mat.bent_normal_green},
                          deps={"relief": (relief, relief.outputs[0])}, outputs=tuple(outputs), where=mat.where)
@@ -247,6 +252,23 @@ class _Planner:
         return self.product(prev.name, "preview", params, files=files,
                             deps={"relief": (mp, mout)}, outputs=("image" + ext,),
                             where=prev.where)
+
+
+def extra_outputs(mat: Material) -> tuple[list[str], list[tuple[str, str]]]:
+    """The cache output names of a material's extra maps and their (output, target path) pairs:
+    a horizon map in PNG/TIFF is two files NAME_0, NAME_1."""
+    outputs, pairs = [], []
+    for key, path in mat.extras.items():
+        ext = os.path.splitext(path)[1].lower()
+        if key == "horizons" and ext != EXR:
+            root = os.path.splitext(path)[0]
+            for i in (0, 1):
+                outputs.append(f"horizons_{i}{ext}")
+                pairs.append((outputs[-1], f"{root}_{i}{ext}"))
+        else:
+            outputs.append(key + ext)
+            pairs.append((outputs[-1], path))
+    return outputs, pairs
 
 
 def _split(refs: dict):

@@ -70,11 +70,28 @@ def _normals(inputs, outputs, p):
 
 
 def _bake_ao(inputs, outputs, p):
+    """The AO of a depth map; with the outputs bent_normal / horizons(_0, _1) / curvature (a
+    single-layer material's extra maps, issue 17) those too, from the same sweep."""
     from mrtool.tasks.ao import bake_ao
 
+    extras = {}
+    if len(outputs) > 1:
+        extras = dict(bent_normal=outputs.get("bent_normal"), horizons=_horizons_path(outputs),
+                      curvature=outputs.get("curvature"), green=p["green"], extra_bits=p["extra_bits"])
     return bake_ao(inputs["depth"], outputs["ao"], depth_scale=p["depth_scale"],
                    directions=p["directions"], filtered=p["filtered"], height=p["height"],
-                   bits=p["bits"])
+                   bits=p["bits"], **extras)
+
+
+def _horizons_path(outputs):
+    """The horizon map's path as the tasks take it: the EXR, or the root of NAME_0 / NAME_1."""
+    import os
+
+    horizons = outputs.get("horizons")
+    if horizons is None and "horizons_0" in outputs:  # two RGBA files: name them by their root
+        root, ext = os.path.splitext(outputs["horizons_0"])
+        horizons = root[: -len("_0")] + ext
+    return horizons
 
 
 def _derive(inputs, outputs, p):
@@ -111,15 +128,9 @@ def _combine(inputs, outputs, p):
 def _bake_extras(inputs, outputs, p):
     """Issue 17: bent normal / horizon map / curvature of a material's relief (its depth channel at
     the depth scale it records)."""
-    import os
-
     from mrtool.tasks.ao import bake_extras
 
-    horizons = outputs.get("horizons")
-    if horizons is None and "horizons_0" in outputs:  # two RGBA files: name them by their root
-        root, ext = os.path.splitext(outputs["horizons_0"])
-        horizons = root[: -len("_0")] + ext
-    return bake_extras(inputs["relief"], bent_normal=outputs.get("bent_normal"), horizons=horizons,
+    return bake_extras(inputs["relief"], bent_normal=outputs.get("bent_normal"), horizons=_horizons_path(outputs),
                        curvature=outputs.get("curvature"), green=p["green"], directions=p["directions"])
 
 

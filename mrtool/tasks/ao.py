@@ -39,7 +39,8 @@ def horizon_channel(azimuth_deg):
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
-            curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None) -> dict:
+            curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None,
+            extra_bits=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
@@ -55,12 +56,17 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     ``curvature_radius`` texels saturating).  Each records its kind and parameters.  The bent normal
     and horizons are baked by ``bake_outputs``, a function with ``mrtool.ao.bake_ao_outputs``'s
     signature (the default; the command line hands in ``mrtool.farm.ao.outputs_baker(scheduler)``),
-    never through ``bake``; the curvature (no sweep) here."""
+    never through ``bake``; the curvature (no sweep) here.  Their pixel types: ``bits`` as for
+    ``out``, or with ``extra_bits`` (a recipe's material bits) that type where each format holds
+    it, else the nearest that keeps it (as for an input of that type)."""
     from .. import ao, io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     extras = bent_normal is not None or horizons is not None
-    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    if extra_bits is not None and extra_bits not in io.BITS:
+        raise UsageError(f"extra_bits {extra_bits!r}: use one of {', '.join(io.BITS)}")
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green,
+                        bits if extra_bits is None else None)
     if horizon_azimuths not in ao.HORIZON_MODES:
         raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
     if horizons is not None and horizon_azimuths == "swept" and isinstance(directions, int) \
@@ -79,8 +85,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     io.check_outputs(outputs, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
-    requested_bits = bits
-    like = types.SimpleNamespace(bits=img.bits)  # what the extra outputs' pixel types follow
+    requested_bits = bits if extra_bits is None else None
+    like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)
     size = (img.width, img.height)
     del img  # a packed 4096 x 4096 source is 256 MiB of pixels the bake no longer needs
@@ -109,7 +115,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
     written = [os.fspath(out)]
-    written += _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+    written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                              green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
                              radius=radius if curv is not None else None)
     if side_by_side is not None:
@@ -195,9 +201,12 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
             "radius": float(radius), "min": float(result.min()), "max": float(result.max())}
 
 
-def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
-                  radius):
-    """Write the bent normal, horizon map and curvature mask that were asked for; returns the paths."""
+def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
+                 radius):
+    """Write the bent normal (from ``result``, a :class:`mrtool.ao.AOBake`, in convention
+    ``green``), horizon map and curvature mask (``curv``, made at ``radius`` texels) that were
+    asked for, each recording its kind, ``depth_scale`` and ``params``; pixel types: ``bits``
+    (--bits) else ``like``'s where the format holds it.  Returns the paths written."""
     from .. import io, maps
 
     written = []
@@ -280,7 +289,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         params["channel"] = channel
     if height:
         params["height"] = True
-    written = _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+    written = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                             green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
 

@@ -76,23 +76,37 @@ def _ao_from_image(img):
 
 
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
-         green="opengl", bits=None, sheet=None, channel=None) -> dict:
+         green="opengl", bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
+         curvature=None, bent_normal_green="opengl") -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
     ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
     its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
     ``channel``: the channel of the depth file that holds depth (default: grey, or A of a 4-channel
     file). ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
+
+    Issue 17: ``bent_normal`` (in convention ``bent_normal_green``), ``horizons`` and ``curvature``
+    are files to write beside the relief, baked from the depth at ``depth_scale`` (as bake-ao's
+    options of those names; 50 directions); with ``bake_ao`` the AO in B comes out of the same sweep
+    (the same bytes as without them). The packed RGBA holds none of them (docs/conventions.md).
     Returns {"out", "size", "depth_scale", "ao", "bits", "warnings", "read", "written"}.
     """
     from mrtool import io, maps
+
+    from .ao import check_extra_outputs, horizon_paths
 
     s = maps.check_depth_scale(depth_scale, "--depth-scale")
     _check_green(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
-    io.check_outputs({"-o": out, "--contact-sheet": sheet},
-                     {"--normal": normal, "--depth": depth, "--ao": ao})
+    sweep = bent_normal is not None or horizons is not None
+    if sweep or curvature is not None:
+        check_extra_outputs(bent_normal, horizons, curvature, None, _check_green(bent_normal_green,
+                                                                                  "--bent-normal-green"), bits)
+    outputs = {"-o": out, "--contact-sheet": sheet, "--bent-normal": bent_normal, "--curvature": curvature}
+    for p in horizon_paths(horizons) if horizons is not None else []:
+        outputs[f"--horizons ({os.path.basename(p)})"] = p
+    io.check_outputs(outputs, {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -108,6 +122,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if lo < 0 or hi > 1:
         raise InputError(f"{depth}: depth must lie in [0, 1], found [{lo:.4g}, {hi:.4g}]")
     warnings = []
+    result = None
     params = {
         "normal": {"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green},
         "depth": {"file": os.path.basename(str(depth)), "hash": content_hash(dimg), "height": bool(height),
@@ -135,7 +150,11 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
 
         from mrtool import ao as ao_lib
 
-        a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
+        if sweep:  # one sweep: the AO (same bytes as bake_ao) and the extras
+            result = ao_lib.bake_ao_outputs(d, s, bent_normal=bent_normal is not None, horizons=horizons is not None)
+            a = result.ao
+        else:
+            a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
         ao_src = "baked"
         params["ao"] = {"baked": True, "directions": 50, "filtered": True}
     else:
@@ -145,18 +164,44 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         ao_src = "none"
         params["ao"] = None
         warnings.append("no --ao and no --bake-ao: AO set to 1 (unoccluded) everywhere")
+    if sweep and result is None:  # the AO came from a file (or is 1): the extras' own sweep
+        from mrtool import ao as ao_lib
+
+        result = ao_lib.bake_ao_outputs(d, s, bent_normal=bent_normal is not None, horizons=horizons is not None)
+    curv = radius = None
+    if curvature is not None:
+        from mrtool import curvature as curvature_mod
+
+        radius = curvature_mod.DEFAULT_RADIUS
+        curv = curvature_mod.curvature(d, s, radius=radius)
     rgba = maps.pack_relief(n, a, d)
+    requested_bits = bits
     bits = io.resolve_bits(bits, nimg, out)
     warnings += _banding_warning(bits, s, d.shape[1])
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
+    written = [str(out)]
     if sheet is not None:
         _write_sheet(sheet, n, a, d, meta)
+        written.append(str(sheet))
+    if result is not None or curv is not None:
+        import types
+
+        from .ao import write_extras
+
+        xparams = {"directions": 50, "source": os.path.basename(str(depth))}
+        if channel is not None:
+            xparams["channel"] = channel
+        if height:
+            xparams["height"] = True
+        written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                                green=bent_normal_green, depth_scale=s, params=xparams, bits=requested_bits,
+                                like=types.SimpleNamespace(bits=bits), radius=radius)
     return {"out": str(out), "size": [d.shape[1], d.shape[0]], "depth_scale": s, "ao": ao_src,
             "bits": bits, "warnings": warnings,
             "read": [str(p) for p in (normal, depth, ao) if p is not None],
-            "written": [str(out)] + ([str(sheet)] if sheet else [])}
+            "written": written}
 
 
 def _write_sheet(path, normal, ao, depth, meta) -> None:

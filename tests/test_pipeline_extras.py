@@ -1,0 +1,125 @@
+"""Recipes that name a material's bent normal, horizon map and curvature (issue 17): which bake makes
+them, what a rebuild redoes, and the depfile. End to end through `mrtool build`."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from mrtool import ao, curvature, io, maps
+from mrtool.pipeline.graph import plan
+from mrtool.pipeline.recipe import load_recipe
+from tests.conftest import run_mrtool
+
+ONE_LAYER = """
+[build]
+out = "out"
+[sources.pits]
+synth = "pits"
+size = 40
+[materials.m]
+layers = [{ source = "pits" }]
+out = "out/m.png"
+depth_scale = 0.08
+bent_normal = "out/m_bent.png"
+bent_normal_green = "directx"
+horizons = "out/m_hz.png"
+curvature = "out/m_curv.exr"
+[previews.look]
+material = "m"
+out = "out/look.png"
+size = [32, 32]
+"""
+
+
+def _kinds(recipe_path):
+    return sorted(p.kind for p in plan(load_recipe(str(recipe_path))).products)
+
+
+def _built(stderr):
+    return sorted(line.split()[1] for line in stderr.splitlines() if line.startswith("built "))
+
+
+def test_a_one_layer_material_gets_its_extras_from_the_sweep_that_bakes_its_ao(tmp_path):
+    (tmp_path / "r.toml").write_text(ONE_LAYER)
+    # one AO bake for the relief, its extras and the preview; no second sweep of the relief
+    assert _kinds(tmp_path / "r.toml") == ["bake_ao", "normals", "pack", "preview", "synth"]
+    r = run_mrtool("build", "r.toml", "-v", "--depfile", "out/r.d", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert _built(r.stderr) == ["look", "m", "pits.ao", "pits.normals", "pits.synth"]
+    out = tmp_path / "out"
+    relief = io.read_image(out / "m.png")
+    # the float depth the sweep read: the synth intermediate (the relief's A is its 16-bit copy)
+    [depth_exr] = [os.path.join(dp, f) for dp, _, fs in os.walk(tmp_path / ".mrtool-cache") for f in fs
+                   if f == "depth.exr"]
+    d = maps.depth_from_image(io.read_image(depth_exr))
+    assert np.abs(maps.depth_from_image(relief) - d).max() <= 0.5 / 65535 + 1e-7
+    want = ao.bake_ao_outputs(d, 0.08)
+    assert np.abs(relief.pixels[:, :, 2] - want.ao).max() <= 0.5 / 65535 + 1e-7  # B: the same sweep's AO
+    b = io.read_image(out / "m_bent.png")
+    assert b.metadata["kind"] == "bent-normal" and b.metadata["normal_convention"] == "directx"
+    assert b.metadata["depth_scale"] == 0.08 and b.bits == "16"  # the material's bits
+    got = maps.convert_convention(maps.decode_normal(b.pixels), "directx", "opengl")
+    assert np.abs(got - want.bent_normal).max() < 1e-4
+    for i in (0, 1):
+        h = io.read_image(out / f"m_hz_{i}.png")
+        assert h.metadata["kind"] == "horizon" and h.metadata["params"]["part"] == i
+        assert np.abs(h.pixels - want.horizons[:, :, 4 * i:4 * i + 4]).max() <= 0.5 / 65535 + 1e-7
+    c = io.read_image(out / "m_curv.exr")
+    assert c.metadata["kind"] == "curvature"
+    assert np.abs(c.pixels[:, :, 0] - curvature.curvature(d, 0.08)).max() < 1e-3  # half float
+    dep = (out / "r.d").read_text()
+    head = dep.split(":", 1)[0].split()
+    assert sorted(head) == sorted(f"out/{n}" for n in ("m.png", "m_bent.png", "m_hz_0.png", "m_hz_1.png",
+                                                        "m_curv.exr", "look.png"))
+
+    # a second build does nothing; a deleted extra comes back from the cache without a bake
+    again = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.suffix != ".d"}
+    os.unlink(out / "m_hz_1.png")
+    again = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert [ln for ln in again.stderr.splitlines() if ln.startswith(("built ", "wrote "))] == ["wrote out/m_hz_1.png"]
+    assert (out / "m_hz_1.png").read_bytes() == before["m_hz_1.png"]
+
+    # another green re-bakes the sweep (AO and extras together); the relief and preview keep their bytes
+    (tmp_path / "r.toml").write_text(ONE_LAYER.replace('bent_normal_green = "directx"', 'bent_normal_green = "opengl"'))
+    dry = run_mrtool("build", "r.toml", "--dry-run", cwd=tmp_path)
+    assert "would build pits.ao (bake_ao)" in dry.stdout and "parameter green 'directx' -> 'opengl'" in dry.stdout, dry.stdout
+    r = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "pits.ao" in _built(r.stderr)
+    for name in ("m.png", "look.png", "m_hz_0.png", "m_hz_1.png", "m_curv.exr"):
+        assert (out / name).read_bytes() == before[name], name
+    flipped = maps.decode_normal(io.read_image(out / "m_bent.png").pixels)
+    assert np.abs(flipped - want.bent_normal).max() < 1e-4
+
+    # dropping every extra key gives the plain AO bake back: the very bytes of a recipe that never had them
+    plain = ONE_LAYER.split('bent_normal = ')[0] + '[previews.look]\nmaterial = "m"\nout = "out/look.png"\n' \
+        'size = [32, 32]\n'
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    (fresh / "r.toml").write_text(plain)
+    assert run_mrtool("build", "r.toml", cwd=fresh).returncode == 0
+    assert (fresh / "out/m.png").read_bytes() == before["m.png"]
+
+
+def test_a_combined_material_gets_its_extras_from_the_combined_relief(tmp_path):
+    recipe = ONE_LAYER.replace('layers = [{ source = "pits" }]',
+                               'layers = [{ source = "pits" }, { source = "pits", wn = 0.5, wd = 0.5, tile = 2 }]')
+    (tmp_path / "r.toml").write_text(recipe)
+    kinds = _kinds(tmp_path / "r.toml")
+    assert "bake_extras" in kinds and "combine" in kinds
+    r = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "m.extras" in _built(r.stderr)
+    relief = io.read_image(tmp_path / "out/m.png")
+    s = relief.metadata["depth_scale"]  # the combined relief's own depth scale
+    assert io.read_image(tmp_path / "out/m_bent.png").metadata["depth_scale"] == s
+    want = ao.bake_ao_outputs(maps.depth_from_image(relief), s)
+    got = maps.convert_convention(maps.decode_normal(io.read_image(tmp_path / "out/m_bent.png").pixels),
+                                  "directx", "opengl")
+    assert np.abs(got - want.bent_normal).max() < 1e-4
+    assert np.abs(io.read_image(tmp_path / "out/m_hz_0.png").pixels - want.horizons[:, :, :4]).max() < 1e-4
