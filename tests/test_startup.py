@@ -6,6 +6,8 @@ import pytest
 
 from mrtool.bench.startup import heavy_modules_loaded
 
+from .conftest import FIXTURES
+
 
 @pytest.mark.parametrize("args", [["--help"], ["--version"], ["info", "--help"], ["synth", "--help"], ["bench", "--help"]])
 def test_no_heavy_imports(args):
@@ -24,10 +26,17 @@ def _small_inputs(mrtool, folder):
 
 
 def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
-    """`info` (and the other numpy-only commands) import neither numba nor scipy (issue 14)."""
+    """`info` imports no numpy for a map that records its kind (OpenImageIO computes the statistics,
+    mrtool.io.ImageStats), and numpy only to guess the kind of an untagged colour file; the other
+    numpy-only commands import neither numba nor scipy (issue 14)."""
     _small_inputs(mrtool, tmp_path)
     monkeypatch.chdir(tmp_path)
-    assert heavy_modules_loaded(["info", "d.png"]) == ["numpy", "OpenImageIO"]
+    assert heavy_modules_loaded(["info", "d.png"]) == ["OpenImageIO"]
+    assert heavy_modules_loaded(["info", "--json", "d.png"]) == ["OpenImageIO"]
+    photo = FIXTURES / "skimage" / "brick.png"   # one grey channel, no metadata: still no pixels to guess from
+    assert heavy_modules_loaded(["info", str(photo)]) == ["OpenImageIO"]
+    colour = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    assert heavy_modules_loaded(["info", str(colour)]) == ["numpy", "OpenImageIO"]
     assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
 
 
@@ -87,3 +96,50 @@ def test_warm_runs_every_kernel_path():
     assert warm(out) > 0
     text = out.getvalue()
     assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text
+
+
+def test_openblas_one_thread_unless_set(mrtool, tmp_path):
+    """The CLI starts OpenBLAS with one thread (its spinning pool costs 0.06 s of CPU per command),
+    before numpy loads, and keeps a count the user set."""
+    import os
+    import subprocess
+    import sys
+
+    _small_inputs(mrtool, tmp_path)
+    code = ("import os, sys; from mrtool.cli import main\n"
+            "try:\n    main(['info', 'd.png'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'))\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "1"
+    env["OPENBLAS_NUM_THREADS"] = "3"
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "3"
+
+
+def _modules_after(args, cwd) -> set[str]:
+    """Every module a fresh interpreter holds after running ``mrtool ARGS`` in ``cwd``."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mrtool.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(' '.join(sorted(sys.modules)))\n")
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True, text=True, check=True).stdout
+    return set(out.split("\n")[-2].split())
+
+
+def test_combine_multiply_bakes_and_imports_nothing_it_does_not_need(mrtool, tmp_path):
+    """`combine --ao multiply` (the default) of a tiled layer imports neither scipy (the resampler is
+    numpy: scipy.sparse cost 0.18 s) nor the AO module, nor numba (issue 14)."""
+    for name in ("a", "b"):
+        assert mrtool("synth", "bricks", "--size", "32", "-o", tmp_path / f"d{name}.png").returncode == 0
+        assert mrtool("normals", tmp_path / f"d{name}.png", "-o", tmp_path / f"n{name}.png",
+                      "--depth-scale", "0.05").returncode == 0
+        assert mrtool("pack", "--normal", tmp_path / f"n{name}.png", "--depth", tmp_path / f"d{name}.png",
+                      "--depth-scale", "0.05", "-o", tmp_path / f"r{name}.png").returncode == 0
+    mods = _modules_after(["combine", "ra.png", "rb.png:wn=0.5,wd=0.5,tile=2", "-o", "c.png"], tmp_path)
+    assert "mrtool.resample" in mods and "numpy" in mods   # it did resample
+    assert not {"scipy", "numba", "mrtool.ao", "mrtool._ao_kernels"} & mods
+    mods = _modules_after(["combine", "ra.png", "rb.png:tile=3", "--ao", "min", "-o", "c.png"], tmp_path)
+    assert not {"scipy", "numba", "mrtool.ao"} & mods
