@@ -25,15 +25,6 @@ import math
 
 from mrtool.errors import UsageError
 
-
-def _workers():
-    """FFT threads: mrtool's thread rule (--threads, MRTOOL_THREADS, 1 under make -j, else all
-    cores). pocketfft splits work over independent lines, so results do not depend on it."""
-    from mrtool import threads
-
-    return threads.current()
-
-
 #: Band names, finest first.
 BANDS = ("fine", "medium", "large", "huge")
 
@@ -243,19 +234,19 @@ def _gaussians(shape, wrap):
 
 
 def _forward(x, wrap):
-    import scipy.fft as sfft
+    from mrtool import numeric  # numpy's FFT: scipy.fft's import cost more than a 512x512 derive
 
     if wrap:
-        return sfft.rfft2(x, workers=_workers())
-    return sfft.dctn(x, type=2, norm="ortho", workers=_workers())
+        return numeric.rfft2(x)
+    return numeric.dctn(x)
 
 
 def _inverse(f, shape, wrap):
-    import scipy.fft as sfft
+    from mrtool import numeric
 
     if wrap:
-        return sfft.irfft2(f, s=shape, workers=_workers())
-    return sfft.idctn(f, type=2, norm="ortho", workers=_workers())
+        return numeric.irfft2(f, shape)
+    return numeric.idctn(f)
 
 
 def decompose(lum, *, wrap=True):
@@ -438,7 +429,8 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
     border strip, so prefer tiling photos for this.
     """
     import numpy as np
-    import scipy.fft as sfft
+
+    from mrtool import numeric
 
     lum = np.asarray(lum, dtype=np.float32)
     h, w = lum.shape
@@ -456,7 +448,7 @@ def shading_signal(lum, azimuth_deg, *, wrap=True):
         1.0 - np.exp(-2.0 * np.pi**2 * BAND_SIGMA_TILE[-1] ** 2 * f2))
     den = kl * kl + LIGHT_REGULARISATION**2 * k2
     g = np.where(den > 0, 1j * kl * band / np.where(den > 0, den, 1.0), 0.0)
-    out = sfft.irfft2(sfft.rfft2(x, workers=_workers()) * g.astype(np.complex64), s=x.shape, workers=_workers())
+    out = numeric.irfft2(numeric.rfft2(x) * g.astype(np.complex64), x.shape)
     return np.ascontiguousarray(out[:h, :w], dtype=np.float32)
 
 
@@ -470,7 +462,9 @@ def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES):
     import numpy as np
 
     x = np.asarray(signal, dtype=np.float32)
-    lo, hi = (float(v) for v in np.percentile(x, percentiles))
+    from mrtool import numeric  # np.percentile would import numpy.ma (0.03 s)
+
+    lo, hi = (float(v) for v in numeric.percentile(x, percentiles))
     scale = max(abs(lo), abs(hi), 1e-30)
     if not hi - lo > 1e-6 * scale:
         lo, hi = float(x.min()), float(x.max())
@@ -504,18 +498,18 @@ def check_light(light, light_weight):
 def box_mean(x, radius, *, wrap=True):
     """Mean of x over the (2 ry + 1) x (2 rx + 1) box around each texel (H, W) float32: wrapped on
     the torus, or mirrored at the borders (half-sample symmetric) with ``wrap=False``. Running
-    sums (scipy.ndimage.uniform_filter1d), so the cost does not depend on the radius. radius:
+    sums (mrtool.numeric.uniform_filter1d), so the cost does not depend on the radius. radius:
     texels >= 0, one int or (ry, rx)."""
     import numpy as np
-    from scipy import ndimage
+
+    from mrtool import numeric
 
     radii = (radius, radius) if np.ndim(radius) == 0 else tuple(radius)
     out = np.asarray(x, dtype=np.float32)
-    mode = "grid-wrap" if wrap else "reflect"
     for axis in (0, 1):
         r = int(radii[axis])
         if r > 0:
-            out = ndimage.uniform_filter1d(out, 2 * r + 1, axis=axis, mode=mode)
+            out = numeric.uniform_filter1d(out, 2 * r + 1, axis, wrap=wrap)
     return np.asarray(out, dtype=np.float32)
 
 

@@ -160,6 +160,8 @@ def guess_kind(image) -> str:
         return known
     import numpy as np
 
+    from .numeric import median  # np.median would import numpy.ma (0.03 s)
+
     p = image.pixels
     nch = p.shape[2]
     finite = np.all(np.isfinite(p))
@@ -173,12 +175,12 @@ def guess_kind(image) -> str:
         if nch == 3:
             z = p[..., 2] * 2 - 1
             length = np.sqrt(x * x + y * y + z * z)
-            if np.median(np.abs(length - 1)) < NORMAL_LENGTH_TOLERANCE and np.mean(z > 0) > NORMAL_UP_FRACTION:
+            if median(np.abs(length - 1)) < NORMAL_LENGTH_TOLERANCE and np.mean(z > 0) > NORMAL_UP_FRACTION:
                 return "normal"
         if nch == 4:
             xy = x * x + y * y
             if np.mean(xy <= 1.0 + NORMAL_LENGTH_TOLERANCE) > NORMAL_UP_FRACTION and float(p[..., 3].std()) > 1e-3 \
-                    and abs(float(np.median(x))) < 0.25 and abs(float(np.median(y))) < 0.25:
+                    and abs(float(median(x))) < 0.25 and abs(float(median(y))) < 0.25:
                 return "relief"
     return "color"
 

@@ -142,3 +142,13 @@ def test_combine_multiply_bakes_and_imports_nothing_it_does_not_need(mrtool, tmp
     assert not {"scipy", "numba", "mrtool.ao", "mrtool._ao_kernels"} & mods
     mods = _modules_after(["combine", "ra.png", "rb.png:tile=3", "--ao", "min", "-o", "c.png"], tmp_path)
     assert not {"scipy", "numba", "mrtool.ao"} & mods
+
+
+def test_derive_imports_no_scipy(tmp_path):
+    """`derive` transforms with numpy's FFT (mrtool.numeric): scipy.fft and scipy.ndimage cost
+    0.5 s of CPU to import, more than a 512x512 derive; np.percentile's numpy.ma is avoided too."""
+    photo = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    for extra in ([], ["--no-wrap"]):
+        mods = _modules_after(["derive", str(photo), "--depth", "d.png", "--normal", "n.png", *extra], tmp_path)
+        assert "mrtool.numeric" in mods and (tmp_path / "d.png").exists()
+        assert not {"scipy", "numba", "numpy.ma"} & mods
