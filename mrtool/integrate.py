@@ -34,15 +34,6 @@ from __future__ import annotations
 
 from mrtool.errors import UsageError
 
-
-def _workers():
-    """FFT threads: mrtool's thread rule (--threads, MRTOOL_THREADS, 1 under make -j, else all
-    cores). pocketfft splits work over independent lines, so results do not depend on it."""
-    from mrtool import threads
-
-    return threads.current()
-
-
 #: The depth scale recorded for a flat result (every depth scale reproduces flat normals); the
 #: project's usual default (CONVENTIONS: typical values 0.02 to 0.2).
 FLAT_DEPTH_SCALE = 0.05
@@ -67,7 +58,8 @@ def integrate_slopes(p, q):
     """Least-squares tiling surface z (H, W) float64, mean 0, whose central-difference slopes
     best match p = dz/ds and q = dz/dt (texture-space units; see the module docstring)."""
     import numpy as np
-    import scipy.fft as sfft
+
+    from mrtool import numeric  # numpy's FFT: scipy.fft's import cost 0.3-0.6 s of CPU
 
     p = np.asarray(p, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
@@ -75,15 +67,15 @@ def integrate_slopes(p, q):
         raise UsageError(f"slopes must be two (H, W) arrays of one shape, got {p.shape} and {q.shape}")
     h, w = p.shape
     dx, dy = derivative_response(h, w)
-    fp = sfft.rfft2(p, workers=_workers())
-    fq = sfft.rfft2(q, workers=_workers())
+    fp = numeric.rfft2(p)
+    fq = numeric.rfft2(q)
     den = (dx * dx.conj()).real + (dy * dy.conj()).real
     num = dx.conj() * fp + dy.conj() * fq
     # Frequencies central differences cannot see (DC and Nyquist) get zero: den is exactly 0
     # there (sin(0) = sin(pi) = 0 up to rounding, so compare with a relative tolerance).
     visible = den > 1e-9 * max(w, h) ** 2
     fz = np.where(visible, num / np.where(visible, den, 1.0), 0.0)
-    return sfft.irfft2(fz, s=(h, w), workers=_workers())
+    return numeric.irfft2(fz, (h, w))
 
 
 def integrate_normals(normal):

@@ -153,3 +153,12 @@ def test_derive_imports_no_scipy(tmp_path):
         mods = _modules_after(["derive", str(photo), "--depth", "d.png", "--normal", "n.png", *extra], tmp_path)
         assert "mrtool.numeric" in mods and (tmp_path / "d.png").exists()
         assert not {"scipy", "numba", "numpy.ma"} & mods
+
+
+def test_integrate_imports_no_scipy(mrtool, tmp_path):
+    """`integrate` solves with numpy's FFT (float64, the same pocketfft as scipy.fft's)."""
+    _small_inputs(mrtool, tmp_path)
+    assert mrtool("normals", tmp_path / "d.png", "-o", tmp_path / "n.png", "--depth-scale", "0.05").returncode == 0
+    mods = _modules_after(["integrate", "n.png", "-o", "i.png"], tmp_path)
+    assert "mrtool.integrate" in mods and (tmp_path / "i.png").exists()
+    assert not {"scipy", "numba", "numpy.ma"} & mods
