@@ -56,7 +56,7 @@ def _key(path: str) -> str:
 
 
 def plan(inputs, outputs: dict, out_dir: str | None = None, *, main: str | None = None,
-         example: str = "{stem}_out.png", also_read=()) -> list[tuple[str, dict]]:
+         example: str = "{stem}_out.png", also_read=(), files_of=None) -> list[tuple[str, dict]]:
     """[(input, {option: output path or None})] for each input, in order.
 
     ``outputs``: {option name as the user types it ("-o", "--depth"): its value, a file name or a
@@ -64,7 +64,9 @@ def plan(inputs, outputs: dict, out_dir: str | None = None, *, main: str | None 
     value it defaults to ``{name}``. ``example``: a pattern for the error message. Raises
     UsageError (exit 2) naming the options and files when: no input; the main output is missing;
     several inputs share an output without a placeholder; two outputs are one file; an output is
-    another input of the batch.
+    another input of the batch. ``files_of``: {option: function of its path giving the files it
+    writes} for an option that writes several (a PNG horizon map: NAME_0, NAME_1), so that each
+    of them is checked.
     """
     inputs = [str(p) for p in inputs]
     if not inputs:
@@ -98,11 +100,11 @@ def plan(inputs, outputs: dict, out_dir: str | None = None, *, main: str | None 
                 path = os.path.join(out_dir, path)
             outs[option] = path
         result.append((src, outs))
-    _check_collisions(result, also_read)
+    _check_collisions(result, also_read, files_of or {})
     return result
 
 
-def _check_collisions(result, also_read=()) -> None:
+def _check_collisions(result, also_read=(), files_of=None) -> None:
     if len(result) == 1:
         return  # one input: each command's own checks (outputs distinct, inputs kept) apply as before
     inputs = {_key(src): src for src, _ in result}
@@ -111,14 +113,20 @@ def _check_collisions(result, also_read=()) -> None:
             inputs.setdefault(_key(str(extra)), str(extra))
     seen: dict = {}
     for src, outs in result:
-        for option, path in outs.items():
-            if path is None:
+        for option, value in outs.items():
+            if value is None:
                 continue
-            k = _key(path)
-            if k in seen:
-                other_src, other_option = seen[k]
-                raise UsageError(f"{other_src} ({other_option}) and {src} ({option}) would both write {path}: "
-                                 "make the pattern tell them apart (e.g. add {dir} or {stem})")
-            seen[k] = (src, option)
-            if k in inputs and inputs[k] != src:
-                raise UsageError(f"{option} for {src} would write {path}, which is another input of this run")
+            for path in (files_of or {}).get(option, lambda p: [p])(value):
+                _check_one(seen, inputs, src, option, path)
+
+
+def _check_one(seen, inputs, src, option, path) -> None:
+    """One file of the batch: no other output writes it, and it is no other input."""
+    k = _key(path)
+    if k in seen:
+        other_src, other_option = seen[k]
+        raise UsageError(f"{other_src} ({other_option}) and {src} ({option}) would both write {path}: "
+                         "make the pattern tell them apart (e.g. add {dir} or {stem})")
+    seen[k] = (src, option)
+    if k in inputs and inputs[k] != src:
+        raise UsageError(f"{option} for {src} would write {path}, which is another input of this run")

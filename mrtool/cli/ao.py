@@ -64,8 +64,13 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     import time
 
     from .. import jit
+    from ..errors import UsageError
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
+
+    if bent_normal is None and click.get_current_context().get_parameter_source("green") \
+            == click.core.ParameterSource.COMMANDLINE:
+        raise UsageError(f"--green {green} is the bent normal's convention: give --bent-normal FILE too")
 
     jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
                                "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",

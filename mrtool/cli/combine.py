@@ -61,6 +61,10 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
     from ..errors import UsageError
     from ..tasks import combine as task
 
+    if bent_normal is None and click.get_current_context().get_parameter_source("bent_normal_green") \
+            == click.core.ParameterSource.COMMANDLINE:
+        raise UsageError(f"--bent-normal-green {bent_normal_green} applies to the bent normal: give --bent-normal "
+                         "FILE too (--green is the input normal map's convention)")
     if len(normals) != len(depths) or (aos and len(aos) != len(depths)):
         raise UsageError(f"pack: {len(normals)} --normal, {len(depths)} --depth and {len(aos)} --ao files: "
                          "give one --normal (and one --ao, if any) per --depth")

@@ -80,12 +80,18 @@ def batch_output_options(example: str):
 
 
 def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out.png", also_read=()):
-    """mrtool.batch.plan, and --out-dir made: [(input, {option: path})]."""
+    """mrtool.batch.plan, and --out-dir made: [(input, {option: path})]. A PNG/TIFF --horizons map
+    is checked as the two files it writes."""
     import os
 
     from ..batch import plan
 
-    jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read)
+    files_of = {}
+    if outputs.get("--horizons"):
+        from ..tasks.ao import horizon_paths
+
+        files_of["--horizons"] = horizon_paths
+    jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read, files_of=files_of)
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
     return jobs

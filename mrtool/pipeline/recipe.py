@@ -441,6 +441,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         for key in ("bent_normal", "horizons", "curvature"):
             extra = _path(t, root, key, expand=False)
             if extra is not None:
+                if key == "horizons" and os.path.splitext(extra)[1].lower() in (".jpg", ".jpeg"):
+                    raise t.error("a horizon map is an .exr (8 channels) or two RGBA files NAME_0, NAME_1; "
+                                  "JPEG holds no alpha channel: use .exr, .png or .tif", key)
                 check_out(extra, f"{where}.{key}", t.data.get(key))
                 extra_out[key] = extra
         bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
@@ -519,13 +522,21 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
               for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
     outs: dict[str, str] = {}
     for target in list(materials.values()) + list(previews.values()):
-        if target.out in inputs:
-            raise RecipeError(f"recipe {name}: {target.where}.out: {target.out} is the input "
-                              f"{inputs[target.out]}; an output must not overwrite an input")
-        if target.out in outs:
-            raise RecipeError(f"recipe {name}: {target.where}.out: {target.out} is also the output "
-                              f"of {outs[target.out]}")
-        outs[target.out] = target.where
+        files = [("out", target.out)]
+        for key, path in (target.extras.items() if isinstance(target, Material) else ()):
+            root_, ext = os.path.splitext(path)
+            if key == "horizons" and ext.lower() != ".exr":  # two RGBA files NAME_0, NAME_1
+                files += [(key, f"{root_}_{i}{ext}") for i in (0, 1)]
+            else:
+                files.append((key, path))
+        for key, out in files:
+            if out in inputs:
+                raise RecipeError(f"recipe {name}: {target.where}.{key}: {out} is the input "
+                                  f"{inputs[out]}; an output must not overwrite an input")
+            if out in outs:
+                raise RecipeError(f"recipe {name}: {target.where}.{key}: {out} is also the output "
+                                  f"of {outs[out]}")
+            outs[out] = f"{target.where}.{key}" if key != "out" else target.where
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
                   materials=materials, previews=previews,
                   write_root="" if allow_outside else write_root)

@@ -32,6 +32,16 @@ def horizon_paths(out, count=2):
     return [f"{root}_{i}{ext}" for i in range(count)]
 
 
+def extra_output_options(bent_normal=None, horizons=None, curvature=None) -> dict:
+    """The extra outputs as :func:`mrtool.io.check_outputs` takes them, {option: path}: a PNG/TIFF
+    horizon map as its two files, so that each is checked against the inputs and the others."""
+    out = {"--bent-normal": bent_normal, "--curvature": curvature}
+    paths = horizon_paths(horizons) if horizons is not None else []
+    for p in paths:
+        out["--horizons" if len(paths) == 1 else f"--horizons ({os.path.basename(p)})"] = p
+    return out
+
+
 def horizon_channel(azimuth_deg):
     """EXR channel name of a horizon azimuth: ``az000``, ``az045``, ... (whole degrees)."""
     return f"az{round(azimuth_deg) % 360:03d}"
@@ -79,10 +89,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
-    outputs = {"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal, "--curvature": curvature}
-    for p in horizon_paths(horizons) if horizons is not None else []:
-        outputs[f"--horizons ({os.path.basename(p)})"] = p
-    io.check_outputs(outputs, {"DEPTH": src})
+    io.check_outputs({"-o": out, "--side-by-side": side_by_side,
+                      **extra_output_options(bent_normal, horizons, curvature)}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     requested_bits = bits if extra_bits is None else None
@@ -183,7 +191,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
     from .. import io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
-    radius = curvature_mod.DEFAULT_RADIUS if radius is None else radius
+    radius = curvature_mod.DEFAULT_RADIUS if radius is None else check_radius(radius, "--radius")
     bits = io.resolve_bits(bits, None, out) if bits is not None else None
     io.check_outputs({"-o": out}, {"DEPTH": src})
     img = io.read_image(src)
@@ -228,29 +236,42 @@ def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth
     return written
 
 
-def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
-    """Refuse bad extra-output options before any work (usage errors, unwritable folders)."""
-    import numpy as np
-
+def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits,
+                        radius_option="--curvature-radius"):
+    """Refuse bad extra-output options before any work (usage errors, unwritable folders), so
+    that no output is written when one of them would fail."""
     from .. import io, maps
 
     maps.check_convention(green)
     if curvature_radius is not None and curvature is None:
-        raise UsageError("--curvature-radius needs --curvature FILE")
+        raise UsageError(f"{radius_option} needs --curvature FILE")
     paths = [p for p in [bent_normal, curvature] if p is not None]
     if horizons is not None:
+        fmt, _ = io.output_format(horizons)
+        if fmt == "jpeg":  # NAME_0, NAME_1 hold four azimuths each, in RGBA
+            raise UsageError(f"--horizons {os.fspath(horizons)}: a horizon map is an EXR (8 channels) or two RGBA "
+                             "files; JPEG holds no alpha channel: use .exr, .png or .tif")
         paths += horizon_paths(horizons)
     for p in paths:
         io.output_format(p)
         if bits is not None:
             io.resolve_bits(bits, None, p)
         io.check_writable(p)
-    if curvature is not None:
-        from .. import curvature as curvature_mod
-
-        curvature_mod.curvature(np.zeros((1, 1), np.float32), 0.1,
-                                radius=curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius)
+    if curvature is not None and curvature_radius is not None:
+        check_radius(curvature_radius, radius_option)
     return paths
+
+
+def check_radius(radius, option="--radius"):
+    """The curvature mask's saturating radius as a float, refused (UsageError naming ``option``)
+    unless a finite number of texels > 0."""
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise UsageError(f"{option} {radius!r}: use a number of texels > 0 (default 1)") from None
+    if not math.isfinite(r) or r <= 0:
+        raise UsageError(f"{option} {radius!r}: use a finite number of texels > 0 (default 1)")
+    return r
 
 
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
@@ -265,6 +286,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     if depth_scale is not None:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    io.check_outputs(extra_output_options(bent_normal, horizons, curvature), {"RELIEF": src})
     img = io.read_image(src)
     if depth_scale is None:
         recorded = img.metadata.get("depth_scale")

@@ -93,7 +93,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     """
     from mrtool import io, maps
 
-    from .ao import check_extra_outputs, horizon_paths
+    from .ao import check_extra_outputs, extra_output_options
 
     s = maps.check_depth_scale(depth_scale, "--depth-scale")
     _check_green(green)
@@ -103,10 +103,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if sweep or curvature is not None:
         check_extra_outputs(bent_normal, horizons, curvature, None, _check_green(bent_normal_green,
                                                                                   "--bent-normal-green"), bits)
-    outputs = {"-o": out, "--contact-sheet": sheet, "--bent-normal": bent_normal, "--curvature": curvature}
-    for p in horizon_paths(horizons) if horizons is not None else []:
-        outputs[f"--horizons ({os.path.basename(p)})"] = p
-    io.check_outputs(outputs, {"--normal": normal, "--depth": depth, "--ao": ao})
+    io.check_outputs({"-o": out, "--contact-sheet": sheet, **extra_output_options(bent_normal, horizons, curvature)},
+                     {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
     dimg = io.read_image(depth)
     io.check_finite(nimg.pixels, nimg.path)
@@ -335,8 +333,10 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     if not outs and not extras:
         raise UsageError("unpack writes nothing: give at least one of --normal, --depth, --ao, --bent-normal, "
                          "--horizons, --curvature")
-    io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao, "--bent-normal": bent_normal,
-                      "--horizons": horizons, "--curvature": curvature}, {"RELIEF": src})
+    from .ao import extra_output_options
+
+    io.check_outputs({"--normal": normal, "--depth": depth, "--ao": ao,
+                      **extra_output_options(bent_normal, horizons, curvature)}, {"RELIEF": src})
     if extras:
         from .ao import check_extra_outputs
 
