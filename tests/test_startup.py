@@ -6,6 +6,8 @@ import pytest
 
 from mrtool.bench.startup import heavy_modules_loaded
 
+from .conftest import FIXTURES
+
 
 @pytest.mark.parametrize("args", [["--help"], ["--version"], ["info", "--help"], ["synth", "--help"], ["bench", "--help"]])
 def test_no_heavy_imports(args):
@@ -24,10 +26,17 @@ def _small_inputs(mrtool, folder):
 
 
 def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
-    """`info` (and the other numpy-only commands) import neither numba nor scipy (issue 14)."""
+    """`info` imports no numpy for a map that records its kind (OpenImageIO computes the statistics,
+    mrtool.io.ImageStats), and numpy only to guess the kind of an untagged colour file; the other
+    numpy-only commands import neither numba nor scipy (issue 14)."""
     _small_inputs(mrtool, tmp_path)
     monkeypatch.chdir(tmp_path)
-    assert heavy_modules_loaded(["info", "d.png"]) == ["numpy", "OpenImageIO"]
+    assert heavy_modules_loaded(["info", "d.png"]) == ["OpenImageIO"]
+    assert heavy_modules_loaded(["info", "--json", "d.png"]) == ["OpenImageIO"]
+    photo = FIXTURES / "skimage" / "brick.png"   # one grey channel, no metadata: still no pixels to guess from
+    assert heavy_modules_loaded(["info", str(photo)]) == ["OpenImageIO"]
+    colour = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    assert heavy_modules_loaded(["info", str(colour)]) == ["numpy", "OpenImageIO"]
     assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
 
 
@@ -47,21 +56,6 @@ def test_bake_imports_neither_numba_nor_scipy(mrtool, tmp_path, monkeypatch):
     assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
 
 
-def test_kernels_use_no_blas():
-    """import_numba tells numba there is no BLAS; no kernel may need one (np.dot, np.linalg, @)."""
-    import re
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1] / "mrtool"
-    blas = re.compile(r"np\.(dot|vdot|matmul|inner|outer|kron|linalg)\b|\w\s@\s\w")
-    sources = sorted((root / "preview").glob("_*kernel*.py"))
-    assert len(sources) >= 2
-    for path in sources:
-        for n, line in enumerate(path.read_text().splitlines(), 1):
-            code = line.split("#")[0]
-            assert not blas.search(code), f"{path.name}:{n} uses BLAS: {line.strip()}"
-
-
 def test_console_script_exit_codes_and_output(mrtool, tmp_path):
     """The console script leaves with os._exit (mrtool._entry): output still complete, codes kept."""
     _small_inputs(mrtool, tmp_path)
@@ -77,7 +71,8 @@ def test_console_script_exit_codes_and_output(mrtool, tmp_path):
 
 
 def test_warm_runs_every_kernel_path():
-    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes and previews."""
+    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes (the preview's
+    kernels are C and need no warming)."""
     import io
 
     from mrtool.tasks.warm import warm
@@ -85,4 +80,70 @@ def test_warm_runs_every_kernel_path():
     out = io.StringIO()
     assert warm(out) > 0
     text = out.getvalue()
-    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text and "preview kernels" in text
+    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text
+
+
+def test_openblas_one_thread_unless_set(mrtool, tmp_path):
+    """The CLI starts OpenBLAS with one thread (its spinning pool costs 0.06 s of CPU per command),
+    before numpy loads, and keeps a count the user set."""
+    import os
+    import subprocess
+    import sys
+
+    _small_inputs(mrtool, tmp_path)
+    code = ("import os, sys; from mrtool.cli import main\n"
+            "try:\n    main(['info', 'd.png'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'))\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "1"
+    env["OPENBLAS_NUM_THREADS"] = "3"
+    got = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip().splitlines()[-1] == "3"
+
+
+def _modules_after(args, cwd) -> set[str]:
+    """Every module a fresh interpreter holds after running ``mrtool ARGS`` in ``cwd``."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mrtool.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(' '.join(sorted(sys.modules)))\n")
+    out = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True, text=True, check=True).stdout
+    return set(out.split("\n")[-2].split())
+
+
+def test_combine_multiply_bakes_and_imports_nothing_it_does_not_need(mrtool, tmp_path):
+    """`combine --ao multiply` (the default) of a tiled layer imports neither scipy (the resampler is
+    numpy: scipy.sparse cost 0.18 s) nor the AO module, nor numba (issue 14)."""
+    for name in ("a", "b"):
+        assert mrtool("synth", "bricks", "--size", "32", "-o", tmp_path / f"d{name}.png").returncode == 0
+        assert mrtool("normals", tmp_path / f"d{name}.png", "-o", tmp_path / f"n{name}.png",
+                      "--depth-scale", "0.05").returncode == 0
+        assert mrtool("pack", "--normal", tmp_path / f"n{name}.png", "--depth", tmp_path / f"d{name}.png",
+                      "--depth-scale", "0.05", "-o", tmp_path / f"r{name}.png").returncode == 0
+    mods = _modules_after(["combine", "ra.png", "rb.png:wn=0.5,wd=0.5,tile=2", "-o", "c.png"], tmp_path)
+    assert "mrtool.resample" in mods and "numpy" in mods   # it did resample
+    assert not {"scipy", "numba", "mrtool.ao", "mrtool._ao_kernels"} & mods
+    mods = _modules_after(["combine", "ra.png", "rb.png:tile=3", "--ao", "min", "-o", "c.png"], tmp_path)
+    assert not {"scipy", "numba", "mrtool.ao"} & mods
+
+
+def test_derive_imports_no_scipy(tmp_path):
+    """`derive` transforms with numpy's FFT (mrtool.numeric): scipy.fft and scipy.ndimage cost
+    0.5 s of CPU to import, more than a 512x512 derive; np.percentile's numpy.ma is avoided too."""
+    photo = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+    for extra in ([], ["--no-wrap"]):
+        mods = _modules_after(["derive", str(photo), "--depth", "d.png", "--normal", "n.png", *extra], tmp_path)
+        assert "mrtool.numeric" in mods and (tmp_path / "d.png").exists()
+        assert not {"scipy", "numba", "numpy.ma"} & mods
+
+
+def test_integrate_imports_no_scipy(mrtool, tmp_path):
+    """`integrate` solves with numpy's FFT (float64, the same pocketfft as scipy.fft's)."""
+    _small_inputs(mrtool, tmp_path)
+    assert mrtool("normals", tmp_path / "d.png", "-o", tmp_path / "n.png", "--depth-scale", "0.05").returncode == 0
+    mods = _modules_after(["integrate", "n.png", "-o", "i.png"], tmp_path)
+    assert "mrtool.integrate" in mods and (tmp_path / "i.png").exists()
+    assert not {"scipy", "numba", "numpy.ma"} & mods

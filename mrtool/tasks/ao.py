@@ -32,6 +32,16 @@ def horizon_paths(out, count=2):
     return [f"{root}_{i}{ext}" for i in range(count)]
 
 
+def extra_output_options(bent_normal=None, horizons=None, curvature=None) -> dict:
+    """The extra outputs as :func:`mrtool.io.check_outputs` takes them, {option: path}: a PNG/TIFF
+    horizon map as its two files, so that each is checked against the inputs and the others."""
+    out = {"--bent-normal": bent_normal, "--curvature": curvature}
+    paths = horizon_paths(horizons) if horizons is not None else []
+    for p in paths:
+        out["--horizons" if len(paths) == 1 else f"--horizons ({os.path.basename(p)})"] = p
+    return out
+
+
 def horizon_channel(azimuth_deg):
     """EXR channel name of a horizon azimuth: ``az000``, ``az045``, ... (whole degrees)."""
     return f"az{round(azimuth_deg) % 360:03d}"
@@ -39,7 +49,8 @@ def horizon_channel(azimuth_deg):
 
 def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
-            curvature=None, curvature_radius=None, horizon_azimuths="compass") -> dict:
+            curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None,
+            extra_bits=None) -> dict:
     """Bake the AO of the depth in ``src`` (grey depth, packed relief's A, or a height map with
     ``height``) at ``depth_scale`` and write a grey AO map to ``out`` that records depth_scale,
     the direction count and whether it was filtered. ``side_by_side``: also write an 8-bit PNG
@@ -52,15 +63,20 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     ``horizons`` (EXR with channels az000 ... az315, or two RGBA files NAME_0, NAME_1 holding
     sin(horizon elevation) at azimuths 0-135 and 180-315 degrees; ``horizon_azimuths`` "compass" or
     "swept", :func:`mrtool.ao.bake_ao_outputs`); ``curvature`` (a file: the grey curvature mask,
-    ``curvature_radius`` texels saturating).  Each records its kind and parameters.  They are baked
-    here, never through ``bake``."""
+    ``curvature_radius`` texels saturating).  Each records its kind and parameters.  The bent normal
+    and horizons are baked by ``bake_outputs``, a function with ``mrtool.ao.bake_ao_outputs``'s
+    signature (the default; the command line hands in ``mrtool.farm.ao.outputs_baker(scheduler)``),
+    never through ``bake``; the curvature (no sweep) here.  Their pixel types: ``bits`` as for
+    ``out``, or with ``extra_bits`` (a recipe's material bits) that type where each format holds
+    it, else the nearest that keeps it (as for an input of that type)."""
     from .. import ao, io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     extras = bent_normal is not None or horizons is not None
-    if extras and bake is not None:
-        raise UsageError("--bent-normal and --horizons are baked locally; leave out --scheduler")
-    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    if extra_bits is not None and extra_bits not in io.BITS:
+        raise UsageError(f"extra_bits {extra_bits!r}: use one of {', '.join(io.BITS)}")
+    check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green,
+                        bits if extra_bits is None else None)
     if horizon_azimuths not in ao.HORIZON_MODES:
         raise UsageError(f"--horizon-azimuths {horizon_azimuths!r}: use one of {', '.join(ao.HORIZON_MODES)}")
     if horizons is not None and horizon_azimuths == "swept" and isinstance(directions, int) \
@@ -73,14 +89,12 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     bits = io.resolve_bits(bits, None, out) if bits is not None else None  # refuse bad --bits before work
     if side_by_side is not None:
         io.output_format(side_by_side)
-    outputs = {"-o": out, "--side-by-side": side_by_side, "--bent-normal": bent_normal, "--curvature": curvature}
-    for p in horizon_paths(horizons) if horizons is not None else []:
-        outputs[f"--horizons ({os.path.basename(p)})"] = p
-    io.check_outputs(outputs, {"DEPTH": src})
+    io.check_outputs({"-o": out, "--side-by-side": side_by_side,
+                      **extra_output_options(bent_normal, horizons, curvature)}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
-    requested_bits = bits
-    like = types.SimpleNamespace(bits=img.bits)  # what the extra outputs' pixel types follow
+    requested_bits = bits if extra_bits is None else None
+    like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)
     size = (img.width, img.height)
     del img  # a packed 4096 x 4096 source is 256 MiB of pixels the bake no longer needs
@@ -92,9 +106,10 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
     result = None
     if extras:
-        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, filtered=filtered,
-                                    bent_normal=bent_normal is not None, horizons=horizons is not None,
-                                    horizon_azimuths=horizon_azimuths)
+        bake_outputs = ao.bake_ao_outputs if bake_outputs is None else bake_outputs
+        result = bake_outputs(depth, depth_scale, directions=directions, filtered=filtered,
+                              bent_normal=bent_normal is not None, horizons=horizons is not None,
+                              horizon_azimuths=horizon_azimuths)
         occlusion = result.ao
     else:
         bake = ao.bake_ao if bake is None else bake
@@ -108,7 +123,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
     written = [os.fspath(out)]
-    written += _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+    written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                              green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
                              radius=radius if curv is not None else None)
     if side_by_side is not None:
@@ -176,7 +191,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
     from .. import io, maps
 
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
-    radius = curvature_mod.DEFAULT_RADIUS if radius is None else radius
+    radius = curvature_mod.DEFAULT_RADIUS if radius is None else check_radius(radius, "--radius")
     bits = io.resolve_bits(bits, None, out) if bits is not None else None
     io.check_outputs({"-o": out}, {"DEPTH": src})
     img = io.read_image(src)
@@ -194,9 +209,12 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
             "radius": float(radius), "min": float(result.min()), "max": float(result.max())}
 
 
-def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
-                  radius):
-    """Write the bent normal, horizon map and curvature mask that were asked for; returns the paths."""
+def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
+                 radius):
+    """Write the bent normal (from ``result``, a :class:`mrtool.ao.AOBake`, in convention
+    ``green``), horizon map and curvature mask (``curv``, made at ``radius`` texels) that were
+    asked for, each recording its kind, ``depth_scale`` and ``params``; pixel types: ``bits``
+    (--bits) else ``like``'s where the format holds it.  Returns the paths written."""
     from .. import io, maps
 
     written = []
@@ -218,29 +236,42 @@ def _write_extras(result, curv, *, bent_normal, horizons, curvature, green, dept
     return written
 
 
-def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits):
-    """Refuse bad extra-output options before any work (usage errors, unwritable folders)."""
-    import numpy as np
-
+def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits,
+                        radius_option="--curvature-radius"):
+    """Refuse bad extra-output options before any work (usage errors, unwritable folders), so
+    that no output is written when one of them would fail."""
     from .. import io, maps
 
     maps.check_convention(green)
     if curvature_radius is not None and curvature is None:
-        raise UsageError("--curvature-radius needs --curvature FILE")
+        raise UsageError(f"{radius_option} needs --curvature FILE")
     paths = [p for p in [bent_normal, curvature] if p is not None]
     if horizons is not None:
+        fmt, _ = io.output_format(horizons)
+        if fmt == "jpeg":  # NAME_0, NAME_1 hold four azimuths each, in RGBA
+            raise UsageError(f"--horizons {os.fspath(horizons)}: a horizon map is an EXR (8 channels) or two RGBA "
+                             "files; JPEG holds no alpha channel: use .exr, .png or .tif")
         paths += horizon_paths(horizons)
     for p in paths:
         io.output_format(p)
         if bits is not None:
             io.resolve_bits(bits, None, p)
         io.check_writable(p)
-    if curvature is not None:
-        from .. import curvature as curvature_mod
-
-        curvature_mod.curvature(np.zeros((1, 1), np.float32), 0.1,
-                                radius=curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius)
+    if curvature is not None and curvature_radius is not None:
+        check_radius(curvature_radius, radius_option)
     return paths
+
+
+def check_radius(radius, option="--radius"):
+    """The curvature mask's saturating radius as a float, refused (UsageError naming ``option``)
+    unless a finite number of texels > 0."""
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise UsageError(f"{option} {radius!r}: use a number of texels > 0 (default 1)") from None
+    if not math.isfinite(r) or r <= 0:
+        raise UsageError(f"{option} {radius!r}: use a finite number of texels > 0 (default 1)")
+    return r
 
 
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
@@ -255,6 +286,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     if depth_scale is not None:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
+    io.check_outputs(extra_output_options(bent_normal, horizons, curvature), {"RELIEF": src})
     img = io.read_image(src)
     if depth_scale is None:
         recorded = img.metadata.get("depth_scale")
@@ -279,7 +311,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         params["channel"] = channel
     if height:
         params["height"] = True
-    written = _write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+    written = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                             green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
 
