@@ -584,9 +584,12 @@ def guided_filter(p, guide, radius, eps, *, wrap=True):
 
     p = np.asarray(p, dtype=np.float32)
     g = np.asarray(guide, dtype=np.float32)
-    mg, mp = box_mean(g, radius, wrap=wrap), box_mean(p, radius, wrap=wrap)
-    cov = box_mean(g * p, radius, wrap=wrap) - mg * mp
-    var = box_mean(g * g, radius, wrap=wrap) - mg * mg
+    same = g is p   # the guide is the signal itself (plateaus): two of the six box means repeat
+    mg = box_mean(g, radius, wrap=wrap)
+    mp = mg if same else box_mean(p, radius, wrap=wrap)
+    mgg = box_mean(g * g, radius, wrap=wrap)
+    cov = (mgg if same else box_mean(g * p, radius, wrap=wrap)) - mg * mp
+    var = mgg - mg * mg
     a = cov / (np.maximum(var, 0.0) + np.float32(eps))
     b = mp - a * mg
     return (box_mean(a, radius, wrap=wrap) * g + box_mean(b, radius, wrap=wrap)).astype(np.float32)
