@@ -7,8 +7,15 @@ the steady figure on a shared machine) of ``repeats`` runs, and what the command
 modules and how many numba kernels it loaded. The first run of each command, with an empty kernel
 cache, is reported too (what the first use after an install costs).
 
-``MRTOOL_BENCH_BEFORE=DIR`` (a checkout of an earlier revision, e.g. made with ``git archive``) adds a
-before | after table measured in the same run, the two interleaved run by run.
+``MRTOOL_BENCH_BEFORE=DIR`` (a checkout of an earlier revision, e.g. made with ``git archive`` or
+``git worktree add``) adds a before | after table measured in the same run, the two interleaved run
+by run; the before checkout runs with this interpreter and ``PYTHONPATH=DIR``, through its own
+``mrtool._entry`` when it has one (as the console script does), else ``python -m mrtool.cli``.
+
+Both checkouts get their bytecode compiled first (``python -m compileall``), as ``pip install``
+does for an installed package: where ``PYTHONDONTWRITEBYTECODE`` is set (this machine sets it), an
+editable checkout would otherwise compile every mrtool module in every process, 0.03-0.04 s of CPU
+per command that no user pays.
 
 ``mrtool --help`` and ``mrtool --version`` must not import numpy, numba or OpenImageIO
 (tests/test_startup.py uses :func:`heavy_modules_loaded`).
@@ -43,6 +50,19 @@ _PROBE = (
     "print(f'KERNELS={n}')\n"
 )
 
+#: The fixed costs a command cannot go below: (key, code, extra environment) run as ``python -c``.
+FLOORS = (
+    ("_bare", "pass", {}),
+    ("_click", "import click", {}),
+    ("_oiio_only", "import OpenImageIO", {}),
+    ("_numpy", "import numpy", {}),
+    ("_numpy1", "import numpy", {"OPENBLAS_NUM_THREADS": "1"}),
+    ("_oiio", "import numpy, OpenImageIO", {}),
+    ("_floor1", "import numpy, OpenImageIO, click", {"OPENBLAS_NUM_THREADS": "1"}),
+)
+_FLOOR_WORDS = {"_numpy1": "with OPENBLAS_NUM_THREADS=1 (what the CLI sets)",
+                "_floor1": "with OPENBLAS_NUM_THREADS=1"}
+
 #: The issue's targets (CPU seconds of the whole process, warm kernel cache).
 TARGETS_CPU_S = {
     "bake-ao 64": 0.35,
@@ -69,6 +89,19 @@ def _probe(args: list[str], cwd: str | None = None, env: dict | None = None) -> 
 def heavy_modules_loaded(args: list[str]) -> list[str]:
     """Which heavy modules a fresh interpreter has imported after running ``mrtool ARGS``."""
     return _probe(args)[0]
+
+
+def _compile_bytecode(checkout: str) -> None:
+    """Compile ``checkout``'s mrtool package to ``__pycache__`` (what an install does)."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", os.path.join(checkout, "mrtool")],
+                   check=True, capture_output=True)
+
+
+def _before_command(before: str) -> list[str]:
+    """How to run the before checkout: through its console-script entry when it has one."""
+    if os.path.exists(os.path.join(before, "mrtool", "_entry.py")):
+        return [sys.executable, "-c", "import sys; sys.argv[0] = 'mrtool'; from mrtool._entry import main; main()"]
+    return [sys.executable, "-m", "mrtool.cli"]
 
 
 def _mrtool() -> list[str]:
@@ -133,14 +166,18 @@ def _variant_setup(name, mr, tmp, extra_env):
 def measure(repeats: int = 10, before: str | None = None) -> dict:
     """{"after": results, "before": results or None}; results: {label: {"wall", "cpu" (medians),
     "first_wall", "first_cpu" (empty cache), "heavy", "kernels"}} plus {"_bare": (wall, cpu) of
-    ``python -c pass``, "_numpy", "_oiio", "_numba": of importing those}.
+    ``python -c pass`` and the other FLOORS: of importing those}.
 
     ``before``: a checkout of an earlier revision, measured in the same run (runs interleaved, so
     both see the same machine load) with this interpreter and ``PYTHONPATH=before``.
     """
+    import mrtool
+
+    _compile_bytecode(os.path.dirname(os.path.dirname(os.path.abspath(mrtool.__file__))))
     variants = {"after": (_mrtool(), {})}
     if before:
-        variants["before"] = ([sys.executable, "-m", "mrtool.cli"], {"PYTHONPATH": os.path.abspath(before)})
+        _compile_bytecode(before)
+        variants["before"] = (_before_command(before), {"PYTHONPATH": os.path.abspath(before)})
     out: dict = {name: {} for name in variants}
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-startup-") as tmp:
         state = {name: _variant_setup(name, mr, tmp, extra) for name, (mr, extra) in variants.items()}
@@ -162,9 +199,8 @@ def measure(repeats: int = 10, before: str | None = None) -> dict:
                                     "first_wall": first[label][0], "first_cpu": first[label][1],
                                     "heavy": heavy, "kernels": kernels}
         env, work, _first = state["after"]
-        for key, code in (("_bare", "pass"), ("_numpy", "import numpy"), ("_numba", "import numba"),
-                          ("_oiio", "import numpy, OpenImageIO")):
-            runs = [timed_command([sys.executable, "-c", code], work, env) for _ in range(repeats)]
+        for key, code, extra in FLOORS:
+            runs = [timed_command([sys.executable, "-c", code], work, {**env, **extra}) for _ in range(repeats)]
             out["after"][key] = (statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs))
     out.setdefault("before", None)
     return out
@@ -207,9 +243,8 @@ def run(quick: bool = False) -> str:
     before = os.environ.get("MRTOOL_BENCH_BEFORE") or None
     both = measure(repeats, before)
     res = both["after"]
-    fixed = ", ".join(f"`python -c '{code}'` {res[key][0]:.3f} s wall / {res[key][1]:.3f} s CPU"
-                      for key, code in (("_bare", "pass"), ("_numpy", "import numpy"),
-                                        ("_oiio", "import numpy, OpenImageIO"), ("_numba", "import numba")))
+    fixed = ", ".join(f"`python -c '{code}'`{' ' + _FLOOR_WORDS[key] if key in _FLOOR_WORDS else ''} "
+                      f"{res[key][0]:.3f} s wall / {res[key][1]:.3f} s CPU" for key, code, _extra in FLOORS)
     first = res["bake-ao 64"]["first_wall"]
     lines = [
         "## Start-up",
