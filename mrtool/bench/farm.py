@@ -9,7 +9,9 @@ thread each):
 2. an 8192 x 8192 AO bake (noise map, 50 directions) locally with 2 threads and split by azimuth
    over the 2 workers; error: the largest difference to the local bake (must be 0);
 3. a paper estimate of the 64-worker speed-up from the measured per-task times and transfer sizes
-   (Dask's task stream), with the network bandwidth stated as an assumption.
+   (Dask's task stream), with the network bandwidth stated as an assumption;
+4. issue 17: a 1024 x 1024 bake with the bent normal and horizon map, locally and split, against
+   plain bakes of the same map; error: the largest differences to the local bake.
 
 Wall and CPU times are reported; on a shared machine only CPU times are stable.
 """
@@ -234,6 +236,74 @@ def _ao_section(client, size, lines):
               f"closing direction). More directions (--directions 200) would feed more workers.", ""]
 
 
+EXTRAS_SIZE, EXTRAS_SIZE_QUICK = 1024, 256
+
+
+def _extras_section(client, size, lines):
+    """Issue 17: AO with the bent normal and horizon map, locally and split by azimuth."""
+    import numpy as np
+
+    from mrtool import ao, synth, threads
+    from mrtool.farm.ao import bake_ao_split, bake_outputs_split
+
+    depth = synth.synth("noise", size, seed=1)
+    threads.configure(2)
+    ao.bake_ao_outputs(depth[:64, :64], AO_DEPTH_SCALE)                  # compile outside the timing
+    client.run(lambda: __import__("mrtool.ao").ao.bake_ao_outputs(np.zeros((8, 8), np.float32), 0.1))
+
+    def worker_cpu():
+        return sum(client.run(lambda: sum(os.times()[:2])).values())
+
+    def timed(fn, split):
+        w0 = worker_cpu() if split else 0.0
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = fn()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if split:  # the worker processes' user + sys seconds, added to this process's
+            cpu += worker_cpu() - w0
+        return r, wall, cpu
+
+    runs = {}
+    for _ in range(3):   # interleaved, best of 3 (by CPU: the machine is shared)
+        for label, fn in (
+                ("local, plain AO", lambda st: ao.bake_ao(depth, AO_DEPTH_SCALE)),
+                ("local, + bent normal + horizons", lambda st: ao.bake_ao_outputs(depth, AO_DEPTH_SCALE)),
+                ("split, plain AO", lambda st: bake_ao_split(depth, AO_DEPTH_SCALE, client=client, stats=st)),
+                ("split, + bent normal + horizons",
+                 lambda st: bake_outputs_split(depth, AO_DEPTH_SCALE, client=client, stats=st))):
+            stats = {}
+            r, wall, cpu = timed(lambda fn=fn, stats=stats: fn(stats), label.startswith("split"))
+            best = runs.get(label)
+            if best is None or cpu < best[2]:
+                runs[label] = (r, min(wall, best[1]) if best else wall, cpu, stats)
+    local, split = runs["local, + bent normal + horizons"][0], runs["split, + bent normal + horizons"][0]
+    st = runs["split, + bent normal + horizons"][3]
+    d_ao = float(np.abs(split.ao.astype(np.float64) - local.ao).max())
+    d_hz = float(np.abs(split.horizons.astype(np.float64) - local.horizons).max())
+    d_bn = float(np.abs(split.bent_normal.astype(np.float64) - local.bent_normal).max())
+    d_plain = float(np.abs(runs["split, plain AO"][0].astype(np.float64) - runs["local, plain AO"][0]).max())
+    mib = 2**20
+    lines += [f"### AO with bent normal and horizon map (issue 17), {size}x{size}, {AO_DIRECTIONS} directions",
+              "", "Interleaved, best of 3. CPU s: user + sys of this process for the local bakes (2 threads), and "
+              "for the split ones of this process and the 2 worker processes together (serialising and "
+              "sending included); the machine is shared, so wall times vary far more than CPU.", "",
+              "| bake | wall s | CPU s | CPU over plain | max difference to the local bake |",
+              "| --- | ---: | ---: | ---: | --- |"]
+    for label in runs:
+        _r, wall, cpu, _st = runs[label]
+        plain = runs[label.split(",")[0] + ", plain AO"][2]
+        over = "" if "plain" in label else f"{100 * (cpu / plain - 1):+.0f} %"
+        diff = {"local, plain AO": "reference", "local, + bent normal + horizons": "reference",
+                "split, plain AO": f"AO {d_plain:g}",
+                "split, + bent normal + horizons": f"AO {d_ao:g}, horizons {d_hz:g}, bent normal {d_bn:.1e}"}[label]
+        lines.append(f"| {label} | {wall:.2f} | {cpu:.2f} | {over} | {diff} |")
+    lines += ["", f"Horizons made per task: {st['horizons_by_task']} (at D = {AO_DIRECTIONS} only 0 and 180 "
+              "degrees are AO azimuths; the other six are swept once each, by the tasks with the fewest "
+              f"sweeps). Transfers: the summed share {st['share_bytes'] / mib:.0f} MiB (AO sums, bent sums, the "
+              f"horizon maps it made), the result {st['result_bytes'] / mib:.0f} MiB back. The bent normal "
+              "differs by float32 rounding only: its float sums are added in another order.", ""]
+
+
 def run(quick: bool = False) -> str:
     import logging
 
@@ -252,6 +322,7 @@ def run(quick: bool = False) -> str:
             client.wait_for_workers(2, timeout=60)
             _build_section(client, cluster.scheduler_address, lines)
             _ao_section(client, size, lines)
+            _extras_section(client, EXTRAS_SIZE_QUICK if quick else EXTRAS_SIZE, lines)
     finally:
         cluster.close()
     return "\n".join(lines).rstrip() + "\n"
