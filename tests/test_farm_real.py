@@ -2,7 +2,7 @@
 
 The first test drives the real synth and bake_ao steps through the DaskExecutor and the inline
 executor directly (each product's cache entry compared byte for byte). The second builds a small
-real recipe (synth sources, normals, AO, pack, combine) on the cluster and locally; it needs the
+real recipe (synth sources, normals, AO, pack, combine, issue 17's extra maps) on the cluster and locally; it needs the
 derive and combine steps (issues 4 and 6), like tests/test_pipeline_real.py.
 """
 
@@ -80,10 +80,14 @@ size = 64
 [materials.plain]
 depth_scale = 0.1
 layers = [ { source = "pits" } ]
+bent_normal = "out/plain_bent.png"
+horizons = "out/plain_hz.png"
 
 [materials.dotted]
 depth_scale = 0.1
 layers = [ { source = "pits" }, { source = "bumps", wn = 0.3, wd = 0.3, tile = 2 } ]
+horizons = "out/dotted_hz.exr"
+curvature = "out/dotted_curv.png"
 """
 
 
@@ -99,7 +103,10 @@ def test_a_real_recipe_on_the_cluster_is_the_local_build_and_hits_its_cache(tmp_
         (tmp_path / name / "scene.toml").write_text(RECIPE)
     build(str(tmp_path / "local" / "scene.toml"), verbosity=0)
     first = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, executor=executor_for(client))
-    assert first["built"] and sorted(first["written"]) == ["out/dotted.png", "out/plain.png"]
+    # issue 17's extras too: plain's from its AO sweep (bake_ao), dotted's from its relief (bake_extras)
+    assert first["built"] and sorted(first["written"]) == [
+        "out/dotted.png", "out/dotted_curv.png", "out/dotted_hz.exr", "out/plain.png", "out/plain_bent.png",
+        "out/plain_hz_0.png", "out/plain_hz_1.png"]
     assert _outputs(tmp_path / "farm") == _outputs(tmp_path / "local")
     second = build(str(tmp_path / "farm" / "scene.toml"), verbosity=0, executor=executor_for(client))
     assert second["nothing_to_do"] and second["built"] == []
