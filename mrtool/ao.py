@@ -741,3 +741,24 @@ def finish_outputs(*partials, filtered=True) -> AOBake:
     if total.horizons:
         hz = np.stack([total.horizons[m] for m in range(HORIZON_AZIMUTHS)], axis=-1)
     return AOBake(occlusion, bent, hz, total.horizon_azimuths if hz is not None else ())
+
+
+def rescale_horizons(sines, k):
+    """A horizon map for depth scaled by ``k`` (exact, unlike Eq. 6 for AO).
+
+    Scaling heights by k scales the slope to every point by k and keeps the steepest one, so the
+    horizon's tangent goes from tan(e) to k tan(e): sin(e') = k s / sqrt(1 - s^2 + k^2 s^2) with
+    s = sin(e).  sines: array of sin(horizon elevation) in [0, 1] (the horizon map's encoding);
+    k >= 0.  0 stays 0 (an open horizon), 1 stays 1 for k > 0; k = 0 gives 0.  Returns float32
+    of the input's shape.
+    """
+    kk = _nonnegative(k, "scale")
+    s = np.asarray(sines, dtype=np.float64)
+    if not np.all(np.isfinite(s)):
+        raise UsageError("horizon sines hold NaN/Inf values")
+    if s.size and (s.min() < 0.0 or s.max() > 1.0):
+        raise UsageError(f"horizon sines must be in [0, 1], got [{s.min():.6g}, {s.max():.6g}]")
+    den = np.sqrt(np.maximum(1.0 - s * s + kk * kk * s * s, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(den > 0.0, kk * s / np.where(den > 0.0, den, 1.0), 0.0)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)

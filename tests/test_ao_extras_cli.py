@@ -255,3 +255,37 @@ def test_pack_names_its_extras_by_pattern_for_several_textures(depth_png, normal
     assert {p.name for p in tmp_path.iterdir()} == {"other.png", "depth_r.png", "depth_cv.png", "other_r.png",
                                                     "other_cv.png"}
     assert (tmp_path / "depth_cv.png").read_bytes() != b""
+
+
+def test_rescale_horizons_by_hand():
+    # sin(e) = 0.6: tan(e) = 0.75; deepened twice: tan 1.5, sin = 1.5 / sqrt(3.25)
+    got = ao.rescale_horizons(np.array([0.0, 0.6, 1.0]), 2.0)
+    assert got[0] == 0.0 and got[2] == 1.0 and abs(got[1] - 1.5 / np.sqrt(3.25)) < 1e-7
+    assert np.all(ao.rescale_horizons(np.array([0.0, 0.6, 1.0]), 0.0) == 0.0)
+    assert np.allclose(ao.rescale_horizons(np.linspace(0, 1, 11), 1.0), np.linspace(0, 1, 11), atol=1e-7)
+    with pytest.raises(Exception, match=r"\[0, 1\]"):
+        ao.rescale_horizons(np.array([1.5]), 2.0)
+
+
+def test_rescale_ao_updates_a_horizon_map_exactly_as_a_rebake(depth_png, tmp_path):
+    for ext in (".exr", ".tif"):
+        hz, deep = tmp_path / f"h{ext}", tmp_path / f"deep{ext}"
+        for s, path in ((0.05, hz), (0.1, deep)):
+            r = run_mrtool("bake-ao", depth_png, "-o", tmp_path / f"a{s}{ext}", "--depth-scale", str(s), "--horizons",
+                           path, "--bits", "float")
+            assert r.returncode == 0, r.stderr
+        files = [(hz, deep)] if ext == ".exr" else [(tmp_path / f"h_{i}.tif", tmp_path / f"deep_{i}.tif")
+                                                     for i in (0, 1)]
+        for src, want in files:
+            out = tmp_path / f"r_{src.name}"
+            r = run_mrtool("rescale-ao", src, "-o", out, "--depth-scale", "0.1")
+            assert r.returncode == 0, r.stderr
+            assert "horizon map" in r.stderr
+            got, ref = io.read_image(out), io.read_image(want)
+            assert got.channels == ref.channels and got.metadata["kind"] == "horizon"
+            assert got.metadata["depth_scale"] == 0.1 and got.metadata["params"]["rescaled_by"] == 2.0
+            # the steepest point stays the steepest: the re-bake's horizons, to float rounding
+            assert np.abs(got.pixels - ref.pixels).max() < 1e-5
+    r = run_mrtool("rescale-ao", tmp_path / "h.exr", "-o", tmp_path / "x.png", "--scale", "2")
+    assert_clean_error(r, 2, "8 horizon channels", ".exr")
+    assert not (tmp_path / "x.png").exists()

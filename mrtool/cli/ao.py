@@ -147,11 +147,15 @@ def _timing(total: float, compiling: float) -> str:
 @bits_option
 def rescale_ao(ao_maps, output, out_dir, scale, depth_scale, bits):
     """Update an AO map for a new relief depth with the paper's Eq. 6:
-    AO' = AO / (K^2 (1 - AO) + AO). Several AO files: -o PATTERN or --out-dir DIR."""
+    AO' = AO / (K^2 (1 - AO) + AO). Several AO files: -o PATTERN or --out-dir DIR.
+
+    A horizon map (bake-ao --horizons: the EXR, or each of NAME_0, NAME_1) is updated exactly:
+    tan(elevation) -> K tan(elevation). A bent normal cannot be: re-bake it."""
     from ..tasks import ao as task
 
     for ao_map, outs in batch_plan(ao_maps, {"-o": output}, out_dir, main="-o", example="{stem}_rescaled.png"):
         out = outs["-o"]
         r = task.rescale_ao(ao_map, out, scale=scale, depth_scale=depth_scale, bits=bits)
         new = f", depth scale now {r['depth_scale']:g}" if r["depth_scale"] is not None else ""
-        say(f"wrote {out} (AO rescaled by K = {r['scale']:g}{new}; min {r['min']:.3f}, mean {r['mean']:.3f})")
+        what = "horizon map, tan(elevation)" if r.get("kind") == "horizon" else "AO"
+        say(f"wrote {out} ({what} rescaled by K = {r['scale']:g}{new}; min {r['min']:.3f}, mean {r['mean']:.3f})")

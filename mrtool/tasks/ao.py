@@ -316,9 +316,50 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
 
 
+def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
+    """rescale-ao's horizon-map case: every channel through mrtool.ao.rescale_horizons."""
+    from .. import ao, io, maps
+
+    encoding = (img.metadata.get("params") or {}).get("encoding")
+    if encoding != "sin(elevation)":
+        raise InputError(f"{img.path}: a horizon map recording encoding {encoding!r}; rescale-ao knows "
+                         "'sin(elevation)' only")
+    px = img.pixels
+    io.check_finite(px, img.path)
+    lo, hi = float(px.min()), float(px.max())
+    if lo < 0 or hi > 1:
+        raise InputError(f"{img.path}: horizon values span [{lo:.4g}, {hi:.4g}]; sin(elevation) lies in [0, 1]")
+    fmt, _ = io.output_format(out)
+    if px.shape[2] > 4 and fmt != "openexr":
+        raise UsageError(f"-o {os.fspath(out)}: {img.path} holds {px.shape[2]} horizon channels; write an .exr "
+                         "(PNG and TIFF hold 4: bake-ao --horizons NAME.png writes two files)")
+    if fmt == "jpeg":
+        raise UsageError(f"-o {os.fspath(out)}: JPEG holds no alpha channel; write .png, .tif or .exr")
+    old = img.metadata.get("depth_scale")
+    if depth_scale is not None:
+        if old is None:
+            raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
+                             "factor; give --scale K (new depth scale / baked depth scale) instead")
+        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
+        scale = depth_scale / old
+    new = old * scale if isinstance(old, (int, float)) else None
+    bits = io.resolve_bits(bits, img, out)
+    result = ao.rescale_horizons(px, scale)
+    params = dict(img.metadata.get("params") or {})
+    params["rescaled_by"] = scale
+    meta = {"kind": KIND_HORIZON, "params": params}
+    if new is not None:
+        meta["depth_scale"] = new
+    io.write_image(out, result, bits=bits, channels=img.channels, metadata=meta)
+    return {"written": [os.fspath(out)], "bits": bits, "scale": scale, "depth_scale": new, "kind": KIND_HORIZON,
+            "min": float(result.min()), "mean": float(result.mean())}
+
+
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     """Apply Eq. 6 to the AO map ``src``: by ``scale`` = K, or to the new ``depth_scale`` (the file
-    must then record the depth scale it was baked at)."""
+    must then record the depth scale it was baked at).  A horizon map (kind ``horizon``: the EXR,
+    or one of the files NAME_0, NAME_1) is rescaled exactly instead, tan(e) -> K tan(e)
+    (:func:`mrtool.ao.rescale_horizons`), every channel, into a file of the same layout."""
     from .. import ao, io, maps
 
     if (scale is None) == (depth_scale is None):
@@ -336,8 +377,10 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         raise InputError(f"{img.path}: is a bent normal map; Eq. 6 has no counterpart for bent normals "
                          "(their direction depends on which horizons rise, docs/ao.md): re-bake it with "
                          "bake-ao --bent-normal at the new depth scale")
+    if kind == KIND_HORIZON:
+        return _rescale_horizon_file(img, out, scale=scale, depth_scale=depth_scale, bits=bits)
     if kind is not None and kind != "ao":
-        raise InputError(f"{img.path}: records mrtool:kind {kind}; rescale-ao takes an AO map")
+        raise InputError(f"{img.path}: records mrtool:kind {kind}; rescale-ao takes an AO map (or a horizon map)")
     if img.pixels.shape[2] == 1:
         plane = img.pixels[:, :, 0]
     elif img.pixels.shape[2] == 2 and img.channels[1] == "A":
