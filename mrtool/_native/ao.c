@@ -345,37 +345,64 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
  * all rows, the reads of A slide down a window of rows that stays in cache; the sweep then reads
  * whole rows of Pz and Z0. Keeping the map's columns (cc) makes the way back a rotation of each
  * column (unshear()), which can be done in place. */
+/* One row r of shear() over the columns [c0, c1): Pz row pr, observer heights zr. q, qn: the rows
+ * of step (column) cc's line point and observer relative to r (flm, rnm by column), g, f: the
+ * bilinear weights (1 - fr, fr) by column. Written for the vectoriser: int32 row indices wrapped by
+ * a select, the loads gathered (AVX2 clone). */
+MR_CLONES static void shear_row(const float *restrict Ab, int32_t ws, int32_t h, int32_t r, const int32_t *restrict q,
+                                const int32_t *restrict qn, const double *restrict g, const double *restrict f,
+                                i64 c0, i64 c1, float *restrict pr, float *restrict zr)
+{
+    for (i64 cc = c0; cc < c1; cc++) {
+        int32_t row0 = r + q[cc];
+        row0 = row0 >= h ? row0 - h : row0;
+        int32_t row1 = row0 + 1;
+        row1 = row1 >= h ? row1 - h : row1;
+        int32_t rj = r + qn[cc];
+        rj = rj >= h ? rj - h : rj;
+        const float a = Ab[row0 * ws + (int32_t)cc], b = Ab[row1 * ws + (int32_t)cc];
+        pr[cc] = (float)(g[cc] * (double)a + f[cc] * (double)b);
+        zr[cc] = Ab[rj * ws + (int32_t)cc];
+    }
+}
+
 static void shear(const Frame *F, int flip, const i64 *flm, const double *fr, const i64 *rnm, float *Pz,
-                  float *Z0, float *rbest, i64 *rarg)
+                  float *Z0, float *rbest, i64 *rarg, int32_t *q, int32_t *qn, double *g, double *f)
 {
     const i64 h = F->h, w = F->w;
+    /* the tables by column (cc) rather than by step (c = cc, or w - 1 - cc when flipped) */
+    for (i64 c = 0; c < w; c++) {
+        const i64 cc = flip ? w - 1 - c : c;
+        q[cc] = (int32_t)flm[c];
+        qn[cc] = (int32_t)rnm[c];
+        f[cc] = fr[c];
+        g[cc] = 1.0 - fr[c];
+    }
     for (i64 r = 0; r < h; r++) {
         rbest[r] = -INFINITY;
         rarg[r] = 0;
     }
+    const float *Ab = A_row(F, 0);
     for (i64 s0 = 0; s0 < w; s0 += SHEAR_STRIP) {
-        i64 s1 = imin(s0 + SHEAR_STRIP, w);
+        const i64 s1 = imin(s0 + SHEAR_STRIP, w);
+        /* the strip's steps [s0, s1) are the columns [c0, c1) */
+        const i64 c0 = flip ? w - s1 : s0, c1 = flip ? w - s0 : s1;
         for (i64 r = 0; r < h; r++) {
             float *pr = Pz + r * w;
-            float *zr = Z0 + r * w;
-            float best = rbest[r];
-            i64 arg = rarg[r];
-            for (i64 c = s0; c < s1; c++) {
-                i64 row0 = r + flm[c];
-                if (row0 >= h) row0 -= h;
-                i64 cc = flip ? w - 1 - c : c;
-                float z = line_height(F, row0, fr[c], cc);
-                pr[cc] = z;
-                if (z > best) { /* the line's highest point, first in step order (sweep_direct) */
-                    best = z;
-                    arg = c;
-                }
-                i64 j = r + rnm[c];
-                if (j >= h) j -= h;
-                zr[cc] = A_row(F, j)[cc];
+            shear_row(Ab, (int32_t)F->ws, (int32_t)h, (int32_t)r, q, qn, g, f, c0, c1, pr, Z0 + r * w);
+            /* the line's highest point, first in step order (as sweep_direct): strips come in step
+             * order, so only a strictly higher one replaces the best so far */
+            float m = pr[c0];
+            for (i64 cc = c0 + 1; cc < c1; cc++) m = pr[cc] > m ? pr[cc] : m;
+            if (m > rbest[r]) {
+                rbest[r] = m;
+                i64 cc = flip ? c1 - 1 : c0;
+                if (flip)
+                    while (pr[cc] != m) cc--;
+                else
+                    while (pr[cc] != m) cc++;
+                rarg[r] = flip ? w - 1 - cc : cc;
             }
-            rbest[r] = best;
-            rarg[r] = arg;
         }
     }
 }
@@ -412,14 +439,14 @@ static void unshear(float *Fo, i64 h, i64 w, int flip, const i64 *rnm, float *bu
  * buffer). Needs w > kfar (the pushed point is at most one line ahead of the observer). */
 static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
                          const i64 *rnm, double *sx, double *sz, i64 cap, float *far, float *Pz, float *buf,
-                         i64 *rot, float *rbest, i64 *rarg)
+                         i64 *rot, float *rbest, i64 *rarg, int32_t *tq, int32_t *tqn, double *tg, double *tf)
 {
     const i64 h = F->h, w = F->w;
     const i64 g = k != 0 ? gcd64(k, h) : h;
     const i64 nlines = h / g;
     const i64 C = nlines * w;
     const i64 kmod = floormod(k, h);
-    shear(F, flip, flm, fr, rnm, Pz, far, rbest, rarg);
+    shear(F, flip, flm, fr, rnm, Pz, far, rbest, rarg, tq, tqn, tg, tf);
     /* column of step c: cb + cd * c */
     const i64 cb = flip ? w - 1 : 0, cd = flip ? -1 : 1;
     for (i64 c0 = 0; c0 < g; c0++) {
@@ -566,9 +593,10 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     const i64 k = B->ks[b];
     const int flip = B->flips[b] != 0;
     i64 *flm = malloc(sizeof(i64) * (size_t)(3 * w + h));
-    double *fr = malloc(sizeof(double) * (size_t)w);
+    double *fr = malloc(sizeof(double) * (size_t)(3 * w));
     float *rbest = malloc(sizeof(float) * (size_t)h);
-    if (!flm || !fr || !rbest) { free(flm); free(fr); free(rbest); return 0; }
+    int32_t *tq = malloc(sizeof(int32_t) * (size_t)(2 * w));
+    if (!flm || !fr || !rbest || !tq) { free(flm); free(fr); free(rbest); free(tq); return 0; }
     i64 *rnm = flm + w, *rot = flm + 2 * w, *rarg = flm + 3 * w;
     line_tables(h, w, k, B->nearest, flm, fr, rnm);
     i64 cap = B->cap0;
@@ -580,7 +608,7 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
         /* diagonal lines (|k| = w) push their cells' peaks too: sweep_direct() does that */
         if (B->line_order && w > B->kfar && k != w && k != -w)
             ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
-                               B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg);
+                               B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg, tq, tq + w, fr + w, fr + 2 * w);
         else
             ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out);
         free(sx);
@@ -593,6 +621,7 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     free(flm);
     free(fr);
     free(rbest);
+    free(tq);
     if (!ok) return 0;
     Stencil st = {B->st_t + b * B->nmax, B->st_fx + b * B->nmax, B->st_fy + b * B->nmax,
                   B->st_c + b * B->nmax, B->st_r + b * B->nmax, B->st_n[b]};
