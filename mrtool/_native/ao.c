@@ -741,6 +741,13 @@ static inline void tile(const float *src, int t, i64 h, i64 w, i64 y0, i64 x0, i
     }
 }
 
+/* One row of accumulate(): ay[i] += round(wt * pa[i] * pb[i] * 2**28) (AVX2 clone). */
+MR_CLONES static void acc_row(int32_t *restrict ay, const float *restrict pa, const float *restrict pb, double wt,
+                              i64 n)
+{
+    for (i64 i = 0; i < n; i++) ay[i] += (int32_t)(wt * (double)pa[i] * (double)pb[i] * FIXED_SCALE + 0.5);
+}
+
 /* accumulate(acc, wt, ra, ta, rb, tb, nthreads): acc += round(wt * ra * rb * 2**28), texel by
  * texel (int32, exact). acc is (h, w) int32; ra is (h, w), or (w, h) and read transposed when ta
  * (an azimuth swept in the transposed frame); likewise rb, tb; float32. Done in 64 x 64 tiles, so
@@ -771,16 +778,19 @@ static PyObject *py_accumulate(PyObject *self, PyObject *args)
         for (i64 ty = 0; ty < nty; ty++) {
             float ba[ACC_TILE * ACC_TILE], bb[ACC_TILE * ACC_TILE];
             const i64 y0 = ty * ACC_TILE, ny = imin(ACC_TILE, h - y0);
+            if (!ta && !tb) { /* both in this frame: whole rows, no tiles */
+                for (i64 j = 0; j < ny; j++) {
+                    const i64 o = (y0 + j) * w;
+                    acc_row(acc + o, ra + o, rb + o, wt, w);
+                }
+                continue;
+            }
             for (i64 x0 = 0; x0 < w; x0 += ACC_TILE) {
                 const i64 nx = imin(ACC_TILE, w - x0);
                 tile(ra, ta, h, w, y0, x0, ny, nx, ba);
                 tile(rb, tb, h, w, y0, x0, ny, nx, bb);
-                for (i64 j = 0; j < ny; j++) {
-                    int32_t *ay = acc + (y0 + j) * w + x0;
-                    const float *pa = ba + j * ACC_TILE, *pb = bb + j * ACC_TILE;
-                    for (i64 i = 0; i < nx; i++)
-                        ay[i] += (int32_t)(wt * (double)pa[i] * (double)pb[i] * FIXED_SCALE + 0.5);
-                }
+                for (i64 j = 0; j < ny; j++)
+                    acc_row(acc + (y0 + j) * w + x0, ba + j * ACC_TILE, bb + j * ACC_TILE, wt, nx);
             }
         }
         Py_END_ALLOW_THREADS
