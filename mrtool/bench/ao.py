@@ -274,7 +274,7 @@ def run(quick: bool = False) -> str:
     for nn in sizes:
         r = _bake_in_child(nn, 50)
         scaled[nn] = r
-        lines.append(f"| {nn} | {r['wall']:.2f} | {r['cpu']:.2f} | {r['cpu'] / (nn * nn * 50) * 1e9:.0f} | "
+        lines.append(f"| {nn} | {r['wall']:.2f} | {r['cpu']:.2f} | {r['cpu'] / (nn * nn * 50) * 1e9:.1f} | "
                      f"{r['peak_mib']:.0f} | {r['base_mib']:.0f} |")
     lines.append("")
     verdicts = []
@@ -288,6 +288,20 @@ def run(quick: bool = False) -> str:
     if verdicts:
         lines += ["Targets (issue 3): " + "; ".join(verdicts) + ". Wall times on this shared machine vary by 10-20 % "
                   "between runs.", ""]
+    # issue 14's stricter targets (native kernels): 1024 within 0.3 s wall and 12 ns per texel per
+    # direction of CPU on 2 threads; 4096 within 6 s and 1 GiB
+    v14 = []
+    if 1024 in scaled:
+        r = scaled[1024]
+        ns = r["cpu"] / (1024 * 1024 * 50) * 1e9
+        v14.append(f"1024: {r['wall']:.2f} s wall (target 0.3 s: {'met' if r['wall'] <= 0.3 else 'NOT met'}), "
+                   f"{ns:.1f} ns per texel per direction (target 12: {'met' if ns <= 12 else 'NOT met'})")
+    if 4096 in scaled:
+        r = scaled[4096]
+        v14.append(f"4096: {r['wall']:.2f} s wall (target 6 s: {'met' if r['wall'] <= 6 else 'NOT met'}), "
+                   f"{r['peak_mib']:.0f} MiB peak (target 1 GiB: {'met' if r['peak_mib'] <= 1024 else 'NOT met'})")
+    if v14:
+        lines += [f"Targets (issue 14), {scaled[sizes[0]]['threads']} threads: " + "; ".join(v14) + ".", ""]
 
     # 4. Eq. 6 against re-baking ------------------------------------------------------------------
     lines += ["Eq. 6 (rescale-ao) against re-baking at the new depth scale (the paper's approximation "
