@@ -110,9 +110,23 @@ def uniform_filter1d(x, size: int, axis: int, *, wrap: bool):
     x = np.asarray(x)
     r = size // 2
     n = x.shape[axis]
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (r, r)
-    padded = np.pad(x, pad, mode="wrap" if wrap else "symmetric")
+    if r <= n:   # the window reaches past one border by at most the whole axis: three pieces
+        def part(start, stop, step=1):
+            sl = [slice(None)] * x.ndim
+            sl[axis] = slice(start, stop, step)
+            return x[tuple(sl)]
+
+        if wrap:
+            pieces = [part(n - r, n), x, part(0, r)]
+        else:   # d c b a | a b c d | d c b a
+            left = part(r - 1, None, -1) if r else part(0, 0)
+            right = part(n - 1, n - r - 1 if r < n else None, -1)
+            pieces = [left, x, right]
+        padded = np.concatenate(pieces, axis=axis, dtype=np.float64)
+    else:
+        pad = [(0, 0)] * x.ndim
+        pad[axis] = (r, r)
+        padded = np.pad(x, pad, mode="wrap" if wrap else "symmetric").astype(np.float64)
     # c[i] = sum of the first i padded samples (c[0] = 0); the window sum at j is c[j + size] - c[j]
     shape = list(padded.shape)
     shape[axis] += 1
@@ -123,11 +137,10 @@ def uniform_filter1d(x, size: int, axis: int, *, wrap: bool):
     if axis == 0:
         # Along the first axis one vector add per line is 5x faster than np.cumsum (same sums,
         # same order, so the same bits).
-        lines = padded.astype(np.float64)
-        for i in range(lines.shape[0]):
-            np.add(c[i], lines[i], out=c[i + 1])
+        for i in range(padded.shape[0]):
+            np.add(c[i], padded[i], out=c[i + 1])
     else:
-        np.cumsum(padded, axis=axis, dtype=np.float64, out=c[tuple(rest)])
+        np.cumsum(padded, axis=axis, out=c[tuple(rest)])
     hi, lo = [slice(None)] * x.ndim, [slice(None)] * x.ndim
     hi[axis], lo[axis] = slice(size, size + n), slice(0, n)
     out = np.subtract(c[tuple(hi)], c[tuple(lo)])
