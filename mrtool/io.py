@@ -342,6 +342,14 @@ def read_image(path) -> Image:
     )
 
 
+def _reserve(nbytes: int) -> None:
+    """MemoryError now, unless ``nbytes`` more can be allocated: OpenImageIO's ImageBuf crashes the
+    process when an allocation fails (tests/hostile/test_limits.py) where Python would raise.
+    ``bytes(n)`` is calloc'ed, so the probe touches no pages and costs nothing measurable."""
+    probe = bytes(nbytes)
+    del probe
+
+
 class ImageStats:
     """An image file read for statistics only (``mrtool info``): OpenImageIO's ImageBufAlgo computes
     them, so numpy is never imported unless :meth:`read_pixels` is called (a 64x64 ``info`` then costs
@@ -395,6 +403,7 @@ class ImageStats:
             st = self._pixel_stats()
             if sum(st.nancount) + sum(st.infcount):
                 oiio = _oiio()
+                _reserve(4 * self.width * self.height * self.nchannels)
                 self._finite_buf = oiio.ImageBufAlgo.fixNonFinite(self._buf, mode=oiio.NONFINITE_BLACK)
             else:
                 self._finite_buf = self._buf
@@ -413,6 +422,8 @@ class ImageStats:
         columns for axis 1), NaN and Inf counted as 0."""
         oiio = _oiio()
         iba = oiio.ImageBufAlgo
+        line = self.width if axis == 0 else self.height
+        _reserve(3 * 4 * count * line * self.nchannels)   # two cuts and their difference
         diff = iba.absdiff(self._lines(axis, a0, a0 + count), self._lines(axis, b0, b0 + count))
         st = iba.computePixelStats(diff)
         return sum(st.sum) / max(1, sum(st.finitecount))
@@ -451,6 +462,7 @@ def read_image_stats(path) -> ImageStats:
         if not header_err:
             _check_size(path, spec.width, spec.height, spec.nchannels)   # before any pixel
             try:
+                _reserve(4 * spec.width * spec.height * spec.nchannels)
                 ok = buf.read(0, 0, True, oiio.FLOAT)
             except MemoryError:
                 raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
