@@ -52,13 +52,22 @@ NEAR_STEPS = 3
 #: (the surface is quadratic along a line inside a cell; this catches most of
 #: the interior maxima).
 NEAR_MIDPOINTS = True
+#: Points read inside each piece of the near field's line between two crossings (fractions of the
+#: piece): the midpoint; on diagonal lines (|k| = W: through texel centres, every step a cell
+#: corner to corner, where the bilinear surface is a parabola that can rise above both ends) the
+#: quarter points as well, as the far field reads the same three points inside each concave cell
+#: (mrtool/_native/ao.c, sweep_direct). Measured (docs/benchmarks.md, issue 17): the horizon map's
+#: 45-degree azimuths were up to 2.7 degrees low against the marched reference with midpoints
+#: only, 0.08 with these; the compass horizons of a square map are all on such lines or on rows.
+INNER = (0.5,)
+DIAGONAL_INNER = (0.25, 0.5, 0.75)
 #: How the far field reads the surface: "bilinear" (the ground truth's surface) or "nearest"
 #: (texel centres on digital lines; biased, kept for the measurement in docs/ao.md).
 SAMPLINGS = ("bilinear", "nearest")
 
 
-#: Maps smaller than this run the serial twins of the parallel kernels: below it a parallel
-#: region's hand-off costs more than it saves (measured in the benchmark's 64 x 64 rows).
+#: Maps smaller than this run the kernels on one thread: below it a parallel region's hand-off
+#: costs more than it saves (measured in the benchmark's 64 x 64 rows).
 PARALLEL_MIN_TEXELS = 256 * 256
 
 #: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
@@ -68,17 +77,76 @@ MAX_RELIEF = 1e6
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
 STACK_START = 1 << 14
-#: Sweep in line order (:func:`mrtool._ao_kernels._sweep_sheared`, docs/ao.md "Memory order");
+#: Sweep in line order (``sweep_sheared`` in mrtool/_native/ao.c, docs/ao.md "Memory order");
 #: False selects the direct sweep, which gives the same bytes (tested) and is what maps narrower
 #: than the near field use.  The line order costs 4 bytes of scratch per texel per thread.
 LINE_ORDER = True
 
 
-def _kernels():
-    # importing mrtool has pointed NUMBA_CACHE_DIR at a writable folder (mrtool.threads)
-    from mrtool import _ao_kernels
+def _native():
+    from mrtool._native import ao as kernels
 
-    return _ao_kernels
+    return kernels
+
+
+def _threads_for(texels):
+    """Threads a kernel runs on: mrtool.threads' count, or 1 below PARALLEL_MIN_TEXELS."""
+    from mrtool import threads
+
+    return threads.current() if texels >= PARALLEL_MIN_TEXELS else 1
+
+
+# --- the kernels (mrtool/_native/ao.c), one Python function each -------------------------------
+# The callers below build every array with the dtype, shape and layout the kernel needs; these
+# functions only make the small index arrays int32 and pass the thread count.
+
+
+def _i32(a):
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
+def _sweep_batch(Ap, h, w, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
+                 cap0, line_order, Pzs, bufs, slots, out):
+    """cos(horizon elevation) for the azimuths (ks, flips) of one frame into out[slots[b]] (any, h,
+    w) float32: the far field swept over the whole torus, then the near field's stencils
+    (docs/ao.md). Ap: the frame's heights padded toroidally by pad, (h + 2 pad, w + 2 pad) float32.
+    Each azimuth is computed whole by one thread: the bytes do not depend on the thread count."""
+    _native().sweep_batch(Ap, h, w, pad, _i32(ks), _i32(flips), kfar, bool(nearest), st_t, _i32(st_c), _i32(st_r),
+                          st_fx, st_fy, _i32(st_n), inv_lens, cap0, bool(line_order), Pzs, bufs, _i32(slots), out,
+                          _threads_for(h * w))
+
+
+def _accumulate(acc, wt, ra, ta, rb, tb):
+    """acc (h, w) int32 += round(wt * ra * rb * FIXED_SCALE), exactly; ra, rb float32 (h, w), or
+    (w, h) read transposed when ta / tb."""
+    _native().accumulate(acc, float(wt), ra, bool(ta), rb, bool(tb), _threads_for(acc.size))
+
+
+def _finish(acc, norm, out):
+    """out (h, w) float32 = clip(acc / norm, 0, 1)."""
+    _native().finish(acc, float(norm), out, _threads_for(acc.size))
+
+
+def _lowpass_occluded(a, out):
+    """out = the 3x3 binomial of a (wrapped) where a < 1, else exactly 1; float32 (h, w)."""
+    _native().lowpass_occluded(a, out, _threads_for(a.size))
+
+
+def _accumulate_bent(ax, ay, az, coef, src, slots):
+    """ax, ay, az (h, w) float32 += the bent normal's terms of the radii src[slots[b]] with
+    coefficients coef[b] (w cos phi, w sin phi, w); see _Extras."""
+    _native().accumulate_bent(ax, ay, az, np.ascontiguousarray(coef, np.float64), src, _i32(slots),
+                              _threads_for(ax.size))
+
+
+def _finish_bent(acc, out):
+    """out (h, w, 3) float32 = unit vectors along the sums acc (3, h, w); (0, 0, 1) where all are 0."""
+    _native().finish_bent(acc, out, _threads_for(out.shape[0] * out.shape[1]))
+
+
+def _horizon_sines(src, transposed, out):
+    """out (h, w) float32 = sqrt(1 - r^2) of the radii src, (h, w) or (w, h) when transposed."""
+    _native().horizon_sines(src, bool(transposed), out, _threads_for(out.size))
 
 
 def check_depth(depth):
@@ -161,14 +229,15 @@ def _weights(plan):
     return out
 
 
-def _stencil(k, w, h, near):
+def _stencil(k, w, h, near, inner=INNER):
     """Exact bilinear sample points on the texel's own line within ``near`` steps.
 
     Returns (t, col0, row0, fx, fy): step distance, the cell's corner offset
     (steps along, signed rows across) and the bilinear fractions.  Points: every
     column crossing, every row crossing, and the midpoints between consecutive
     crossings after the first (inside the first cell the slope from the texel
-    is linear in t, so its ends suffice; the t -> 0+ end is done in the kernel).
+    is linear in t, so its ends suffice; the t -> 0+ end is done in the kernel),
+    or the points at the fractions ``inner`` of each such piece.
     """
     sgn = (k > 0) - (k < 0)
     ak = abs(k)
@@ -188,12 +257,13 @@ def _stencil(k, w, h, near):
     ts = sorted(pts)
     if NEAR_MIDPOINTS:
         for a, b in zip(ts[:-1], ts[1:], strict=True):
-            t = 0.5 * (a + b)
-            x = t
-            y = t * k / w
-            c0 = math.floor(x)
-            r0 = math.floor(y)
-            pts[t] = (c0, x - c0, r0, y - r0)
+            for f in inner:
+                t = a + f * (b - a)
+                x = t
+                y = t * k / w
+                c0 = math.floor(x)
+                r0 = math.floor(y)
+                pts[t] = (c0, x - c0, r0, y - r0)
     ts = sorted(pts)
     arr_t = np.array(ts, np.float64)
     arr_c = np.array([pts[t][0] for t in ts], np.int64)
@@ -204,15 +274,13 @@ def _stencil(k, w, h, near):
 
 
 def _nthreads():
-    from numba import get_num_threads
+    from mrtool import threads
 
-    return max(1, get_num_threads())
+    return max(1, threads.current())
 
 
 def _batch_size(h, w):
-    from numba import get_num_threads
-
-    nthreads = max(1, get_num_threads())
+    nthreads = _nthreads()
     # several azimuths per thread even out the threads' work (their costs differ by up to 25 %);
     # each slab is h * w float32, and the batch stays within 128 MiB (2 slabs at 4096), but
     # never below one azimuth per thread: at 8192 the cap alone left one core idle
@@ -220,12 +288,12 @@ def _batch_size(h, w):
     return max(nthreads, min(4 * nthreads, cap))
 
 
-def _radii(kern, frames, scratch, items, near, nearest, pool):
+def _radii(frames, scratch, items, near, nearest, pool):
     """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
     into pool[slot] ((h, w) in that frame)."""
     A, Ap, pad = frames[items[0][0].frame]
     h, w = A.shape
-    sts = [_stencil(a.k, w, h, near) for a, _ in items]
+    sts = [_stencil(a.k, w, h, near, DIAGONAL_INNER if abs(a.k) == w else INNER) for a, _ in items]
     nmax = max(1, max(len(s[0]) for s in sts))
     nb = len(items)
     st_t = np.ones((nb, nmax), np.float64)
@@ -243,9 +311,8 @@ def _radii(kern, frames, scratch, items, near, nearest, pool):
     inv = np.array([a.inv_len for a, _ in items], np.float64)
     slots = np.array([slot for _, slot in items], np.int64)
     Pzs, bufs = scratch[items[0][0].frame]
-    sweep = kern.sweep_batch if h * w >= PARALLEL_MIN_TEXELS else kern.sweep_batch_serial
-    sweep(A, Ap, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START, LINE_ORDER,
-          Pzs, bufs, slots, pool)
+    _sweep_batch(Ap, h, w, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START,
+                 LINE_ORDER, Pzs, bufs, slots, pool)
 
 
 @dataclass(frozen=True)
@@ -295,7 +362,6 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     sums = np.zeros((h, w), np.int32)
     if not idx:
         return AOPartial(sums, n, (), s)
-    kern = _kernels()
     plan = _plan(h, w, n)
     wts = _weights(plan)
     # heights below the top, float32 (only differences matter; float32 halves the memory)
@@ -336,7 +402,6 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     pool = np.empty((bsize + 2, h * w), np.float32)
     free = list(range(bsize + 2))
     slot_of = {}  # position -> slot
-    kern_acc = kern.accumulate if h * w >= PARALLEL_MIN_TEXELS else kern.accumulate_serial
 
     def radius(pos):
         # the radii of the computation at pos in its own frame, and whether that is transposed
@@ -346,8 +411,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     # line-order scratch, one set per worker, shared by both frames (same texel count)
     nworkers = min(_nthreads(), bsize) if LINE_ORDER else 0
     Pzs = np.empty((nworkers, h, w), np.float32)
-    scratch = {"x": (Pzs, np.empty((nworkers, h, kern.UNSHEAR_STRIP), np.float32)),
-               "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, kern.UNSHEAR_STRIP), np.float32))}
+    strip = _native().UNSHEAR_STRIP
+    scratch = {"x": (Pzs, np.empty((nworkers, h, strip), np.float32)),
+               "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, strip), np.float32))}
     done = set()
     pos = 0
     while pos < len(seq):
@@ -360,20 +426,20 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         for p in batch:
             slot_of[p] = free.pop()
         fh, fw = (h, w) if frame == "x" else (w, h)
-        _radii(kern, frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
+        _radii(frames, scratch, [(plan[seq[p]], slot_of[p]) for p in batch], near, nearest,
                pool.reshape(len(pool), fh, fw))
         if _extras is not None:
-            _extras.take(kern, [p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
+            _extras.take([p for p in batch if first[seq[p]] == p and seq[p] in sel], seq, plan,
                          pool.reshape(len(pool), fh, fw), slot_of, frame == "y")
         done.update(batch)
         for a, (pa, pb) in tri.items():
             if pa in done and pb in done and (pa in batch or pb in batch):
-                kern_acc(sums, wts[a], *radius(pa), *radius(pb))
+                _accumulate(sums, wts[a], *radius(pa), *radius(pb))
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
     if _extras is not None:
-        _extras.rest(kern, frames, scratch, near, nearest, pool)
+        _extras.rest(frames, scratch, near, nearest, pool)
     return AOPartial(sums, n, tuple(idx), s)
 
 
@@ -399,9 +465,8 @@ def _order(n, sel, texels):
 
 def _norm(h, w, directions):
     wts = _weights(_plan(h, w, directions))
-    from mrtool._ao_kernels import FIXED_SCALE
-
-    return float(sum(int(wt * 1.0 * 1.0 * FIXED_SCALE + 0.5) for wt in wts))
+    scale = _native().FIXED_SCALE
+    return float(sum(int(wt * 1.0 * 1.0 * scale + 0.5) for wt in wts))
 
 
 def finish_ao(*partials, filtered=True):
@@ -433,16 +498,15 @@ def finish_ao(*partials, filtered=True):
         raise UsageError(
             f"partials must cover azimuths 0..{n - 1} exactly once (missing {missing[:10]}, repeated {dup[:10]})"
         )
-    kern = _kernels()
     total = p0.sums.copy()
     for p in partials[1:]:
         total += p.sums
     h, w = total.shape
     ao = np.empty((h, w), np.float32)
-    kern.finish(total, _norm(h, w, n), ao)
+    _finish(total, _norm(h, w, n), ao)
     if filtered:
         out = np.empty_like(ao)
-        kern.lowpass_occluded(ao, out)
+        _lowpass_occluded(ao, out)
         ao = out
     return ao
 
@@ -532,8 +596,8 @@ def _bent_coefficients(plan):
 class _Extras:
     """Collects bent-normal sums and horizon maps while :func:`bake_ao_partial` sweeps.
 
-    The bent normal reads each azimuth's radii once (:func:`mrtool._ao_kernels.accumulate_bent`,
-    one call per batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
+    The bent normal reads each azimuth's radii once (:func:`_accumulate_bent`, one call per
+    batch).  A horizon azimuth that the AO plan already sweeps (same line family) is
     copied from it; the others are swept once more at the end, through the same kernels.
     """
 
@@ -563,7 +627,7 @@ class _Extras:
     def needs_y(self):
         return any(a.frame == "y" for a in self.hplan)
 
-    def take(self, kern, positions, seq, plan, pool, slot_of, transposed):
+    def take(self, positions, seq, plan, pool, slot_of, transposed):
         """After a batch: add its azimuths (positions, each azimuth's first computation) to the
         bent sums; copy the horizons it swept."""
         if not positions:
@@ -571,21 +635,20 @@ class _Extras:
         if self.bent:
             coef = np.ascontiguousarray(self.coef[[seq[p] for p in positions]])
             slots = np.array([slot_of[p] for p in positions], np.int64)
-            fn = kern.accumulate_bent if self.h * self.w >= PARALLEL_MIN_TEXELS else kern.accumulate_bent_serial
             acc = self.acc.get(transposed)
             if acc is None:
                 acc = self.acc[transposed] = np.zeros((3,) + pool.shape[1:], np.float32)
-            fn(acc[0], acc[1], acc[2], coef, pool, slots)
+            _accumulate_bent(acc[0], acc[1], acc[2], coef, pool, slots)
         for m, j in enumerate(self.source):
             if j is None or m in self.have or m not in self.want:
                 continue
             for p in positions:
                 if seq[p] == j:
-                    kern.horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
+                    _horizon_sines(pool[slot_of[p]], transposed, self.hz[m])
                     self.have.add(m)
                     break
 
-    def rest(self, kern, frames, scratch, near, nearest, pool):
+    def rest(self, frames, scratch, near, nearest, pool):
         """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
         h, w = self.h, self.w
         for frame in ("x", "y"):
@@ -594,9 +657,9 @@ class _Extras:
             view = pool.reshape(len(pool), fh, fw)
             for i in range(0, len(todo), len(pool)):
                 chunk = todo[i:i + len(pool)]
-                _radii(kern, frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
+                _radii(frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
                 for s, m in enumerate(chunk):
-                    kern.horizon_sines(view[s], frame == "y", self.hz[m])
+                    _horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
 
     def bent_sums(self):
@@ -608,9 +671,9 @@ class _Extras:
             acc = acc + self.acc[True].transpose(0, 2, 1)
         return np.ascontiguousarray(acc)
 
-    def bent_normal(self, kern):
+    def bent_normal(self):
         out = np.empty((self.h, self.w, 3), np.float32)
-        kern.finish_bent(self.bent_sums(), out)
+        _finish_bent(self.bent_sums(), out)
         return out
 
 
@@ -635,8 +698,7 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
     ex = _Extras(h, w, n, bool(bent_normal), bool(horizons), horizon_azimuths)
     part = bake_ao_partial(d, depth_scale, n, range(n), near_steps=near_steps, _extras=ex)
     occlusion = finish_ao(part, filtered=filtered)
-    kern = _kernels()
-    bent = ex.bent_normal(kern) if bent_normal else None
+    bent = ex.bent_normal() if bent_normal else None
     hz = np.stack([ex.hz[m] for m in range(len(ex.hplan))], axis=-1) if horizons else None
     az = tuple(math.degrees(a.phi) for a in ex.hplan)
     return AOBake(occlusion, bent, hz, az)
@@ -736,8 +798,29 @@ def finish_outputs(*partials, filtered=True) -> AOBake:
     if total.bent is not None:
         h, w = total.bent.shape[1:]
         bent = np.empty((h, w, 3), np.float32)
-        _kernels().finish_bent(np.ascontiguousarray(total.bent, np.float32), bent)
+        _finish_bent(np.ascontiguousarray(total.bent, np.float32), bent)
     hz = None
     if total.horizons:
         hz = np.stack([total.horizons[m] for m in range(HORIZON_AZIMUTHS)], axis=-1)
     return AOBake(occlusion, bent, hz, total.horizon_azimuths if hz is not None else ())
+
+
+def rescale_horizons(sines, k):
+    """A horizon map for depth scaled by ``k`` (exact, unlike Eq. 6 for AO).
+
+    Scaling heights by k scales the slope to every point by k and keeps the steepest one, so the
+    horizon's tangent goes from tan(e) to k tan(e): sin(e') = k s / sqrt(1 - s^2 + k^2 s^2) with
+    s = sin(e).  sines: array of sin(horizon elevation) in [0, 1] (the horizon map's encoding);
+    k >= 0.  0 stays 0 (an open horizon), 1 stays 1 for k > 0; k = 0 gives 0.  Returns float32
+    of the input's shape.
+    """
+    kk = _nonnegative(k, "scale")
+    s = np.asarray(sines, dtype=np.float64)
+    if not np.all(np.isfinite(s)):
+        raise UsageError("horizon sines hold NaN/Inf values")
+    if s.size and (s.min() < 0.0 or s.max() > 1.0):
+        raise UsageError(f"horizon sines must be in [0, 1], got [{s.min():.6g}, {s.max():.6g}]")
+    den = np.sqrt(np.maximum(1.0 - s * s + kk * kk * s * s, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(den > 0.0, kk * s / np.where(den > 0.0, den, 1.0), 0.0)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)

@@ -40,13 +40,13 @@ def test_info_and_numpy_commands_load_no_kernels(mrtool, tmp_path, monkeypatch):
     assert heavy_modules_loaded(["normals", "d.png", "-o", "n.png", "--depth-scale", "0.05"]) == ["numpy", "OpenImageIO"]
 
 
-def test_bake_hides_scipy_from_numba(mrtool, tmp_path, monkeypatch):
-    """numba's BLAS probe would import scipy.linalg (mrtool.threads.import_numba): a bake imports no scipy,
-    and its map is the same bytes as one baked in a process that imported scipy first."""
+def test_bake_imports_neither_numba_nor_scipy(mrtool, tmp_path, monkeypatch):
+    """The AO kernels are native (mrtool/_native/ao.c, issue 14): a bake imports neither numba nor
+    scipy, and its map is the same bytes as one baked in a process that imported scipy first."""
     _small_inputs(mrtool, tmp_path)
     monkeypatch.chdir(tmp_path)
     loaded = heavy_modules_loaded(["bake-ao", "d.png", "-o", "a.png", "--depth-scale", "0.1"])
-    assert "numba" in loaded and "scipy" not in loaded
+    assert "numba" not in loaded and "scipy" not in loaded
     import subprocess
     import sys
 
@@ -54,21 +54,6 @@ def test_bake_hides_scipy_from_numba(mrtool, tmp_path, monkeypatch):
             "main(['bake-ao', 'd.png', '-o', 'b.png', '--depth-scale', '0.1'])")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
     assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
-
-
-def test_kernels_use_no_blas():
-    """import_numba tells numba there is no BLAS; no kernel may need one (np.dot, np.linalg, @)."""
-    import re
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1] / "mrtool"
-    blas = re.compile(r"np\.(dot|vdot|matmul|inner|outer|kron|linalg)\b|\w\s@\s\w")
-    sources = sorted(root.rglob("_*kernels.py"))   # the numba kernel modules left
-    assert sources
-    for path in sources:
-        for n, line in enumerate(path.read_text().splitlines(), 1):
-            code = line.split("#")[0]
-            assert not blas.search(code), f"{path.name}:{n} uses BLAS: {line.strip()}"
 
 
 def test_console_script_exit_codes_and_output(mrtool, tmp_path):
