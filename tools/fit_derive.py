@@ -27,6 +27,9 @@ REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 sys.path.insert(0, HERE)
 
+#: Bumped when set_stats changes (v2: sizes are fractions of each photo's fundamental period; the
+#: grey-photo flag), so a stale cache is not reused.
+CACHE_VERSION = "v2"
 #: Ridge term of the mean-r objective (relative to the mean diagonal of the standardised G: 1).
 RIDGE = 1e-3
 #: Pull of a group's weights towards the default's (ridge centred on the default weights).
@@ -51,7 +54,8 @@ def set_stats(photo, height, channels, wrap=True):
     chans = dv.colour_channels(photo, levels=255, channels=channels).astype(np.float64)
     h, w = chans.shape[:2]
     n = h * w
-    ts = np.stack([t.astype(np.float64) for t in dv._height_transfers((h, w), True)], axis=-1).reshape(-1, 8)
+    period = dv.fundamental_period(photo)  # as derive_depth: sizes are fractions of the repeat
+    ts = np.stack([t.astype(np.float64) for t in dv._height_transfers((h, w), True, period)], axis=-1).reshape(-1, 8)
     mult = np.full(w // 2 + 1, 2.0)
     mult[0] = 1.0
     if w % 2 == 0:
@@ -97,19 +101,20 @@ def split_stats(root, split, cache=True):
 
     recs = [r for r in corpus.read_manifest()["sets"] if r["split"] == split]
     key = hashlib.sha256(json.dumps([(r["name"], r["sha256_256"]) for r in recs]).encode()).hexdigest()[:12]
-    path = os.path.join(root, "cache", f"{split}_{'-'.join(dv.HEIGHT_CHANNELS)}_{key}.npz")
+    path = os.path.join(root, "cache", f"{split}_{'-'.join(dv.HEIGHT_CHANNELS)}_{CACHE_VERSION}_{key}.npz")
     if cache and os.path.exists(path):
         z = np.load(path)
         out = {k: z[k] for k in z.files}
         out["recs"] = recs
         return out
-    gs, cs, base = [], [], []
+    gs, cs, base, grey = [], [], [], []
     for _rec, photo, height in corpus.load_split(root, split, 256):
         g, c = set_stats(photo, height, dv.HEIGHT_CHANNELS)
         gs.append(g)
         cs.append(c)
         base.append(baseline_rs(photo, height))
-    out = {"G": np.array(gs), "c": np.array(cs), "base": np.array(base)}
+        grey.append(dv.is_grey_photo(photo))
+    out = {"G": np.array(gs), "c": np.array(cs), "base": np.array(base), "grey": np.array(grey)}
     os.makedirs(os.path.dirname(path), exist_ok=True)
     np.savez(path, **out)
     out["recs"] = recs
@@ -185,12 +190,16 @@ CHANNEL_CANDIDATES = {
 #: Edge-preserving step candidates (radius in tile widths, eps relative to the variance); (0, 0) = off.
 PLATEAU_CANDIDATES = ((0.0, 0.0), (1 / 128, 0.2), (1 / 128, 1.0), (1 / 64, 0.2), (1 / 64, 1.0), (1 / 32, 1.0),
                       (1 / 64, 4.0))
+#: The "group" of the sets whose photo has no colour (``mrtool.derive.is_grey_photo``): told by the
+#: pixels, not the name, and chosen by ``derive.auto_preset`` without being asked for.
+GREY_PHOTOS = "grey photos"
 #: Presets tried: name -> material group of the train sets it is fitted on ("default": all). The
 #: four older names (``KEPT_NAMES``) always ship (with the default's weights where their group
 #: cannot do better); a new name ships only with weights of its own that beat the default on its
 #: group's validation sets.
 PRESET_GROUPS = {"default": None, "stone": "stone", "bricks": "brick", "fabric": "fabric", "metal": "metal",
-                 "rock": "rock", "wood": "wood", "tile": "tile", "ground": "ground", "concrete": "concrete"}
+                 "rock": "rock", "wood": "wood", "tile": "tile", "ground": "ground", "concrete": "concrete",
+                 "greyscale": GREY_PHOTOS}
 KEPT_NAMES = ("default", "stone", "bricks", "fabric", "metal")
 
 
@@ -222,9 +231,10 @@ def shipped_r(photo, height, weights, plateau):
     from mrtool.bench.derive import pearson
 
     chans = dv.colour_channels(photo, levels=255)
-    sig = dv.height_signal(chans, weights)
-    sig = dv.plateaus(sig, radius_tile=plateau[0], eps=plateau[1])
-    return pearson(1.0 - dv.normalize_depth(sig), height)
+    period = dv.fundamental_period(photo)
+    sig = dv.height_signal(chans, weights, period=period)
+    sig = dv.plateaus(sig, radius_tile=plateau[0], eps=plateau[1], period=period)
+    return pearson(1.0 - dv.normalize_depth(sig, period=period), height)
 
 
 def fit(root, log=print):
@@ -271,8 +281,8 @@ def fit(root, log=print):
     for pname, group in PRESET_GROUPS.items():
         if group is None:
             continue
-        sel = groups_tr == group
-        vsel = groups_va == group
+        sel = tr["grey"] if group == GREY_PHOTOS else groups_tr == group
+        vsel = va["grey"] if group == GREY_PHOTOS else groups_va == group
         row = {"group": group, "train_sets": int(sel.sum()), "validate_sets": int(vsel.sum())}
         if sel.sum() < MIN_GROUP_SETS:
             # Too few sets for weights of its own: the preset is the default (said so in the docs).
