@@ -123,3 +123,27 @@ def test_a_combined_material_gets_its_extras_from_the_combined_relief(tmp_path):
                                   "directx", "opengl")
     assert np.abs(got - want.bent_normal).max() < 1e-4
     assert np.abs(io.read_image(tmp_path / "out/m_hz_0.png").pixels - want.horizons[:, :, :4]).max() < 1e-4
+
+
+def test_a_preview_can_shadow_with_the_horizon_map(tmp_path):
+    look = '[previews.look]\nmaterial = "m"\nout = "out/look.png"\nsize = [32, 32]\n'
+    recipe = ONE_LAYER.replace(look, look + 'light = [-0.8, 0.5, 0.34]\nshadows = "horizon"\n')
+    assert 'shadows = "horizon"' in recipe
+    (tmp_path / "r.toml").write_text(recipe)
+    r = run_mrtool("build", "r.toml", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    got = io.read_image(tmp_path / "out/look.png")
+    assert got.metadata["params"]["shadows"] == "horizon"
+    cli = run_mrtool("preview", "out/m.png", "-o", "cli.png", "--size", "32x32", "--light", "-0.8,0.5,0.34",
+                     "--shadows", "horizon", cwd=tmp_path)
+    assert cli.returncode == 0, cli.stderr
+    assert np.array_equal(got.pixels, io.read_image(tmp_path / "cli.png").pixels)
+    # "ray" and "off" are the booleans' products (their cache stays); a wrong word is refused by key
+    keys = {}
+    for value in ("true", '"ray"', "false", '"off"'):
+        (tmp_path / "k.toml").write_text(ONE_LAYER.replace(look, look + f"shadows = {value}\n"))
+        keys[value] = plan(load_recipe(str(tmp_path / "k.toml"))).targets["look"].key
+    assert keys["true"] == keys['"ray"'] != keys["false"] == keys['"off"']
+    (tmp_path / "k.toml").write_text(ONE_LAYER.replace(look, look + 'shadows = "soft"\n'))
+    bad = run_mrtool("build", "k.toml", cwd=tmp_path)
+    assert bad.returncode == 1 and "previews.look.shadows" in bad.stderr and "'soft'" in bad.stderr

@@ -134,7 +134,7 @@ class Preview:
     tile: float = 1.0
     depth_scale: float | None = None
     ao: bool = True
-    shadows: bool = True
+    shadows: bool | str = True        # true/"ray", false/"off", or "horizon" (issue 17)
     spp: int = 1
     color: str | None = None          # source name; default: the material's colour
     where: str = ""
@@ -506,7 +506,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             depth_scale=t.get("depth_scale", "float", None, above=0.0,
                               maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),
-            shadows=t.get("shadows", "bool", True),
+            shadows=_shadows(t),
             spp=t.get("spp", "int", 1, minimum=1),
             color=color, where=where,
         )
@@ -540,6 +540,20 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
                   materials=materials, previews=previews,
                   write_root="" if allow_outside else write_root)
+
+
+def _shadows(t: _Table):
+    """A preview's ``shadows``: true or "ray" (shadow rays), false or "off", "horizon" (the
+    8-azimuth horizon map, as ``preview --shadows horizon``). The booleans' product keys stay."""
+    t.seen.add("shadows")
+    value = t.data.get("shadows", True)
+    if isinstance(value, bool):
+        return value
+    if value in ("ray", "off"):
+        return value == "ray"
+    if value == "horizon":
+        return value
+    raise t.error(f"must be true, false, \"ray\", \"horizon\" or \"off\", got {value!r}", "shadows")
 
 
 def _derive_table(name: str, where: str, data: dict) -> dict:
