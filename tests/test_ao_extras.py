@@ -100,6 +100,10 @@ def test_horizons_match_the_marched_horizon_at_the_swept_azimuths(name):
     b = baked(name)
     ref = naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
     e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    # every texel within 0.5 degrees (issue 17): the 45-degree azimuths of a square map run on
+    # diagonal lines, where the sweep reads the cells' inner points as the reference does
+    if d.shape[0] == d.shape[1]:
+        assert e.max() <= 0.5, (name, e.max(), np.unravel_index(np.argmax(e), e.shape))
     assert e.mean() <= 0.5, (name, e.mean())
     assert np.percentile(e, 99) <= 2.0, (name, np.percentile(e, 99))
 
@@ -164,19 +168,19 @@ def test_shared_and_extra_horizon_sweeps_give_the_same_bytes():
 
 
 def test_thread_count_and_sweep_kind_do_not_change_a_byte(monkeypatch):
-    import numba
+    from mrtool import threads
 
     d = synth.synth("weave", 64)
     serial = ao.bake_ao_outputs(d, 0.1)
     monkeypatch.setattr(ao, "PARALLEL_MIN_TEXELS", 1)
-    old = numba.get_num_threads()
+    old = threads.current()
     try:
-        numba.set_num_threads(1)
+        threads.configure(1)
         one = ao.bake_ao_outputs(d, 0.1)
-        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        threads.configure(3)
         two = ao.bake_ao_outputs(d, 0.1)
     finally:
-        numba.set_num_threads(old)
+        threads.configure(old)
     monkeypatch.setattr(ao, "LINE_ORDER", False)
     direct = ao.bake_ao_outputs(d, 0.1)
     for r in (one, two, direct):

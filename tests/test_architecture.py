@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "mrtool"
 
 #: Kernel modules and the one front allowed to import each.
 KERNEL_FRONTS = {
-    "mrtool._ao_kernels": "mrtool.ao",
+    "mrtool._native.ao": "mrtool.ao",
     "mrtool._native.relief": "mrtool.preview.relief",
     "mrtool._native.raster": "mrtool.preview.raster",
 }
