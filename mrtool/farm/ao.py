@@ -41,10 +41,10 @@ from mrtool.maps import check_depth_scale
 BYTES_PER_TEXEL_PER_TASK = 30
 #: The same for a task that also makes the bent normal's sums and horizon maps
 #: (`bake_outputs_split`): bake_outputs_partial over 25 of 50 azimuths with the bent normal and
-#: 4 of the 8 horizons, 1024^2, one thread, measured 100 above the process's base, plus the map.
-#: (The plain share measured 58 in the same run, on the sweep of 2026-12-17: the figure above
-#: predates it.)
-BYTES_PER_TEXEL_EXTRAS = 104
+#: 4 of the 8 horizons, 1024^2, one thread, on the native sweep (mrtool/_native/ao.c), measured
+#: 55 above the process's base, plus the map. (The plain share measured 14 in the same run: the
+#: figure above predates the native sweep and is an upper bound.)
+BYTES_PER_TEXEL_EXTRAS = 59
 #: Whole-bake attempts when the worker holding the scattered depth map dies (Dask cannot
 #: recompute scattered data; a task lost with its worker is rerun by Dask itself).
 ATTEMPTS = 3
