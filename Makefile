@@ -23,9 +23,7 @@ $(VENV)/.installed: pyproject.toml Makefile $(NATIVE_SRC)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,farm]'
-	@# compile the numba kernels now, not in the first bake-ao or preview (mrtool/tasks/warm.py)
-	$(BIN)/python -m mrtool.tasks.warm
-	@# and the bytecode, as a non-editable install does: where PYTHONDONTWRITEBYTECODE is set every
+	@# compile the bytecode now, as a non-editable install does: where PYTHONDONTWRITEBYTECODE is set every
 	@# command would compile mrtool's modules again, 0.06-0.13 s of CPU (docs/benchmarks.md "Start-up")
 	$(BIN)/python -m compileall -q mrtool
 	@touch $@

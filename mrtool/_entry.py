@@ -1,11 +1,11 @@
 """The ``mrtool`` console script: run the command line, then leave without tearing Python down.
 
-An interpreter that has loaded numba (700-odd modules, its typing registries, a thread pool) spends
-0.2-0.3 s of CPU at exit freeing all of it, and one with numpy and OpenImageIO 0.05 s: up to a
-third of a small command's whole cost (docs/benchmarks.md, "Start-up"). Every command has finished
+An interpreter that has loaded numpy and OpenImageIO spends about 0.05 s of CPU at exit freeing
+them (one that had loaded numba, before the kernels were native, 0.2-0.3 s): a good part of a small
+command's whole cost (docs/benchmarks.md, "Start-up"). Every command has finished
 its work by the time :func:`mrtool.cli.main` returns: outputs are written and renamed into place
 (``mrtool.io`` writes atomically), worker pools and Dask clients are closed by the code that opened
-them, and numba writes its cache when it compiles. So after ``main`` this flushes stdout and
+them. So after ``main`` this flushes stdout and
 stderr and ends the process with ``os._exit``, skipping the teardown. In-process callers (tests,
 threads) call :func:`mrtool.cli.main`, which exits normally.
 """

@@ -1,4 +1,4 @@
-"""How many threads mrtool uses, and where numba keeps its compiled-kernel cache.
+"""How many threads mrtool uses.
 
 The rule (first that applies):
 
@@ -8,83 +8,17 @@ The rule (first that applies):
    one process per core, more threads would only oversubscribe;
 4. all cores this process may use.
 
-The count is applied to numba (``NUMBA_NUM_THREADS`` before numba is imported, ``set_num_threads``
-after) and to OpenImageIO (``mrtool.io`` sets its ``threads`` attribute).
-
-Numba's cache: numba writes compiled kernels beside the package unless told otherwise, and raises at
-import time when that folder is read-only (an installed package). :func:`prepare_numba_cache`, called
-from ``mrtool/__init__.py``, points ``NUMBA_CACHE_DIR`` at a writable user folder before numba is
-imported. This module imports nothing heavy.
+The count reaches the native kernels as an argument: every kernel's Python front passes
+:func:`current` (mrtool/_native, an OpenMP loop on that many threads), and OpenImageIO gets it too
+(``mrtool.io`` sets its ``threads`` attribute). This module imports nothing heavy.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import sys
-import tempfile
 
 _current: int | None = None
-
-
-def cache_root() -> str:
-    """mrtool's user cache folder: ``$MRTOOL_CACHE_DIR``, else ``$XDG_CACHE_HOME/mrtool``, else ``~/.cache/mrtool``."""
-    explicit = os.environ.get("MRTOOL_CACHE_DIR")
-    if explicit:
-        return explicit
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "mrtool")
-
-
-def prepare_numba_cache() -> None:
-    """Set ``NUMBA_CACHE_DIR`` to a writable folder unless the user chose one (before numba loads)."""
-    if "NUMBA_CACHE_DIR" in os.environ:
-        return
-    for folder in (os.path.join(cache_root(), "numba"),
-                   os.path.join(tempfile.gettempdir(), f"mrtool-numba-{os.getuid() if hasattr(os, 'getuid') else 'user'}")):
-        try:
-            os.makedirs(folder, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(folder, os.W_OK):
-            os.environ["NUMBA_CACHE_DIR"] = folder
-            return
-
-
-def import_numba():
-    """Import numba and ready its compiler; every kernel module imports numba through this.
-
-    Numba's first compile (or first load of a cached kernel) loads its typing and lowering
-    registries, and one of them (``numba.np.arraymath``) probes for BLAS by importing
-    ``scipy.linalg.cython_blas``. With scipy 1.17 that import pulls in scipy.linalg and
-    scipy._lib's array-API layer, which touches every lazy numpy submodule (numpy.f2py,
-    numpy.random, ...): 0.1-0.3 s of CPU, more wall time, in every process that runs a kernel.
-    mrtool's kernels use no BLAS (no np.dot, np.linalg or @: tests/test_startup.py checks
-    the kernel sources), so when scipy is not imported yet it is hidden while numba loads its
-    registries; numba then records that it has no BLAS. A process that has imported scipy
-    already (derive before an AO bake) loads numba as usual. docs/architecture.md, "Start-up".
-    """
-    global _numba_ready
-    if _numba_ready:
-        return sys.modules["numba"]
-    prepare_numba_cache()
-    hide = "scipy" not in sys.modules
-    if hide:
-        sys.modules["scipy"] = None  # `import scipy...` raises ImportError while this stands
-    try:
-        import numba
-        from numba.core.registry import cpu_target
-
-        cpu_target.typing_context.refresh()
-        cpu_target.target_context.refresh()
-    finally:
-        if hide and "scipy" in sys.modules and sys.modules["scipy"] is None:
-            del sys.modules["scipy"]
-    _numba_ready = True
-    return numba
-
-
-_numba_ready = False
 
 
 def available_cores() -> int:
@@ -126,24 +60,19 @@ def resolve(requested: int | None = None) -> int:
 
 
 def configure(requested: int | None = None) -> int:
-    """Apply the rule: remember the count and hand it to numba (and, lazily, OpenImageIO)."""
+    """Apply the rule: remember the count, which the kernels' fronts pass on (:func:`current`;
+    OpenImageIO reads it lazily)."""
     global _current
     n = resolve(requested)
     _current = n
-    if "numba" in sys.modules:
-        import numba
-
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    else:
-        os.environ["NUMBA_NUM_THREADS"] = str(n)
     return n
 
 
 def configure_shared(slots: int) -> int:
     """Apply the rule for one of ``slots`` tasks that run at once in this process and share its
     cores (a Dask worker runs its --nthreads tasks in a thread pool): MRTOOL_THREADS if set, else
-    the cores this process may use divided by ``slots``. Call it in every such task: numba's thread
-    count is per calling thread."""
+    the cores this process may use divided by ``slots``. Call it in every such task (each gets the
+    same count, so the tasks together use the process's cores once)."""
     if os.environ.get("MRTOOL_THREADS"):
         return configure(None)
     return configure(max(1, available_cores() // max(1, int(slots))))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -375,7 +374,6 @@ def test_render_is_the_same_on_any_thread_count_and_uses_the_rule(monkeypatch):
         real = getattr(mod, name)
         monkeypatch.setattr(mod, name, lambda *a, _real=real, _name=name: (seen.append((_name, a[-1])), _real(*a))[1])
     monkeypatch.setattr(threads, "_current", threads._current)   # restored afterwards
-    monkeypatch.setenv("NUMBA_NUM_THREADS", os.environ.get("NUMBA_NUM_THREADS", "1"))
     depth = synth.synth("bricks", 32)
     out = {}
     for n in (1, 3):

@@ -70,19 +70,6 @@ def test_console_script_exit_codes_and_output(mrtool, tmp_path):
     assert usage.returncode == 2
 
 
-def test_warm_runs_every_kernel_path():
-    """python -m mrtool.tasks.warm (make venv's compile-at-install step) runs the bakes (the preview's
-    kernels are C and need no warming)."""
-    import io
-
-    from mrtool.tasks.warm import warm
-
-    out = io.StringIO()
-    assert warm(out) > 0
-    text = out.getvalue()
-    assert "AO kernels for 16x16" in text and "AO kernels for 256x256" in text
-
-
 def test_openblas_one_thread_unless_set(mrtool, tmp_path):
     """The CLI starts OpenBLAS with one thread (its spinning pool costs 0.06 s of CPU per command),
     before numpy loads, and keeps a count the user set."""

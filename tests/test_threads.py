@@ -1,11 +1,10 @@
-"""The thread rule and numba's cache folder."""
+"""The thread rule, from the environment to the native kernels' thread-count argument."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
@@ -45,32 +44,24 @@ def test_make_j_gives_one_thread_end_to_end(tmp_path):
     assert out.stdout.strip() == "1"
 
 
-def test_numba_cache_with_read_only_package(tmp_path):
-    """An installed, read-only mrtool still caches numba kernels (in the user's cache folder)."""
-    pkg = tmp_path / "site" / "mrtool"
-    import shutil
+_PROBE = """
+import numpy as np
+import mrtool._native.relief as K
+from mrtool.preview import relief as R
+seen = []
+real = K.intersect
+K.intersect = lambda *a: (seen.append(a[-1]), real(*a))[1]
+R.intersect(R.depth_stack([(np.zeros((4, 4), np.float32), 1.0, 1.0)]), 0.5, 0.5, 0.1, 0.0)
+print(seen[-1])
+"""
 
-    shutil.copytree(os.path.dirname(threads.__file__), pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    (pkg / "kern.py").write_text(textwrap.dedent("""
-        import numba
-        @numba.njit(cache=True)
-        def twice(x):
-            return 2 * x
-    """))
-    for root, dirs, files in os.walk(tmp_path / "site"):
-        for name in dirs + files:
-            os.chmod(os.path.join(root, name), 0o555 if name in dirs else 0o444)
-    os.chmod(tmp_path / "site", 0o555)
-    cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env.update(MRTOOL_CACHE_DIR=str(cache), PYTHONPATH=str(tmp_path / "site"), PYTHONDONTWRITEBYTECODE="1")
-    try:
-        out = subprocess.run([sys.executable, "-c", "import mrtool.kern as k, os; print(k.twice(21), os.environ['NUMBA_CACHE_DIR'])"],
-                             capture_output=True, text=True, env=env, cwd=tmp_path)
-    finally:
-        for root, _dirs, _files in os.walk(tmp_path / "site"):
-            os.chmod(root, 0o755)
-    assert out.returncode == 0, out.stderr
-    value, folder = out.stdout.split()
-    assert value == "42" and folder == str(cache / "numba")
-    assert any(f.endswith(".nbi") for _, _, fs in os.walk(cache) for f in fs)
+
+@pytest.mark.parametrize("env,expected", [({"MRTOOL_THREADS": "3"}, "3"), ({"MAKEFLAGS": "s -j2"}, "1"),
+                                          ({"MAKEFLAGS": "s -j2", "MRTOOL_THREADS": "2"}, "2")])
+def test_the_rule_reaches_the_native_kernels(env, expected):
+    """A fresh process: the count the rule gives is what a kernel receives (the kernels' fronts pass
+    mrtool.threads.current(); no other thread setting exists since the kernels are native)."""
+    base = {k: v for k, v in os.environ.items() if k not in ("MRTOOL_THREADS", "MAKEFLAGS", "MAKELEVEL")}
+    out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
+                         env={**base, **env}, check=True)
+    assert out.stdout.strip() == expected

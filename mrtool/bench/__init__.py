@@ -73,16 +73,10 @@ def test_reference(name: str):
 
 def timed_command(args, cwd, env=None) -> tuple[float, float]:
     """(wall s, CPU s of the child and its children) of one command; raises RuntimeError with its
-    output if it fails. ``env`` adds to the current environment; an ``MRTOOL_CACHE_DIR`` there also
-    moves numba's cache (this process's own ``NUMBA_CACHE_DIR``, set when mrtool was imported,
-    would otherwise win in the child)."""
+    output if it fails. ``env`` adds to the current environment."""
     import resource
     import subprocess
     import time
-
-    env = dict(env or {})
-    if "MRTOOL_CACHE_DIR" in env and "NUMBA_CACHE_DIR" not in env:
-        env["NUMBA_CACHE_DIR"] = os.path.join(env["MRTOOL_CACHE_DIR"], "numba")
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

@@ -99,7 +99,7 @@ def _build_section(client, address, lines):
     mrtool = mrtool_command()
     env = {"MRTOOL_SCHEDULER": ""}
     lines += ["### Clean build of the example scene", "",
-              "After one untimed build (numba compiles its kernels once per machine), each build "
+              "After one untimed build (it warms the file cache), each build "
               "starts from an empty cache.", "",
               "| build | wall s | CPU s of the mrtool command | outputs equal the local -j1 build |",
               "| --- | ---: | ---: | --- |"]

@@ -180,7 +180,7 @@ def run(quick: bool = False) -> str:
     rows = []
     checks = []
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-pipeline-") as tmp:
-        # one numba compile for everyone, so that clean builds time the work, not the compiler
+        # one untimed build first (file cache warm), so that clean builds time the work
         env = {"MRTOOL_CACHE_DIR": os.path.join(tmp, "user-cache")}
         warm = copy_project(os.path.join(tmp, "warm"))
         _timed(mr + ["build", "scene.toml", *targets, "-q"], warm, env)
@@ -236,7 +236,7 @@ def run(quick: bool = False) -> str:
         "",
         f"The example scene ({'castle_wall and its preview' if quick else 'every target'}: "
         f"{n_out} outputs, 256x256 fixtures) in a fresh copy; wall and CPU time of the `mrtool` "
-        f"process (CPU summed over its workers); numba's kernels compiled beforehand. "
+        f"process (CPU summed over its workers), after one untimed build. "
         f"Target for the no-op rebuild: under {NOOP_TARGET_S} s: "
         f"{'met' if noop_wall < NOOP_TARGET_S else 'NOT met'} in wall time ({noop_wall:.2f} s), "
         f"{'met' if noop_cpu < NOOP_TARGET_S else 'NOT met'} in CPU time ({noop_cpu:.2f} s); "

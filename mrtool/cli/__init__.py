@@ -6,7 +6,7 @@ integrate), :mod:`.ao` (bake-ao, rescale-ao), :mod:`.combine` (pack, combine, un
 :mod:`.app` the group itself and the console-script entry point :func:`main`.
 
 Each command parses its options, calls one task function (``mrtool.tasks``) and prints a short result.
-Heavy modules (numpy, numba, OpenImageIO) are imported inside command bodies, so ``mrtool --help``
+Heavy modules (numpy, OpenImageIO, the native kernels) are imported inside command bodies, so ``mrtool --help``
 and ``mrtool --version`` stay instant (guarded by tests/test_startup.py).
 
 Errors: library exceptions (``mrtool.errors``) become one line on stderr, ``mrtool: error: ...``, and

@@ -63,7 +63,6 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     """
     import time
 
-    from .. import jit
     from ..errors import UsageError
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
@@ -82,7 +81,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
 
         bake, bake_outputs = baker(spec), outputs_baker(spec)
     for depth, outs in jobs:
-        t0, compiling0 = time.perf_counter(), jit.compile_seconds()
+        t0 = time.perf_counter()
         out, sbs, bent, hor, curv = (outs[k] for k in ("-o", "--side-by-side", "--bent-normal", "--horizons",
                                                        "--curvature"))
         r = task.bake_ao(depth, out, depth_scale=depth_scale, directions=directions,
@@ -93,7 +92,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
         w, h = r["size"]
         say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
             f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "
-            f"mean {r['mean']:.3f}; {_timing(time.perf_counter() - t0, jit.compile_seconds() - compiling0)})"
+            f"mean {r['mean']:.3f}; {time.perf_counter() - t0:.2f} s)"
             + (f"; and {sbs} (side by side)" if sbs else ""))
         if bent:
             say(f"wrote {bent} (bent normal, {green}; mean tilt {r['bent_tilt_deg']:.2f} deg)")
@@ -128,13 +127,6 @@ def curvature(depth, output, depth_scale, radius, height, channel, bits):
         f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
 
 
-
-
-def _timing(total: float, compiling: float) -> str:
-    """The bake's time without the one-off kernel compilation, which is said apart (issue 13)."""
-    if compiling <= 0.0:
-        return f"{total:.2f} s"
-    return f"{max(total - compiling, 0.0):.2f} s, plus {compiling:.1f} s compiling kernels (once)"
 
 
 @cli.command("rescale-ao")

@@ -65,7 +65,6 @@ def main(argv=None) -> None:
         signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
-        _compiled_notice()
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
@@ -110,14 +109,6 @@ def _click_message(exc: click.ClickException) -> str:
         path = ctx.command_path if ctx is not None else "mrtool"
         return f"{message}; see '{path} --help'"
     return message
-
-
-def _compiled_notice() -> None:
-    """After a command that compiled kernels: how long it took, once, on a terminal (issue 13)."""
-    from .. import jit
-
-    if jit.compiled_kernels() and jit._on_terminal(sys.stderr):
-        say(jit.summary())
 
 
 def threading_main() -> bool:

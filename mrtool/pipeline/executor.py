@@ -176,7 +176,7 @@ class ProcessExecutor(Executor):
 
         self.slots = jobs
         # fork: workers start in milliseconds and see kinds registered at run time (tests);
-        # the parent has not started numba or OIIO threads (it only plans and copies files).
+        # the parent has not started OpenMP (native kernel) or OIIO threads (it only plans and copies files).
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._cf = cf
