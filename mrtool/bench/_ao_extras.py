@@ -71,9 +71,9 @@ def run_rows(cases, quick=False) -> list[str]:
                      f"{eh.max():.3f} |")
     ok = worst["smooth"] <= 1.0 and worst["edges"] <= 3.0 and worst["horizon"] <= 0.5
     lines += ["", f"Worst mean: bent normal {worst['smooth']:.3f} smooth, {worst['edges']:.3f} rough; horizon "
-              f"{worst['horizon']:.3f}: targets {'met' if ok else 'NOT met'}. (References: {t_ref:.0f} s.) The "
-              "largest horizon errors are single texels whose far horizon the sweep reads on the parallel line "
-              "half a texel away (docs/ao.md, Sampling).", ""]
+              f"{worst['horizon']:.3f}: targets {'met' if ok else 'NOT met'}. (References: {t_ref:.0f} s.) Horizon "
+              "maxima are single texels; the 45-degree azimuths run on diagonal lines, where the sweep reads three "
+              "points and the peak inside every concave cell (docs/ao.md, Sampling).", ""]
 
     flat = ao.bake_ao_outputs(np.zeros((64, 48), np.float32), 0.1)
     exact = (bool(np.all(flat.bent_normal == np.array([0, 0, 1], np.float32))) and bool(np.all(flat.horizons == 0))
