@@ -371,6 +371,7 @@ class ImageStats:
         self.path = path
         spec = buf.spec()
         self.width, self.height, self.nchannels = spec.width, spec.height, spec.nchannels
+        self._origin = (spec.x, spec.y)
         self._stats = None
 
     def _pixel_stats(self):
@@ -413,8 +414,9 @@ class ImageStats:
         """Rows (axis 0) or columns (axis 1) [first, stop) as a buffer whose origin is (0, 0)."""
         oiio = _oiio()
         w, h = self.width, self.height
-        roi = oiio.ROI(0, w, first, stop, 0, 1, 0, self.nchannels) if axis == 0 else \
-            oiio.ROI(first, stop, 0, h, 0, 1, 0, self.nchannels)
+        x0, y0 = self._origin   # the data window's corner (an EXR's may be anywhere)
+        roi = oiio.ROI(x0, x0 + w, y0 + first, y0 + stop, 0, 1, 0, self.nchannels) if axis == 0 else \
+            oiio.ROI(x0 + first, x0 + stop, y0, y0 + h, 0, 1, 0, self.nchannels)
         return oiio.ImageBufAlgo.cut(self._finite(), roi)
 
     def mean_abs_diff(self, axis: int, a0: int, b0: int, count: int = 1) -> float:

@@ -79,7 +79,7 @@ def test_info_text_mentions_metadata(mrtool, tmp_path):
 
 def _odd_files(folder):
     """Files that exercise every statistics path: 8/16-bit, half/float, 1-4 channels, NaN and Inf,
-    flat bands (zero jumps), non-square, 2 texels wide."""
+    flat bands (zero jumps), non-square, 2 texels wide, a data window away from the origin."""
     rng = np.random.default_rng(3)
     io.write_image(folder / "d16.png", synth.synth("noise", 48), bits="16", metadata={"kind": "depth", "depth_scale": 0.1})
     io.write_image(folder / "y8.png", rng.random((20, 33), np.float32), bits="8")
@@ -93,6 +93,14 @@ def _odd_files(folder):
     io.write_image(folder / "bad.exr", bad, bits="float")
     io.write_image(folder / "h.exr", rng.random((8, 8, 4), np.float32), bits="half")
     io.write_image(folder / "f.tif", rng.random((11, 7), np.float32) - 0.5, bits="float")
+    # an EXR whose data window does not start at (0, 0)
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(7, 9, 2, oiio.FLOAT)
+    spec.x, spec.y = 5, -3
+    out = oiio.ImageOutput.create(str(folder / "offset.exr"))
+    assert out.open(str(folder / "offset.exr"), spec) and out.write_image(rng.random((9, 7, 2), np.float32))
+    out.close()
     return sorted(folder.iterdir())
 
 
