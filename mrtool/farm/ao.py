@@ -233,7 +233,7 @@ def bake_outputs_split(depth, depth_scale, *, directions=50, filtered=True, bent
     per texel each); the compass horizons no AO azimuth shares (six at D = 50) are dealt out to
     the tasks with the fewest sweeps (`assign_horizons`). Returns a `mrtool.ao.AOBake`: the AO and
     the horizons bit-identical to the local bake, the bent normal within float32 rounding of the
-    sums' order (1e-7 per component, tested).
+    sums' order (at most 3e-7 per component, tested).
     """
     from mrtool import ao
 
