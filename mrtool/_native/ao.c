@@ -703,6 +703,7 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
         B.nt = nt;
         int failed = 0;
         int nth = (int)nt;
+        (void)nth; /* unused without OpenMP */
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nth)
         for (i64 t = 0; t < nt; t++) {

@@ -394,7 +394,8 @@ def run(quick: bool = False) -> str:
         lines += [f"![time against error](bench/{PLOT})", ""]
     except ImportError:
         lines += ["(matplotlib not installed: no plot)", ""]
-    return "\n".join(lines + extra_lines)
+    # the extras' rows keep their own markers inside this section (docs/benchmarks.md links them)
+    return "\n".join(lines + ["<!-- bench:ao-extras -->"] + extra_lines + ["<!-- /bench:ao-extras -->"])
 
 
 def _threads():
