@@ -55,8 +55,6 @@ FITTED_LOG_WEIGHTS = {
     "metal": (-0.083, 0.665, 0.654, 0.978, 0.892, 0.95, 1, 0.995),  # metal train sets
     "wood": (-0.132, 0.308, 0.328, 0.705, 0.83, 1, 0.456, -0.025),  # wood train sets
     "ground": (-0.017, 0.641, 0.719, 1, 0.977, 0.955, 0.701, 0.614),  # ground train sets
-    # train sets whose photo has no colour (is_grey_photo); auto_preset picks it for them
-    "greyscale": (-0.12, 0.352, 0.481, 0.872, 0.728, 1, 0.914, 0.691),
 }
 
 #: Older preset names whose groups have too few train sets to fit (under 20): the default's row.
@@ -88,35 +86,6 @@ def preset_name(preset) -> str:
     if name not in PRESETS:
         raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     return name
-
-
-#: A photo is grey (``is_grey_photo``) when its encoded R, G and B differ by at most this
-#: anywhere (values in [0, 1]; two 8-bit levels, so a grey image stored as RGB with a little
-#: rounding still counts). Photos without colour carry their relief differently (docs/derive.md),
-#: and the corpus holds enough of them for a preset of their own ("greyscale").
-GREY_PHOTO_TOLERANCE = 2.0 / 255.0
-
-
-def is_grey_photo(pixels, *, srgb=True) -> bool:
-    """True when the photo has no colour: one or two channels, or R, G, B (encoded) within
-    ``GREY_PHOTO_TOLERANCE`` of each other at every texel (srgb=False: linear values, which are
-    encoded first, as ``colour_channels`` does)."""
-    import numpy as np
-
-    px = np.asarray(pixels, dtype=np.float32)
-    if px.ndim == 2 or px.shape[2] < 3:
-        return True
-    rgb = np.clip(px[..., :3], 0.0, 1.0) if srgb else srgb_encode(px[..., :3])
-    return bool((rgb.max(axis=2) - rgb.min(axis=2)).max() <= GREY_PHOTO_TOLERANCE)
-
-
-def auto_preset(pixels, preset=None, *, srgb=True) -> str:
-    """The preset a photo is derived with: ``preset`` when one is named; otherwise "greyscale"
-    for a grey photo (``is_grey_photo``) if that preset ships, else "default". The choice does not
-    change when the photo is tiled or resampled."""
-    if preset is not None:
-        return preset_name(preset)
-    return "greyscale" if "greyscale" in PRESETS and is_grey_photo(pixels, srgb=srgb) else "default"
 
 
 #: Robust normalisation: these percentiles of the weighted band sum map to depth 1 and 0, the
@@ -671,8 +640,7 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     """Depth map (H, W) float32 in [0, 1] of a photo: the height estimate, normalised.
 
     photo: (H, W) or (H, W, C) values in [0, 1] (``colour_channels``; srgb and levels as
-    ``luminance``). preset: whose fitted weights (``PRESETS``; None: ``auto_preset``, the default's,
-    or for a grey photo the greyscale preset's); weights: the four band gains
+    ``luminance``). preset: whose fitted weights (``PRESETS``); weights: the four band gains
     (``band_weights``; None: all 1). Dark is deep unless ``invert``. wrap: filters wrap around (a
     tiling photo; sizes are fractions of its ``fundamental_period``, so deriving a photo tiled
     n x m gives the derived tile, tiled n x m); False mirrors at the borders (sizes are fractions of
@@ -683,7 +651,7 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     import numpy as np
 
     light, light_weight = check_light(light, light_weight)
-    w = height_weights(auto_preset(photo, preset, srgb=srgb), weights)
+    w = height_weights(preset, weights)
     used = [c for c, row in zip(HEIGHT_CHANNELS, w, strict=True) if np.any(row)] or ["grey"]
     chans = colour_channels(photo, srgb=srgb, levels=levels, channels=used)
     period = fundamental_period(photo) if wrap else None

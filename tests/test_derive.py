@@ -442,34 +442,6 @@ def test_presets_are_well_formed():
         assert old in dv.PRESETS
 
 
-def test_grey_photos_are_told_by_their_pixels_and_pick_their_own_preset():
-    rng = np.random.default_rng(8)
-    g = ndimage.gaussian_filter(rng.random((48, 40)), 1.5, mode="grid-wrap").astype(np.float32)
-    grey_rgb = np.repeat(g[..., None], 3, axis=2)
-    assert dv.is_grey_photo(g) and dv.is_grey_photo(g[..., None]) and dv.is_grey_photo(grey_rgb)
-    assert dv.is_grey_photo(np.concatenate([grey_rgb, np.ones_like(g)[..., None]], axis=2))  # alpha ignored
-    nearly = grey_rgb.copy()
-    nearly[..., 0] += dv.GREY_PHOTO_TOLERANCE * 0.9  # rounding of a grey image stored as RGB
-    assert dv.is_grey_photo(np.clip(nearly, 0, 1))
-    tinted = grey_rgb.copy()
-    tinted[3, 4, 2] = tinted[3, 4, 0] + 3 * dv.GREY_PHOTO_TOLERANCE  # one coloured texel is colour
-    assert not dv.is_grey_photo(np.clip(tinted, 0, 1))
-    # linear input is encoded first: the same decision as for its sRGB encoding
-    assert dv.is_grey_photo(dv.srgb_to_linear(grey_rgb), srgb=False)
-    assert not dv.is_grey_photo(dv.srgb_to_linear(np.clip(tinted, 0, 1)), srgb=False)
-    # a named preset is always used as named; without one, grey photos get "greyscale" if it ships
-    assert dv.auto_preset(grey_rgb, "metal") == "metal"
-    assert dv.auto_preset(tinted) == "default"
-    assert dv.auto_preset(grey_rgb) == dv.auto_preset(g) == "greyscale"
-    assert not np.array_equal(dv.height_weights("greyscale"), dv.height_weights("default"))
-    d = dv.derive_depth(grey_rgb)
-    assert np.array_equal(d, dv.derive_depth(grey_rgb, preset=dv.auto_preset(grey_rgb)))
-    # tiling does not change the choice (the tiling contract holds for grey photos too)
-    assert np.abs(dv.derive_depth(np.tile(grey_rgb, (2, 2, 1))) - np.tile(d, (2, 2))).max() < 1e-3
-    with pytest.raises(UsageError, match="granite"):
-        dv.auto_preset(grey_rgb, "granite")
-
-
 # ------------------------------------------------------------------ key light
 
 def lit_photo(height, azimuth_deg, elevation_deg=40.0):

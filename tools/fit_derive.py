@@ -27,8 +27,8 @@ REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 sys.path.insert(0, HERE)
 
-#: Bumped when set_stats changes (v2: sizes are fractions of each photo's fundamental period; the
-#: grey-photo flag), so a stale cache is not reused.
+#: Bumped when set_stats changes (v2: sizes are fractions of each photo's fundamental period), so
+#: a stale cache is not reused.
 CACHE_VERSION = "v2"
 #: Ridge term of the mean-r objective (relative to the mean diagonal of the standardised G: 1).
 RIDGE = 1e-3
@@ -107,14 +107,13 @@ def split_stats(root, split, cache=True):
         out = {k: z[k] for k in z.files}
         out["recs"] = recs
         return out
-    gs, cs, base, grey = [], [], [], []
+    gs, cs, base = [], [], []
     for _rec, photo, height in corpus.load_split(root, split, 256):
         g, c = set_stats(photo, height, dv.HEIGHT_CHANNELS)
         gs.append(g)
         cs.append(c)
         base.append(baseline_rs(photo, height))
-        grey.append(dv.is_grey_photo(photo))
-    out = {"G": np.array(gs), "c": np.array(cs), "base": np.array(base), "grey": np.array(grey)}
+    out = {"G": np.array(gs), "c": np.array(cs), "base": np.array(base)}
     os.makedirs(os.path.dirname(path), exist_ok=True)
     np.savez(path, **out)
     out["recs"] = recs
@@ -190,16 +189,12 @@ CHANNEL_CANDIDATES = {
 #: Edge-preserving step candidates (radius in tile widths, eps relative to the variance); (0, 0) = off.
 PLATEAU_CANDIDATES = ((0.0, 0.0), (1 / 128, 0.2), (1 / 128, 1.0), (1 / 64, 0.2), (1 / 64, 1.0), (1 / 32, 1.0),
                       (1 / 64, 4.0))
-#: The "group" of the sets whose photo has no colour (``mrtool.derive.is_grey_photo``): told by the
-#: pixels, not the name, and chosen by ``derive.auto_preset`` without being asked for.
-GREY_PHOTOS = "grey photos"
 #: Presets tried: name -> material group of the train sets it is fitted on ("default": all). The
 #: four older names (``KEPT_NAMES``) always ship (with the default's weights where their group
 #: cannot do better); a new name ships only with weights of its own that beat the default on its
 #: group's validation sets.
 PRESET_GROUPS = {"default": None, "stone": "stone", "bricks": "brick", "fabric": "fabric", "metal": "metal",
-                 "rock": "rock", "wood": "wood", "tile": "tile", "ground": "ground", "concrete": "concrete",
-                 "greyscale": GREY_PHOTOS}
+                 "rock": "rock", "wood": "wood", "tile": "tile", "ground": "ground", "concrete": "concrete"}
 KEPT_NAMES = ("default", "stone", "bricks", "fabric", "metal")
 
 
@@ -281,8 +276,8 @@ def fit(root, log=print):
     for pname, group in PRESET_GROUPS.items():
         if group is None:
             continue
-        sel = tr["grey"] if group == GREY_PHOTOS else groups_tr == group
-        vsel = va["grey"] if group == GREY_PHOTOS else groups_va == group
+        sel = groups_tr == group
+        vsel = groups_va == group
         row = {"group": group, "train_sets": int(sel.sum()), "validate_sets": int(vsel.sum())}
         if sel.sum() < MIN_GROUP_SETS:
             # Too few sets for weights of its own: the preset is the default (said so in the docs).

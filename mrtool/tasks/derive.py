@@ -111,7 +111,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     params = {
         "derive": {
             "weights": weights,
-            "preset": dv.auto_preset(image.pixels, preset, srgb=srgb),
+            "preset": preset or "default",
             "invert": bool(invert),
             "wrap": bool(wrap),
             "srgb_decoded": srgb,
