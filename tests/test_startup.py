@@ -134,3 +134,22 @@ def test_integrate_imports_no_scipy(mrtool, tmp_path):
     mods = _modules_after(["integrate", "n.png", "-o", "i.png"], tmp_path)
     assert "mrtool.integrate" in mods and (tmp_path / "i.png").exists()
     assert not {"scipy", "numba", "numpy.ma"} & mods
+
+
+def test_before_checkout_runs_with_its_own_venv(tmp_path):
+    """`MRTOOL_BENCH_BEFORE` runs an earlier checkout with its own .venv's interpreter when it has
+    one (a numba-era checkout needs numba, which this environment no longer installs), else this one."""
+    import sys
+
+    from mrtool.bench.startup import _before_command, before_python
+
+    (tmp_path / "mrtool").mkdir()
+    assert before_python(str(tmp_path)) == sys.executable
+    assert _before_command(str(tmp_path)) == [sys.executable, "-m", "mrtool.cli"]
+    own = tmp_path / ".venv" / "bin" / "python"
+    own.parent.mkdir(parents=True)
+    own.write_text("")
+    (tmp_path / "mrtool" / "_entry.py").write_text("")
+    assert before_python(str(tmp_path)) == str(own)
+    assert _before_command(str(tmp_path))[0] == str(own)
+    assert "mrtool._entry" in _before_command(str(tmp_path))[2]

@@ -5,7 +5,8 @@
 
 Both trees run from this interpreter (its virtual environment): the earlier one with PYTHONPATH
 pointing at it, so its own ``mrtool`` package (and kernels: numba before issue 14) is the one
-imported. Each measurement is a fresh process; the two trees alternate, so a change in the shared
+imported; where the earlier tree has its own ``.venv`` (``make -C TREE venv``: a numba-era tree
+needs numba, which this environment no longer installs), with that environment's interpreter. Each measurement is a fresh process; the two trees alternate, so a change in the shared
 machine's load falls on both. Per size: the bake of a 1/f noise map at D = 50 after the kernels
 are loaded (a 16x16 and a 256x256 bake first, so that numba's cached parallel kernels are loaded
 before the clock starts), best wall and best CPU of ``--reps`` runs, and the process's peak resident
@@ -56,15 +57,22 @@ def _env(tree):
     return env
 
 
+def _bin(tree, name):
+    """``name`` from the tree's own .venv when it has one, else from this interpreter's."""
+    own = None if tree is None else os.path.join(tree, ".venv", "bin", name)
+    return own if own and os.path.exists(own) else os.path.join(os.path.dirname(sys.executable), name)
+
+
 def _bake(tree, path):
     # cwd: a folder without an mrtool package (python -c puts the cwd first on sys.path)
-    out = subprocess.run([sys.executable, "-c", _CHILD, path], env=_env(tree), capture_output=True, text=True,
+    python = _bin(tree, "python") if tree is not None else sys.executable
+    out = subprocess.run([python, "-c", _CHILD, path], env=_env(tree), capture_output=True, text=True,
                          check=True, timeout=3600, cwd=os.path.dirname(path))
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def _command(tree, src, dst):
-    mrtool = os.path.join(os.path.dirname(sys.executable), "mrtool")
+    mrtool = _bin(tree, "mrtool")
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([mrtool, "bake-ao", src, "-o", dst, "--depth-scale", "0.1"], env=_env(tree), check=True,

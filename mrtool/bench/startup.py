@@ -2,15 +2,18 @@
 
 A Makefile pipeline runs one process per rule, so the fixed cost of a command (the interpreter,
 imports, loading the compiled kernels) is paid per map. This benchmark runs every command on tiny
-inputs in fresh processes with a warm kernel cache and reports the median wall and CPU (user + sys,
-the steady figure on a shared machine) of ``repeats`` runs, and what the command imported: the heavy
-modules and how many numba kernels it loaded. The first run of each command, with an empty kernel
-cache, is reported too (what the first use after an install costs).
+inputs in fresh processes and reports the median wall and CPU (user + sys, the steady figure on a
+shared machine) of ``repeats`` runs, and what the command imported: the heavy modules and how many
+numba kernels it loaded (none since issue 14's C kernels; a numba-era before checkout loads them from
+numba's cache, warmed before the timed runs). The first run of each command, with an empty cache
+folder, is reported too (what the first use after an install costs).
 
 ``MRTOOL_BENCH_BEFORE=DIR`` (a checkout of an earlier revision, e.g. made with ``git archive`` or
 ``git worktree add``) adds a before | after table measured in the same run, the two interleaved run
-by run; the before checkout runs with this interpreter and ``PYTHONPATH=DIR``, through its own
-``mrtool._entry`` when it has one (as the console script does), else ``python -m mrtool.cli``.
+by run; the before checkout runs with ``PYTHONPATH=DIR`` and its own virtual environment's
+interpreter when it has one (``DIR/.venv``, made with ``make -C DIR venv``: an earlier revision may
+need packages this one dropped, numba before issue 14's C kernels), else this interpreter; through
+its own ``mrtool._entry`` when it has one (as the console script does), else ``python -m mrtool.cli``.
 
 Both checkouts get their bytecode compiled first (``python -m compileall``), as ``pip install``
 does for an installed package: where ``PYTHONDONTWRITEBYTECODE`` is set (this machine sets it), an
@@ -76,11 +79,12 @@ TARGETS_CPU_S = {
 FIRST_BAKE_TARGET_S = 2.0
 
 
-def _probe(args: list[str], cwd: str | None = None, env: dict | None = None) -> tuple[list[str], int]:
+def _probe(args: list[str], cwd: str | None = None, env: dict | None = None,
+           python: str | None = None) -> tuple[list[str], int]:
     env = dict(env or {})
     if "MRTOOL_CACHE_DIR" in env:  # as timed_command does
         env.setdefault("NUMBA_CACHE_DIR", os.path.join(env["MRTOOL_CACHE_DIR"], "numba"))
-    out = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, check=True,
+    out = subprocess.run([python or sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, check=True,
                          cwd=cwd, env={**os.environ, **env}).stdout
     heavy = [ln for ln in out.splitlines() if ln.startswith("HEAVY=")][-1][len("HEAVY="):]
     kernels = int([ln for ln in out.splitlines() if ln.startswith("KERNELS=")][-1][len("KERNELS="):])
@@ -92,17 +96,25 @@ def heavy_modules_loaded(args: list[str]) -> list[str]:
     return _probe(args)[0]
 
 
-def _compile_bytecode(checkout: str) -> None:
+def _compile_bytecode(checkout: str, python: str | None = None) -> None:
     """Compile ``checkout``'s mrtool package to ``__pycache__`` (what an install does)."""
-    subprocess.run([sys.executable, "-m", "compileall", "-q", os.path.join(checkout, "mrtool")],
+    subprocess.run([python or sys.executable, "-m", "compileall", "-q", os.path.join(checkout, "mrtool")],
                    check=True, capture_output=True)
+
+
+def before_python(before: str) -> str:
+    """The interpreter for the before checkout: its own ``.venv``'s when it has one (its
+    dependencies, which may differ from this one's), else this one."""
+    own = os.path.join(before, ".venv", "bin", "python")
+    return own if os.path.exists(own) else sys.executable
 
 
 def _before_command(before: str) -> list[str]:
     """How to run the before checkout: through its console-script entry when it has one."""
+    python = before_python(before)
     if os.path.exists(os.path.join(before, "mrtool", "_entry.py")):
-        return [sys.executable, "-c", "import sys; sys.argv[0] = 'mrtool'; from mrtool._entry import main; main()"]
-    return [sys.executable, "-m", "mrtool.cli"]
+        return [python, "-c", "import sys; sys.argv[0] = 'mrtool'; from mrtool._entry import main; main()"]
+    return [python, "-m", "mrtool.cli"]
 
 
 def _mrtool() -> list[str]:
@@ -171,14 +183,14 @@ def measure(repeats: int = 10, before: str | None = None) -> dict:
     ``python -c pass`` and the other FLOORS: of importing those}.
 
     ``before``: a checkout of an earlier revision, measured in the same run (runs interleaved, so
-    both see the same machine load) with this interpreter and ``PYTHONPATH=before``.
+    both see the same machine load) with ``PYTHONPATH=before`` and :func:`before_python`.
     """
     import mrtool
 
     _compile_bytecode(os.path.dirname(os.path.dirname(os.path.abspath(mrtool.__file__))))
     variants = {"after": (_mrtool(), {})}
     if before:
-        _compile_bytecode(before)
+        _compile_bytecode(before, before_python(before))
         variants["before"] = (_before_command(before), {"PYTHONPATH": os.path.abspath(before)})
     out: dict = {name: {} for name in variants}
     with tempfile.TemporaryDirectory(prefix="mrtool-bench-startup-") as tmp:
@@ -195,7 +207,8 @@ def measure(repeats: int = 10, before: str | None = None) -> dict:
                     runs[name].append(timed_command(mr + args, work, env))
             for name in variants:
                 env, work, first = state[name]
-                heavy, kernels = _probe(args, cwd=work, env=env)
+                heavy, kernels = _probe(args, cwd=work, env=env,
+                                        python=before_python(before) if name == "before" else None)
                 out[name][label] = {"wall": statistics.median(r[0] for r in runs[name]),
                                     "cpu": statistics.median(r[1] for r in runs[name]),
                                     "first_wall": first[label][0], "first_cpu": first[label][1],
@@ -248,15 +261,19 @@ def run(quick: bool = False) -> str:
     fixed = ", ".join(f"`python -c '{code}'`{' ' + _FLOOR_WORDS[key] if key in _FLOOR_WORDS else ''} "
                       f"{res[key][0]:.3f} s wall / {res[key][1]:.3f} s CPU" for key, code, _extra in FLOORS)
     first = res["bake-ao 64"]["first_wall"]
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     lines = [
         "## Start-up",
         "",
         f"Every command as a whole process on a tiny input (64x64 maps, a 512x512 photo, 256x256 relief "
-        f"textures), warm kernel cache: median of {repeats} runs, wall and CPU (user + sys of the process "
-        "and its children). `first run` is the same command with an empty kernel cache (bake-ao and info "
-        "run first of all, so their figure is a first use after an install). `heavy imports`: which of "
-        f"{', '.join(HEAVY)} the command imported; `kernels loaded`: numba compiled functions it loaded "
-        f"from the cache or compiled. For scale: {fixed}.",
+        f"textures): median of {repeats} runs, wall and CPU (user + sys of the process and its children; "
+        "the figure to compare on a shared machine). The kernels are C extensions compiled at install "
+        "(mrtool/_native/), so there is no kernel cache to warm: `first run` is the command's first run "
+        "with an empty mrtool cache folder (bake-ao and info run first of all, so their figure is a first "
+        f"use after an install). `heavy imports`: which of {', '.join(HEAVY)} the command imported; "
+        "`kernels loaded`: numba compiled functions it loaded from numba's cache or compiled (only a "
+        f"numba-era before checkout has any). For scale: {fixed}. Load average when it finished: "
+        f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} (1, 5, 15 min) on {os.cpu_count() or 1} cores.",
         "",
         *table(res),
         "",
@@ -268,12 +285,13 @@ def run(quick: bool = False) -> str:
             "",
             *table(res, b),
             "",
-            f"First `bake-ao` after an install: before {b['bake-ao 64']['first_wall']:.2f} s wall, after "
-            f"{first:.2f} s.",
+            f"First `bake-ao` after an install (empty kernel cache): before {b['bake-ao 64']['first_wall']:.2f} s "
+            f"wall, {b['bake-ao 64']['first_cpu']:.2f} s CPU; after {first:.2f} s wall, "
+            f"{res['bake-ao 64']['first_cpu']:.2f} s CPU.",
             "",
         ]
     lines += [
-        f"First `bake-ao` after an install (empty kernel cache): {first:.2f} s wall (target {FIRST_BAKE_TARGET_S:g} s "
-        "or compile at install).",
+        f"First `bake-ao` after an install: {first:.2f} s wall, {res['bake-ao 64']['first_cpu']:.2f} s CPU "
+        f"(target {FIRST_BAKE_TARGET_S:g} s or compile at install; the C kernels compile at install).",
     ]
     return "\n".join(lines) + "\n"
