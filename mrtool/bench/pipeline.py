@@ -153,7 +153,7 @@ def _many_section(n: int, rows: list, rules: dict) -> list[str]:
         "seed = its number) made into a relief texture: a Makefile with one rule per map (synth, normals, "
         f"bake-ao, pack: {4 * n} processes) run with `make -j2`, and a recipe of the same materials built with "
         "`mrtool build -j2` (its own worker processes; the outputs differ in their metadata, not their "
-        "work). Wall and CPU of the whole run, kernels compiled beforehand. The batch row runs three of the "
+        "work). Wall and CPU of the whole run (the C kernels are compiled at install: nothing to warm up). The batch row runs three of the "
         "four steps (not synth) as one command each over all maps (`-o '{stem}_ao.png'` and the like).",
         "",
         "| run | wall s | CPU s | CPU s per material |",
