@@ -179,7 +179,7 @@ def _ao_section(client, size, lines):
 
     depth = synth.synth("noise", size, seed=1)
     threads.configure(2)
-    ao.bake_ao(depth[:64, :64], AO_DEPTH_SCALE)                  # compile outside the timing
+    ao.bake_ao(depth[:64, :64], AO_DEPTH_SCALE)                  # first call (page cache, pools) outside the timing
     client.run(lambda: __import__("mrtool.ao").ao.bake_ao(np.zeros((8, 8), np.float32), 0.1))
     t0, c0 = time.perf_counter(), time.process_time()
     local = ao.bake_ao(depth, AO_DEPTH_SCALE, directions=AO_DIRECTIONS)
@@ -248,7 +248,7 @@ def _extras_section(client, size, lines):
 
     depth = synth.synth("noise", size, seed=1)
     threads.configure(2)
-    ao.bake_ao_outputs(depth[:64, :64], AO_DEPTH_SCALE)                  # compile outside the timing
+    ao.bake_ao_outputs(depth[:64, :64], AO_DEPTH_SCALE)                  # first call (page cache, pools) outside the timing
     client.run(lambda: __import__("mrtool.ao").ao.bake_ao_outputs(np.zeros((8, 8), np.float32), 0.1))
 
     def worker_cpu():
