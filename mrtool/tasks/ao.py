@@ -316,9 +316,25 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
 
 
+def _rescale_factor(img, scale, depth_scale):
+    """rescale-ao's factor K and the depth scale the result records: K as given, or the new
+    ``depth_scale`` over the one ``img`` records (an InputError naming the file when it records
+    none); the new depth scale is None when the file records none."""
+    from .. import maps
+
+    old = img.metadata.get("depth_scale")
+    if depth_scale is not None:
+        if old is None:
+            raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
+                             "factor; give --scale K (new depth scale / baked depth scale) instead")
+        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
+        scale = depth_scale / old
+    return scale, (old * scale if isinstance(old, (int, float)) else None)
+
+
 def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     """rescale-ao's horizon-map case: every channel through mrtool.ao.rescale_horizons."""
-    from .. import ao, io, maps
+    from .. import ao, io
 
     encoding = (img.metadata.get("params") or {}).get("encoding")
     if encoding != "sin(elevation)":
@@ -335,14 +351,7 @@ def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
                          "(PNG and TIFF hold 4: bake-ao --horizons NAME.png writes two files)")
     if fmt == "jpeg":
         raise UsageError(f"-o {os.fspath(out)}: JPEG holds no alpha channel; write .png, .tif or .exr")
-    old = img.metadata.get("depth_scale")
-    if depth_scale is not None:
-        if old is None:
-            raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
-                             "factor; give --scale K (new depth scale / baked depth scale) instead")
-        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
-        scale = depth_scale / old
-    new = old * scale if isinstance(old, (int, float)) else None
+    scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_horizons(px, scale)
     params = dict(img.metadata.get("params") or {})
@@ -392,14 +401,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     lo, hi = float(plane.min()), float(plane.max())
     if lo < 0 or hi > 1:
         raise InputError(f"{img.path}: AO values span [{lo:.4g}, {hi:.4g}]; AO is visibility in [0, 1]")
-    old = img.metadata.get("depth_scale")
-    if depth_scale is not None:
-        if old is None:
-            raise InputError(f"{img.path}: records no mrtool:depth_scale, so --depth-scale cannot tell the "
-                             "factor; give --scale K (new depth scale / baked depth scale) instead")
-        old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
-        scale = depth_scale / old
-    new = old * scale if isinstance(old, (int, float)) else None
+    scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_ao(plane, scale)
     params = dict(img.metadata.get("params") or {})
