@@ -114,6 +114,19 @@ def srgb_to_linear(v):
     return np.where(v <= SRGB_THRESHOLD, lin, hi).astype(np.float32)
 
 
+def _photo_rgb(pixels):
+    """A photo's grey channel (H, W, 1) or its R, G, B (H, W, 3) as float32: (H, W) or (H, W, C)
+    values, C = 1 or 2 uses the grey channel, C >= 3 the first three (alpha ignored); any other
+    shape is a UsageError."""
+    import numpy as np
+
+    px = np.asarray(pixels, dtype=np.float32)
+    if px.ndim == 2:
+        px = px[..., None]
+    if px.ndim != 3 or px.shape[2] < 1 or px.shape[0] < 1 or px.shape[1] < 1:
+        raise UsageError(f"a photo must have shape (H, W) or (H, W, C), got {np.shape(pixels)}")
+    return px[..., :1] if px.shape[2] < 3 else px[..., :3]
+
 def luminance(pixels, *, srgb=True, levels=None):
     """Linear-light luminance (H, W) float32 in [0, 1] of a photo.
 
@@ -124,12 +137,7 @@ def luminance(pixels, *, srgb=True, levels=None):
     """
     import numpy as np
 
-    px = np.asarray(pixels, dtype=np.float32)
-    if px.ndim == 2:
-        px = px[..., None]
-    if px.ndim != 3 or px.shape[2] < 1 or px.shape[0] < 1 or px.shape[1] < 1:
-        raise UsageError(f"a photo must have shape (H, W) or (H, W, C), got {np.shape(pixels)}")
-    rgb = px[..., :1] if px.shape[2] < 3 else px[..., :3]
+    rgb = _photo_rgb(pixels)
     weights = (1.0,) if rgb.shape[2] == 1 else REC709_LUMA
     if srgb and levels:
         # One table per channel, weight folded in: three gathers and two adds per texel.
@@ -372,12 +380,7 @@ def colour_channels(pixels, *, srgb=True, levels=None, channels=HEIGHT_CHANNELS)
     """
     import numpy as np
 
-    px = np.asarray(pixels, dtype=np.float32)
-    if px.ndim == 2:
-        px = px[..., None]
-    if px.ndim != 3 or px.shape[2] < 1 or px.shape[0] < 1 or px.shape[1] < 1:
-        raise UsageError(f"a photo must have shape (H, W) or (H, W, C), got {np.shape(pixels)}")
-    rgb = px[..., :1] if px.shape[2] < 3 else px[..., :3]
+    rgb = _photo_rgb(pixels)
     rgb = np.clip(rgb, 0.0, 1.0) if srgb else srgb_encode(rgb)
     if rgb.shape[2] == 1:
         rgb = np.repeat(rgb, 3, axis=2)
