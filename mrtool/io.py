@@ -296,8 +296,7 @@ def read_image(path) -> Image:
     path = os.fspath(path)
     _check_readable(path)
     oiio = _oiio()
-    config = oiio.ImageSpec()
-    config.attribute("oiio:UnassociatedAlpha", 1)
+    config = _read_config(oiio)
     with _captured_stderr() as noise:
         inp = oiio.ImageInput.open(path, config)
         if inp is None:
@@ -310,36 +309,54 @@ def read_image(path) -> Image:
                 pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
             except MemoryError:
                 inp.close()
-                raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
-                                  f"pixels ({spec.nchannels} channels, "
-                                  f"{_gib(spec.width, spec.height, spec.nchannels)} as float)") from None
+                raise _out_of_memory(path, spec) from None
             except BaseException:
                 inp.close()
                 raise
             err = inp.geterror() if pixels is None or inp.has_error else ""
             inp.close()
-    if inp is None:
-        detail = _first_line(err) or _first_line(noise[0] if noise else "")
-        raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
-    if pixels is None or err:
-        detail = _first_line(err) or _first_line(noise[0] if noise else "")
-        raise InputError(f"{path}: truncated or corrupt image data ({detail or 'read failed'})")
+    if inp is None or pixels is None or err:
+        _read_failure(path, inp is not None, err, noise)
     pixels = np.ascontiguousarray(pixels, dtype=np.float32)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
+    channels, pixel_type, colorspace, metadata = _header_fields(spec, path)
+    return Image(pixels=pixels, channels=channels, pixel_type=pixel_type, colorspace=colorspace,
+                 metadata=metadata, path=path)
+
+
+def _read_config(oiio):
+    """The ImageSpec every read passes to OpenImageIO: alpha stays unassociated (as stored)."""
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    return config
+
+
+def _out_of_memory(path, spec) -> MrtoolError:
+    return MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} pixels "
+                       f"({spec.nchannels} channels, {_gib(spec.width, spec.height, spec.nchannels)} as float)")
+
+
+def _read_failure(path, opened: bool, err: str, noise) -> None:
+    """Raise the one-line InputError of a file that would not open (``opened`` False) or whose
+    pixels would not read; the detail is OpenImageIO's first line of ``err``, else of what it printed."""
+    detail = _first_line(err) or _first_line(noise[0] if noise else "")
+    if opened:
+        raise InputError(f"{path}: truncated or corrupt image data ({detail or 'read failed'})")
+    raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
+
+
+def _header_fields(spec, path):
+    """(channels, pixel_type, colorspace, metadata) of an image's spec: its channel names (the
+    usual ones for 1-4 unnamed channels, C0, C1, ... when they do not match the count), its stored
+    pixel type, OpenImageIO's colour space and mrtool's metadata."""
     attribs = {a.name: a.value for a in spec.extra_attribs}
-    channels = tuple(spec.channelnames) or _DEFAULT_CHANNELS.get(pixels.shape[2], ())
-    if len(channels) != pixels.shape[2]:
-        channels = tuple(f"C{i}" for i in range(pixels.shape[2]))
-    colorspace = str(attribs.get("oiio:ColorSpace", "") or "")
-    return Image(
-        pixels=pixels,
-        channels=channels,
-        pixel_type=_pixel_type(spec.format),
-        colorspace=colorspace,
-        metadata=_parse_metadata(attribs, path),
-        path=path,
-    )
+    nch = spec.nchannels
+    channels = tuple(spec.channelnames) or _DEFAULT_CHANNELS.get(nch, ())
+    if len(channels) != nch:
+        channels = tuple(f"C{i}" for i in range(nch))
+    return channels, _pixel_type(spec.format), str(attribs.get("oiio:ColorSpace", "") or ""), \
+        _parse_metadata(attribs, path)
 
 
 def _reserve(nbytes: int) -> None:
@@ -454,8 +471,7 @@ def read_image_stats(path) -> ImageStats:
     path = os.fspath(path)
     _check_readable(path)
     oiio = _oiio()
-    config = oiio.ImageSpec()
-    config.attribute("oiio:UnassociatedAlpha", 1)
+    config = _read_config(oiio)
     with _captured_stderr() as noise:
         buf = oiio.ImageBuf(path, 0, 0, config)
         spec = buf.spec()
@@ -467,9 +483,7 @@ def read_image_stats(path) -> ImageStats:
                 _reserve(4 * spec.width * spec.height * spec.nchannels)
                 ok = buf.read(0, 0, True, oiio.FLOAT)
             except MemoryError:
-                raise MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} "
-                                  f"pixels ({spec.nchannels} channels, "
-                                  f"{_gib(spec.width, spec.height, spec.nchannels)} as float)") from None
+                raise _out_of_memory(path, spec) from None
             if not ok or buf.has_error:
                 err = buf.geterror() or "read failed"
         native = buf.nativespec()
@@ -477,19 +491,9 @@ def read_image_stats(path) -> ImageStats:
             while buf.has_error:   # OpenImageIO prints errors left unread when the buffer goes
                 buf.geterror()
             del buf
-    if header_err:
-        detail = _first_line(header_err) or _first_line(noise[0] if noise else "")
-        raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
-    if err:
-        detail = _first_line(err) or _first_line(noise[0] if noise else "")
-        raise InputError(f"{path}: truncated or corrupt image data ({detail or 'read failed'})")
-    attribs = {a.name: a.value for a in native.extra_attribs}
-    nch = native.nchannels
-    channels = tuple(native.channelnames) or _DEFAULT_CHANNELS.get(nch, ())
-    if len(channels) != nch:
-        channels = tuple(f"C{i}" for i in range(nch))
-    return ImageStats(buf, channels, _pixel_type(native.format), str(attribs.get("oiio:ColorSpace", "") or ""),
-                      _parse_metadata(attribs, path), path)
+    if header_err or err:
+        _read_failure(path, not header_err, header_err or err, noise)
+    return ImageStats(buf, *_header_fields(native, path), path)
 
 
 def made_by_mrtool(path) -> bool:
