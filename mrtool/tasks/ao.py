@@ -332,6 +332,15 @@ def _rescale_factor(img, scale, depth_scale):
     return scale, (old * scale if isinstance(old, (int, float)) else None)
 
 
+def _rescaled_metadata(img, kind, scale, new_depth_scale) -> dict:
+    """mrtool metadata of a rescaled map: ``img``'s parameters plus ``rescaled_by``, and the new
+    depth scale when known."""
+    meta = {"kind": kind, "params": {**(img.metadata.get("params") or {}), "rescaled_by": scale}}
+    if new_depth_scale is not None:
+        meta["depth_scale"] = new_depth_scale
+    return meta
+
+
 def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     """rescale-ao's horizon-map case: every channel through mrtool.ao.rescale_horizons."""
     from .. import ao, io
@@ -354,11 +363,7 @@ def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_horizons(px, scale)
-    params = dict(img.metadata.get("params") or {})
-    params["rescaled_by"] = scale
-    meta = {"kind": KIND_HORIZON, "params": params}
-    if new is not None:
-        meta["depth_scale"] = new
+    meta = _rescaled_metadata(img, KIND_HORIZON, scale, new)
     io.write_image(out, result, bits=bits, channels=img.channels, metadata=meta)
     return {"written": [os.fspath(out)], "bits": bits, "scale": scale, "depth_scale": new, "kind": KIND_HORIZON,
             "min": float(result.min()), "mean": float(result.mean())}
@@ -404,11 +409,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_ao(plane, scale)
-    params = dict(img.metadata.get("params") or {})
-    params["rescaled_by"] = scale
-    meta = {"kind": "ao", "params": params}
-    if new is not None:
-        meta["depth_scale"] = new
+    meta = _rescaled_metadata(img, "ao", scale, new)
     io.write_image(out, result, bits=bits, metadata=meta)
     return {"written": [os.fspath(out)], "bits": bits, "scale": scale, "depth_scale": new,
             "min": float(result.min()), "mean": float(result.mean())}
