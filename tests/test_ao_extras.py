@@ -20,6 +20,7 @@ from mrtool import ao, curvature, synth
 from mrtool.errors import UsageError
 
 from .naive.ao import naive_bent_normal, naive_horizon_elevations
+from .naive.curvature import sine_surface
 from .test_ao import case
 
 REF_AZIMUTHS = 128
@@ -226,23 +227,6 @@ def test_outputs_are_in_range(seed, scale, h, w, n):
 
 # ----------------------------------------------------------------------------------------------
 # curvature
-
-
-def sine_surface(n, amp, fs, ft, scale):
-    s = (np.arange(n) + 0.5) / n
-    t = 1.0 - (np.arange(n) + 0.5) / n
-    S, T = np.meshgrid(s, t)
-    a, b = 2 * math.pi * fs, 2 * math.pi * ft
-    d = 0.5 + amp * np.sin(a * S) * np.cos(b * T)
-    # z = scale (1 - d): derivatives in closed form
-    zs = -scale * amp * a * np.cos(a * S) * np.cos(b * T)
-    zt = scale * amp * b * np.sin(a * S) * np.sin(b * T)
-    zss = scale * amp * a * a * np.sin(a * S) * np.cos(b * T)
-    ztt = scale * amp * b * b * np.sin(a * S) * np.cos(b * T)
-    zst = scale * amp * a * b * np.cos(a * S) * np.sin(b * T)
-    g = 1 + zs ** 2 + zt ** 2
-    kappa = -((1 + zt ** 2) * zss - 2 * zs * zt * zst + (1 + zs ** 2) * ztt) / (2 * g ** 1.5)
-    return d, kappa
 
 
 @pytest.mark.parametrize("n, fs, ft, scale", [(128, 2, 3, 0.05), (96, 1, 1, 0.2), (200, 4, 2, 0.1)])

@@ -2,7 +2,7 @@
 
 Accuracy against the tests' brute-force references (tests/naive/ao.py: ``naive_bent_normal``,
 ``naive_horizon_elevations``, marching the bilinear surface), curvature against the closed form of
-a sine surface, and the cost of the extra outputs over a plain bake in the same process (CPU and
+a sine surface (tests/naive/curvature.py), and the cost of the extra outputs over a plain bake in the same process (CPU and
 wall seconds, interleaved, best of 3).
 """
 
@@ -18,23 +18,6 @@ def _timed(fn):
     return time.perf_counter() - t0, time.process_time() - c0
 
 
-def _sine(n, fs, ft, scale, amp=0.4):
-    import numpy as np
-
-    s = (np.arange(n) + 0.5) / n
-    t = 1.0 - (np.arange(n) + 0.5) / n
-    S, T = np.meshgrid(s, t)
-    a, b = 2 * math.pi * fs, 2 * math.pi * ft
-    d = 0.5 + amp * np.sin(a * S) * np.cos(b * T)
-    zs = -scale * amp * a * np.cos(a * S) * np.cos(b * T)
-    zt = scale * amp * b * np.sin(a * S) * np.sin(b * T)
-    zss = scale * amp * a * a * np.sin(a * S) * np.cos(b * T)
-    ztt = scale * amp * b * b * np.sin(a * S) * np.cos(b * T)
-    zst = scale * amp * a * b * np.cos(a * S) * np.sin(b * T)
-    g = 1 + zs ** 2 + zt ** 2
-    return d, -((1 + zt ** 2) * zss - 2 * zs * zt * zst + (1 + zs ** 2) * ztt) / (2 * g ** 1.5)
-
-
 def run_rows(cases, quick=False) -> list[str]:
     """Markdown lines. cases: (name, group, depth, depth_scale) as in :func:`mrtool.bench.ao._maps`."""
     import numpy as np
@@ -43,6 +26,7 @@ def run_rows(cases, quick=False) -> list[str]:
     from . import test_reference
 
     naive = test_reference("ao")
+    sine_surface = test_reference("curvature").sine_surface
     ref_az = 64 if quick else 128
     smooth = [c for c in cases if c[1] == "smooth"]
     rough = [c for c in cases if c[1] == "edges" and c[3] == 0.1]
@@ -82,7 +66,7 @@ def run_rows(cases, quick=False) -> list[str]:
               "", "| curvature: sine surface | texels per period (s, t) | max error / peak curvature |",
               "| --- | --- | --- |"]
     for n, fs, ft, s in ((128, 2, 3, 0.05), (96, 1, 1, 0.2), (200, 4, 2, 0.1), (64, 4, 4, 0.1)):
-        d, kappa = _sine(n, fs, ft, s)
+        d, kappa = sine_surface(n, 0.4, fs, ft, s)
         err = np.abs(curvature.mean_curvature(d, s) - kappa).max() / np.abs(kappa).max()
         lines.append(f"| {n}x{n}, depth scale {s} | {n / fs:.0f}, {n / ft:.0f} | {100 * err:.2f} % |")
     lines += ["", "Target 1 %; the error is the central differences' (k/W)^2/6, so 16 texels per period reach it.", ""]

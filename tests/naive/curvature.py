@@ -1,0 +1,28 @@
+"""The analytic reference for curvature: a sine surface whose mean curvature is known in closed form.
+
+Used by tests/test_ao_extras.py and by ``mrtool bench ao`` (through ``mrtool.bench.test_reference``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def sine_surface(n, amp, fs, ft, scale):
+    """(depth, kappa): the n x n depth map d = 0.5 + amp sin(2 pi fs s) cos(2 pi ft t) at texel centres
+    (s right, t up), and the signed mean curvature of z = scale (1 - d) there, from its derivatives
+    in closed form (positive on convex bumps, as mrtool.curvature)."""
+    s = (np.arange(n) + 0.5) / n
+    t = 1.0 - (np.arange(n) + 0.5) / n
+    S, T = np.meshgrid(s, t)
+    a, b = 2 * math.pi * fs, 2 * math.pi * ft
+    d = 0.5 + amp * np.sin(a * S) * np.cos(b * T)
+    zs = -scale * amp * a * np.cos(a * S) * np.cos(b * T)
+    zt = scale * amp * b * np.sin(a * S) * np.sin(b * T)
+    zss = scale * amp * a * a * np.sin(a * S) * np.cos(b * T)
+    ztt = scale * amp * b * b * np.sin(a * S) * np.cos(b * T)
+    zst = scale * amp * a * b * np.cos(a * S) * np.sin(b * T)
+    g = 1 + zs ** 2 + zt ** 2
+    kappa = -((1 + zt ** 2) * zss - 2 * zs * zt * zst + (1 + zs ** 2) * ztt) / (2 * g ** 1.5)
+    return d, kappa
