@@ -717,10 +717,10 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
             goto fail;
         }
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -796,10 +796,10 @@ static PyObject *py_accumulate(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -832,10 +832,10 @@ static PyObject *py_finish(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -878,10 +878,10 @@ static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -951,10 +951,10 @@ static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -1001,10 +1001,10 @@ static PyObject *py_finish_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 
@@ -1049,10 +1049,10 @@ static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     Py_RETURN_NONE;
 fail:
-    for (int i = 0; i < nviews; i++) PyBuffer_Release(&v[i]);
+    mr_release(v, nviews);
     return NULL;
 }
 

@@ -45,6 +45,12 @@ static int mr_buffer(PyObject *obj, Py_buffer *view, const char *name, const cha
     return 0;
 }
 
+/* Release the first n buffers of views (those mr_buffer() filled), on success and on failure alike. */
+static inline void mr_release(Py_buffer *views, int n)
+{
+    for (int i = 0; i < n; i++) PyBuffer_Release(&views[i]);
+}
+
 /* Whether this build runs kernels on several threads (OpenMP found at build time). */
 static inline int mr_have_openmp(void)
 {
