@@ -653,6 +653,9 @@ class _Extras:
         h, w = self.h, self.w
         for frame in ("x", "y"):
             todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have and m in self.want]
+            # diagonal lines first: worker t sweeps items t, t + n, ... of a batch, so this deals the
+            # dear diagonals (about 3 ordinary sweeps each, their cells' peaks) out evenly
+            todo.sort(key=lambda m: abs(self.hplan[m].k) != (w if frame == "x" else h))
             fh, fw = (h, w) if frame == "x" else (w, h)
             view = pool.reshape(len(pool), fh, fw)
             for i in range(0, len(todo), len(pool)):

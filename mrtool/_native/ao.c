@@ -216,6 +216,21 @@ static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, dou
     return cell_peak(A0[col], A0[c1], A1[col], A1[c1], t, z);
 }
 
+/* Whether the cell of diag_peak() can rise above z: 0 when a, d and (b + c) / 2 are all below it
+ * by more than the peak's rounding (relative 1e-12; heights are float32 values, the peak double). */
+static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double z)
+{
+    i64 r1 = row + s, c1 = col + dx;
+    if (r1 < 0) r1 += F->h;
+    if (r1 >= F->h) r1 -= F->h;
+    if (c1 < 0) c1 += F->w;
+    if (c1 >= F->w) c1 -= F->w;
+    const float *A0 = A_row(F, row), *A1 = A_row(F, r1);
+    const double lim = z - 1e-12 * fabs(z);
+    const double a = A0[col], b = A0[c1], c = A1[col], d = A1[c1];
+    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
+}
+
 /* The four corners of that cell (a: the texel, d: the next one on the line, b, c: the others);
  * returns 1 when the cell is concave along the line (its points can rise above the chord). */
 static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *a, double *b, double *c,
@@ -263,7 +278,12 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
                     M = pos;
                     Mpeak = 0;
                 }
-                if (diag && diag_peak(F, row0, col, ds, dx, &pt, &pz) && pz > zbest) {
+                /* z(t) is a convex combination of a, (b + c) / 2 and d (weights (1 - t)^2,
+                 * 2 t (1 - t), t^2), so a cell whose three bound below zbest cannot peak above it:
+                 * those (nearly all, once zbest is near the line's top) skip the peak's arithmetic.
+                 * The margin covers the peak's rounding, so the same cells win as without it. */
+                if (diag && diag_may_exceed(F, row0, col, ds, dx, zbest) && diag_peak(F, row0, col, ds, dx, &pt, &pz) &&
+                    pz > zbest) {
                     zbest = pz;
                     M = pos;
                     Mpeak = 1;
@@ -885,6 +905,29 @@ fail:
     return NULL;
 }
 
+/* One row of accumulate_bent() for one azimuth: X, Y, Z += its terms of the radii p (AVX2 clone;
+ * in chunks, the clamp in a loop of its own, so that every loop vectorises with GCC 12). */
+MR_CLONES static void bent_row(float *restrict X, float *restrict Y, float *restrict Z, const float *restrict pb,
+                               const double *coef, i64 w)
+{
+    const float cx = (float)coef[0], cy = (float)coef[1], cz = (float)coef[2];
+    float s2[NEAR_CHUNK];
+    for (i64 i0 = 0; i0 < w; i0 += NEAR_CHUNK) {
+        const i64 n = imin(NEAR_CHUNK, w - i0);
+        const float *p = pb + i0;
+        for (i64 i = 0; i < n; i++) s2[i] = 1.0f - p[i] * p[i];
+        for (i64 i = 0; i < n; i++) s2[i] = s2[i] > 0.0f ? s2[i] : 0.0f;
+        float *Xi = X + i0, *Yi = Y + i0, *Zi = Z + i0;
+        for (i64 i = 0; i < n; i++) {
+            const float r = p[i];
+            const float c3 = r * r * r - 1.0f;
+            Xi[i] += cx * c3;
+            Yi[i] += cy * c3;
+            Zi[i] += cz * (1.0f - s2[i] * sqrtf(s2[i]));
+        }
+    }
+}
+
 /* accumulate_bent(ax, ay, az, coef, src, slots, nthreads): ax, ay, az (h, w) float32 += the bent
  * normal's quadrature terms of the azimuths b of a batch.
  *
@@ -927,27 +970,8 @@ static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
         for (i64 y = 0; y < h; y++) {
-            float *X = ax + y * w, *Y = ay + y * w, *Z = az + y * w;
-            float s2[NEAR_CHUNK];
-            for (i64 b = 0; b < nb; b++) {
-                const float *pb = src + ((i64)slots[b] * h + y) * w;
-                const float cx = (float)coef[3 * b], cy = (float)coef[3 * b + 1], cz = (float)coef[3 * b + 2];
-                /* in chunks, the clamp in a loop of its own: so every loop vectorises (GCC 12) */
-                for (i64 i0 = 0; i0 < w; i0 += NEAR_CHUNK) {
-                    const i64 n = imin(NEAR_CHUNK, w - i0);
-                    const float *p = pb + i0;
-                    for (i64 i = 0; i < n; i++) s2[i] = 1.0f - p[i] * p[i];
-                    for (i64 i = 0; i < n; i++) s2[i] = s2[i] > 0.0f ? s2[i] : 0.0f;
-                    float *Xi = X + i0, *Yi = Y + i0, *Zi = Z + i0;
-                    for (i64 i = 0; i < n; i++) {
-                        const float r = p[i];
-                        const float c3 = r * r * r - 1.0f;
-                        Xi[i] += cx * c3;
-                        Yi[i] += cy * c3;
-                        Zi[i] += cz * (1.0f - s2[i] * sqrtf(s2[i]));
-                    }
-                }
-            }
+            for (i64 b = 0; b < nb; b++)
+                bent_row(ax + y * w, ay + y * w, az + y * w, src + ((i64)slots[b] * h + y) * w, coef + 3 * b, w);
         }
         Py_END_ALLOW_THREADS
     }
