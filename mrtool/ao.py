@@ -105,13 +105,15 @@ def _i32(a):
     return np.ascontiguousarray(a, dtype=np.int32)
 
 
-def _sweep_batch(Ap, h, w, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
+def _sweep_batch(Ap, h, w, pad, ks, flips, fines, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv_lens,
                  cap0, line_order, Pzs, bufs, slots, out):
     """cos(horizon elevation) for the azimuths (ks, flips) of one frame into out[slots[b]] (any, h,
     w) float32: the far field swept over the whole torus, then the near field's stencils
     (docs/ao.md). Ap: the frame's heights padded toroidally by pad, (h + 2 pad, w + 2 pad) float32.
+    fines: per azimuth, read what lies between the steps of its sloped lines (row crossings, cell
+    pieces' peaks and quarter points; the horizon maps' sweeps, see ``_radii``).
     Each azimuth is computed whole by one thread: the bytes do not depend on the thread count."""
-    _native().sweep_batch(Ap, h, w, pad, _i32(ks), _i32(flips), kfar, bool(nearest), st_t, _i32(st_c), _i32(st_r),
+    _native().sweep_batch(Ap, h, w, pad, _i32(ks), _i32(flips), _i32(fines), kfar, bool(nearest), st_t, _i32(st_c), _i32(st_r),
                           st_fx, st_fy, _i32(st_n), inv_lens, cap0, bool(line_order), Pzs, bufs, _i32(slots), out,
                           _threads_for(h * w))
 
@@ -288,12 +290,17 @@ def _batch_size(h, w):
     return max(nthreads, min(4 * nthreads, cap))
 
 
-def _radii(frames, scratch, items, near, nearest, pool):
+def _radii(frames, scratch, items, near, nearest, pool, fine=False):
     """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
-    into pool[slot] ((h, w) in that frame)."""
+    into pool[slot] ((h, w) in that frame).  fine: sloped lines also read what lies between their
+    steps, as diagonal lines always do (row crossings, and the peak and quarter points of every
+    cell piece where the surface is concave along the line), and the near field the quarter
+    points of its pieces: the horizon maps' own sweeps (issue 17's 0.5 degrees on non-square maps,
+    whose compass diagonals are such lines); the AO's sweeps stay as they are."""
     A, Ap, pad = frames[items[0][0].frame]
     h, w = A.shape
-    sts = [_stencil(a.k, w, h, near, DIAGONAL_INNER if abs(a.k) == w else INNER) for a, _ in items]
+    sts = [_stencil(a.k, w, h, near, DIAGONAL_INNER if abs(a.k) == w or (fine and a.k != 0) else INNER)
+           for a, _ in items]
     nmax = max(1, max(len(s[0]) for s in sts))
     nb = len(items)
     st_t = np.ones((nb, nmax), np.float64)
@@ -311,7 +318,8 @@ def _radii(frames, scratch, items, near, nearest, pool):
     inv = np.array([a.inv_len for a, _ in items], np.float64)
     slots = np.array([slot for _, slot in items], np.int64)
     Pzs, bufs = scratch[items[0][0].frame]
-    _sweep_batch(Ap, h, w, pad, ks, flips, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START,
+    fines = np.full(nb, bool(fine), np.bool_)
+    _sweep_batch(Ap, h, w, pad, ks, flips, fines, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START,
                  LINE_ORDER, Pzs, bufs, slots, pool)
 
 
@@ -620,8 +628,14 @@ class _Extras:
         key = {}
         for j, a in enumerate(plan):
             key.setdefault((a.frame, a.k, a.flip), j)
-        # horizon m -> the AO azimuth with the same lines (None: swept at the end)
-        self.source = [key.get((a.frame, a.k, a.flip)) for a in self.hplan]
+        # horizon m -> the AO azimuth with the same lines (None: swept at the end). Rows, columns and
+        # diagonals read the same points in the AO's sweep as in a fine one; other sloped lines (the
+        # compass diagonals of a non-square map) are swept fine of their own (see _radii)
+        def coarse_is_fine(a):
+            width = w if a.frame == "x" else h
+            return a.k == 0 or abs(a.k) == width or min(h, w) < 2
+
+        self.source = [key.get((a.frame, a.k, a.flip)) if coarse_is_fine(a) else None for a in self.hplan]
         self.have = set()
 
     def needs_y(self):
@@ -660,7 +674,8 @@ class _Extras:
             view = pool.reshape(len(pool), fh, fw)
             for i in range(0, len(todo), len(pool)):
                 chunk = todo[i:i + len(pool)]
-                _radii(frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view)
+                _radii(frames, scratch, [(self.hplan[m], s) for s, m in enumerate(chunk)], near, nearest, view,
+                       fine=True)
                 for s, m in enumerate(chunk):
                     _horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)

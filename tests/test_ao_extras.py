@@ -102,11 +102,37 @@ def test_horizons_match_the_marched_horizon_at_the_swept_azimuths(name):
     ref = naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
     e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
     # every texel within 0.5 degrees (issue 17): the 45-degree azimuths of a square map run on
-    # diagonal lines, where the sweep reads the cells' inner points as the reference does
-    if d.shape[0] == d.shape[1]:
-        assert e.max() <= 0.5, (name, e.max(), np.unravel_index(np.argmax(e), e.shape))
-    assert e.mean() <= 0.5, (name, e.mean())
-    assert np.percentile(e, 99) <= 2.0, (name, np.percentile(e, 99))
+    # diagonal lines, where the sweep reads the cells' inner points as the reference does; on a
+    # non-square map they are sloped lines, swept fine (every offset through texel centres, row
+    # crossings and cell pieces' inner points)
+    assert e.max() <= 0.5, (name, e.max(), np.unravel_index(np.argmax(e), e.shape))
+
+
+def _stretched(name, h, w):
+    return synth.depth_function(name, 32, seed=5)(
+        *np.meshgrid((np.arange(w) + 0.5) / w, 1 - (np.arange(h) + 0.5) / h)).astype(np.float32)
+
+
+@pytest.mark.parametrize("shape", [(32, 64), (64, 32), (24, 96), (30, 45)])
+def test_horizons_of_non_square_maps_are_their_own_lines(shape):
+    # bricks: sharp mortar walls. Before the fine sweeps, a texel half a row beside its line took
+    # that line's horizon: up to 17 degrees off on a 64 x 32 map (2:1: two line offsets; 4:1 and
+    # 3:2 need 4 and 3)
+    d = _stretched("bricks", *shape)
+    b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
+    ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
+    e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    assert e.max() <= 0.5, (shape, e.max())
+
+
+def test_horizons_of_maps_with_many_line_offsets_stay_close():
+    # 27 x 20: a 45-degree line needs 27 offsets through texel centres, more than
+    # FINE_MAX_FAMILIES: one family, each texel on the nearest line (as the AO), within 2 degrees at p99
+    d = _stretched("noise", 20, 27)
+    b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
+    ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
+    e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    assert e.mean() <= 0.5 and np.percentile(e, 99) <= 2.0, (e.mean(), np.percentile(e, 99))
 
 
 def test_horizon_azimuths_are_the_eight_compass_directions():

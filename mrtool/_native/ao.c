@@ -75,18 +75,20 @@ typedef struct {
 
 static inline const float *A_row(const Frame *F, i64 r) { return F->Ap + (r + F->pad) * F->ws + F->pad; }
 
-/* Per-step tables of the line family y = r + c k / w (each w entries): flm[c] = floor(c k / w)
- * wrapped to [0, h) and fr[c] its fraction (the two rows the line crosses at step c, and the
- * bilinear weight between them); rnm[c] = the nearest row offset, wrapped: the texel
- * (r + rnm[c], c) observes on the line of row r. nearest: read texel centres on digital lines
- * instead (a measurement knob, docs/ao.md). */
-static void line_tables(i64 h, i64 w, i64 k, int nearest, i64 *flm, double *fr, i64 *rnm)
+/* Per-step tables of the line family y = r + (c k + off) / w (each w entries): flm[c] = floor((c k +
+ * off) / w) wrapped to [0, h) and fr[c] its fraction (the two rows the line crosses at step c, and
+ * the bilinear weight between them); rnm[c] = the nearest row offset, wrapped: the texel (r +
+ * rnm[c], c) observes on the line of row r. off: the family's offset in w-ths of a row (0 for the
+ * AO's lines; fine horizon sweeps run several offsets so that every texel lies on a line). nearest:
+ * read texel centres on digital lines instead (a measurement knob, docs/ao.md). */
+static void line_tables(i64 h, i64 w, i64 k, i64 off, int nearest, i64 *flm, double *fr, i64 *rnm)
 {
     for (i64 c = 0; c < w; c++) {
-        i64 q = floordiv(c * k, w);
+        const i64 y = c * k + off;
+        i64 q = floordiv(y, w);
         flm[c] = floormod(q, h);
-        fr[c] = (double)(c * k - q * w) / (double)w;
-        rnm[c] = floormod(floordiv(2 * c * k + w, 2 * w), h);
+        fr[c] = (double)(y - q * w) / (double)w;
+        rnm[c] = floormod(floordiv(2 * y + w, 2 * w), h);
         if (nearest) {
             flm[c] = rnm[c];
             fr[c] = 0.0;
@@ -249,8 +251,90 @@ static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, 
     return *a + *d - *b - *c < 0.0;
 }
 
+/* Most line offsets a fine sweep runs (mrtool.ao, _radii: 2 on a 2:1 map, 4 on a 4:1, 3 on a 3:2). */
+#define FINE_MAX_FAMILIES 8
+
+/* Most points step_points() finds between two steps: two cell pieces' peaks and quarter points,
+ * and the row crossing between them. */
+#define STEP_POINTS 9
+
+/* The points of one concave cell piece [ta, tb] (the surface is z(t) = K0 + L1 t + Q t^2 along the
+ * line there, Q < 0): its peak when inside and its quarter points, farthest first, appended to t, z
+ * at n; returns the new n. */
+static inline int piece_points(double K0, double L1, double Q, double ta, double tb, double *t, double *z, int n)
+{
+    const double tp = -L1 / (2.0 * Q);
+    int peaked = !(tp > ta && tp < tb);
+    for (int j = 3; j >= 1; j--) {
+        const double tj = ta + (tb - ta) * (0.25 * j);
+        if (!peaked && tp >= tj) {
+            t[n] = tp;
+            z[n++] = K0 + (L1 + Q * tp) * tp;
+            peaked = 1;
+        }
+        t[n] = tj;
+        z[n++] = K0 + (L1 + Q * tj) * tj;
+    }
+    if (!peaked) {
+        t[n] = tp;
+        z[n++] = K0 + (L1 + Q * tp) * tp;
+    }
+    return n;
+}
+
+/* The cell piece of a line in rows (ra, ra + 1), columns (col, c1), where the row fraction is
+ * v = va + kw t: appends its points when the surface is concave along it. */
+static inline int cell_piece(const Frame *F, i64 ra, i64 col, i64 c1, double va, double kw, double ta, double tb,
+                             double *t, double *z, int n)
+{
+    const i64 h = F->h;
+    ra = floormod(ra, h);
+    const i64 rb = ra + 1 == h ? 0 : ra + 1;
+    const double z00 = A_row(F, ra)[col], z10 = A_row(F, ra)[c1], z01 = A_row(F, rb)[col], z11 = A_row(F, rb)[c1];
+    const double X = z00 - z10 - z01 + z11, Q = X * kw;
+    if (!(Q < 0.0)) return n;
+    const double K0 = z00 + (z01 - z00) * va, L1 = (z10 - z00) + (z01 - z00) * kw + X * va;
+    return piece_points(K0, L1, Q, ta, tb, t, z, n);
+}
+
+/* The bilinear surface strictly between the line points of one step and the next on a line of kw
+ * = k / w rows per step (0 < |kw| < 1), the step starting in row row0 + f (0 <= f < 1) of column
+ * col and moving dx columns: where the line crosses a row (the surface is linear along a grid
+ * line) and, inside each of the (at most two) cells it crosses, the peak and quarter points of its
+ * piece where the surface is concave along it (a parabola there, which can rise above the chord).
+ * Into t, z (STEP_POINTS long), farthest first; returns how many. The horizon sweeps of non-square
+ * maps' 45-degree azimuths read them (mrtool.ao, fine sweeps; docs/ao.md, Sampling). */
+static inline int step_points(const Frame *F, i64 row0, double f, i64 col, i64 dx, double kw, double *t, double *z)
+{
+    const i64 w = F->w;
+    i64 c1 = col + dx;
+    if (c1 < 0) c1 += w;
+    if (c1 >= w) c1 -= w;
+    double tc = 2.0; /* the row crossing inside the step, if any */
+    i64 rc = 0;
+    if (kw > 0.0 && f + kw > 1.0) {
+        tc = (1.0 - f) / kw;
+        rc = row0 + 1;
+    } else if (kw < 0.0 && f > 0.0 && f + kw < 0.0) {
+        tc = f / -kw;
+        rc = row0;
+    }
+    int n = 0;
+    if (tc < 1.0) {
+        /* the far piece, the crossing, then the near piece */
+        if (kw > 0.0) n = cell_piece(F, row0 + 1, col, c1, f - 1.0, kw, tc, 1.0, t, z, n);
+        else n = cell_piece(F, row0 - 1, col, c1, 1.0 + f, kw, tc, 1.0, t, z, n);
+        const float *R = A_row(F, floormod(rc, F->h));
+        t[n] = tc;
+        z[n++] = (1.0 - tc) * (double)R[col] + tc * (double)R[c1];
+        return cell_piece(F, row0, col, c1, f, kw, 0.0, tc, t, z, n);
+    }
+    if (kw < 0.0 && f == 0.0) return cell_piece(F, row0 - 1, col, c1, 1.0, kw, 0.0, 1.0, t, z, n);
+    return cell_piece(F, row0, col, c1, f, kw, 0.0, 1.0, t, z, n);
+}
+
 static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
-                        const i64 *rnm, double *sx, double *sz, i64 cap, float *far)
+                        const i64 *rnm, double *sx, double *sz, i64 cap, float *far, int fine, int exact_only)
 {
     const i64 h = F->h, w = F->w;
     const i64 g = k != 0 ? gcd64(k, h) : h;
@@ -259,13 +343,16 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
     const i64 kmod = floormod(k, h);
     /* diagonal lines: the cells' peaks join the far field (cell_peak); the highest point may be one */
     const int diag = (k == w || k == -w) && h > 1 && w > 1;
+    /* fine: other sloped lines read what lies between their steps too (step_points) */
+    const int general = fine && k != 0 && !diag && h > 1 && w > 1;
+    const double kw = (double)k / (double)w;
     const i64 ds = k > 0 ? 1 : -1, dx = flip ? -1 : 1;
-    double pt, pz;
+    double pt, pz, st[STEP_POINTS], sz_[STEP_POINTS];
     for (i64 c0 = 0; c0 < g; c0++) {
         /* 1. the highest point of this closed line (the first one met; a vertex before the peak
          * of the cell that follows it) */
         i64 qr = c0, M = 0, pos = 0;
-        int Mpeak = 0;
+        int Mpeak = 0, Mi = 0; /* Mpeak: M is inside the step after it (Mi: which of its step_points) */
         double zbest = -INFINITY;
         for (i64 m = 0; m < nlines; m++) {
             for (i64 qc = 0; qc < w; qc++) {
@@ -287,6 +374,17 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
                     zbest = pz;
                     M = pos;
                     Mpeak = 1;
+                }
+                if (general) {
+                    const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
+                    for (int i = 0; i < n; i++) {
+                        if (sz_[i] > zbest) {
+                            zbest = sz_[i];
+                            M = pos;
+                            Mpeak = 1;
+                            Mi = i;
+                        }
+                    }
                 }
                 pos++;
             }
@@ -333,13 +431,24 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
                     }
                 }
             }
+            /* a sloped line's points between q and q + 1, farthest first (at the start, when M is
+             * one of them, only M and what lies before it) */
+            if (general && (it > 0 || Mpeak)) {
+                const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
+                for (int i = it > 0 ? 0 : Mi; i < n; i++) {
+                    top = push(sx, sz, cap, top, (double)q + st[i], sz_[i]);
+                    if (top < 0) return 0;
+                }
+            }
             top = push(sx, sz, cap, top, (double)q, z);
             if (top < 0) return 0;
             /* the texel that observes at P = q - kfar (column pc, line row pr) */
             i64 j = pr + rnm[pc];
             if (j >= h) j -= h;
             i64 ci = flip ? w - 1 - pc : pc;
-            far[j * w + ci] = (float)tangent(sx, sz, top, (double)(q - kfar), (double)A_row(F, j)[ci]);
+            /* exact_only: only texels on the line itself (another offset's lines carry the rest) */
+            if (!exact_only || fr[pc] == 0.0)
+                far[j * w + ci] = (float)tangent(sx, sz, top, (double)(q - kfar), (double)A_row(F, j)[ci]);
             /* step both positions one back along the line */
             q--;
             if (--qc < 0) {
@@ -596,7 +705,7 @@ MR_CLONES static void near_field(const Frame *F, int flip, i64 k, const Stencil 
 /* Everything one batch of sweeps reads. */
 typedef struct {
     Frame F;
-    const int32_t *ks, *flips, *st_c, *st_r, *st_n, *slots;
+    const int32_t *ks, *flips, *fines, *st_c, *st_r, *st_n, *slots;
     const double *st_t, *st_fx, *st_fy, *inv_lens;
     i64 nmax, kfar, cap0, nb, nt;
     int nearest, line_order;
@@ -618,25 +727,37 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     int32_t *tq = malloc(sizeof(int32_t) * (size_t)(2 * w));
     if (!flm || !fr || !rbest || !tq) { free(flm); free(fr); free(rbest); free(tq); return 0; }
     i64 *rnm = flm + w, *rot = flm + 2 * w, *rarg = flm + 3 * w;
-    line_tables(h, w, k, B->nearest, flm, fr, rnm);
-    i64 cap = B->cap0;
+    /* diagonal lines (|k| = w) push their cells' peaks too, and fine sweeps of other sloped lines
+     * what lies between their steps: sweep_direct() does that. A fine sweep also runs every offset
+     * of its lines that passes through texel centres (w / gcd(k, w) of them, up to
+     * FINE_MAX_FAMILIES), each writing only the texels on its lines, so that no texel takes the
+     * horizon of a line up to half a row beside it; with more, one family, each texel on the
+     * nearest line, as the AO's sweeps. */
+    const int fine = B->fines[b] != 0 && k != 0 && k != w && k != -w && h > 1 && w > 1;
+    const i64 gkw = fine ? gcd64(k, w) : w;
+    const i64 families = fine && w / gkw <= FINE_MAX_FAMILIES ? w / gkw : 1;
     int ok = 0;
-    for (;;) {
-        double *sx = malloc(sizeof(double) * (size_t)cap * 2);
-        if (!sx) break;
-        double *sz = sx + cap;
-        /* diagonal lines (|k| = w) push their cells' peaks too: sweep_direct() does that */
-        if (B->line_order && w > B->kfar && k != w && k != -w)
-            ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
-                               B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg, tq, tq + w, fr + w, fr + 2 * w);
-        else
-            ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out);
-        free(sx);
-        if (ok) break;
-        if (cap >= 5 * h * w + B->kfar + 2) break; /* cannot happen: a hull holds at most 5 C points */
-        /* the hull outgrew the stack (rare: long concave profiles); redo this azimuth with room
-         * for every point of the longest line (and its cells' inner points) */
-        cap = 5 * h * w + B->kfar + 2;
+    for (i64 fam = 0; fam < families; fam++) {
+        line_tables(h, w, k, fam * gkw, B->nearest, flm, fr, rnm);
+        i64 cap = B->cap0;
+        ok = 0;
+        for (;;) {
+            double *sx = malloc(sizeof(double) * (size_t)cap * 2);
+            if (!sx) break;
+            double *sz = sx + cap;
+            if (B->line_order && w > B->kfar && k != w && k != -w && !fine)
+                ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
+                                   B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg, tq, tq + w, fr + w, fr + 2 * w);
+            else
+                ok = sweep_direct(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, fine, families > 1);
+            free(sx);
+            if (ok) break;
+            if (cap >= STEP_POINTS * h * w + h * w + B->kfar + 2) break; /* cannot happen: see below */
+            /* the hull outgrew the stack (rare: long concave profiles); redo this azimuth with room
+             * for every point of the longest line (its steps' points between too) */
+            cap = STEP_POINTS * h * w + h * w + B->kfar + 2;
+        }
+        if (!ok) break;
     }
     free(flm);
     free(fr);
@@ -653,11 +774,12 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     if (mr_buffer(obj, &view, name, fmt, nd, wr) != 0) goto fail; \
     nviews++;
 
-/* sweep_batch(Ap, h, w, pad, ks, flips, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n,
+/* sweep_batch(Ap, h, w, pad, ks, flips, fines, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n,
  *             inv_lens, cap0, line_order, Pzs, bufs, slots, out, nthreads)
  *
  * cos(horizon elevation) for nb = len(ks) azimuths of one frame, in parallel. Ap: padded heights
- * (h + 2 pad, w + 2 pad) float32. ks, flips, st_n, slots: int32 (nb,); st_*: (nb, nmax) stencils
+ * (h + 2 pad, w + 2 pad) float32. ks, flips, fines, st_n, slots: int32 (nb,) (fines: sweep that
+ * azimuth's sloped lines with what lies between their steps, step_points()); st_*: (nb, nmax) stencils
  * (st_c, st_r int32, the others float64), st_n their lengths; inv_lens: float64 (nb,) 1 / the
  * texture-space length of one step. cap0: the hull stack's first size. line_order: use
  * sweep_sheared() where the map is wide enough (same result, faster from 512 up); it needs one
@@ -667,15 +789,15 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
  * azimuths t, t + nt, ...), so the result does not depend on the thread count. */
 static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
 {
-    PyObject *o_Ap, *o_ks, *o_flips, *o_st_t, *o_st_c, *o_st_r, *o_st_fx, *o_st_fy, *o_st_n, *o_inv, *o_Pzs,
+    PyObject *o_Ap, *o_ks, *o_flips, *o_fines, *o_st_t, *o_st_c, *o_st_r, *o_st_fx, *o_st_fy, *o_st_n, *o_inv, *o_Pzs,
         *o_bufs, *o_slots, *o_out;
     Py_ssize_t h, w, pad, kfar, cap0;
     int nearest, line_order, nthreads;
-    if (!PyArg_ParseTuple(args, "OnnnOOnpOOOOOOOnpOOOOi", &o_Ap, &h, &w, &pad, &o_ks, &o_flips, &kfar, &nearest,
+    if (!PyArg_ParseTuple(args, "OnnnOOOnpOOOOOOOnpOOOOi", &o_Ap, &h, &w, &pad, &o_ks, &o_flips, &o_fines, &kfar, &nearest,
                           &o_st_t, &o_st_c, &o_st_r, &o_st_fx, &o_st_fy, &o_st_n, &o_inv, &cap0, &line_order,
                           &o_Pzs, &o_bufs, &o_slots, &o_out, &nthreads))
         return NULL;
-    Py_buffer v[14];
+    Py_buffer v[15];
     int nviews = 0;
     GET(o_Ap, v[0], "Ap", "f", 2, 0);
     GET(o_ks, v[1], "ks", "i", 1, 0);
@@ -691,10 +813,11 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
     GET(o_bufs, v[11], "bufs", "f", 3, 1);
     GET(o_slots, v[12], "slots", "i", 1, 0);
     GET(o_out, v[13], "out", "f", 3, 1);
+    GET(o_fines, v[14], "fines", "i", 1, 0);
     {
         const i64 nb = v[1].shape[0];
         if (v[0].shape[0] != h + 2 * pad || v[0].shape[1] != w + 2 * pad || h < 1 || w < 1 ||
-            v[2].shape[0] != nb || v[8].shape[0] != nb || v[9].shape[0] != nb || v[12].shape[0] != nb ||
+            v[2].shape[0] != nb || v[14].shape[0] != nb || v[8].shape[0] != nb || v[9].shape[0] != nb || v[12].shape[0] != nb ||
             v[3].shape[0] != nb || v[4].shape[0] != nb || v[5].shape[0] != nb || v[6].shape[0] != nb ||
             v[7].shape[0] != nb || v[13].shape[1] != h || v[13].shape[2] != w ||
             (line_order && (v[10].shape[1] != h || v[10].shape[2] != w || v[11].shape[0] != v[10].shape[0] ||
@@ -704,7 +827,7 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
         }
         Batch B;
         B.F.Ap = v[0].buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
-        B.ks = v[1].buf; B.flips = v[2].buf; B.st_t = v[3].buf; B.st_c = v[4].buf; B.st_r = v[5].buf;
+        B.ks = v[1].buf; B.flips = v[2].buf; B.fines = v[14].buf; B.st_t = v[3].buf; B.st_c = v[4].buf; B.st_r = v[5].buf;
         B.st_fx = v[6].buf; B.st_fy = v[7].buf; B.st_n = v[8].buf; B.inv_lens = v[9].buf;
         B.Pzs = v[10].buf; B.bufs = v[11].buf; B.slots = v[12].buf; B.out = v[13].buf;
         B.nmax = v[3].shape[1]; B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
