@@ -630,10 +630,11 @@ class _Extras:
             key.setdefault((a.frame, a.k, a.flip), j)
         # horizon m -> the AO azimuth with the same lines (None: swept at the end). Rows, columns and
         # diagonals read the same points in the AO's sweep as in a fine one; other sloped lines (the
-        # compass diagonals of a non-square map) are swept fine of their own (see _radii)
+        # compass diagonals of a non-square map) are swept fine of their own (see _radii), except
+        # with "swept" azimuths, whose point is to cost nothing (docs/ao.md, Horizon maps)
         def coarse_is_fine(a):
             width = w if a.frame == "x" else h
-            return a.k == 0 or abs(a.k) == width or min(h, w) < 2
+            return horizon_mode == "swept" or a.k == 0 or abs(a.k) == width or min(h, w) < 2
 
         self.source = [key.get((a.frame, a.k, a.flip)) if coarse_is_fine(a) else None for a in self.hplan]
         self.have = set()
