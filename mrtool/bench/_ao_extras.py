@@ -40,6 +40,11 @@ def run_rows(cases, quick=False) -> list[str]:
              "| --- | --- | --- | --- | --- | --- | --- |"]
     worst = {"smooth": 0.0, "edges": 0.0, "horizon": 0.0}
     t_ref = 0.0
+    # non-square maps: their 45-degree azimuths are sloped lines, swept fine (docs/ao.md, Horizon maps)
+    for fn, (hh, ww) in [("bricks", (32, 64)), ("noise", (96, 48))]:
+        d = synth.depth_function(fn, 32, seed=5)(
+            *np.meshgrid((np.arange(ww) + 0.5) / ww, 1 - (np.arange(hh) + 0.5) / hh)).astype(np.float32)
+        pick = pick + [(f"{fn} {ww} x {hh}", "edges", d, 0.1)]
     for name, group, d, s in pick:
         t0 = time.perf_counter()
         ref = naive.naive_bent_normal(d, s, azimuths=ref_az)
@@ -50,14 +55,17 @@ def run_rows(cases, quick=False) -> list[str]:
         eh = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - he))
         worst[group] = max(worst[group], float(e.mean()))
         worst["horizon"] = max(worst["horizon"], float(eh.mean()))
-        lines.append(f"| {name.rsplit(' ', 1)[0] if group == 'edges' else name} | {e.mean():.3f} | "
+        label = name if " x " in name else (name.rsplit(' ', 1)[0] if group == 'edges' else name)
+        lines.append(f"| {label} | {e.mean():.3f} | "
                      f"{np.percentile(e, 99):.3f} | {e.max():.3f} | {eh.mean():.3f} | {np.percentile(eh, 99):.3f} | "
                      f"{eh.max():.3f} |")
     ok = worst["smooth"] <= 1.0 and worst["edges"] <= 3.0 and worst["horizon"] <= 0.5
     lines += ["", f"Worst mean: bent normal {worst['smooth']:.3f} smooth, {worst['edges']:.3f} rough; horizon "
               f"{worst['horizon']:.3f}: targets {'met' if ok else 'NOT met'}. (References: {t_ref:.0f} s.) Horizon "
               "maxima are single texels; the 45-degree azimuths run on diagonal lines, where the sweep reads three "
-              "points and the peak inside every concave cell (docs/ao.md, Sampling).", ""]
+              "points and the peak inside every concave cell (docs/ao.md, Sampling), and on the non-square maps "
+              "(the last two rows) on sloped lines swept fine: every line offset through texel centres, the row "
+              "crossings and the cell pieces' inner points (docs/ao.md, Horizon maps).", ""]
 
     flat = ao.bake_ao_outputs(np.zeros((64, 48), np.float32), 0.1)
     exact = (bool(np.all(flat.bent_normal == np.array([0, 0, 1], np.float32))) and bool(np.all(flat.horizons == 0))
