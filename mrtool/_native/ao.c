@@ -205,35 +205,8 @@ static inline int cell_peak(double a, double b, double c, double d, double *t, d
     return 1;
 }
 
-/* The peak of the cell from the texel (row, col) one step on along a diagonal line (rows + s,
- * columns + dx, wrapped); see cell_peak(). */
-static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *t, double *z)
-{
-    i64 r1 = row + s, c1 = col + dx;
-    if (r1 < 0) r1 += F->h;
-    if (r1 >= F->h) r1 -= F->h;
-    if (c1 < 0) c1 += F->w;
-    if (c1 >= F->w) c1 -= F->w;
-    const float *A0 = A_row(F, row), *A1 = A_row(F, r1);
-    return cell_peak(A0[col], A0[c1], A1[col], A1[c1], t, z);
-}
-
-/* Whether the cell of diag_peak() can rise above z: 0 when a, d and (b + c) / 2 are all below it
- * by more than the peak's rounding (relative 1e-12; heights are float32 values, the peak double). */
-static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double z)
-{
-    i64 r1 = row + s, c1 = col + dx;
-    if (r1 < 0) r1 += F->h;
-    if (r1 >= F->h) r1 -= F->h;
-    if (c1 < 0) c1 += F->w;
-    if (c1 >= F->w) c1 -= F->w;
-    const float *A0 = A_row(F, row), *A1 = A_row(F, r1);
-    const double lim = z - 1e-12 * fabs(z);
-    const double a = A0[col], b = A0[c1], c = A1[col], d = A1[c1];
-    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
-}
-
-/* The four corners of that cell (a: the texel, d: the next one on the line, b, c: the others);
+/* The four corners of the cell from the texel (row, col) one step on along a diagonal line (rows
+ * + s, columns + dx, wrapped; a: the texel, d: the next one on the line, b, c: the others);
  * returns 1 when the cell is concave along the line (its points can rise above the chord). */
 static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *a, double *b, double *c,
                                double *d)
@@ -331,6 +304,24 @@ static inline int step_points(const Frame *F, i64 row0, double f, i64 col, i64 d
     }
     if (kw < 0.0 && f == 0.0) return cell_piece(F, row0 - 1, col, c1, 1.0, kw, 0.0, 1.0, t, z, n);
     return cell_piece(F, row0, col, c1, f, kw, 0.0, 1.0, t, z, n);
+}
+
+/* The peak of that cell (see cell_peak()). */
+static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *t, double *z)
+{
+    double a, b, c, d;
+    diag_corners(F, row, col, s, dx, &a, &b, &c, &d);
+    return cell_peak(a, b, c, d, t, z);
+}
+
+/* Whether that cell can rise above z: 0 when a, d and (b + c) / 2 are all below it by more than
+ * the peak's rounding (relative 1e-12; heights are float32 values, the peak double). */
+static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double z)
+{
+    double a, b, c, d;
+    diag_corners(F, row, col, s, dx, &a, &b, &c, &d);
+    const double lim = z - 1e-12 * fabs(z);
+    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
 }
 
 static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
