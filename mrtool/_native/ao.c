@@ -761,9 +761,6 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     return 1;
 }
 
-#define GET(obj, view, name, fmt, nd, wr) \
-    if (mr_buffer(obj, &view, name, fmt, nd, wr) != 0) goto fail; \
-    nviews++;
 
 /* sweep_batch(Ap, h, w, pad, ks, flips, fines, kfar, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n,
  *             inv_lens, cap0, line_order, Pzs, bufs, slots, out, nthreads)
@@ -778,60 +775,55 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
  * the caller and reused over batches (nt = Pzs.shape[0] workers run, at least one). out: (any, h,
  * w) float32; azimuth b goes to out[slots[b]], computed whole by one worker (worker t takes
  * azimuths t, t + nt, ...), so the result does not depend on the thread count. */
+static const mr_ArgSpec SWEEP_BATCH_ARGS[] = {
+    {"Ap", 'a', "f", 2, 0}, {"h", 'i', NULL, 0, 0}, {"w", 'i', NULL, 0, 0},
+    {"pad", 'i', NULL, 0, 0}, {"ks", 'a', "i", 1, 0}, {"flips", 'a', "i", 1, 0},
+    {"fines", 'a', "i", 1, 0}, {"kfar", 'i', NULL, 0, 0}, {"nearest", 'p', NULL, 0, 0},
+    {"st_t", 'a', "d", 2, 0}, {"st_c", 'a', "i", 2, 0}, {"st_r", 'a', "i", 2, 0},
+    {"st_fx", 'a', "d", 2, 0}, {"st_fy", 'a', "d", 2, 0}, {"st_n", 'a', "i", 1, 0},
+    {"inv_lens", 'a', "d", 1, 0}, {"cap0", 'i', NULL, 0, 0}, {"line_order", 'p', NULL, 0, 0},
+    {"Pzs", 'a', "f", 3, 1}, {"bufs", 'a', "f", 3, 1}, {"slots", 'a', "i", 1, 0},
+    {"out", 'a', "f", 3, 1}, {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
 {
-    PyObject *o_Ap, *o_ks, *o_flips, *o_fines, *o_st_t, *o_st_c, *o_st_r, *o_st_fx, *o_st_fy, *o_st_n, *o_inv, *o_Pzs,
-        *o_bufs, *o_slots, *o_out;
-    Py_ssize_t h, w, pad, kfar, cap0;
-    int nearest, line_order, nthreads;
-    if (!PyArg_ParseTuple(args, "OnnnOOOnpOOOOOOOnpOOOOi", &o_Ap, &h, &w, &pad, &o_ks, &o_flips, &o_fines, &kfar, &nearest,
-                          &o_st_t, &o_st_c, &o_st_r, &o_st_fx, &o_st_fy, &o_st_n, &o_inv, &cap0, &line_order,
-                          &o_Pzs, &o_bufs, &o_slots, &o_out, &nthreads))
-        return NULL;
-    Py_buffer v[15];
-    int nviews = 0;
-    GET(o_Ap, v[0], "Ap", "f", 2, 0);
-    GET(o_ks, v[1], "ks", "i", 1, 0);
-    GET(o_flips, v[2], "flips", "i", 1, 0);
-    GET(o_st_t, v[3], "st_t", "d", 2, 0);
-    GET(o_st_c, v[4], "st_c", "i", 2, 0);
-    GET(o_st_r, v[5], "st_r", "i", 2, 0);
-    GET(o_st_fx, v[6], "st_fx", "d", 2, 0);
-    GET(o_st_fy, v[7], "st_fy", "d", 2, 0);
-    GET(o_st_n, v[8], "st_n", "i", 1, 0);
-    GET(o_inv, v[9], "inv_lens", "d", 1, 0);
-    GET(o_Pzs, v[10], "Pzs", "f", 3, 1);
-    GET(o_bufs, v[11], "bufs", "f", 3, 1);
-    GET(o_slots, v[12], "slots", "i", 1, 0);
-    GET(o_out, v[13], "out", "f", 3, 1);
-    GET(o_fines, v[14], "fines", "i", 1, 0);
+    mr_Arg a[MR_NARGS(SWEEP_BATCH_ARGS)];
+    if (mr_parse_args(args, SWEEP_BATCH_ARGS, MR_NARGS(SWEEP_BATCH_ARGS), a) != 0) return NULL;
+    const Py_ssize_t h = (Py_ssize_t)a[1].i;
+    const Py_ssize_t w = (Py_ssize_t)a[2].i;
+    const Py_ssize_t pad = (Py_ssize_t)a[3].i;
+    const Py_ssize_t kfar = (Py_ssize_t)a[7].i;
+    const int nearest = (int)a[8].i;
+    const Py_ssize_t cap0 = (Py_ssize_t)a[16].i;
+    const int line_order = (int)a[17].i;
+    const int nthreads = (int)a[22].i;
     {
-        const i64 nb = v[1].shape[0];
-        if (v[0].shape[0] != h + 2 * pad || v[0].shape[1] != w + 2 * pad || h < 1 || w < 1 ||
-            v[2].shape[0] != nb || v[14].shape[0] != nb || v[8].shape[0] != nb || v[9].shape[0] != nb || v[12].shape[0] != nb ||
-            v[3].shape[0] != nb || v[4].shape[0] != nb || v[5].shape[0] != nb || v[6].shape[0] != nb ||
-            v[7].shape[0] != nb || v[13].shape[1] != h || v[13].shape[2] != w ||
-            (line_order && (v[10].shape[1] != h || v[10].shape[2] != w || v[11].shape[0] != v[10].shape[0] ||
-                            v[11].shape[1] != h || v[11].shape[2] != UNSHEAR_STRIP))) {
+        const i64 nb = a[4].view.shape[0];
+        if (a[0].view.shape[0] != h + 2 * pad || a[0].view.shape[1] != w + 2 * pad || h < 1 || w < 1 ||
+            a[5].view.shape[0] != nb || a[6].view.shape[0] != nb || a[14].view.shape[0] != nb || a[15].view.shape[0] != nb || a[20].view.shape[0] != nb ||
+            a[9].view.shape[0] != nb || a[10].view.shape[0] != nb || a[11].view.shape[0] != nb || a[12].view.shape[0] != nb ||
+            a[13].view.shape[0] != nb || a[21].view.shape[1] != h || a[21].view.shape[2] != w ||
+            (line_order && (a[18].view.shape[1] != h || a[18].view.shape[2] != w || a[19].view.shape[0] != a[18].view.shape[0] ||
+                            a[19].view.shape[1] != h || a[19].view.shape[2] != UNSHEAR_STRIP))) {
             PyErr_SetString(PyExc_ValueError, "sweep_batch: inconsistent shapes");
             goto fail;
         }
         Batch B;
-        B.F.Ap = v[0].buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
-        B.ks = v[1].buf; B.flips = v[2].buf; B.fines = v[14].buf; B.st_t = v[3].buf; B.st_c = v[4].buf; B.st_r = v[5].buf;
-        B.st_fx = v[6].buf; B.st_fy = v[7].buf; B.st_n = v[8].buf; B.inv_lens = v[9].buf;
-        B.Pzs = v[10].buf; B.bufs = v[11].buf; B.slots = v[12].buf; B.out = v[13].buf;
-        B.nmax = v[3].shape[1]; B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
-        B.nearest = nearest; B.line_order = line_order && v[10].shape[0] > 0;
+        B.F.Ap = a[0].view.buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
+        B.ks = a[4].view.buf; B.flips = a[5].view.buf; B.fines = a[6].view.buf; B.st_t = a[9].view.buf; B.st_c = a[10].view.buf; B.st_r = a[11].view.buf;
+        B.st_fx = a[12].view.buf; B.st_fy = a[13].view.buf; B.st_n = a[14].view.buf; B.inv_lens = a[15].view.buf;
+        B.Pzs = a[18].view.buf; B.bufs = a[19].view.buf; B.slots = a[20].view.buf; B.out = a[21].view.buf;
+        B.nmax = a[9].view.shape[1]; B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
+        B.nearest = nearest; B.line_order = line_order && a[18].view.shape[0] > 0;
         for (i64 b = 0; b < nb; b++) {
-            if (B.slots[b] < 0 || B.slots[b] >= v[13].shape[0] || B.st_n[b] > B.nmax ||
+            if (B.slots[b] < 0 || B.slots[b] >= a[21].view.shape[0] || B.st_n[b] > B.nmax ||
                 B.ks[b] < -w || B.ks[b] > w) {
                 PyErr_SetString(PyExc_ValueError, "sweep_batch: slot, stencil length or k out of range");
                 goto fail;
             }
         }
         i64 nt = nthreads > 0 ? nthreads : 1;
-        if (B.line_order && v[10].shape[0] < nt) nt = v[10].shape[0];
+        if (B.line_order && a[18].view.shape[0] < nt) nt = a[18].view.shape[0];
         nt = nt < nb ? nt : nb;
         if (nt < 1) nt = 1;
         B.nt = nt;
@@ -851,10 +843,10 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
             goto fail;
         }
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(SWEEP_BATCH_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(SWEEP_BATCH_ARGS));
     return NULL;
 }
 
@@ -887,26 +879,28 @@ MR_CLONES static void acc_row(int32_t *restrict ay, const float *restrict pa, co
  * texel (int32, exact). acc is (h, w) int32; ra is (h, w), or (w, h) and read transposed when ta
  * (an azimuth swept in the transposed frame); likewise rb, tb; float32. Done in 64 x 64 tiles, so
  * transposed reads cost little more than straight ones. */
+static const mr_ArgSpec ACCUMULATE_ARGS[] = {
+    {"acc", 'a', "i", 2, 1}, {"wt", 'd', NULL, 0, 0}, {"ra", 'a', "f", 2, 0},
+    {"ta", 'p', NULL, 0, 0}, {"rb", 'a', "f", 2, 0}, {"tb", 'p', NULL, 0, 0},
+    {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_accumulate(PyObject *self, PyObject *args)
 {
-    PyObject *o_acc, *o_ra, *o_rb;
-    double wt;
-    int ta, tb, nthreads;
-    if (!PyArg_ParseTuple(args, "OdOpOpi", &o_acc, &wt, &o_ra, &ta, &o_rb, &tb, &nthreads)) return NULL;
-    Py_buffer v[3];
-    int nviews = 0;
-    GET(o_acc, v[0], "acc", "i", 2, 1);
-    GET(o_ra, v[1], "ra", "f", 2, 0);
-    GET(o_rb, v[2], "rb", "f", 2, 0);
+    mr_Arg a[MR_NARGS(ACCUMULATE_ARGS)];
+    if (mr_parse_args(args, ACCUMULATE_ARGS, MR_NARGS(ACCUMULATE_ARGS), a) != 0) return NULL;
+    const double wt = a[1].d;
+    const int ta = (int)a[3].i;
+    const int tb = (int)a[5].i;
+    const int nthreads = (int)a[6].i;
     {
-        const i64 h = v[0].shape[0], w = v[0].shape[1];
-        if (v[1].shape[0] != (ta ? w : h) || v[1].shape[1] != (ta ? h : w) || v[2].shape[0] != (tb ? w : h) ||
-            v[2].shape[1] != (tb ? h : w)) {
+        const i64 h = a[0].view.shape[0], w = a[0].view.shape[1];
+        if (a[2].view.shape[0] != (ta ? w : h) || a[2].view.shape[1] != (ta ? h : w) || a[4].view.shape[0] != (tb ? w : h) ||
+            a[4].view.shape[1] != (tb ? h : w)) {
             PyErr_SetString(PyExc_ValueError, "accumulate: shapes disagree");
             goto fail;
         }
-        int32_t *acc = v[0].buf;
-        const float *ra = v[1].buf, *rb = v[2].buf;
+        int32_t *acc = a[0].view.buf;
+        const float *ra = a[2].view.buf, *rb = a[4].view.buf;
         const i64 nty = (h + ACC_TILE - 1) / ACC_TILE;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
@@ -930,32 +924,32 @@ static PyObject *py_accumulate(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(ACCUMULATE_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(ACCUMULATE_ARGS));
     return NULL;
 }
 
 /* finish(acc, norm, out, nthreads): out = acc / norm as float32 in [0, 1]; acc (h, w) int32. */
+static const mr_ArgSpec FINISH_ARGS[] = {
+    {"acc", 'a', "i", 2, 0}, {"norm", 'd', NULL, 0, 0}, {"out", 'a', "f", 2, 1},
+    {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_finish(PyObject *self, PyObject *args)
 {
-    PyObject *o_acc, *o_out;
-    double norm;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OdOi", &o_acc, &norm, &o_out, &nthreads)) return NULL;
-    Py_buffer v[2];
-    int nviews = 0;
-    GET(o_acc, v[0], "acc", "i", 2, 0);
-    GET(o_out, v[1], "out", "f", 2, 1);
+    mr_Arg a[MR_NARGS(FINISH_ARGS)];
+    if (mr_parse_args(args, FINISH_ARGS, MR_NARGS(FINISH_ARGS), a) != 0) return NULL;
+    const double norm = a[1].d;
+    const int nthreads = (int)a[3].i;
     {
-        if (v[1].shape[0] != v[0].shape[0] || v[1].shape[1] != v[0].shape[1]) {
+        if (a[2].view.shape[0] != a[0].view.shape[0] || a[2].view.shape[1] != a[0].view.shape[1]) {
             PyErr_SetString(PyExc_ValueError, "finish: shapes disagree");
             goto fail;
         }
-        const i64 h = v[0].shape[0], w = v[0].shape[1];
-        const int32_t *acc = v[0].buf;
-        float *out = v[1].buf;
+        const i64 h = a[0].view.shape[0], w = a[0].view.shape[1];
+        const int32_t *acc = a[0].view.buf;
+        float *out = a[2].view.buf;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
         for (i64 y = 0; y < h; y++) {
@@ -966,32 +960,31 @@ static PyObject *py_finish(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(FINISH_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(FINISH_ARGS));
     return NULL;
 }
 
 /* lowpass_occluded(ao, out, nthreads): 3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where
  * ao < 1 (elsewhere exactly 1); float32 (h, w), summed in float64. */
+static const mr_ArgSpec LOWPASS_OCCLUDED_ARGS[] = {
+    {"ao", 'a', "f", 2, 0}, {"out", 'a', "f", 2, 1}, {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
 {
-    PyObject *o_ao, *o_out;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOi", &o_ao, &o_out, &nthreads)) return NULL;
-    Py_buffer v[2];
-    int nviews = 0;
-    GET(o_ao, v[0], "ao", "f", 2, 0);
-    GET(o_out, v[1], "out", "f", 2, 1);
+    mr_Arg a[MR_NARGS(LOWPASS_OCCLUDED_ARGS)];
+    if (mr_parse_args(args, LOWPASS_OCCLUDED_ARGS, MR_NARGS(LOWPASS_OCCLUDED_ARGS), a) != 0) return NULL;
+    const int nthreads = (int)a[2].i;
     {
-        if (v[1].shape[0] != v[0].shape[0] || v[1].shape[1] != v[0].shape[1]) {
+        if (a[1].view.shape[0] != a[0].view.shape[0] || a[1].view.shape[1] != a[0].view.shape[1]) {
             PyErr_SetString(PyExc_ValueError, "lowpass_occluded: shapes disagree");
             goto fail;
         }
-        const i64 h = v[0].shape[0], w = v[0].shape[1];
-        const float *ao = v[0].buf;
-        float *out = v[1].buf;
+        const i64 h = a[0].view.shape[0], w = a[0].view.shape[1];
+        const float *ao = a[0].view.buf;
+        float *out = a[1].view.buf;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
         for (i64 y = 0; y < h; y++) {
@@ -1012,10 +1005,10 @@ static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS));
     return NULL;
 }
 
@@ -1054,33 +1047,29 @@ MR_CLONES static void bent_row(float *restrict X, float *restrict Y, float *rest
  * terms are added in the same order (batches in turn, a batch's azimuths in order) whatever the
  * thread count. Every azimuth of the batch is added to a row before the next row, so the sums are
  * read and written once per batch. */
+static const mr_ArgSpec ACCUMULATE_BENT_ARGS[] = {
+    {"ax", 'a', "f", 2, 1}, {"ay", 'a', "f", 2, 1}, {"az", 'a', "f", 2, 1},
+    {"coef", 'a', "d", 2, 0}, {"src", 'a', "f", 3, 0}, {"slots", 'a', "i", 1, 0},
+    {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
 {
-    PyObject *o_ax, *o_ay, *o_az, *o_coef, *o_src, *o_slots;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOOOi", &o_ax, &o_ay, &o_az, &o_coef, &o_src, &o_slots, &nthreads))
-        return NULL;
-    Py_buffer v[6];
-    int nviews = 0;
-    GET(o_ax, v[0], "ax", "f", 2, 1);
-    GET(o_ay, v[1], "ay", "f", 2, 1);
-    GET(o_az, v[2], "az", "f", 2, 1);
-    GET(o_coef, v[3], "coef", "d", 2, 0);
-    GET(o_src, v[4], "src", "f", 3, 0);
-    GET(o_slots, v[5], "slots", "i", 1, 0);
+    mr_Arg a[MR_NARGS(ACCUMULATE_BENT_ARGS)];
+    if (mr_parse_args(args, ACCUMULATE_BENT_ARGS, MR_NARGS(ACCUMULATE_BENT_ARGS), a) != 0) return NULL;
+    const int nthreads = (int)a[6].i;
     {
-        const i64 h = v[0].shape[0], w = v[0].shape[1], nb = v[5].shape[0];
-        int bad = v[3].shape[0] != nb || v[3].shape[1] != 3 || v[4].shape[1] != h || v[4].shape[2] != w;
-        for (int i = 1; i < 3; i++) bad |= v[i].shape[0] != h || v[i].shape[1] != w;
-        const int32_t *slots = v[5].buf;
-        for (i64 b = 0; b < nb && !bad; b++) bad |= slots[b] < 0 || slots[b] >= v[4].shape[0];
+        const i64 h = a[0].view.shape[0], w = a[0].view.shape[1], nb = a[5].view.shape[0];
+        int bad = a[3].view.shape[0] != nb || a[3].view.shape[1] != 3 || a[4].view.shape[1] != h || a[4].view.shape[2] != w;
+        for (int i = 1; i < 3; i++) bad |= a[i].view.shape[0] != h || a[i].view.shape[1] != w;
+        const int32_t *slots = a[5].view.buf;
+        for (i64 b = 0; b < nb && !bad; b++) bad |= slots[b] < 0 || slots[b] >= a[4].view.shape[0];
         if (bad) {
             PyErr_SetString(PyExc_ValueError, "accumulate_bent: inconsistent shapes or slots");
             goto fail;
         }
-        float *ax = v[0].buf, *ay = v[1].buf, *az = v[2].buf;
-        const double *coef = v[3].buf;
-        const float *src = v[4].buf;
+        float *ax = a[0].view.buf, *ay = a[1].view.buf, *az = a[2].view.buf;
+        const double *coef = a[3].view.buf;
+        const float *src = a[4].view.buf;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
         for (i64 y = 0; y < h; y++) {
@@ -1089,33 +1078,32 @@ static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(ACCUMULATE_BENT_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(ACCUMULATE_BENT_ARGS));
     return NULL;
 }
 
 /* finish_bent(acc, out, nthreads): out (h, w, 3) float32 = the unit vector along acc (3, h, w)
  * float32 (the sums of accumulate_bent), in float64; z >= 0 by construction; a texel whose sums
  * are all 0 (every horizon at the zenith) gets (0, 0, 1). */
+static const mr_ArgSpec FINISH_BENT_ARGS[] = {
+    {"acc", 'a', "f", 3, 0}, {"out", 'a', "f", 3, 1}, {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_finish_bent(PyObject *self, PyObject *args)
 {
-    PyObject *o_acc, *o_out;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOi", &o_acc, &o_out, &nthreads)) return NULL;
-    Py_buffer v[2];
-    int nviews = 0;
-    GET(o_acc, v[0], "acc", "f", 3, 0);
-    GET(o_out, v[1], "out", "f", 3, 1);
+    mr_Arg a[MR_NARGS(FINISH_BENT_ARGS)];
+    if (mr_parse_args(args, FINISH_BENT_ARGS, MR_NARGS(FINISH_BENT_ARGS), a) != 0) return NULL;
+    const int nthreads = (int)a[2].i;
     {
-        const i64 h = v[0].shape[1], w = v[0].shape[2];
-        if (v[0].shape[0] != 3 || v[1].shape[0] != h || v[1].shape[1] != w || v[1].shape[2] != 3) {
+        const i64 h = a[0].view.shape[1], w = a[0].view.shape[2];
+        if (a[0].view.shape[0] != 3 || a[1].view.shape[0] != h || a[1].view.shape[1] != w || a[1].view.shape[2] != 3) {
             PyErr_SetString(PyExc_ValueError, "finish_bent: shapes disagree");
             goto fail;
         }
-        const float *acc = v[0].buf;
-        float *out = v[1].buf;
+        const float *acc = a[0].view.buf;
+        float *out = a[1].view.buf;
         const i64 hw = h * w;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
@@ -1139,33 +1127,34 @@ static PyObject *py_finish_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(FINISH_BENT_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(FINISH_BENT_ARGS));
     return NULL;
 }
 
 /* horizon_sines(src, t, out, nthreads): out (h, w) float32 = sin(elevation) = sqrt(1 - r^2) (in
  * float64) from the radii r = cos(elevation) in src, (h, w), or (w, h) read transposed when t (in
  * tiles). */
+static const mr_ArgSpec HORIZON_SINES_ARGS[] = {
+    {"src", 'a', "f", 2, 0}, {"t", 'p', NULL, 0, 0}, {"out", 'a', "f", 2, 1},
+    {"nthreads", 'i', NULL, 0, 0},
+};
 static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
 {
-    PyObject *o_src, *o_out;
-    int t, nthreads;
-    if (!PyArg_ParseTuple(args, "OpOi", &o_src, &t, &o_out, &nthreads)) return NULL;
-    Py_buffer v[2];
-    int nviews = 0;
-    GET(o_src, v[0], "src", "f", 2, 0);
-    GET(o_out, v[1], "out", "f", 2, 1);
+    mr_Arg a[MR_NARGS(HORIZON_SINES_ARGS)];
+    if (mr_parse_args(args, HORIZON_SINES_ARGS, MR_NARGS(HORIZON_SINES_ARGS), a) != 0) return NULL;
+    const int t = (int)a[1].i;
+    const int nthreads = (int)a[3].i;
     {
-        const i64 h = v[1].shape[0], w = v[1].shape[1];
-        if (v[0].shape[0] != (t ? w : h) || v[0].shape[1] != (t ? h : w)) {
+        const i64 h = a[2].view.shape[0], w = a[2].view.shape[1];
+        if (a[0].view.shape[0] != (t ? w : h) || a[0].view.shape[1] != (t ? h : w)) {
             PyErr_SetString(PyExc_ValueError, "horizon_sines: shapes disagree");
             goto fail;
         }
-        const float *src = v[0].buf;
-        float *out = v[1].buf;
+        const float *src = a[0].view.buf;
+        float *out = a[2].view.buf;
         const i64 nty = (h + ACC_TILE - 1) / ACC_TILE;
         Py_BEGIN_ALLOW_THREADS
         MR_OMP_FOR(nthreads)
@@ -1187,10 +1176,10 @@ static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(HORIZON_SINES_ARGS));
     Py_RETURN_NONE;
 fail:
-    mr_release(v, nviews);
+    mr_release_args(a, MR_NARGS(HORIZON_SINES_ARGS));
     return NULL;
 }
 

@@ -45,10 +45,77 @@ static int mr_buffer(PyObject *obj, Py_buffer *view, const char *name, const cha
     return 0;
 }
 
-/* Release the first n buffers of views (those mr_buffer() filled), on success and on failure alike. */
-static inline void mr_release(Py_buffer *views, int n)
+/* Positional arguments by a table: one mr_ArgSpec per argument, an array ('a': struct format,
+ * dimensions (-1: any), writable) or a number ('d' float, 'i' integer, 'p' truth value). Integer
+ * arrays of format "q" (int64) accept "l" too, as numpy writes where long is 64 bits.
+ * mr_parse_args() fills one mr_Arg per spec (the buffer view, or d / i) and on failure releases
+ * what it took and sets the Python error; mr_release_args() releases the views afterwards. Every
+ * kernel wrapper parses its arguments this way. */
+typedef struct {
+    const char *name;
+    char kind;
+    const char *fmt;
+    int ndim;
+    int writable;
+} mr_ArgSpec;
+
+typedef struct {
+    Py_buffer view;
+    int held;
+    double d;
+    long long i;
+} mr_Arg;
+
+#define MR_NARGS(specs) ((int)(sizeof(specs) / sizeof((specs)[0])))
+#define MR_LEN(a) ((int64_t)((a).view.len / (a).view.itemsize))
+#define MR_SHAPE(a, k) ((int64_t)(a).view.shape[k])
+
+static inline void mr_release_args(mr_Arg *a, int n)
 {
-    for (int i = 0; i < n; i++) PyBuffer_Release(&views[i]);
+    for (int k = 0; k < n; k++)
+        if (a[k].held) {
+            PyBuffer_Release(&a[k].view);
+            a[k].held = 0;
+        }
+}
+
+static int mr_parse_args(PyObject *args, const mr_ArgSpec *spec, int n, mr_Arg *out)
+{
+    if (!PyTuple_Check(args) || PyTuple_GET_SIZE(args) != n) {
+        PyErr_Format(PyExc_TypeError, "expected %d arguments, got %zd", n,
+                     PyTuple_Check(args) ? PyTuple_GET_SIZE(args) : (Py_ssize_t)-1);
+        return -1;
+    }
+    for (int k = 0; k < n; k++) out[k].held = 0;
+    for (int k = 0; k < n; k++) {
+        PyObject *o = PyTuple_GET_ITEM(args, k);
+        const mr_ArgSpec *s = &spec[k];
+        if (s->kind == 'a') {
+            if (strcmp(s->fmt, "q") == 0 && sizeof(long) == 8) {
+                if (mr_buffer(o, &out[k].view, s->name, "l", s->ndim, s->writable) != 0) {
+                    PyErr_Clear();
+                    if (mr_buffer(o, &out[k].view, s->name, "q", s->ndim, s->writable) != 0) goto fail;
+                }
+            } else if (mr_buffer(o, &out[k].view, s->name, s->fmt, s->ndim, s->writable) != 0) {
+                goto fail;
+            }
+            out[k].held = 1;
+        } else if (s->kind == 'd') {
+            out[k].d = PyFloat_AsDouble(o);
+            if (out[k].d == -1.0 && PyErr_Occurred()) goto fail;
+        } else if (s->kind == 'p') {
+            const int t = PyObject_IsTrue(o);
+            if (t < 0) goto fail;
+            out[k].i = t;
+        } else {
+            out[k].i = PyLong_AsLongLong(o);
+            if (out[k].i == -1 && PyErr_Occurred()) goto fail;
+        }
+    }
+    return 0;
+fail:
+    mr_release_args(out, n);
+    return -1;
 }
 
 /* Whether this build runs kernels on several threads (OpenMP found at build time). */

@@ -68,46 +68,37 @@ static void raster_tri(double x0, double y0, double iz0, double x1, double y1, d
  * no crack. A triangle crossing the near plane z = near is clipped against it (the part in front is
  * drawn, fanned into at most two triangles), so close-ups keep their foreground. nthreads is
  * accepted like every kernel's but the drawing is serial (see the top of this file). */
+static const mr_ArgSpec RASTER_ARGS[] = {
+    {"xc", 'a', "d", 1, 0}, {"yc", 'a', "d", 1, 0}, {"zc", 'a', "d", 1, 0}, {"tris", 'a', "i", 2, 0},
+    {"tanx", 'd', NULL, 0, 0}, {"tany", 'd', NULL, 0, 0}, {"near", 'd', NULL, 0, 0}, {"tol", 'd', NULL, 0, 0},
+    {"tri_id", 'a', "i", 2, 1}, {"zbuf", 'a', "d", 2, 1}, {"nthreads", 'i', NULL, 0, 0},
+};
+enum { XC, YC, ZC, TRIS, TANX, TANY, NEAR, TOL, TRI_ID, ZBUF, NTHREADS };
+
 static PyObject *py_raster(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *oxc, *oyc, *ozc, *otris, *otri, *ozbuf;
-    double tanx, tany, near, tol;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOddddOOi", &oxc, &oyc, &ozc, &otris, &tanx, &tany, &near, &tol,
-                          &otri, &ozbuf, &nthreads))
-        return NULL;
-    Py_buffer bx, by, bz, bt, bid, bzb;
-    int held = 0;
-    if (mr_buffer(oxc, &bx, "xc", "d", 1, 0) != 0) goto fail;
-    held = 1;
-    if (mr_buffer(oyc, &by, "yc", "d", 1, 0) != 0) goto fail;
-    held = 2;
-    if (mr_buffer(ozc, &bz, "zc", "d", 1, 0) != 0) goto fail;
-    held = 3;
-    if (mr_buffer(otris, &bt, "tris", "i", 2, 0) != 0) goto fail;
-    held = 4;
-    if (mr_buffer(otri, &bid, "tri_id", "i", 2, 1) != 0) goto fail;
-    held = 5;
-    if (mr_buffer(ozbuf, &bzb, "zbuf", "d", 2, 1) != 0) goto fail;
-    held = 6;
-    int64_t nv = bx.shape[0], nt = bt.shape[0], h = bid.shape[0], w = bid.shape[1];
-    if (by.shape[0] != nv || bz.shape[0] != nv || bt.shape[1] != 3 || bzb.shape[0] != h
-        || bzb.shape[1] != w) {
+    mr_Arg a[MR_NARGS(RASTER_ARGS)];
+    if (mr_parse_args(args, RASTER_ARGS, MR_NARGS(RASTER_ARGS), a) != 0) return NULL;
+    const double tanx = a[TANX].d, tany = a[TANY].d, near = a[NEAR].d, tol = a[TOL].d;
+    const Py_buffer *bx = &a[XC].view, *by = &a[YC].view, *bz = &a[ZC].view, *bt = &a[TRIS].view,
+                    *bid = &a[TRI_ID].view, *bzb = &a[ZBUF].view;
+    int64_t nv = bx->shape[0], nt = bt->shape[0], h = bid->shape[0], w = bid->shape[1];
+    if (by->shape[0] != nv || bz->shape[0] != nv || bt->shape[1] != 3 || bzb->shape[0] != h
+        || bzb->shape[1] != w) {
         PyErr_SetString(PyExc_ValueError,
                         "raster: xc, yc, zc (V,), tris (F, 3), tri_id and zbuf (H, W) disagree");
         goto fail;
     }
-    const double *xc = bx.buf, *yc = by.buf, *zc = bz.buf;
-    const int32_t *tris = bt.buf;
+    const double *xc = bx->buf, *yc = by->buf, *zc = bz->buf;
+    const int32_t *tris = bt->buf;
     for (int64_t k = 0; k < 3 * nt; k++)
         if (tris[k] < 0 || tris[k] >= nv) {
             PyErr_SetString(PyExc_ValueError, "raster: a triangle names a vertex that does not exist");
             goto fail;
         }
-    int32_t *tri_id = bid.buf;
-    double *zbuf = bzb.buf;
-    (void)nthreads;
+    int32_t *tri_id = bid->buf;
+    double *zbuf = bzb->buf;
     Py_BEGIN_ALLOW_THREADS
     double px[4], py[4], pz[4], sx[4], sy[4], iz[4];
     for (int64_t f = 0; f < nt; f++) {
@@ -145,12 +136,10 @@ static PyObject *py_raster(PyObject *self, PyObject *args)
                        (int32_t)f, tol, h, w, tri_id, zbuf);
     }
     Py_END_ALLOW_THREADS
-    for (int k = held; k > 0; k--) PyBuffer_Release(k == 1 ? &bx : k == 2 ? &by : k == 3 ? &bz
-                                                     : k == 4 ? &bt : k == 5 ? &bid : &bzb);
+    mr_release_args(a, MR_NARGS(RASTER_ARGS));
     Py_RETURN_NONE;
 fail:
-    for (int k = held; k > 0; k--) PyBuffer_Release(k == 1 ? &bx : k == 2 ? &by : k == 3 ? &bz
-                                                     : k == 4 ? &bt : k == 5 ? &bid : &bzb);
+    mr_release_args(a, MR_NARGS(RASTER_ARGS));
     return NULL;
 }
 

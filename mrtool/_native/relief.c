@@ -326,73 +326,10 @@ static void ray_coeffs(const Stack *S, double s0, double t0, double sd, double t
     }
 }
 
-/* ---------------------------------------------------------------- argument parsing */
+/* ---------------------------------------------------------------- arguments (common.h) */
 
-/* One positional argument: an array ('a': struct format, dimensions, writable) or a number ('d'
- * float, 'i' integer). Integer arrays are int64 ("q"; numpy reports "l" where long is 64 bits). */
-typedef struct {
-    const char *name;
-    char kind;
-    const char *fmt;
-    int ndim;
-    int writable;
-} ArgSpec;
-
-typedef struct {
-    Py_buffer view;
-    int held;
-    double d;
-    long long i;
-} Arg;
-
-static void release_args(Arg *a, int n)
-{
-    for (int k = 0; k < n; k++)
-        if (a[k].held) {
-            PyBuffer_Release(&a[k].view);
-            a[k].held = 0;
-        }
-}
-
-static int parse_args(PyObject *args, const ArgSpec *spec, int n, Arg *out)
-{
-    if (!PyTuple_Check(args) || PyTuple_GET_SIZE(args) != n) {
-        PyErr_Format(PyExc_TypeError, "expected %d arguments, got %zd", n,
-                     PyTuple_Check(args) ? PyTuple_GET_SIZE(args) : (Py_ssize_t)-1);
-        return -1;
-    }
-    for (int k = 0; k < n; k++) out[k].held = 0;
-    for (int k = 0; k < n; k++) {
-        PyObject *o = PyTuple_GET_ITEM(args, k);
-        const ArgSpec *s = &spec[k];
-        if (s->kind == 'a') {
-            const char *fmt = s->fmt;
-            if (strcmp(fmt, "q") == 0 && sizeof(long) == 8) {
-                /* an int64 array: "q" or "l", whichever the exporter writes */
-                if (mr_buffer(o, &out[k].view, s->name, "l", s->ndim, s->writable) != 0) {
-                    PyErr_Clear();
-                    if (mr_buffer(o, &out[k].view, s->name, "q", s->ndim, s->writable) != 0) goto fail;
-                }
-            } else if (mr_buffer(o, &out[k].view, s->name, fmt, s->ndim, s->writable) != 0) {
-                goto fail;
-            }
-            out[k].held = 1;
-        } else if (s->kind == 'd') {
-            out[k].d = PyFloat_AsDouble(o);
-            if (out[k].d == -1.0 && PyErr_Occurred()) goto fail;
-        } else {
-            out[k].i = PyLong_AsLongLong(o);
-            if (out[k].i == -1 && PyErr_Occurred()) goto fail;
-        }
-    }
-    return 0;
-fail:
-    release_args(out, n);
-    return -1;
-}
-
-#define LEN(a) ((int64_t)((a).view.len / (a).view.itemsize))
-#define SHAPE(a, k) ((int64_t)(a).view.shape[k])
+#define LEN(a) MR_LEN(a)
+#define SHAPE(a, k) MR_SHAPE(a, k)
 
 static int fail_value(const char *msg)
 {
@@ -410,7 +347,7 @@ static int fail_value(const char *msg)
 
 /* Fill S from the 12 stack arguments at a[0..11] and check that every offset and size stays inside
  * its flat array (the front builds them; this keeps a wrong call from reading out of bounds). */
-static int stack_from_args(Stack *S, const Arg *a, int mode, long long steps, long long refine)
+static int stack_from_args(Stack *S, const mr_Arg *a, int mode, long long steps, long long refine)
 {
     S->mode = mode;
     S->nl = LEN(a[2]);
@@ -467,7 +404,7 @@ static int stack_from_args(Stack *S, const Arg *a, int mode, long long steps, lo
 
 /* ---------------------------------------------------------------- intersect */
 
-static const ArgSpec INTERSECT_SPECS[] = {
+static const mr_ArgSpec INTERSECT_SPECS[] = {
     {"mode", 'i', NULL, 0, 0}, STACK_SPECS,
     {"s0", 'a', "d", 1, 0}, {"t0", 'a', "d", 1, 0}, {"sd", 'a', "d", 1, 0}, {"td", 'a', "d", 1, 0},
     {"steps", 'i', NULL, 0, 0}, {"refine", 'i', NULL, 0, 0}, {"out", 'a', "d", 1, 1},
@@ -478,9 +415,9 @@ static const ArgSpec INTERSECT_SPECS[] = {
 static PyObject *py_intersect(PyObject *self, PyObject *args)
 {
     (void)self;
-    Arg a[N_INTERSECT];
-    if (parse_args(args, INTERSECT_SPECS, N_INTERSECT, a) != 0) return NULL;
-    const Arg *r = a + 1 + N_STACK_SPECS;
+    mr_Arg a[N_INTERSECT];
+    if (mr_parse_args(args, INTERSECT_SPECS, N_INTERSECT, a) != 0) return NULL;
+    const mr_Arg *r = a + 1 + N_STACK_SPECS;
     Stack S;
     if (stack_from_args(&S, a + 1, (int)a[0].i, r[4].i, r[5].i) != 0) goto fail;
     int64_t n = LEN(r[0]);
@@ -502,10 +439,10 @@ static PyObject *py_intersect(PyObject *self, PyObject *args)
         out[k] = trace(&S, X0, Y0, kx, ky, 0.0);
     }
     Py_END_ALLOW_THREADS
-    release_args(a, N_INTERSECT);
+    mr_release_args(a, N_INTERSECT);
     Py_RETURN_NONE;
 fail:
-    release_args(a, N_INTERSECT);
+    mr_release_args(a, N_INTERSECT);
     return NULL;
 }
 
@@ -613,7 +550,7 @@ static double horizon_at(const float *hz, int64_t h, int64_t w, double s, double
     return out;
 }
 
-static const ArgSpec RENDER_SPECS[] = {
+static const mr_ArgSpec RENDER_SPECS[] = {
     /* the scene: triangle index per pixel, mesh, camera, light */
     {"tri_id", 'a', "i", 2, 0}, {"pos", 'a', "d", 2, 0}, {"eye", 'a', "d", 1, 0},
     {"tris", 'a', "i", 2, 0}, {"uv", 'a', "d", 2, 0}, {"tan", 'a', "d", 2, 0},
@@ -854,8 +791,8 @@ static void render_row(const Scene *P, const Stack *S, int64_t i, double *co)
 static PyObject *py_render(PyObject *self, PyObject *args)
 {
     (void)self;
-    Arg a[N_RENDER];
-    if (parse_args(args, RENDER_SPECS, N_RENDER, a) != 0) return NULL;
+    mr_Arg a[N_RENDER];
+    if (mr_parse_args(args, RENDER_SPECS, N_RENDER, a) != 0) return NULL;
     /* indices into RENDER_SPECS */
     enum { TRI_ID, POS, EYE, TRIS, UV, TAN, BIT, NOR, CAM_R, CAM_U, CAM_F, TANX, TANY, LIGHT, MODE,
            STACK0, SFLAT = STACK0 + N_STACK_SPECS, SOFF, SH, SW, SNLEV, STILE, SWN, SK, SAO, CFLAT,
@@ -990,10 +927,10 @@ static PyObject *py_render(PyObject *self, PyObject *args)
         render_row(&P, &S, i, co);
     }
     Py_END_ALLOW_THREADS
-    release_args(a, N_RENDER);
+    mr_release_args(a, N_RENDER);
     Py_RETURN_NONE;
 fail:
-    release_args(a, N_RENDER);
+    mr_release_args(a, N_RENDER);
     return NULL;
 }
 
