@@ -125,6 +125,26 @@ def test_horizons_of_non_square_maps_are_their_own_lines(shape):
     assert e.max() <= 0.5, (shape, e.max())
 
 
+def test_horizons_at_the_foot_of_a_wall_on_a_non_square_map_match_the_hand_worked_angle():
+    # hand case: a 2:1 map (16 rows, 32 columns), a wall at columns 20-23 (depth 0) on low ground
+    # (depth 1). From a ground texel n columns left of the wall the highest point towards +s is the
+    # wall's near top edge (the ramp before it rises linearly, the top behind it is farther):
+    # tan(e) = S / (n / 32) at 0 degrees, S / (sqrt(2) n / 32) at 45 degrees (the line runs one
+    # tile width in s per tile height in t, so it meets the wall sqrt(2) times farther), and
+    # nothing along the wall (90 degrees)
+    h, w, scale = 16, 32, 0.05
+    d = np.ones((h, w), np.float32)
+    d[:, 20:24] = 0.0
+    b = ao.bake_ao_outputs(d, scale, filtered=False, bent_normal=False)
+    assert b.horizon_azimuths[:3] == pytest.approx((0.0, 45.0, 90.0), abs=1e-9)
+    for c in range(8, 20):
+        n = 20 - c
+        for m, run in ((0, n / w), (1, math.sqrt(2.0) * n / w)):
+            x = scale / run
+            assert np.allclose(b.horizons[:, c, m], x / math.sqrt(1 + x * x), atol=2e-6), (c, m)
+        assert np.all(b.horizons[:, c, 2] == 0.0)
+
+
 def test_horizons_of_maps_with_many_line_offsets_stay_close():
     # 27 x 20: a 45-degree line needs 27 offsets through texel centres, more than
     # FINE_MAX_FAMILIES: one family, each texel on the nearest line (as the AO), within 2 degrees at p99
