@@ -297,6 +297,22 @@ def _extras_section(client, size, lines):
                 "split, plain AO": f"AO {d_plain:g}",
                 "split, + bent normal + horizons": f"AO {d_ao:g}, horizons {d_hz:g}, bent normal {d_bn:.1e}"}[label]
         lines.append(f"| {label} | {wall:.2f} | {cpu:.2f} | {over} | {diff} |")
+    # control: what moving share-sized arrays between the processes costs alone (no bake)
+    share = st["share_bytes"]
+    move = []
+    for _ in range(3):
+        w0, c0 = worker_cpu(), time.process_time()
+        futs = [client.submit(np.ones, share, np.uint8, pure=False, workers=[w]) for w in client.scheduler_info()["workers"]]
+        client.gather(futs)
+        move.append(time.process_time() - c0 + worker_cpu() - w0)
+    extra_local = runs["local, + bent normal + horizons"][2] - runs["local, plain AO"][2]
+    extra_split = runs["split, + bent normal + horizons"][2] - runs["split, plain AO"][2]
+    lines += ["", f"The split's extras cost {extra_split:.2f} s CPU more than its plain bake, the local ones "
+              f"{extra_local:.2f} s. Moving the extras' bytes accounts for about {2 * min(move):.2f} s of the "
+              f"{extra_split - extra_local:.2f} s difference: two tasks that only return {share / mib:.0f} MiB "
+              f"each to this process cost {min(move):.2f} s CPU (client and workers, best of 3), and the split "
+              "moves that much twice (a share to the worker that adds them, the result back); the rest was not "
+              "measured apart (single runs of the split vary by about 0.1 s)."]
     lines += ["", f"Horizons made per task: {st['horizons_by_task']} (at D = {AO_DIRECTIONS} only 0 and 180 "
               "degrees are AO azimuths; the other six are swept once each, by the tasks with the fewest "
               f"sweeps). Transfers: the summed share {st['share_bytes'] / mib:.0f} MiB (AO sums, bent sums, the "
