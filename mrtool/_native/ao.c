@@ -843,11 +843,9 @@ static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
             goto fail;
         }
     }
-    mr_release_args(a, MR_NARGS(SWEEP_BATCH_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(SWEEP_BATCH_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(SWEEP_BATCH_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(SWEEP_BATCH_ARGS), 0);
 }
 
 /* buf[:ny, :nx] = the tile at (y0, x0) of src seen as (h, w): src itself (row stride w), or the
@@ -924,11 +922,9 @@ static PyObject *py_accumulate(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(ACCUMULATE_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(ACCUMULATE_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(ACCUMULATE_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(ACCUMULATE_ARGS), 0);
 }
 
 /* finish(acc, norm, out, nthreads): out = acc / norm as float32 in [0, 1]; acc (h, w) int32. */
@@ -960,11 +956,9 @@ static PyObject *py_finish(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(FINISH_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(FINISH_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(FINISH_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(FINISH_ARGS), 0);
 }
 
 /* lowpass_occluded(ao, out, nthreads): 3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where
@@ -1005,11 +999,9 @@ static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(LOWPASS_OCCLUDED_ARGS), 0);
 }
 
 /* One row of accumulate_bent() for one azimuth: X, Y, Z += its terms of the radii p (AVX2 clone;
@@ -1078,11 +1070,9 @@ static PyObject *py_accumulate_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(ACCUMULATE_BENT_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(ACCUMULATE_BENT_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(ACCUMULATE_BENT_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(ACCUMULATE_BENT_ARGS), 0);
 }
 
 /* finish_bent(acc, out, nthreads): out (h, w, 3) float32 = the unit vector along acc (3, h, w)
@@ -1127,11 +1117,9 @@ static PyObject *py_finish_bent(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(FINISH_BENT_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(FINISH_BENT_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(FINISH_BENT_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(FINISH_BENT_ARGS), 0);
 }
 
 /* horizon_sines(src, t, out, nthreads): out (h, w) float32 = sin(elevation) = sqrt(1 - r^2) (in
@@ -1176,11 +1164,9 @@ static PyObject *py_horizon_sines(PyObject *self, PyObject *args)
         }
         Py_END_ALLOW_THREADS
     }
-    mr_release_args(a, MR_NARGS(HORIZON_SINES_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(HORIZON_SINES_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(HORIZON_SINES_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(HORIZON_SINES_ARGS), 0);
 }
 
 static PyMethodDef methods[] = {

@@ -79,6 +79,14 @@ static inline void mr_release_args(mr_Arg *a, int n)
         }
 }
 
+/* A wrapper's way out: release its arguments, then None (ok) or NULL (the error already set). */
+static inline PyObject *mr_return(mr_Arg *a, int n, int ok)
+{
+    mr_release_args(a, n);
+    if (ok) Py_RETURN_NONE;
+    return NULL;
+}
+
 static int mr_parse_args(PyObject *args, const mr_ArgSpec *spec, int n, mr_Arg *out)
 {
     if (!PyTuple_Check(args) || PyTuple_GET_SIZE(args) != n) {

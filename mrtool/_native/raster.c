@@ -136,11 +136,9 @@ static PyObject *py_raster(PyObject *self, PyObject *args)
                        (int32_t)f, tol, h, w, tri_id, zbuf);
     }
     Py_END_ALLOW_THREADS
-    mr_release_args(a, MR_NARGS(RASTER_ARGS));
-    Py_RETURN_NONE;
+    return mr_return(a, MR_NARGS(RASTER_ARGS), 1);
 fail:
-    mr_release_args(a, MR_NARGS(RASTER_ARGS));
-    return NULL;
+    return mr_return(a, MR_NARGS(RASTER_ARGS), 0);
 }
 
 static PyMethodDef methods[] = {

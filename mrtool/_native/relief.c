@@ -439,11 +439,9 @@ static PyObject *py_intersect(PyObject *self, PyObject *args)
         out[k] = trace(&S, X0, Y0, kx, ky, 0.0);
     }
     Py_END_ALLOW_THREADS
-    mr_release_args(a, N_INTERSECT);
-    Py_RETURN_NONE;
+    return mr_return(a, N_INTERSECT, 1);
 fail:
-    mr_release_args(a, N_INTERSECT);
-    return NULL;
+    return mr_return(a, N_INTERSECT, 0);
 }
 
 /* ---------------------------------------------------------------- render */
@@ -927,11 +925,9 @@ static PyObject *py_render(PyObject *self, PyObject *args)
         render_row(&P, &S, i, co);
     }
     Py_END_ALLOW_THREADS
-    mr_release_args(a, N_RENDER);
-    Py_RETURN_NONE;
+    return mr_return(a, N_RENDER, 1);
 fail:
-    mr_release_args(a, N_RENDER);
-    return NULL;
+    return mr_return(a, N_RENDER, 0);
 }
 
 static PyObject *py_openmp(PyObject *self, PyObject *unused)
