@@ -67,6 +67,20 @@ def run_rows(cases, quick=False) -> list[str]:
               "(the last two rows) on sloped lines swept fine: every line offset through texel centres, the row "
               "crossings and the cell pieces' inner points (docs/ao.md, Horizon maps).", ""]
 
+    # --horizon-azimuths swept: the AO's own lines, each texel on the nearest (cheap, not exact)
+    swept = []
+    for name, group, d, s in pick[:len(pick) - 2]:
+        if group != "edges":
+            continue
+        b = ao.bake_ao_outputs(d, s, filtered=False, bent_normal=False, horizon_azimuths="swept")
+        he = naive.naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
+        eh = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - he))
+        swept.append((name.rsplit(' ', 1)[0], float(eh.mean()), float(np.percentile(eh, 99)), float(eh.max())))
+    lines += ["`--horizon-azimuths swept` (the AO's own azimuths nearest to the compass, copied from its sweep, "
+              "where each texel takes the horizon of the line nearest it, up to half a row away) on the rough maps, "
+              "mean / p99 / max degrees: " + "; ".join(f"{n} {m:.2f} / {p:.2f} / {x:.2f}" for n, m, p, x in swept)
+              + ". Cheap, but not within the 0.5-degree target.", ""]
+
     flat = ao.bake_ao_outputs(np.zeros((64, 48), np.float32), 0.1)
     exact = (bool(np.all(flat.bent_normal == np.array([0, 0, 1], np.float32))) and bool(np.all(flat.horizons == 0))
              and bool(np.all(curvature.curvature(np.zeros((64, 48)), 0.1) == 0.5)))

@@ -41,9 +41,10 @@ from .options import (
                    "(PNG, TIFF).")
 @click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(("compass", "swept")), default="compass",
               show_default=True,
-              help="compass: exactly 0, 45, ... 315 degrees (at D = 50 six of them cost an extra sweep each); swept: "
-                   "the bake's own azimuths nearest to them (no extra cost; up to half a direction step off, "
-                   "recorded in the file).")
+              help="compass: exactly 0, 45, ... 315 degrees, every texel within 0.5 degrees of the exact horizon "
+                   "(at D = 50 six of them cost an extra sweep each); swept: the bake's own azimuths nearest to "
+                   "them, copied from its sweep (no extra cost; up to half a direction step off, recorded in the "
+                   "file; single texels several degrees off, docs/ao.md).")
 @green_option
 @click.option("--curvature", default=None, metavar="FILE",
               help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
