@@ -141,9 +141,11 @@ def _accumulate_bent(ax, ay, az, coef, src, slots):
                               _threads_for(ax.size))
 
 
-def _finish_bent(acc, out):
-    """out (h, w, 3) float32 = unit vectors along the sums acc (3, h, w); (0, 0, 1) where all are 0."""
-    _native().finish_bent(acc, out, _threads_for(out.shape[0] * out.shape[1]))
+def _finish_bent(acc, out, acct=None):
+    """out (h, w, 3) float32 = unit vectors along the sums acc (3, h, w), plus acct (3, w, h) read
+    transposed when given (the transposed frame's sums, added in float32); (0, 0, 1) where all are 0."""
+    _native().finish_bent(acc, acc if acct is None else acct, acct is not None, out,
+                          _threads_for(out.shape[0] * out.shape[1]))
 
 
 def _horizon_sines(src, transposed, out):
@@ -691,8 +693,12 @@ class _Extras:
         return np.ascontiguousarray(acc)
 
     def bent_normal(self):
+        # the two frames' sums are added inside the kernel (tiled), not through a transposed copy
         out = np.empty((self.h, self.w, 3), np.float32)
-        _finish_bent(self.bent_sums(), out)
+        acc = self.acc.get(False)
+        if acc is None:
+            acc = np.zeros((3, self.h, self.w), np.float32)
+        _finish_bent(acc, out, self.acc.get(True))
         return out
 
 

@@ -1075,48 +1075,67 @@ fail:
     return mr_return(a, MR_NARGS(ACCUMULATE_BENT_ARGS), 0);
 }
 
-/* finish_bent(acc, out, nthreads): out (h, w, 3) float32 = the unit vector along acc (3, h, w)
- * float32 (the sums of accumulate_bent), in float64; z >= 0 by construction; a texel whose sums
- * are all 0 (every horizon at the zenith) gets (0, 0, 1). */
+/* finish_bent(acc, acct, has_t, out, nthreads): out (h, w, 3) float32 = the unit vector along the
+ * bent normal's sums (accumulate_bent), in float64: acc (3, h, w) float32, plus, when has_t, the
+ * sums of the azimuths swept in the transposed frame, acct (3, w, h), read transposed in tiles and
+ * added in float32 first (as numpy's acc + acct.transpose would). z >= 0 by construction; a texel
+ * whose sums are all 0 (every horizon at the zenith) gets (0, 0, 1). */
 static const mr_ArgSpec FINISH_BENT_ARGS[] = {
-    {"acc", 'a', "f", 3, 0}, {"out", 'a', "f", 3, 1}, {"nthreads", 'i', NULL, 0, 0},
+    {"acc", 'a', "f", 3, 0}, {"acct", 'a', "f", 3, 0}, {"has_t", 'p', NULL, 0, 0},
+    {"out", 'a', "f", 3, 1}, {"nthreads", 'i', NULL, 0, 0},
 };
+enum { FB_ACC, FB_ACCT, FB_HAS_T, FB_OUT, FB_NTHREADS };
+
 static PyObject *py_finish_bent(PyObject *self, PyObject *args)
 {
     mr_Arg a[MR_NARGS(FINISH_BENT_ARGS)];
     if (mr_parse_args(args, FINISH_BENT_ARGS, MR_NARGS(FINISH_BENT_ARGS), a) != 0) return NULL;
-    const int nthreads = (int)a[2].i;
-    {
-        const i64 h = a[0].view.shape[1], w = a[0].view.shape[2];
-        if (a[0].view.shape[0] != 3 || a[1].view.shape[0] != h || a[1].view.shape[1] != w || a[1].view.shape[2] != 3) {
-            PyErr_SetString(PyExc_ValueError, "finish_bent: shapes disagree");
-            goto fail;
-        }
-        const float *acc = a[0].view.buf;
-        float *out = a[1].view.buf;
-        const i64 hw = h * w;
-        Py_BEGIN_ALLOW_THREADS
-        MR_OMP_FOR(nthreads)
-        for (i64 y = 0; y < h; y++) {
-            for (i64 x = 0; x < w; x++) {
-                const i64 i = y * w + x;
-                const double bx = acc[i], by = acc[hw + i];
-                const double bz = acc[2 * hw + i] > 0.0f ? (double)acc[2 * hw + i] : 0.0;
-                const double n = sqrt(bx * bx + by * by + bz * bz);
-                float *o = out + 3 * i;
-                if (n > 0.0) {
-                    o[0] = (float)(bx / n);
-                    o[1] = (float)(by / n);
-                    o[2] = (float)(bz / n);
-                } else {
-                    o[0] = 0.0f;
-                    o[1] = 0.0f;
-                    o[2] = 1.0f;
+    const int nthreads = (int)a[FB_NTHREADS].i, has_t = (int)a[FB_HAS_T].i;
+    const Py_buffer *va = &a[FB_ACC].view, *vt = &a[FB_ACCT].view, *vo = &a[FB_OUT].view;
+    const i64 h = va->shape[1], w = va->shape[2];
+    if (va->shape[0] != 3 || vo->shape[0] != h || vo->shape[1] != w || vo->shape[2] != 3 ||
+        (has_t && (vt->shape[0] != 3 || vt->shape[1] != w || vt->shape[2] != h))) {
+        PyErr_SetString(PyExc_ValueError, "finish_bent: shapes disagree");
+        goto fail;
+    }
+    const float *acc = va->buf, *acct = vt->buf;
+    float *out = vo->buf;
+    const i64 hw = h * w, nty = (h + ACC_TILE - 1) / ACC_TILE;
+    Py_BEGIN_ALLOW_THREADS
+    MR_OMP_FOR(nthreads)
+    for (i64 ty = 0; ty < nty; ty++) {
+        float bt[3][ACC_TILE * ACC_TILE];
+        const i64 y0 = ty * ACC_TILE, ny = imin(ACC_TILE, h - y0);
+        for (i64 x0 = 0; x0 < w; x0 += ACC_TILE) {
+            const i64 nx = imin(ACC_TILE, w - x0);
+            if (has_t)
+                for (int c = 0; c < 3; c++) tile(acct + c * hw, 1, h, w, y0, x0, ny, nx, bt[c]);
+            for (i64 j = 0; j < ny; j++) {
+                for (i64 ii = 0; ii < nx; ii++) {
+                    const i64 i = (y0 + j) * w + x0 + ii, k = j * ACC_TILE + ii;
+                    float sx = acc[i], sy = acc[hw + i], sz = acc[2 * hw + i];
+                    if (has_t) {
+                        sx += bt[0][k];
+                        sy += bt[1][k];
+                        sz += bt[2][k];
+                    }
+                    const double bx = sx, by = sy, bz = sz > 0.0f ? (double)sz : 0.0;
+                    const double n = sqrt(bx * bx + by * by + bz * bz);
+                    float *o = out + 3 * i;
+                    if (n > 0.0) {
+                        o[0] = (float)(bx / n);
+                        o[1] = (float)(by / n);
+                        o[2] = (float)(bz / n);
+                    } else {
+                        o[0] = 0.0f;
+                        o[1] = 0.0f;
+                        o[2] = 1.0f;
+                    }
                 }
             }
         }
-        Py_END_ALLOW_THREADS
     }
+    Py_END_ALLOW_THREADS
     return mr_return(a, MR_NARGS(FINISH_BENT_ARGS), 1);
 fail:
     return mr_return(a, MR_NARGS(FINISH_BENT_ARGS), 0);
