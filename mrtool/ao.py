@@ -292,6 +292,23 @@ def _batch_size(h, w):
     return max(nthreads, min(4 * nthreads, cap))
 
 
+#: A fine sweep (the horizon maps' sloped lines) runs every line offset through texel centres, w /
+#: gcd(k, w) of them (2 on a 2:1 map, 3 on 3:2, 4 on 4:1), each a whole sweep: up to this many, or
+#: more while offsets x texels stays within FINE_MAX_TEXEL_SWEEPS (a thin strip, 64 x 2, needs 32 of
+#: 128 texels). Beyond both (16:9 at 1920 x 1080 would need 16), one family, each texel on the
+#: nearest line (docs/ao.md, Horizon maps).
+FINE_MAX_FAMILIES = 8
+FINE_MAX_TEXEL_SWEEPS = 8 << 20
+
+
+def _fine_families(k, w, h):
+    """Line offsets a fine sweep of k rows per w steps runs on an (h, w) frame (1: one family)."""
+    if k == 0 or abs(k) == w:
+        return 1
+    q = w // math.gcd(k, w)
+    return q if q <= FINE_MAX_FAMILIES or q * h * w <= FINE_MAX_TEXEL_SWEEPS else 1
+
+
 def _radii(frames, scratch, items, near, nearest, pool, fine=False):
     """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
     into pool[slot] ((h, w) in that frame).  fine: sloped lines also read what lies between their
@@ -320,7 +337,7 @@ def _radii(frames, scratch, items, near, nearest, pool, fine=False):
     inv = np.array([a.inv_len for a, _ in items], np.float64)
     slots = np.array([slot for _, slot in items], np.int64)
     Pzs, bufs = scratch[items[0][0].frame]
-    fines = np.full(nb, bool(fine), np.bool_)
+    fines = np.array([_fine_families(a.k, w, h) if fine else 0 for a, _ in items], np.int64)
     _sweep_batch(Ap, h, w, pad, ks, flips, fines, near, nearest, st_t, st_c, st_r, st_fx, st_fy, st_n, inv, STACK_START,
                  LINE_ORDER, Pzs, bufs, slots, pool)
 

@@ -145,14 +145,24 @@ def test_horizons_at_the_foot_of_a_wall_on_a_non_square_map_match_the_hand_worke
         assert np.all(b.horizons[:, c, 2] == 0.0)
 
 
-def test_horizons_of_maps_with_many_line_offsets_stay_close():
-    # 27 x 20: a 45-degree line needs 27 offsets through texel centres, more than
-    # FINE_MAX_FAMILIES: one family, each texel on the nearest line (as the AO), within 2 degrees at p99
+def test_horizons_of_maps_with_many_line_offsets(monkeypatch):
+    # 27 x 20: a 45-degree line needs 27 offsets through texel centres, more than FINE_MAX_FAMILIES,
+    # but the map is small (27 x 540 texel sweeps), so all run and every texel is exact; over the
+    # budget, one family, each texel on the nearest line (as the AO), held to mean 0.5 and p99 2
     d = _stretched("noise", 20, 27)
-    b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
-    ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
-    e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+
+    def errors():
+        b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
+        ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
+        return np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+
+    assert ao._fine_families(-20, 27, 20) == 27
+    assert errors().max() <= 0.5
+    monkeypatch.setattr(ao, "FINE_MAX_TEXEL_SWEEPS", 0)
+    assert ao._fine_families(-20, 27, 20) == 1
+    e = errors()
     assert e.mean() <= 0.5 and np.percentile(e, 99) <= 2.0, (e.mean(), np.percentile(e, 99))
+    assert e.max() > 0.5  # the fallback is what the budget trades away
 
 
 def test_horizon_azimuths_are_the_eight_compass_directions():

@@ -224,9 +224,6 @@ static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, 
     return *a + *d - *b - *c < 0.0;
 }
 
-/* Most line offsets a fine sweep runs (mrtool.ao, _radii: 2 on a 2:1 map, 4 on a 4:1, 3 on a 3:2). */
-#define FINE_MAX_FAMILIES 8
-
 /* Most points step_points() finds between two steps: two cell pieces' peaks and quarter points,
  * and the row crossing between them. */
 #define STEP_POINTS 9
@@ -719,14 +716,13 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
     if (!flm || !fr || !rbest || !tq) { free(flm); free(fr); free(rbest); free(tq); return 0; }
     i64 *rnm = flm + w, *rot = flm + 2 * w, *rarg = flm + 3 * w;
     /* diagonal lines (|k| = w) push their cells' peaks too, and fine sweeps of other sloped lines
-     * what lies between their steps: sweep_direct() does that. A fine sweep also runs every offset
-     * of its lines that passes through texel centres (w / gcd(k, w) of them, up to
-     * FINE_MAX_FAMILIES), each writing only the texels on its lines, so that no texel takes the
-     * horizon of a line up to half a row beside it; with more, one family, each texel on the
-     * nearest line, as the AO's sweeps. */
+     * what lies between their steps: sweep_direct() does that. fines[b] > 1 (mrtool.ao decides,
+     * _fine_families): run every offset of the lines that passes through texel centres, w / gcd(k,
+     * w) of them, each writing only the texels on its lines, so that no texel takes the horizon of a
+     * line up to half a row beside it; 1: one family, each texel on the nearest line. */
     const int fine = B->fines[b] != 0 && k != 0 && k != w && k != -w && h > 1 && w > 1;
     const i64 gkw = fine ? gcd64(k, w) : w;
-    const i64 families = fine && w / gkw <= FINE_MAX_FAMILIES ? w / gkw : 1;
+    const i64 families = fine && B->fines[b] == w / gkw ? w / gkw : 1;
     int ok = 0;
     for (i64 fam = 0; fam < families; fam++) {
         line_tables(h, w, k, fam * gkw, B->nearest, flm, fr, rnm);
@@ -766,8 +762,9 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
  *             inv_lens, cap0, line_order, Pzs, bufs, slots, out, nthreads)
  *
  * cos(horizon elevation) for nb = len(ks) azimuths of one frame, in parallel. Ap: padded heights
- * (h + 2 pad, w + 2 pad) float32. ks, flips, fines, st_n, slots: int32 (nb,) (fines: sweep that
- * azimuth's sloped lines with what lies between their steps, step_points()); st_*: (nb, nmax) stencils
+ * (h + 2 pad, w + 2 pad) float32. ks, flips, fines, st_n, slots: int32 (nb,) (fines: 0, or sweep that
+ * azimuth's sloped lines with what lies between their steps, step_points(), over fines line offsets:
+ * w / gcd(k, w) of them, else one); st_*: (nb, nmax) stencils
  * (st_c, st_r int32, the others float64), st_n their lengths; inv_lens: float64 (nb,) 1 / the
  * texture-space length of one step. cap0: the hull stack's first size. line_order: use
  * sweep_sheared() where the map is wide enough (same result, faster from 512 up); it needs one
