@@ -42,7 +42,6 @@ IN_CHANNELS = 5
 #: Sets are compared at this size (the corpus's 256 folder).
 SIZE = 256
 CHECKPOINT = os.path.join(HERE, "derive_net", "checkpoint.pt")
-LOG = os.path.join(HERE, "derive_net", "training_log.json")
 
 
 def features(photos, classical):
@@ -194,6 +193,13 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
     rv = score_net(net, Xva, Hva)
     best = float(rv.mean())
     log(f"start: validate mean r {best:.4f} (classical {va['r_classical'].mean():.4f})")
+    os.makedirs(os.path.dirname(os.path.abspath(checkpoint)), exist_ok=True)
+
+    def save(path):
+        torch.save({"weights": net.state_dict(), "widths": WIDTHS, "history": history}, path)
+
+    if not os.path.exists(checkpoint):  # the starting state is the best so far
+        save(checkpoint)
     t0, epoch = time.time(), len(history)
     while time.time() - t0 < minutes * 60:
         order = rng.permutation(len(Xtr))
@@ -217,15 +223,13 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
         log(json.dumps(rec))
         # the checkpoint is the best state on validation so far (where --resume goes on from);
         # the last epoch's state is kept beside it
-        os.makedirs(os.path.dirname(checkpoint), exist_ok=True)
-        torch.save({"weights": net.state_dict(), "widths": WIDTHS, "history": history},
-                   checkpoint.replace(".pt", "_last.pt"))
-        if rv.mean() > best or not os.path.exists(checkpoint):
-            best = max(best, float(rv.mean()))
-            torch.save({"weights": net.state_dict(), "widths": WIDTHS, "history": history}, checkpoint)
+        save(checkpoint.replace(".pt", "_last.pt"))
+        if rv.mean() > best:
+            best = float(rv.mean())
+            save(checkpoint)
         for g in opt.param_groups:  # linear decay to a tenth over the run
             g["lr"] = lr * max(0.1, 1 - (time.time() - t0) / (minutes * 60))
-    with open(LOG, "w") as f:
+    with open(os.path.join(os.path.dirname(os.path.abspath(checkpoint)), "training_log.json"), "w") as f:
         json.dump(history, f, indent=1)
     return best
 
