@@ -230,14 +230,17 @@ static inline int diag_corners(const Frame *F, i64 row, i64 col, i64 s, i64 dx, 
 
 /* The points of one concave cell piece [ta, tb] (the surface is z(t) = K0 + L1 t + Q t^2 along the
  * line there, Q < 0): its peak when inside and its quarter points, farthest first, appended to t, z
- * at n; returns the new n. */
-static inline int piece_points(double K0, double L1, double Q, double ta, double tb, double *t, double *z, int n)
+ * at n; returns the new n. *peak (when not NULL): the peak's index, or -1. */
+static inline int piece_points(double K0, double L1, double Q, double ta, double tb, double *t, double *z, int n,
+                               int *peak)
 {
     const double tp = -L1 / (2.0 * Q);
     int peaked = !(tp > ta && tp < tb);
+    if (peak) *peak = -1;
     for (int j = 3; j >= 1; j--) {
         const double tj = ta + (tb - ta) * (0.25 * j);
         if (!peaked && tp >= tj) {
+            if (peak) *peak = n;
             t[n] = tp;
             z[n++] = K0 + (L1 + Q * tp) * tp;
             peaked = 1;
@@ -246,10 +249,25 @@ static inline int piece_points(double K0, double L1, double Q, double ta, double
         z[n++] = K0 + (L1 + Q * tj) * tj;
     }
     if (!peaked) {
+        if (peak) *peak = n;
         t[n] = tp;
         z[n++] = K0 + (L1 + Q * tp) * tp;
     }
     return n;
+}
+
+/* Push the points (q + t[i], z[i]) for i from `from` on (farthest first). start: the sweep begins
+ * at point `from`, the line's highest, so the points after it at the same t or beyond are skipped
+ * (nothing beyond the highest point matters). Returns the new top, or -1 (stack full). */
+static inline i64 push_points(double *sx, double *sz, i64 cap, i64 top, double q, const double *t, const double *z,
+                              int n, int from, int start)
+{
+    for (int i = from; i < n; i++) {
+        if (start && i > from && !(t[i] < t[from])) continue;
+        top = push(sx, sz, cap, top, q + t[i], z[i]);
+        if (top < 0) return -1;
+    }
+    return top;
 }
 
 /* The cell piece of a line in rows (ra, ra + 1), columns (col, c1), where the row fraction is
@@ -264,7 +282,7 @@ static inline int cell_piece(const Frame *F, i64 ra, i64 col, i64 c1, double va,
     const double X = z00 - z10 - z01 + z11, Q = X * kw;
     if (!(Q < 0.0)) return n;
     const double K0 = z00 + (z01 - z00) * va, L1 = (z10 - z00) + (z01 - z00) * kw + X * va;
-    return piece_points(K0, L1, Q, ta, tb, t, z, n);
+    return piece_points(K0, L1, Q, ta, tb, t, z, n, NULL);
 }
 
 /* The bilinear surface strictly between the line points of one step and the next on a line of kw
@@ -393,40 +411,23 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
             /* a concave cell between q and q + 1 (pushed last time round): its peak and three
              * points inside, farthest first (at the start, when the peak is the line's highest
              * point, only the peak and what lies before it) */
+            /* the points between q and q + 1 (pushed last time round), farthest first: a diagonal
+             * line's concave cell (its peak and quarter points), or a fine sloped line's
+             * step_points; at the start, when M is one of them, only M and what lies before it */
             if (diag && (it > 0 || Mpeak)) {
                 double ca, cb, cc_, cd_;
                 if (diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_)) {
                     const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
-                    const double tp = -B1 / (2.0 * A2);
-                    const int haspeak = tp > 0.0 && tp < 1.0;
-                    const double tlim = it > 0 ? 1.0 : tp; /* at the start: nothing beyond the peak */
-                    int peaked = !haspeak;
-                    for (int j = 3; j >= 1; j--) {
-                        const double tj = 0.25 * j;
-                        if (!peaked && tp >= tj) {
-                            top = push(sx, sz, cap, top, (double)q + tp, ca + (B1 + A2 * tp) * tp);
-                            if (top < 0) return 0;
-                            peaked = 1;
-                        }
-                        if (tj < tlim) {
-                            top = push(sx, sz, cap, top, (double)q + tj, ca + (B1 + A2 * tj) * tj);
-                            if (top < 0) return 0;
-                        }
-                    }
-                    if (!peaked) {
-                        top = push(sx, sz, cap, top, (double)q + tp, ca + (B1 + A2 * tp) * tp);
-                        if (top < 0) return 0;
-                    }
-                }
-            }
-            /* a sloped line's points between q and q + 1, farthest first (at the start, when M is
-             * one of them, only M and what lies before it) */
-            if (general && (it > 0 || Mpeak)) {
-                const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
-                for (int i = it > 0 ? 0 : Mi; i < n; i++) {
-                    top = push(sx, sz, cap, top, (double)q + st[i], sz_[i]);
+                    int pk;
+                    const int n = piece_points(ca, B1, A2, 0.0, 1.0, st, sz_, 0, &pk);
+                    top = push_points(sx, sz, cap, top, (double)q, st, sz_, n, it > 0 ? 0 : pk, it == 0);
                     if (top < 0) return 0;
                 }
+            }
+            if (general && (it > 0 || Mpeak)) {
+                const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
+                top = push_points(sx, sz, cap, top, (double)q, st, sz_, n, it > 0 ? 0 : Mi, it == 0);
+                if (top < 0) return 0;
             }
             top = push(sx, sz, cap, top, (double)q, z);
             if (top < 0) return 0;
