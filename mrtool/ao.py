@@ -554,6 +554,17 @@ def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True,
     return finish_ao(part, filtered=filtered)
 
 
+def _unit_values(x, holds, values):
+    """x as float64, refused unless finite and in [0, 1] (the AO and horizon encodings); holds /
+    values name it in the two messages ("AO holds NaN/Inf values", "AO values must be in ...")."""
+    a = np.asarray(x, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise UsageError(f"{holds} NaN/Inf values")
+    if a.size and (a.min() < 0.0 or a.max() > 1.0):
+        raise UsageError(f"{values} must be in [0, 1], got [{a.min():.6g}, {a.max():.6g}]")
+    return a
+
+
 def rescale_ao(ao, k):
     """Update AO baked at one depth scale for depth scaled by ``k`` (paper Eq. 6).
 
@@ -563,11 +574,7 @@ def rescale_ao(ao, k):
     everywhere (no relief).  Returns float32 of ao's shape, in [0, 1].
     """
     kk = _nonnegative(k, "scale")
-    a = np.asarray(ao, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise UsageError("AO holds NaN/Inf values")
-    if a.size and (a.min() < 0.0 or a.max() > 1.0):
-        raise UsageError(f"AO values must be in [0, 1], got [{a.min():.6g}, {a.max():.6g}]")
+    a = _unit_values(ao, "AO holds", "AO values")
     den = kk * kk * (1.0 - a) + a
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
@@ -857,11 +864,7 @@ def rescale_horizons(sines, k):
     of the input's shape.
     """
     kk = _nonnegative(k, "scale")
-    s = np.asarray(sines, dtype=np.float64)
-    if not np.all(np.isfinite(s)):
-        raise UsageError("horizon sines hold NaN/Inf values")
-    if s.size and (s.min() < 0.0 or s.max() > 1.0):
-        raise UsageError(f"horizon sines must be in [0, 1], got [{s.min():.6g}, {s.max():.6g}]")
+    s = _unit_values(sines, "horizon sines hold", "horizon sines")
     den = np.sqrt(np.maximum(1.0 - s * s + kk * kk * s * s, 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(den > 0.0, kk * s / np.where(den > 0.0, den, 1.0), 0.0)
