@@ -64,6 +64,7 @@ def split_data(root, split):
     import numpy as np
 
     from mrtool import derive as dv
+    from mrtool.bench.derive import pearson
 
     recs = [r for r in corpus.read_manifest()["sets"] if r["split"] == split]
     key = hashlib.sha256(json.dumps([(r["name"], r["sha256_256"]) for r in recs]).encode()).hexdigest()[:12]
@@ -79,8 +80,8 @@ def split_data(root, split):
         P.append(p8)
         H.append(height.astype(np.float32))
         C.append(c.astype(np.float32))
-        rc.append(pearson_np(c, height))
-        rg.append(pearson_np(grey, height))
+        rc.append(pearson(c, height))
+        rg.append(pearson(grey, height))
         names.append(rec["name"])
         groups.append(rec["group"])
     out = {"P": np.stack(P), "H": np.stack(H).astype(np.float16), "C": np.stack(C).astype(np.float16),
@@ -88,15 +89,6 @@ def split_data(root, split):
     os.makedirs(os.path.dirname(path), exist_ok=True)
     np.savez(path, **out)
     return out
-
-
-def pearson_np(a, b):
-    import numpy as np
-
-    a = a.astype(np.float64).ravel() - a.mean()
-    b = b.astype(np.float64).ravel() - b.mean()
-    den = float(np.sqrt((a @ a) * (b @ b)))
-    return float(a @ b) / den if den > 0 else 0.0
 
 
 def build_net():
