@@ -48,9 +48,10 @@ def features(photos, classical):
     """(N, 5, S, S) float32 net input from uint8 photos (N, S, S, 3) and classical heights (N, S, S)."""
     import numpy as np
 
+    from mrtool import derive as dv
+
     p = photos.astype(np.float32) / 255.0
-    lin = np.where(p <= 0.04045, p / 12.92, ((p + 0.055) / 1.055) ** 2.4)
-    y = lin @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    y = dv.srgb_to_linear(p) @ np.array(dv.REC709_LUMA, np.float32)
     x = np.concatenate([p.transpose(0, 3, 1, 2), np.log(y + 1 / 256)[:, None], classical.astype(np.float32)[:, None]], 1)
     m = x.mean(axis=(2, 3), keepdims=True)
     s = x.std(axis=(2, 3), keepdims=True)
