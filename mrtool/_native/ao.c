@@ -104,11 +104,10 @@ static inline float line_height(const Frame *F, i64 row0, double f, i64 cc)
     return (float)((1.0 - f) * (double)A_row(F, row0)[cc] + f * (double)A_row(F, row1)[cc]);
 }
 
-/* Push the point (q, z) onto the upper convex hull sx, sz [0..top] of the points ahead (Andrew's
- * chain, right to left: first drop the top while it lies on or below q -> next). Returns the new
- * top, or -1 when the stack (cap entries) is full: the caller redoes the azimuth with a larger
- * one. Positions are whole numbers held in doubles (exact). */
-static inline i64 push(double *sx, double *sz, i64 cap, i64 top, double q, double z)
+/* Where the point (q, z) joins the upper convex hull sx, sz [0..top] of the points ahead (Andrew's
+ * chain, right to left: drop the top while it lies on or below q -> next): the index of the hull
+ * point it sees tangent, which stays; nothing is written. */
+static inline i64 attach(const double *sx, const double *sz, i64 top, double q, double z)
 {
     while (top >= 1) {
         if ((sz[top] - z) * (sx[top - 1] - q) <= (sz[top - 1] - z) * (sx[top] - q))
@@ -116,7 +115,15 @@ static inline i64 push(double *sx, double *sz, i64 cap, i64 top, double q, doubl
         else
             break;
     }
-    top++;
+    return top;
+}
+
+/* Push the point (q, z) onto that hull (dropping what attach() drops). Returns the new top, or -1
+ * when the stack (cap entries) is full: the caller redoes the azimuth with a larger one. Positions
+ * are whole numbers held in doubles (exact). */
+static inline i64 push(double *sx, double *sz, i64 cap, i64 top, double q, double z)
+{
+    top = attach(sx, sz, top, q, z) + 1;
     if (top == cap) return -1;
     sx[top] = q;
     sz[top] = z;
@@ -418,6 +425,23 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
                 double ca, cb, cc_, cd_;
                 if (diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_)) {
                     const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
+                    if (it > 0) {
+                        /* The texel q (height ca = z) will join the hull at the point H it sees
+                         * tangent, slope m per step. The cell's parabola rises above that line
+                         * somewhere in (0, 1) only if its slope at t = 0+, B1, beats m (z(t) - a
+                         * = (B1 + A2 t) t with A2 < 0). When it does not (by more than rounding),
+                         * every point of the cell would be pushed and popped again by q: skip
+                         * them and push q (the same hull). */
+                        const i64 ta = attach(sx, sz, top, (double)q, z);
+                        const double run = sx[ta] - (double)q, rise = sz[ta] - z;
+                        if (B1 * run < rise - 1e-9 * (fabs(rise) + fabs(B1) * run)) {
+                            top = ta + 1;
+                            if (top == cap) return 0;
+                            sx[top] = (double)q;
+                            sz[top] = z;
+                            goto observe;
+                        }
+                    }
                     int pk;
                     const int n = piece_points(ca, B1, A2, 0.0, 1.0, st, sz_, 0, &pk);
                     top = push_points(sx, sz, cap, top, (double)q, st, sz_, n, it > 0 ? 0 : pk, it == 0);
@@ -431,6 +455,7 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
             }
             top = push(sx, sz, cap, top, (double)q, z);
             if (top < 0) return 0;
+        observe:;
             /* the texel that observes at P = q - kfar (column pc, line row pr) */
             i64 j = pr + rnm[pc];
             if (j >= h) j -= h;
