@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mrtool.errors import UsageError
+from mrtool.errors import UsageError, check_number
 from mrtool.maps import check_depth_scale
 
 #: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
@@ -168,16 +168,6 @@ def check_depth(depth):
             f"depth holds {int((~finite).sum())} NaN/Inf values, first at row {bad[0]}, col {bad[1]}"
         )
     return d
-
-
-def _nonnegative(value, what, hint=""):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{what} must be a number >= 0, got {value!r}") from None
-    if not math.isfinite(v) or v < 0:
-        raise UsageError(f"{what} must be a finite number >= 0{hint}, got {value!r}")
-    return v
 
 
 def _check_directions(directions):
@@ -573,7 +563,7 @@ def rescale_ao(ao, k):
     new_depth_scale / old_depth_scale >= 0.  AO = 1 stays 1; k = 0 gives 1
     everywhere (no relief).  Returns float32 of ao's shape, in [0, 1].
     """
-    kk = _nonnegative(k, "scale")
+    kk = check_number(k, "scale", low=0.0)
     a = _unit_values(ao, "AO holds", "AO values")
     den = kk * kk * (1.0 - a) + a
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -863,7 +853,7 @@ def rescale_horizons(sines, k):
     k >= 0.  0 stays 0 (an open horizon), 1 stays 1 for k > 0; k = 0 gives 0.  Returns float32
     of the input's shape.
     """
-    kk = _nonnegative(k, "scale")
+    kk = check_number(k, "scale", low=0.0)
     s = _unit_values(sines, "horizon sines hold", "horizon sines")
     den = np.sqrt(np.maximum(1.0 - s * s + kk * kk * s * s, 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):

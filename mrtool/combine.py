@@ -31,10 +31,9 @@ How layers combine (docs/combine.md explains the choices):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-from mrtool.errors import InputError, UsageError
+from mrtool.errors import InputError, UsageError, check_number
 from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
@@ -61,17 +60,6 @@ def is_whole(tile: float) -> bool:
     return abs(tile - round(tile)) <= WHOLE_TILE_TOL
 
 
-def _check_number(value, what: str, *, positive: bool) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{what} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (positive and v == 0):
-        need = "> 0" if positive else ">= 0"
-        raise UsageError(f"{what} must be a finite number {need}, got {value!r}")
-    return v
-
-
 def validate_layer(layer: Layer) -> None:
     """Raise InputError / UsageError naming the layer when its arrays or numbers are unusable."""
     import numpy as np
@@ -79,9 +67,9 @@ def validate_layer(layer: Layer) -> None:
     from mrtool.maps import check_depth_scale
 
     name = layer.name
-    _check_number(layer.wn, f"{name}: normal weight wn", positive=False)
-    _check_number(layer.wd, f"{name}: depth weight wd", positive=False)
-    _check_number(layer.tile, f"{name}: tile factor", positive=True)
+    check_number(layer.wn, f"{name}: normal weight wn", low=0.0)
+    check_number(layer.wd, f"{name}: depth weight wd", low=0.0)
+    check_number(layer.tile, f"{name}: tile factor", low=0.0, low_open=True)
     check_depth_scale(layer.depth_scale, f"{name}: depth scale", error=InputError)
     d = np.asarray(layer.depth)
     if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
@@ -112,9 +100,9 @@ def check_weights(specs, normals: str = "weighted") -> None:
         raise UsageError("combine needs at least one LAYER (PATH[:wn=W,wd=W,tile=T])")
     for sp in specs:
         name = getattr(sp, "path", getattr(sp, "name", "layer"))
-        _check_number(sp.wn, f"layer {name}: wn", positive=False)
-        _check_number(sp.wd, f"layer {name}: wd", positive=False)
-        _check_number(sp.tile, f"layer {name}: tile", positive=True)
+        check_number(sp.wn, f"layer {name}: wn", low=0.0)
+        check_number(sp.wd, f"layer {name}: wd", low=0.0)
+        check_number(sp.tile, f"layer {name}: tile", low=0.0, low_open=True)
     if all(float(sp.wd) == 0 for sp in specs):
         raise UsageError(
             "every layer has depth weight wd=0: Eq. 2 divides by the sum of depth weights; "

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 
-from mrtool.errors import UsageError
+from mrtool.errors import UsageError, check_number
 
 #: Band names, finest first.
 BANDS = ("fine", "medium", "large", "huge")
@@ -543,19 +543,8 @@ def normalize_depth(signal, *, invert=False, percentiles=DEPTH_PERCENTILES, peri
 def check_light(light, light_weight):
     """(azimuth degrees or None, weight): UsageError unless finite (weight >= 0)."""
     if light is not None:
-        try:
-            light = float(light)
-        except (TypeError, ValueError):
-            light = math.nan
-        if not math.isfinite(light):
-            raise UsageError(f"--light must be an azimuth in degrees (0 = from the right, 90 = from the top), got {light!r}")
-    try:
-        lw = float(light_weight)
-    except (TypeError, ValueError):
-        lw = math.nan
-    if not (math.isfinite(lw) and lw >= 0):
-        raise UsageError(f"--light-weight must be a finite number >= 0, got {light_weight!r}")
-    return light, lw
+        light = check_number(light, "--light", hint="an azimuth in degrees: 0 = from the right, 90 = from the top")
+    return light, check_number(light_weight, "--light-weight", low=0.0)
 
 
 def box_mean(x, radius, *, wrap=True):

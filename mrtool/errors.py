@@ -24,3 +24,29 @@ class InputError(MrtoolError):
 
 class OutputError(MrtoolError):
     """An output cannot be written (folder missing or read-only, format cannot hold the data): exit 1."""
+
+
+def check_number(value, name: str, *, low=None, low_open: bool = False, high=None, hint: str = "",
+                 error=UsageError) -> float:
+    """``value`` as a float when it is a finite number (not a bool) >= ``low`` (> ``low`` when
+    ``low_open``) and <= ``high`` (each bound optional); otherwise raises ``error`` reading "NAME
+    VALUE: must be a finite number >= LOW[ and <= HIGH][ (HINT)]". The one rule every numeric
+    option and parameter is checked by: NaN and inf never pass, and the message names the option
+    (``--radius``) or parameter ("depth scale") and the value given."""
+    import math
+
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    ok = not isinstance(value, bool) and math.isfinite(v)
+    ok = ok and (low is None or (v > low if low_open else v >= low)) and (high is None or v <= high)
+    if not ok:
+        need = []
+        if low is not None:
+            need.append(f"{'>' if low_open else '>='} {low:g}")
+        if high is not None:
+            need.append(f"<= {high:g}")
+        raise error(f"{name} {value!r}: must be a finite number{' ' if need else ''}{' and '.join(need)}"
+                    + (f" ({hint})" if hint else ""))
+    return v

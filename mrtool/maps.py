@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError, UsageError
+from .errors import InputError, UsageError, check_number
 
 KIND_COLOR = "color"
 KIND_DEPTH = "depth"
@@ -55,14 +55,8 @@ def check_depth_scale(value, name: str = "depth scale", *, error=UsageError) -> 
     UsageError unless the value came from a file) saying "NAME VALUE: ...". Library functions name
     the value ("depth scale"); the task layer passes the option it came from ("--depth-scale").
     """
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if isinstance(value, bool) or not (math.isfinite(v) and 0.0 < v <= MAX_DEPTH_SCALE):
-        raise error(f"{name} {value!r}: must be a finite number > 0 and <= {MAX_DEPTH_SCALE:g} "
-                    f"(the physical depth of d = 1 in tile widths, typically 0.02 to 0.2)")
-    return v
+    return check_number(value, name, low=0.0, low_open=True, high=MAX_DEPTH_SCALE, error=error,
+                        hint="the physical depth of d = 1 in tile widths, typically 0.02 to 0.2")
 
 
 def check_convention(name: str, option: str = "--green") -> str:

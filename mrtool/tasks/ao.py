@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import math
 import os
 import types
 
-from ..errors import InputError, UsageError
+from ..errors import InputError, UsageError, check_number
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
-
-
-def _scale_option(value, option, what="depth scales are typically 0.02 to 0.2"):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{option} {value!r}: use a number") from None
-    if not math.isfinite(v) or v < 0:
-        raise UsageError(f"{option} {value}: use a finite value >= 0 ({what})")
-    return v
 
 
 def horizon_paths(out, count=2):
@@ -265,13 +254,7 @@ def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, gree
 def check_radius(radius, option="--radius"):
     """The curvature mask's saturating radius as a float, refused (UsageError naming ``option``)
     unless a finite number of texels > 0."""
-    try:
-        r = float(radius)
-    except (TypeError, ValueError):
-        raise UsageError(f"{option} {radius!r}: use a number of texels > 0 (default 1)") from None
-    if not math.isfinite(r) or r <= 0:
-        raise UsageError(f"{option} {radius!r}: use a finite number of texels > 0 (default 1)")
-    return r
+    return check_number(radius, option, low=0.0, low_open=True, hint="texels; default 1")
 
 
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
@@ -379,7 +362,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     if (scale is None) == (depth_scale is None):
         raise UsageError("rescale-ao: give exactly one of --scale K or --depth-scale S_NEW")
     if scale is not None:
-        scale = _scale_option(scale, "--scale", "K = new depth scale / baked depth scale")
+        scale = check_number(scale, "--scale", low=0.0, hint="K = new depth scale / baked depth scale")
     else:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if bits is not None:
