@@ -44,17 +44,27 @@ def set_stats(photo, height, channels, wrap=True):
     sum over frequencies of the channels' cross-spectrum times the two transfer functions), which
     is the same as ``mrtool.derive.height_bands`` followed by a covariance, but without inverse
     transforms. wrap only (the corpus's textures tile)."""
+    from mrtool import derive as dv
+
+    if not wrap:
+        raise ValueError("set_stats: wrap only")
+    chans = dv.colour_channels(photo, levels=255, channels=channels)
+    # as derive_depth: sizes are fractions of the repeat
+    return channel_stats(chans, height, dv.fundamental_period(photo))
+
+
+def channel_stats(chans, height, period=None):
+    """(G, c) of any (H, W, C) stack of channel images (as ``set_stats``; tools/derive_probes.py
+    feeds it channels that mrtool.derive does not have). period: the tile in texels (None: the
+    whole image)."""
     import numpy as np
     import scipy.fft as sfft
 
     from mrtool import derive as dv
 
-    if not wrap:
-        raise ValueError("set_stats: wrap only")
-    chans = dv.colour_channels(photo, levels=255, channels=channels).astype(np.float64)
+    chans = np.asarray(chans, dtype=np.float64)
     h, w = chans.shape[:2]
     n = h * w
-    period = dv.fundamental_period(photo)  # as derive_depth: sizes are fractions of the repeat
     ts = np.stack([t.astype(np.float64) for t in dv._height_transfers((h, w), True, period)], axis=-1).reshape(-1, 8)
     mult = np.full(w // 2 + 1, 2.0)
     mult[0] = 1.0
@@ -66,7 +76,7 @@ def set_stats(photo, height, channels, wrap=True):
     y = (y - y.mean()) / max(y.std(), 1e-12)
     ys = sfft.rfft2(y).ravel()
     nb = 8
-    f = len(channels) * nb
+    f = chans.shape[2] * nb
     G = np.zeros((f, f))
     c = np.zeros(f)
     for i, si in enumerate(specs):

@@ -1,0 +1,196 @@
+"""Three candidate cues for mrtool.derive, measured on the corpus (tools/corpus.py) and not shipped.
+
+    python tools/derive_probes.py [--root .corpus] [--out tools/derive_probes.json]
+
+Each is measured as tools/fit_derive.py measures candidates: band weights fitted on the train
+split (mean per-set Pearson r, closed form), scored on validation; the test split is not read.
+docs/derive.md ("Also measured") gives the numbers and what they mean.
+
+- **edges**: polarity-free channels (how much the photo changes around a texel: |grad log
+  luminance|, |grad R, G, B|, |log luminance - its blur at 1 texel|), whose fitted bands say
+  "grooves are where the photo has edges", whichever way the mortar is lit. Also: does the sign of
+  the edge estimate's correlation with the log-luminance estimate tell which way up a set is?
+- **normals**: do the artists' heights agree with their own normal maps? (the correlation of the
+  normal map's x slope with the height's; negative: the height map is upside down against its
+  normals). If the validation sets that the default gets upside down were labelled so, orienting
+  each height by its normals would be a fix of the corpus, not of derive.
+- **top light**: hand-made game textures often carry light from the top baked in; the regularised
+  shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
+  45, 135) as extra channels, signs and weights fitted on train.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)
+sys.path.insert(0, HERE)
+
+#: Blur (texels) under the |log luminance - blur| channel: the texel-scale detail.
+DETAIL_SIGMA_TEXELS = 1.0
+#: Azimuths (degrees, counter-clockwise from +s) of the fixed-light shading channels.
+LIGHT_AZIMUTHS = (90.0, 0.0, 45.0, 135.0)
+#: Thresholds tried for "upside down when corr(log estimate, edge estimate) < threshold".
+FLIP_THRESHOLDS = (-0.2, -0.1, 0.0, 0.1)
+
+
+def _grad_sq(x):
+    import numpy as np
+
+    gx = (np.roll(x, -1, 1) - np.roll(x, 1, 1)) * 0.5
+    gy = (np.roll(x, -1, 0) - np.roll(x, 1, 0)) * 0.5
+    return gx * gx + gy * gy
+
+
+def edge_channels(photo):
+    """(H, W, 4): log luminance, |grad log luminance|, |grad RGB| (encoded values), |log luminance
+    - its Gaussian blur at DETAIL_SIGMA_TEXELS| (all wrapped)."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    log = dv.colour_channels(photo, levels=255, channels=("log",))[..., 0].astype(np.float64)
+    rgb = np.asarray(photo, np.float64)[..., :3]
+    h, w = log.shape
+    f2 = np.fft.fftfreq(h)[:, None] ** 2 + np.fft.fftfreq(w)[None, :] ** 2
+    blur = np.real(np.fft.ifft2(np.fft.fft2(log) * np.exp(-2 * np.pi**2 * DETAIL_SIGMA_TEXELS**2 * f2)))
+    return np.stack([log, np.sqrt(_grad_sq(log)), np.sqrt(sum(_grad_sq(rgb[..., c]) for c in range(3))),
+                     np.abs(log - blur)], axis=-1)
+
+
+def light_channels(photo):
+    """(H, W, 1 + len(LIGHT_AZIMUTHS)): log luminance and its shading integrated from each azimuth."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    log = dv.colour_channels(photo, levels=255, channels=("log",))[..., 0]
+    return np.stack([log] + [dv.shading_signal(log, az) for az in LIGHT_AZIMUTHS], axis=-1)
+
+
+def _stats(items, channels):
+    import fit_derive as fd
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    gs, cs, base = [], [], []
+    for _rec, photo, height in items:
+        g, c = fd.channel_stats(channels(photo), height, dv.fundamental_period(photo))
+        gs.append(g)
+        cs.append(c)
+        base.append(fd.baseline_rs(photo, height))
+    return np.array(gs), np.array(cs), np.array(base)
+
+
+def _fit_table(tr, va, names, combos, log):
+    import fit_derive as fd
+    import numpy as np
+
+    rows, fits = {}, {}
+    for combo in combos:
+        m = np.zeros((len(names), 8), bool)
+        for c in combo:
+            m[names.index(c)] = True
+        w = fd.fit_mean_r(tr[0], tr[1], mask=m.ravel())
+        st = fd.summary(fd.mean_r(w, tr[0], tr[1]), tr[2])
+        sv = fd.summary(fd.mean_r(w, va[0], va[1]), va[2])
+        key = "+".join(combo)
+        rows[key] = {"train": st, "validate": sv}
+        fits[key] = w
+        log(f"  {key:28s} train mean {st['mean']:.3f}  validate mean {sv['mean']:.3f} median {sv['median']:.3f} "
+            f"beats grey {sv['beats_grey']:.0%}")
+    return rows, fits
+
+
+def probe_edges(train, validate, log=print):
+    import fit_derive as fd
+    import numpy as np
+
+    names = ["log", "grad_log", "grad_rgb", "detail"]
+    tr, va = _stats(train, edge_channels), _stats(validate, edge_channels)
+    combos = [("log",), ("log", "grad_log"), ("log", "grad_rgb"), ("log", "detail"),
+              ("log", "grad_log", "grad_rgb", "detail"), ("grad_log",), ("grad_rgb",), ("detail",)]
+    rows, fits = _fit_table(tr, va, names, combos, log)
+    out = {"fits": rows, "flip": {}}
+    # Which way up: flip the log estimate where it anti-correlates with the edge estimate.
+    wl = fits["log"]
+    for edge in ("grad_log", "detail"):
+        we = fits[edge]
+        for split, (G, c, _) in (("train", tr), ("validate", va)):
+            r = fd.mean_r(wl, G, c)
+            def q(a, b, G=G):
+                return np.einsum("i,nij,j->n", a, G, b)
+
+            he = q(wl, we) / np.sqrt(np.maximum(q(wl, wl) * q(we, we), 1e-300))
+            row = {"mean_r": float(r.mean()), "oracle": float(np.abs(r).mean())}
+            for th in FLIP_THRESHOLDS:
+                flip = he < th
+                row[f"flip_below_{th:g}"] = {"mean_r": float(np.where(flip, -r, r).mean()), "flipped": float(flip.mean())}
+            out["flip"][f"{edge}/{split}"] = row
+            log(f"  flip by {edge:8s} on {split:8s}: mean r {row['mean_r']:.3f} (oracle {row['oracle']:.3f}); "
+                + ", ".join(f"below {th:g}: {row[f'flip_below_{th:g}']['mean_r']:.3f}" for th in FLIP_THRESHOLDS))
+    return out
+
+
+def probe_normals(root, log=print):
+    import corpus
+    import numpy as np
+
+    from mrtool.bench.derive import pearson
+
+    out = {}
+    for split in ("train", "validate"):
+        n_sets = disagree = 0
+        names = []
+        for rec, _photo, height, normal in corpus.load_split(root, split, 256, with_normals=True):
+            if normal is None:
+                continue
+            n_sets += 1
+            p = -normal[..., 0] / np.maximum(normal[..., 2], 0.05)
+            dh = (np.roll(height, -1, 1) - np.roll(height, 1, 1)) * 0.5
+            if pearson(p, dh) < 0:
+                disagree += 1
+                names.append(rec["name"])
+        out[split] = {"sets_with_normals": n_sets, "height_against_normals": disagree, "names": names}
+        log(f"  {split}: {disagree} of {n_sets} heights disagree with their own normal maps: {', '.join(names[:8])}")
+    return out
+
+
+def probe_light(train, validate, log=print):
+    names = ["log"] + [f"light{az:g}" for az in LIGHT_AZIMUTHS]
+    tr, va = _stats(train, light_channels), _stats(validate, light_channels)
+    combos = [("log",), ("log", "light90"), ("log", "light0"), ("log", "light90", "light0"), tuple(names), ("light90",)]
+    rows, _ = _fit_table(tr, va, names, combos, log)
+    return {"fits": rows}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Measure three derive cues on the corpus (tools/corpus.py first).")
+    ap.add_argument("--root", default=os.path.join(REPO, ".corpus"))
+    ap.add_argument("--out", default=os.path.join(HERE, "derive_probes.json"))
+    a = ap.parse_args(argv)
+    import corpus
+
+    train = corpus.load_split(a.root, "train", 256)
+    validate = corpus.load_split(a.root, "validate", 256)
+    out = {"train_sets": len(train), "validate_sets": len(validate)}
+    print("edges (polarity-free channels):")
+    out["edges"] = probe_edges(train, validate)
+    print("artists' heights against their own normal maps:")
+    out["normals"] = probe_normals(a.root)
+    print("fixed key lights:")
+    out["top_light"] = probe_light(train, validate)
+    with open(a.out, "w", encoding="utf-8") as f:
+        json.dump(out, f, indent=1)
+        f.write("\n")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
