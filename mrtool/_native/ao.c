@@ -423,25 +423,26 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
              * step_points; at the start, when M is one of them, only M and what lies before it */
             if (diag && (it > 0 || Mpeak)) {
                 double ca, cb, cc_, cd_;
-                if (diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_)) {
-                    const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
-                    if (it > 0) {
-                        /* The texel q (height ca = z) will join the hull at the point H it sees
-                         * tangent, slope m per step. The cell's parabola rises above that line
-                         * somewhere in (0, 1) only if its slope at t = 0+, B1, beats m (z(t) - a
-                         * = (B1 + A2 t) t with A2 < 0). When it does not (by more than rounding),
-                         * every point of the cell would be pushed and popped again by q: skip
-                         * them and push q (the same hull). */
-                        const i64 ta = attach(sx, sz, top, (double)q, z);
-                        const double run = sx[ta] - (double)q, rise = sz[ta] - z;
-                        if (B1 * run < rise - 1e-9 * (fabs(rise) + fabs(B1) * run)) {
-                            top = ta + 1;
-                            if (top == cap) return 0;
-                            sx[top] = (double)q;
-                            sz[top] = z;
-                            goto observe;
-                        }
+                const int concave = diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_);
+                const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
+                if (it > 0) {
+                    /* The texel q (height ca = z) joins the hull at the point H it sees tangent,
+                     * slope m per step. A concave cell's parabola rises above that line somewhere
+                     * in (0, 1) only if its slope at t = 0+, B1, beats m (z(t) - a = (B1 + A2 t) t
+                     * with A2 < 0); a convex one never does. Otherwise (by more than rounding)
+                     * every point of the cell would be pushed and popped again by q: push q alone
+                     * (the same hull). */
+                    const i64 ta = attach(sx, sz, top, (double)q, z);
+                    const double run = sx[ta] - (double)q, rise = sz[ta] - z;
+                    if (!concave || B1 * run < rise - 1e-9 * (fabs(rise) + fabs(B1) * run)) {
+                        top = ta + 1;
+                        if (top == cap) return 0;
+                        sx[top] = (double)q;
+                        sz[top] = z;
+                        goto observe;
                     }
+                }
+                if (concave) {
                     int pk;
                     const int n = piece_points(ca, B1, A2, 0.0, 1.0, st, sz_, 0, &pk);
                     top = push_points(sx, sz, cap, top, (double)q, st, sz_, n, it > 0 ? 0 : pk, it == 0);
