@@ -281,6 +281,20 @@ def test_outputs_are_in_range(seed, scale, h, w, n):
     assert np.all((c >= 0.0) & (c <= 1.0))
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 999), st.floats(-0.5, 0.5))
+def test_constant_depth_offset_changes_no_extra_output(seed, offset):
+    # the sweeps see heights relative to the map's top, and curvature second differences: adding a
+    # constant to the depth leaves all of them as they were, up to float32 rounding of the sum
+    d = synth.synth("noise", 24, seed=seed)
+    a = ao.bake_ao_outputs(d, 0.1)
+    b = ao.bake_ao_outputs(d + np.float32(offset), 0.1)
+    assert np.abs(a.bent_normal - b.bent_normal).max() < 1e-5
+    assert np.abs(a.horizons - b.horizons).max() < 2e-5
+    c = curvature.curvature(d, 0.1) - curvature.curvature(d + np.float32(offset), 0.1)
+    assert np.abs(c).max() < 1e-6
+
+
 # ----------------------------------------------------------------------------------------------
 # curvature
 
