@@ -1,4 +1,5 @@
-"""Three candidate cues for mrtool.derive, measured on the corpus (tools/corpus.py) and not shipped.
+"""Candidate cues and pipeline variants for mrtool.derive, measured on the corpus (tools/corpus.py)
+and not shipped.
 
     python tools/derive_probes.py [--root .corpus] [--out tools/derive_probes.json]
 
@@ -17,6 +18,8 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
 - **top light**: hand-made game textures often carry light from the top baked in; the regularised
   shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
   45, 135) as extra channels, signs and weights fitted on train.
+- **pipeline**: the shipped pipeline (fitted default, guided filter, clip) with other clip
+  percentiles, and with a median filter before, after or instead of the guided filter.
 """
 
 from __future__ import annotations
@@ -37,6 +40,10 @@ DETAIL_SIGMA_TEXELS = 1.0
 LIGHT_AZIMUTHS = (90.0, 0.0, 45.0, 135.0)
 #: Thresholds tried for "upside down when corr(log estimate, edge estimate) < threshold".
 FLIP_THRESHOLDS = (-0.2, -0.1, 0.0, 0.1)
+#: Low clip percentiles tried (the high one is 100 - low); mrtool.derive.DEPTH_PERCENTILES ships.
+CLIP_LOWS = (0.0, 0.1, 0.5, 1.0, 2.0, 5.0)
+#: Median filter sizes (texels) tried.
+MEDIAN_SIZES = (3, 5, 7)
 
 
 def _grad_sq(x):
@@ -170,8 +177,44 @@ def probe_light(train, validate, log=print):
     return {"fits": rows}
 
 
+def probe_pipeline(validate, log=print):
+    import numpy as np
+    import scipy.ndimage as ndi
+
+    from mrtool import derive as dv
+    from mrtool.bench.derive import pearson
+
+    weights = np.asarray(dv.PRESETS["default"]["weights"])
+    sigs = []
+    for _rec, photo, height in validate:
+        period = dv.fundamental_period(photo)
+        sigs.append((dv.height_signal(dv.colour_channels(photo, levels=255), weights, period=period), height, period))
+
+    def score(step, percentiles=dv.DEPTH_PERCENTILES):
+        return float(np.mean([pearson(1.0 - dv.normalize_depth(step(s, p), percentiles=percentiles, period=p), h)
+                              for s, h, p in sigs]))
+
+    def guided(s, p):
+        return dv.plateaus(s, period=p)
+
+    out = {"clip": {}, "median": {}}
+    for lo in CLIP_LOWS:
+        out["clip"][f"{lo:g}"] = score(guided, (lo, 100.0 - lo))
+    log("  clip percentiles, validate mean r: " + ", ".join(f"{k}: {v:.4f}" for k, v in out["clip"].items()))
+    for size in MEDIAN_SIZES:
+        def med(x, size=size):
+            return ndi.median_filter(x, size=size, mode="wrap")
+
+        row = {"before_guided": score(lambda s, p, m=med: guided(m(s), p)),
+               "after_guided": score(lambda s, p, m=med: m(guided(s, p))),
+               "instead": score(lambda s, p, m=med: m(s))}
+        out["median"][str(size)] = row
+        log(f"  median {size}: " + ", ".join(f"{k} {v:.4f}" for k, v in row.items()))
+    return out
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="Measure three derive cues on the corpus (tools/corpus.py first).")
+    ap = argparse.ArgumentParser(description="Measure derive cues and variants on the corpus (tools/corpus.py first).")
     ap.add_argument("--root", default=os.path.join(REPO, ".corpus"))
     ap.add_argument("--out", default=os.path.join(HERE, "derive_probes.json"))
     a = ap.parse_args(argv)
@@ -186,6 +229,8 @@ def main(argv=None):
     out["normals"] = probe_normals(a.root)
     print("fixed key lights:")
     out["top_light"] = probe_light(train, validate)
+    print("pipeline variants:")
+    out["pipeline"] = probe_pipeline(validate)
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
         f.write("\n")
