@@ -20,6 +20,9 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   45, 135) as extra channels, signs and weights fitted on train.
 - **pipeline**: the shipped pipeline (fitted default, guided filter, clip) with other clip
   percentiles, and with a median filter before, after or instead of the guided filter.
+- **compressed slopes**: the normals of derive's depth with their slopes compressed (steep plateau
+  edges less steep against the rest; scale-free: relative to the median slope), against the
+  artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals.
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ FLIP_THRESHOLDS = (-0.2, -0.1, 0.0, 0.1)
 CLIP_LOWS = (0.0, 0.1, 0.5, 1.0, 2.0, 5.0)
 #: Median filter sizes (texels) tried.
 MEDIAN_SIZES = (3, 5, 7)
+#: Slope compressions tried: g -> g / (1 + g / (k median g)) for these k, and g -> g (g / median)^-gamma.
+COMPRESS_K = (1.0, 2.0, 4.0, 8.0)
+COMPRESS_GAMMA = (0.3, 0.5)
 
 
 def _grad_sq(x):
@@ -213,6 +219,38 @@ def probe_pipeline(validate, log=print):
     return out
 
 
+def probe_slopes(root, log=print):
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool import maps
+    from mrtool.bench import derive as bd
+
+    os.environ["MRTOOL_CORPUS"] = root
+    sub = (slice(None, None, bd.NORMAL_STRIDE),) * 2
+    errs = {}
+    for _rec, photo, _height, n in bd.corpus_sets("validate"):
+        if n is None:
+            continue
+        grey = dv.colour_channels(photo, levels=255)[..., 0]
+        errs.setdefault("naive", []).append(bd._normal_error(grey, n))
+        p, q = maps.depth_slopes(dv.derive(photo, levels=255)[0], 1.0)
+        g = np.hypot(p, q)
+        gm = max(float(np.median(g)), 1e-9)
+        gains = {"mrtool": 1.0}
+        gains.update({f"k{k:g}": 1.0 / (1.0 + g / (k * gm)) for k in COMPRESS_K})
+        gains.update({f"gamma{y:g}": (np.maximum(g, 1e-6 * gm) / gm) ** -y for y in COMPRESS_GAMMA})
+        for name, f in gains.items():
+            errs.setdefault(name, []).append(bd.best_scale_error(((p * f)[sub], (q * f)[sub]), n[sub])[0])
+    naive = np.array(errs["naive"])
+    out = {name: {"mean_error_deg": float(np.mean(v)), "beats_naive": float(np.mean(np.array(v) < naive))}
+           for name, v in errs.items() if name != "naive"}
+    out["naive"] = {"mean_error_deg": float(naive.mean()), "sets": len(naive)}
+    log("  validate normals (mean error, beats naive): " + ", ".join(
+        f"{k} {v['mean_error_deg']:.2f} {v.get('beats_naive', 0):.1%}" for k, v in out.items()))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Measure derive cues and variants on the corpus (tools/corpus.py first).")
     ap.add_argument("--root", default=os.path.join(REPO, ".corpus"))
@@ -231,6 +269,8 @@ def main(argv=None):
     out["top_light"] = probe_light(train, validate)
     print("pipeline variants:")
     out["pipeline"] = probe_pipeline(validate)
+    print("compressed slopes for the normals:")
+    out["slopes"] = probe_slopes(a.root)
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
         f.write("\n")
