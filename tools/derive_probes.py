@@ -19,7 +19,9 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
   45, 135) as extra channels, signs and weights fitted on train.
 - **pipeline**: the shipped pipeline (fitted default, guided filter, clip) with other clip
-  percentiles, and with a median filter before, after or instead of the guided filter.
+  percentiles, with a median filter before, after or instead of the guided filter, and with the
+  guided filter's radius following the photo's feature scale (the power-weighted mean frequency of
+  its log luminance, relative to the validation median).
 - **compressed slopes**: the normals of derive's depth with their slopes compressed (steep plateau
   edges less steep against the rest; scale-free: relative to the median slope), against the
   artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals.
@@ -50,6 +52,8 @@ MEDIAN_SIZES = (3, 5, 7)
 #: Slope compressions tried: g -> g / (1 + g / (k median g)) for these k, and g -> g (g / median)^-gamma.
 COMPRESS_K = (1.0, 2.0, 4.0, 8.0)
 COMPRESS_GAMMA = (0.3, 0.5)
+#: Multiples of the shipped guided-filter radius at the median feature frequency.
+RADIUS_SCALES = (0.5, 1.0, 2.0)
 
 
 def _grad_sq(x):
@@ -191,10 +195,16 @@ def probe_pipeline(validate, log=print):
     from mrtool.bench.derive import pearson
 
     weights = np.asarray(dv.PRESETS["default"]["weights"])
-    sigs = []
+    sigs, freqs = [], []
     for _rec, photo, height in validate:
         period = dv.fundamental_period(photo)
-        sigs.append((dv.height_signal(dv.colour_channels(photo, levels=255), weights, period=period), height, period))
+        chans = dv.colour_channels(photo, levels=255)
+        sigs.append((dv.height_signal(chans, weights, period=period), height, period))
+        log_l = chans[..., dv.HEIGHT_CHANNELS.index("log")].astype(np.float64)
+        power = np.abs(np.fft.fft2(log_l - log_l.mean())) ** 2
+        fy, fx = np.meshgrid(np.fft.fftfreq(log_l.shape[0]) * log_l.shape[0],
+                             np.fft.fftfreq(log_l.shape[1]) * log_l.shape[1], indexing="ij")
+        freqs.append(float((power * np.hypot(fy, fx)).sum() / max(power.sum(), 1e-30)))
 
     def score(step, percentiles=dv.DEPTH_PERCENTILES):
         return float(np.mean([pearson(1.0 - dv.normalize_depth(step(s, p), percentiles=percentiles, period=p), h)
@@ -203,7 +213,15 @@ def probe_pipeline(validate, log=print):
     def guided(s, p):
         return dv.plateaus(s, period=p)
 
-    out = {"clip": {}, "median": {}}
+    out = {"clip": {}, "median": {}, "feature_radius": {"median_frequency": float(np.median(freqs))}}
+    fmed = float(np.median(freqs))
+    for c in RADIUS_SCALES:
+        rs = [pearson(1.0 - dv.normalize_depth(dv.plateaus(s, radius_tile=c * dv.PLATEAU_RADIUS_TILE * fmed / f,
+                                                             period=p), period=p), h)
+              for (s, h, p), f in zip(sigs, freqs, strict=True)]
+        out["feature_radius"][f"{c:g}"] = float(np.mean(rs))
+    log(f"  guided radius x median / feature frequency (median {fmed:.1f} cycles per tile): "
+        + ", ".join(f"x{c:g} {out['feature_radius'][f'{c:g}']:.4f}" for c in RADIUS_SCALES))
     for lo in CLIP_LOWS:
         out["clip"][f"{lo:g}"] = score(guided, (lo, 100.0 - lo))
     log("  clip percentiles, validate mean r: " + ", ".join(f"{k}: {v:.4f}" for k, v in out["clip"].items()))
