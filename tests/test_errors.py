@@ -1,0 +1,41 @@
+"""mrtool.errors.check_number: the one rule for numeric options and parameters."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mrtool.errors import InputError, UsageError, check_number
+
+
+@pytest.mark.parametrize("value, kw, want", [
+    (0.0, {"low": 0.0}, 0.0),
+    ("2.5", {"low": 0.0, "high": 2.5}, 2.5),
+    (-7, {}, -7.0),
+    (1e-300, {"low": 0.0, "low_open": True}, 1e-300),
+])
+def test_accepted_values_come_back_as_floats(value, kw, want):
+    got = check_number(value, "--x", **kw)
+    assert isinstance(got, float) and got == want
+
+
+@pytest.mark.parametrize("value, kw, need", [
+    (math.nan, {}, "must be a finite number"),
+    (math.inf, {"low": 0.0}, "must be a finite number >= 0"),
+    ("abc", {}, "must be a finite number"),
+    (None, {}, "must be a finite number"),
+    (True, {}, "must be a finite number"),
+    (0.0, {"low": 0.0, "low_open": True}, "must be a finite number > 0"),
+    (-1e-9, {"low": 0.0}, "must be a finite number >= 0"),
+    (3.0, {"low": 0.0, "high": 2.0}, "must be a finite number >= 0 and <= 2"),
+])
+def test_refused_values_name_the_option_and_the_value(value, kw, need):
+    with pytest.raises(UsageError) as e:
+        check_number(value, "--x", **kw)
+    assert str(e.value).startswith(f"--x {value!r}: {need}")
+
+
+def test_the_hint_and_the_error_class_are_the_callers():
+    with pytest.raises(InputError, match=r"^depth scale -1: must be a finite number > 0 \(tile widths\)$"):
+        check_number(-1, "depth scale", low=0.0, low_open=True, hint="tile widths", error=InputError)
