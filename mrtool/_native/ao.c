@@ -346,6 +346,67 @@ static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 d
     return !(a < lim && d < lim && 0.5 * (b + c) < lim);
 }
 
+/* diag_corners() read from the line-order heights Pz (sweep_sheared): the cell from step c of
+ * the line of row r (0 <= c < w) to the next step, on a diagonal line (k = ds w). Its other two
+ * corners lie on the neighbouring lines: b (the texel's row, the next column) on line r - ds at
+ * step c + 1, and c (the next row, the texel's column) on line r + ds at step c. Step w of line r
+ * is step 0 of line r + kmod. Returns 1 when the cell is concave along the line. */
+static inline int pz_corners(const float *Pz, i64 h, i64 w, i64 r, i64 c, i64 ds, i64 kmod, i64 cb, i64 cd,
+                             double *a, double *b, double *cc, double *d)
+{
+    i64 c1 = c + 1, r1 = r;
+    if (c1 == w) {
+        c1 = 0;
+        r1 += kmod;
+        if (r1 >= h) r1 -= h;
+    }
+    i64 rb = r1 - ds, rc = r + ds;
+    if (rb < 0) rb += h;
+    if (rb >= h) rb -= h;
+    if (rc < 0) rc += h;
+    if (rc >= h) rc -= h;
+    *a = Pz[r * w + cb + cd * c];
+    *d = Pz[r1 * w + cb + cd * c1];
+    *b = Pz[rb * w + cb + cd * c1];
+    *cc = Pz[rc * w + cb + cd * c];
+    return *a + *d - *b - *cc < 0.0;
+}
+
+/* The points a diagonal sweep pushes for the cell between q and q + 1 (corners a = z, b, c, d;
+ * concave: whether it is), then q itself, onto the hull [0..top] (as sweep_direct() and
+ * sweep_sheared() both do, so that they give the same bytes). first: q is the line's highest point
+ * M, the sweep's first push; Mpeak: M is this cell's peak (then only it and what lies before it
+ * are pushed). Returns the new top, or -1 (stack full). */
+static inline i64 diag_push(double *sx, double *sz, i64 cap, i64 top, double q, double z, int concave, double b,
+                            double c, double d, int first, int Mpeak)
+{
+    const double A2 = z + d - b - c, B1 = b + c - 2.0 * z;
+    if (!first) {
+        /* The texel q (height z) joins the hull at the point H it sees tangent, slope m per step.
+         * A concave cell's parabola rises above that line somewhere in (0, 1) only if its slope at
+         * t = 0+, B1, beats m (z(t) - a = (B1 + A2 t) t with A2 < 0); a convex one never does.
+         * Otherwise (by more than rounding) every point of the cell would be pushed and popped
+         * again by q: push q alone (the same hull). */
+        const i64 ta = attach(sx, sz, top, q, z);
+        const double run = sx[ta] - q, rise = sz[ta] - z;
+        if (!concave || B1 * run < rise - 1e-9 * (fabs(rise) + fabs(B1) * run)) {
+            top = ta + 1;
+            if (top == cap) return -1;
+            sx[top] = q;
+            sz[top] = z;
+            return top;
+        }
+    }
+    if (concave && (!first || Mpeak)) {
+        double st[STEP_POINTS], sz_[STEP_POINTS];
+        int pk;
+        const int n = piece_points(z, B1, A2, 0.0, 1.0, st, sz_, 0, &pk);
+        top = push_points(sx, sz, cap, top, q, st, sz_, n, first ? pk : 0, first);
+        if (top < 0) return -1;
+    }
+    return push(sx, sz, cap, top, q, z);
+}
+
 static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *flm, const double *fr,
                         const i64 *rnm, double *sx, double *sz, i64 cap, float *far, int fine, int exact_only)
 {
@@ -421,33 +482,12 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
             /* the points between q and q + 1 (pushed last time round), farthest first: a diagonal
              * line's concave cell (its peak and quarter points), or a fine sloped line's
              * step_points; at the start, when M is one of them, only M and what lies before it */
-            if (diag && (it > 0 || Mpeak)) {
+            if (diag) {
                 double ca, cb, cc_, cd_;
                 const int concave = diag_corners(F, row0, col, ds, dx, &ca, &cb, &cc_, &cd_);
-                const double A2 = ca + cd_ - cb - cc_, B1 = cb + cc_ - 2.0 * ca;
-                if (it > 0) {
-                    /* The texel q (height ca = z) joins the hull at the point H it sees tangent,
-                     * slope m per step. A concave cell's parabola rises above that line somewhere
-                     * in (0, 1) only if its slope at t = 0+, B1, beats m (z(t) - a = (B1 + A2 t) t
-                     * with A2 < 0); a convex one never does. Otherwise (by more than rounding)
-                     * every point of the cell would be pushed and popped again by q: push q alone
-                     * (the same hull). */
-                    const i64 ta = attach(sx, sz, top, (double)q, z);
-                    const double run = sx[ta] - (double)q, rise = sz[ta] - z;
-                    if (!concave || B1 * run < rise - 1e-9 * (fabs(rise) + fabs(B1) * run)) {
-                        top = ta + 1;
-                        if (top == cap) return 0;
-                        sx[top] = (double)q;
-                        sz[top] = z;
-                        goto observe;
-                    }
-                }
-                if (concave) {
-                    int pk;
-                    const int n = piece_points(ca, B1, A2, 0.0, 1.0, st, sz_, 0, &pk);
-                    top = push_points(sx, sz, cap, top, (double)q, st, sz_, n, it > 0 ? 0 : pk, it == 0);
-                    if (top < 0) return 0;
-                }
+                top = diag_push(sx, sz, cap, top, (double)q, z, concave, cb, cc_, cd_, it == 0, Mpeak);
+                if (top < 0) return 0;
+                goto observe;
             }
             if (general && (it > 0 || Mpeak)) {
                 const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
@@ -593,15 +633,42 @@ static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *f
     shear(F, flip, flm, fr, rnm, Pz, far, rbest, rarg, tq, tqn, tg, tf);
     /* column of step c: cb + cd * c */
     const i64 cb = flip ? w - 1 : 0, cd = flip ? -1 : 1;
+    /* diagonal lines (|k| = w, through texel centres): their cells' points join the hull, as in
+     * sweep_direct (diag_push), the corners read from the neighbouring lines (pz_corners) */
+    const int diag = (k == w || k == -w) && h > 1 && w > 1;
+    const i64 ds = k > 0 ? 1 : -1;
     for (i64 c0 = 0; c0 < g; c0++) {
         /* 1. the highest point of this closed line (the first one met, as in sweep_direct), from
-         * the rows' highest points that shear() found */
+         * the rows' highest points that shear() found; on diagonal lines a cell's peak can be it,
+         * so those are searched step by step, as sweep_direct does */
         i64 r = c0, M = 0;
+        int Mpeak = 0;
         float zbest = -INFINITY;
+        double zb = -INFINITY;
         for (i64 m = 0; m < nlines; m++) {
-            if (rbest[r] > zbest) {
-                zbest = rbest[r];
-                M = m * w + rarg[r];
+            if (!diag) {
+                if (rbest[r] > zbest) {
+                    zbest = rbest[r];
+                    M = m * w + rarg[r];
+                }
+            } else {
+                const float *zr = Pz + r * w;
+                for (i64 c = 0; c < w; c++) {
+                    const float z = zr[cb + cd * c];
+                    if (z > zb) {
+                        zb = z;
+                        M = m * w + c;
+                        Mpeak = 0;
+                    }
+                    double a, b, cc, d, pt, pz;
+                    pz_corners(Pz, h, w, r, c, ds, kmod, cb, cd, &a, &b, &cc, &d);
+                    const double lim = zb - 1e-12 * fabs(zb);
+                    if (!(a < lim && d < lim && 0.5 * (b + cc) < lim) && cell_peak(a, b, cc, d, &pt, &pz) && pz > zb) {
+                        zb = pz;
+                        M = m * w + c;
+                        Mpeak = 1;
+                    }
+                }
             }
             r += kmod;
             if (r >= h) r -= h;
@@ -612,9 +679,11 @@ static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *f
         i64 rn1 = r1 + kmod;
         if (rn1 >= h) rn1 -= h;
         const float *znxt = Pz + rn1 * w;
+        i64 rnx = rn1; /* znxt's line row */
         i64 top = -1;
         double P = (double)(M - kfar); /* unrolled x of the observer (pushes are at P + kfar) */
         const double dk = (double)kfar;
+        int first = 1;
         r = r1;
         for (i64 visit = 0; visit <= nlines; visit++) {
             i64 chi, clo;
@@ -626,13 +695,22 @@ static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *f
             for (i64 c = chi; c >= clo; c--) {
                 i64 cp = c + kfar;
                 double z = cp < w ? zcur[cb + cd * cp] : znxt[cb + cd * (cp - w)];
-                top = push(sx, sz, cap, top, P + dk, z);
+                if (diag) {
+                    double a, b, cc, d;
+                    const int concave = cp < w ? pz_corners(Pz, h, w, r, cp, ds, kmod, cb, cd, &a, &b, &cc, &d)
+                                               : pz_corners(Pz, h, w, rnx, cp - w, ds, kmod, cb, cd, &a, &b, &cc, &d);
+                    top = diag_push(sx, sz, cap, top, P + dk, z, concave, b, cc, d, first, Mpeak);
+                    first = 0;
+                } else {
+                    top = push(sx, sz, cap, top, P + dk, z);
+                }
                 if (top < 0) return 0;
                 i64 i = cb + cd * c;
                 fcur[i] = (float)tangent(sx, sz, top, P, (double)fcur[i]);
                 P -= 1.0;
             }
             znxt = zcur;
+            rnx = r;
             r -= kmod;
             if (r < 0) r += h;
         }
@@ -759,7 +837,7 @@ static int one_azimuth(const Batch *B, i64 t, i64 b)
             double *sx = malloc(sizeof(double) * (size_t)cap * 2);
             if (!sx) break;
             double *sz = sx + cap;
-            if (B->line_order && w > B->kfar && k != w && k != -w && !fine)
+            if (B->line_order && w > B->kfar && !fine)
                 ok = sweep_sheared(F, k, flip, B->kfar, flm, fr, rnm, sx, sz, cap, out, B->Pzs + t * h * w,
                                    B->bufs + t * h * UNSHEAR_STRIP, rot, rbest, rarg, tq, tq + w, fr + w, fr + 2 * w);
             else
