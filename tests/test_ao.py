@@ -379,6 +379,21 @@ def test_line_order_and_direct_sweeps_agree_bit_for_bit(monkeypatch, parallel):
         assert a.tobytes() == b.tobytes(), shape
 
 
+@pytest.mark.parametrize("shape, directions", [((32, 32), 8), ((32, 64), 17), ((64, 32), 27), ((24, 40), 49)])
+def test_diagonal_lines_sweep_the_same_bytes_in_line_order_and_direct(monkeypatch, shape, directions):
+    # azimuths whose lines move one row per column (k = +-w of their frame: through texel centres,
+    # the cells' peak and quarter points on the hull); on the non-square maps a line visits 2 rows
+    # of the line-order scratch before it closes (its cells' corners are read across that seam)
+    assert any(abs(a.k) == (shape[1] if a.frame == "x" else shape[0]) for a in ao._plan(*shape, directions))
+    noise = [np.random.default_rng(seed).random(shape).astype(np.float32) for seed in (1, 2)]
+    for d in noise + [synth.synth("bricks", 64)[: shape[0], : shape[1]]]:
+        a = ao.bake_ao(d, 0.2, directions=directions, filtered=False)
+        monkeypatch.setattr(ao, "LINE_ORDER", False)
+        b = ao.bake_ao(d, 0.2, directions=directions, filtered=False)
+        monkeypatch.setattr(ao, "LINE_ORDER", True)
+        assert a.tobytes() == b.tobytes()
+
+
 def test_recomputing_azimuth_zero_gives_the_same_bytes(monkeypatch):
     # large maps compute azimuth 0 twice rather than hold its radii over the whole bake
     d = synth.synth("bricks", 40)
