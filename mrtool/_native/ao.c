@@ -192,10 +192,10 @@ static inline double tangent(const double *sx, const double *sz, i64 top, double
  *
  * This is the plain form of sweep_sheared() (same points, same order, same arithmetic, same
  * bytes: tested); it is used where the map is too narrow for the line-order form (w <= kfar), as
- * its check, and on diagonal lines (|k| = w), where it also pushes three points inside every
- * concave cell and the cell's peak (diag_corners(): the surface along the line is a parabola
- * there; the near field reads the quarter points of its pieces likewise, mrtool.ao.DIAGONAL_INNER),
- * which the horizon map's 45-degree azimuths need (docs/ao.md). */
+ * its check, and for the fine sweeps of sloped lines. On diagonal lines (|k| = w) both forms also
+ * push three points inside every concave cell and the cell's peak (diag_push(): the surface along
+ * the line is a parabola there; the near field reads the quarter points of its pieces likewise,
+ * mrtool.ao.DIAGONAL_INNER), which the horizon map's 45-degree azimuths need (docs/ao.md). */
 /* Along a diagonal line (|k| = w: one row and one column per step, through texel centres) the
  * bilinear surface between the centres at steps q and q + 1 crosses one cell: with a, d its heights
  * there and b, c the cell's other two corners, z(t) = a (1 - t)^2 + (b + c) t (1 - t) + d t^2,
