@@ -336,14 +336,21 @@ static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, dou
     return cell_peak(a, b, c, d, t, z);
 }
 
-/* Whether that cell can rise above z: 0 when a, d and (b + c) / 2 are all below it by more than
- * the peak's rounding (relative 1e-12; heights are float32 values, the peak double). */
+/* Whether a diagonal cell with corners a, b, c, d can rise above z: 0 when a, d and (b + c) / 2
+ * are all below it by more than the peak's rounding (relative 1e-12; heights are float32 values,
+ * the peak double). */
+static inline int corners_may_exceed(double a, double b, double c, double d, double z)
+{
+    const double lim = z - 1e-12 * fabs(z);
+    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
+}
+
+/* The same for the cell of diag_corners(). */
 static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double z)
 {
     double a, b, c, d;
     diag_corners(F, row, col, s, dx, &a, &b, &c, &d);
-    const double lim = z - 1e-12 * fabs(z);
-    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
+    return corners_may_exceed(a, b, c, d, z);
 }
 
 /* diag_corners() read from the line-order heights Pz (sweep_sheared): the cell from step c of
@@ -662,8 +669,7 @@ static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *f
                     }
                     double a, b, cc, d, pt, pz;
                     pz_corners(Pz, h, w, r, c, ds, kmod, cb, cd, &a, &b, &cc, &d);
-                    const double lim = zb - 1e-12 * fabs(zb);
-                    if (!(a < lim && d < lim && 0.5 * (b + cc) < lim) && cell_peak(a, b, cc, d, &pt, &pz) && pz > zb) {
+                    if (corners_may_exceed(a, b, cc, d, zb) && cell_peak(a, b, cc, d, &pt, &pz) && pz > zb) {
                         zb = pz;
                         M = m * w + c;
                         Mpeak = 1;
