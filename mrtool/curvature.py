@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import check_number
 
 #: Radius of curvature (texels) that the mask saturates at (0 or 1).  1 texel: on the fixtures'
 #: height maps at depth scale 0.05 (256 x 256) the mask spans 0.07 to 0.96, stone edges bright
@@ -62,12 +62,7 @@ def mean_curvature(depth, depth_scale) -> np.ndarray:
 def curvature(depth, depth_scale, *, radius=DEFAULT_RADIUS) -> np.ndarray:
     """The curvature mask, (H, W) float32 in [0, 1]: 0.5 + kappa R / 2 clipped, R = radius / W
     (radius > 0 in texels); 0.5 exactly where the relief is flat."""
-    try:
-        r = float(radius)
-    except (TypeError, ValueError):
-        raise UsageError(f"curvature radius must be a number of texels > 0, got {radius!r}") from None
-    if not np.isfinite(r) or r <= 0:
-        raise UsageError(f"curvature radius must be a finite number of texels > 0, got {radius!r}")
+    r = check_number(radius, "curvature radius", low=0.0, low_open=True, hint="texels")
     k = mean_curvature(depth, depth_scale)
     big_r = r / k.shape[1]
     return np.clip(0.5 + 0.5 * big_r * k, 0.0, 1.0).astype(np.float32)
