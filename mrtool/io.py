@@ -79,6 +79,12 @@ _TIFF_MARKER = "mrtool-metadata:"
 #: zlib level for PNG. Measured on a smooth 2048x2048 16-bit RGBA relief: level 6 (the default)
 #: 3.8 s CPU and 21.1 MB, level 1 1.4 s and 22.0 MB. Baking tools write big files often: take speed.
 PNG_COMPRESSION_LEVEL = 1
+#: PNG row filter: "up" alone (libpng's PNG_FILTER_UP, 0x20) instead of libpng's default of trying
+#: all five per row. Measured at level 1 on 4096 x 4096 maps: 16-bit depth 1.11 -> 0.61 s (19.5 ->
+#: 16.5 MiB), 16-bit AO 1.04 -> 0.57 s (19.3 -> 17.1 MiB), 8-bit normals 1.24 -> 0.55 s (12.1 ->
+#: 12.3 MiB), 16-bit RGBA relief 4.41 -> 2.80 s (59.3 -> 58.3 MiB), a 16-bit RGBA horizon map 5.66 ->
+#: 3.29 s (75 -> 76 MiB): half the time, the size within a few per cent either way.
+PNG_FILTER = 0x20
 
 #: Largest image (width x height) a command reads by default: 16384 x 16384, the largest --size any
 #: command makes. Held as float32 that is 1 GiB per channel (4 GiB for a packed RGBA relief), and
@@ -881,6 +887,7 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
         spec.attribute("oiio:ColorSpace", colorspace)
     if fmt == "png":  # text chunks
         spec.attribute("png:compressionLevel", PNG_COMPRESSION_LEVEL)
+        spec.attribute("png:filter", PNG_FILTER)
         for key, value in meta.items():
             spec.attribute(META_PREFIX + key, value)
     else:  # TIFF and JPEG (EXIF) have no free-form tags: one JSON object in ImageDescription
@@ -915,8 +922,13 @@ def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> 
         header[META_PREFIX + key] = value
     if colorspace:
         header["oiio:ColorSpace"] = colorspace
+    from . import threads
+
     # Contiguous 2-D planes: the OpenEXR binding writes non-contiguous arrays wrongly.
     planes = {name: np.ascontiguousarray(data[:, :, i]) for i, name in enumerate(channels)}
+    # Compress blocks on the command's threads (OpenEXR's own pool; 0, its default, is none): a
+    # 4096 x 4096 8-channel float horizon map took 8.0 s, 5.1 s on 2 threads; the bytes are the same.
+    OpenEXR.set_global_thread_count(threads.current())
     try:
         with OpenEXR.File(header, planes) as exr:
             exr.write(tmp)
