@@ -20,7 +20,7 @@ from mrtool import ao, curvature, synth
 from mrtool.errors import UsageError
 
 from .naive.ao import naive_bent_normal, naive_horizon_elevations
-from .naive.curvature import sine_surface
+from .naive.curvature import sine_surface, stencil_curvature
 from .test_ao import case
 
 REF_AZIMUTHS = 128
@@ -314,6 +314,16 @@ def test_curvature_of_a_sine_surface_within_one_percent(n, fs, ft, scale):
     radius = 0.5 / peak * n  # texels: the peak maps to 0.75 / 0.25
     m = curvature.curvature(d, scale, radius=radius)
     assert np.abs((m - 0.5) * 2 / (radius / n) - kappa).max() <= 0.01 * peak
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (7, 1), (2, 3), (15, 16), (16, 15), (33, 40), (70, 5)])
+def test_blocked_curvature_is_the_whole_array_stencil_to_the_byte(shape):
+    # mrtool.curvature works in blocks of BLOCK_ROWS rows on a wrap-padded copy; blocks that end
+    # mid-map, maps shorter than a block and the wrapped border rows and columns must all give
+    # exactly the plain np.roll stencil
+    d = np.random.default_rng(sum(shape)).random(shape)
+    for scale in (0.02, 0.3):
+        assert curvature.mean_curvature(d, scale).tobytes() == stencil_curvature(d, scale).tobytes()
 
 
 def test_curvature_sign_bumps_bright_pits_dark():

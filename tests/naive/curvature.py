@@ -26,3 +26,23 @@ def sine_surface(n, amp, fs, ft, scale):
     g = 1 + zs ** 2 + zt ** 2
     kappa = -((1 + zt ** 2) * zss - 2 * zs * zt * zst + (1 + zs ** 2) * ztt) / (2 * g ** 1.5)
     return d, kappa
+
+
+def stencil_curvature(depth, scale):
+    """mrtool.curvature.mean_curvature's stencil done the plain way: whole arrays, neighbours by
+    np.roll, the same operations in the same order (so the same bytes as the blocked kernel)."""
+    d = np.asarray(depth, np.float64)
+    h, w = d.shape
+    z = scale * (1.0 - d)
+    right, left = np.roll(z, -1, axis=1), np.roll(z, 1, axis=1)
+    up, down = np.roll(z, 1, axis=0), np.roll(z, -1, axis=0)  # t grows towards row - 1
+    zs = (right - left) * (w / 2.0)
+    zt = (up - down) * (h / 2.0)
+    zss = (right - 2.0 * z + left) * (w * w)
+    ztt = (up - 2.0 * z + down) * (h * h)
+    up_r, up_l = np.roll(right, 1, axis=0), np.roll(left, 1, axis=0)
+    dn_r, dn_l = np.roll(right, -1, axis=0), np.roll(left, -1, axis=0)
+    zst = (up_r - up_l - dn_r + dn_l) * (w * h / 4.0)
+    g = 1.0 + zs * zs + zt * zt
+    num = (1.0 + zt * zt) * zss - 2.0 * zs * zt * zst + (1.0 + zs * zs) * ztt
+    return -num / (2.0 * g * np.sqrt(g))
