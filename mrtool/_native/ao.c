@@ -186,7 +186,7 @@ static inline double tangent(const double *sx, const double *sz, i64 top, double
  * when the hull outgrew sx, sz.
  *
  * Each closed line (cycle of C steps) is swept once, backwards, starting at its highest point M
- * with the hull holding M alone (on diagonal lines M may be a cell's peak, diag_peak()). That is exact over the whole torus: from an observer lower than
+ * with the hull holding M alone (on diagonal lines M may be a cell's peak, diag_top()). That is exact over the whole torus: from an observer lower than
  * M, any point beyond the first M ahead is no higher and farther, so it cannot set the horizon;
  * from an observer as high as M every far slope is <= 0, and elevations below 0 count as 0.
  *
@@ -328,29 +328,22 @@ static inline int step_points(const Frame *F, i64 row0, double f, i64 col, i64 d
     return cell_piece(F, row0, col, c1, f, kw, 0.0, 1.0, t, z, n);
 }
 
-/* The peak of that cell (see cell_peak()). */
-static inline int diag_peak(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double *t, double *z)
+/* The search for a diagonal line's highest point, at step pos, after its texel: the cell with
+ * corners a, b, c, d (diag_corners() or pz_corners()) becomes the best so far (*zbest, *M = pos,
+ * *Mpeak = 1) when its peak rises above it. z(t) is a convex combination of a, (b + c) / 2 and d
+ * (weights (1 - t)^2, 2 t (1 - t), t^2), so a cell whose three lie below zbest cannot peak above
+ * it: those (nearly all, once zbest is near the line's top) skip the peak's arithmetic. The margin
+ * (relative 1e-12: heights are float32 values, the peak double) covers the peak's rounding, so the
+ * same cells win as without the test. */
+static inline void diag_top(double a, double b, double c, double d, i64 pos, double *zbest, i64 *M, int *Mpeak)
 {
-    double a, b, c, d;
-    diag_corners(F, row, col, s, dx, &a, &b, &c, &d);
-    return cell_peak(a, b, c, d, t, z);
-}
-
-/* Whether a diagonal cell with corners a, b, c, d can rise above z: 0 when a, d and (b + c) / 2
- * are all below it by more than the peak's rounding (relative 1e-12; heights are float32 values,
- * the peak double). */
-static inline int corners_may_exceed(double a, double b, double c, double d, double z)
-{
-    const double lim = z - 1e-12 * fabs(z);
-    return !(a < lim && d < lim && 0.5 * (b + c) < lim);
-}
-
-/* The same for the cell of diag_corners(). */
-static inline int diag_may_exceed(const Frame *F, i64 row, i64 col, i64 s, i64 dx, double z)
-{
-    double a, b, c, d;
-    diag_corners(F, row, col, s, dx, &a, &b, &c, &d);
-    return corners_may_exceed(a, b, c, d, z);
+    const double lim = *zbest - 1e-12 * fabs(*zbest);
+    double pt, pz;
+    if (!(a < lim && d < lim && 0.5 * (b + c) < lim) && cell_peak(a, b, c, d, &pt, &pz) && pz > *zbest) {
+        *zbest = pz;
+        *M = pos;
+        *Mpeak = 1;
+    }
 }
 
 /* diag_corners() read from the line-order heights Pz (sweep_sheared): the cell from step c of
@@ -428,7 +421,7 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
     const int general = fine && k != 0 && !diag && h > 1 && w > 1;
     const double kw = (double)k / (double)w;
     const i64 ds = k > 0 ? 1 : -1, dx = flip ? -1 : 1;
-    double pt, pz, st[STEP_POINTS], sz_[STEP_POINTS];
+    double st[STEP_POINTS], sz_[STEP_POINTS];
     for (i64 c0 = 0; c0 < g; c0++) {
         /* 1. the highest point of this closed line (the first one met; a vertex before the peak
          * of the cell that follows it) */
@@ -446,15 +439,10 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
                     M = pos;
                     Mpeak = 0;
                 }
-                /* z(t) is a convex combination of a, (b + c) / 2 and d (weights (1 - t)^2,
-                 * 2 t (1 - t), t^2), so a cell whose three bound below zbest cannot peak above it:
-                 * those (nearly all, once zbest is near the line's top) skip the peak's arithmetic.
-                 * The margin covers the peak's rounding, so the same cells win as without it. */
-                if (diag && diag_may_exceed(F, row0, col, ds, dx, zbest) && diag_peak(F, row0, col, ds, dx, &pt, &pz) &&
-                    pz > zbest) {
-                    zbest = pz;
-                    M = pos;
-                    Mpeak = 1;
+                if (diag) {
+                    double a, b, c, d;
+                    diag_corners(F, row0, col, ds, dx, &a, &b, &c, &d);
+                    diag_top(a, b, c, d, pos, &zbest, &M, &Mpeak);
                 }
                 if (general) {
                     const int n = step_points(F, row0, fr[qc], col, dx, kw, st, sz_);
@@ -483,9 +471,6 @@ static int sweep_direct(const Frame *F, i64 k, int flip, i64 kfar, const i64 *fl
             if (row0 >= h) row0 -= h;
             const i64 col = flip ? w - 1 - qc : qc;
             double z = line_height(F, row0, fr[qc], col);
-            /* a concave cell between q and q + 1 (pushed last time round): its peak and three
-             * points inside, farthest first (at the start, when the peak is the line's highest
-             * point, only the peak and what lies before it) */
             /* the points between q and q + 1 (pushed last time round), farthest first: a diagonal
              * line's concave cell (its peak and quarter points), or a fine sloped line's
              * step_points; at the start, when M is one of them, only M and what lies before it */
@@ -667,13 +652,9 @@ static int sweep_sheared(const Frame *F, i64 k, int flip, i64 kfar, const i64 *f
                         M = m * w + c;
                         Mpeak = 0;
                     }
-                    double a, b, cc, d, pt, pz;
+                    double a, b, cc, d;
                     pz_corners(Pz, h, w, r, c, ds, kmod, cb, cd, &a, &b, &cc, &d);
-                    if (corners_may_exceed(a, b, cc, d, zb) && cell_peak(a, b, cc, d, &pt, &pz) && pz > zb) {
-                        zb = pz;
-                        M = m * w + c;
-                        Mpeak = 1;
-                    }
+                    diag_top(a, b, cc, d, m * w + c, &zb, &M, &Mpeak);
                 }
             }
             r += kmod;
