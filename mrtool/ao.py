@@ -685,7 +685,7 @@ class _Extras:
         for frame in ("x", "y"):
             todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have and m in self.want]
             # diagonal lines first: worker t sweeps items t, t + n, ... of a batch, so this deals the
-            # dear diagonals (about 3 ordinary sweeps each, their cells' peaks) out evenly
+            # dear diagonals (about 2.3 ordinary sweeps each: their cells' points) out evenly
             todo.sort(key=lambda m: abs(self.hplan[m].k) != (w if frame == "x" else h))
             fh, fw = (h, w) if frame == "x" else (w, h)
             view = pool.reshape(len(pool), fh, fw)
@@ -697,22 +697,26 @@ class _Extras:
                     _horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
 
-    def bent_sums(self):
-        """(3, h, w) float32: the bent normal's sums over the azimuths swept (both frames)."""
+    def _frame_sums(self):
+        """The bent normal's sums of the map's own frame, (3, h, w) (zeros when none was swept
+        there), and of the transposed frame, (3, w, h) or None."""
         acc = self.acc.get(False)
         if acc is None:
             acc = np.zeros((3, self.h, self.w), np.float32)
-        if True in self.acc:
-            acc = acc + self.acc[True].transpose(0, 2, 1)
+        return acc, self.acc.get(True)
+
+    def bent_sums(self):
+        """(3, h, w) float32: the bent normal's sums over the azimuths swept (both frames)."""
+        acc, acct = self._frame_sums()
+        if acct is not None:
+            acc = acc + acct.transpose(0, 2, 1)
         return np.ascontiguousarray(acc)
 
     def bent_normal(self):
         # the two frames' sums are added inside the kernel (tiled), not through a transposed copy
         out = np.empty((self.h, self.w, 3), np.float32)
-        acc = self.acc.get(False)
-        if acc is None:
-            acc = np.zeros((3, self.h, self.w), np.float32)
-        _finish_bent(acc, out, self.acc.get(True))
+        acc, acct = self._frame_sums()
+        _finish_bent(acc, out, acct)
         return out
 
 
