@@ -328,8 +328,6 @@ static void ray_coeffs(const Stack *S, double s0, double t0, double sd, double t
 
 /* ---------------------------------------------------------------- arguments (common.h) */
 
-#define LEN(a) MR_LEN(a)
-#define SHAPE(a, k) MR_SHAPE(a, k)
 
 static int fail_value(const char *msg)
 {
@@ -350,7 +348,7 @@ static int fail_value(const char *msg)
 static int stack_from_args(Stack *S, const mr_Arg *a, int mode, long long steps, long long refine)
 {
     S->mode = mode;
-    S->nl = LEN(a[2]);
+    S->nl = MR_LEN(a[2]);
     S->dflat = a[0].view.buf;
     S->doff = a[1].view.buf;
     S->dh = a[2].view.buf;
@@ -368,9 +366,9 @@ static int stack_from_args(Stack *S, const mr_Arg *a, int mode, long long steps,
     if (mode != 0 && mode != 1) return fail_value("search mode must be 0 (exact) or 1 (linear)");
     if (steps < 1 || refine < 0) return fail_value("steps must be >= 1 and refine >= 0");
     if (S->nl < 1) return fail_value("the depth stack has no layer");
-    if (LEN(a[1]) != S->nl || LEN(a[3]) != S->nl || LEN(a[4]) != S->nl || LEN(a[5]) != S->nl)
+    if (MR_LEN(a[1]) != S->nl || MR_LEN(a[3]) != S->nl || MR_LEN(a[4]) != S->nl || MR_LEN(a[5]) != S->nl)
         return fail_value("doff, dh, dw, dwt and dtile need one entry per layer");
-    int64_t nd = LEN(a[0]), nm = LEN(a[7]);
+    int64_t nd = MR_LEN(a[0]), nm = MR_LEN(a[7]);
     for (int64_t i = 0; i < S->nl; i++) {
         if (S->dh[i] < 1 || S->dw[i] < 1 || S->doff[i] < 0 || S->doff[i] + S->dh[i] * S->dw[i] > nd)
             return fail_value("a depth layer lies outside dflat");
@@ -379,7 +377,7 @@ static int stack_from_args(Stack *S, const mr_Arg *a, int mode, long long steps,
     if (S->nlev == 0) return 0;
     if (S->nl == 1) {
         /* one layer: nlev pyramid levels, level l of (mh[l], mw[l]) nodes covering 2^l cells */
-        if (LEN(a[8]) < S->nlev || LEN(a[9]) < S->nlev || LEN(a[10]) < S->nlev || S->nlev > 62)
+        if (MR_LEN(a[8]) < S->nlev || MR_LEN(a[9]) < S->nlev || MR_LEN(a[10]) < S->nlev || S->nlev > 62)
             return fail_value("moff, mh and mw need one entry per pyramid level");
         for (int64_t l = 0; l < S->nlev; l++) {
             int64_t size = (int64_t)1 << l;
@@ -392,7 +390,7 @@ static int stack_from_args(Stack *S, const mr_Arg *a, int mode, long long steps,
     } else {
         /* a stack: one level (nlev - 1) per layer */
         int64_t size = (int64_t)1 << (S->nlev - 1);
-        if (LEN(a[8]) != S->nl || LEN(a[9]) != S->nl || LEN(a[10]) != S->nl || S->nlev > 62)
+        if (MR_LEN(a[8]) != S->nl || MR_LEN(a[9]) != S->nl || MR_LEN(a[10]) != S->nl || S->nlev > 62)
             return fail_value("moff, mh and mw need one entry per layer");
         for (int64_t i = 0; i < S->nl; i++)
             if (S->moff[i] < 0 || S->moff[i] + S->mh[i] * S->mw[i] > nm
@@ -410,7 +408,7 @@ static const mr_ArgSpec INTERSECT_SPECS[] = {
     {"steps", 'i', NULL, 0, 0}, {"refine", 'i', NULL, 0, 0}, {"out", 'a', "d", 1, 1},
     {"nthreads", 'i', NULL, 0, 0},
 };
-#define N_INTERSECT (int)(sizeof(INTERSECT_SPECS) / sizeof(INTERSECT_SPECS[0]))
+#define N_INTERSECT MR_NARGS(INTERSECT_SPECS)
 
 static PyObject *py_intersect(PyObject *self, PyObject *args)
 {
@@ -420,8 +418,8 @@ static PyObject *py_intersect(PyObject *self, PyObject *args)
     const mr_Arg *r = a + 1 + N_STACK_SPECS;
     Stack S;
     if (stack_from_args(&S, a + 1, (int)a[0].i, r[4].i, r[5].i) != 0) goto fail;
-    int64_t n = LEN(r[0]);
-    if (LEN(r[1]) != n || LEN(r[2]) != n || LEN(r[3]) != n || LEN(r[6]) != n) {
+    int64_t n = MR_LEN(r[0]);
+    if (MR_LEN(r[1]) != n || MR_LEN(r[2]) != n || MR_LEN(r[3]) != n || MR_LEN(r[6]) != n) {
         fail_value("s0, t0, sd, td and out must have the same length");
         goto fail;
     }
@@ -574,7 +572,7 @@ static const mr_ArgSpec RENDER_SPECS[] = {
     {"rgb", 'a', "f", 3, 1}, {"aov", 'a', "f", 3, 1}, {"counters", 'a', "q", 2, 1},
     {"hmap", 'a', "f", 3, 0}, {"nthreads", 'i', NULL, 0, 0},
 };
-#define N_RENDER (int)(sizeof(RENDER_SPECS) / sizeof(RENDER_SPECS[0]))
+#define N_RENDER MR_NARGS(RENDER_SPECS)
 
 typedef struct {
     const int32_t *tri_id, *tris;
@@ -804,17 +802,17 @@ static PyObject *py_render(PyObject *self, PyObject *args)
         goto fail;
     }
     if (stack_from_args(&S, a + STACK0, (int)a[MODE].i, a[STEPS].i, a[REFINE].i) != 0) goto fail;
-    P.h = SHAPE(a[TRI_ID], 0);
-    P.w = SHAPE(a[TRI_ID], 1);
-    int64_t nv = SHAPE(a[POS], 0), nt = SHAPE(a[TRIS], 0);
-    if (SHAPE(a[POS], 1) != 3 || SHAPE(a[TRIS], 1) != 3 || SHAPE(a[UV], 0) != nv || SHAPE(a[UV], 1) != 2
-        || SHAPE(a[TAN], 0) != nv || SHAPE(a[TAN], 1) != 3 || SHAPE(a[BIT], 0) != nv
-        || SHAPE(a[BIT], 1) != 3 || SHAPE(a[NOR], 0) != nv || SHAPE(a[NOR], 1) != 3) {
+    P.h = MR_SHAPE(a[TRI_ID], 0);
+    P.w = MR_SHAPE(a[TRI_ID], 1);
+    int64_t nv = MR_SHAPE(a[POS], 0), nt = MR_SHAPE(a[TRIS], 0);
+    if (MR_SHAPE(a[POS], 1) != 3 || MR_SHAPE(a[TRIS], 1) != 3 || MR_SHAPE(a[UV], 0) != nv || MR_SHAPE(a[UV], 1) != 2
+        || MR_SHAPE(a[TAN], 0) != nv || MR_SHAPE(a[TAN], 1) != 3 || MR_SHAPE(a[BIT], 0) != nv
+        || MR_SHAPE(a[BIT], 1) != 3 || MR_SHAPE(a[NOR], 0) != nv || MR_SHAPE(a[NOR], 1) != 3) {
         fail_value("render: the mesh arrays disagree (positions (V, 3), uv (V, 2), frames (V, 3), triangles (F, 3))");
         goto fail;
     }
-    if (LEN(a[EYE]) != 3 || LEN(a[CAM_R]) != 3 || LEN(a[CAM_U]) != 3 || LEN(a[CAM_F]) != 3
-        || LEN(a[LIGHT]) != 3) {
+    if (MR_LEN(a[EYE]) != 3 || MR_LEN(a[CAM_R]) != 3 || MR_LEN(a[CAM_U]) != 3 || MR_LEN(a[CAM_F]) != 3
+        || MR_LEN(a[LIGHT]) != 3) {
         fail_value("render: eye, camera basis and light are 3-vectors");
         goto fail;
     }
@@ -830,18 +828,18 @@ static PyObject *py_render(PyObject *self, PyObject *args)
             fail_value("render: tri_id names a triangle that does not exist");
             goto fail;
         }
-    if (SHAPE(a[RGB], 0) != P.h || SHAPE(a[RGB], 1) != P.w || SHAPE(a[RGB], 2) != 3
-        || SHAPE(a[AOV], 0) != P.h || SHAPE(a[AOV], 1) != P.w || SHAPE(a[AOV], 2) != 4
-        || SHAPE(a[COUNTERS], 0) != P.h || SHAPE(a[COUNTERS], 1) != 2) {
+    if (MR_SHAPE(a[RGB], 0) != P.h || MR_SHAPE(a[RGB], 1) != P.w || MR_SHAPE(a[RGB], 2) != 3
+        || MR_SHAPE(a[AOV], 0) != P.h || MR_SHAPE(a[AOV], 1) != P.w || MR_SHAPE(a[AOV], 2) != 4
+        || MR_SHAPE(a[COUNTERS], 0) != P.h || MR_SHAPE(a[COUNTERS], 1) != 2) {
         fail_value("render: rgb (H, W, 3), aov (H, W, 4) and counters (H, 2) must match tri_id (H, W)");
         goto fail;
     }
     /* the shading stack: ns layers of up to smaxlev levels of 3-channel texels */
-    P.ns = SHAPE(a[SOFF], 0);
-    P.smaxlev = SHAPE(a[SOFF], 1);
-    if (P.ns < 1 || SHAPE(a[SH], 0) != P.ns || SHAPE(a[SW], 0) != P.ns || SHAPE(a[SH], 1) != P.smaxlev
-        || SHAPE(a[SW], 1) != P.smaxlev || LEN(a[SNLEV]) != P.ns || LEN(a[STILE]) != P.ns
-        || LEN(a[SWN]) != P.ns || LEN(a[SK]) != P.ns || LEN(a[SAO]) != P.ns) {
+    P.ns = MR_SHAPE(a[SOFF], 0);
+    P.smaxlev = MR_SHAPE(a[SOFF], 1);
+    if (P.ns < 1 || MR_SHAPE(a[SH], 0) != P.ns || MR_SHAPE(a[SW], 0) != P.ns || MR_SHAPE(a[SH], 1) != P.smaxlev
+        || MR_SHAPE(a[SW], 1) != P.smaxlev || MR_LEN(a[SNLEV]) != P.ns || MR_LEN(a[STILE]) != P.ns
+        || MR_LEN(a[SWN]) != P.ns || MR_LEN(a[SK]) != P.ns || MR_LEN(a[SAO]) != P.ns) {
         fail_value("render: the shading stack's arrays disagree on its layers");
         goto fail;
     }
@@ -857,7 +855,7 @@ static PyObject *py_render(PyObject *self, PyObject *args)
         }
         for (int64_t k = 0; k < P.snlev[li]; k++) {
             int64_t o = P.soff[li * P.smaxlev + k], lh = P.sh[li * P.smaxlev + k], lw = P.sw[li * P.smaxlev + k];
-            if (o < 0 || lh < 1 || lw < 1 || o + lh * lw * 3 > LEN(a[SFLAT])) {
+            if (o < 0 || lh < 1 || lw < 1 || o + lh * lw * 3 > MR_LEN(a[SFLAT])) {
                 fail_value("render: a shading level lies outside sflat");
                 goto fail;
             }
@@ -872,21 +870,21 @@ static PyObject *py_render(PyObject *self, PyObject *args)
     P.ch = a[CH].view.buf;
     P.cw = a[CW].view.buf;
     P.cnlev = a[CNLEV].i;
-    if (P.cnlev < 1 || LEN(a[COFF]) < P.cnlev || LEN(a[CH]) < P.cnlev || LEN(a[CW]) < P.cnlev) {
+    if (P.cnlev < 1 || MR_LEN(a[COFF]) < P.cnlev || MR_LEN(a[CH]) < P.cnlev || MR_LEN(a[CW]) < P.cnlev) {
         fail_value("render: the colour pyramid needs cnlev >= 1 levels");
         goto fail;
     }
     for (int64_t k = 0; k < P.cnlev; k++)
-        if (P.coff[k] < 0 || P.ch[k] < 1 || P.cw[k] < 1 || P.coff[k] + P.ch[k] * P.cw[k] * 3 > LEN(a[CFLAT])) {
+        if (P.coff[k] < 0 || P.ch[k] < 1 || P.cw[k] < 1 || P.coff[k] + P.ch[k] * P.cw[k] * 3 > MR_LEN(a[CFLAT])) {
             fail_value("render: a colour level lies outside cflat");
             goto fail;
         }
     P.hmap = a[HMAP].view.buf;
-    P.hh = SHAPE(a[HMAP], 0);
-    P.hw = SHAPE(a[HMAP], 1);
+    P.hh = MR_SHAPE(a[HMAP], 0);
+    P.hw = MR_SHAPE(a[HMAP], 1);
     P.use_shadows = (int)a[USE_SHADOWS].i;
     if (P.use_shadows < 0 || P.use_shadows > 2
-        || (P.use_shadows == 2 && (P.hh < 1 || P.hw < 1 || SHAPE(a[HMAP], 2) != 8))) {
+        || (P.use_shadows == 2 && (P.hh < 1 || P.hw < 1 || MR_SHAPE(a[HMAP], 2) != 8))) {
         fail_value("render: use_shadows is 0, 1 or 2 (2 needs an (H, W, 8) horizon map)");
         goto fail;
     }
