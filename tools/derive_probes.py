@@ -107,14 +107,10 @@ def _stats(items, channels):
 
 def _fit_table(tr, va, names, combos, log):
     import fit_derive as fd
-    import numpy as np
 
     rows, fits = {}, {}
     for combo in combos:
-        m = np.zeros((len(names), 8), bool)
-        for c in combo:
-            m[names.index(c)] = True
-        w = fd.fit_mean_r(tr[0], tr[1], mask=m.ravel())
+        w = fd.fit_mean_r(tr[0], tr[1], mask=fd.channel_mask(combo, names))
         st = fd.summary(fd.mean_r(w, tr[0], tr[1]), tr[2])
         sv = fd.summary(fd.mean_r(w, va[0], va[1]), va[2])
         key = "+".join(combo)

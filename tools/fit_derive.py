@@ -208,14 +208,17 @@ PRESET_GROUPS = {"default": None, "stone": "stone", "bricks": "brick", "fabric":
 KEPT_NAMES = ("default", "stone", "bricks", "fabric", "metal")
 
 
-def channel_mask(chans):
+def channel_mask(chans, names=None):
+    """Which of the 8 bands of each channel in ``names`` (default mrtool.derive.HEIGHT_CHANNELS) a
+    fit may weigh: those of ``chans`` (None: all), flattened channel-major like the stats."""
     import numpy as np
 
     from mrtool import derive as dv
 
-    m = np.zeros((len(dv.HEIGHT_CHANNELS), 8), bool)
-    for c in chans or dv.HEIGHT_CHANNELS:
-        m[dv.HEIGHT_CHANNELS.index(c)] = True
+    names = list(names or dv.HEIGHT_CHANNELS)
+    m = np.zeros((len(names), 8), bool)
+    for c in chans or names:
+        m[names.index(c)] = True
     return m.ravel()
 
 
