@@ -180,6 +180,18 @@ def _oiio():
     return oiio
 
 
+def _openexr():
+    """The OpenEXR binding (the EXR writer), compressing on the command's threads like OIIO: its
+    pool is off by default (0); a 4096 x 4096 8-channel float horizon map took 8.0 s to write,
+    5.1 s on 2 threads, the same bytes."""
+    import OpenEXR
+
+    from . import threads
+
+    OpenEXR.set_global_thread_count(threads.current())
+    return OpenEXR
+
+
 def _pixel_type(fmt) -> str:
     name = str(fmt)
     if name == "uint8" or name == "int8":
@@ -912,8 +924,8 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
 
 def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> None:
     import numpy as np
-    import OpenEXR
 
+    OpenEXR = _openexr()
     header = {
         "compression": OpenEXR.ZIP_COMPRESSION,
         "type": OpenEXR.scanlineimage,
@@ -922,13 +934,8 @@ def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> 
         header[META_PREFIX + key] = value
     if colorspace:
         header["oiio:ColorSpace"] = colorspace
-    from . import threads
-
     # Contiguous 2-D planes: the OpenEXR binding writes non-contiguous arrays wrongly.
     planes = {name: np.ascontiguousarray(data[:, :, i]) for i, name in enumerate(channels)}
-    # Compress blocks on the command's threads (OpenEXR's own pool; 0, its default, is none): a
-    # 4096 x 4096 8-channel float horizon map took 8.0 s, 5.1 s on 2 threads; the bytes are the same.
-    OpenEXR.set_global_thread_count(threads.current())
     try:
         with OpenEXR.File(header, planes) as exr:
             exr.write(tmp)
