@@ -874,45 +874,52 @@ static const mr_ArgSpec SWEEP_BATCH_ARGS[] = {
     {"Pzs", 'a', "f", 3, 1}, {"bufs", 'a', "f", 3, 1}, {"slots", 'a', "i", 1, 0},
     {"out", 'a', "f", 3, 1}, {"nthreads", 'i', NULL, 0, 0},
 };
+/* indices into SWEEP_BATCH_ARGS */
+enum { SB_AP, SB_H, SB_W, SB_PAD, SB_KS, SB_FLIPS, SB_FINES, SB_KFAR, SB_NEAREST, SB_ST_T, SB_ST_C, SB_ST_R, SB_ST_FX,
+       SB_ST_FY, SB_ST_N, SB_INV_LENS, SB_CAP0, SB_LINE_ORDER, SB_PZS, SB_BUFS, SB_SLOTS, SB_OUT, SB_NTHREADS };
 static PyObject *py_sweep_batch(PyObject *self, PyObject *args)
 {
     mr_Arg a[MR_NARGS(SWEEP_BATCH_ARGS)];
     if (mr_parse_args(args, SWEEP_BATCH_ARGS, MR_NARGS(SWEEP_BATCH_ARGS), a) != 0) return NULL;
-    const Py_ssize_t h = (Py_ssize_t)a[1].i;
-    const Py_ssize_t w = (Py_ssize_t)a[2].i;
-    const Py_ssize_t pad = (Py_ssize_t)a[3].i;
-    const Py_ssize_t kfar = (Py_ssize_t)a[7].i;
-    const int nearest = (int)a[8].i;
-    const Py_ssize_t cap0 = (Py_ssize_t)a[16].i;
-    const int line_order = (int)a[17].i;
-    const int nthreads = (int)a[22].i;
+    const Py_ssize_t h = (Py_ssize_t)a[SB_H].i;
+    const Py_ssize_t w = (Py_ssize_t)a[SB_W].i;
+    const Py_ssize_t pad = (Py_ssize_t)a[SB_PAD].i;
+    const Py_ssize_t kfar = (Py_ssize_t)a[SB_KFAR].i;
+    const int nearest = (int)a[SB_NEAREST].i;
+    const Py_ssize_t cap0 = (Py_ssize_t)a[SB_CAP0].i;
+    const int line_order = (int)a[SB_LINE_ORDER].i;
+    const int nthreads = (int)a[SB_NTHREADS].i;
     {
-        const i64 nb = a[4].view.shape[0];
-        if (a[0].view.shape[0] != h + 2 * pad || a[0].view.shape[1] != w + 2 * pad || h < 1 || w < 1 ||
-            a[5].view.shape[0] != nb || a[6].view.shape[0] != nb || a[14].view.shape[0] != nb || a[15].view.shape[0] != nb || a[20].view.shape[0] != nb ||
-            a[9].view.shape[0] != nb || a[10].view.shape[0] != nb || a[11].view.shape[0] != nb || a[12].view.shape[0] != nb ||
-            a[13].view.shape[0] != nb || a[21].view.shape[1] != h || a[21].view.shape[2] != w ||
-            (line_order && (a[18].view.shape[1] != h || a[18].view.shape[2] != w || a[19].view.shape[0] != a[18].view.shape[0] ||
-                            a[19].view.shape[1] != h || a[19].view.shape[2] != UNSHEAR_STRIP))) {
+        const i64 nb = MR_SHAPE(a[SB_KS], 0);
+        if (MR_SHAPE(a[SB_AP], 0) != h + 2 * pad || MR_SHAPE(a[SB_AP], 1) != w + 2 * pad || h < 1 || w < 1 ||
+            MR_SHAPE(a[SB_FLIPS], 0) != nb || MR_SHAPE(a[SB_FINES], 0) != nb || MR_SHAPE(a[SB_ST_N], 0) != nb ||
+            MR_SHAPE(a[SB_INV_LENS], 0) != nb || MR_SHAPE(a[SB_SLOTS], 0) != nb || MR_SHAPE(a[SB_ST_T], 0) != nb ||
+            MR_SHAPE(a[SB_ST_C], 0) != nb || MR_SHAPE(a[SB_ST_R], 0) != nb || MR_SHAPE(a[SB_ST_FX], 0) != nb ||
+            MR_SHAPE(a[SB_ST_FY], 0) != nb || MR_SHAPE(a[SB_OUT], 1) != h || MR_SHAPE(a[SB_OUT], 2) != w ||
+            (line_order && (MR_SHAPE(a[SB_PZS], 1) != h || MR_SHAPE(a[SB_PZS], 2) != w ||
+                            MR_SHAPE(a[SB_BUFS], 0) != MR_SHAPE(a[SB_PZS], 0) || MR_SHAPE(a[SB_BUFS], 1) != h ||
+                            MR_SHAPE(a[SB_BUFS], 2) != UNSHEAR_STRIP))) {
             PyErr_SetString(PyExc_ValueError, "sweep_batch: inconsistent shapes");
             goto fail;
         }
         Batch B;
-        B.F.Ap = a[0].view.buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
-        B.ks = a[4].view.buf; B.flips = a[5].view.buf; B.fines = a[6].view.buf; B.st_t = a[9].view.buf; B.st_c = a[10].view.buf; B.st_r = a[11].view.buf;
-        B.st_fx = a[12].view.buf; B.st_fy = a[13].view.buf; B.st_n = a[14].view.buf; B.inv_lens = a[15].view.buf;
-        B.Pzs = a[18].view.buf; B.bufs = a[19].view.buf; B.slots = a[20].view.buf; B.out = a[21].view.buf;
-        B.nmax = a[9].view.shape[1]; B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
-        B.nearest = nearest; B.line_order = line_order && a[18].view.shape[0] > 0;
+        B.F.Ap = a[SB_AP].view.buf; B.F.h = h; B.F.w = w; B.F.pad = pad; B.F.ws = w + 2 * pad;
+        B.ks = a[SB_KS].view.buf; B.flips = a[SB_FLIPS].view.buf; B.fines = a[SB_FINES].view.buf;
+        B.st_t = a[SB_ST_T].view.buf; B.st_c = a[SB_ST_C].view.buf; B.st_r = a[SB_ST_R].view.buf;
+        B.st_fx = a[SB_ST_FX].view.buf; B.st_fy = a[SB_ST_FY].view.buf; B.st_n = a[SB_ST_N].view.buf;
+        B.inv_lens = a[SB_INV_LENS].view.buf;
+        B.Pzs = a[SB_PZS].view.buf; B.bufs = a[SB_BUFS].view.buf; B.slots = a[SB_SLOTS].view.buf; B.out = a[SB_OUT].view.buf;
+        B.nmax = MR_SHAPE(a[SB_ST_T], 1); B.kfar = kfar; B.cap0 = cap0 < 2 ? 2 : cap0; B.nb = nb;
+        B.nearest = nearest; B.line_order = line_order && MR_SHAPE(a[SB_PZS], 0) > 0;
         for (i64 b = 0; b < nb; b++) {
-            if (B.slots[b] < 0 || B.slots[b] >= a[21].view.shape[0] || B.st_n[b] > B.nmax ||
+            if (B.slots[b] < 0 || B.slots[b] >= MR_SHAPE(a[SB_OUT], 0) || B.st_n[b] > B.nmax ||
                 B.ks[b] < -w || B.ks[b] > w) {
                 PyErr_SetString(PyExc_ValueError, "sweep_batch: slot, stencil length or k out of range");
                 goto fail;
             }
         }
         i64 nt = nthreads > 0 ? nthreads : 1;
-        if (B.line_order && a[18].view.shape[0] < nt) nt = a[18].view.shape[0];
+        if (B.line_order && MR_SHAPE(a[SB_PZS], 0) < nt) nt = MR_SHAPE(a[SB_PZS], 0);
         nt = nt < nb ? nt : nb;
         if (nt < 1) nt = 1;
         B.nt = nt;
