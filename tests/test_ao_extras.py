@@ -44,6 +44,13 @@ def angle_deg(a, b):
     return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
 
 
+def horizon_error_deg(bake, d, scale):
+    """|horizon elevation - the marched reference's| in degrees, per texel and azimuth, at the
+    bake's own horizon azimuths."""
+    ref = naive_horizon_elevations(d, scale, [math.radians(a) for a in bake.horizon_azimuths])
+    return np.degrees(np.abs(np.arcsin(bake.horizons.astype(np.float64)) - ref))
+
+
 # ----------------------------------------------------------------------------------------------
 # the reference's own derivation, by brute numerical integration
 
@@ -99,8 +106,7 @@ def test_bent_normals_on_rough_maps_within_three_degrees(name):
 def test_horizons_match_the_marched_horizon_at_the_swept_azimuths(name):
     d, s = case(name)
     b = baked(name)
-    ref = naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
-    e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    e = horizon_error_deg(b, d, s)
     # every texel within 0.5 degrees (issue 17): the 45-degree azimuths of a square map run on
     # diagonal lines, where the sweep reads the cells' inner points as the reference does; on a
     # non-square map they are sloped lines, swept fine (every offset through texel centres, row
@@ -120,8 +126,7 @@ def test_horizons_of_non_square_maps_are_their_own_lines(shape):
     # 3:2 need 4 and 3)
     d = _stretched("bricks", *shape)
     b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
-    ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
-    e = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+    e = horizon_error_deg(b, d, 0.1)
     assert e.max() <= 0.5, (shape, e.max())
 
 
@@ -152,9 +157,7 @@ def test_horizons_of_maps_with_many_line_offsets(monkeypatch):
     d = _stretched("noise", 20, 27)
 
     def errors():
-        b = ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False)
-        ref = naive_horizon_elevations(d, 0.1, [math.radians(a) for a in b.horizon_azimuths])
-        return np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - ref))
+        return horizon_error_deg(ao.bake_ao_outputs(d, 0.1, filtered=False, bent_normal=False), d, 0.1)
 
     assert ao._fine_families(-20, 27, 20) == 27
     assert errors().max() <= 0.5
@@ -364,8 +367,7 @@ def test_swept_horizon_azimuths_reuse_the_aos_own_sweeps():
     # 0 and 180 degrees are the same lines either way: the same bytes
     for m in (0, 4):
         assert swept.horizons[..., m].tobytes() == compass.horizons[..., m].tobytes()
-    ref = naive_horizon_elevations(d, s, [math.radians(a) for a in swept.horizon_azimuths])
-    e = np.degrees(np.abs(np.arcsin(swept.horizons.astype(np.float64)) - ref))
+    e = horizon_error_deg(swept, d, s)
     assert e.mean() <= 0.5
     with pytest.raises(UsageError, match="at least 8"):
         ao.bake_ao_outputs(d, s, directions=7, horizon_azimuths="swept")

@@ -18,6 +18,15 @@ def _timed(fn):
     return time.perf_counter() - t0, time.process_time() - c0
 
 
+def _horizon_error_deg(naive, bake, d, scale):
+    """|horizon elevation - the marched reference's| in degrees, per texel and azimuth, at the
+    bake's own horizon azimuths (naive: the reference module, tests/naive/ao.py)."""
+    import numpy as np
+
+    ref = naive.naive_horizon_elevations(d, scale, [math.radians(a) for a in bake.horizon_azimuths])
+    return np.degrees(np.abs(np.arcsin(bake.horizons.astype(np.float64)) - ref))
+
+
 def run_rows(cases, quick=False) -> list[str]:
     """Markdown lines. cases: (name, group, depth, depth_scale) as in :func:`mrtool.bench.ao._maps`."""
     import numpy as np
@@ -49,10 +58,9 @@ def run_rows(cases, quick=False) -> list[str]:
         t0 = time.perf_counter()
         ref = naive.naive_bent_normal(d, s, azimuths=ref_az)
         b = ao.bake_ao_outputs(d, s, filtered=False)
-        he = naive.naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
+        eh = _horizon_error_deg(naive, b, d, s)
         t_ref += time.perf_counter() - t0
         e = np.degrees(np.arccos(np.clip((ref * b.bent_normal).sum(-1), -1, 1)))
-        eh = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - he))
         worst[group] = max(worst[group], float(e.mean()))
         worst["horizon"] = max(worst["horizon"], float(eh.mean()))
         label = name if " x " in name else (name.rsplit(' ', 1)[0] if group == 'edges' else name)
@@ -73,8 +81,7 @@ def run_rows(cases, quick=False) -> list[str]:
         if group != "edges":
             continue
         b = ao.bake_ao_outputs(d, s, filtered=False, bent_normal=False, horizon_azimuths="swept")
-        he = naive.naive_horizon_elevations(d, s, [math.radians(a) for a in b.horizon_azimuths])
-        eh = np.degrees(np.abs(np.arcsin(b.horizons.astype(np.float64)) - he))
+        eh = _horizon_error_deg(naive, b, d, s)
         swept.append((name.rsplit(' ', 1)[0], float(eh.mean()), float(np.percentile(eh, 99)), float(eh.max())))
     lines += ["`--horizon-azimuths swept` (the AO's own azimuths nearest to the compass, copied from its sweep, "
               "where each texel takes the horizon of the line nearest it, up to half a row away) on the rough maps, "
