@@ -9,8 +9,11 @@ bands' covariance with the standardised artist height c (F) matter:
 
     r_s(w) = w . c_s / sqrt(w' G_s w)
 
-The weights maximise the mean r over the train sets (L-BFGS on that closed form, a small ridge
-term towards zero), starting from a pooled least-squares fit. Methods and hyper-parameters are
+The weights maximise the mean r over the train sets, or the mean |r| (``OBJECTIVES``: the
+polarity-free fit, which lets a set that is upside down for every weight vector -- light mortar
+that is low -- count by how well its shape fits instead of pulling the weights towards whatever
+makes it least wrong), with L-BFGS on that closed form, a small ridge term towards zero, starting
+from a pooled least-squares fit. Methods and hyper-parameters are
 chosen on the validation split; the test split is only scored. Per-material presets are the same
 fit on the train sets of a group, pulled towards the default weights (``GROUP_PULL``).
 """
@@ -36,6 +39,13 @@ RIDGE = 1e-3
 GROUP_PULL = 0.05
 #: Fewest train sets a group needs for a preset of its own.
 MIN_GROUP_SETS = 20
+#: What the fit maximises over the train sets, simplest first (chosen on validation like the
+#: channels): "r" the mean Pearson r; "abs_r" the mean |r|, sign then fixed so that the train mean r
+#: is positive (dark is deep).
+OBJECTIVES = ("r", "abs_r")
+#: |r| is smoothed to sqrt(r^2 + ABS_SMOOTH^2) for the gradient (exact |r| with a derivative-free
+#: search gave the same validation figures to 1e-4).
+ABS_SMOOTH = 0.02
 
 
 def set_stats(photo, height, channels, wrap=True):
@@ -138,11 +148,17 @@ def mean_r(w, G, c):
     return num / den
 
 
-def fit_mean_r(G, c, *, ridge=RIDGE, centre=None, init=None, mask=None):
-    """Weights maximising mean_s r_s(w) - ridge |w - centre|^2 (w scaled to |w| = 1 first)."""
+def fit_mean_r(G, c, *, ridge=RIDGE, centre=None, init=None, mask=None, objective="r"):
+    """Weights maximising mean_s r_s(w) - ridge |w - centre|^2 (w scaled to |w| = 1 first); with
+    objective="abs_r" mean_s |r_s(w)| instead (smoothed, ``ABS_SMOOTH``), started from the mean-r
+    fit and signed so that the mean r is positive."""
     import numpy as np
     from scipy.optimize import minimize
 
+    if objective not in OBJECTIVES:
+        raise ValueError(f"fit_mean_r: objective {objective!r} is not one of {OBJECTIVES}")
+    if objective == "abs_r" and init is None:
+        init = fit_mean_r(G, c, ridge=ridge, centre=centre, mask=mask)
     f = G.shape[1]
     mask = np.ones(f, bool) if mask is None else np.asarray(mask, bool)
     Gm, cm = G[:, mask][:, :, mask], c[:, mask]
@@ -161,6 +177,9 @@ def fit_mean_r(G, c, *, ridge=RIDGE, centre=None, init=None, mask=None):
         # d r / d w = c / den - num * (G w) / den^3
         gw = np.einsum("nij,j->ni", Gm, w)
         dr = cm / den[:, None] - (num / den**3)[:, None] * gw
+        if objective == "abs_r":
+            a = np.sqrt(r**2 + ABS_SMOOTH**2)
+            r, dr = a, (r / a)[:, None] * dr
         nw = np.linalg.norm(w)
         pen = ridge * ((w / nw - centre_m) ** 2).sum()
         # gradient of the penalty through the normalisation
@@ -172,6 +191,8 @@ def fit_mean_r(G, c, *, ridge=RIDGE, centre=None, init=None, mask=None):
     res = minimize(obj, w0, jac=True, method="L-BFGS-B", options={"maxiter": 500})
     w = np.zeros(f)
     w[mask] = res.x / np.linalg.norm(res.x)
+    if objective == "abs_r" and mean_r(w, G, c).mean() < 0:
+        w = -w
     return w
 
 
@@ -183,8 +204,10 @@ def summary(r, base):
             "beats_grey": float(np.mean(r > base[:, 0])), "beats_luminance": float(np.mean(r > base[:, 1]))}
 
 
-#: A channel subset or edge-preserving step must beat a simpler one (earlier in its table) by at
-#: least this much mean r on validation to be chosen over it.
+#: A channel subset or objective must beat a simpler one (earlier in its table) by at least this
+#: much mean r on validation to be chosen over it; the edge-preserving step must beat none by this
+#: much in the mean or the median r (it is there for the plateaus of the typical set, which the
+#: median shows).
 MIN_GAIN = 0.005
 #: Channel subsets tried, simplest first (chosen on validation).
 CHANNEL_CANDIDATES = {
@@ -255,31 +278,47 @@ def fit(root, log=print):
     out = {"train_sets": len(tr["recs"]), "validate_sets": len(va["recs"]), "channels": {}, "plateau": {}}
     log(f"train {len(tr['recs'])} sets, validate {len(va['recs'])}")
     fits = {}
-    for name, chans in CHANNEL_CANDIDATES.items():
-        m = channel_mask(chans)
-        w = fit_mean_r(tr["G"], tr["c"], mask=m)
-        sv = summary(mean_r(w, va["G"], va["c"]), va["base"])
-        st = summary(mean_r(w, tr["G"], tr["c"]), tr["base"])
-        out["channels"][name] = {"train": st, "validate": sv}
-        log(f"  channels {name:10s} train mean {st['mean']:.3f}  validate mean {sv['mean']:.3f} "
-            f"median {sv['median']:.3f} beats grey {sv['beats_grey']:.0%}")
-        fits[name] = (w, sv["mean"])
-    top = max(v[1] for v in fits.values())
-    best = next(k for k, v in fits.items() if v[1] >= top - MIN_GAIN)  # the simplest within MIN_GAIN
-    best_w = fits[best][0]
+    out["objectives"] = {}
+    for objective in OBJECTIVES:
+        out["objectives"][objective] = {}
+        for name, chans in CHANNEL_CANDIDATES.items():
+            m = channel_mask(chans)
+            w = fit_mean_r(tr["G"], tr["c"], mask=m, objective=objective)
+            sv = summary(mean_r(w, va["G"], va["c"]), va["base"])
+            st = summary(mean_r(w, tr["G"], tr["c"]), tr["base"])
+            out["objectives"][objective][name] = {"train": st, "validate": sv}
+            log(f"  objective {objective:5s} channels {name:10s} train mean {st['mean']:.3f}  validate mean "
+                f"{sv['mean']:.3f} median {sv['median']:.3f} beats grey {sv['beats_grey']:.0%}")
+            fits[objective, name] = (w, sv["mean"])
+    # An objective, then a channel subset, is chosen over a simpler one only if it gains MIN_GAIN.
+    best_by_objective = {o: max(v[1] for k, v in fits.items() if k[0] == o) for o in OBJECTIVES}
+    objective = OBJECTIVES[0]
+    for o in OBJECTIVES[1:]:
+        if best_by_objective[o] >= best_by_objective[objective] + MIN_GAIN:
+            objective = o
+    top = best_by_objective[objective]
+    # the simplest within MIN_GAIN
+    best = next(k[1] for k, v in fits.items() if k[0] == objective and v[1] >= top - MIN_GAIN)
+    best_w = fits[objective, best][0]
+    out["chosen_objective"] = objective
     out["chosen_channels"] = best
+    out["channels"] = out["objectives"][objective]
     default = rounded(best_w)
     items = corpus.load_split(root, "validate", 256)
-    best_p, best_pm = None, -2.0
     for rad, eps in PLATEAU_CANDIDATES:
         rs = np.array([shipped_r(photo, h, default, (rad, eps)) for _, photo, h in items])
         sv = summary(rs, va["base"])
         out["plateau"][f"{rad:g},{eps:g}"] = sv
         log(f"  plateau radius {rad:.4f} eps {eps:g}: validate mean {sv['mean']:.3f} median {sv['median']:.3f} "
             f"beats grey {sv['beats_grey']:.0%}")
-        if sv["mean"] > best_pm + (MIN_GAIN if best_p == (0.0, 0.0) else 0.0):
-            best_p, best_pm = (rad, eps), sv["mean"]
-    out["chosen_plateau"] = list(best_p)
+    steps = {k: out["plateau"][f"{k[0]:g},{k[1]:g}"] for k in PLATEAU_CANDIDATES}
+    off = steps[PLATEAU_CANDIDATES[0]]
+    # The step derive --plateaus applies when asked: the best candidate that is not off; the
+    # default applies it if it gains MIN_GAIN over none in the mean or the median r.
+    best_step = max((k for k in PLATEAU_CANDIDATES if k[0] > 0), key=lambda k: steps[k]["mean"])
+    gain = max(steps[best_step]["mean"] - off["mean"], steps[best_step]["median"] - off["median"])
+    out["plateau_option"] = list(best_step)
+    out["chosen_plateau"] = list(best_step if gain >= MIN_GAIN else PLATEAU_CANDIDATES[0])
     presets = {"default": default.tolist()}
     groups_tr = np.array([r["group"] for r in tr["recs"]])
     groups_va = np.array([r["group"] for r in va["recs"]])
@@ -297,7 +336,8 @@ def fit(root, log=print):
             w = best_w
             row["fitted"] = False
         else:
-            w = fit_mean_r(tr["G"][sel], tr["c"][sel], mask=m, centre=centre, ridge=GROUP_PULL, init=best_w)
+            w = fit_mean_r(tr["G"][sel], tr["c"][sel], mask=m, centre=centre, ridge=GROUP_PULL, init=best_w,
+                           objective=objective)
             row["fitted"] = True
         candidate = rounded(w)
         if vsel.any():
@@ -363,7 +403,8 @@ def main(argv=None):
     print(presets_literal(out))
     shipped = {k: [list(r) for r in v["weights"]] for k, v in dv.PRESETS.items()}
     same = all(shipped.get(k) == v for k, v in out["presets"].items())
-    same = same and list(out["chosen_plateau"]) == [dv.PLATEAU_RADIUS_TILE, dv.PLATEAU_EPS]
+    same = same and (out["chosen_plateau"][0] > 0) == dv.DEFAULT_PLATEAUS
+    same = same and list(out["plateau_option"]) == [dv.PLATEAU_RADIUS_TILE, dv.PLATEAU_EPS]
     print("mrtool.derive ships exactly these numbers" if same else "mrtool.derive's numbers DIFFER from this fit")
 
 
