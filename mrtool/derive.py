@@ -4,9 +4,10 @@ The height estimate: image channels of the photo (``colour_channels``; the shipp
 the log of linear luminance) are split into eight frequency bands (differences of Gaussians a
 factor 2 apart, ``HEIGHT_SIGMA_TILE``), weighted per band with weights fitted on about 1000 game
 materials' height maps (``PRESETS``; tools/fit_derive.py on the corpus of tools/corpus.py) and
-summed; a guided filter of the sum by itself turns speckle into plateaus (``plateaus``); dark
-means deep (``invert`` flips it); the result is normalised robustly to a depth map in [0, 1]; the
-normal map follows from the depth at the chosen depth scale. Why this works at all: under sky
+summed; a guided filter of the sum by itself turns speckle into plateaus (``plateaus``,
+``--no-plateaus`` leaves it out); dark means deep (``invert`` flips it); the result is
+normalised robustly to a depth map in [0, 1]; the normal map follows from the depth at the
+chosen depth scale. Why this works at all: under sky
 light a cavity is darker the deeper it is relative to its surroundings (ambient occlusion), so
 luminance is roughly a high-passed height, and weighting the coarser bands up undoes the
 high-pass. Albedo variation and key-light shading are what it gets wrong (docs/derive.md); a
@@ -51,10 +52,10 @@ HEIGHT_CHANNELS = ("grey", "log", "lum", "sat", "rg", "yb")
 #: The fitted rows of log luminance (finest band first). Every other channel weighs 0 in every
 #: preset: the colour channels fitted train better and validation worse (docs/derive.md).
 FITTED_LOG_WEIGHTS = {
-    "default": (-0.036, 0.55, 0.548, 0.914, 0.901, 1, 0.872, 0.728),  # all train sets
-    "metal": (-0.083, 0.665, 0.654, 0.978, 0.892, 0.95, 1, 0.995),  # metal train sets
-    "wood": (-0.132, 0.308, 0.328, 0.705, 0.83, 1, 0.456, -0.025),  # wood train sets
-    "ground": (-0.017, 0.641, 0.719, 1, 0.977, 0.955, 0.701, 0.614),  # ground train sets
+    "default": (-0.02, 0.403, 0.326, 0.653, 0.565, 0.795, 0.539, 1),  # all train sets
+    "metal": (-0.064, 0.424, 0.373, 0.641, 0.512, 0.693, 0.484, 1),  # metal train sets
+    "wood": (-0.116, 0.288, 0.269, 0.665, 0.704, 1, 0.246, 0.239),  # wood train sets
+    "ground": (-0.02, 0.43, 0.392, 0.709, 0.589, 0.694, 0.423, 1),  # ground train sets
 }
 
 #: Older preset names whose groups have too few train sets to fit (under 20): the default's row.
@@ -587,11 +588,15 @@ def guided_filter(p, guide, radius, eps, *, wrap=True):
     return (box_mean(a, radius, wrap=wrap) * g + box_mean(b, radius, wrap=wrap)).astype(np.float32)
 
 
-#: The edge-preserving step (``plateaus``): a guided filter of the height estimate by itself,
-#: box radius in tile widths (4 texels at 256) and eps relative to the estimate's variance.
-#: Chosen on the validation split (tools/fit_derive.py; docs/derive.md has the table).
+#: The edge-preserving step (``plateaus``; ``derive --no-plateaus`` leaves it out): a guided
+#: filter of the height estimate by itself, box radius in tile widths (4 texels at 256) and eps
+#: relative to the estimate's variance: the best of the candidates on the validation split
+#: (tools/fit_derive.py; docs/derive.md has the table).
 PLATEAU_RADIUS_TILE = 1.0 / 64.0
-PLATEAU_EPS = 1.0
+PLATEAU_EPS = 0.2
+#: Whether derive applies it unless told (``--no-plateaus``): yes, chosen on validation (+0.004 mean
+#: and +0.015 median r over none; docs/derive.md).
+DEFAULT_PLATEAUS = True
 
 
 def plateaus(signal, *, radius_tile=PLATEAU_RADIUS_TILE, eps=PLATEAU_EPS, wrap=True, period=None):
@@ -628,7 +633,7 @@ def height_weights(preset=None, gains=None):
 
 
 def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, light=None, light_weight=1.0,
-                 srgb=True, levels=None):
+                 srgb=True, levels=None, plateau=DEFAULT_PLATEAUS):
     """Depth map (H, W) float32 in [0, 1] of a photo: the height estimate, normalised.
 
     photo: (H, W) or (H, W, C) values in [0, 1] (``colour_channels``; srgb and levels as
@@ -638,7 +643,8 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     n x m gives the derived tile, tiled n x m); False mirrors at the borders (sizes are fractions of
     the whole photo). light: azimuth (degrees) of the photo's key light,
     if known: its shading is integrated (``shading_signal``) and added, at ``light_weight`` times
-    the estimate's spread (both are scaled to unit standard deviation first).
+    the estimate's spread (both are scaled to unit standard deviation first). plateau: flatten the
+    estimate's speckle into plateaus with clean steps (``plateaus``) before the light is added.
     """
     import numpy as np
 
@@ -648,7 +654,8 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
     chans = colour_channels(photo, srgb=srgb, levels=levels, channels=used)
     period = fundamental_period(photo) if wrap else None
     signal = height_signal(chans, w[[HEIGHT_CHANNELS.index(c) for c in used]], wrap=wrap, period=period)
-    signal = plateaus(signal, wrap=wrap, period=period)
+    if plateau:
+        signal = plateaus(signal, wrap=wrap, period=period)
     if light is not None and light_weight > 0:
         shade = shading_signal(luminance(photo, srgb=srgb, levels=levels), light, wrap=wrap, period=period)
         s0, s1 = float(signal.std()), float(shade.std())
@@ -697,12 +704,12 @@ def normals(depth, depth_scale, *, wrap=True):
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, wrap=True, light=None, light_weight=1.0):
+           invert=False, wrap=True, light=None, light_weight=1.0, plateau=DEFAULT_PLATEAUS):
     """Photo -> (depth (H, W) float32 in [0, 1], normals (H, W, 3) float32 unit OpenGL).
 
     pixels: (H, W) or (H, W, C) in [0, 1] (see ``luminance`` for srgb and levels). depth_scale:
     physical depth of d = 1 in tile widths, > 0. detail / preset: see ``band_weights``.
-    light, light_weight: see ``derive_depth``.
+    light, light_weight, plateau: see ``derive_depth``.
     """
     from mrtool.maps import check_depth_scale
 
@@ -710,7 +717,7 @@ def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, pre
     weights = band_weights(detail, preset)
     check_light(light, light_weight)
     depth = derive_depth(pixels, weights=weights, preset=preset, invert=invert, wrap=wrap, light=light,
-                         light_weight=light_weight, srgb=srgb, levels=levels)
+                         light_weight=light_weight, srgb=srgb, levels=levels, plateau=plateau)
     return depth, normals(depth, depth_scale, wrap=wrap)
 
 

@@ -73,6 +73,15 @@ def test_derive_options_change_what_they_should(mrtool, tmp_path):
     assert dx.metadata["normal_convention"] == "directx"
     assert np.abs(dx.pixels[..., 1] - (1 - gl.pixels[..., 1])).max() <= 2 / 65535
     assert np.array_equal(dx.pixels[..., 0], gl.pixels[..., 0])
+    # --no-plateaus: without the guided-filter step, recorded; the default applies it.
+    assert mrtool(*base, "--depth", tmp_path / "np.png", "--no-plateaus").returncode == 0
+    plain = io.read_image(tmp_path / "np.png")
+    assert plain.metadata["params"]["derive"]["plateaus"] is False
+    assert io.read_image(tmp_path / "a.png").metadata["params"]["derive"]["plateaus"] is True
+    img = io.read_image(photo)
+    want = dv.derive_depth(img.pixels, levels=255, plateau=False)
+    assert np.abs(plain.pixels[..., 0] - want).max() <= 1 / 65535 + 1e-6
+    assert np.abs(plain.pixels[..., 0] - a).max() > 0.01
 
 
 def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):
@@ -92,7 +101,9 @@ def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_pat
         c = np.abs(np.diff(d.mean(axis=0), 2))
         return max(c[:4].max(), c[-4:].max())
 
-    assert border_bend(mirrored) < 0.02 < border_bend(wrapped)
+    # Mirrored, the border bends about as much as the detail inside does (0.019 at most); the
+    # wrapped filters' trench bends it several times more.
+    assert border_bend(mirrored) < 0.03 and border_bend(wrapped) > 3 * border_bend(mirrored)
     # Away from the borders both see the same relief: dark (left) is deep.
     assert mirrored[:, :10].mean() > 0.8 and mirrored[:, -10:].mean() < 0.2
 

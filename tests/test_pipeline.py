@@ -148,6 +148,17 @@ def test_changing_one_weight_rebuilds_only_what_depends_on_it(scene):
     assert after["out/stone.png"] != before["out/stone.png"]
 
 
+def test_derive_plateaus_in_a_layer_rederives_that_photo_only(scene):
+    scene.build()
+    scene.edit('{ source = "fabric", wn = 0.3', '{ source = "fabric", derive = { plateaus = false }, wn = 0.3')
+    result = scene.build()
+    derives = [s for s in result["steps"] if s["step"] == "derive"]
+    assert len(derives) == 1 and derives[0]["params"]["plateaus"] is False
+    # the photo's derive and what reads it; rock's layer and the other materials are reused
+    assert [s for s, _ in steps(result)] == ["bake_ao", "combine", "derive", "pack", "preview"]
+    assert sorted(result["written"]) == ["out/stone.png", "out/teapot.png"]
+
+
 def test_deleting_one_output_rebuilds_only_that(scene):
     scene.build()
     before = scene.outputs()

@@ -142,12 +142,15 @@ def synth(kind, output, size, seed, bits):
 @click.option("--light-weight", "light_weight", type=float, default=1.0, show_default=True, metavar="W",
               help="Weight of the key-light relief against the band relief (with --light).")
 @click.option("--invert", is_flag=True, help="Bright is deep (default: dark is deep).")
+@click.option("--plateaus/--no-plateaus", default=None,
+              help="Flatten the photo's speckle into plateaus with clean steps (a guided filter: flat-topped "
+                   "stones and tiles). On by default; --no-plateaus keeps every speckle of the photo.")
 @green_option
 @click.option("--no-wrap", "no_wrap", is_flag=True,
               help="The photo does not tile: filters mirror at the borders instead of wrapping.")
 @bits_option
 def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light,
-           light_weight, invert, green, no_wrap, bits):
+           light_weight, invert, plateaus, green, no_wrap, bits):
     """Derive depth, normal and packed relief maps from a colour photo COLOR.
 
     Several COLOR files: give the outputs as patterns ({stem}, {name}, {dir} of each photo, e.g.
@@ -159,14 +162,16 @@ def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, deta
                                "--sheet": sheet_out}, out_dir, example="{stem}_depth.png")
     for color, outs in jobs:
         _derive_one(task, color, outs, depth_scale=depth_scale, detail=detail, preset=preset, invert=invert,
-                    green=green, no_wrap=no_wrap, bits=bits, light=light, light_weight=light_weight)
+                    green=green, no_wrap=no_wrap, bits=bits, light=light, light_weight=light_weight,
+                    plateaus=plateaus)
 
 
 def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green, no_wrap, bits, light,
-                light_weight):
+                light_weight, plateaus):
     r = task.derive(color, depth=outs["--depth"], normal=outs["--normal"], relief=outs["--relief"],
                     depth_scale=depth_scale, detail=detail, preset=preset, invert=invert, green=green,
-                    wrap=not no_wrap, bits=bits, sheet=outs["--sheet"], light=light, light_weight=light_weight)
+                    wrap=not no_wrap, bits=bits, sheet=outs["--sheet"], light=light, light_weight=light_weight,
+                    plateaus=plateaus)
     for warning in r["warnings"]:
         say(f"mrtool: warning: {warning}")
     w = r["weights"]

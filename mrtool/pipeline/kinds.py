@@ -97,7 +97,7 @@ def _horizons_path(outputs):
 def _derive(inputs, outputs, p):
     from mrtool.tasks.derive import derive
 
-    kw = {k: p[k] for k in ("preset", "detail", "invert", "wrap") if k in p}
+    kw = {k: p[k] for k in ("preset", "detail", "invert", "wrap", "plateaus") if k in p}
     return derive(inputs["color"], depth=outputs["depth"], normal=outputs["normal"],
                   depth_scale=p["depth_scale"], bits=p["bits"], **kw)
 
@@ -151,7 +151,9 @@ def _builtin():
     register("synth", _synth)
     register("normals", _normals)
     register("bake_ao", _bake_ao)
-    register("derive", _derive)
+    # 2: the default weights were refitted polarity-free and the plateau step became opt-in
+    # (docs/derive.md): a cached derive of version 1 is another relief.
+    register("derive", _derive, version="2")
     register("pack", _pack)
     register("combine", _combine)
     register("preview", _preview)

@@ -557,10 +557,10 @@ def _shadows(t: _Table):
 
 
 def _derive_table(name: str, where: str, data: dict) -> dict:
-    """The derive parameters (mrtool derive): preset, detail weights, invert, wrap."""
+    """The derive parameters (mrtool derive): preset, detail weights, invert, wrap, plateaus."""
     t = _Table(name, where, data)
     out = {}
-    for key, kind in (("preset", "str"), ("invert", "bool"), ("wrap", "bool")):
+    for key, kind in (("preset", "str"), ("invert", "bool"), ("wrap", "bool"), ("plateaus", "bool")):
         value = t.get(key, kind)
         if value is not None:
             out[key] = value

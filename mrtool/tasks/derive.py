@@ -74,12 +74,15 @@ def contact_sheet(photo, depth, normal_enc):
 
 
 def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, green="opengl", wrap=True, bits=None, sheet=None, light=None, light_weight=1.0) -> dict:
+           invert=False, green="opengl", wrap=True, bits=None, sheet=None, light=None, light_weight=1.0,
+           plateaus=None) -> dict:
     """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
 
     At least one of depth, normal, relief, sheet (output paths) is required. The relief texture
     holds AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
     sheet: a PNG/TIFF/JPEG showing photo | depth (as height: black = deep) | normal, to look at.
+    plateaus: flatten the estimate's speckle into plateaus (``mrtool.derive.plateaus``; None: the
+    default, ``mrtool.derive.DEFAULT_PLATEAUS``).
     """
     from .. import derive as dv
     from .. import io, maps
@@ -91,6 +94,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     weights = dv.band_weights(detail, preset)
     light, light_weight = dv.check_light(light, light_weight)
+    plateaus = dv.DEFAULT_PLATEAUS if plateaus is None else bool(plateaus)
     outs = [p for p in (depth, normal, relief, sheet) if p is not None]
     io.check_outputs({"--depth": depth, "--normal": normal, "--relief": relief, "--sheet": sheet},
                      {"COLOR": src})
@@ -107,13 +111,15 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
-                     detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight)
+                     detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight,
+                     plateau=plateaus)
     params = {
         "derive": {
             "weights": weights,
             "preset": preset or "default",
             "invert": bool(invert),
             "wrap": bool(wrap),
+            "plateaus": plateaus,
             "srgb_decoded": srgb,
         }
     }
