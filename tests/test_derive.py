@@ -24,10 +24,11 @@ def ref_blur(x, sigma_tile, wrap):
     return ndimage.gaussian_filter(x.astype(np.float64), (sigma_tile * h, sigma_tile * w), mode=mode, truncate=12.0)
 
 
-def ref_bands(x, wrap):
+def ref_bands(x, wrap, sigmas=dv.BAND_SIGMA_TILE):
+    """Differences of successive Gaussian blurs (sizes in tiles), finest first, in float64."""
     prev = x.astype(np.float64)
     out = []
-    for s in dv.BAND_SIGMA_TILE:
+    for s in sigmas:
         g = ref_blur(x, s, wrap)
         out.append(prev - g)
         prev = g
@@ -330,16 +331,6 @@ def test_colour_channels_hand_worked():
         dv.colour_channels(px, channels=("hue",))
 
 
-def ref_height_bands(x, wrap):
-    prev = x.astype(np.float64)
-    out = []
-    for s in dv.HEIGHT_SIGMA_TILE:
-        g = ref_blur(x, s, wrap)
-        out.append(prev - g)
-        prev = g
-    return np.stack(out, -1)
-
-
 @pytest.mark.parametrize("wrap", [True, False])
 def test_height_bands_match_spatial_gaussians_and_the_signal_is_their_weighted_sum(wrap):
     # At 512 texels the finest sigma is one texel: the sampled spatial kernel and the transfer
@@ -347,7 +338,7 @@ def test_height_bands_match_spatial_gaussians_and_the_signal_is_their_weighted_s
     rng = np.random.default_rng(14)
     chans = ndimage.gaussian_filter(rng.random((512, 384, 2)), (1.5, 1.5, 0), mode="grid-wrap").astype(np.float32)
     got = dv.height_bands(chans, wrap=wrap)
-    ref = np.concatenate([ref_height_bands(chans[..., c], wrap) for c in range(2)], axis=-1)
+    ref = np.concatenate([ref_bands(chans[..., c], wrap, dv.HEIGHT_SIGMA_TILE) for c in range(2)], axis=-1)
     assert got.shape == (512, 384, 16)
     assert np.abs(got - ref).max() < 2e-3 * np.abs(ref).max()  # measured 5e-4 and 1e-3 (aliasing at sigma 1)
     w = rng.normal(size=(2, 8))
