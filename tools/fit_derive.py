@@ -13,8 +13,8 @@ The weights maximise the mean r over the train sets, or the mean |r| (``OBJECTIV
 polarity-free fit, which lets a set that is upside down for every weight vector -- light mortar
 that is low -- count by how well its shape fits instead of pulling the weights towards whatever
 makes it least wrong), with L-BFGS on that closed form, a small ridge term towards zero, starting
-from a pooled least-squares fit. Methods and hyper-parameters are
-chosen on the validation split; the test split is only scored. Per-material presets are the same
+from a pooled least-squares fit. Methods and hyper-parameters are chosen on the validation split;
+the test split is only scored. Per-material presets are the same
 fit on the train sets of a group, pulled towards the default weights (``GROUP_PULL``).
 """
 
@@ -275,7 +275,7 @@ def fit(root, log=print):
 
     tr = split_stats(root, "train")
     va = split_stats(root, "validate")
-    out = {"train_sets": len(tr["recs"]), "validate_sets": len(va["recs"]), "channels": {}, "plateau": {}}
+    out = {"train_sets": len(tr["recs"]), "validate_sets": len(va["recs"]), "plateau": {}}
     log(f"train {len(tr['recs'])} sets, validate {len(va['recs'])}")
     fits = {}
     out["objectives"] = {}
@@ -302,7 +302,6 @@ def fit(root, log=print):
     best_w = fits[objective, best][0]
     out["chosen_objective"] = objective
     out["chosen_channels"] = best
-    out["channels"] = out["objectives"][objective]
     default = rounded(best_w)
     items = corpus.load_split(root, "validate", 256)
     for rad, eps in PLATEAU_CANDIDATES:
@@ -313,12 +312,12 @@ def fit(root, log=print):
             f"beats grey {sv['beats_grey']:.0%}")
     steps = {k: out["plateau"][f"{k[0]:g},{k[1]:g}"] for k in PLATEAU_CANDIDATES}
     off = steps[PLATEAU_CANDIDATES[0]]
-    # The step derive --plateaus applies when asked: the best candidate that is not off; the
-    # default applies it if it gains MIN_GAIN over none in the mean or the median r.
+    # The step's parameters (derive's PLATEAU_*): the best candidate that is not off; derive
+    # applies it by default if it gains MIN_GAIN over none in the mean or the median r.
     best_step = max((k for k in PLATEAU_CANDIDATES if k[0] > 0), key=lambda k: steps[k]["mean"])
     gain = max(steps[best_step]["mean"] - off["mean"], steps[best_step]["median"] - off["median"])
-    out["plateau_option"] = list(best_step)
-    out["chosen_plateau"] = list(best_step if gain >= MIN_GAIN else PLATEAU_CANDIDATES[0])
+    out["plateau_step"] = list(best_step)
+    out["plateau_default"] = bool(gain >= MIN_GAIN)
     presets = {"default": default.tolist()}
     groups_tr = np.array([r["group"] for r in tr["recs"]])
     groups_va = np.array([r["group"] for r in va["recs"]])
@@ -403,8 +402,8 @@ def main(argv=None):
     print(presets_literal(out))
     shipped = {k: [list(r) for r in v["weights"]] for k, v in dv.PRESETS.items()}
     same = all(shipped.get(k) == v for k, v in out["presets"].items())
-    same = same and (out["chosen_plateau"][0] > 0) == dv.DEFAULT_PLATEAUS
-    same = same and list(out["plateau_option"]) == [dv.PLATEAU_RADIUS_TILE, dv.PLATEAU_EPS]
+    same = same and out["plateau_default"] == dv.DEFAULT_PLATEAUS
+    same = same and out["plateau_step"] == [dv.PLATEAU_RADIUS_TILE, dv.PLATEAU_EPS]
     print("mrtool.derive ships exactly these numbers" if same else "mrtool.derive's numbers DIFFER from this fit")
 
 
