@@ -7,11 +7,11 @@ materials' height maps (``PRESETS``; tools/fit_derive.py on the corpus of tools/
 summed; a guided filter of the sum by itself turns speckle into plateaus (``plateaus``,
 ``--no-plateaus`` leaves it out); dark means deep (``invert`` flips it); the result is
 normalised robustly to a depth map in [0, 1]; the normal map follows from the depth at the
-chosen depth scale. Why this works at all: under sky
-light a cavity is darker the deeper it is relative to its surroundings (ambient occlusion), so
-luminance is roughly a high-passed height, and weighting the coarser bands up undoes the
-high-pass. Albedo variation and key-light shading are what it gets wrong (docs/derive.md); a
-key light whose direction is known is integrated back (``shading_signal``, ``--light``).
+chosen depth scale. Why this works at all: under sky light a cavity is darker the deeper it is
+relative to its surroundings (ambient occlusion), so luminance is roughly a high-passed height,
+and weighting the coarser bands up undoes the high-pass. Albedo variation and key-light shading
+are what it gets wrong (docs/derive.md); a key light whose direction is known is integrated back
+(``shading_signal``, ``--light``).
 
 Band sizes are fractions of the tile, not texels, so the same photo at 512 or 2048 texels gives
 the same relief; the tile is the photo's fundamental period (``fundamental_period``: the whole

@@ -151,7 +151,7 @@ def _builtin():
     register("synth", _synth)
     register("normals", _normals)
     register("bake_ao", _bake_ao)
-    # 2: the default weights were refitted polarity-free and the plateau step became opt-in
+    # 2: the default weights were refitted polarity-free and the plateau step's eps changed
     # (docs/derive.md): a cached derive of version 1 is another relief.
     register("derive", _derive, version="2")
     register("pack", _pack)
