@@ -3,7 +3,6 @@ objectives, on small synthetic sets (the real corpus is never needed by the test
 
 import importlib.util
 import os
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +11,6 @@ from mrtool import derive as dv
 from mrtool.bench.derive import pearson
 
 _TOOLS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools")
-sys.path.insert(0, _TOOLS)
 _spec = importlib.util.spec_from_file_location("fit_derive_tool", os.path.join(_TOOLS, "fit_derive.py"))
 fd = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fd)
