@@ -27,6 +27,36 @@ KIND_META_RELIEF = "meta-relief"
 KIND_BENT_NORMAL = "bent-normal"
 KIND_HORIZON = "horizon"
 KIND_CURVATURE = "curvature"
+KIND_AOV = "aov"
+
+#: What a file of each mrtool:kind holds, for the message that refuses one given in the wrong place.
+KIND_WORDS = {
+    KIND_COLOR: "a colour image", KIND_DEPTH: "a depth map", KIND_HEIGHT: "a height map",
+    KIND_NORMAL: "a normal map", KIND_AO: "an AO map", KIND_RELIEF: "a packed relief texture",
+    KIND_META_RELIEF: "a meta-relief texture", KIND_AOV: "a preview's AOV channels",
+    KIND_BENT_NORMAL: "a bent normal map", KIND_HORIZON: "a horizon map", KIND_CURVATURE: "a curvature mask",
+}
+#: The kinds each input role takes. A packed relief texture holds a normal (RG), an AO (B) and a
+#: depth (A), so it stands in for any of the three.
+RELIEF_KINDS = (KIND_RELIEF, KIND_META_RELIEF)
+DEPTH_KINDS = (KIND_DEPTH, KIND_HEIGHT) + RELIEF_KINDS
+NORMAL_KINDS = (KIND_NORMAL,) + RELIEF_KINDS
+AO_KINDS = (KIND_AO,) + RELIEF_KINDS
+
+
+def check_kind(image, accepted, role: str):
+    """The mrtool:kind ``image`` records, or None when it records none.
+
+    A recorded kind is what mrtool wrote, so it is believed: one outside ``accepted`` is an
+    InputError naming the file, what it holds and ``role`` (what was expected, e.g. "a depth map").
+    Files without mrtool metadata are taken at the caller's word (docs/conventions.md, Metadata).
+    """
+    kind = image.metadata.get("kind")
+    if kind is None or kind in accepted:
+        return kind
+    holds = KIND_WORDS.get(kind, f"a {kind} file")
+    raise InputError(f"{image.path}: records mrtool:kind = {kind} ({holds}), but {role} is expected here")
+
 
 OPENGL = "opengl"
 DIRECTX = "directx"
@@ -256,10 +286,14 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
 
     A grey map gives its one channel; a packed relief texture (4 channels) its A channel; ``channel``
     names another. ``height=True``, or metadata kind ``height``, converts h -> 1 - h. Values are
-    checked for NaN/Inf and for the [0, 1] range float files may violate.
+    checked for NaN/Inf and for the [0, 1] range float files may violate; without ``channel``, a
+    file that records another kind (an AO map, a horizon map...) is refused (``check_kind``).
     """
     from .io import check_finite
 
+    if channel is None:  # a channel named by the user is read whatever the file holds
+        check_kind(image, DEPTH_KINDS, "a depth map (grey, or the A of a packed relief texture; "
+                                       "--channel reads any channel where a command has it)")
     if channel is not None:
         plane = image.channel(channel)
     elif image.pixels.shape[2] == 1:

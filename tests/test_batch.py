@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from mrtool.batch import expand, fields, plan
 from mrtool.errors import UsageError
-from tests.conftest import assert_clean_error
+from tests.conftest import FIXTURES, assert_clean_error
 
 
 def test_fields_and_expand():
@@ -155,13 +155,17 @@ def test_rescale_unpack_pack_derive_batch(mrtool, maps, tmp_path):
     assert mrtool("unpack", reliefs[1], "--ao", single).returncode == 0
     assert (tmp_path / "u" / "d1_relief_ao.png").read_bytes() == single.read_bytes()
 
-    r = mrtool("derive", d0, d1, "--depth", "{dir}/{stem}_depth.png", "--normal", "{stem}_normal.png",
+    # derive takes photos (a depth map mrtool wrote is refused as one: it records its kind)
+    c0, c1 = tmp_path / "c0.png", tmp_path / "c1.png"
+    c0.write_bytes((FIXTURES / "skimage" / "gravel.png").read_bytes())
+    c1.write_bytes((FIXTURES / "skimage" / "brick.png").read_bytes())
+    r = mrtool("derive", c0, c1, "--depth", "{dir}/{stem}_depth.png", "--normal", "{stem}_normal.png",
                "--out-dir", tmp_path / "dv")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "dv" / "d1_normal.png").exists()
-    assert (tmp_path / "d1_depth.png").exists()  # {dir} of an absolute input is absolute: not under --out-dir
-    assert mrtool("derive", d1, "--normal", tmp_path / "single_normal.png").returncode == 0
-    assert (tmp_path / "dv" / "d1_normal.png").read_bytes() == (tmp_path / "single_normal.png").read_bytes()
+    assert (tmp_path / "dv" / "c1_normal.png").exists()
+    assert (tmp_path / "c1_depth.png").exists()  # {dir} of an absolute input is absolute: not under --out-dir
+    assert mrtool("derive", c1, "--normal", tmp_path / "single_normal.png").returncode == 0
+    assert (tmp_path / "dv" / "c1_normal.png").read_bytes() == (tmp_path / "single_normal.png").read_bytes()
 
 
 def test_batch_refusal_writes_nothing(mrtool, maps, tmp_path):

@@ -107,3 +107,42 @@ def test_info_json_is_valid_for_an_all_nan_map(mrtool, tmp_path):
     assert r.returncode == 0
     d = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"invalid JSON constant {c}"))[0]
     assert d["nan"] == 9 and d["stats"][0]["mean"] is None
+
+
+def test_wrong_kind_inputs_are_refused(mrtool, tmp_path):
+    """A file mrtool wrote says what it holds (mrtool:kind); given where another kind belongs (an AO
+    map as depth, a horizon map's RGBA as a relief texture...), it is refused with exit 1, naming
+    the file and its kind, and nothing is written. A channel named with --channel is read anyway."""
+    photo = FIXTURES / "redeclipse_wicked_wickedstone5" / "wickedstone5.jpg"
+    d, n, ao, bn, hz, cv = (tmp_path / f for f in ("d.png", "n.png", "ao.png", "bn.png", "hz.png", "cv.png"))
+    r = mrtool("derive", photo, "--depth", d, "--normal", n)
+    assert r.returncode == 0, r.stderr
+    r = mrtool("bake-ao", d, "-o", ao, "--depth-scale", "0.05", "--bent-normal", bn, "--horizons", hz,
+               "--curvature", cv)
+    assert r.returncode == 0, r.stderr
+    h0 = tmp_path / "hz_0.png"
+    relief = tmp_path / "relief.png"
+    assert mrtool("pack", "--normal", n, "--depth", d, "--ao", ao, "--depth-scale", "0.05", "-o", relief).returncode == 0
+    out = tmp_path / "out.png"
+    cases = [
+        (("bake-ao", ao, "-o", out, "--depth-scale", "0.05"), ao, "kind = ao"),
+        (("bake-ao", h0, "-o", out, "--depth-scale", "0.05"), h0, "kind = horizon"),
+        (("curvature", cv, "-o", out, "--depth-scale", "0.05"), cv, "kind = curvature"),
+        (("normals", ao, "-o", out, "--depth-scale", "0.05"), ao, "an AO map"),
+        (("derive", d, "--depth", out), d, "kind = depth"),
+        (("pack", "--normal", bn, "--depth", d, "--depth-scale", "0.05", "-o", out), bn, "a bent normal map"),
+        (("pack", "--normal", n, "--depth", d, "--ao", cv, "--depth-scale", "0.05", "-o", out), cv, "curvature"),
+        (("pack", "--normal", n, "--depth", ao, "--depth-scale", "0.05", "-o", out), ao, "a depth map"),
+        (("preview", h0, "-o", out, "--size", "16x16"), h0, "a horizon map"),
+        (("preview", ao, "-o", out, "--size", "16x16"), ao, "a packed relief texture or a grey depth map"),
+        (("unpack", h0, "--depth", out), h0, "kind = horizon"),
+        (("integrate", bn, "-o", out), bn, "a normal map"),
+        (("combine", relief, h0, "-o", out), h0, "a layer"),
+        (("rescale-ao", cv, "-o", out, "--scale", "2"), cv, "an AO map"),
+    ]
+    for args, culprit, needle in cases:
+        assert_clean_error(mrtool(*args), 1, str(culprit), needle)
+        assert not out.exists(), args
+    # a channel the user names is read whatever the file records
+    r = mrtool("bake-ao", h0, "--channel", "A", "-o", out, "--depth-scale", "0.05")
+    assert r.returncode == 0 and out.exists(), r.stderr

@@ -113,6 +113,22 @@ def test_depth_from_image_picks_the_right_channel():
     assert np.allclose(maps.depth_from_image(marked), 0.8)
 
 
+def test_check_kind_believes_a_recorded_kind():
+    plain = io.Image(np.full((2, 2, 1), 0.5, np.float32), ("Y",), "uint8", "", path="p.png")
+    assert maps.check_kind(plain, maps.DEPTH_KINDS, "a depth map") is None  # no metadata: taken at its word
+    for kind in maps.DEPTH_KINDS:
+        img = io.Image(plain.pixels, ("Y",), "uint8", "", metadata={"kind": kind}, path="k.png")
+        assert maps.check_kind(img, maps.DEPTH_KINDS, "a depth map") == kind
+    ao = io.Image(plain.pixels, ("Y",), "uint8", "", metadata={"kind": "ao"}, path="ao.png")
+    with pytest.raises(InputError, match=r"ao.png: records mrtool:kind = ao \(an AO map\), but a depth map"):
+        maps.check_kind(ao, maps.DEPTH_KINDS, "a depth map")
+    with pytest.raises(InputError, match="ao.png"):
+        maps.depth_from_image(ao)
+    assert np.allclose(maps.depth_from_image(ao, channel="Y"), 0.5)  # a named channel is read anyway
+    # every kind mrtool writes has words for the message
+    assert set(maps.KIND_WORDS) == set(io.KINDS)
+
+
 def test_relief_from_image_follows_the_recorded_convention():
     n = maps.normals_from_depth(np.random.default_rng(5).random((6, 7)).astype(np.float32), 0.1)
     dx = maps.convert_convention(n, "opengl", "directx")

@@ -376,8 +376,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
                          "bake-ao --bent-normal at the new depth scale")
     if kind == KIND_HORIZON:
         return _rescale_horizon_file(img, out, scale=scale, depth_scale=depth_scale, bits=bits)
-    if kind is not None and kind != "ao":
-        raise InputError(f"{img.path}: records mrtool:kind {kind}; rescale-ao takes an AO map (or a horizon map)")
+    maps.check_kind(img, (maps.KIND_AO,), "an AO map (or a horizon map)")
     if img.pixels.shape[2] == 1:
         plane = img.pixels[:, :, 0]
     elif img.pixels.shape[2] == 2 and img.channels[1] == "A":

@@ -48,6 +48,7 @@ def _normal_from_image(img, green: str):
 
     from mrtool import maps
 
+    maps.check_kind(img, maps.NORMAL_KINDS, "a normal map (or a packed relief texture, whose RG it reads)")
     if img.pixels.shape[2] < 2:
         raise InputError(
             f"{img.path}: has {img.pixels.shape[2]} channel ({', '.join(img.channels)}); a normal map "
@@ -64,8 +65,11 @@ def _ao_from_image(img):
     """AO (H, W) from a grey AO map, an RGB(A) one (R), or a packed relief (B)."""
     import numpy as np
 
+    from mrtool import maps
+
+    maps.check_kind(img, maps.AO_KINDS, "an AO map (or a packed relief texture, whose B it reads)")
     px = img.pixels
-    if img.metadata.get("kind") in ("relief", "meta-relief") and px.shape[2] >= 3:
+    if img.metadata.get("kind") in maps.RELIEF_KINDS and px.shape[2] >= 3:
         a = px[:, :, 2]
     else:
         a = px[:, :, 0]
@@ -240,14 +244,12 @@ def _read_layer(spec):
     from mrtool.layers import Layer
 
     img = io.read_image(spec.path)
+    maps.check_kind(img, maps.RELIEF_KINDS, "a relief or meta-relief texture (a layer)")
     if img.pixels.shape[2] != 4:
         raise InputError(
             f"{spec.path}: has channels {', '.join(img.channels)}; a layer must be a packed relief "
             "texture (RGBA: normal x, normal y, AO, depth). Make one with mrtool pack"
         )
-    kind = img.metadata.get("kind")
-    if kind not in (None, "relief", "meta-relief"):
-        raise InputError(f"{spec.path}: is a {kind} map; a layer must be a relief or meta-relief texture")
     scale = img.metadata.get("depth_scale")
     if scale is None:
         raise InputError(
@@ -342,6 +344,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
 
         check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
     img = io.read_image(src)
+    maps.check_kind(img, maps.RELIEF_KINDS, "a packed relief texture")
     if img.pixels.shape[2] != 4:
         raise InputError(
             f"{img.path}: has channels {', '.join(img.channels)}; unpack needs a packed relief texture "

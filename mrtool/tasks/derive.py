@@ -45,6 +45,7 @@ def _normal_pixels(image):
     from .. import maps
     from ..errors import InputError
 
+    maps.check_kind(image, maps.NORMAL_KINDS, "a normal map (or a packed relief texture)")
     px = image.pixels
     if px.shape[2] < 2:
         raise InputError(f"{image.path}: {px.shape[2]} channel ({', '.join(image.channels)}); a normal map has RGB")
@@ -100,6 +101,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                      {"COLOR": src})
     # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
     image = io.read_image(src)
+    maps.check_kind(image, (maps.KIND_COLOR,), "a colour photo (a depth or height map's normals: mrtool normals)")
     io.check_finite(image.pixels, image.path)
     out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}
     for p in outs:

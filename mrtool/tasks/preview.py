@@ -22,11 +22,11 @@ def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     img = io.read_image(path)
     io.check_finite(img.pixels, path)
     ds = img.metadata.get("depth_scale")
-    kind = img.metadata.get("kind", "")
+    maps.check_kind(img, maps.DEPTH_KINDS, "a packed relief texture or a grey depth map")
     nch = img.pixels.shape[2]
     if nch == 4:
         normal, ao, depth = maps.relief_from_image(img)
-    elif nch in (1, 2, 3) and kind not in ("normal", "color"):
+    elif nch in (1, 2, 3):
         # a grey map is depth (0 = top) unless its metadata says height (docs/conventions.md)
         depth = maps.depth_from_image(img)
         ds = ds or depth_scale
