@@ -85,7 +85,36 @@ def test_usage_errors_exit_2(mrtool, tmp_path):
     assert_clean_error(mrtool("--threads", "0", "info", "x"), 2, "--threads")
     assert_clean_error(mrtool("info", "x", env={"MRTOOL_THREADS": "many"}), 2, "MRTOOL_THREADS")
     assert_clean_error(mrtool("bench", "nosuch"), 2, "nosuch")
+    depth = FIXTURES / "redeclipse_wicked_wickedstone5" / "wickedstone5z.jpg"
+    assert_clean_error(mrtool("normals", depth, "-o", tmp_path / "n.png"), 2, "Missing option '--depth-scale'")
     assert not list(tmp_path.iterdir())
+
+
+def test_every_required_option_is_reported_missing():
+    """click 8.3+ takes an explicit default=None for a given value and then never says a required
+    option is missing (the command ran on with None): a required option must have no default."""
+    import click
+
+    from mrtool.cli import cli
+
+    def commands(group, prefix=""):
+        for name, cmd in group.commands.items():
+            yield prefix + name, cmd
+            if isinstance(cmd, click.Group):
+                yield from commands(cmd, prefix + name + " ")
+
+    silent = []
+    for name, cmd in commands(cli):
+        ctx = click.Context(cmd)
+        for p in cmd.params:
+            if p.required:
+                value, _source = p.consume_value(ctx, {})  # what the command gets when the option is left out
+                try:
+                    p.process_value(ctx, value)
+                    silent.append((name, p.name))
+                except click.MissingParameter:
+                    pass
+    assert silent == []
 
 
 def test_existing_output_left_intact_on_failure(mrtool, tmp_path):

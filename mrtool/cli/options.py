@@ -59,10 +59,12 @@ def bits_word(bits: str) -> str:
 
 
 def depth_scale_option(required):
+    # No default at all when required: click 8.3+ takes an explicit default=None for a value given,
+    # and then never reports the option as missing (`normals` without it said "--depth-scale None").
+    extra = {} if required else {"default": 0.05, "show_default": True}
     return click.option(
-        "--depth-scale", "depth_scale", type=float, required=required, default=None if required else 0.05,
-        show_default=not required, metavar="S",
-        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).")
+        "--depth-scale", "depth_scale", type=float, required=required, metavar="S",
+        help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).", **extra)
 
 
 def batch_output_options(example: str):
