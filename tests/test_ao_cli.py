@@ -91,6 +91,10 @@ def test_rescale_by_factor_and_to_depth_scale(depth_png, tmp_path):
     s2 = tmp_path / "s2.exr"
     assert run_mrtool("rescale-ao", base, "-o", s2, "--depth-scale", "0.1").returncode == 0
     assert np.array_equal(io.read_image(s2).pixels, got.pixels)
+    # a factor whose depth scale no command would read back (over 1e6 tile widths) writes nothing
+    big = tmp_path / "big.exr"
+    assert_clean_error(run_mrtool("rescale-ao", base, "-o", big, "--scale", "1e8"), 2, "--scale 1e+08", "<= 1e+06")
+    assert not big.exists()
 
 
 def test_rescale_refuses_without_recorded_depth_scale(tmp_path):
@@ -131,6 +135,7 @@ def test_bake_error_keeps_old_output(tmp_path):
     ([], 2, ["exactly one"]),
     (["--scale", "2", "--depth-scale", "0.1"], 2, ["exactly one"]),
     (["--scale", "-2"], 2, ["--scale"]),
+    (["--scale", "0"], 2, ["--scale 0", "> 0"]),  # would record a depth scale of 0
 ])
 def test_rescale_errors(depth_png, tmp_path, args, code, needles):
     out = tmp_path / "out.png"

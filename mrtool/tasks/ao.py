@@ -312,7 +312,11 @@ def _rescale_factor(img, scale, depth_scale):
                              "factor; give --scale K (new depth scale / baked depth scale) instead")
         old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
         scale = depth_scale / old
-    return scale, (old * scale if isinstance(old, (int, float)) else None)
+    if not isinstance(old, (int, float)):
+        return scale, None
+    new = old * scale
+    maps.check_depth_scale(new, f"--scale {scale:g} gives the new depth scale {old:g} x K =")
+    return scale, new
 
 
 def _rescaled_metadata(img, kind, scale, new_depth_scale) -> dict:
@@ -362,7 +366,9 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     if (scale is None) == (depth_scale is None):
         raise UsageError("rescale-ao: give exactly one of --scale K or --depth-scale S_NEW")
     if scale is not None:
-        scale = check_number(scale, "--scale", low=0.0, hint="K = new depth scale / baked depth scale")
+        # K = 0 would record a depth scale of 0, which no command reads back (a flat relief has no AO to
+        # rescale: bake it flat)
+        scale = check_number(scale, "--scale", low=0.0, low_open=True, hint="K = new depth scale / baked depth scale")
     else:
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     if bits is not None:
