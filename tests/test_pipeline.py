@@ -367,6 +367,8 @@ def _with(path, value):
 @pytest.mark.parametrize("path,value,message", [
     ("materials.m.layers.0.wd", -1, r"materials\.m\.layers\[0\]\.wd: must be >= 0"),
     ("materials.m.layers.0.tile", 0, r"materials\.m\.layers\[0\]\.tile: must be > 0"),
+    ("materials.m.layers.0.tile", 2.5, r"materials\.m\.layers\[0\]\.tile: 2\.5 is not a whole number.*"
+                                       r"allow_seams = true in \[materials\.m\]"),
     ("materials.m.layers.0.source", "b", r"unknown source 'b'; declared sources: a"),
     ("materials.m.layers.0.wieght", 1, r"materials\.m\.layers\[0\]: unknown key 'wieght'; "
                                        r"allowed here: derive, source, tile, wd, wn"),
@@ -390,6 +392,12 @@ def _with(path, value):
 def test_validation_errors_name_the_key_and_what_is_allowed(tmp_path, path, value, message):
     with pytest.raises(RecipeError, match=message):
         parse_recipe(_with(path, value), str(tmp_path / "scene.toml"))
+
+
+def test_fractional_tiles_pass_with_allow_seams(tmp_path):
+    data = _with("materials.m.layers.0.tile", 2.5)
+    data["materials"]["m"]["allow_seams"] = True
+    assert parse_recipe(data, str(tmp_path / "r.toml")).materials["m"].layers[0].tile == 2.5
 
 
 def test_all_zero_weights_is_an_error(tmp_path):
@@ -440,6 +448,8 @@ def test_depfile_escapes_for_make_and_is_relative_to_the_current_folder(tmp_path
 def test_rebuild_is_a_noop_and_int_or_float_spelling_does_not_matter(tmp_path, fakes, w, tile):
     folder = tmp_path / f"p{abs(hash((tuple(w), tile)))}"
     text = SCENE.replace("wn = 0.3, wd = 0.3, tile = 4", f"wn = {w[0]}, wd = {w[1]}, tile = {tile}")
+    if not float(tile).is_integer():  # a fractional tile factor needs the material's consent
+        text = text.replace("[materials.stone]\n", "[materials.stone]\nallow_seams = true\n")
     recipe = make_scene(folder, text)
     first = build(str(recipe), ["stone"], verbosity=0)
     assert first["written"] == ["out/stone.png"]
