@@ -704,12 +704,13 @@ def normals(depth, depth_scale, *, wrap=True):
 
 
 def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
-           invert=False, wrap=True, light=None, light_weight=1.0, plateau=DEFAULT_PLATEAUS):
+           invert=False, wrap=True, light=None, light_weight=1.0, plateau=DEFAULT_PLATEAUS, with_normals=True):
     """Photo -> (depth (H, W) float32 in [0, 1], normals (H, W, 3) float32 unit OpenGL).
 
     pixels: (H, W) or (H, W, C) in [0, 1] (see ``luminance`` for srgb and levels). depth_scale:
     physical depth of d = 1 in tile widths, > 0. detail / preset: see ``band_weights``.
-    light, light_weight, plateau: see ``derive_depth``.
+    light, light_weight, plateau: see ``derive_depth``. with_normals=False: normals are None (a
+    caller that writes only the depth does not pay for them).
     """
     from mrtool.maps import check_depth_scale
 
@@ -718,7 +719,7 @@ def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, pre
     check_light(light, light_weight)
     depth = derive_depth(pixels, weights=weights, preset=preset, invert=invert, wrap=wrap, light=light,
                          light_weight=light_weight, srgb=srgb, levels=levels, plateau=plateau)
-    return depth, normals(depth, depth_scale, wrap=wrap)
+    return depth, (normals(depth, depth_scale, wrap=wrap) if with_normals else None)
 
 
 # ----------------------------------------------------------------------------- agreement

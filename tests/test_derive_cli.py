@@ -34,6 +34,11 @@ def test_derive_writes_consistent_maps(mrtool, tmp_path):
     img = io.read_image(photo)
     d_lib, n_lib = dv.derive(img.pixels, depth_scale=0.08, levels=255)
     assert np.abs(depth - d_lib).max() <= 1 / 65535 + 1e-6
+    d_only, no_normals = dv.derive(img.pixels, depth_scale=0.08, levels=255, with_normals=False)
+    assert no_normals is None and np.array_equal(d_only, d_lib)
+    # --depth alone (no normals computed) writes the same bytes as beside the other maps
+    assert mrtool("derive", photo, "--depth", tmp_path / "d_only.png", "--depth-scale", "0.08", "--bits", "16").returncode == 0
+    assert (tmp_path / "d_only.png").read_bytes() == (tmp_path / "d.png").read_bytes()
     # Packed: A = depth, RG = normal x, y, B = AO in [0, 1].
     assert np.abs(rel.pixels[..., 3] - depth).max() <= 1e-6
     assert np.abs(rel.pixels[..., :2] - n.pixels[..., :2]).max() <= 1e-6

@@ -114,7 +114,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
                      detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight,
-                     plateau=plateaus)
+                     plateau=plateaus, with_normals=normal is not None or relief is not None or sheet is not None)
     params = {
         "derive": {
             "weights": weights,
@@ -127,7 +127,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     }
     if light is not None:
         params["derive"]["light"] = {"azimuth_deg": light, "weight": light_weight}
-    n_out = maps.convert_convention(n, maps.OPENGL, green)
+    n_out = None if n is None else maps.convert_convention(n, maps.OPENGL, green)
     result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
               "size": [image.width, image.height], "light": light, "warnings": warnings}
     if depth is not None:
