@@ -58,6 +58,17 @@ def features(photos, classical):
     return ((x - m) / np.maximum(s, 1e-4)).astype(np.float32)
 
 
+def classical_fingerprint():
+    """Hash of the classical default's output on a fixed random photo: changes whenever derive's
+    default does (weights, bands, the plateau step)."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    photo = np.random.default_rng(12).random((64, 64, 3)).astype(np.float32)
+    return hashlib.sha256(np.ascontiguousarray(dv.derive_depth(photo, levels=255)).tobytes()).hexdigest()[:12]
+
+
 def split_data(root, split):
     """{P uint8 photos, H artist heights, C classical heights, r_classical, r_grey, names, groups} of a
     split, cached in ROOT/cache keyed by the manifest's hashes of the sets."""
@@ -68,7 +79,10 @@ def split_data(root, split):
     from mrtool.bench.derive import pearson
 
     recs = [r for r in corpus.read_manifest()["sets"] if r["split"] == split]
-    key = hashlib.sha256(json.dumps([(r["name"], r["sha256_256"]) for r in recs]).encode()).hexdigest()[:12]
+    # the key covers the classical method too: a cache made under an older default would feed the
+    # net (and score it against) heights that derive no longer gives
+    key = hashlib.sha256(json.dumps([(r["name"], r["sha256_256"]) for r in recs]).encode()
+                         + classical_fingerprint().encode()).hexdigest()[:12]
     path = os.path.join(root, "cache", f"net_{split}_{key}.npz")
     if os.path.exists(path):
         z = np.load(path)
@@ -156,9 +170,38 @@ def score_net(net, X, H, batch=16):
     return torch.cat(rs).numpy()
 
 
-def augment(x, h, rng):
+#: Strength of the chroma augmentation (``--chroma-jitter``): the standardised R, G, B are turned
+#: about their grey axis by a random angle (up to pi x this) and their colour part scaled by up to
+#: 1 +- this. Luminance, log luminance and the classical height are left alone; the point is that
+#: packages colour their materials differently (docs/derive.md), so colour must not be the cue.
+CHROMA_JITTER = 0.5
+
+
+def chroma_jitter(x, rng, strength):
+    """x (N, 5, S, S) features with their R, G, B channels turned about the grey axis and their
+    colour part scaled, one random draw per image."""
+    import numpy as np
     import torch
 
+    grey = np.ones(3) / np.sqrt(3.0)
+    out = x.clone()
+    for i in range(x.shape[0]):
+        a = rng.uniform(-np.pi, np.pi) * strength
+        k = 1.0 + rng.uniform(-strength, strength)
+        # Rodrigues' rotation about the grey axis, then scaling of what is off that axis
+        kx = np.array([[0, -grey[2], grey[1]], [grey[2], 0, -grey[0]], [-grey[1], grey[0], 0]])
+        rot = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+        proj = np.outer(grey, grey)
+        m = proj + k * (rot @ (np.eye(3) - proj))
+        out[i, :3] = torch.einsum("ij,jhw->ihw", torch.from_numpy(m.astype(np.float32)), x[i, :3])
+    return out
+
+
+def augment(x, h, rng, chroma=0.0):
+    import torch
+
+    if chroma:
+        x = chroma_jitter(x, rng, chroma)
     k = int(rng.integers(4))
     x, h = torch.rot90(x, k, (2, 3)), torch.rot90(h, k, (1, 2))
     if rng.integers(2):
@@ -167,9 +210,30 @@ def augment(x, h, rng):
     return torch.roll(x, (dy, dx), (2, 3)), torch.roll(h, (dy, dx), (1, 2))
 
 
-def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECKPOINT, log=print):
+#: Training losses: 1 - r (the corpus's metric), or 1 - |r| (the polarity-free loss: a set that is
+#: upside down for the classical method counts by how well its shape fits, as in tools/fit_derive.py's
+#: "abs_r" objective), |r| smoothed as sqrt(r^2 + ABS_SMOOTH^2).
+LOSSES = ("r", "abs_r")
+ABS_SMOOTH = 0.02
+
+
+def set_loss(r, loss):
+    import torch
+
+    if loss == "r":
+        return 1 - r
+    if loss == "abs_r":
+        return 1 - torch.sqrt(r * r + ABS_SMOOTH**2)
+    raise ValueError(f"unknown loss {loss!r}: one of {', '.join(LOSSES)}")
+
+
+def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECKPOINT, log=print, loss="r",
+          threads=None, chroma=0.0):
     import numpy as np
     import torch
+
+    if threads:
+        torch.set_num_threads(threads)
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -199,17 +263,18 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
         losses = []
         for i in range(0, len(order) - batch + 1, batch):
             idx = order[i:i + batch]
-            x, h = augment(torch.from_numpy(Xtr[idx]), torch.from_numpy(Htr[idx]), rng)
-            loss = (1 - pearson_t(net(x), h)).mean()
+            x, h = augment(torch.from_numpy(Xtr[idx]), torch.from_numpy(Htr[idx]), rng, chroma)
+            r = pearson_t(net(x), h)
+            batch_loss = set_loss(r, loss).mean()
             opt.zero_grad()
-            loss.backward()
+            batch_loss.backward()
             opt.step()
-            losses.append(float(loss.detach()))
+            losses.append(float(r.detach().mean()))
             if time.time() - t0 > minutes * 60:
                 break
         epoch += 1
         rv = score_net(net, Xva, Hva)
-        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "train_r": round(1 - float(np.mean(losses)), 4),
+        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "loss": loss, "chroma_jitter": chroma, "train_r": round(float(np.mean(losses)), 4),
                "validate_mean_r": round(float(rv.mean()), 4), "validate_median_r": round(float(np.median(rv)), 4),
                "validate_beats_classical": round(float((rv > va["r_classical"]).mean()), 4)}
         history.append(rec)
@@ -250,12 +315,17 @@ def main(argv=None):
     t.add_argument("--resume")
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--checkpoint", default=CHECKPOINT, help="where the best state goes (NAME_last.pt: the last)")
+    t.add_argument("--loss", choices=LOSSES, default="r")
+    t.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own choice)")
+    t.add_argument("--chroma-jitter", type=float, default=0.0, metavar="K",
+                   help=f"turn and scale the photo's colour about its grey axis (0: off; {CHROMA_JITTER} is a good start)")
     s = sub.add_parser("score")
     s.add_argument("split", choices=("train", "validate", "test"))
     s.add_argument("--checkpoint", default=CHECKPOINT)
     a = ap.parse_args(argv)
     if a.cmd == "train":
-        train(a.root, a.minutes, a.resume, a.lr, checkpoint=a.checkpoint)
+        train(a.root, a.minutes, a.resume, a.lr, checkpoint=a.checkpoint, loss=a.loss, threads=a.threads,
+              chroma=a.chroma_jitter)
     else:
         print(json.dumps(score(a.root, a.split, a.checkpoint), indent=1))
 
