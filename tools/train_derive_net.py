@@ -1,15 +1,16 @@
 """Train and score a small tiling U-Net that refines derive's height (issue 12). Dev-time only.
 
     pip install -e '.[train]'                                   # torch (CPU build), never a runtime need
-    python tools/train_derive_net.py train --minutes 70         # fit on train, keep the best on validate
-    python tools/train_derive_net.py train --resume tools/derive_net/checkpoint.pt --minutes 60
-    python tools/train_derive_net.py score validate             # the checkpoint on a split
+    python tools/train_derive_net.py train --loss abs_r --threads 1 --minutes 55   # the committed checkpoint
+    python tools/train_derive_net.py train --loss abs_r --resume tools/derive_net/checkpoint.pt --minutes 60
+    python tools/train_derive_net.py score validate             # the checkpoint on a split, gain and its interval
     python tools/train_derive_net.py score test                 # report only: nothing is chosen on test
 
 Needs the corpus (``python tools/corpus.py build``). The net sees, per 256 x 256 set, the photo's
 sRGB R, G, B, its log luminance and mrtool's classical height (``mrtool.derive.derive_depth``, the
 shipped default), each standardised over the image; it returns a height, and the loss is
-1 - Pearson r with the artist's height (the corpus's metric, blind to scale and offset). Circular
+1 - Pearson r with the artist's height (the corpus's metric, blind to scale and offset), or with
+``--loss abs_r`` 1 - |r| (polarity-free, as the classical fit). Circular
 padding in every convolution, 2 x 2 average pooling down and nearest-neighbour up, so a tile maps to
 a tile (the output of a rolled photo is the rolled output). The last convolution starts at zero and
 the classical height passes through a learnt gain, so training starts from the classical answer and
@@ -157,15 +158,33 @@ def pearson_t(a, b):
     return (a * b).sum(dim=(-2, -1)) / torch.sqrt((a * a).sum(dim=(-2, -1)) * (b * b).sum(dim=(-2, -1)) + 1e-12)
 
 
-def score_net(net, X, H, batch=16):
-    """Per-set Pearson r of the net's height on features X against heights H."""
+def dihedral_mean(net, x):
+    """The net's output averaged over the 8 flips and rotations of its input, each turned back (the
+    net is not exactly equivariant to them; test-time augmentation)."""
+    import torch
+
+    out = 0
+    for k in range(4):
+        for flip in (False, True):
+            y = torch.rot90(x, k, (2, 3))
+            y = y.flip(3) if flip else y
+            y = net(y)
+            y = y.flip(2) if flip else y
+            out = out + torch.rot90(y, -k, (1, 2))
+    return out / 8
+
+
+def score_net(net, X, H, batch=16, tta=False):
+    """Per-set Pearson r of the net's height on features X against heights H (tta: averaged over
+    the 8 flips and rotations)."""
     import torch
 
     net.eval()
     rs = []
     with torch.no_grad():
         for i in range(0, len(X), batch):
-            rs.append(pearson_t(net(torch.from_numpy(X[i:i + batch])), torch.from_numpy(H[i:i + batch])))
+            x = torch.from_numpy(X[i:i + batch])
+            rs.append(pearson_t(dihedral_mean(net, x) if tta else net(x), torch.from_numpy(H[i:i + batch])))
     net.train()
     return torch.cat(rs).numpy()
 
@@ -292,18 +311,46 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
     return best
 
 
-def score(root, split, checkpoint=CHECKPOINT):
-    """Table row of the checkpoint on a split: mean / median r, and the share beating grey and classical."""
+#: The "clear margin" a learned model must beat the classical default by on validation to ship
+#: (issue 12): a mean gain in r of at least twice the MIN_GAIN that any classical step must gain to
+#: be chosen (0.005, tools/fit_derive.py), with a 95 % paired bootstrap interval that excludes 0.
+SHIP_MARGIN = 0.01
+BOOTSTRAP_DRAWS = 10000
+
+
+def paired_gain(r_net, r_classical, draws=BOOTSTRAP_DRAWS, seed=0):
+    """Mean of r_net - r_classical over the sets and its 95 % interval, resampling the sets (paired:
+    each draw takes both methods' r of the same sets)."""
+    import numpy as np
+
+    g = np.asarray(r_net, float) - np.asarray(r_classical, float)
+    idx = np.random.default_rng(seed).integers(len(g), size=(draws, len(g)))
+    lo, hi = np.percentile(g[idx].mean(axis=1), [2.5, 97.5])
+    return float(g.mean()), float(lo), float(hi)
+
+
+def score(root, split, checkpoint=CHECKPOINT, tta=False):
+    """Table row of the checkpoint on a split: mean / median r, the share beating grey and classical,
+    the paired gain over classical with its bootstrap interval, and (on validation, where the choice
+    is made) whether that gain is the clear margin a learned model needs to ship."""
     import numpy as np
     import torch
 
     d = split_data(root, split)
     net = build_net()
     net.load_state_dict(torch.load(checkpoint)["weights"])
-    r = score_net(net, features(d["P"], d["C"]), d["H"].astype(np.float32))
-    return {"split": split, "sets": len(r), "net_mean": float(r.mean()), "net_median": float(np.median(r)),
-            "classical_mean": float(d["r_classical"].mean()), "classical_median": float(np.median(d["r_classical"])),
-            "net_beats_grey": float((r > d["r_grey"]).mean()), "net_beats_classical": float((r > d["r_classical"]).mean())}
+    r = score_net(net, features(d["P"], d["C"]), d["H"].astype(np.float32), tta=tta)
+    gain, lo, hi = paired_gain(r, d["r_classical"])
+    out = {"split": split, "tta": tta, "sets": len(r), "net_mean": float(r.mean()), "net_median": float(np.median(r)),
+           "classical_mean": float(d["r_classical"].mean()), "classical_median": float(np.median(d["r_classical"])),
+           "net_beats_grey": float((r > d["r_grey"]).mean()), "classical_beats_grey": float((d["r_classical"] > d["r_grey"]).mean()),
+           "net_beats_classical": float((r > d["r_classical"]).mean()),
+           "gain_over_classical": gain, "gain_95": [lo, hi],
+           "sets_gaining_over_0.05": int((r - d["r_classical"] > 0.05).sum()),
+           "sets_losing_over_0.05": int((d["r_classical"] - r > 0.05).sum())}
+    if split == "validate":
+        out["clear_margin"] = bool(gain >= SHIP_MARGIN and lo > 0)
+    return out
 
 
 def main(argv=None):
@@ -322,12 +369,13 @@ def main(argv=None):
     s = sub.add_parser("score")
     s.add_argument("split", choices=("train", "validate", "test"))
     s.add_argument("--checkpoint", default=CHECKPOINT)
+    s.add_argument("--tta", action="store_true", help="average the net over the 8 flips and rotations")
     a = ap.parse_args(argv)
     if a.cmd == "train":
         train(a.root, a.minutes, a.resume, a.lr, checkpoint=a.checkpoint, loss=a.loss, threads=a.threads,
               chroma=a.chroma_jitter)
     else:
-        print(json.dumps(score(a.root, a.split, a.checkpoint), indent=1))
+        print(json.dumps(score(a.root, a.split, a.checkpoint, a.tta), indent=1))
 
 
 if __name__ == "__main__":
