@@ -293,7 +293,7 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
                 break
         epoch += 1
         rv = score_net(net, Xva, Hva)
-        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "loss": loss, "chroma_jitter": chroma, "train_r": round(float(np.mean(losses)), 4),
+        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "loss": loss, "chroma_jitter": chroma, "seed": seed, "train_r": round(float(np.mean(losses)), 4),
                "validate_mean_r": round(float(rv.mean()), 4), "validate_median_r": round(float(np.median(rv)), 4),
                "validate_beats_classical": round(float((rv > va["r_classical"]).mean()), 4)}
         history.append(rec)
@@ -364,6 +364,7 @@ def main(argv=None):
     t.add_argument("--checkpoint", default=CHECKPOINT, help="where the best state goes (NAME_last.pt: the last)")
     t.add_argument("--loss", choices=LOSSES, default="r")
     t.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own choice)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the weights' start, the batches and the augmentation")
     t.add_argument("--chroma-jitter", type=float, default=0.0, metavar="K",
                    help=f"turn and scale the photo's colour about its grey axis (0: off; {CHROMA_JITTER} is a good start)")
     s = sub.add_parser("score")
@@ -372,7 +373,7 @@ def main(argv=None):
     s.add_argument("--tta", action="store_true", help="average the net over the 8 flips and rotations")
     a = ap.parse_args(argv)
     if a.cmd == "train":
-        train(a.root, a.minutes, a.resume, a.lr, checkpoint=a.checkpoint, loss=a.loss, threads=a.threads,
+        train(a.root, a.minutes, a.resume, a.lr, seed=a.seed, checkpoint=a.checkpoint, loss=a.loss, threads=a.threads,
               chroma=a.chroma_jitter)
     else:
         print(json.dumps(score(a.root, a.split, a.checkpoint, a.tta), indent=1))
