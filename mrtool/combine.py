@@ -115,6 +115,15 @@ def check_weights(specs, normals: str = "weighted") -> None:
         )
 
 
+def seams_explained(consent: str) -> str:
+    """Why a fractional tile factor is refused and what to do, ``consent`` naming how to accept it
+    (``--allow-seams`` on the command line, ``allow_seams = true`` in a recipe)."""
+    return ("A baked texture repeats only if every layer repeats a whole number of times across it; "
+            "otherwise each repeat of the result shows a seam. Use whole tile factors, "
+            f"{consent} to bake it anyway, or keep the layers separate and stack them at render time "
+            "(mrtool preview --layer PATH:tile=T), as the paper does for its fractional factors.")
+
+
 def check_seams(specs, allow_seams: bool) -> None:
     """Refuse fractional tile factors unless seams are allowed, explaining why."""
     if allow_seams:
@@ -122,13 +131,7 @@ def check_seams(specs, allow_seams: bool) -> None:
     bad = [sp for sp in specs if not is_whole(float(sp.tile))]
     if bad:
         names = ", ".join(f"{getattr(sp, 'path', getattr(sp, 'name', 'layer'))} (tile={sp.tile:g})" for sp in bad)
-        raise UsageError(
-            f"fractional tile factor: {names}. A baked texture repeats only if every layer repeats a "
-            "whole number of times across it; otherwise each repeat of the result shows a seam. "
-            "Use whole tile factors, pass --allow-seams to bake it anyway, or keep the layers "
-            "separate and stack them at render time (mrtool preview --layer PATH:tile=T), as the "
-            "paper does for its fractional factors."
-        )
+        raise UsageError(f"fractional tile factor: {names}. " + seams_explained("pass --allow-seams"))
 
 
 def check_tiles(specs, shape) -> None:

@@ -44,6 +44,8 @@ IN_CHANNELS = 5
 SIZE = 256
 CHECKPOINT = os.path.join(HERE, "derive_net", "checkpoint.pt")
 
+from fit_derive import MIN_GAIN  # noqa: E402  (after the path set-up above)
+
 
 def features(photos, classical):
     """(N, 5, S, S) float32 net input from uint8 photos (N, S, S, 3) and classical heights (N, S, S)."""
@@ -203,14 +205,14 @@ def chroma_jitter(x, rng, strength):
     import torch
 
     grey = np.ones(3) / np.sqrt(3.0)
+    kx = np.array([[0, -grey[2], grey[1]], [grey[2], 0, -grey[0]], [-grey[1], grey[0], 0]])  # grey x .
+    proj = np.outer(grey, grey)  # onto the grey axis
     out = x.clone()
     for i in range(x.shape[0]):
         a = rng.uniform(-np.pi, np.pi) * strength
         k = 1.0 + rng.uniform(-strength, strength)
         # Rodrigues' rotation about the grey axis, then scaling of what is off that axis
-        kx = np.array([[0, -grey[2], grey[1]], [grey[2], 0, -grey[0]], [-grey[1], grey[0], 0]])
         rot = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
-        proj = np.outer(grey, grey)
         m = proj + k * (rot @ (np.eye(3) - proj))
         out[i, :3] = torch.einsum("ij,jhw->ihw", torch.from_numpy(m.astype(np.float32)), x[i, :3])
     return out
@@ -279,7 +281,7 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
     t0, epoch = time.time(), len(history)
     while time.time() - t0 < minutes * 60:
         order = rng.permutation(len(Xtr))
-        losses = []
+        train_rs = []  # each batch's mean r (signed, whatever the loss)
         for i in range(0, len(order) - batch + 1, batch):
             idx = order[i:i + batch]
             x, h = augment(torch.from_numpy(Xtr[idx]), torch.from_numpy(Htr[idx]), rng, chroma)
@@ -288,12 +290,12 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
             opt.zero_grad()
             batch_loss.backward()
             opt.step()
-            losses.append(float(r.detach().mean()))
+            train_rs.append(float(r.detach().mean()))
             if time.time() - t0 > minutes * 60:
                 break
         epoch += 1
         rv = score_net(net, Xva, Hva)
-        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "loss": loss, "chroma_jitter": chroma, "seed": seed, "train_r": round(float(np.mean(losses)), 4),
+        rec = {"epoch": epoch, "minutes": round((time.time() - t0) / 60, 2), "loss": loss, "chroma_jitter": chroma, "seed": seed, "train_r": round(float(np.mean(train_rs)), 4),
                "validate_mean_r": round(float(rv.mean()), 4), "validate_median_r": round(float(np.median(rv)), 4),
                "validate_beats_classical": round(float((rv > va["r_classical"]).mean()), 4)}
         history.append(rec)
@@ -313,8 +315,8 @@ def train(root, minutes, resume=None, lr=2e-3, batch=8, seed=0, checkpoint=CHECK
 
 #: The "clear margin" a learned model must beat the classical default by on validation to ship
 #: (issue 12): a mean gain in r of at least twice the MIN_GAIN that any classical step must gain to
-#: be chosen (0.005, tools/fit_derive.py), with a 95 % paired bootstrap interval that excludes 0.
-SHIP_MARGIN = 0.01
+#: be chosen (tools/fit_derive.py), with a 95 % paired bootstrap interval that excludes 0.
+SHIP_MARGIN = 2 * MIN_GAIN
 BOOTSTRAP_DRAWS = 10000
 
 

@@ -21,7 +21,7 @@ import os
 from dataclasses import dataclass, field
 
 from mrtool.combine import AO_MODES as COMBINE_AO_MODES
-from mrtool.combine import NORMAL_MODES, is_whole
+from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import InputError
 from mrtool.io import BITS
@@ -467,11 +467,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         if not mat.allow_seams:  # found here, before any step runs, and named by its key
             for i, layer in enumerate(layers):
                 if not is_whole(layer.tile):
-                    raise t.error(
-                        f"{layer.tile:g} is not a whole number; the baked material repeats only if every "
-                        "layer repeats a whole number of times across it, otherwise each repeat shows a "
-                        f"seam. Use a whole tile factor, set allow_seams = true in [{where}] to bake it "
-                        "anyway, or stack the layers at render time (preview --layer)", f"layers[{i}].tile")
+                    raise t.error(f"{layer.tile:g} is not a whole number. "
+                                  + seams_explained(f"set allow_seams = true in [{where}]"), f"layers[{i}].tile")
         if sum(layer.wn for layer in layers) == 0.0:
             raise t.error("the normal weights wn of all layers are 0: Eq. 1 divides by their sum",
                           "layers")

@@ -67,9 +67,9 @@ def _ao_from_image(img):
 
     from mrtool import maps
 
-    maps.check_kind(img, maps.AO_KINDS, "an AO map (or a packed relief texture, whose B it reads)")
+    kind = maps.check_kind(img, maps.AO_KINDS, "an AO map (or a packed relief texture, whose B it reads)")
     px = img.pixels
-    if img.metadata.get("kind") in maps.RELIEF_KINDS and px.shape[2] >= 3:
+    if kind in maps.RELIEF_KINDS and px.shape[2] >= 3:
         a = px[:, :, 2]
     else:
         a = px[:, :, 0]
