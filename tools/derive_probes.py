@@ -15,6 +15,11 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   normal map's x slope with the height's; negative: the height map is upside down against its
   normals). If the validation sets that the default gets upside down were labelled so, orienting
   each height by its normals would be a fix of the corpus, not of derive.
+- **edge distance**: how far a texel is from the photo's strongest edges (the square root of the
+  wrapped Euclidean distance to the texels whose |grad log luminance| is in the top 30 % or 15 %):
+  stones, bricks and tiles are plateaus between grooves, and distance from an edge says so whichever
+  way the mortar is lit. Fitted alone, next to log luminance, and as a polarity vote (flip the log
+  estimate where it anti-correlates with the distance estimate).
 - **top light**: hand-made game textures often carry light from the top baked in; the regularised
   shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
   45, 135) as extra channels, signs and weights fitted on train.
@@ -24,7 +29,8 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   its log luminance, relative to the validation median).
 - **compressed slopes**: the normals of derive's depth with their slopes compressed (steep plateau
   edges less steep against the rest; scale-free: relative to the median slope), against the
-  artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals.
+  artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals;
+  and the same depth's slopes by Sobel (the naive method's operator) instead of central differences.
 """
 
 from __future__ import annotations
@@ -41,6 +47,10 @@ sys.path.insert(0, HERE)
 
 #: Blur (texels) under the |log luminance - blur| channel: the texel-scale detail.
 DETAIL_SIGMA_TEXELS = 1.0
+#: Shares of texels, strongest |grad log luminance| first, that count as edges for the distance channels.
+EDGE_SHARES = (0.30, 0.15)
+#: Blur (texels) of log luminance before its gradient for the edge-distance channels.
+EDGE_SIGMA_TEXELS = 1.0
 #: Azimuths (degrees, counter-clockwise from +s) of the fixed-light shading channels.
 LIGHT_AZIMUTHS = (90.0, 0.0, 45.0, 135.0)
 #: Thresholds tried for "upside down when corr(log estimate, edge estimate) < threshold".
@@ -78,6 +88,31 @@ def edge_channels(photo):
     blur = np.real(np.fft.ifft2(np.fft.fft2(log) * np.exp(-2 * np.pi**2 * DETAIL_SIGMA_TEXELS**2 * f2)))
     return np.stack([log, np.sqrt(_grad_sq(log)), np.sqrt(sum(_grad_sq(rgb[..., c]) for c in range(3))),
                      np.abs(log - blur)], axis=-1)
+
+
+def wrapped_distance(mask):
+    """Euclidean distance (texels) of every texel to the nearest True texel of ``mask``, on the torus
+    (the map tiled 3 x 3 and the centre kept: no distance on a 256 map exceeds a tile)."""
+    import numpy as np
+    from scipy import ndimage
+
+    h, w = mask.shape
+    return ndimage.distance_transform_edt(~np.tile(mask, (3, 3)))[h:2 * h, w:2 * w]
+
+
+def distance_channels(photo):
+    """(H, W, 1 + len(EDGE_SHARES)): log luminance and sqrt(distance to the edges) per share."""
+    import numpy as np
+    from scipy import ndimage
+
+    from mrtool import derive as dv
+
+    log = dv.colour_channels(photo, levels=255, channels=("log",))[..., 0].astype(np.float64)
+    g = np.sqrt(_grad_sq(ndimage.gaussian_filter(log, EDGE_SIGMA_TEXELS, mode="wrap")))
+    out = [log]
+    for share in EDGE_SHARES:
+        out.append(np.sqrt(wrapped_distance(g >= np.quantile(g, 1.0 - share))))
+    return np.stack(out, axis=-1)
 
 
 def light_channels(photo):
@@ -122,8 +157,6 @@ def _fit_table(tr, va, names, combos, log):
 
 
 def probe_edges(train, validate, log=print):
-    import fit_derive as fd
-    import numpy as np
 
     names = ["log", "grad_log", "grad_rgb", "detail"]
     tr, va = _stats(train, edge_channels), _stats(validate, edge_channels)
@@ -132,22 +165,55 @@ def probe_edges(train, validate, log=print):
     rows, fits = _fit_table(tr, va, names, combos, log)
     out = {"fits": rows, "flip": {}}
     # Which way up: flip the log estimate where it anti-correlates with the edge estimate.
-    wl = fits["log"]
     for edge in ("grad_log", "detail"):
-        we = fits[edge]
-        for split, (G, c, _) in (("train", tr), ("validate", va)):
-            r = fd.mean_r(wl, G, c)
-            def q(a, b, G=G):
-                return np.einsum("i,nij,j->n", a, G, b)
-
-            he = q(wl, we) / np.sqrt(np.maximum(q(wl, wl) * q(we, we), 1e-300))
-            row = {"mean_r": float(r.mean()), "oracle": float(np.abs(r).mean())}
-            for th in FLIP_THRESHOLDS:
-                flip = he < th
-                row[f"flip_below_{th:g}"] = {"mean_r": float(np.where(flip, -r, r).mean()), "flipped": float(flip.mean())}
+        for split, row in _flip_rows(fits["log"], fits[edge], {"train": tr, "validate": va}).items():
             out["flip"][f"{edge}/{split}"] = row
             log(f"  flip by {edge:8s} on {split:8s}: mean r {row['mean_r']:.3f} (oracle {row['oracle']:.3f}); "
                 + ", ".join(f"below {th:g}: {row[f'flip_below_{th:g}']['mean_r']:.3f}" for th in FLIP_THRESHOLDS))
+    return out
+
+
+def _flip_rows(wl, we, split_stats):
+    """Which way up by a second estimate: mean r of the log estimate ``wl`` with each set flipped
+    where it anti-correlates (below each of FLIP_THRESHOLDS) with the estimate ``we``."""
+    import fit_derive as fd
+    import numpy as np
+
+    out = {}
+    for split, (G, c, _) in split_stats.items():
+        r = fd.mean_r(wl, G, c)
+
+        def q(a, b, G=G):
+            return np.einsum("i,nij,j->n", a, G, b)
+
+        he = q(wl, we) / np.sqrt(np.maximum(q(wl, wl) * q(we, we), 1e-300))
+        row = {"mean_r": float(r.mean()), "oracle": float(np.abs(r).mean())}
+        for th in FLIP_THRESHOLDS:
+            flip = he < th
+            row[f"flip_below_{th:g}"] = {"mean_r": float(np.where(flip, -r, r).mean()), "flipped": float(flip.mean())}
+        out[split] = row
+    return out
+
+
+def probe_distance(train, validate, log=print):
+    import fit_derive as fd
+
+    names = ["log"] + [f"dist{share:g}" for share in EDGE_SHARES]
+    tr, va = _stats(train, distance_channels), _stats(validate, distance_channels)
+    combos = [("log",)] + [(n,) for n in names[1:]] + [("log", n) for n in names[1:]] + [tuple(names)]
+    rows, fits = _fit_table(tr, va, names, combos, log)
+    # the polarity-free fit (what derive ships) of log alone and next to the distances
+    for combo in (("log",), tuple(names)):
+        w = fd.fit_mean_r(tr[0], tr[1], mask=fd.channel_mask(combo, names), objective="abs_r")
+        sv = fd.summary(fd.mean_r(w, va[0], va[1]), va[2])
+        rows["+".join(combo) + " (abs_r)"] = {"train": fd.summary(fd.mean_r(w, tr[0], tr[1]), tr[2]), "validate": sv}
+        log(f"  {'+'.join(combo) + ' (abs_r)':28s} validate mean {sv['mean']:.3f} median {sv['median']:.3f}")
+    out = {"fits": rows, "flip": {}}
+    for n in names[1:]:
+        out["flip"][n] = _flip_rows(fits["log"], fits[n], {"train": tr, "validate": va})
+        v = out["flip"][n]["validate"]
+        log(f"  flip by {n}: validate mean r {v['mean_r']:.3f} (oracle {v['oracle']:.3f}); " + ", ".join(
+            f"below {th:g}: {v[f'flip_below_{th:g}']['mean_r']:.3f}" for th in FLIP_THRESHOLDS))
     return out
 
 
@@ -248,7 +314,8 @@ def probe_slopes(root, log=print):
             continue
         grey = dv.colour_channels(photo, levels=255)[..., 0]
         errs.setdefault("naive", []).append(bd._normal_error(grey, n))
-        p, q = maps.depth_slopes(dv.derive(photo, levels=255)[0], 1.0)
+        d = dv.derive(photo, levels=255)[0]
+        p, q = maps.depth_slopes(d, 1.0)
         g = np.hypot(p, q)
         gm = max(float(np.median(g)), 1e-9)
         gains = {"mrtool": 1.0}
@@ -256,6 +323,8 @@ def probe_slopes(root, log=print):
         gains.update({f"gamma{y:g}": (np.maximum(g, 1e-6 * gm) / gm) ** -y for y in COMPRESS_GAMMA})
         for name, f in gains.items():
             errs.setdefault(name, []).append(bd.best_scale_error(((p * f)[sub], (q * f)[sub]), n[sub])[0])
+        ps, qs = bd.sobel_slopes(d)
+        errs.setdefault("sobel", []).append(bd.best_scale_error((ps[sub], qs[sub]), n[sub])[0])
     naive = np.array(errs["naive"])
     out = {name: {"mean_error_deg": float(np.mean(v)), "beats_naive": float(np.mean(np.array(v) < naive))}
            for name, v in errs.items() if name != "naive"}
@@ -265,26 +334,54 @@ def probe_slopes(root, log=print):
     return out
 
 
+#: The probes, in the order they run: name -> (what the log calls it, what it reads).
+PROBES = {
+    "edges": "edges (polarity-free channels)",
+    "distance": "distance from the photo's edges",
+    "normals": "artists' heights against their own normal maps",
+    "top_light": "fixed key lights",
+    "pipeline": "pipeline variants",
+    "slopes": "compressed slopes (and Sobel) for the normals",
+}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Measure derive cues and variants on the corpus (tools/corpus.py first).")
     ap.add_argument("--root", default=os.path.join(REPO, ".corpus"))
     ap.add_argument("--out", default=os.path.join(HERE, "derive_probes.json"))
+    ap.add_argument("--only", default=None, metavar="NAME[,NAME...]",
+                    help=f"run only these probes ({', '.join(PROBES)}) and update their entries in --out")
     a = ap.parse_args(argv)
+    names = list(PROBES) if a.only is None else [n.strip() for n in a.only.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PROBES]
+    if unknown or not names:
+        ap.error(f"--only: unknown probe(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(PROBES)}")
     import corpus
 
-    train = corpus.load_split(a.root, "train", 256)
-    validate = corpus.load_split(a.root, "validate", 256)
-    out = {"train_sets": len(train), "validate_sets": len(validate)}
-    print("edges (polarity-free channels):")
-    out["edges"] = probe_edges(train, validate)
-    print("artists' heights against their own normal maps:")
-    out["normals"] = probe_normals(a.root)
-    print("fixed key lights:")
-    out["top_light"] = probe_light(train, validate)
-    print("pipeline variants:")
-    out["pipeline"] = probe_pipeline(validate)
-    print("compressed slopes for the normals:")
-    out["slopes"] = probe_slopes(a.root)
+    out = {}
+    if a.only is not None and os.path.exists(a.out):
+        with open(a.out, encoding="utf-8") as f:
+            out = json.load(f)
+    splits = {}
+
+    def split(name):
+        if name not in splits:
+            splits[name] = corpus.load_split(a.root, name, 256)
+        return splits[name]
+
+    runs = {
+        "edges": lambda: probe_edges(split("train"), split("validate")),
+        "distance": lambda: probe_distance(split("train"), split("validate")),
+        "normals": lambda: probe_normals(a.root),
+        "top_light": lambda: probe_light(split("train"), split("validate")),
+        "pipeline": lambda: probe_pipeline(split("validate")),
+        "slopes": lambda: probe_slopes(a.root),
+    }
+    for name in names:
+        print(PROBES[name] + ":")
+        out[name] = runs[name]()
+    out["train_sets"] = len(split("train"))
+    out["validate_sets"] = len(split("validate"))
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
         f.write("\n")

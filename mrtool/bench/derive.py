@@ -116,17 +116,24 @@ def synth_photo(depth, depth_scale=PHOTO_DEPTH_SCALE, seed=0):
 def naive(pixels):
     """The naive method: luminance of the encoded values is height (min-max), Sobel slopes."""
     import numpy as np
-    from scipy import ndimage
 
     px = pixels[..., :3] if pixels.shape[2] >= 3 else pixels[..., :1]
     y = px @ np.array([0.2126, 0.7152, 0.0722]) if px.shape[2] == 3 else px[..., 0]
     y = y.astype(np.float64)
     depth = (y.max() - y) / max(np.ptp(y), 1e-12)
+    return depth, sobel_slopes(depth)
+
+
+def sobel_slopes(depth):
+    """(dz/ds, dz/dt) of z = 1 - depth at unit depth scale by wrapped Sobel filters (the naive
+    method's operator; mrtool's own is central differences, docs/conventions.md)."""
+    from scipy import ndimage
+
     h, w = depth.shape
-    # Sobel / 8 is the derivative per texel; z = 1 - depth at unit scale.
+    # Sobel / 8 is the derivative per texel; t grows towards row - 1.
     p = -ndimage.sobel(depth, axis=1, mode="wrap") / 8 * w
     q = ndimage.sobel(depth, axis=0, mode="wrap") / 8 * h
-    return depth, (p, q)
+    return p, q
 
 
 def mrtool_method(pixels, preset=None, detail=None, levels=255, light=None):
