@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mrtool.errors import InputError, UsageError, check_number
+from mrtool.errors import MAX_IMAGE_SIDE, InputError, UsageError, check_number
 from mrtool.layers import Layer
 
 AO_MODES = ("multiply", "min", "rebake")
@@ -148,14 +148,20 @@ def check_tiles(specs, shape) -> None:
                 f"smaller than one texel; use a tile factor of at most {texels}, or a larger size")
 
 
+#: Largest side combine makes: 4 x the largest image the other commands read by default
+#: (``MAX_IMAGE_SIDE``), for a machine that can hold it; reading such a result back takes
+#: ``--max-pixels``.
+MAX_SIDE = 4 * MAX_IMAGE_SIDE
+
+
 def check_size(size) -> tuple[int, int]:
     """(H, W) from (H, W); UsageError if not two positive integers."""
     try:
         h, w = (int(v) for v in size)
     except (TypeError, ValueError):
         raise UsageError(f"--size must be WxH with positive integers, got {size!r}") from None
-    if h < 1 or w < 1 or h > 65536 or w > 65536:
-        raise UsageError(f"--size must be WxH with integers from 1 to 65536, got {w}x{h}")
+    if h < 1 or w < 1 or h > MAX_SIDE or w > MAX_SIDE:
+        raise UsageError(f"--size must be WxH with integers from 1 to {MAX_SIDE}, got {w}x{h}")
     return h, w
 
 

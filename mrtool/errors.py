@@ -50,3 +50,39 @@ def check_number(value, name: str, *, low=None, low_open: bool = False, high=Non
         raise error(f"{name} {value!r}: must be a finite number{' ' if need else ''}{' and '.join(need)}"
                     + (f" ({hint})" if hint else ""))
     return v
+
+
+#: Largest side (pixels or texels) of the images synth and preview make and of a recipe's sizes.
+#: A float32 RGBA map this size is 4 GiB; mrtool.io reads images up to this squared by default
+#: (``DEFAULT_MAX_PIXELS``), so what they make another command can read (combine may make larger,
+#: ``mrtool.combine.MAX_SIDE``, which reading back takes ``--max-pixels``).
+MAX_IMAGE_SIDE = 16384
+
+
+def parse_size(value, name: str = "--size", *, max_side: int = MAX_IMAGE_SIDE) -> tuple[int, int]:
+    """(width, height) in pixels from "WxH", "N" (N x N, as a recipe's integer size), an int N or a
+    (W, H) pair; each side a whole number from 1 to ``max_side``. UsageError naming ``name`` and
+    the value otherwise. The one reading of an image size the commands and recipes share."""
+    import numbers
+
+    if isinstance(value, bool):
+        parts = None
+    elif isinstance(value, numbers.Integral):
+        parts = [value, value]
+    elif isinstance(value, str):
+        parts = value.strip().lower().split("x")
+        parts = parts * 2 if len(parts) == 1 else parts
+    else:
+        try:
+            parts = list(value)
+        except TypeError:
+            parts = None
+    try:
+        if parts is None or len(parts) != 2 or any(isinstance(p, (bool, float)) for p in parts):
+            raise ValueError
+        w, h = (int(p) for p in parts)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} {value!r}: expected WxH in pixels (for instance 512x512), or N for N x N") from None
+    if not (1 <= w <= max_side and 1 <= h <= max_side):
+        raise UsageError(f"{name} {value!r}: each side must be 1 to {max_side} pixels")
+    return w, h

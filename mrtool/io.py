@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import InputError, MrtoolError, OutputError, UsageError
+from .errors import MAX_IMAGE_SIDE, InputError, MrtoolError, OutputError, UsageError
 
 if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
     import numpy as np
@@ -86,10 +86,10 @@ PNG_COMPRESSION_LEVEL = 1
 #: 3.29 s (75 -> 76 MiB): half the time, the size within a few per cent either way.
 PNG_FILTER = 0x20
 
-#: Largest image (width x height) a command reads by default: 16384 x 16384, the largest --size any
-#: command makes. Held as float32 that is 1 GiB per channel (4 GiB for a packed RGBA relief), and
+#: Largest image (width x height) a command reads by default: 16384 x 16384, the largest that
+#: synth and preview make (``MAX_IMAGE_SIDE``). Held as float32 that is 1 GiB per channel (4 GiB for a packed RGBA relief), and
 #: a bake keeps several such arrays. Checked from the header, before any pixel is decoded.
-DEFAULT_MAX_PIXELS = 16384 * 16384
+DEFAULT_MAX_PIXELS = MAX_IMAGE_SIDE * MAX_IMAGE_SIDE
 #: Environment variable (and `mrtool --max-pixels`) overriding it.
 ENV_MAX_PIXELS = "MRTOOL_MAX_PIXELS"
 

@@ -35,12 +35,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import MAX_IMAGE_SIDE, UsageError
 
 KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")
 
 #: Largest map ``synth`` makes (keeps a typo from eating all memory).
-MAX_SIZE = 16384
+MAX_SIZE = MAX_IMAGE_SIDE
 
 DepthFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 

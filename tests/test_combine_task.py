@@ -69,7 +69,8 @@ def test_size_option_and_skipped_layer(layers):
     assert r["read"] == [str(fine), str(base)] and r["written"] == [str(tmp / "o.png")]
     assert io.read_image(tmp / "o.png").pixels.shape == (24, 48, 4)
     assert task.combine([str(fine), str(base)], tmp / "p.png")["size"] == [16, 16]
-    for bad in ("48", "0x10", "ax3", "10x10x2"):
+    assert task.combine([str(fine), str(base)], tmp / "n.png", size="20")["size"] == [20, 20]  # N: N x N
+    for bad in ("0x10", "ax3", "10x10x2", "4.5", "65537x8"):
         with pytest.raises(UsageError, match="--size"):
             task.combine([str(base)], tmp / "q.png", size=bad)
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from mrtool.errors import InputError, UsageError, check_number
+from mrtool.errors import InputError, UsageError, check_number, parse_size
 
 
 @pytest.mark.parametrize("value, kw, want", [
@@ -39,3 +39,27 @@ def test_refused_values_name_the_option_and_the_value(value, kw, need):
 def test_the_hint_and_the_error_class_are_the_callers():
     with pytest.raises(InputError, match=r"^depth scale -1: must be a finite number > 0 \(tile widths\)$"):
         check_number(-1, "depth scale", low=0.0, low_open=True, hint="tile widths", error=InputError)
+
+
+@pytest.mark.parametrize("value,want", [
+    ("512x256", (512, 256)), ("64", (64, 64)), (" 32X16 ", (32, 16)), (48, (48, 48)), ((7, 9), (7, 9)),
+    ([1, 16384], (1, 16384)),
+])
+def test_sizes_read_as_width_and_height(value, want):
+    assert parse_size(value) == want
+
+
+@pytest.mark.parametrize("value,need", [
+    ("0x10", "1 to 16384"), ("16385", "1 to 16384"), ("-3", "1 to 16384"), ("x", "WxH"), ("64x", "WxH"),
+    ("1.5", "WxH"), ("2x3x4", "WxH"), (True, "WxH"), ((2.0, 3), "WxH"), (None, "WxH"), ("", "WxH"),
+])
+def test_bad_sizes_name_the_option_and_the_value(value, need):
+    with pytest.raises(UsageError) as e:
+        parse_size(value, "--size")
+    assert "--size" in str(e.value) and repr(value) in str(e.value) and need in str(e.value)
+
+
+def test_a_size_limit_is_the_callers():
+    assert parse_size("20000x8", max_side=20000) == (20000, 8)
+    with pytest.raises(UsageError, match="1 to 100 pixels"):
+        parse_size("101", "size", max_side=100)

@@ -386,6 +386,11 @@ def _with(path, value):
     ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),
     ("previews.p", {"material": "m", "mesh": "cone"}, r"previews\.p\.mesh: 'cone' is neither"),
     ("previews.p", {"material": "m", "size": [64]}, r"previews\.p\.size: must be a list of 2"),
+    # sizes past what the commands make are refused when the recipe is read, not mid-build
+    ("previews.p", {"material": "m", "size": [16385, 8]}, r"previews\.p\.size: must be <= 16384, got \[16385, 8\]"),
+    ("previews.p", {"material": "m", "size": [8, 0]}, r"previews\.p\.size: must be >= 1"),
+    ("materials.m.size", 20000, r"materials\.m\.size: must be <= 16384"),
+    ("sources.b", {"synth": "pits", "size": 100000}, r"sources\.b\.size: must be <= 16384"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
     ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),
 ])

@@ -39,6 +39,14 @@ def test_renders_png_and_aov(mrtool, relief, tmp_path):
         assert stage in r.stderr
 
 
+def test_one_number_is_a_square_size(mrtool, relief, tmp_path):
+    # as synth --size N and a recipe's integer sizes
+    out = tmp_path / "sq.png"
+    r = mrtool("preview", relief, "-o", out, "--size", "24")
+    assert r.returncode == 0, r.stderr
+    assert io.read_image(out).pixels.shape == (24, 24, 3)
+
+
 def test_sweep_writes_one_grid(mrtool, relief, tmp_path):
     out = tmp_path / "sweep.png"
     r = mrtool("preview", relief, "-o", out, "--size", "32x32", "--sweep", "ao=on,off")
@@ -47,7 +55,8 @@ def test_sweep_writes_one_grid(mrtool, relief, tmp_path):
 
 
 @pytest.mark.parametrize("args, code, needle", [
-    (["--size", "12"], 2, "--size"),
+    (["--size", "12x"], 2, "--size"),
+    (["--size", "0"], 2, "--size"),
     (["--mesh", "dodecahedron"], 2, "--mesh"),
     (["--spp", "3"], 2, "--spp"),
     (["--eye", "1,2"], 2, "--eye"),

@@ -8,6 +8,7 @@ import math
 import click
 
 from ..derive import PRESETS  # mrtool.derive imports nothing heavy at module level
+from ..errors import MAX_IMAGE_SIDE
 from .app import cli
 from .options import (
     SYNTH_KINDS,
@@ -103,7 +104,7 @@ def _json_safe(value):
 @cli.command()
 @click.argument("kind", type=click.Choice(SYNTH_KINDS))
 @output_option
-@click.option("--size", type=click.IntRange(1, 16384), default=256, show_default=True, help="Width and height in texels.")
+@click.option("--size", type=click.IntRange(1, MAX_IMAGE_SIDE), default=256, show_default=True, help="Width and height in texels.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
 @bits_option
 def synth(kind, output, size, seed, bits):

@@ -99,17 +99,6 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     return jobs
 
 
-def parse_size(text):
-    parts = str(text).lower().split("x")
-    try:
-        w, h = (int(p) for p in parts)
-    except ValueError:
-        raise UsageError(f"--size {text!r}: expected WxH in pixels, for instance 512x512") from None
-    if not (1 <= w <= 16384 and 1 <= h <= 16384):
-        raise UsageError(f"--size {text!r}: each side must be 1 to 16384 pixels")
-    return w, h
-
-
 def parse_vec3(text, option):
     if text is None:
         return None

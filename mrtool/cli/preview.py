@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import click
 
+from ..errors import parse_size
 from .app import cli
-from .options import output_option, parse_size, parse_vec3, say
+from .options import output_option, parse_vec3, say
 
 
 @cli.command()
@@ -16,7 +17,7 @@ from .options import output_option, parse_size, parse_vec3, say
               help="Add a relief layer, combined per sample (Eq. 1 and 2); repeatable.")
 @click.option("--mesh", default="plane", show_default=True, metavar="plane|cube|sphere|torus|teapot|FILE.obj",
               help="Mesh to render on.")
-@click.option("--size", default="512x512", show_default=True, metavar="WxH", help="Image size in pixels.")
+@click.option("--size", default="512x512", show_default=True, metavar="WxH", help="Image size in pixels (N for N x N).")
 @click.option("--tile", type=float, default=1.0, show_default=True, metavar="T", help="Texture repeats per unit of the mesh's texture coordinates.")
 @click.option("--eye", default=None, metavar="X,Y,Z", help="Camera position (default: frames the mesh).")
 @click.option("--target", default=None, metavar="X,Y,Z", help="Point looked at (default: the mesh's centre).")
@@ -43,7 +44,7 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
     from ..tasks import preview as task
 
     r = task.preview(
-        relief, output, color=color, layers=layers, mesh=mesh, size=parse_size(size), tile=tile,
+        relief, output, color=color, layers=layers, mesh=mesh, size=parse_size(size, "--size"), tile=tile,
         eye=parse_vec3(eye, "--eye"), target=parse_vec3(target, "--target"), up=parse_vec3(up, "--up"),
         fov=fov, light=parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
         shadows="off" if no_shadows else shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from mrtool.combine import AO_MODES as COMBINE_AO_MODES
 from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
-from mrtool.errors import InputError
+from mrtool.errors import MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS
 from mrtool.layers import LayerSpec
 
@@ -246,7 +246,7 @@ class _Table:
             raise self.error(f"must be >= {minimum:g}, got {raw!r}", key)
         if above is not None and _num(value) is not None and _num(value) <= above:
             raise self.error(f"must be > {above:g}, got {raw!r}", key)
-        if maximum is not None and _num(value) is not None and _num(value) > maximum:
+        if maximum is not None and _num(value, max) is not None and _num(value, max) > maximum:
             raise self.error(f"must be <= {maximum:g}, got {raw!r}", key)
         return value
 
@@ -257,11 +257,13 @@ class _Table:
             raise self.error(f"unknown key {extra[0]!r}; allowed here: {allowed}", key=None)
 
 
-def _num(value):
+def _num(value, pick=min):
+    """The number a bound is checked against: the value, or for a tuple its smallest (``pick``:
+    its largest, for an upper bound); None for anything else."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return value
     if isinstance(value, tuple) and value and all(isinstance(v, (int, float)) for v in value):
-        return min(value)
+        return pick(value)
     return None
 
 
@@ -375,7 +377,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         if depth and height:
             raise t.error("give either depth (white = deep) or height (white = high), not both", None)
         synth = t.get("synth", "str", choices=SYNTH_KINDS)
-        size = t.get("size", "int", 256, minimum=4)
+        size = t.get("size", "int", 256, minimum=4, maximum=MAX_IMAGE_SIDE)
         seed = t.get("seed", "int", 0, minimum=0)
         src = Source(
             name=sname,
@@ -458,7 +460,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             ao=t.get("ao", "str", "multiply", choices=AO_MODES),
             ao_rescale=t.get("ao_rescale", "bool", False),
             normals=t.get("normals", "str", "weighted", choices=NORMAL_MODES),
-            size=t.get("size", "int", None, minimum=1),
+            size=t.get("size", "int", None, minimum=1, maximum=MAX_IMAGE_SIDE),
             allow_seams=t.get("allow_seams", "bool", False),
             color=color, directions=directions, filtered=filtered, derive=derive, where=where,
             bent_normal_green=bent_green, **extra_out,
@@ -503,7 +505,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                           "color")
         prev = Preview(
             name=pname, material=mat, out=out, mesh=mesh,
-            size=t.get("size", "size", (512, 512), minimum=1),
+            size=t.get("size", "size", (512, 512), minimum=1, maximum=MAX_IMAGE_SIDE),
             eye=t.get("eye", "vec3"), target=t.get("target", "vec3"), up=t.get("up", "vec3"),
             fov=t.get("fov", "float", None, above=0.0),
             light=t.get("light", "vec3"),

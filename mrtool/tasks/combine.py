@@ -217,24 +217,13 @@ def _write_sheet(path, normal, ao, depth, meta) -> None:
 
 
 def parse_size(size):
-    """(H, W) from "WxH", (W, H) or None. UsageError otherwise."""
+    """(H, W) from "WxH", "N", N, (W, H) or None (``mrtool.errors.parse_size``). UsageError otherwise."""
+    from mrtool.combine import MAX_SIDE
+    from mrtool.errors import parse_size as parse
+
     if size is None:
         return None
-    if isinstance(size, str):
-        parts = size.lower().split("x")
-        if len(parts) != 2:
-            raise UsageError(f"--size must be WxH (e.g. 1024x1024), got {size!r}")
-        try:
-            w, h = int(parts[0]), int(parts[1])
-        except ValueError:
-            raise UsageError(f"--size must be WxH with whole numbers (e.g. 1024x512), got {size!r}") from None
-    else:
-        try:
-            w, h = (int(v) for v in size)
-        except (TypeError, ValueError):
-            raise UsageError(f"size must be 'WxH' or (W, H), got {size!r}") from None
-    if not (1 <= w <= 65536 and 1 <= h <= 65536):
-        raise UsageError(f"--size must be WxH with each side from 1 to 65536, got {w}x{h}")
+    w, h = parse(size, "--size", max_side=MAX_SIDE)
     return h, w
 
 
