@@ -91,7 +91,7 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
 @cli.command()
 @click.argument("layers", nargs=-1, required=True, metavar="LAYER...")
 @output_option
-@click.option("--size", default=None, metavar="WxH", help="Output size. Default: the first layer's.")
+@click.option("--size", default=None, metavar="WxH", help="Output size (N for N x N). Default: the first layer's.")
 @click.option("--ao", type=click.Choice(AO_MODES), default="multiply", show_default=True,
               help="Merge the layers' AO by product or minimum, or bake it from the combined depth.")
 @click.option("--ao-rescale", is_flag=True,
