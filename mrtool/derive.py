@@ -756,7 +756,9 @@ def compare_normal_depth(normal, depth):
 
     Returns a dict: green ("opengl" | "directx" | "unknown"), x_correlation, y_correlation
     (Pearson, slopes, with the detected convention and orientation applied: both near 1 for
-    maps that agree), depth_inverted (bool), depth_scale (best fit, tile widths),
+    maps that agree), depth_inverted (bool: the x correlation is negative), orientation_known
+    (bool: |x correlation| >= MIN_SLOPE_CORRELATION, else the maps are unrelated and
+    depth_inverted says nothing), depth_scale (best fit, tile widths),
     mean_angle_deg, median_angle_deg, within_5deg and within_10deg (fractions of texels), and
     flat_mean_angle_deg (the error of a flat map, for scale).
     """
@@ -803,6 +805,7 @@ def compare_normal_depth(normal, depth):
         "x_correlation": abs(cx),
         "y_correlation": cy * inv_flip * green_flip,
         "depth_inverted": bool(inverted),
+        "orientation_known": abs(cx) >= MIN_SLOPE_CORRELATION,
         "depth_scale": best,
         "mean_angle_deg": float(ang.mean()),
         "median_angle_deg": float(np.median(ang)),

@@ -53,6 +53,17 @@ def test_unrelated_maps_agree_badly_and_claim_no_convention():
     assert r["mean_angle_deg"] > 0.5 * r["flat_mean_angle_deg"]
 
 
+def test_orientation_is_claimed_only_when_the_x_slopes_correlate():
+    s = (np.arange(48) + 0.5) / 48
+    along_s = np.broadcast_to(0.5 + 0.5 * np.sin(2 * np.pi * s)[None, :], (48, 48)).astype(np.float32)
+    along_t = np.ascontiguousarray(along_s.T)
+    # normals that slope only along s, against a depth that changes only along t: no x slope in common
+    r = dv.compare_normal_depth(opengl_normals(along_s, 0.1), along_t)
+    assert r["x_correlation"] == 0.0 and not r["orientation_known"] and r["green"] == "unknown"
+    r = dv.compare_normal_depth(opengl_normals(along_s, 0.1), 1.0 - along_s)
+    assert r["orientation_known"] and r["depth_inverted"]
+
+
 def test_noisy_normals_still_detected():
     d = smooth_depth(128, 128, seed=5)
     n = opengl_normals(d, 0.05).astype(np.float64)

@@ -153,3 +153,16 @@ def test_info_against_reports_green_and_agreement(mrtool):
     assert a["mean_angle_deg"] < 0.5 * a["flat_mean_angle_deg"]
     assert_clean_error(mrtool("info", ROCK / "rock02b_norm.png", "--against", WICKED / "wickedstone5.jpg"), 1,
                        "wickedstone5.jpg")
+
+
+def test_info_against_unrelated_maps_claims_no_orientation(mrtool, tmp_path):
+    from mrtool import io, maps
+
+    s = (np.arange(32) + 0.5) / 32
+    along_s = np.broadcast_to(0.5 + 0.5 * np.sin(2 * np.pi * s)[None, :], (32, 32)).astype(np.float32)
+    io.write_image(tmp_path / "n.png", maps.encode_normal(maps.normals_from_slopes(*maps.depth_slopes(along_s, 0.1))),
+                   bits="16")
+    io.write_image(tmp_path / "d.png", np.ascontiguousarray(along_s.T), bits="16")
+    r = mrtool("info", tmp_path / "n.png", "--against", tmp_path / "d.png")
+    assert r.returncode == 0, r.stderr
+    assert "cannot be told" in r.stdout and "height map" not in r.stdout

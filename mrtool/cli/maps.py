@@ -7,7 +7,10 @@ import math
 
 import click
 
-from ..derive import PRESETS  # mrtool.derive imports nothing heavy at module level
+from ..derive import (  # mrtool.derive imports nothing heavy at module level
+    MIN_SLOPE_CORRELATION,
+    PRESETS,
+)
 from ..errors import MAX_IMAGE_SIDE
 from .app import cli
 from .options import (
@@ -57,7 +60,10 @@ def _print_info(d: dict) -> None:
         green = {"opengl": "opengl (Y+)", "directx": "directx (Y-)"}.get(a["green"], "unknown (slopes do not correlate)")
         click.echo(f"  against {a['depth']}: green {green}; slope correlation x {a['x_correlation']:.3f}, "
                    f"y {a['y_correlation']:.3f}")
-        if a["depth_inverted"]:
+        if not a["orientation_known"]:
+            click.echo(f"    the x slopes do not correlate either (under {MIN_SLOPE_CORRELATION:g}): these two maps do "
+                       "not describe the same relief, so which way up the depth map is cannot be told")
+        elif a["depth_inverted"]:
             click.echo("    the depth map rises where the normals say it falls: it is a height map (white = high)")
         click.echo(f"    best depth scale {_fmt(a['depth_scale'])}: mean angle {a['mean_angle_deg']:.2f} deg, "
                    f"median {a['median_angle_deg']:.2f}, within 5 deg {100 * a['within_5deg']:.1f}%, "
