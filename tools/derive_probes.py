@@ -20,6 +20,10 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   stones, bricks and tiles are plateaus between grooves, and distance from an edge says so whichever
   way the mortar is lit. Fitted alone, next to log luminance, and as a polarity vote (flip the log
   estimate where it anti-correlates with the distance estimate).
+- **ceiling**: how far any one set's best band weights (the per-set optimum of the same linear
+  model, fitted on that set's own height: an oracle, not a method) would take the mean r, for log
+  luminance's 8 bands and for all of derive's channels; against it, the one weight vector that
+  ships. Says how much a photo-dependent choice of weights could gain at most.
 - **top light**: hand-made game textures often carry light from the top baked in; the regularised
   shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
   45, 135) as extra channels, signs and weights fitted on train.
@@ -217,6 +221,29 @@ def probe_distance(train, validate, log=print):
     return out
 
 
+def probe_ceiling(root, log=print):
+    import fit_derive as fd
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    names = list(dv.HEIGHT_CHANNELS)
+    out = {}
+    for split in ("train", "validate"):
+        st = fd.split_stats(root, split)
+        for combo in (("log",), tuple(names)):
+            m = fd.channel_mask(combo, names)
+            G, c = st["G"][:, m][:, :, m], st["c"][:, m]
+            # the best r of a linear combination of the bands: sqrt(c' G^+ c), G^+ the pseudo-inverse
+            # (bands that a small photo leaves empty make G singular)
+            best = np.sqrt(np.maximum([ci @ np.linalg.pinv(Gi, rcond=1e-10, hermitian=True) @ ci
+                                       for Gi, ci in zip(G, c)], 0.0))
+            key = f"{split}/{'+'.join(combo)}"
+            out[key] = {"mean": float(best.mean()), "median": float(np.median(best))}
+            log(f"  {key:28s} per-set best weights: mean r {best.mean():.3f}, median {np.median(best):.3f}")
+    return out
+
+
 def probe_normals(root, log=print):
     import corpus
     import numpy as np
@@ -338,6 +365,7 @@ def probe_slopes(root, log=print):
 PROBES = {
     "edges": "edges (polarity-free channels)",
     "distance": "distance from the photo's edges",
+    "ceiling": "per-set best weights (an oracle)",
     "normals": "artists' heights against their own normal maps",
     "top_light": "fixed key lights",
     "pipeline": "pipeline variants",
@@ -372,6 +400,7 @@ def main(argv=None):
     runs = {
         "edges": lambda: probe_edges(split("train"), split("validate")),
         "distance": lambda: probe_distance(split("train"), split("validate")),
+        "ceiling": lambda: probe_ceiling(a.root),
         "normals": lambda: probe_normals(a.root),
         "top_light": lambda: probe_light(split("train"), split("validate")),
         "pipeline": lambda: probe_pipeline(split("validate")),
