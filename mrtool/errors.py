@@ -62,7 +62,7 @@ MAX_IMAGE_SIDE = 16384
 def parse_size(value, name: str = "--size", *, max_side: int = MAX_IMAGE_SIDE) -> tuple[int, int]:
     """(width, height) in pixels from "WxH", "N" (N x N, as a recipe's integer size), an int N or a
     (W, H) pair; each side a whole number from 1 to ``max_side``. UsageError naming ``name`` and
-    the value otherwise. The one reading of an image size the commands and recipes share."""
+    the value otherwise. The one reading of a --size that the commands share."""
     import numbers
 
     if isinstance(value, bool):
