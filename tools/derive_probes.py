@@ -34,7 +34,8 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
 - **compressed slopes**: the normals of derive's depth with their slopes compressed (steep plateau
   edges less steep against the rest; scale-free: relative to the median slope), against the
   artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals;
-  and the same depth's slopes by Sobel (the naive method's operator) instead of central differences.
+  and the same depth's slopes by Sobel (the naive method's operator) instead of central differences,
+  and the normals of the height before the plateau step.
 """
 
 from __future__ import annotations
@@ -237,7 +238,7 @@ def probe_ceiling(root, log=print):
             # the best r of a linear combination of the bands: sqrt(c' G^+ c), G^+ the pseudo-inverse
             # (bands that a small photo leaves empty make G singular)
             best = np.sqrt(np.maximum([ci @ np.linalg.pinv(Gi, rcond=1e-10, hermitian=True) @ ci
-                                       for Gi, ci in zip(G, c)], 0.0))
+                                       for Gi, ci in zip(G, c, strict=True)], 0.0))
             key = f"{split}/{'+'.join(combo)}"
             out[key] = {"mean": float(best.mean()), "median": float(np.median(best))}
             log(f"  {key:28s} per-set best weights: mean r {best.mean():.3f}, median {np.median(best):.3f}")
@@ -352,6 +353,9 @@ def probe_slopes(root, log=print):
             errs.setdefault(name, []).append(bd.best_scale_error(((p * f)[sub], (q * f)[sub]), n[sub])[0])
         ps, qs = bd.sobel_slopes(d)
         errs.setdefault("sobel", []).append(bd.best_scale_error((ps[sub], qs[sub]), n[sub])[0])
+        # the height before the plateau step (which flattens speckle the artists' normals may keep)
+        pr, qr = maps.depth_slopes(dv.derive(photo, levels=255, plateau=False, with_normals=False)[0], 1.0)
+        errs.setdefault("no_plateau", []).append(bd.best_scale_error((pr[sub], qr[sub]), n[sub])[0])
     naive = np.array(errs["naive"])
     out = {name: {"mean_error_deg": float(np.mean(v)), "beats_naive": float(np.mean(np.array(v) < naive))}
            for name, v in errs.items() if name != "naive"}
