@@ -23,7 +23,11 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
 - **ceiling**: how far any one set's best band weights (the per-set optimum of the same linear
   model, fitted on that set's own height: an oracle, not a method) would take the mean r, for log
   luminance's 8 bands and for all of derive's channels; against it, the one weight vector that
-  ships. Says how much a photo-dependent choice of weights could gain at most.
+  ships. Says how much a photo-dependent choice of weights could gain at most; the same fitted on
+  one half of each validation photo and scored on the other (so that the oracle cannot merely
+  overfit a set); and one photo-dependent choice: the mean of the sign-aligned best weights of the
+  K train sets nearest in band energies (log energy of every band of every channel, relative to
+  the log channel's mean), blended with the shipped vector.
 - **top light**: hand-made game textures often carry light from the top baked in; the regularised
   shape-from-shading of ``mrtool.derive.shading_signal`` at fixed azimuths (90 = from the top, 0,
   45, 135) as extra channels, signs and weights fitted on train.
@@ -56,6 +60,9 @@ DETAIL_SIGMA_TEXELS = 1.0
 EDGE_SHARES = (0.30, 0.15)
 #: Blur (texels) of log luminance before its gradient for the edge-distance channels.
 EDGE_SIGMA_TEXELS = 1.0
+#: Neighbours and blends tried for the nearest-train-sets weights of the ceiling probe.
+KNN_K = (10, 30, 100)
+KNN_BLEND = (0.3, 0.6, 1.0)
 #: Azimuths (degrees, counter-clockwise from +s) of the fixed-light shading channels.
 LIGHT_AZIMUTHS = (90.0, 0.0, 45.0, 135.0)
 #: Thresholds tried for "upside down when corr(log estimate, edge estimate) < threshold".
@@ -222,26 +229,99 @@ def probe_distance(train, validate, log=print):
     return out
 
 
-def probe_ceiling(root, log=print):
+def _best_weights(G, c):
+    """Each set's best weights for its bands (G^+ c, unit length; zeros where a set has none)."""
+    import numpy as np
+
+    w = np.array([np.linalg.pinv(Gi, rcond=1e-10, hermitian=True) @ ci for Gi, ci in zip(G, c, strict=True)])
+    n = np.linalg.norm(w, axis=1, keepdims=True)
+    return np.where(n > 0, w / np.where(n > 0, n, 1.0), 0.0)
+
+
+def _held_out_halves(items, w_global):
+    """Per set: (r on one half of the photo of the weights fitted on the other half, r there of
+    ``w_global``), averaged over the two halves (top / bottom), log luminance's 8 bands."""
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    def r(x, y):
+        x, y = x - x.mean(), y - y.mean()
+        den = np.sqrt((x @ x) * (y @ y))
+        return float(x @ y / den) if den > 0 else 0.0
+
+    out = []
+    for _rec, photo, height in items:
+        bands = dv.height_bands(dv.colour_channels(photo, levels=255, channels=("log",)),
+                                period=dv.fundamental_period(photo)).astype(np.float64)
+        y = height.astype(np.float64)
+        half = bands.shape[0] // 2
+        pair = []
+        for fit, score in ((slice(0, half), slice(half, None)), (slice(half, None), slice(0, half))):
+            X, t = bands[fit].reshape(-1, 8), y[fit].ravel()
+            w = np.linalg.lstsq(X - X.mean(0), t - t.mean(), rcond=None)[0]
+            Xs, ts = bands[score].reshape(-1, 8), y[score].ravel()
+            pair.append((r(Xs @ w, ts), r(Xs @ w_global, ts)))
+        out.append(np.mean(pair, axis=0))
+    return np.array(out)
+
+
+def probe_ceiling(root, validate, log=print):
     import fit_derive as fd
     import numpy as np
 
     from mrtool import derive as dv
 
     names = list(dv.HEIGHT_CHANNELS)
+    stats = {split: fd.split_stats(root, split) for split in ("train", "validate")}
     out = {}
-    for split in ("train", "validate"):
-        st = fd.split_stats(root, split)
+    for split, st in stats.items():
         for combo in (("log",), tuple(names)):
             m = fd.channel_mask(combo, names)
             G, c = st["G"][:, m][:, :, m], st["c"][:, m]
-            # the best r of a linear combination of the bands: sqrt(c' G^+ c), G^+ the pseudo-inverse
-            # (bands that a small photo leaves empty make G singular)
-            best = np.sqrt(np.maximum([ci @ np.linalg.pinv(Gi, rcond=1e-10, hermitian=True) @ ci
-                                       for Gi, ci in zip(G, c, strict=True)], 0.0))
+            # the best r of a linear combination of the bands: sqrt(c' G^+ c) (G^+ the pseudo-inverse:
+            # bands that a small photo leaves empty make G singular)
+            w = _best_weights(G, c)
+            best = np.einsum("ni,ni->n", w, c) / np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", w, G, w), 1e-300))
             key = f"{split}/{'+'.join(combo)}"
             out[key] = {"mean": float(best.mean()), "median": float(np.median(best))}
             log(f"  {key:28s} per-set best weights: mean r {best.mean():.3f}, median {np.median(best):.3f}")
+    m = fd.channel_mask(("log",), names)
+    tr, va = stats["train"], stats["validate"]
+    w_global = fd.fit_mean_r(tr["G"], tr["c"], mask=m, objective="abs_r")[m]
+    halves = _held_out_halves(validate, w_global)
+    out["validate/log held-out halves"] = {"own_half_weights": float(halves[:, 0].mean()),
+                                           "shipped_vector": float(halves[:, 1].mean()),
+                                           "shipped_vector_sign_oracle": float(np.abs(halves[:, 1]).mean())}
+    log(f"  validate/log, weights fitted on the other half of the photo: mean r {halves[:, 0].mean():.3f} "
+        f"(the shipped vector {halves[:, 1].mean():.3f}, with each set's sign right {np.abs(halves[:, 1]).mean():.3f})")
+    # nearest train sets in band energies: their best weights, signs aligned with the shipped vector
+    Gt, ct, Gv, cv = tr["G"][:, m][:, :, m], tr["c"][:, m], va["G"][:, m][:, :, m], va["c"][:, m]
+    wt = _best_weights(Gt, ct)
+    wt *= np.where(wt @ w_global < 0, -1.0, 1.0)[:, None]
+
+    def energies(G):
+        e = np.log(np.maximum(np.einsum("nii->ni", G), 1e-12))
+        log_at = names.index("log") * 8
+        return e - e[:, log_at:log_at + 8].mean(1, keepdims=True)
+
+    ft, fv = energies(tr["G"]), energies(va["G"])
+    mu, sd = ft.mean(0), ft.std(0) + 1e-9
+    ft, fv = (ft - mu) / sd, (fv - mu) / sd
+    order = np.argsort(((fv[:, None, :] - ft[None, :, :]) ** 2).sum(-1), axis=1)
+
+    def rs(w):
+        return np.einsum("ni,ni->n", w, cv) / np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", w, Gv, w), 1e-300))
+
+    knn = {"shipped": float(rs(np.broadcast_to(w_global, cv.shape)).mean())}
+    for k in KNN_K:
+        wk = wt[order[:, :k]].mean(1)
+        wk /= np.maximum(np.linalg.norm(wk, axis=1, keepdims=True), 1e-300)
+        for blend in KNN_BLEND:
+            r = rs((1 - blend) * w_global[None, :] + blend * wk)
+            knn[f"k{k}_blend{blend:g}"] = float(r.mean())
+    out["validate/log nearest train sets"] = knn
+    log("  validate/log, weights of the nearest train sets (mean r): " + ", ".join(f"{k} {v:.4f}" for k, v in knn.items()))
     return out
 
 
@@ -404,7 +484,7 @@ def main(argv=None):
     runs = {
         "edges": lambda: probe_edges(split("train"), split("validate")),
         "distance": lambda: probe_distance(split("train"), split("validate")),
-        "ceiling": lambda: probe_ceiling(a.root),
+        "ceiling": lambda: probe_ceiling(a.root, split("validate")),
         "normals": lambda: probe_normals(a.root),
         "top_light": lambda: probe_light(split("train"), split("validate")),
         "pipeline": lambda: probe_pipeline(split("validate")),
