@@ -341,7 +341,9 @@ def test_a_failing_step_names_product_and_key_and_keeps_finished_work(scene, mon
 
 def test_missing_input_names_the_file_and_key(scene):
     os.unlink(scene.root / "tex/cob.png")
-    with pytest.raises(InputError, match=r"materials\.plain\.layers\[0\] depth .*cob\.png: no such"):
+    # the recipe, the key that gives the file, the file, and what needs it
+    with pytest.raises(InputError, match=r"^recipe scene\.toml: sources\.cob\.height .*cob\.png: no such file "
+                                         r"\(needed by materials\.plain\.layers\[0\] depth\)$"):
         scene.build("plain")
 
 

@@ -83,7 +83,8 @@ def test_bad_options_exit_2(mrtool, project, args, needle):
 def test_missing_input_file_names_file_and_key(mrtool, project):
     os.unlink(project / "tex" / "rock02b_norm.png")
     r = mrtool("build", project / "scene.toml", "--dry-run")
-    assert_clean_error(r, 1, "materials.stone.layers[0] depth", "rock02b_norm.png: no such file")
+    assert_clean_error(r, 1, "recipe scene.toml: sources.", "rock02b_norm.png: no such file",
+                       "(needed by materials.stone.layers[0] depth)")
 
 
 def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, project):

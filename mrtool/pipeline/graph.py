@@ -26,7 +26,7 @@ import os
 from dataclasses import dataclass, field
 
 from mrtool import __version__
-from mrtool.errors import UsageError
+from mrtool.errors import InputError, UsageError
 from mrtool.pipeline import kinds
 from mrtool.pipeline.hashing import FileHasher, key_of
 from mrtool.pipeline.recipe import Material, Preview, Recipe, Source
@@ -79,8 +79,30 @@ class _Planner:
         self.order: list[Product] = []
         self.files: dict[str, None] = {}
         self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
+        # input file -> the recipe key that names it ("sources.rock.height"), for error messages
+        self.declared: dict[str, str] = {}
+        for src in recipe.sources.values():
+            for role in ("depth", "normal", "ao", "color", "relief"):
+                path = getattr(src, role)
+                if path:
+                    key = "height" if role == "depth" and src.height else role
+                    self.declared.setdefault(path, f"sources.{src.name}.{key}")
 
     # -- products ------------------------------------------------------------------------------
+
+    def _hash(self, path, role, where):
+        """The input's content hash; when it cannot be read, an InputError that names the recipe,
+        the key that gives the file and what needs it ("recipe scene.toml: sources.rock.height
+        /x/rock.png: no such file (needed by materials.m.layers[0] depth)")."""
+        need = f"{where} {role}".strip()
+        key = self.declared.get(path)
+        name = os.path.basename(self.recipe.path)
+        try:
+            return self.hasher.hash(path, what=f"recipe {name}: {key or need}")
+        except InputError as exc:
+            if not key:
+                raise
+            raise InputError(f"{exc} (needed by {need})") from None
 
     def product(self, name, kind, params, *, files=None, deps=None, outputs, where="",
                 alt=None) -> Product:
@@ -88,7 +110,7 @@ class _Planner:
         deps = deps or {}
         file_hashes = {}
         for role, path in files.items():
-            file_hashes[role] = self.hasher.hash(path, what=f"{where} {role}".strip())
+            file_hashes[role] = self._hash(path, role, where)
             self.files.setdefault(path, None)
         k = kinds.get(kind)
         doc = {
