@@ -89,6 +89,20 @@ def test_derive_options_change_what_they_should(mrtool, tmp_path):
     assert np.abs(plain.pixels[..., 0] - a).max() > 0.01
 
 
+def test_derive_says_what_it_did_in_the_words_of_its_options(mrtool, tmp_path):
+    photo = WICKED / "wickedstone5.jpg"
+    r = mrtool("derive", photo, "--depth", tmp_path / "a.png", "--preset", "stone")
+    assert r.returncode == 0, r.stderr
+    line = r.stdout.splitlines()[0]
+    assert "preset stone = the default's weights" in line and "detail" not in line and "inverted" not in line
+    r = mrtool("derive", photo, "--depth", tmp_path / "b.png", "--preset", "metal", "--detail", "fine=2,huge=0",
+               "--invert", "--no-plateaus", "--depth-scale", "0.08")
+    assert r.returncode == 0, r.stderr
+    line = r.stdout.splitlines()[0]
+    assert "preset metal;" in line and "detail fine 2, huge 0" in line and "inverted: bright is deep" in line
+    assert "no plateaus" in line and line.endswith("depth scale 0.08)")
+
+
 def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):
     # A photo that does not tile: a left-to-right brightness ramp with detail on it. Wrapped
     # filters see a cliff at the border and dig a trench along it; mirrored ones do not.

@@ -8,6 +8,7 @@ import math
 import click
 
 from ..derive import (  # mrtool.derive imports nothing heavy at module level
+    DEFAULT_ALIASES,
     MIN_SLOPE_CORRELATION,
     PRESETS,
 )
@@ -173,6 +174,27 @@ def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, deta
                     plateaus=plateaus)
 
 
+def _derive_summary(r) -> str:
+    """What derive did, in the words of its options: the preset (and when it is the default's
+    weights under another name), band gains other than 1, --invert, --no-plateaus, the key light."""
+    name = r["preset"]
+    parts = [f"preset {name}" + (f" = the default's weights, too few {name} sets to fit its own"
+                                 if name in DEFAULT_ALIASES else "")]
+    gains = [f"{k} {v:g}" for k, v in r["weights"].items() if v != 1]
+    if gains:
+        parts.append("detail " + ", ".join(gains))
+    if r["invert"]:
+        parts.append("inverted: bright is deep")
+    if not r["plateaus"]:
+        parts.append("no plateaus")
+    if r["light"] is not None:
+        parts.append(f"key light from {r['light']:g} deg")
+    if not r["srgb_decoded"]:
+        parts.append("photo read as linear")
+    parts.append(f"depth scale {r['depth_scale']:g}")
+    return "; ".join(parts)
+
+
 def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green, no_wrap, bits, light,
                 light_weight, plateaus):
     r = task.derive(color, depth=outs["--depth"], normal=outs["--normal"], relief=outs["--relief"],
@@ -181,11 +203,7 @@ def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green
                     plateaus=plateaus)
     for warning in r["warnings"]:
         say(f"mrtool: warning: {warning}")
-    w = r["weights"]
-    bands = ", ".join(f"{k} {v:g}" for k, v in w.items())
-    extra = "" if r["light"] is None else f"; key light from {r['light']:g} deg"
-    extra += "" if r["srgb_decoded"] else "; photo read as linear"
-    say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({bands}; depth scale {r['depth_scale']:g}{extra})")
+    say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({_derive_summary(r)})")
     for path in r["written"]:
         say(f"wrote {path}")
     if "ao" in r:

@@ -129,7 +129,8 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
         params["derive"]["light"] = {"azimuth_deg": light, "weight": light_weight}
     n_out = None if n is None else maps.convert_convention(n, maps.OPENGL, green)
     result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
-              "size": [image.width, image.height], "light": light, "warnings": warnings}
+              "size": [image.width, image.height], "light": light, "warnings": warnings,
+              "preset": dv.preset_name(preset), "invert": bool(invert), "plateaus": plateaus}
     if depth is not None:
         io.write_image(depth, d, bits=out_bits[depth],
                        metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale, "params": params})
