@@ -93,12 +93,12 @@ def test_derive_says_what_it_did_in_the_words_of_its_options(mrtool, tmp_path):
     photo = WICKED / "wickedstone5.jpg"
     r = mrtool("derive", photo, "--depth", tmp_path / "a.png", "--preset", "stone")
     assert r.returncode == 0, r.stderr
-    line = r.stdout.splitlines()[0]
+    line = r.stderr.splitlines()[0]  # progress goes to stderr, as every command's
     assert "preset stone = the default's weights" in line and "detail" not in line and "inverted" not in line
     r = mrtool("derive", photo, "--depth", tmp_path / "b.png", "--preset", "metal", "--detail", "fine=2,huge=0",
                "--invert", "--no-plateaus", "--depth-scale", "0.08")
     assert r.returncode == 0, r.stderr
-    line = r.stdout.splitlines()[0]
+    line = r.stderr.splitlines()[0]
     assert "preset metal;" in line and "detail fine 2, huge 0" in line and "inverted: bright is deep" in line
     assert "no plateaus" in line and line.endswith("depth scale 0.08)")
 
