@@ -353,35 +353,17 @@ def combine(
     return Combined(normal=normal, ao=ao_map, depth=depth, depth_scale=depth_scale, info=info)
 
 
-#: Light for the contact sheet's shaded tile: from the upper left and above, the direction artists
-#: expect relief to be lit from (a bump then reads as raised, a pit as sunk).
-SHEET_LIGHT = (-0.5, 0.5, 0.7071)
-#: Gap between contact-sheet tiles, in texels of the sheet.
-SHEET_GAP = 4
-
-
 def contact_sheet(normal, ao, depth):
-    """A (H, 4 W + 3 gaps, 3) RGB sheet in [0, 1]: encoded normal | AO | height | shaded.
+    """A (H, 4 W + 3 gaps, 3) RGB sheet in [0, 1] (``mrtool.sheets``): encoded normal | AO | height |
+    shaded.
 
     Height is shown white = high (1 - depth), as artists read height maps. The shaded tile is
-    Lambert lighting of the normals from SHEET_LIGHT times the AO, so an inverted relief or a
-    flipped green channel is visible at a glance.
+    Lambert lighting of the normals from ``sheets.SHEET_LIGHT`` times the AO, so an inverted relief
+    or a flipped green channel is visible at a glance.
     """
     import numpy as np
 
+    from mrtool.sheets import shaded, side_by_side
+
     n = np.asarray(normal, np.float32)
-    a = np.asarray(ao, np.float32)
-    d = np.asarray(depth, np.float32)
-    h, w = d.shape
-    light = np.asarray(SHEET_LIGHT, np.float32)
-    light /= np.linalg.norm(light)
-    shade = np.clip(n @ light, 0.0, 1.0) * a
-    tiles = [(n + 1) * 0.5, a, 1.0 - d, shade]
-    gap = np.full((h, SHEET_GAP, 3), 0.5, np.float32)
-    parts = []
-    for i, tile in enumerate(tiles):
-        rgb = tile if tile.ndim == 3 else np.repeat(tile[:, :, None], 3, axis=2)
-        if i:
-            parts.append(gap)
-        parts.append(np.clip(rgb, 0.0, 1.0).astype(np.float32))
-    return np.concatenate(parts, axis=1)
+    return side_by_side([(n + 1) * 0.5, ao, 1.0 - np.asarray(depth, np.float32), shaded(n, ao)])

@@ -159,12 +159,12 @@ def _figure() -> str:
     ao_mod = _ao_module()
     layers = _layers(spec, ao_mod)
     crop = slice(0, 256)
-    light = np.asarray(lib.SHEET_LIGHT, np.float32)
-    light /= np.linalg.norm(light)
+    from mrtool.sheets import shaded
+
     tiles = []
     for mode in ("weighted", "derivative", "from-depth"):
         n = lib.combine(layers, (size, size), normals=mode).normal[crop, crop]
-        tiles.append(np.repeat(np.clip(n @ light, 0, 1)[:, :, None], 3, 2))
+        tiles.append(np.repeat(shaded(n)[:, :, None], 3, 2))
     ao_modes = [("multiply", False), ("multiply", True), ("rebake", False)] if ao_mod else [("multiply", False)]
     for mode, rescale in ao_modes:
         a = lib.combine(layers, (size, size), ao=mode, ao_rescale=rescale).ao[crop, crop]

@@ -143,7 +143,8 @@ def synth(kind, output, size, seed, bits):
               help="Weights for a material (default: 'default'), fitted on about 1300 game textures' height maps: "
                    "see docs/derive.md.")
 @click.option("--sheet", "sheet_out", metavar="OUT", default=None,
-              help="Also write photo | depth (black = deep) | normal side by side here, to look at.")
+              help="Also write photo | depth (black = deep) | normal | shaded (lit from the upper left) side by "
+                   "side here, to look at: a relief that came out upside down shows in the shaded panel.")
 @click.option("--light", type=float, default=None, metavar="AZ",
               help="The photo has a key light from azimuth AZ degrees (0 = from the right, 90 = from the top, "
                    "counter-clockwise): integrate its shading too. Look at where shadows fall.")

@@ -116,9 +116,8 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
                              green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
                              radius=radius if curv is not None else None)
     if side_by_side is not None:
-        import numpy as np
+        from ..sheets import side_by_side as lay_out
 
-        gap = np.full((depth.shape[0], max(2, depth.shape[1] // 64)), 0.5, np.float32)
         panels, names = [depth, occlusion], ["depth", "ao"]
         if result is not None and result.bent_normal is not None:
             panels.append(maps.encode_normal(result.bent_normal))
@@ -126,13 +125,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
         if curv is not None:
             panels.append(curv)
             names.append("curvature")
-        if len(panels) > 2:  # colour panels: every panel as RGB
-            panels = [p if p.ndim == 3 else np.repeat(p[:, :, None], 3, axis=2) for p in panels]
-            gap = np.repeat(gap[:, :, None], 3, axis=2)
-        parts = []
-        for p in panels:
-            parts += [p, gap]
-        sheet = np.concatenate(parts[:-1], axis=1)
+        sheet = lay_out(panels)
         io.write_image(side_by_side, sheet, bits="8", metadata={
             "kind": "color", "depth_scale": depth_scale,
             "params": dict(params, sheet=" | ".join(names))})

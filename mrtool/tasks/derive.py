@@ -59,19 +59,18 @@ def _normal_pixels(image):
     return maps.decode_normal(enc)
 
 
-def contact_sheet(photo, depth, normal_enc):
-    """photo | depth | normal side by side, (H, 3W + 2 gaps, 3) in [0, 1], for looking at.
+def contact_sheet(photo, depth, normal_enc, normals):
+    """photo | depth | normal | shaded side by side (``mrtool.sheets``), (H, 4 W + 3 gaps, 3) in
+    [0, 1], for looking at.
 
     photo: (H, W, C) stored values (shown as stored: sRGB stays sRGB); depth (H, W) shown as a
-    height map reads, black = deep (1 - depth); normal_enc (H, W, 3) encoded normals.
+    height map reads, black = deep (1 - depth); normal_enc (H, W, 3) the normals as written (their
+    green convention); normals (H, W, 3) the same, unit OpenGL, lit from the upper left for the
+    shaded panel, where a relief that came out upside down (light mortar raised) shows at a glance.
     """
-    import numpy as np
+    from ..sheets import shaded, side_by_side
 
-    h, w = depth.shape
-    px = photo[..., :3] if photo.shape[2] >= 3 else np.repeat(photo[..., :1], 3, axis=2)
-    grey = np.repeat((1.0 - depth)[..., None], 3, axis=2)
-    gap = np.ones((h, max(2, w // 64), 3), np.float32)
-    return np.concatenate([px, gap, grey, gap, normal_enc[..., :3]], axis=1).astype(np.float32)
+    return side_by_side([photo, 1.0 - depth, normal_enc, shaded(normals)])
 
 
 def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
@@ -81,7 +80,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
 
     At least one of depth, normal, relief, sheet (output paths) is required. The relief texture
     holds AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
-    sheet: a PNG/TIFF/JPEG showing photo | depth (as height: black = deep) | normal, to look at.
+    sheet: a PNG/TIFF/JPEG showing photo | depth (as height: black = deep) | normal | shaded, to look at.
     plateaus: flatten the estimate's speckle into plateaus (``mrtool.derive.plateaus``; None: the
     default, ``mrtool.derive.DEFAULT_PLATEAUS``).
     """
@@ -160,7 +159,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                                  "normal_convention": green, "params": rparams})
         result["written"].append(os.fspath(relief))
     if sheet is not None:
-        io.write_image(sheet, contact_sheet(image.pixels, d, maps.encode_normal(n_out)), bits=out_bits[sheet],
+        io.write_image(sheet, contact_sheet(image.pixels, d, maps.encode_normal(n_out), n), bits=out_bits[sheet],
                        metadata={"kind": maps.KIND_COLOR, "depth_scale": depth_scale,
                                  "normal_convention": green, "params": params})
         result["written"].append(os.fspath(sheet))
