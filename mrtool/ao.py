@@ -170,7 +170,9 @@ def check_depth(depth):
     return d
 
 
-def _check_directions(directions):
+def check_directions(directions):
+    """The direction count D as an int, refused (UsageError) unless a whole number from
+    MIN_DIRECTIONS to MAX_DIRECTIONS (not a bool)."""
     if isinstance(directions, bool) or not isinstance(directions, (int, np.integer)):
         raise UsageError(f"directions must be an integer from {MIN_DIRECTIONS} to {MAX_DIRECTIONS}, got {directions!r}")
     n = int(directions)
@@ -362,7 +364,7 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     """
     d = check_depth(depth)
     s = check_depth_scale(depth_scale)
-    n = _check_directions(directions)
+    n = check_directions(directions)
     try:
         idx = sorted({int(i) for i in azimuth_indices})
     except (TypeError, ValueError):
@@ -539,7 +541,7 @@ def bake_ao(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True,
     visibility in [0, 1]; a flat map (or depth_scale 0) gives exactly 1.
     Output is byte-identical for any thread count.
     """
-    n = _check_directions(directions)
+    n = check_directions(directions)
     part = bake_ao_partial(depth, depth_scale, n, range(n), near_steps=near_steps, sampling=sampling)
     return finish_ao(part, filtered=filtered)
 
@@ -731,7 +733,7 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
     sweep for each of the others.  horizon_azimuths="swept" takes the AO's own azimuths nearest to
     45 m degrees instead (no extra sweep; needs D >= 8; the angles are in the result).
     """
-    n = _check_directions(directions)
+    n = check_directions(directions)
     if horizon_azimuths not in HORIZON_MODES:
         raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
     if horizons and horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
@@ -772,7 +774,7 @@ def horizon_sources(shape, directions=DEFAULT_DIRECTIONS, horizon_azimuths="comp
     copied from, or None when it is swept on its own (compass directions the AO does not
     sweep).  A share that sweeps that AO azimuth makes the horizon for nothing."""
     h, w = shape
-    n = _check_directions(directions)
+    n = check_directions(directions)
     if horizon_azimuths not in HORIZON_MODES:
         raise UsageError(f"horizon azimuths {horizon_azimuths!r}: use one of {', '.join(HORIZON_MODES)}")
     if horizon_azimuths == "swept" and n < HORIZON_AZIMUTHS:
@@ -788,7 +790,7 @@ def bake_outputs_partial(depth, depth_scale, directions, azimuth_indices, *, ben
     not be empty.  Shares over a partition of range(directions), with every horizon made once,
     give :func:`bake_ao_outputs`'s result through :func:`finish_outputs`: the AO and horizons the
     same bytes, the bent normal to float32 rounding of the sums' order."""
-    n = _check_directions(directions)
+    n = check_directions(directions)
     horizon_sources((1, 1), n, horizon_azimuths)  # refuses a bad mode before work
     d = check_depth(depth)
     try:

@@ -131,20 +131,12 @@ def assign_horizons(chunks, sources) -> list[list[int]]:
 
 
 def _check(depth, depth_scale, directions):
+    """The local bake's own checks (``mrtool.ao``), made before anything is sent to the cluster."""
     from mrtool import ao
 
-    d = np.asarray(depth)
-    if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
-        raise UsageError(f"depth must be a 2-D (H, W) array with H, W >= 1, got shape {d.shape}")
-    if not np.issubdtype(d.dtype, np.number) or np.iscomplexobj(d):
-        raise UsageError(f"depth must hold real numbers, got dtype {d.dtype}")
-    if not np.all(np.isfinite(d)):
-        raise UsageError(f"depth holds {int((~np.isfinite(d)).sum())} NaN/Inf values")
+    d = ao.check_depth(depth)
     check_depth_scale(depth_scale)
-    if (isinstance(directions, bool) or not isinstance(directions, (int, np.integer))
-            or not ao.MIN_DIRECTIONS <= directions <= ao.MAX_DIRECTIONS):
-        raise UsageError(f"directions must be an integer from {ao.MIN_DIRECTIONS} to "
-                         f"{ao.MAX_DIRECTIONS}, got {directions!r}")
+    ao.check_directions(directions)
     return np.ascontiguousarray(d)
 
 
