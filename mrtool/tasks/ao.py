@@ -9,6 +9,17 @@ from ..errors import InputError, UsageError, check_number
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
+def source_params(src, channel=None, height=False, **params) -> dict:
+    """A map's ``params`` metadata: ``params`` plus the depth file it was made from (its name, never
+    its folder), and the channel and the height flag when they were given."""
+    out = dict(params, source=os.path.basename(os.fspath(src)))
+    if channel is not None:
+        out["channel"] = channel
+    if height:
+        out["height"] = True
+    return out
+
+
 def horizon_paths(out, count=2):
     """The files a horizon map is written to: ``out`` itself for EXR (one channel per azimuth),
     else ``NAME_0.ext``, ``NAME_1.ext`` (RGBA, four azimuths each)."""
@@ -103,11 +114,7 @@ def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False
     else:
         bake = ao.bake_ao if bake is None else bake
         occlusion = bake(depth, depth_scale, directions=directions, filtered=filtered)
-    params = {"directions": directions, "filtered": bool(filtered), "source": os.path.basename(os.fspath(src))}
-    if channel is not None:
-        params["channel"] = channel
-    if height:
-        params["height"] = True
+    params = source_params(src, channel, height, directions=directions, filtered=bool(filtered))
     io.write_image(out, occlusion, bits=bits, metadata={
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
@@ -180,11 +187,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
     depth = maps.depth_from_image(img, channel=channel, height=height)
     bits = io.resolve_bits(bits, img, out)
     result = curvature_mod.curvature(depth, depth_scale, radius=radius)
-    params = {"radius": float(radius), "source": os.path.basename(os.fspath(src))}
-    if channel is not None:
-        params["channel"] = channel
-    if height:
-        params["height"] = True
+    params = source_params(src, channel, height, radius=float(radius))
     io.write_image(out, result, bits=bits, metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
                                                      "params": params})
     return {"written": [os.fspath(out)], "bits": bits, "size": (img.width, img.height), "depth_scale": depth_scale,
@@ -282,11 +285,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
 
         radius = curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius
         curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
-    params = {"directions": directions, "source": os.path.basename(os.fspath(src))}
-    if channel is not None:
-        params["channel"] = channel
-    if height:
-        params["height"] = True
+    params = source_params(src, channel, height, directions=directions)
     written = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                             green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}

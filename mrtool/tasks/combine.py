@@ -190,13 +190,11 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if result is not None or curv is not None:
         import types
 
-        from .ao import write_extras
+        from mrtool.ao import DEFAULT_DIRECTIONS
 
-        xparams = {"directions": 50, "source": os.path.basename(str(depth))}
-        if channel is not None:
-            xparams["channel"] = channel
-        if height:
-            xparams["height"] = True
+        from .ao import source_params, write_extras
+
+        xparams = source_params(depth, channel, height, directions=DEFAULT_DIRECTIONS)
         written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                                 green=bent_normal_green, depth_scale=s, params=xparams, bits=requested_bits,
                                 like=types.SimpleNamespace(bits=bits), radius=radius)
