@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import click
 
-from mrtool import combine, derive, io, maps, synth
+from mrtool import ao, combine, derive, io, maps, synth
 from mrtool.cli import app
 from mrtool.cli import options as O
 from mrtool.pipeline import recipe
@@ -27,6 +27,8 @@ def _choices(command: str, param: str) -> tuple:
 def test_copies_match_their_owners():
     assert O.SYNTH_KINDS == synth.KINDS
     assert O.GREEN_CHOICES == maps.CONVENTIONS
+    assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS
+    assert O.HORIZON_MODES == ao.HORIZON_MODES
     assert recipe.SYNTH_KINDS == synth.KINDS
     assert recipe.GREEN == maps.CONVENTIONS
     assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES
@@ -41,6 +43,9 @@ def test_every_command_offers_the_owners_choices():
     assert _choices("derive", "preset") == tuple(derive.PRESETS)
     assert _choices("combine", "ao") == combine.AO_MODES
     assert _choices("combine", "normals") == combine.NORMAL_MODES
+    assert _choices("bake-ao", "horizon_azimuths") == ao.HORIZON_MODES
+    (directions,) = [p for p in app.cli.commands["bake-ao"].params if p.name == "directions"]
+    assert directions.default == ao.DEFAULT_DIRECTIONS
     for command in ("pack", "unpack", "normals", "integrate", "derive"):
         assert _choices(command, "green") == maps.CONVENTIONS, command
     for command in ("synth", "bake-ao", "pack", "combine", "unpack", "derive", "normals", "integrate"):

@@ -6,10 +6,13 @@ import click
 
 from .app import cli
 from .options import (
+    AO_DIRECTIONS,
+    HORIZON_MODES,
     batch_output_options,
     batch_plan,
     bits_option,
     bits_word,
+    depth_scale_option,
     green_option,
     output_option,
     say,
@@ -20,9 +23,8 @@ from .options import (
 @cli.command("bake-ao")
 @click.argument("depths", nargs=-1, required=True, metavar="DEPTH...")
 @batch_output_options("{stem}_ao.png")
-@click.option("--depth-scale", type=float, required=True, metavar="S",
-              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
-@click.option("--directions", type=int, default=50, show_default=True, metavar="N",
+@depth_scale_option(required=True)
+@click.option("--directions", type=int, default=AO_DIRECTIONS, show_default=True, metavar="N",
               help="Azimuths of the horizon polygon (the paper: 50, 7.2 degrees apart).")
 @click.option("--no-filter", "no_filter", is_flag=True,
               help="Skip the low-pass filter (3x3 binomial, applied only where AO < 1).")
@@ -39,7 +41,7 @@ from .options import (
               help="Also write the horizon map: sin(horizon elevation) at 8 azimuths (0, 45, ... 315 degrees "
                    "from +s), as one EXR (channels az000 ... az315) or two RGBA files FILE_0, FILE_1 "
                    "(PNG, TIFF).")
-@click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(("compass", "swept")), default="compass",
+@click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(HORIZON_MODES), default="compass",
               show_default=True,
               help="compass: exactly 0, 45, ... 315 degrees, every texel within 0.5 degrees of the exact horizon "
                    "(at D = 50 six of them cost an extra sweep each); swept: the bake's own azimuths nearest to "
@@ -109,8 +111,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
 @cli.command("curvature")
 @click.argument("depth", metavar="DEPTH")
 @output_option
-@click.option("--depth-scale", type=float, required=True, metavar="S",
-              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
+@depth_scale_option(required=True)
 @click.option("--radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 (concave) or 1 (convex); default 1 texel.")
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")

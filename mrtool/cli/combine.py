@@ -7,11 +7,13 @@ import click
 from ..combine import AO_MODES, NORMAL_MODES  # mrtool.combine imports nothing heavy at module level
 from .app import cli
 from .options import (
+    AO_DIRECTIONS,
     GREEN_CHOICES,
     batch_output_options,
     batch_plan,
     bits_option,
     bits_word,
+    depth_scale_option,
     output_option,
     say,
     warn,
@@ -25,9 +27,8 @@ from .options import (
               help="Depth map (0 = top), or height with --height; the k-th goes with the k-th --normal.")
 @click.option("--ao", "aos", multiple=True, metavar="FILE",
               help="AO map (visibility, 1 = open), one per --depth. Default: --bake-ao, else 1.")
-@click.option("--bake-ao", is_flag=True, help="Bake the AO from the depth (paper Section IV, 50 directions).")
-@click.option("--depth-scale", type=float, required=True, metavar="S",
-              help="Physical depth of d = 1 in tile widths (typically 0.02 to 0.2).")
+@click.option("--bake-ao", is_flag=True, help=f"Bake the AO from the depth (paper Section IV, {AO_DIRECTIONS} directions).")
+@depth_scale_option(required=True)
 @batch_output_options("{stem}_relief.png")
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME",

@@ -13,6 +13,8 @@ from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at modu
 #: test_cli_lists.py checks each against its owner.
 GREEN_CHOICES = ("opengl", "directx")                                       # mrtool.maps.CONVENTIONS
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
+AO_DIRECTIONS = 50                                                          # mrtool.ao.DEFAULT_DIRECTIONS
+HORIZON_MODES = ("compass", "swept")                                        # mrtool.ao.HORIZON_MODES
 
 
 def bits_option(f):
