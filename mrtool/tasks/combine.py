@@ -12,18 +12,11 @@ import os
 
 from mrtool.errors import InputError, UsageError
 
-GREENS = ("opengl", "directx")
 #: An 8-bit depth level taller than this many texels (S W / 255) draws a warning: the bench measures
 #: 1.8 degrees mean error in normals made from such a depth at 0.145 texels (docs/combine.md).
 BANDING_WARN_TEXELS = 0.1
 #: Leading hex digits of a layer's SHA-256 kept in metadata: 64 bits, enough to tell files apart.
 HASH_DIGITS = 16
-
-
-def _check_green(green: str, option: str = "--green") -> str:
-    if green not in GREENS:
-        raise UsageError(f"{option} must be opengl or directx, got {green!r}")
-    return green
 
 
 def content_hash(image) -> str:
@@ -100,13 +93,13 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     from .ao import check_extra_outputs, extra_output_options
 
     s = maps.check_depth_scale(depth_scale, "--depth-scale")
-    _check_green(green)
+    maps.check_convention(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
     sweep = bent_normal is not None or horizons is not None
     if sweep or curvature is not None:
-        check_extra_outputs(bent_normal, horizons, curvature, None, _check_green(bent_normal_green,
-                                                                                  "--bent-normal-green"), bits)
+        check_extra_outputs(bent_normal, horizons, curvature, None, maps.check_convention(bent_normal_green,
+                                                                                        "--bent-normal-green"), bits)
     io.check_outputs({"-o": out, "--contact-sheet": sheet, **extra_output_options(bent_normal, horizons, curvature)},
                      {"--normal": normal, "--depth": depth, "--ao": ao})
     nimg = io.read_image(normal)
@@ -316,7 +309,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
 
     from mrtool import io, maps
 
-    _check_green(green)
+    maps.check_convention(green)
     outs = [p for p in (normal, depth, ao) if p is not None]
     extras = [p for p in (bent_normal, horizons, curvature) if p is not None]
     if not outs and not extras:
