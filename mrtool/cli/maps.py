@@ -133,7 +133,7 @@ def synth(kind, output, size, seed, bits):
 @click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
 @click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
 @click.option("--relief", "relief_out", metavar="OUT", default=None,
-              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked when mrtool.ao exists).")
+              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked from the derived depth, 50 directions).")
 @depth_scale_option(required=False)
 @click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
               help="Band gains (any subset, default 1): multiply the preset's fitted weights in each range. Bands: "

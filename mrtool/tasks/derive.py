@@ -140,18 +140,10 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                                  "normal_convention": green, "params": params})
         result["written"].append(os.fspath(normal))
     if relief is not None:
-        try:
-            from ..ao import bake_ao
-        except ImportError:
-            bake_ao = None
-        if bake_ao is not None:
-            ao = bake_ao(d, depth_scale, directions=50, filtered=True)
-            result["ao"] = "baked (50 directions, filtered)"
-        else:
-            import numpy as np
+        from ..ao import DEFAULT_DIRECTIONS, bake_ao
 
-            ao = np.ones_like(d)
-            result["ao"] = "not baked (mrtool.ao is not installed): AO = 1"
+        ao = bake_ao(d, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True)
+        result["ao"] = f"baked ({DEFAULT_DIRECTIONS} directions, filtered)"
         packed = maps.pack_relief(n_out, ao, d)
         rparams = {"derive": dict(params["derive"], ao=result["ao"])}
         io.write_image(relief, packed, bits=out_bits[relief], channels=maps.RELIEF_CHANNELS,
