@@ -31,6 +31,7 @@ from concurrent.futures import CancelledError
 
 import numpy as np
 
+from mrtool.ao import DEFAULT_DIRECTIONS
 from mrtool.errors import MrtoolError, UsageError
 from mrtool.maps import check_depth_scale
 
@@ -201,7 +202,7 @@ def _bake_once(client, d, depth_scale, directions, chunks, near_steps, filtered,
             f.release()
 
 
-def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, parts=None,
+def bake_ao_split(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, client, parts=None,
                   near_steps=None, stats=None) -> np.ndarray:
     """`mrtool.ao.bake_ao` with its azimuths spread over the Dask cluster of `client`.
 
@@ -215,7 +216,7 @@ def bake_ao_split(depth, depth_scale, *, directions=50, filtered=True, client, p
     return _split_bake(client, d, depth_scale, directions, filtered, parts, near_steps, stats, None)
 
 
-def bake_outputs_split(depth, depth_scale, *, directions=50, filtered=True, bent_normal=True, horizons=True,
+def bake_outputs_split(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filtered=True, bent_normal=True, horizons=True,
                        horizon_azimuths="compass", client, parts=None, near_steps=None, stats=None):
     """`mrtool.ao.bake_ao_outputs` (AO, bent normal, 8-azimuth horizon map) with its azimuths
     spread over the Dask cluster of `client`, as `bake_ao_split`.

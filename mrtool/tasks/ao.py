@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import types
 
+from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
@@ -47,7 +48,7 @@ def horizon_channel(azimuth_deg):
     return f"az{round(azimuth_deg) % 360:03d}"
 
 
-def bake_ao(src, out, *, depth_scale, directions=50, filtered=True, height=False, channel=None,
+def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
             curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None,
             extra_bits=None) -> dict:
@@ -254,7 +255,7 @@ def check_radius(radius, option="--radius"):
 
 
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
-                directions=50, curvature_radius=None, height=False, channel=None, bits=None) -> dict:
+                directions=DEFAULT_DIRECTIONS, curvature_radius=None, height=False, channel=None, bits=None) -> dict:
     """The bent normal, horizon map and/or curvature of the depth in ``src`` (a grey depth map, or
     a packed relief's A channel), without writing the AO: for ``unpack`` and recipes.  depth_scale
     defaults to the one ``src`` records (required otherwise)."""

@@ -151,7 +151,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         else:
             a = np.asarray(ao_lib.bake_ao(d, s), np.float32)
         ao_src = "baked"
-        params["ao"] = {"baked": True, "directions": 50, "filtered": True}
+        params["ao"] = {"baked": True, "directions": ao_lib.DEFAULT_DIRECTIONS, "filtered": True}
     else:
         import numpy as np
 
