@@ -26,6 +26,15 @@ def mrtool_executable() -> list[str]:
     return [found] if found else [sys.executable, "-m", "mrtool.cli"]
 
 
+def default_sigint() -> None:
+    """preexec_fn for a child that a test sends SIGINT: a shell that runs the suite in the background
+    (``cmd &``) sets SIGINT to "ignore", which children inherit and Python then respects, so the
+    signal would never reach the tool; restore the default first."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_mrtool(*args, cwd=None, env=None, timeout=300) -> subprocess.CompletedProcess:
     full_env = dict(os.environ)
     if env:

@@ -259,17 +259,14 @@ def test_interrupted_write_keeps_previous_output(tmp_path, sig):
     The child is frozen with SIGSTOP the moment its temporary file appears, so the signal provably
     lands mid-write even on a loaded machine (if the write won the race, the attempt is repeated).
     """
-    from .conftest import mrtool_executable
+    from .conftest import default_sigint, mrtool_executable
 
     target = tmp_path / "out.tif"
     io.write_image(target, np.full((8, 8), 0.25, np.float32), bits="float")
     before = target.read_bytes()
     for _attempt in range(5):
-        # A shell that runs us in the background sets SIGINT to "ignore", which a child inherits and
-        # Python then respects; restore the default so the test sends a signal the tool really gets.
         proc = subprocess.Popen(mrtool_executable() + ["synth", "noise", "--size", "4096", "--bits", "float", "-o", str(target)],
-                                stderr=subprocess.PIPE, text=True,
-                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                                stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
         deadline = time.time() + 120
         while time.time() < deadline and proc.poll() is None and not _temps(tmp_path):
             time.sleep(0.002)

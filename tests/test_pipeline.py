@@ -24,6 +24,7 @@ from mrtool.pipeline.engine import BuildFailed
 from mrtool.pipeline.recipe import RecipeError, parse_recipe
 from mrtool.tasks.build import build
 from tests import pipeline_fakes
+from tests.conftest import default_sigint
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -496,7 +497,7 @@ def test_sigterm_mid_build_then_rerun_gives_a_clean_build(tmp_path, jobs, sig):
     env = {**os.environ, "MRTOOL_FAKE_SLEEP": "0.3", "MRTOOL_FAKE_LOG": str(tmp_path / "log")}
     killed = make_scene(tmp_path / "killed")
     proc = subprocess.Popen([sys.executable, str(driver), str(killed), str(jobs)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     objects = tmp_path / "killed" / ".mrtool-cache" / "objects"
     deadline = time.time() + 20
     while time.time() < deadline:   # wait until some products are committed, then kill
