@@ -15,6 +15,7 @@ from ..derive import (  # mrtool.derive imports nothing heavy at module level
 from ..errors import MAX_IMAGE_SIDE
 from .app import cli
 from .options import (
+    AO_DIRECTIONS,
     SYNTH_KINDS,
     batch_output_options,
     batch_plan,
@@ -133,7 +134,8 @@ def synth(kind, output, size, seed, bits):
 @click.option("--depth", "depth_out", metavar="OUT", default=None, help="Write the depth map here (0 = top, 1 = deepest).")
 @click.option("--normal", "normal_out", metavar="OUT", default=None, help="Write the normal map here.")
 @click.option("--relief", "relief_out", metavar="OUT", default=None,
-              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked from the derived depth, 50 directions).")
+              help="Write a packed relief texture here (RG normal, B AO, A depth; AO baked from the derived depth, "
+                   f"{AO_DIRECTIONS} directions).")
 @depth_scale_option(required=False)
 @click.option("--detail", metavar="fine=W,medium=W,large=W,huge=W", default=None,
               help="Band gains (any subset, default 1): multiply the preset's fitted weights in each range. Bands: "

@@ -183,9 +183,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if result is not None or curv is not None:
         import types
 
-        from mrtool.ao import DEFAULT_DIRECTIONS
-
-        from .ao import source_params, write_extras
+        from .ao import DEFAULT_DIRECTIONS, source_params, write_extras
 
         xparams = source_params(depth, channel, height, directions=DEFAULT_DIRECTIONS)
         written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,

@@ -79,7 +79,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
 
     At least one of depth, normal, relief, sheet (output paths) is required. The relief texture
-    holds AO baked by ``mrtool.ao.bake_ao`` when that module exists, else AO = 1 (and says so).
+    holds AO baked by ``mrtool.ao.bake_ao`` (``DEFAULT_DIRECTIONS``, filtered).
     sheet: a PNG/TIFF/JPEG showing photo | depth (as height: black = deep) | normal | shaded, to look at.
     plateaus: flatten the estimate's speckle into plateaus (``mrtool.derive.plateaus``; None: the
     default, ``mrtool.derive.DEFAULT_PLATEAUS``).
@@ -127,6 +127,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if light is not None:
         params["derive"]["light"] = {"azimuth_deg": light, "weight": light_weight}
     n_out = None if n is None else maps.convert_convention(n, maps.OPENGL, green)
+    enc = maps.encode_normal(n_out) if normal is not None or sheet is not None else None
     result = {"written": [], "depth_scale": depth_scale, "weights": weights, "srgb_decoded": srgb,
               "size": [image.width, image.height], "light": light, "warnings": warnings,
               "preset": dv.preset_name(preset), "invert": bool(invert), "plateaus": plateaus}
@@ -135,7 +136,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                        metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale, "params": params})
         result["written"].append(os.fspath(depth))
     if normal is not None:
-        io.write_image(normal, maps.encode_normal(n_out), bits=out_bits[normal],
+        io.write_image(normal, enc, bits=out_bits[normal],
                        metadata={"kind": maps.KIND_NORMAL, "depth_scale": depth_scale,
                                  "normal_convention": green, "params": params})
         result["written"].append(os.fspath(normal))
@@ -151,7 +152,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
                                  "normal_convention": green, "params": rparams})
         result["written"].append(os.fspath(relief))
     if sheet is not None:
-        io.write_image(sheet, contact_sheet(image.pixels, d, maps.encode_normal(n_out), n), bits=out_bits[sheet],
+        io.write_image(sheet, contact_sheet(image.pixels, d, enc, n), bits=out_bits[sheet],
                        metadata={"kind": maps.KIND_COLOR, "depth_scale": depth_scale,
                                  "normal_convention": green, "params": params})
         result["written"].append(os.fspath(sheet))
