@@ -422,7 +422,7 @@ def probe_slopes(root, log=print):
             continue
         grey = dv.colour_channels(photo, levels=255)[..., 0]
         errs.setdefault("naive", []).append(bd._normal_error(grey, n))
-        d = dv.derive(photo, levels=255)[0]
+        d = dv.derive(photo, levels=255, with_normals=False)[0]
         p, q = maps.depth_slopes(d, 1.0)
         g = np.hypot(p, q)
         gm = max(float(np.median(g)), 1e-9)
@@ -493,8 +493,8 @@ def main(argv=None):
     for name in names:
         print(PROBES[name] + ":")
         out[name] = runs[name]()
-    out["train_sets"] = len(split("train"))
-    out["validate_sets"] = len(split("validate"))
+    for name, items in splits.items():  # the splits a probe read (the normals probes read their own)
+        out[f"{name}_sets"] = len(items)
     with open(a.out, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
         f.write("\n")
