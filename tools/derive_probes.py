@@ -238,17 +238,21 @@ def _best_weights(G, c):
     return np.where(n > 0, w / np.where(n > 0, n, 1.0), 0.0)
 
 
+def _per_set_r(W, G, c):
+    """Pearson r of each set's estimate with its height when set n weighs its bands by W[n]
+    (``fit_derive.mean_r`` is the same for one weight vector shared by all sets)."""
+    import numpy as np
+
+    return np.einsum("ni,ni->n", W, c) / np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", W, G, W), 1e-300))
+
+
 def _held_out_halves(items, w_global):
     """Per set: (r on one half of the photo of the weights fitted on the other half, r there of
     ``w_global``), averaged over the two halves (top / bottom), log luminance's 8 bands."""
     import numpy as np
 
     from mrtool import derive as dv
-
-    def r(x, y):
-        x, y = x - x.mean(), y - y.mean()
-        den = np.sqrt((x @ x) * (y @ y))
-        return float(x @ y / den) if den > 0 else 0.0
+    from mrtool.bench.derive import pearson
 
     out = []
     for _rec, photo, height in items:
@@ -261,7 +265,7 @@ def _held_out_halves(items, w_global):
             X, t = bands[fit].reshape(-1, 8), y[fit].ravel()
             w = np.linalg.lstsq(X - X.mean(0), t - t.mean(), rcond=None)[0]
             Xs, ts = bands[score].reshape(-1, 8), y[score].ravel()
-            pair.append((r(Xs @ w, ts), r(Xs @ w_global, ts)))
+            pair.append((pearson(Xs @ w, ts), pearson(Xs @ w_global, ts)))
         out.append(np.mean(pair, axis=0))
     return np.array(out)
 
@@ -281,8 +285,7 @@ def probe_ceiling(root, validate, log=print):
             G, c = st["G"][:, m][:, :, m], st["c"][:, m]
             # the best r of a linear combination of the bands: sqrt(c' G^+ c) (G^+ the pseudo-inverse:
             # bands that a small photo leaves empty make G singular)
-            w = _best_weights(G, c)
-            best = np.einsum("ni,ni->n", w, c) / np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", w, G, w), 1e-300))
+            best = _per_set_r(_best_weights(G, c), G, c)
             key = f"{split}/{'+'.join(combo)}"
             out[key] = {"mean": float(best.mean()), "median": float(np.median(best))}
             log(f"  {key:28s} per-set best weights: mean r {best.mean():.3f}, median {np.median(best):.3f}")
@@ -310,15 +313,12 @@ def probe_ceiling(root, validate, log=print):
     ft, fv = (ft - mu) / sd, (fv - mu) / sd
     order = np.argsort(((fv[:, None, :] - ft[None, :, :]) ** 2).sum(-1), axis=1)
 
-    def rs(w):
-        return np.einsum("ni,ni->n", w, cv) / np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", w, Gv, w), 1e-300))
-
-    knn = {"shipped": float(rs(np.broadcast_to(w_global, cv.shape)).mean())}
+    knn = {"shipped": float(fd.mean_r(w_global, Gv, cv).mean())}
     for k in KNN_K:
         wk = wt[order[:, :k]].mean(1)
         wk /= np.maximum(np.linalg.norm(wk, axis=1, keepdims=True), 1e-300)
         for blend in KNN_BLEND:
-            r = rs((1 - blend) * w_global[None, :] + blend * wk)
+            r = _per_set_r((1 - blend) * w_global[None, :] + blend * wk, Gv, cv)
             knn[f"k{k}_blend{blend:g}"] = float(r.mean())
     out["validate/log nearest train sets"] = knn
     log("  validate/log, weights of the nearest train sets (mean r): " + ", ".join(f"{k} {v:.4f}" for k, v in knn.items()))
