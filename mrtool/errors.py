@@ -26,6 +26,12 @@ class OutputError(MrtoolError):
     """An output cannot be written (folder missing or read-only, format cannot hold the data): exit 1."""
 
 
+class MrtoolWarning(UserWarning):
+    """Something the user should hear of that does not stop the work (an input's EXIF orientation
+    that mrtool does not apply, say). Issued with :func:`warnings.warn`; the CLI prints each one
+    once as ``mrtool: warning: ...`` on stderr."""
+
+
 def check_number(value, name: str, *, low=None, low_open: bool = False, high=None, hint: str = "",
                  error=UsageError) -> float:
     """``value`` as a float when it is a finite number (not a bool) >= ``low`` (> ``low`` when

@@ -265,6 +265,8 @@ def describe(image) -> dict:
         "channels": list(image.channels),
         "pixel_type": image.pixel_type,
         "colorspace": shown_colorspace(image),
+        # EXIF/TIFF orientation (1-8, mrtool.io.ORIENTATIONS), never applied: 1 = as stored
+        "orientation": getattr(image, "orientation", 1),
         "kind": kind,
         "stats": channel,
         "nan": sum(s["nan"] for s in channel),

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import MAX_IMAGE_SIDE, InputError, MrtoolError, OutputError, UsageError
+from .errors import MAX_IMAGE_SIDE, InputError, MrtoolError, MrtoolWarning, OutputError, UsageError
 
 if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
     import numpy as np
@@ -93,6 +93,20 @@ DEFAULT_MAX_PIXELS = MAX_IMAGE_SIDE * MAX_IMAGE_SIDE
 #: Environment variable (and `mrtool --max-pixels`) overriding it.
 ENV_MAX_PIXELS = "MRTOOL_MAX_PIXELS"
 
+#: What a viewer does with a file of each EXIF/TIFF orientation (the "Orientation" tag, 1 to 8)
+#: before showing it. mrtool never does it: maps line up with the pixels as stored, which is also
+#: what engines and texture tools read (docs/conventions.md, Images).
+ORIENTATIONS = {
+    1: "as stored",
+    2: "mirrored left to right",
+    3: "rotated 180 degrees",
+    4: "mirrored top to bottom",
+    5: "mirrored across its main diagonal (transposed)",
+    6: "rotated 90 degrees clockwise",
+    7: "mirrored across its other diagonal",
+    8: "rotated 90 degrees counter-clockwise",
+}
+
 #: OpenImageIO's names for the two colour spaces mrtool cares about.
 SRGB = "srgb_rec709_scene"
 LINEAR = "lin_rec709_scene"
@@ -112,6 +126,8 @@ class Image:
     ``colorspace``: OpenImageIO's colour-space name, or "" when the file carries none.
     ``metadata``: mrtool's keys without the prefix (only those present): ``kind`` (str),
     ``depth_scale`` (float), ``normal_convention`` (str), ``version`` (str), ``params`` (dict).
+    ``orientation``: the file's EXIF/TIFF orientation, 1 to 8 (1: as stored; :data:`ORIENTATIONS`).
+    It is never applied: ``pixels`` are as stored (docs/conventions.md, Images).
     """
 
     pixels: np.ndarray
@@ -120,6 +136,7 @@ class Image:
     colorspace: str
     metadata: dict = field(default_factory=dict)
     path: str = ""
+    orientation: int = 1
 
     @property
     def height(self) -> int:
@@ -339,8 +356,26 @@ def read_image(path) -> Image:
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
     channels, pixel_type, colorspace, metadata = _header_fields(spec, path)
+    orientation = _orientation(spec)
+    if orientation != 1:
+        _warn_orientation(path, orientation)
     return Image(pixels=pixels, channels=channels, pixel_type=pixel_type, colorspace=colorspace,
-                 metadata=metadata, path=path)
+                 metadata=metadata, path=path, orientation=orientation)
+
+
+def _orientation(spec) -> int:
+    """The header's EXIF/TIFF orientation, 1 to 8; 1 when absent or out of range."""
+    value = spec.get_int_attribute("Orientation", 1)
+    return value if value in ORIENTATIONS else 1
+
+
+def _warn_orientation(path, orientation: int) -> None:
+    import warnings
+
+    warnings.warn(MrtoolWarning(
+        f"{path}: EXIF orientation {orientation} (viewers show it {ORIENTATIONS[orientation]}) is not applied: "
+        "mrtool's maps follow the pixels as stored, as engines read them; save the photo upright first "
+        "if they should match what a viewer shows"), stacklevel=3)
 
 
 def _read_config(oiio):
@@ -391,12 +426,12 @@ class ImageStats:
     about half the CPU; docs/architecture.md "Start-up").
 
     The header fields are those of :class:`Image` (``channels``, ``pixel_type``, ``colorspace``,
-    ``metadata``, ``path``) plus ``width`` and ``height``. Pixels are held as float32, the values
+    ``metadata``, ``path``, ``orientation``) plus ``width`` and ``height``. Pixels are held as float32, the values
     :func:`read_image` returns; the sums below are accumulated in float64 by OpenImageIO.
     Make one with :func:`read_image_stats`.
     """
 
-    def __init__(self, buf, channels, pixel_type, colorspace, metadata, path):
+    def __init__(self, buf, channels, pixel_type, colorspace, metadata, path, orientation=1):
         self._buf = buf
         self._finite_buf = None
         self.channels = channels
@@ -404,6 +439,7 @@ class ImageStats:
         self.colorspace = colorspace
         self.metadata = metadata
         self.path = path
+        self.orientation = orientation
         spec = buf.spec()
         self.width, self.height, self.nchannels = spec.width, spec.height, spec.nchannels
         self._origin = (spec.x, spec.y)
@@ -511,7 +547,7 @@ def read_image_stats(path) -> ImageStats:
             del buf
     if header_err or err:
         _read_failure(path, not header_err, header_err or err, noise)
-    return ImageStats(buf, *_header_fields(native, path), path)
+    return ImageStats(buf, *_header_fields(native, path), path, _orientation(native))
 
 
 def made_by_mrtool(path) -> bool:

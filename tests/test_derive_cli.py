@@ -103,6 +103,39 @@ def test_derive_says_what_it_did_in_the_words_of_its_options(mrtool, tmp_path):
     assert "no plateaus" in line and line.endswith("depth scale 0.08)")
 
 
+def test_a_sideways_phone_photo_is_derived_as_stored_and_the_user_is_told(mrtool, tmp_path):
+    import json
+
+    import OpenImageIO as oiio
+
+    # the fixture photo re-saved with the tag a phone writes for a portrait shot (orientation 6)
+    pix = (io.read_image(WICKED / "wickedstone5.jpg").pixels[:64, :96] * 255 + 0.5).astype(np.uint8)
+    for name, orientation in (("plain.jpg", None), ("phone.jpg", 6)):
+        out = oiio.ImageOutput.create(str(tmp_path / name))
+        spec = oiio.ImageSpec(96, 64, 3, oiio.UINT8)
+        if orientation:
+            spec.attribute("Orientation", orientation)
+        assert out.open(str(tmp_path / name), spec) and out.write_image(pix)
+        out.close()
+    r = mrtool("derive", tmp_path / "phone.jpg", "--depth", tmp_path / "phone_d.png", "--normal",
+               tmp_path / "phone_n.png", "--sheet", tmp_path / "phone_sheet.png")
+    assert r.returncode == 0, r.stderr
+    warned = [line for line in r.stderr.splitlines() if line.startswith("mrtool: warning:")]
+    assert len(warned) == 1, r.stderr
+    assert "phone.jpg: EXIF orientation 6 (viewers show it rotated 90 degrees clockwise) is not applied" in warned[0]
+    assert mrtool("derive", tmp_path / "plain.jpg", "--depth", tmp_path / "plain_d.png").returncode == 0
+    # the maps follow the stored pixels: the same as the untagged photo's, 96 wide, and untagged
+    a, b = io.read_image(tmp_path / "phone_d.png"), io.read_image(tmp_path / "plain_d.png")
+    assert a.pixels.shape[:2] == (64, 96) and a.orientation == 1
+    np.testing.assert_array_equal(a.pixels, b.pixels)
+    r = mrtool("info", tmp_path / "phone.jpg", tmp_path / "phone_d.png")
+    assert r.returncode == 0 and "warning" not in r.stderr
+    assert "  orientation: 6 (viewers show it rotated 90 degrees clockwise; mrtool uses the pixels as stored)" in r.stdout
+    assert r.stdout.count("orientation:") == 1
+    r = mrtool("info", "--json", tmp_path / "phone.jpg", tmp_path / "phone_d.png")
+    assert [d["orientation"] for d in json.loads(r.stdout)] == [6, 1]
+
+
 def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):
     # A photo that does not tile: a left-to-right brightness ramp with detail on it. Wrapped
     # filters see a cliff at the border and dig a trench along it; mirrored ones do not.

@@ -63,3 +63,19 @@ def test_a_size_limit_is_the_callers():
     assert parse_size("20000x8", max_side=20000) == (20000, 8)
     with pytest.raises(UsageError, match="1 to 100 pixels"):
         parse_size("101", "size", max_side=100)
+
+
+def test_the_cli_prints_each_mrtool_warning_once_and_others_as_python_does(capsys):
+    from mrtool.cli import app
+    from mrtool.errors import MrtoolWarning
+
+    text = "photo.jpg: a warning only this test gives"
+    for _ in range(3):
+        app._show_warning(MrtoolWarning(text), MrtoolWarning, __file__, 1)
+    app._show_warning(MrtoolWarning(text + ", another"), MrtoolWarning, __file__, 1)
+    app._show_warning(DeprecationWarning("old"), DeprecationWarning, __file__, 7)
+    err = capsys.readouterr().err
+    assert err.count(f"mrtool: warning: {text}\n") == 1
+    assert f"mrtool: warning: {text}, another\n" in err
+    assert "DeprecationWarning: old" in err and "mrtool: warning: old" not in err
+    assert issubclass(MrtoolWarning, UserWarning)

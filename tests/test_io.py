@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ import OpenImageIO as oiio
 import pytest
 
 from mrtool import io
-from mrtool.errors import InputError, OutputError, UsageError
+from mrtool.errors import InputError, MrtoolWarning, OutputError, UsageError
 
 from .conftest import write_dds_rgba, write_palette_png
 
@@ -147,6 +148,57 @@ def test_reads_foreign_formats(tmp_path):
         assert np.max(np.abs(img.pixels - rgb / 255)) < tol, ext
     assert io.read_image(tmp_path / "f.exr").pixel_type == "half"
     assert io.read_image(tmp_path / "f.tif").pixel_type == "float"
+
+
+def _write_oriented(path, pix, orientation):
+    """An 8-bit file written by plain OpenImageIO with an EXIF/TIFF orientation tag (None: none)."""
+    out = oiio.ImageOutput.create(str(path))
+    spec = oiio.ImageSpec(pix.shape[1], pix.shape[0], pix.shape[2], oiio.UINT8)
+    if orientation is not None:
+        spec.attribute("Orientation", orientation)
+    assert out.open(str(path), spec)
+    assert out.write_image(pix)
+    out.close()
+
+
+@pytest.mark.parametrize("ext", [".jpg", ".tif"])
+def test_orientation_is_reported_and_never_applied(tmp_path, ext):
+    # a 4 x 6 picture whose left half is light: rotating it would move the light half to the top
+    pix = np.zeros((4, 6, 3), np.uint8)
+    pix[:, :3] = 220
+    pix[:, 3:] = 30
+    _write_oriented(tmp_path / f"plain{ext}", pix, None)
+    _write_oriented(tmp_path / f"turned{ext}", pix, 6)
+    plain = io.read_image(tmp_path / f"plain{ext}")
+    assert plain.orientation == 1
+    with pytest.warns(MrtoolWarning) as caught:
+        turned = io.read_image(tmp_path / f"turned{ext}")
+    assert turned.orientation == 6
+    message = str(caught[0].message)
+    assert f"turned{ext}" in message and "orientation 6" in message and "rotated 90 degrees clockwise" in message
+    # the pixels as stored, not rotated
+    assert turned.pixels.shape == (4, 6, 3)
+    np.testing.assert_array_equal(turned.pixels, plain.pixels)
+    assert turned.pixels[0, 0, 0] > 0.5 > turned.pixels[0, 5, 0]
+    # info's reader sees the tag too, and issues no warning (info shows it itself)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert io.read_image_stats(tmp_path / f"turned{ext}").orientation == 6
+        assert io.read_image_stats(tmp_path / f"plain{ext}").orientation == 1
+
+
+@pytest.mark.parametrize("value, expected", [(None, 1), (0, 1), (9, 1), (-3, 1), (3, 3), (8, 8)])
+def test_orientation_out_of_range_counts_as_stored(value, expected):
+    # libtiff and libjpeg drop a tag outside 1-8 when writing, so the header is made here
+    spec = oiio.ImageSpec(2, 2, 3, oiio.UINT8)
+    if value is not None:
+        spec.attribute("Orientation", value)
+    assert io._orientation(spec) == expected
+
+
+def test_every_orientation_has_a_description():
+    assert sorted(io.ORIENTATIONS) == list(range(1, 9))
+    assert io.ORIENTATIONS[1] == "as stored"
 
 
 def test_reads_palette_and_grey_png(tmp_path):

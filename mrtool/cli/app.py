@@ -9,11 +9,12 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import warnings
 
 import click
 
 from .. import __version__
-from ..errors import MrtoolError, UsageError
+from ..errors import MrtoolError, MrtoolWarning, UsageError
 from .options import say
 
 _DEBUG = False
@@ -59,10 +60,28 @@ def _on_sigterm(signum, frame):
     raise SystemExit(128 + signum)
 
 
+#: The texts of the mrtool warnings this process has printed (each is printed once).
+_WARNED: set[str] = set()
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """warnings.showwarning for the CLI: mrtool's own warnings as one line each, the same one once
+    (a file read twice warns once); any other through Python's usual format."""
+    if issubclass(category, MrtoolWarning):
+        text = str(message)
+        if text not in _WARNED:
+            _WARNED.add(text)
+            say(f"mrtool: warning: {text}")
+        return
+    (file or sys.stderr).write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
 def main(argv=None) -> None:
     """Console-script entry point: run the group and turn errors into one line and an exit code."""
     if threading_main():
         signal.signal(signal.SIGTERM, _on_sigterm)
+    warnings.showwarning = _show_warning
+    warnings.simplefilter("always", MrtoolWarning)   # _show_warning dedupes by text, whatever the caller
     try:
         cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
     except click.exceptions.Exit as exc:

@@ -38,6 +38,11 @@ def _print_info(d: dict) -> None:
     click.echo(f"{d['path']}: {d['width']}x{d['height']}, {len(d['channels'])} channel"
                f"{'s' if len(d['channels']) != 1 else ''} ({', '.join(d['channels'])}), {d['pixel_type']}"
                f", colour space {d['colorspace'] or '(none)'}")
+    if d["orientation"] != 1:
+        from ..io import ORIENTATIONS
+
+        click.echo(f"  orientation: {d['orientation']} (viewers show it {ORIENTATIONS[d['orientation']]}; "
+                   "mrtool uses the pixels as stored)")
     click.echo(f"  looks like: {d['kind']}")
     if d.get("note"):
         click.echo(f"  holds: {d['note']}")
