@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 #: typical jump between neighbouring interior rows/columns. Real tileable photos measure 0.8-1.3;
 #: a photo that does not tile typically 3 or more.
 SEAM_TILES_BELOW = 1.5
+#: Values per block when the seam score's mean jumps are summed (float64 scratch of 8 MiB at most).
+SEAM_BLOCK_VALUES = 1 << 20
 
 #: A 3-channel map is a normal map when the median distance of its decoded vectors from unit length
 #: is below this (8-bit JPEG normal maps here measure 0.02-0.04, colour photos 0.2 and more) ...
@@ -76,11 +78,23 @@ class ArrayStats:
 
         if self._finite is None:
             p = self.pixels_array
-            self._finite = np.where(np.isfinite(p), p, 0.0).astype(np.float64)
+            # the pixels themselves when all are finite (no float64 copy of the image), else a copy
+            # with the non-finite values as 0
+            self._finite = p if np.isfinite(p).all() else np.where(np.isfinite(p), p, 0.0).astype(np.float64)
         p = self._finite
-        a = np.take(p, range(a0, a0 + count), axis=axis)
-        b = np.take(p, range(b0, b0 + count), axis=axis)
-        return float(np.mean(np.abs(a - b)))
+        per_line = p.size // p.shape[axis]
+        if count < 1 or per_line == 0:
+            return float("nan")   # the mean of nothing, as numpy's
+        # differences in float64 (the float32 values are exact there), a block of lines at a time
+        lines = max(1, SEAM_BLOCK_VALUES // per_line)
+        ia, ib = [slice(None)] * p.ndim, [slice(None)] * p.ndim
+        total = 0.0
+        for k in range(0, count, lines):
+            n = min(lines, count - k)
+            ia[axis], ib[axis] = slice(a0 + k, a0 + k + n), slice(b0 + k, b0 + k + n)
+            d = np.subtract(p[tuple(ia)], p[tuple(ib)], dtype=np.float64)
+            total += float(np.abs(d, out=d).sum())
+        return total / (count * per_line)
 
     def levels_used(self, channel: int, levels: int) -> int:
         """Distinct values of round(v * levels) in one channel (integer files hold no NaN)."""

@@ -33,6 +33,23 @@ def test_seam_score_tileable_vs_not():
     assert inspect.seam_score(cut)["tiles"]
 
 
+@pytest.mark.parametrize("block", [1, 7, 1 << 20])
+def test_array_jumps_match_the_plain_formula_in_blocks_and_with_non_finite_values(monkeypatch, block):
+    # ArrayStats sums the jumps a block of lines at a time; any block size gives the plain mean
+    monkeypatch.setattr(inspect, "SEAM_BLOCK_VALUES", block)
+    rng = np.random.default_rng(3)
+    px = rng.random((9, 11, 2)).astype(np.float32)
+    px[2, 3, 1], px[5, 0, 0], px[8, 10, 1] = np.nan, np.inf, -np.inf
+    finite = np.where(np.isfinite(px), px, 0.0).astype(np.float64)
+    st = inspect.ArrayStats(io.Image(px, ("a", "b"), "float", ""))
+    for axis, a0, b0, count in ((0, 0, 8, 1), (0, 0, 1, 8), (1, 0, 10, 1), (1, 3, 4, 6), (1, 9, 10, 1)):
+        a = np.take(finite, range(a0, a0 + count), axis=axis)
+        b = np.take(finite, range(b0, b0 + count), axis=axis)
+        assert st.mean_abs_diff(axis, a0, b0, count) == pytest.approx(np.mean(np.abs(a - b)), rel=1e-13)
+    clean = inspect.ArrayStats(io.Image(finite.astype(np.float32), ("a", "b"), "float", ""))
+    assert clean.mean_abs_diff(0, 0, 1, 8) == pytest.approx(np.mean(np.abs(finite[1:] - finite[:-1])), rel=1e-13)
+
+
 def test_guess_kind():
     n = maps.normals_from_depth(synth.synth("bricks", 32), 0.1)
     normal = io.Image(maps.encode_normal(n), ("R", "G", "B"), "uint8", "")
