@@ -136,6 +136,28 @@ def test_a_sideways_phone_photo_is_derived_as_stored_and_the_user_is_told(mrtool
     assert [d["orientation"] for d in json.loads(r.stdout)] == [6, 1]
 
 
+def test_derive_warns_of_a_photo_that_does_not_tile_unless_told_no_wrap(mrtool, tmp_path):
+    from mrtool import inspect
+    from mrtool.tasks.derive import SEAM_WARNING_SCORE
+
+    # a lit wall: left dark, right light, plus grain: the left and right borders do not meet
+    rng = np.random.default_rng(4)
+    ramp = np.linspace(0.2, 0.8, 96, dtype=np.float32)[None, :, None] + rng.normal(0, 0.03, (64, 96, 1))
+    photo = np.clip(np.repeat(ramp, 3, axis=2), 0, 1).astype(np.float32)
+    io.write_image(tmp_path / "wall.png", photo, bits="8")
+    score = inspect.seam_score(io.read_image(tmp_path / "wall.png").pixels)["score"]
+    assert score > SEAM_WARNING_SCORE
+    r = mrtool("derive", tmp_path / "wall.png", "--depth", tmp_path / "d.png")
+    assert r.returncode == 0, r.stderr
+    assert f"mrtool: warning: {tmp_path / 'wall.png'} does not tile (seam score {score:.1f}" in r.stderr
+    assert "--no-wrap mirrors at the borders" in r.stderr
+    r = mrtool("derive", tmp_path / "wall.png", "--depth", tmp_path / "d.png", "--no-wrap")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    # a photo that tiles: no word of it
+    r = mrtool("derive", WICKED / "wickedstone5.jpg", "--depth", tmp_path / "w.png")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+
+
 def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):
     # A photo that does not tile: a left-to-right brightness ramp with detail on it. Wrapped
     # filters see a cliff at the border and dig a trench along it; mirrored ones do not.

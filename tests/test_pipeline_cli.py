@@ -97,3 +97,23 @@ def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, 
     assert "would write out/tile.png after building: out/tile.png is missing" in lines
     assert lines[-1].startswith("mrtool build --dry-run: 3 products to build, 2 outputs")
     assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
+
+
+def test_a_derived_photo_that_does_not_tile_is_reported_in_recipe_words(mrtool, tmp_path):
+    import numpy as np
+
+    from mrtool import io
+
+    rng = np.random.default_rng(4)
+    ramp = np.linspace(0.2, 0.8, 48, dtype=np.float32)[None, :, None] + rng.normal(0, 0.03, (32, 48, 1))
+    io.write_image(tmp_path / "wall.png", np.clip(np.repeat(ramp, 3, axis=2), 0, 1).astype(np.float32), bits="8")
+    recipe = '[sources.wall]\ncolor = "wall.png"\n\n[materials.w]\nlayers = [ { source = "wall" } ]\n'
+    (tmp_path / "scene.toml").write_text(recipe)
+    r = mrtool("build", tmp_path / "scene.toml", "-v")
+    assert r.returncode == 0, r.stderr
+    text = r.stdout + r.stderr
+    assert "does not tile" in text and "derive.wrap = false mirrors at the borders" in text, text
+    assert "--no-wrap" not in text
+    (tmp_path / "scene.toml").write_text(recipe + "derive = { wrap = false }\n")
+    r = mrtool("build", tmp_path / "scene.toml", "-v")
+    assert r.returncode == 0 and "does not tile" not in r.stdout + r.stderr, r.stdout + r.stderr

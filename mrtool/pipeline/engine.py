@@ -370,6 +370,7 @@ _FLAG_TO_KEY = (
     ("--ao-rescale", "ao_rescale = true"),
     ("--depth-scale", "depth_scale"),
     ("--green", "green"),
+    ("--no-wrap", "derive.wrap = false"),
 )
 
 

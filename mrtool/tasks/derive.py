@@ -8,6 +8,14 @@ from __future__ import annotations
 
 import os
 
+#: derive warns that a photo does not tile when its seam score (``mrtool.inspect.seam_score``: the
+#: mean jump across the wrap-around border over the jump between the rows beside it) is above this,
+#: unless --no-wrap is given. 4.3 % of the corpus's 1274 train and validation game photos score
+#: above it, nearly all unique textures that are not meant to tile (doors, containers, flags, pipes;
+#: docs/derive.md); a phone photo of a wall scores 10 or more. Between 1.5 (info's "tiles: no") and
+#: 4 lie many tiling textures whose borders are merely a little sharper than their inside.
+SEAM_WARNING_SCORE = 4.0
+
 #: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
 _LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
 
@@ -111,6 +119,15 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     kind = _guess_kind(image)
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
+    if wrap:
+        from ..inspect import seam_score
+
+        seam = seam_score(image.pixels[..., :3])["score"]
+        if seam > SEAM_WARNING_SCORE:
+            warnings.append(
+                f"{image.path} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): derive "
+                "wraps its filters around the borders, so its maps get a ridge or groove along them; "
+                "--no-wrap mirrors at the borders instead, for a photo not meant to tile")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
                      detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight,
                      plateau=plateaus, with_normals=normal is not None or relief is not None or sheet is not None)
