@@ -136,6 +136,38 @@ def test_cli_pack_errors(mrtool, tmp_path):
                        "wickedstone5z.jpg", "packed relief")
 
 
+def test_pack_without_a_normal_map_uses_the_depths_own_normals(maps_dir, mrtool):
+    tmp, d, n, _ = maps_dir
+    # library: the packed normal is normals_from_depth of the depth as read (here from a height map)
+    r = task.pack(tmp / "own.png", normal=None, depth=tmp / "h.png", height=True, bake_ao=True, depth_scale=S)
+    assert r["read"] == [str(tmp / "h.png")] and r["ao"] == "baked"
+    img = io.read_image(tmp / "own.png")
+    d_read = maps.depth_from_image(io.read_image(tmp / "h.png"), height=True)
+    want = maps.encode_normal(maps.normals_from_depth(d_read, S))[..., :2]
+    assert np.max(np.abs(img.pixels[..., :2] - want)) <= 0.5 / 65535 + 1e-7
+    assert img.metadata["params"]["normal"] == {"from_depth": True}
+    assert img.pixel_type == "uint16"   # the depth file's, as the normal map's would be
+    # the command: the same bytes as writing the normals first and packing them
+    assert mrtool("normals", tmp / "d.png", "-o", tmp / "dn.png", "--depth-scale", S).returncode == 0
+    a = mrtool("pack", "--depth", tmp / "d.png", "--depth-scale", S, "--bake-ao", "-o", tmp / "a.png")
+    b = mrtool("pack", "--depth", tmp / "d.png", "--normal", tmp / "dn.png", "--depth-scale", S, "--bake-ao",
+               "-o", tmp / "b.png")
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    np.testing.assert_array_equal(io.read_image(tmp / "a.png").pixels, io.read_image(tmp / "b.png").pixels)
+    # --green describes a --normal input; without one it is a usage error, not silently ignored
+    assert_clean_error(mrtool("pack", "--depth", tmp / "d.png", "--depth-scale", S, "--green", "directx",
+                              "-o", tmp / "g.png"), 2, "--green directx", "--normal")
+    # several depths, no normals: each its own
+    r = mrtool("pack", "--depth", tmp / "d.png", "--depth", tmp / "h.png", "--depth-scale", S, "-o",
+               str(tmp / "{stem}_packed.png"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp / "d_packed.png").exists() and (tmp / "h_packed.png").exists()
+    # a count that matches neither
+    assert_clean_error(mrtool("pack", "--depth", tmp / "d.png", "--depth", tmp / "h.png", "--normal", tmp / "n_gl.png",
+                              "--depth-scale", S, "-o", str(tmp / "{stem}_x.png")), 2, "1 --normal, 2 --depth")
+    assert not (tmp / "d_x.png").exists()
+
+
 def test_info_reports_depth_quantisation(maps_dir, mrtool):
     from mrtool import inspect
 

@@ -21,8 +21,9 @@ from .options import (
 
 
 @cli.command()
-@click.option("--normal", "normals", required=True, multiple=True, metavar="FILE",
-              help="Normal map (RGB, encoded (c + 1) / 2). Repeat with --depth to pack several textures.")
+@click.option("--normal", "normals", multiple=True, metavar="FILE",
+              help="Normal map (RGB, encoded (c + 1) / 2). Repeat with --depth to pack several textures. "
+                   "Default: the depth's own normals at --depth-scale (as mrtool normals writes them).")
 @click.option("--depth", "depths", required=True, multiple=True, metavar="FILE",
               help="Depth map (0 = top), or height with --height; the k-th goes with the k-th --normal.")
 @click.option("--ao", "aos", multiple=True, metavar="FILE",
@@ -52,6 +53,8 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
          bent_normal, bent_normal_green, horizons, curvature):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
 
+    Without --normal the normals are the depth's own (central differences at --depth-scale).
+
     --bent-normal, --horizons and --curvature write those maps of the depth beside it (at
     --depth-scale; with --bake-ao out of the same sweep as the AO).
 
@@ -66,15 +69,19 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
             == click.core.ParameterSource.COMMANDLINE:
         raise UsageError(f"--bent-normal-green {bent_normal_green} applies to the bent normal: give --bent-normal "
                          "FILE too (--green is the input normal map's convention)")
-    if len(normals) != len(depths) or (aos and len(aos) != len(depths)):
+    if not normals and click.get_current_context().get_parameter_source("green") \
+            == click.core.ParameterSource.COMMANDLINE:
+        raise UsageError(f"--green {green} is the convention of the --normal input: give --normal FILE too "
+                         "(without it the normals come from the depth, and the packed texture is always OpenGL)")
+    if (normals and len(normals) != len(depths)) or (aos and len(aos) != len(depths)):
         raise UsageError(f"pack: {len(normals)} --normal, {len(depths)} --depth and {len(aos)} --ao files: "
-                         "give one --normal (and one --ao, if any) per --depth")
+                         "give one --normal (or none: the depth's own normals) and one --ao, if any, per --depth")
     jobs = batch_plan(depths, {"-o": output, "--contact-sheet": sheet, "--bent-normal": bent_normal,
                                "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",
                       example="{stem}_relief.png", also_read=(*normals, *aos))
     for k, (depth, outs) in enumerate(jobs):
         out = outs["-o"]
-        r = task.pack(out, normal=normals[k], depth=depth, ao=aos[k] if aos else None, bake_ao=bake_ao,
+        r = task.pack(out, normal=normals[k] if normals else None, depth=depth, ao=aos[k] if aos else None, bake_ao=bake_ao,
                       depth_scale=depth_scale, height=height, green=green, bits=bits, sheet=outs["--contact-sheet"],
                       channel=channel, bent_normal=outs["--bent-normal"], horizons=outs["--horizons"],
                       curvature=outs["--curvature"], bent_normal_green=bent_normal_green)

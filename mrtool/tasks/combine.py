@@ -77,7 +77,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
          curvature=None, bent_normal_green="opengl") -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
-    ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
+    ``normal`` None: the depth's own normals (``mrtool.maps.normals_from_depth`` at ``depth_scale``,
+    the same as ``mrtool normals`` writes). ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
     its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
     ``channel``: the channel of the depth file that holds depth (default: grey, or A of a 4-channel
     file). ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
@@ -102,12 +103,13 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
                                                                                         "--bent-normal-green"), bits)
     io.check_outputs({"-o": out, "--contact-sheet": sheet, **extra_output_options(bent_normal, horizons, curvature)},
                      {"--normal": normal, "--depth": depth, "--ao": ao})
-    nimg = io.read_image(normal)
+    nimg = io.read_image(normal) if normal is not None else None
     dimg = io.read_image(depth)
-    io.check_finite(nimg.pixels, nimg.path)
+    if nimg is not None:
+        io.check_finite(nimg.pixels, nimg.path)
     io.check_finite(dimg.pixels, dimg.path)
-    n = _normal_from_image(nimg, green)
     d = maps.depth_from_image(dimg, channel=channel, height=height)
+    n = _normal_from_image(nimg, green) if nimg is not None else maps.normals_from_depth(d, s)
     if d.shape != n.shape[:2]:
         raise InputError(
             f"{depth} is {d.shape[1]}x{d.shape[0]} but {normal} is {n.shape[1]}x{n.shape[0]}: a relief "
@@ -119,7 +121,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     warnings = []
     result = None
     params = {
-        "normal": {"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green},
+        "normal": ({"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green}
+                   if nimg is not None else {"from_depth": True}),
         "depth": {"file": os.path.basename(str(depth)), "hash": content_hash(dimg), "height": bool(height),
                   "channel": channel},
     }
@@ -171,7 +174,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         curv = curvature_mod.curvature(d, s, radius=radius)
     rgba = maps.pack_relief(n, a, d)
     requested_bits = bits
-    bits = io.resolve_bits(bits, nimg, out)
+    bits = io.resolve_bits(bits, nimg if nimg is not None else dimg, out)
     warnings += _banding_warning(bits, s, d.shape[1])
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
