@@ -103,6 +103,20 @@ def test_obj_mesh(mrtool, relief, tmp_path):
     assert_clean_error(r, 1, "texture coordinates")
 
 
+def test_a_picture_of_nothing_says_so(mrtool, relief, tmp_path):
+    r = mrtool("preview", relief, "-o", tmp_path / "ok.png", "--size", "32")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    # the camera looks away from the plane
+    r = mrtool("preview", relief, "-o", tmp_path / "away.png", "--size", "32", "--eye", "0,0,-5", "--target", "0,0,-10")
+    assert r.returncode == 0, r.stderr
+    assert "0 pixels covered" in r.stderr and "mrtool: warning: the picture shows nothing of the mesh" in r.stderr
+    # a mesh whose one triangle has no area (three points on a line)
+    flat = tmp_path / "line.obj"
+    flat.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n")
+    r = mrtool("preview", relief, "-o", tmp_path / "line.png", "--size", "32", "--mesh", flat)
+    assert r.returncode == 0 and "mrtool: warning: the picture shows nothing" in r.stderr, r.stderr
+
+
 def test_bezier_reader_errors(tmp_path):
     from mrtool.errors import InputError
 
