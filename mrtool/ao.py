@@ -38,9 +38,13 @@ import numpy as np
 
 from mrtool.errors import UsageError, check_number
 from mrtool.maps import check_depth_scale
+from mrtool.progress import report
 
 #: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
 DEFAULT_DIRECTIONS = 50
+#: What a bake's progress reports are called (mrtool.progress): their pieces are sweeps, one per
+#: azimuth computed (azimuth 0 twice on large maps, _order), plus the horizon map's own.
+PROGRESS_LABEL = "AO sweeps"
 #: Fewest azimuths that still enclose a polygon.
 MIN_DIRECTIONS = 3
 #: More directions than this buys nothing measurable (docs/ao.md) and costs linearly.
@@ -434,6 +438,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     scratch = {"x": (Pzs, np.empty((nworkers, h, strip), np.float32)),
                "y": (Pzs.reshape(nworkers, w, h), np.empty((nworkers, w, strip), np.float32))}
     done = set()
+    # progress: the sweeps of this bake, the extra horizon sweeps included
+    total = len(seq) + (_extras.pending(sel) if _extras is not None else 0)
+    report(PROGRESS_LABEL, 0, total)
     pos = 0
     while pos < len(seq):
         frame = plan[seq[pos]].frame
@@ -457,8 +464,10 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         for p in list(slot_of):
             if all(tri[a][0] in done and tri[a][1] in done for a in uses.get(p, ())):
                 free.append(slot_of.pop(p))
+        report(PROGRESS_LABEL, len(done), total)
     if _extras is not None:
-        _extras.rest(frames, scratch, near, nearest, pool)
+        _extras.rest(frames, scratch, near, nearest, pool,
+                     lambda k: report(PROGRESS_LABEL, len(seq) + k, total))
     return AOPartial(sums, n, tuple(idx), s)
 
 
@@ -681,9 +690,16 @@ class _Extras:
                     self.have.add(m)
                     break
 
-    def rest(self, frames, scratch, near, nearest, pool):
-        """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now)."""
+    def pending(self, sel):
+        """How many horizon azimuths :meth:`rest` will sweep when the AO sweeps the azimuths
+        ``sel`` (those :meth:`take` cannot copy)."""
+        return sum(1 for m in self.want if self.source[m] is None or self.source[m] not in sel)
+
+    def rest(self, frames, scratch, near, nearest, pool, progress=None):
+        """Sweep the horizon azimuths no AO azimuth shared (the pool is free again by now);
+        ``progress(k)`` after each batch, k = how many of them are done."""
         h, w = self.h, self.w
+        swept = 0
         for frame in ("x", "y"):
             todo = [m for m, a in enumerate(self.hplan) if a.frame == frame and m not in self.have and m in self.want]
             # diagonal lines first: worker t sweeps items t, t + n, ... of a batch, so this deals the
@@ -698,6 +714,9 @@ class _Extras:
                 for s, m in enumerate(chunk):
                     _horizon_sines(view[s], frame == "y", self.hz[m])
                     self.have.add(m)
+                swept += len(chunk)
+                if progress is not None:
+                    progress(swept)
 
     def _frame_sums(self):
         """The bent normal's sums of the map's own frame, (3, h, w) (zeros when none was swept

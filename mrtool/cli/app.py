@@ -15,7 +15,7 @@ import click
 
 from .. import __version__
 from ..errors import MrtoolError, MrtoolWarning, UsageError
-from .options import say
+from .options import progress_on_terminal, say
 
 _DEBUG = False
 
@@ -83,7 +83,8 @@ def main(argv=None) -> None:
     warnings.showwarning = _show_warning
     warnings.simplefilter("always", MrtoolWarning)   # _show_warning dedupes by text, whatever the caller
     try:
-        cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
+        with progress_on_terminal():   # long bakes show how far they are, on a terminal only
+            cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures

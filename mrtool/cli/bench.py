@@ -26,6 +26,7 @@ def bench(names, quick, write, doc):
     """Benchmarks: time and error against a reference. NAME: one of the modules in mrtool/bench
     (default: all)."""
     from .. import bench as benchmarks
+    from .. import progress
 
     known = _bench_names()
     unknown = [n for n in names if n not in known]
@@ -35,7 +36,8 @@ def bench(names, quick, write, doc):
         say(f"mrtool bench {name} ...")
         # figures go beside the doc only when its sections are written
         figures = os.path.join(os.path.dirname(os.path.abspath(doc)), "bench") if write else None
-        section = benchmarks.run(name, quick=quick, figures=figures)
+        with progress.showing(None):   # hundreds of timed bakes: no line for each
+            section = benchmarks.run(name, quick=quick, figures=figures)
         click.echo(section)
         if write:
             benchmarks.write_section(doc, name, section)

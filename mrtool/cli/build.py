@@ -54,11 +54,15 @@ def build_cmd(recipe, targets, jobs, dry_run, depfile, force, allow_outside, cac
         from ..farm.executor import executor_for
 
         executor = executor_for(spec)
+    from .. import progress
+
     try:
-        r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
-                       verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
-                       threads=current(), stream=sys.stderr, executor=executor,
-                       allow_outside=allow_outside)
+        # the build draws its own status line, and its steps run on several threads: no bake's line
+        with progress.showing(None):
+            r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
+                           verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
+                           threads=current(), stream=sys.stderr, executor=executor,
+                           allow_outside=allow_outside)
     except MrtoolError as exc:
         if app._DEBUG and getattr(exc, "detail", ""):
             say(exc.detail.rstrip())

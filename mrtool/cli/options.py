@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import sys
 
 import click
 
@@ -48,7 +50,69 @@ def scheduler_option(f):
 
 
 def say(message: str) -> None:
+    if _progress_lines:   # a message starts on a clean line; the progress line comes back at the next report
+        _progress_lines[-1].close()
     click.echo(message, err=True)
+
+
+#: The terminal progress lines now shown (progress_on_terminal), which say() wipes first.
+_progress_lines: list = []
+
+
+class TerminalProgress:
+    """A ``mrtool.progress`` sink that keeps one line on a terminal: "AO sweeps 23/50 (46 %)",
+    drawn over itself, and wiped when the command ends. Work that ends within ``DELAY_S`` shows
+    nothing (most commands on small maps); the line is redrawn at most every ``EVERY_S``."""
+
+    #: Seconds of work before the line first appears.
+    DELAY_S = 0.5
+    #: Shortest time between two redraws.
+    EVERY_S = 0.1
+
+    def __init__(self, stream, clock=None):
+        import time
+
+        self.stream = stream
+        self.clock = clock or time.monotonic
+        self.start = self.clock()
+        self.drawn_at = None
+
+    def __call__(self, label, done, total):
+        now = self.clock()
+        if now - self.start < self.DELAY_S:
+            return
+        if self.drawn_at is not None and now - self.drawn_at < self.EVERY_S and done < total:
+            return
+        self.drawn_at = now
+        share = 100 * done // total if total else 100
+        self.stream.write(f"\r{label} {done}/{total} ({share} %)\x1b[K")
+        self.stream.flush()
+
+    def close(self):
+        if self.drawn_at is not None:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self.drawn_at = None
+
+
+@contextlib.contextmanager
+def progress_on_terminal(stream=None):
+    """Inside the block, library progress reports show as one line on ``stream`` (stderr) when it
+    is a terminal; otherwise (a pipe, a log file, a test) nothing is shown."""
+    from .. import progress
+
+    stream = stream or sys.stderr
+    if not (hasattr(stream, "isatty") and stream.isatty()):
+        yield
+        return
+    line = TerminalProgress(stream)
+    _progress_lines.append(line)
+    try:
+        with progress.showing(line):
+            yield
+    finally:
+        _progress_lines.remove(line)
+        line.close()
 
 
 def warn(messages) -> None:
