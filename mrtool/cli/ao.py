@@ -13,6 +13,7 @@ from .options import (
     bits_option,
     bits_word,
     depth_scale_option,
+    extra_output_options,
     green_option,
     output_option,
     say,
@@ -34,13 +35,7 @@ from .options import (
 @click.option("--side-by-side", "side_by_side", default=None, metavar="FILE",
               help="Also write an 8-bit picture of depth (black = top) | AO, for looking at.")
 @scheduler_option
-@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
-              help="Also write the bent normal (mean unoccluded direction, cosine-weighted; RGB normal map) "
-                   "from the same sweep.")
-@click.option("--horizons", default=None, metavar="FILE",
-              help="Also write the horizon map: sin(horizon elevation) at 8 azimuths (0, 45, ... 315 degrees "
-                   "from +s), as one EXR (channels az000 ... az315) or two RGBA files FILE_0, FILE_1 "
-                   "(PNG, TIFF).")
+@extra_output_options("the depth", "from the same sweep as the AO")
 @click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(HORIZON_MODES), default="compass",
               show_default=True,
               help="compass: exactly 0, 45, ... 315 degrees, every texel within 0.5 degrees of the exact horizon "
@@ -48,8 +43,6 @@ from .options import (
                    "them, copied from its sweep (no extra cost; up to half a direction step off, recorded in the "
                    "file; single texels several degrees off, docs/ao.md).")
 @green_option
-@click.option("--curvature", default=None, metavar="FILE",
-              help="Also write the curvature mask (signed mean curvature, 0.5 = flat, convex brighter).")
 @click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
 def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height, channel, bits, side_by_side,

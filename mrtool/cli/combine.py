@@ -14,6 +14,7 @@ from .options import (
     bits_option,
     bits_word,
     depth_scale_option,
+    extra_output_options,
     output_option,
     say,
     warn,
@@ -40,15 +41,9 @@ from .options import (
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
               help="Also write a PNG of the channels: normal | AO | height | shaded.")
 @bits_option
-@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
-              help="Also write the bent normal of the depth (RGB normal map; with --bake-ao from the sweep that "
-                   "fills B). The packed texture holds no bent normal.")
+@extra_output_options("the depth", "with --bake-ao from the sweep that fills B")
 @click.option("--bent-normal-green", "bent_normal_green", type=click.Choice(GREEN_CHOICES), default="opengl",
               show_default=True, help="Green convention of the written bent normal.")
-@click.option("--horizons", default=None, metavar="FILE",
-              help="Also write the 8-azimuth horizon map of the depth (EXR, or two RGBA files FILE_0, FILE_1).")
-@click.option("--curvature", default=None, metavar="FILE",
-              help="Also write the curvature mask of the depth (0.5 = flat, convex brighter).")
 def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits,
          bent_normal, bent_normal_green, horizons, curvature):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
@@ -56,7 +51,8 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
     Without --normal the normals are the depth's own (central differences at --depth-scale).
 
     --bent-normal, --horizons and --curvature write those maps of the depth beside it (at
-    --depth-scale; with --bake-ao out of the same sweep as the AO).
+    --depth-scale; with --bake-ao out of the same sweep as the AO); the packed texture holds none
+    of them.
 
     Several textures in one run: repeat --normal and --depth (and --ao) in matching order and name
     the outputs with a pattern of each depth file's {stem}, {name} or {dir} (-o '{stem}_relief.png')
@@ -149,11 +145,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
               help="Green convention of the written normal map: opengl = Y+ (Blender, Unity, Godot), "
                    "directx = Y- (Unreal).")
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
-@click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
-              help="Bake and write the bent normal of the texture's depth (at its recorded depth scale).")
-@click.option("--horizons", default=None, metavar="FILE",
-              help="Bake and write the 8-azimuth horizon map (EXR, or two RGBA files FILE_0, FILE_1).")
-@click.option("--curvature", default=None, metavar="FILE", help="Write the curvature mask (0.5 = flat).")
+@extra_output_options("the texture's depth", "baked at its recorded depth scale")
 @bits_option
 def unpack(reliefs, out_dir, normal, depth, ao, green, height, bent_normal, horizons, curvature, bits):
     """Write a relief texture's normal, depth (or height) and AO as separate maps for engines.

@@ -39,6 +39,24 @@ def output_option(f):
                         help="Output file; its extension chooses the format (.png .tif .exr).")(f)
 
 
+def extra_output_options(of: str, how: str):
+    """--bent-normal FILE, --horizons FILE, --curvature FILE (issue 17): the maps of ``of`` (the
+    relief they describe) a command also writes; ``how``: how the first two are baked."""
+    def decorate(f):
+        f = click.option("--curvature", default=None, metavar="FILE",
+                         help=f"Also write the curvature mask of {of} (signed mean curvature, 0.5 = flat, "
+                              "convex brighter).")(f)
+        f = click.option("--horizons", default=None, metavar="FILE",
+                         help=f"Also write the horizon map of {of}: sin(horizon elevation) at 8 azimuths (0, 45, "
+                              "... 315 degrees from +s), as one EXR (channels az000 ... az315) or two RGBA files "
+                              f"FILE_0, FILE_1 (PNG, TIFF); {how}.")(f)
+        f = click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
+                         help=f"Also write the bent normal of {of} (mean unoccluded direction, cosine-weighted; "
+                              f"RGB normal map); {how}.")(f)
+        return f
+    return decorate
+
+
 def scheduler_option(f):
     """--scheduler ADDRESS (issue 8): run on a Dask cluster; MRTOOL_SCHEDULER is the default."""
     return click.option(
