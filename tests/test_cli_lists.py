@@ -29,6 +29,10 @@ def test_copies_match_their_owners():
     assert O.GREEN_CHOICES == maps.CONVENTIONS
     assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS
     assert O.HORIZON_MODES == ao.HORIZON_MODES
+    from mrtool.cli import preview as cli_preview
+    from mrtool.preview import sweep
+
+    assert cli_preview.SWEEP_NAMES == tuple(sweep.SWEEPABLE)
     assert recipe.SYNTH_KINDS == synth.KINDS
     assert recipe.GREEN == maps.CONVENTIONS
     assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES

@@ -54,6 +54,46 @@ def test_sweep_writes_one_grid(mrtool, relief, tmp_path):
     assert io.read_image(out).pixels.shape[1] > 64
 
 
+def test_the_light_turns_about_the_up_axis(relief, tmp_path):
+    from mrtool.preview import camera, sweep
+    from mrtool.tasks import preview as task
+
+    def render(name, **kw):
+        task.preview(relief, tmp_path / name, size=(48, 48), **kw)
+        return io.read_image(tmp_path / name).pixels
+
+    # turning (1, 0, 1) by 90 degrees counter-clockwise seen from above gives (0, 1, 1), by hand
+    np.testing.assert_allclose(camera.turn_about_up((1.0, 0.0, 1.0), 90), (0.0, 1.0, 1.0), atol=1e-15)
+    np.testing.assert_allclose(camera.turn_about_up((0.3, -0.2, 0.5), -30.0),
+                               camera.turn_about_up(camera.turn_about_up((0.3, -0.2, 0.5), 15.0), -45.0), atol=1e-15)
+    turned = render("turned.png", light=(1.0, 0.0, 1.0), light_azimuth=90.0)
+    by_hand = render("by_hand.png", light=(0.0, 1.0, 1.0))
+    assert np.max(np.abs(turned - by_hand)) <= 1 / 255 + 1e-6
+    # the default light, turned all the way round, is the default light; half way, another picture
+    plain = render("plain.png")
+    assert np.max(np.abs(render("round.png", light_azimuth=360.0) - plain)) <= 1 / 255 + 1e-6
+    assert np.mean(np.abs(render("half.png", light_azimuth=180.0) - plain)) > 0.01
+    assert io.read_image(tmp_path / "half.png").metadata["params"]["light_azimuth"] == 180.0
+    assert "light_azimuth" not in io.read_image(tmp_path / "plain.png").metadata["params"]
+    # as a sweep: four renders, labelled; shadows sweep their three modes
+    name, key, values = sweep.parse_sweep("light-azimuth=0,90,180,270")
+    assert (name, key, values) == ("light-azimuth", "light_azimuth", [0.0, 90.0, 180.0, 270.0])
+    assert sweep.parse_sweep("shadows=on,ray,horizon,off")[2] == ["ray", "ray", "horizon", False]
+    assert [sweep.label_for("shadows", v) for v in ("ray", "horizon", False)] == \
+        ["shadows=ray", "shadows=horizon", "shadows=off"]
+
+
+def test_a_light_sweep_from_the_command_line(mrtool, relief, tmp_path):
+    r = mrtool("preview", relief, "-o", tmp_path / "four.png", "--size", "32", "--sweep", "light-azimuth=0,90,180,270")
+    assert r.returncode == 0, r.stderr
+    assert io.read_image(tmp_path / "four.png").pixels.shape[1] > 4 * 32
+    assert_clean_error(mrtool("preview", relief, "-o", tmp_path / "x.png", "--light-azimuth", "inf"), 2,
+                       "--light-azimuth")
+    assert_clean_error(mrtool("preview", relief, "-o", tmp_path / "x.png", "--sweep", "shadows=maybe"), 2,
+                       "ray, horizon or off")
+    assert not (tmp_path / "x.png").exists()
+
+
 @pytest.mark.parametrize("args, code, needle", [
     (["--size", "12x"], 2, "--size"),
     (["--size", "0"], 2, "--size"),

@@ -8,6 +8,10 @@ from ..errors import parse_size
 from .app import cli
 from .options import output_option, parse_vec3, say
 
+#: What --sweep can vary: a copy of mrtool.preview.sweep.SWEEPABLE's names (that module loads numpy,
+#: which --help must not); tests/test_cli_lists.py checks it.
+SWEEP_NAMES = ("depth-scale", "tile", "fov", "light-azimuth", "steps", "refine", "spp", "ao", "shadows", "search",
+               "mesh")
 
 @cli.command()
 @click.argument("relief", metavar="RELIEF")
@@ -24,6 +28,9 @@ from .options import output_option, parse_vec3, say
 @click.option("--up", default=None, metavar="X,Y,Z", help="Up vector (default +z; +y when looking along z).")
 @click.option("--fov", type=float, default=None, metavar="DEG", help="Vertical field of view in degrees (default 40).")
 @click.option("--light", default=None, metavar="X,Y,Z", help="Direction towards the light (default: upper left).")
+@click.option("--light-azimuth", "light_azimuth", type=float, default=0.0, metavar="DEG",
+              help="Turn the light (--light, or the default) about the up axis by DEG degrees, counter-clockwise "
+                   "seen from above; --sweep light-azimuth=0,90,180,270 lights the relief from four sides.")
 @click.option("--depth-scale", type=float, default=None, metavar="S", help="Relief depth in tile widths (default: the texture's; AO follows by Eq. 6).")
 @click.option("--no-ao", "no_ao", is_flag=True, help="Ignore ambient occlusion.")
 @click.option("--no-shadows", "no_shadows", is_flag=True, help="No self-shadowing (same as --shadows off).")
@@ -37,9 +44,9 @@ from .options import output_option, parse_vec3, say
 @click.option("--spp", type=int, default=1, show_default=True, metavar="N", help="Samples per pixel: 1, 4, 9, 16, ...")
 @click.option("--aov", default=None, metavar="FILE.exr", help="Also write float channels u, v, depth, hit.")
 @click.option("--stats", is_flag=True, help="Print the time of each stage.")
-@click.option("--sweep", default=None, metavar="NAME=V1,V2,...", help="Render a labelled grid over one parameter (depth-scale, ao, shadows, search, steps, refine, tile, fov, spp, mesh).")
+@click.option("--sweep", default=None, metavar="NAME=V1,V2,...", help=f"Render a labelled grid over one parameter ({', '.join(SWEEP_NAMES)}).")
 def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fov, light, depth_scale,
-            no_ao, no_shadows, shadows, search, steps, refine, spp, aov, stats, sweep):
+            no_ao, no_shadows, shadows, search, steps, refine, spp, aov, stats, sweep, light_azimuth):
     """Render a relief or meta-relief texture on a mesh (software renderer, no GPU)."""
     from ..tasks import preview as task
 
@@ -48,7 +55,7 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
         eye=parse_vec3(eye, "--eye"), target=parse_vec3(target, "--target"), up=parse_vec3(up, "--up"),
         fov=fov, light=parse_vec3(light, "--light"), depth_scale=depth_scale, ao=not no_ao,
         shadows="off" if no_shadows else shadows, search=search, steps=steps, refine=refine, spp=spp, aov=aov,
-        stats=stats, sweep=sweep,
+        stats=stats, sweep=sweep, light_azimuth=light_azimuth,
     )
     st = r["stats"]
     if "note" in st:

@@ -111,6 +111,14 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
     return cam
 
 
+def turn_about_up(v, degrees) -> np.ndarray:
+    """``v`` turned about the world's up axis (+z) by ``degrees``, counter-clockwise seen from above."""
+    a = np.radians(float(degrees))
+    c, s = np.cos(a), np.sin(a)
+    x, y, z = (float(t) for t in v)
+    return np.array([c * x - s * y, s * x + c * y, z])
+
+
 def default_light(cam: Camera) -> np.ndarray:
     """World direction towards the default light: upper left of the view, a little behind the viewer."""
     r, u, f = cam.basis()

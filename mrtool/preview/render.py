@@ -167,7 +167,7 @@ def _horizon_map(own, k, stats):
 
 def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), tile=1.0, eye=None,
            target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
-           search="exact", steps=None, refine=None, spp=1, aov=False) -> Result:
+           search="exact", steps=None, refine=None, spp=1, aov=False, light_azimuth=0.0) -> Result:
     """Render the relief layer stack on a mesh. Returns sRGB pixels, optional AOVs and stage times.
 
     ``layers[0]`` is the base layer (the colour texture is tiled like it). The layers combine as
@@ -177,6 +177,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     slopes and (Eq. 6) its AO. ``tile`` multiplies every layer's texture coordinates.
     ``shadows``: True or "ray" (a shadow ray through the relief), "horizon" (issue 17: the 8-azimuth
     horizon map of the depth at the rendered depth scale, baked here; one relief layer), or False.
+    ``light_azimuth``: degrees to turn the light (``light``, or the default from the upper left)
+    about the world's up axis, counter-clockwise seen from above; its elevation stays. A sweep of
+    it shows the relief lit from every side, where a relief that is upside down gives itself away.
     """
     stats: dict = {}
     t_all, c_all = time.perf_counter(), time.process_time()
@@ -185,6 +188,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         raise UsageError(f"--size {width}x{height}: each side must be 1 to {MAX_SIDE} pixels")
     if not (np.isfinite(tile) and tile > 0):
         raise UsageError(f"--tile {tile}: expected a number > 0")
+    if not np.isfinite(light_azimuth):
+        raise UsageError(f"--light-azimuth {light_azimuth}: expected a finite number of degrees")
     if spp not in SPP_VALUES:
         raise UsageError(f"--spp {spp}: expected a square number of samples, one of "
                          f"{', '.join(map(str, SPP_VALUES))}")
@@ -225,6 +230,8 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     if light is not None and not np.linalg.norm(light) > 0:
         raise UsageError(f"--light {','.join(f'{x:g}' for x in light)}: must be a non-zero vector")
     ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
+    if light_azimuth:
+        ldir = C.turn_about_up(ldir, light_azimuth)
 
     from mrtool.preview import raster
 

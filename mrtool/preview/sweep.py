@@ -2,9 +2,10 @@
 
 Parameters a sweep can vary, and how their values are read:
 
-- ``depth-scale`` (numbers > 0), ``tile`` (> 0), ``fov`` (degrees), ``steps``, ``refine``, ``spp``
-  (integers), ``ao`` / ``shadows`` (on | off), ``search`` (exact | linear), ``mesh`` (a built-in
-  name or an .obj path).
+- ``depth-scale`` (numbers > 0), ``tile`` (> 0), ``fov`` (degrees), ``light-azimuth`` (degrees the
+  light turns about the up axis: ``light-azimuth=0,90,180,270`` lights the relief from four sides),
+  ``steps``, ``refine``, ``spp`` (integers), ``ao`` (on | off), ``shadows`` (ray | horizon | off, on
+  = ray), ``search`` (exact | linear), ``mesh`` (a built-in name or an .obj path).
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ SWEEPABLE = {
     "depth-scale": ("depth_scale", float),
     "tile": ("tile", float),
     "fov": ("fov", float),
+    "light-azimuth": ("light_azimuth", float),
     "steps": ("steps", int),
     "refine": ("refine", int),
     "spp": ("spp", int),
     "ao": ("ao", bool),
-    "shadows": ("shadows", bool),
+    "shadows": ("shadows", "shadows"),
     "search": ("search", str),
     "mesh": ("mesh", str),
 }
@@ -56,7 +58,12 @@ def parse_sweep(text: str) -> tuple[str, str, list]:
         raise UsageError(f"--sweep {text!r}: empty value in the list")
     values = []
     for v in raw:
-        if kind is bool:
+        if kind == "shadows":
+            mode = {"on": "ray", "ray": "ray", "horizon": "horizon", "off": False}.get(v.lower())
+            if mode is None:
+                raise UsageError(f"--sweep {text!r}: shadows={v!r}: use ray, horizon or off (on = ray)")
+            values.append(mode)
+        elif kind is bool:
             if v.lower() in _ON:
                 values.append(True)
             elif v.lower() in _OFF:
@@ -81,7 +88,9 @@ def parse_sweep(text: str) -> tuple[str, str, list]:
 
 
 def label_for(name: str, value) -> str:
-    if isinstance(value, bool):
+    if name == "shadows" and value is False:
+        value = "off"
+    elif isinstance(value, bool):
         value = "on" if value else "off"
     elif isinstance(value, float):
         value = f"{value:g}"

@@ -88,12 +88,14 @@ def _shadows_param(shadows):
 
 def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), tile=1.0, eye=None,
             target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
-            search="exact", steps=None, refine=None, spp=1, aov=None, stats=False, sweep=None) -> dict:
+            search="exact", steps=None, refine=None, spp=1, aov=None, stats=False, sweep=None,
+            light_azimuth=0.0) -> dict:
     """Render ``src`` (packed relief or meta-relief texture) on ``mesh`` to the image ``out``.
 
     ``layers``: extra layer specs ``PATH[:wn=W,wd=W,tile=T]`` combined per sample (Eq. 1 and 2);
     ``src`` is the base layer (wn = wd = 1, tile 1). ``aov``: an .exr path for the u, v, depth, hit
-    channels. ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns the files
+    channels. ``light_azimuth``: degrees the light turns about the up axis (``mrtool.preview.render.render``).
+    ``sweep``: ``NAME=V1,V2,...`` renders a labelled grid instead. Returns the files
     written and read (for incremental builds), the image size and the stage times (seconds).
     """
     t0, c0 = time.perf_counter(), time.process_time()
@@ -154,7 +156,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         stack, m, sweep=sweep_spec, meshes=cache, color=albedo, color_linear=albedo_linear,
         size=size, tile=tile, eye=eye, target=target, up=up, fov=fov, light=light,
         depth_scale=depth_scale, ao=ao, shadows=shadows, search=search, steps=steps,
-        refine=refine, spp=spp, aov=aov is not None,
+        refine=refine, spp=spp, aov=aov is not None, light_azimuth=light_azimuth,
     )
 
     t, c = time.perf_counter(), time.process_time()
@@ -167,6 +169,8 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
         "ao": bool(ao), "shadows": _shadows_param(shadows), "search": search, "steps": steps, "refine": refine,
         "spp": spp, "sweep": sweep,
     }
+    if light_azimuth:
+        params["light_azimuth"] = light_azimuth
     if fmt == "openexr":
         io.write_image(out, shading.srgb_to_linear(result.image), bits="half",
                        metadata={"kind": "color", "params": params}, colorspace=io.LINEAR)
