@@ -276,7 +276,9 @@ def combine(
                 # Summed as (-p, -q) = (x / z, y / z), the first two components of (-p, -q, 1).
                 p, q = slopes_from_normals(ly.normal)
                 chans += [(-p).astype(np.float32), (-q).astype(np.float32)]
-        stack = resample_tiled(np.stack(chans, axis=-1), shape, tile)
+        stack = np.stack(chans, axis=-1)
+        if not (tile == 1.0 and stack.shape[:2] == shape):   # (at the result's size, once: as it is)
+            stack = resample_tiled(stack, shape, tile)
         k = 0
         if u > 0:
             d = np.clip(stack[..., 0], 0.0, 1.0)
@@ -307,10 +309,12 @@ def combine(
             if normals == "weighted":
                 # Eq. 1 averages unit normals: a minified layer's mean normal is renormalised first.
                 x, y, z = (np.ascontiguousarray(stack[..., k + j]) for j in range(3))
+                del stack   # (the layer's resampled channels: C planes of the result's size)
                 n2 = x * x + y * y + z * z
                 scale = np.float32(v) / np.sqrt(np.maximum(n2, np.float32(1e-24)))
+                del n2
                 for acc, c in zip(nsum, (x, y, z), strict=True):
-                    acc += c * scale
+                    acc += np.multiply(c, scale, out=c)
             else:
                 for j, acc in enumerate(nsum):
                     acc += np.float32(v * tile) * stack[..., k + j]

@@ -135,6 +135,24 @@ def _integer_shift(n_out: int, n_in: int, tile: float, *, flip: bool):
     return r.astype(np.int64) % n_in
 
 
+def _gather(a, idx, axis: int):
+    """``np.take(a, idx, axis)`` for the index arrays of :func:`_integer_shift` (a few runs of
+    consecutive indices: the layer repeated and shifted), each run copied as one slice. Measured on
+    a 4096 x 4096 x 5 float32 stack at tile 1: 1.8-2.3 s of CPU for the fancy-indexed gathers of
+    both axes, 0.16 s this way (same values; the copy is always a new array)."""
+    import numpy as np
+
+    breaks = np.flatnonzero(np.diff(idx) != 1) + 1
+    starts = np.concatenate(([0], breaks))
+    ends = np.concatenate((breaks, [len(idx)]))
+    out = np.empty(a.shape[:axis] + (len(idx),) + a.shape[axis + 1:], a.dtype)
+    lead = (slice(None),) * axis
+    for s0, e0 in zip(starts.tolist(), ends.tolist(), strict=True):
+        first = int(idx[s0])
+        out[lead + (slice(s0, e0),)] = a[lead + (slice(first, first + e0 - s0),)]
+    return out
+
+
 def resample_tiled(img, out_shape: tuple[int, int], tile: float = 1.0):
     """Sample a toroidal layer, repeated ``tile`` times, at the texel centres of an output grid.
 
@@ -166,13 +184,13 @@ def resample_tiled(img, out_shape: tuple[int, int], tile: float = 1.0):
     # (H, W, C) output, whose rows then come straight out of one filter pass (or a row gather).
     cols = _integer_shift(big_w, w, tile, flip=False)
     if cols is not None:
-        tmp = arr[:, cols]
+        tmp = _gather(arr, cols, 1)
     else:
         t2 = np.ascontiguousarray(arr.transpose(1, 0, 2)).reshape(w, h * c)
         tmp = np.ascontiguousarray(_filter_rows(t2, big_w, tile, flip=False).reshape(big_w, h, c).transpose(1, 0, 2))
     rows = _integer_shift(big_h, h, tile, flip=True)
     if rows is not None:
-        out = tmp[rows]
+        out = _gather(tmp, rows, 0)
     else:
         out = _filter_rows(tmp.reshape(h, big_w * c), big_h, tile, flip=True).reshape(big_h, big_w, c)
     out = np.ascontiguousarray(out, dtype=np.float32)

@@ -139,3 +139,19 @@ def test_relief_from_image_follows_the_recorded_convention():
     img.metadata["normal_convention"] = "sideways"
     with pytest.raises(InputError, match="r.exr: unknown normal convention 'sideways'"):
         maps.relief_from_image(img)
+
+
+@pytest.mark.parametrize("block", [1, 5, 1 << 16])
+def test_normalize_is_the_same_in_any_block_size(monkeypatch, block):
+    monkeypatch.setattr(maps, "NORMALIZE_BLOCK", block)
+    rng = np.random.default_rng(11)
+    n = rng.normal(size=(13, 7, 3)).astype(np.float32)
+    n[2, 3] = 0.0   # a zero vector: flat
+    n[4, 4] = (1e-30, 0.0, 0.0)   # too short to have a direction: flat
+    length = np.linalg.norm(n.astype(np.float64), axis=-1, keepdims=True)
+    want = n.astype(np.float64) / np.maximum(length, 1e-12)
+    want[2, 3] = want[4, 4] = (0.0, 0.0, 1.0)
+    got = maps.normalize(n)
+    assert got.dtype == np.float32 and got.shape == n.shape
+    np.testing.assert_array_equal(got, want.astype(np.float32))
+    assert maps.normalize(np.zeros((0, 3), np.float32)).shape == (0, 3)

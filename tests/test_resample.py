@@ -188,3 +188,31 @@ def test_whole_period_footprint_matches_the_reference():
     img = np.random.default_rng(4).random((4, 4)).astype(np.float32)
     want = ref_resample(img.astype(np.float64), 4, 4, 9.0)
     np.testing.assert_allclose(resample_tiled(img, (4, 4), 9.0), want, atol=5e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 40), m=st.integers(1, 120), start=st.integers(0, 200), breaks=st.integers(0, 6),
+       seed=st.integers(0, 1000), axis=st.integers(0, 2))
+def test_the_run_gather_is_numpys_take(n, m, start, breaks, seed, axis):
+    # index arrays of runs of consecutive indices (what a whole-tile resample gathers), and any others
+    from mrtool.resample import _gather
+
+    rng = np.random.default_rng(seed)
+    shape = [3, 4, 2]
+    shape[axis] = n
+    a = rng.random(shape).astype(np.float32)
+    idx = (start + np.arange(m)) % n
+    for _ in range(breaks):   # jumps anywhere
+        k = int(rng.integers(0, m))
+        idx[k:] = (idx[k:] + int(rng.integers(1, n + 1))) % n
+    got = _gather(a, idx, axis)
+    np.testing.assert_array_equal(got, np.take(a, idx, axis=axis))
+    assert not np.shares_memory(got, a)
+
+
+def test_an_identity_resample_is_a_copy_not_the_input():
+    img = np.random.default_rng(3).random((6, 5, 2)).astype(np.float32)
+    out = resample_tiled(img, (6, 5), 1.0)
+    np.testing.assert_array_equal(out, img)
+    out[0, 0, 0] = -1.0
+    assert img[0, 0, 0] >= 0.0
