@@ -15,8 +15,8 @@ CASES = [
     (["synth", "wobble", "-o", "x.png"], "'wobble' is not one of", "mrtool synth --help"),
     (["preview", "r.png", "-o", "p.png", "--frobnicate"], "No such option '--frobnicate'",
      "mrtool preview --help"),
-    (["pack", "--depth", "d.png", "-o", "r.png", "--depth-scale", "0.1"],
-     "Missing option '--normal'", "mrtool pack --help"),
+    (["pack", "--normal", "n.png", "-o", "r.png", "--depth-scale", "0.1"],
+     "Missing option '--depth'", "mrtool pack --help"),
 ]
 
 
