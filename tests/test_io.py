@@ -344,3 +344,17 @@ def test_interrupted_write_keeps_previous_output(tmp_path, sig):
 
 def _temps(folder: Path) -> list[Path]:
     return [p for p in folder.iterdir() if "mrtool-tmp" in p.name]
+
+
+@pytest.mark.parametrize("block", [1, 5, 1 << 18])
+def test_quantising_in_blocks_gives_the_codes_of_the_formula(monkeypatch, block):
+    monkeypatch.setattr(io, "QUANTISE_BLOCK", block)
+    rng = np.random.default_rng(8)
+    a = (rng.random((6, 7, 3)) * 1.4 - 0.2).astype(np.float32)   # some below 0 and above 1: clipped
+    a[0, 0] = (0.5 / 255, 1.5 / 255, 0.5 / 65535)               # halves: round half to even
+    for bits, top, dtype in (("8", 255.0, np.uint8), ("16", 65535.0, np.uint16)):
+        want = np.rint(np.clip(a.astype(np.float64), 0.0, 1.0) * top).astype(dtype)
+        got = io._quantise(a, bits, "x.png")
+        assert got.dtype == dtype and got.shape == a.shape
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(io._quantise(a[:, ::-1], bits, "x.png"), want[:, ::-1])   # any strides

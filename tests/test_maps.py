@@ -143,7 +143,7 @@ def test_relief_from_image_follows_the_recorded_convention():
 
 @pytest.mark.parametrize("block", [1, 5, 1 << 16])
 def test_normalize_is_the_same_in_any_block_size(monkeypatch, block):
-    monkeypatch.setattr(maps, "NORMALIZE_BLOCK", block)
+    monkeypatch.setattr(maps, "VECTOR_BLOCK", block)
     rng = np.random.default_rng(11)
     n = rng.normal(size=(13, 7, 3)).astype(np.float32)
     n[2, 3] = 0.0   # a zero vector: flat
@@ -155,3 +155,21 @@ def test_normalize_is_the_same_in_any_block_size(monkeypatch, block):
     assert got.dtype == np.float32 and got.shape == n.shape
     np.testing.assert_array_equal(got, want.astype(np.float32))
     assert maps.normalize(np.zeros((0, 3), np.float32)).shape == (0, 3)
+
+
+@pytest.mark.parametrize("block", [1, 7, 1 << 16])
+def test_normals_from_slopes_is_the_same_in_any_block_size(monkeypatch, block):
+    monkeypatch.setattr(maps, "VECTOR_BLOCK", block)
+    rng = np.random.default_rng(12)
+    p = rng.normal(size=(9, 11)) * np.array([1e-3, 1.0, 1e3, 1e150])[rng.integers(0, 4, size=(9, 11))]
+    q = rng.normal(size=(9, 11))
+    got = maps.normals_from_slopes(p, q)
+    # the plain formula, in float64, on well-scaled slopes; huge ones lie along their own slope
+    n = np.stack([-p, -q, np.ones_like(p)], axis=-1)
+    small = np.abs(p) < 1e100
+    want = n[small] / np.linalg.norm(n[small], axis=-1, keepdims=True)
+    np.testing.assert_allclose(got[small], want, rtol=0, atol=2e-7)
+    np.testing.assert_allclose(got[~small], np.stack([-np.sign(p[~small]), np.zeros((~small).sum()),
+                                                      np.zeros((~small).sum())], axis=-1), atol=1e-7)
+    assert got.dtype == np.float32 and np.isfinite(got).all()
+    assert maps.normals_from_slopes(np.zeros((0, 4)), np.zeros((0, 4))).shape == (0, 4, 3)
