@@ -69,12 +69,21 @@ def _blob(a: np.ndarray, *, unit: bool) -> dict:
     return {"dtype": "f4", "b64": base64.b64encode(a.astype("<f4").tobytes()).decode("ascii")}
 
 
+def _fitting_size(w: int, h: int) -> tuple[int, int]:
+    """``w`` x ``h`` halved until both sides fit MAX_TEXTURE_SIDE (what an error suggests)."""
+    while max(w, h) > MAX_TEXTURE_SIDE:
+        w, h = max(1, w // 2), max(1, h // 2)
+    return w, h
+
+
 def _layer_data(layer, index: int) -> dict:
     ref = next(x for x in (layer.normal, layer.depth, layer.ao) if x is not None)
     h, w = ref.shape[:2]
     if max(h, w) > MAX_TEXTURE_SIDE:
+        sw, sh = _fitting_size(w, h)
         raise UsageError(f"{layer.name}: {w}x{h} is larger than the page takes ({MAX_TEXTURE_SIDE} a side); "
-                         "resample it (mrtool resample) first")
+                         f"resample it first, e.g. mrtool combine {os.path.basename(str(layer.name))} -o smaller.png "
+                         f"--size {sw}x{sh}")
     for what, a in (("normal", layer.normal), ("depth", layer.depth), ("AO", layer.ao)):
         if a is not None and a.shape[:2] != (h, w):
             raise UsageError(f"{layer.name}: its {what} map is {a.shape[1]}x{a.shape[0]}, the layer {w}x{h}")
@@ -111,7 +120,9 @@ def _color_data(color, color_linear) -> dict:
         c = c[..., :3]
     h, w, nc = c.shape
     if max(h, w) > MAX_TEXTURE_SIDE:
-        raise UsageError(f"--color: {w}x{h} is larger than the page takes ({MAX_TEXTURE_SIDE} a side)")
+        sw, sh = _fitting_size(w, h)
+        raise UsageError(f"--color: {w}x{h} is larger than the page takes ({MAX_TEXTURE_SIDE} a side); "
+                         f"save it smaller first (halved until it fits: {sw}x{sh})")
     return {"width": int(w), "height": int(h), "channels": int(nc), "linear": bool(color_linear),
             "pixels": _blob(c, unit=not color_linear)}
 

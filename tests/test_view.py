@@ -111,3 +111,22 @@ def test_a_missing_browser_fails_the_browser_tests_not_skips(monkeypatch):
     monkeypatch.setattr(B.shutil, "which", lambda name: None)
     with pytest.raises(pytest.fail.Exception, match="apt-get install chromium"):
         B.browser()
+
+
+def test_a_texture_too_large_for_the_page_is_refused_with_a_size_that_fits():
+    from mrtool import view
+    from mrtool.errors import UsageError
+    from mrtool.layers import Layer
+
+    side = view.MAX_TEXTURE_SIDE
+    assert view._fitting_size(side, 10) == (side, 10)
+    assert view._fitting_size(side + 64, side // 2) == ((side + 64) // 2, side // 4)
+    assert view._fitting_size(4 * side + 1, 3) == ((4 * side + 1) // 4, 1)   # halved twice: 8192, 4096
+    wide = Layer(normal=None, ao=None, depth=np.zeros((6, side + 2), np.float32), depth_scale=0.05, wn=1.0,
+                 wd=1.0, tile=1.0, name="dir/wide.png")
+    with pytest.raises(UsageError) as err:
+        view._layer_data(wide, 0)
+    assert f"{side + 2}x6 is larger than the page takes" in str(err.value)
+    assert f"mrtool combine wide.png -o smaller.png --size {(side + 2) // 2}x3" in str(err.value)
+    with pytest.raises(UsageError, match=r"--color: .* save it smaller first \(halved until it fits"):
+        view._color_data(np.zeros((2, side + 1, 3), np.float32), False)
