@@ -176,6 +176,8 @@ demo-preview: $(VENV)/.installed demo-combine | $(OUT)
 	  --sweep ao=on,off
 	$(MRTOOL) preview $(PV_TEX)/bricks_relief.png -o $(PV)/sweep_search.png --size 320x320 --mesh cube \
 	  --sweep search=exact,linear --steps 8 --refine 2
+	$(MRTOOL) preview $(PV_TEX)/castell_relief.png -o $(PV)/sweep_light.png --size 256x256 \
+	  --sweep light-azimuth=0,90,180,270
 
 # --- view (issue 16) ---
 # The paper's runtime in a browser: self-contained WebGL2 pages (open them from disk, no server)
