@@ -82,6 +82,14 @@ def test_usage_errors_exit_2(mrtool, tmp_path):
     assert_clean_error(mrtool("synth", "nosuch", "-o", tmp_path / "x.png"), 2, "nosuch")
     assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--bits", "half"), 2, "--bits half", "PNG")
     assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.bmp"), 2, ".bmp")
+    # synth's maps are square: one number, or NxN; a non-square size says so
+    assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--size", "64x32"), 2,
+                       "--size 64x32", "square", "--size 64")
+    assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--size", "0"), 2, "--size", "1 to 16384")
+    assert not (tmp_path / "x.png").exists()
+    square = tmp_path.parent / f"{tmp_path.name}_sq.png"   # (the folder itself must stay empty)
+    assert mrtool("synth", "flat", "-o", square, "--size", "8x8").returncode == 0
+    assert io.read_image(square).pixels.shape[:2] == (8, 8)
     assert_clean_error(mrtool("--threads", "0", "info", "x"), 2, "--threads")
     assert_clean_error(mrtool("info", "x", env={"MRTOOL_THREADS": "many"}), 2, "MRTOOL_THREADS")
     assert_clean_error(mrtool("bench", "nosuch"), 2, "nosuch")

@@ -117,13 +117,20 @@ def _json_safe(value):
 @cli.command()
 @click.argument("kind", type=click.Choice(SYNTH_KINDS))
 @output_option
-@click.option("--size", type=click.IntRange(1, MAX_IMAGE_SIDE), default=256, show_default=True, help="Width and height in texels.")
+@click.option("--size", default="256", show_default=True, metavar="N",
+              help=f"Width and height in texels, 1 to {MAX_IMAGE_SIDE} (the maps are square; NxN is taken too).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
 @bits_option
 def synth(kind, output, size, seed, bits):
     """Write a tileable synthetic depth map with exactly known depth."""
+    from ..errors import UsageError, parse_size
     from ..tasks import synth as task
 
+    w, h = parse_size(size, "--size")
+    if w != h:
+        raise UsageError(f"--size {size}: synth makes square maps (its patterns tile the unit square); "
+                         f"give one number, e.g. --size {max(w, h)}")
+    size = w
     r = task.synth(kind, output, size=size, seed=seed, bits=bits)
     say(f"wrote {output} ({kind}, {size}x{size}, {bits_word(r['bits'])} depth)")
 
