@@ -19,6 +19,13 @@ if TYPE_CHECKING:
 #: typical jump between neighbouring interior rows/columns. Real tileable photos measure 0.8-1.3;
 #: a photo that does not tile typically 3 or more.
 SEAM_TILES_BELOW = 1.5
+#: A map clearly does not tile when its seam score is above this (:func:`clear_seam`): derive and
+#: bake-ao warn then, as their filters and horizon searches wrap around the borders. 4.3 % of the
+#: corpus's 1274 train and validation game photos score above it and 5.6 % of their height maps
+#: (512 texels), nearly all unique textures that are not meant to tile (doors, containers, flags,
+#: pipes; docs/derive.md); a phone photo of a wall scores 10 or more. Between SEAM_TILES_BELOW and
+#: this lie many tiling textures whose borders are merely a little sharper than their inside.
+SEAM_WARNING_SCORE = 4.0
 #: Values per block when the seam score's mean jumps are summed (float64 scratch of 8 MiB at most).
 SEAM_BLOCK_VALUES = 1 << 20
 
@@ -123,6 +130,16 @@ def seam_score(pixels: np.ndarray) -> dict:
     import numpy as np
 
     return seam_score_of(ArrayStats(_Pixels(np.asarray(pixels))))
+
+
+def clear_seam(pixels) -> float | None:
+    """The seam score of ``pixels`` ((H, W) or (H, W, C)) when the map clearly does not tile (above
+    SEAM_WARNING_SCORE), else None."""
+    import numpy as np
+
+    p = np.asarray(pixels)
+    score = seam_score(p[:, :, None] if p.ndim == 2 else p)["score"]
+    return score if score > SEAM_WARNING_SCORE else None
 
 
 class _Pixels:

@@ -31,6 +31,21 @@ def test_bake_writes_ao_with_metadata(depth_png, tmp_path):
     assert "wrote" in r.stderr and "32 directions" in r.stderr
 
 
+def test_a_depth_map_that_does_not_tile_is_baked_with_a_warning(depth_png, tmp_path):
+    from mrtool import inspect
+
+    # a slope: its top and bottom rows do not meet, so the toroidal horizons see a cliff there
+    ramp = np.repeat(np.linspace(0.0, 1.0, 40, dtype=np.float32)[:, None], 48, axis=1)
+    io.write_image(tmp_path / "ramp.png", ramp, bits="16", metadata={"kind": "depth"})
+    assert inspect.clear_seam(ramp) is not None and inspect.clear_seam(synth.synth("bricks", 48)) is None
+    r = run_mrtool("bake-ao", tmp_path / "ramp.png", "-o", tmp_path / "ramp_ao.png", "--depth-scale", "0.1")
+    assert r.returncode == 0, r.stderr
+    assert f"mrtool: warning: {tmp_path / 'ramp.png'} does not tile (seam score" in r.stderr
+    assert "horizon search wraps around the borders" in r.stderr and (tmp_path / "ramp_ao.png").exists()
+    r = run_mrtool("bake-ao", depth_png, "-o", tmp_path / "ok.png", "--depth-scale", "0.1")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+
+
 def test_side_by_side_picture(depth_png, tmp_path):
     out, sheet = tmp_path / "ao.png", tmp_path / "sheet.png"
     r = run_mrtool("bake-ao", depth_png, "-o", out, "--depth-scale", "0.1", "--side-by-side", sheet)

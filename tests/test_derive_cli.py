@@ -138,7 +138,7 @@ def test_a_sideways_phone_photo_is_derived_as_stored_and_the_user_is_told(mrtool
 
 def test_derive_warns_of_a_photo_that_does_not_tile_unless_told_no_wrap(mrtool, tmp_path):
     from mrtool import inspect
-    from mrtool.tasks.derive import SEAM_WARNING_SCORE
+    from mrtool.inspect import SEAM_WARNING_SCORE
 
     # a lit wall: left dark, right light, plus grain: the left and right borders do not meet
     rng = np.random.default_rng(4)

@@ -116,4 +116,8 @@ def test_a_derived_photo_that_does_not_tile_is_reported_in_recipe_words(mrtool, 
     assert "--no-wrap" not in text
     (tmp_path / "scene.toml").write_text(recipe + "derive = { wrap = false }\n")
     r = mrtool("build", tmp_path / "scene.toml", "-v")
-    assert r.returncode == 0 and "does not tile" not in r.stdout + r.stderr, r.stdout + r.stderr
+    text = r.stdout + r.stderr
+    assert r.returncode == 0 and "derive wraps its filters" not in text, text
+    # the derived depth does not tile either, and the AO's horizons wrap: that step says so, naming
+    # the product it read rather than a file in the cache
+    assert "wall.ao: warning: wall.derive (depth.exr) does not tile" in text and ".mrtool-cache" not in text, text

@@ -18,6 +18,7 @@ from .options import (
     output_option,
     say,
     scheduler_option,
+    warn,
 )
 
 
@@ -85,6 +86,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
                          side_by_side=sbs, bake=bake, bent_normal=bent,
                          horizons=hor, green=green, curvature=curv, curvature_radius=curvature_radius,
                          horizon_azimuths=horizon_azimuths, bake_outputs=bake_outputs)
+        warn(r["warnings"])
         w, h = r["size"]
         say(f"wrote {out} (AO {w}x{h}, depth scale {r['depth_scale']:g}, {r['directions']} directions, "
             f"{'filtered' if r['filtered'] else 'unfiltered'}, {bits_word(r['bits'])}; min {r['min']:.3f}, "

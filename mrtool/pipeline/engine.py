@@ -257,6 +257,13 @@ class _Builder:
         return Job(key=p.key, name=p.name, kind=p.kind, params=p.params, inputs=inputs,
                    outputs=p.outputs, cache_root=self.cache.root, force=self.force)
 
+    def named_inputs(self, p: Product, text: str) -> str:
+        """A step's message with the cache files it read named by the products that made them
+        ("wall.derive (depth.exr)"): a recipe user never sees the cache's paths."""
+        for dep, out in p.deps.values():
+            text = text.replace(os.fspath(self.cache.file(dep.key, out)), f"{dep.name} ({out})")
+        return text
+
     def materialise(self, p: Product, report: BuildReport) -> None:
         for out, path, _why in self.restore.pop(p, []):
             src = self.cache.file(p.key, out)
@@ -305,7 +312,7 @@ class _Builder:
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
                     self.progress.finished(p.name, res.seconds,
-                                           warnings=[recipe_words(w) for w in
+                                           warnings=[recipe_words(self.named_inputs(p, w)) for w in
                                                      (res.info or {}).get("warnings") or ()],
                                            why=self.to_build.get(p, ()))
                     if p in self.restore:

@@ -7,6 +7,7 @@ import types
 
 from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
+from ..inspect import clear_seam
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
@@ -94,6 +95,12 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
                       **extra_output_options(bent_normal, horizons, curvature)}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
+    warnings = []
+    seam = clear_seam(depth)
+    if seam is not None:
+        warnings.append(f"{src} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): the horizon "
+                        "search wraps around the borders (the paper's AO is toroidal), so texels near them are "
+                        "shaded by the relief beyond the opposite border")
     requested_bits = bits if extra_bits is None else None
     like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)
@@ -149,7 +156,7 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
         extra["curvature_range"] = (float(curv.min()), float(curv.max()))
     return {**extra, "written": written, "bits": bits, "size": size,
             "depth_scale": depth_scale, "directions": directions, "filtered": bool(filtered),
-            "min": float(occlusion.min()), "mean": float(occlusion.mean())}
+            "min": float(occlusion.min()), "mean": float(occlusion.mean()), "warnings": warnings}
 
 
 def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=None):

@@ -8,14 +8,6 @@ from __future__ import annotations
 
 import os
 
-#: derive warns that a photo does not tile when its seam score (``mrtool.inspect.seam_score``: the
-#: mean jump across the wrap-around border over the jump between the rows beside it) is above this,
-#: unless --no-wrap is given. 4.3 % of the corpus's 1274 train and validation game photos score
-#: above it, nearly all unique textures that are not meant to tile (doors, containers, flags, pipes;
-#: docs/derive.md); a phone photo of a wall scores 10 or more. Between 1.5 (info's "tiles: no") and
-#: 4 lie many tiling textures whose borders are merely a little sharper than their inside.
-SEAM_WARNING_SCORE = 4.0
-
 #: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
 _LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
 
@@ -120,10 +112,10 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     if wrap:
-        from ..inspect import seam_score
+        from ..inspect import clear_seam
 
-        seam = seam_score(image.pixels[..., :3])["score"]
-        if seam > SEAM_WARNING_SCORE:
+        seam = clear_seam(image.pixels[..., :3])
+        if seam is not None:
             warnings.append(
                 f"{image.path} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): derive "
                 "wraps its filters around the borders, so its maps get a ridge or groove along them; "
