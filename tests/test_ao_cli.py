@@ -44,6 +44,11 @@ def test_a_depth_map_that_does_not_tile_is_baked_with_a_warning(depth_png, tmp_p
     assert "horizon search wraps around the borders" in r.stderr and (tmp_path / "ramp_ao.png").exists()
     r = run_mrtool("bake-ao", depth_png, "-o", tmp_path / "ok.png", "--depth-scale", "0.1")
     assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    # pack bakes the same way with --bake-ao, and warns the same; without a bake it has no reason to
+    r = run_mrtool("pack", "--depth", tmp_path / "ramp.png", "--bake-ao", "--depth-scale", "0.1", "-o", tmp_path / "p.png")
+    assert r.returncode == 0 and "ramp.png does not tile" in r.stderr, r.stderr
+    r = run_mrtool("pack", "--depth", tmp_path / "ramp.png", "--depth-scale", "0.1", "-o", tmp_path / "q.png")
+    assert r.returncode == 0 and "does not tile" not in r.stderr, r.stderr
 
 
 def test_side_by_side_picture(depth_png, tmp_path):

@@ -49,6 +49,17 @@ def horizon_channel(azimuth_deg):
     return f"az{round(azimuth_deg) % 360:03d}"
 
 
+def seam_warnings(src, depth) -> list[str]:
+    """The warning of a bake from a depth map that clearly does not tile (mrtool.inspect.clear_seam),
+    as a list: empty, or its one line."""
+    seam = clear_seam(depth)
+    if seam is None:
+        return []
+    return [f"{src} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): the horizon search "
+            "wraps around the borders (the paper's AO is toroidal), so texels near them are shaded by the "
+            "relief beyond the opposite border"]
+
+
 def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
             curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None,
@@ -95,12 +106,7 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
                       **extra_output_options(bent_normal, horizons, curvature)}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
-    warnings = []
-    seam = clear_seam(depth)
-    if seam is not None:
-        warnings.append(f"{src} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): the horizon "
-                        "search wraps around the borders (the paper's AO is toroidal), so texels near them are "
-                        "shaded by the relief beyond the opposite border")
+    warnings = seam_warnings(src, depth)
     requested_bits = bits if extra_bits is None else None
     like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)

@@ -119,6 +119,10 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if lo < 0 or hi > 1:
         raise InputError(f"{depth}: depth must lie in [0, 1], found [{lo:.4g}, {hi:.4g}]")
     warnings = []
+    if bake_ao or sweep:   # the AO or the extras come from toroidal horizons of this depth
+        from .ao import seam_warnings
+
+        warnings += seam_warnings(depth, d)
     result = None
     params = {
         "normal": ({"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green}
