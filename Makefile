@@ -120,6 +120,8 @@ demo-combine: $(VENV)/.installed | $(OUT)
 
 # Issue 3: AO of every fixture that carries relief (height maps; the rock's A channel; the two grey
 # photos read as height maps) and of three synthetic maps, each with a depth | AO picture; then Eq. 6.
+# brick.png is a photo that does not tile: bake-ao says so (its AO wraps around the borders), as it
+# would for any such map.
 ADEMO := $(OUT)/ao
 demo-ao: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(ADEMO)
