@@ -14,6 +14,7 @@ from .options import (
     bits_word,
     depth_scale_option,
     extra_output_options,
+    given,
     green_option,
     output_option,
     say,
@@ -64,8 +65,7 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
     from ..farm.scheduler import resolve
     from ..tasks import ao as task
 
-    if bent_normal is None and click.get_current_context().get_parameter_source("green") \
-            == click.core.ParameterSource.COMMANDLINE:
+    if bent_normal is None and given("green"):
         raise UsageError(f"--green {green} is the bent normal's convention: give --bent-normal FILE too")
 
     jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side, "--bent-normal": bent_normal,

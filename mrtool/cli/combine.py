@@ -15,6 +15,7 @@ from .options import (
     bits_word,
     depth_scale_option,
     extra_output_options,
+    given,
     output_option,
     say,
     warn,
@@ -61,12 +62,10 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
     from ..errors import UsageError
     from ..tasks import combine as task
 
-    if bent_normal is None and click.get_current_context().get_parameter_source("bent_normal_green") \
-            == click.core.ParameterSource.COMMANDLINE:
+    if bent_normal is None and given("bent_normal_green"):
         raise UsageError(f"--bent-normal-green {bent_normal_green} applies to the bent normal: give --bent-normal "
                          "FILE too (--green is the input normal map's convention)")
-    if not normals and click.get_current_context().get_parameter_source("green") \
-            == click.core.ParameterSource.COMMANDLINE:
+    if not normals and given("green"):
         raise UsageError(f"--green {green} is the convention of the --normal input: give --normal FILE too "
                          "(without it the normals come from the depth, and the packed texture is always OpenGL)")
     if (normals and len(normals) != len(depths)) or (aos and len(aos) != len(depths)):

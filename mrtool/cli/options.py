@@ -67,6 +67,12 @@ def scheduler_option(f):
     )(f)
 
 
+def given(name: str) -> bool:
+    """Whether the running command's option ``name`` (its parameter name) was typed on the command
+    line, not left at its default: an option that only makes sense beside another is refused alone."""
+    return click.get_current_context().get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+
+
 def say(message: str) -> None:
     if _progress_lines:   # a message starts on a clean line; the progress line comes back at the next report
         _progress_lines[-1].close()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import types
 
 from mrtool.errors import InputError, UsageError
 
@@ -247,9 +248,7 @@ def _read_layer(spec):
                   wd=spec.wd, tile=spec.tile, name=spec.path)
     # what the result records of the file, without its pixels (the layer holds copies of them:
     # keeping the RGBA too cost 4 floats per texel per layer through the whole combination)
-    header = io.Image(pixels=img.pixels[:1, :1].copy(), channels=img.channels, pixel_type=img.pixel_type,
-                      colorspace=img.colorspace, metadata=img.metadata, path=img.path)
-    return header, (img.width, img.height), layer
+    return types.SimpleNamespace(path=img.path, bits=img.bits, size=[img.width, img.height]), layer
 
 
 def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_seams=False,
@@ -278,13 +277,13 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     io.check_outputs({"-o": out, "--contact-sheet": sheet},
                      {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
     read = [_read_layer(sp) for sp in used]
-    result = lib.combine([ly for _, _, ly in read], shape, ao=ao, normals=normals,
+    result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
     rgba = maps.pack_relief(result.normal, result.ao, result.depth)
     layer_meta = [
         {"file": os.path.basename(sp.path), "hash": content_hash(img), "wn": sp.wn, "wd": sp.wd,
-         "tile": sp.tile, "depth_scale": ly.depth_scale, "size": list(size)}
-        for sp, (img, size, ly) in zip(used, read, strict=True)
+         "tile": sp.tile, "depth_scale": ly.depth_scale, "size": img.size}
+        for sp, (img, ly) in zip(used, read, strict=True)
     ]
     skipped = [os.path.basename(sp.path) for sp in specs if not (sp.wn > 0 or sp.wd > 0)]
     params = {"command": "combine", "layers": layer_meta, "skipped": skipped, "ao": ao,
