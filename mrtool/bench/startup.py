@@ -150,7 +150,6 @@ def _inputs(mr: list[str], folder: str, env: dict) -> None:
     """The tiny inputs, made with mrtool itself (the runs also fill the kernel cache)."""
     steps = [
         ["synth", "noise", "-o", "d64.png", "--size", "64"],
-        ["synth", "noise", "-o", "photo512.png", "--size", "512", "--bits", "8"],
         ["synth", "bricks", "-o", "d256a.png", "--size", "256"],
         ["synth", "weave", "-o", "d256b.png", "--size", "256"],
         ["normals", "d256a.png", "-o", "n256a.png", "--depth-scale", "0.05"],
@@ -160,6 +159,18 @@ def _inputs(mr: list[str], folder: str, env: dict) -> None:
     ]
     for args in steps:
         timed_command(mr + args, folder, env)
+    _photo(os.path.join(folder, "photo512.png"))
+
+
+def _photo(path: str) -> None:
+    """A 512x512 8-bit colour photo stand-in (noise in each of R, G, B) that records no mrtool:kind:
+    derive refuses a file that records another kind, as a synth map does."""
+    import numpy as np
+
+    from mrtool import io, synth
+
+    rgb = np.stack([synth.synth("noise", 512, seed=seed) for seed in (0, 1, 2)], axis=-1)
+    io.write_image(path, rgb, bits="8")
 
 
 def _variant_setup(name, mr, tmp, extra_env):
