@@ -72,7 +72,8 @@ demo-synth: $(VENV)/.installed | $(OUT)
 # derive (issue 6): photo -> depth + normal (+ a photo | depth | normal sheet to look at) for each
 # fixture photo, with the preset (or key light) that suits it; normals -> integrate round trip;
 # the green convention of an artist's normal map measured against its height map. brick.png has light
-# mortar, so bright is deep there (--invert).
+# mortar, so bright is deep there (--invert). The two skimage photos do not tile: derived once with
+# --no-wrap (maps that do not tile either), and brick.png once more after make-tileable (maps that do).
 DERIVE_OUT := $(OUT)/derive
 demo-derive: $(VENV)/.installed | $(OUT)
 	@mkdir -p $(DERIVE_OUT)
@@ -89,6 +90,11 @@ demo-derive: $(VENV)/.installed | $(OUT)
 	  --depth $(DERIVE_OUT)/brick_depth.png --normal $(DERIVE_OUT)/brick_normal.png --sheet $(DERIVE_OUT)/brick_sheet.png
 	$(MRTOOL) derive fixtures/skimage/gravel.png --no-wrap --bits 16 \
 	  --depth $(DERIVE_OUT)/gravel_depth.png --normal $(DERIVE_OUT)/gravel_normal.png --sheet $(DERIVE_OUT)/gravel_sheet.png
+	$(MRTOOL) make-tileable fixtures/skimage/brick.png fixtures/skimage/gravel.png --kind color \
+	  -o '$(DERIVE_OUT)/{stem}_tiled.png'
+	$(MRTOOL) derive $(DERIVE_OUT)/brick_tiled.png --preset bricks --invert --bits 16 \
+	  --depth $(DERIVE_OUT)/brick_tiled_depth.png --normal $(DERIVE_OUT)/brick_tiled_normal.png \
+	  --sheet $(DERIVE_OUT)/brick_tiled_sheet.png
 	$(MRTOOL) synth weave -o $(DERIVE_OUT)/weave_depth.png --size 256 --bits 16
 	$(MRTOOL) normals $(DERIVE_OUT)/weave_depth.png -o $(DERIVE_OUT)/weave_normal.png --depth-scale 0.05
 	$(MRTOOL) integrate $(DERIVE_OUT)/weave_normal.png -o $(DERIVE_OUT)/weave_integrated.tif --bits float

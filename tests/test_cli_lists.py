@@ -15,6 +15,7 @@ from mrtool.cli import app
 from mrtool.cli import options as O
 from mrtool.pipeline import recipe
 from mrtool.preview import meshes
+from mrtool.tasks import derive as derive_task
 
 
 def _choices(command: str, param: str) -> tuple:
@@ -50,7 +51,9 @@ def test_every_command_offers_the_owners_choices():
     assert _choices("bake-ao", "horizon_azimuths") == ao.HORIZON_MODES
     (directions,) = [p for p in app.cli.commands["bake-ao"].params if p.name == "directions"]
     assert directions.default == ao.DEFAULT_DIRECTIONS
+    assert _choices("make-tileable", "kind") == derive_task.TILEABLE_KINDS
     for command in ("pack", "unpack", "normals", "integrate", "derive"):
         assert _choices(command, "green") == maps.CONVENTIONS, command
-    for command in ("synth", "bake-ao", "pack", "combine", "unpack", "derive", "normals", "integrate"):
+    for command in ("synth", "bake-ao", "pack", "combine", "unpack", "derive", "normals", "integrate",
+                    "make-tileable"):
         assert _choices(command, "bits") == io.BITS, command

@@ -1,4 +1,4 @@
-"""Commands that read, make and convert single maps: info, synth, derive, normals, integrate."""
+"""Commands that read, make and convert single maps: info, synth, derive, normals, integrate, make-tileable."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from ..derive import (  # mrtool.derive imports nothing heavy at module level
     PRESETS,
 )
 from ..errors import MAX_IMAGE_SIDE
+from ..tasks.derive import TILEABLE_KINDS  # the task module imports nothing heavy at module level
 from .app import cli
 from .options import (
     AO_DIRECTIONS,
@@ -259,3 +260,26 @@ def integrate(normal_maps, output, out_dir, green, bits):
         for warning in r["warnings"]:
             say(f"mrtool: warning: {warning}")
         say(f"wrote {out} (depth scale {r['depth_scale']:.6g}, {bits_word(r['bits'])})")
+
+
+@cli.command("make-tileable")
+@click.argument("images", nargs=-1, required=True, metavar="IMAGE...")
+@batch_output_options("{stem}_tiled.png")
+@click.option("--kind", type=click.Choice(TILEABLE_KINDS), default=None,
+              help="What a grey IMAGE that records no mrtool:kind holds (a photo, a depth or a height map); "
+                   "colour photos and mrtool's own maps are recognised.")
+@bits_option
+def make_tileable(images, output, out_dir, kind, bits):
+    """A photo, depth or height map that does not tile, made to tile: the jump across its
+    wrap-around borders (and any lighting gradient across it) is taken away by a smooth correction,
+    and every difference between neighbouring texels inside is kept (Moisan's periodic-plus-smooth
+    decomposition). Derive or bake from the result, and use it as the colour texture too.
+    Several IMAGE files: -o PATTERN or --out-dir DIR."""
+    from ..tasks import derive as task
+
+    for image, outs in batch_plan(images, {"-o": output}, out_dir, main="-o", example="{stem}_tiled.png"):
+        out = outs["-o"]
+        r = task.make_tileable(image, out, kind=kind, bits=bits)
+        clipped = f", {r['clipped']:.2%} of values clipped" if r["clipped"] else ""
+        say(f"wrote {out} ({r['kind']}, seam score {_fmt(r['seam_before'])} -> {_fmt(r['seam_after'])}{clipped}, "
+            f"{bits_word(r['bits'])})")

@@ -57,7 +57,7 @@ def seam_warnings(src, depth) -> list[str]:
         return []
     return [f"{src} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): the horizon search "
             "wraps around the borders (the paper's AO is toroidal), so texels near them are shaded by the "
-            "relief beyond the opposite border"]
+            "relief beyond the opposite border; `mrtool make-tileable` makes it tile"]
 
 
 def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True, height=False, channel=None,

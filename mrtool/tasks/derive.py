@@ -1,4 +1,5 @@
-"""``mrtool derive``, ``mrtool normals``, ``mrtool integrate``: file-level jobs (issue 6).
+"""``mrtool derive``, ``mrtool normals``, ``mrtool integrate``, ``mrtool make-tileable``: file-level jobs
+(issue 6).
 
 Each reads with mrtool.io, calls one library function (mrtool.derive / mrtool.integrate /
 mrtool.maps) and writes with mrtool.io. The pipeline calls the same functions.
@@ -119,6 +120,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
             warnings.append(
                 f"{image.path} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): derive "
                 "wraps its filters around the borders, so its maps get a ridge or groove along them; "
+                "`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too), "
                 "--no-wrap mirrors at the borders instead, for a photo not meant to tile")
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
                      detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight,
@@ -208,6 +210,74 @@ def integrate(src, out, *, green="opengl", bits=None) -> dict:
                    metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale,
                              "params": {"integrate": {"green": green}}})
     return {"written": [os.fspath(out)], "depth_scale": depth_scale, "bits": out_bits, "warnings": warnings}
+
+
+#: The kinds whose channels ``make-tileable`` may change one by one: values that stand on their own
+#: (a photo's colour, a depth or height). Normals, AO, bent normals, horizons and curvature are
+#: computed from a depth map: made to tile channel by channel they would no longer be what that
+#: depth gives (normals would not even stay unit vectors), so they are made again from a depth map
+#: that was made to tile.
+TILEABLE_KINDS = ("color", "depth", "height")
+
+
+def make_tileable(src, out, *, kind=None, bits=None) -> dict:
+    """``mrtool make-tileable``: the periodic component of ``src`` (mrtool.maps.periodic_component),
+    clipped to [0, 1] (or to the input's own range where that is wider: an HDR photo).
+
+    ``kind``: what the file holds ("color", "depth" or "height") where it records no mrtool:kind; a
+    colour photo is recognised, a grey image must be told. Returns the seam scores before and after
+    (mrtool.inspect.seam_score) and the share of values clipped."""
+    import numpy as np
+
+    from .. import io, maps
+    from ..errors import InputError, UsageError
+    from ..inspect import seam_score
+
+    if kind is not None and kind not in TILEABLE_KINDS:
+        raise UsageError(f"--kind {kind!r}: use one of {', '.join(TILEABLE_KINDS)}")
+    io.check_outputs({"-o": out}, {"IMAGE": src})
+    image = io.read_image(src)
+    recorded = image.metadata.get("kind")
+    if recorded is not None and recorded not in TILEABLE_KINDS:
+        raise InputError(
+            f"{image.path}: records mrtool:kind = {recorded} ({maps.KIND_WORDS.get(recorded, recorded)}), which is "
+            "computed from a depth map: make that depth map tile (mrtool make-tileable DEPTH) and compute "
+            "this again from it")
+    if recorded is not None and kind is not None and kind != recorded:
+        raise UsageError(f"--kind {kind}: {image.path} records mrtool:kind = {recorded}")
+    io.check_finite(image.pixels, image.path)
+    out_bits = io.resolve_bits(bits, image, out)
+    kind = recorded or kind
+    if kind is None:
+        guess = _guess_kind(image)
+        if guess in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
+            raise InputError(
+                f"{image.path}: looks like {maps.KIND_WORDS[guess]}, whose channels cannot be made to tile one by "
+                "one (normals would no longer be unit vectors): integrate it (mrtool integrate), make that depth "
+                "tile and take its normals (mrtool normals); --kind color if it is a photo after all")
+        if guess != maps.KIND_COLOR:
+            raise UsageError(f"{image.path}: a grey image that records no mrtool:kind: say what it holds with "
+                             "--kind color (a photo), depth or height")
+        kind = maps.KIND_COLOR
+    pixels = image.pixels
+    before = seam_score(pixels)["score"]
+    tiled = maps.periodic_component(pixels)
+    lo, hi = min(0.0, float(pixels.min())), max(1.0, float(pixels.max()))
+    outside = (tiled < lo) | (tiled > hi)
+    clipped = float(outside.mean())
+    np.clip(tiled, lo, hi, out=tiled)
+    after = seam_score(tiled)["score"]
+    recorded_params = image.metadata.get("params")
+    params = dict(recorded_params) if isinstance(recorded_params, dict) else {}
+    params["make_tileable"] = {"method": "periodic-plus-smooth"}
+    metadata = {"kind": kind, "params": params}
+    for key in ("depth_scale", "normal_convention"):
+        if key in image.metadata:
+            metadata[key] = image.metadata[key]
+    io.write_image(out, tiled, bits=out_bits, channels=image.channels, metadata=metadata,
+                   colorspace=image.colorspace or None)
+    return {"written": [os.fspath(out)], "kind": kind, "seam_before": before, "seam_after": after,
+            "clipped": clipped, "bits": out_bits}
 
 
 def against(normal_path, depth_path) -> dict:

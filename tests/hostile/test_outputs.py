@@ -36,6 +36,7 @@ COMMANDS = {
     "bake-ao": (["bake-ao", "{in}", "-o", "{out}", "--depth-scale", "0.1"], "depth.png"),
     "normals": (["normals", "{in}", "-o", "{out}", "--depth-scale", "0.1"], "depth.png"),
     "integrate": (["integrate", "{in}", "-o", "{out}"], "normal.png"),
+    "make-tileable": (["make-tileable", "{in}", "-o", "{out}", "--kind", "depth"], "depth.png"),
     "rescale-ao": (["rescale-ao", "{in}", "-o", "{out}", "--scale", "2"], "depth.png"),
     "derive": (["derive", "{in}", "--depth", "{out}"], "depth.png"),
     "pack": (["pack", "--normal", "normal.png", "--depth", "{in}", "--depth-scale", "0.1",
