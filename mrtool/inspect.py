@@ -124,7 +124,9 @@ def seam_score(pixels: np.ndarray) -> dict:
     pattern whose border happens to fall on a steep part (a sine through zero) from looking seamed.
     The denominator is at least half the image's average interior jump, so a border through a flat
     band (mortar) does not divide by nearly nothing. Returns ``{"horizontal": r_s, "vertical": r_t,
-    "score": max, "tiles": bool}``; ratios near 1 mean the border is no different from the inside.
+    "score": max, "tiles": bool (score < SEAM_TILES_BELOW), "clearly_not": bool (score >
+    SEAM_WARNING_SCORE)}``; ratios near 1 mean the border is no different from the inside; info
+    says "yes", "roughly" (neither) or "no".
     A constant image scores 1; non-finite values are ignored; an axis under 3 texels scores 1.
     """
     import numpy as np
@@ -138,8 +140,8 @@ def clear_seam(pixels) -> float | None:
     import numpy as np
 
     p = np.asarray(pixels)
-    score = seam_score(p[:, :, None] if p.ndim == 2 else p)["score"]
-    return score if score > SEAM_WARNING_SCORE else None
+    seam = seam_score(p[:, :, None] if p.ndim == 2 else p)
+    return seam["score"] if seam["clearly_not"] else None
 
 
 class _Pixels:
@@ -166,7 +168,8 @@ def seam_score_of(stats) -> dict:
     horizontal = ratio(1)  # across the left/right border (columns wrap)
     vertical = ratio(0)  # across the top/bottom border (rows wrap)
     score = max(horizontal, vertical)
-    return {"horizontal": horizontal, "vertical": vertical, "score": score, "tiles": score < SEAM_TILES_BELOW}
+    return {"horizontal": horizontal, "vertical": vertical, "score": score, "tiles": score < SEAM_TILES_BELOW,
+            "clearly_not": score > SEAM_WARNING_SCORE}
 
 
 def kind_without_pixels(metadata: dict, channels) -> str | None:

@@ -27,6 +27,8 @@ def test_seam_score_tileable_vs_not():
     ramp = np.tile(np.linspace(0, 1, 64, dtype=np.float32), (64, 1))[:, :, None]
     s = inspect.seam_score(ramp)
     assert not s["tiles"] and s["horizontal"] == pytest.approx(63.0, rel=1e-5) and s["vertical"] == 1.0
+    assert s["clearly_not"] and inspect.clear_seam(ramp) == pytest.approx(63.0, rel=1e-5)
+    assert not inspect.seam_score(tile)["clearly_not"] and inspect.clear_seam(tile) is None
     assert inspect.seam_score(np.zeros((4, 4, 1)))["score"] == 1.0
     # half a tile shifted: a seam in the middle moves to the border
     cut = np.roll(synth.synth("bricks", 64, mortar=0.0, bevel=0.3), 7, axis=1)[:, :, None]
@@ -85,6 +87,13 @@ def test_info_on_every_fixture(mrtool):
     assert kinds["wickedstone5n.jpg"] == "normal"
     assert kinds["wickedstone5z.jpg"] == "grey"
     assert kinds["wickedstone5.jpg"] == "color"
+    # the three verdicts of the text: a tiling texture, a photo crop whose border is a little sharper
+    # than its inside (2.2), and one that derive warns of (4.9)
+    r = mrtool("info", FIXTURES / "redeclipse_wicked_wickedstone5" / "wickedstone5.jpg",
+               FIXTURES / "skimage" / "gravel.png", FIXTURES / "skimage" / "brick.png")
+    verdicts = [line.split()[1] for line in r.stdout.splitlines() if line.strip().startswith("tiles:")]
+    assert verdicts == ["yes", "roughly", "no"], r.stdout
+    assert "mrtool make-tileable makes it tile" in r.stdout
 
 
 def test_info_text_mentions_metadata(mrtool, tmp_path):

@@ -13,6 +13,7 @@ from ..derive import (  # mrtool.derive imports nothing heavy at module level
     PRESETS,
 )
 from ..errors import MAX_IMAGE_SIDE
+from ..inspect import SEAM_WARNING_SCORE  # mrtool.inspect imports numpy only inside its functions
 from ..tasks.derive import TILEABLE_KINDS  # the task module imports nothing heavy at module level
 from .app import cli
 from .options import (
@@ -52,8 +53,14 @@ def _print_info(d: dict) -> None:
                    + (f"  NaN {s['nan']}" if s["nan"] else "") + (f"  Inf {s['inf']}" if s["inf"] else ""))
     click.echo(f"  NaN: {d['nan']}  Inf: {d['inf']}")
     seam = d["seam"]
-    click.echo(f"  tiles: {'yes' if seam['tiles'] else 'no'} (seam score {_fmt(seam['score'])}: "
+    verdict = "yes" if seam["tiles"] else "no" if seam["clearly_not"] else "roughly"
+    click.echo(f"  tiles: {verdict} (seam score {_fmt(seam['score'])}: "
                f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
+    if verdict == "roughly":
+        click.echo(f"    (the border jumps more than the inside, but less than the {_fmt(SEAM_WARNING_SCORE)} at which "
+                   "derive and bake-ao warn)")
+    elif verdict == "no":
+        click.echo("    (derive and bake-ao warn of it; mrtool make-tileable makes it tile)")
     if d["quantisation_error"]:
         click.echo(f"  quantisation error: up to {_fmt(d['quantisation_error'])} per value ({d['pixel_type']})")
     dq = d.get("depth_quantisation")
