@@ -144,6 +144,16 @@ def clear_seam(pixels) -> float | None:
     return seam["score"] if seam["clearly_not"] else None
 
 
+def seam_warning(what: str, pixels, consequence: str, remedy: str = "`mrtool make-tileable` makes it tile"):
+    """The one wording of "this map does not tile" (derive of a photo, bake-ao and pack of a depth):
+    None when :func:`clear_seam` finds no clear seam, else "WHAT does not tile (seam score S, ...):
+    CONSEQUENCE; REMEDY"."""
+    seam = clear_seam(pixels)
+    if seam is None:
+        return None
+    return f"{what} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): {consequence}; {remedy}"
+
+
 class _Pixels:
     def __init__(self, pixels):
         self.pixels = pixels

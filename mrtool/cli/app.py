@@ -15,7 +15,7 @@ import click
 
 from .. import __version__
 from ..errors import MrtoolError, MrtoolWarning, UsageError
-from .options import progress_on_terminal, say
+from .options import progress_on_terminal, say, warn
 
 _DEBUG = False
 
@@ -71,7 +71,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
         text = str(message)
         if text not in _WARNED:
             _WARNED.add(text)
-            say(f"mrtool: warning: {text}")
+            warn([text])
         return
     (file or sys.stderr).write(warnings.formatwarning(message, category, filename, lineno, line))
 

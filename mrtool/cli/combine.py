@@ -130,7 +130,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
          f"depth scale {r['depth_scale']:g}, normals {normals}, AO {ao}{' + Eq. 6' if ao_rescale else ''}, "
          f"{bits_word(r['bits'])})" + (f" and {sheet}" if sheet else ""))
     if not r["seamless"]:
-        say("mrtool: warning: fractional tile factor: the result does not tile (--allow-seams)")
+        warn(["fractional tile factor: the result does not tile (--allow-seams)"])
 
 
 @cli.command()

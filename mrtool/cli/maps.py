@@ -27,6 +27,7 @@ from .options import (
     green_option,
     output_option,
     say,
+    warn,
 )
 
 
@@ -224,8 +225,7 @@ def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green
                     depth_scale=depth_scale, detail=detail, preset=preset, invert=invert, green=green,
                     wrap=not no_wrap, bits=bits, sheet=outs["--sheet"], light=light, light_weight=light_weight,
                     plateaus=plateaus)
-    for warning in r["warnings"]:
-        say(f"mrtool: warning: {warning}")
+    warn(r["warnings"])
     say(f"derived {r['size'][0]}x{r['size'][1]} from {color} ({_derive_summary(r)})")
     for path in r["written"]:
         say(f"wrote {path}")
@@ -264,8 +264,7 @@ def integrate(normal_maps, output, out_dir, green, bits):
     for normal, outs in batch_plan(normal_maps, {"-o": output}, out_dir, main="-o", example="{stem}_depth.png"):
         out = outs["-o"]
         r = task.integrate(normal, out, green=green, bits=bits)
-        for warning in r["warnings"]:
-            say(f"mrtool: warning: {warning}")
+        warn(r["warnings"])
         say(f"wrote {out} (depth scale {r['depth_scale']:.6g}, {bits_word(r['bits'])})")
 
 

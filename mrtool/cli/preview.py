@@ -6,7 +6,7 @@ import click
 
 from ..errors import parse_size
 from .app import cli
-from .options import output_option, parse_vec3, say
+from .options import output_option, parse_vec3, say, warn
 
 #: What --sweep can vary: a copy of mrtool.preview.sweep.SWEEPABLE's names (that module loads numpy,
 #: which --help must not); tests/test_cli_lists.py checks it.
@@ -62,8 +62,8 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
         say(f"note: {st['note']}")
     say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
     if st["pixels_covered"] == 0:
-        say("mrtool: warning: the picture shows nothing of the mesh (no pixel covered): the camera looks away "
-            "from it (--eye, --target) or its triangles have no area")
+        warn(["the picture shows nothing of the mesh (no pixel covered): the camera looks away "
+              "from it (--eye, --target) or its triangles have no area"])
     if stats:
         say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
         for key in ("import", "read", "mesh", "prepare", "raster", "shade", "resolve", "write", "render", "total"):

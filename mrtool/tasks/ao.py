@@ -7,7 +7,7 @@ import types
 
 from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
-from ..inspect import clear_seam
+from ..inspect import seam_warning
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
@@ -50,14 +50,11 @@ def horizon_channel(azimuth_deg):
 
 
 def seam_warnings(src, depth) -> list[str]:
-    """The warning of a bake from a depth map that clearly does not tile (mrtool.inspect.clear_seam),
+    """The warning of a bake from a depth map that clearly does not tile (mrtool.inspect.seam_warning),
     as a list: empty, or its one line."""
-    seam = clear_seam(depth)
-    if seam is None:
-        return []
-    return [f"{src} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): the horizon search "
-            "wraps around the borders (the paper's AO is toroidal), so texels near them are shaded by the "
-            "relief beyond the opposite border; `mrtool make-tileable` makes it tile"]
+    warning = seam_warning(src, depth, "the horizon search wraps around the borders (the paper's AO is "
+                           "toroidal), so texels near them are shaded by the relief beyond the opposite border")
+    return [] if warning is None else [warning]
 
 
 def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True, height=False, channel=None,

@@ -189,8 +189,6 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         _write_sheet(sheet, n, a, d, meta)
         written.append(str(sheet))
     if result is not None or curv is not None:
-        import types
-
         from .ao import DEFAULT_DIRECTIONS, source_params, write_extras
 
         xparams = source_params(depth, channel, height, directions=DEFAULT_DIRECTIONS)

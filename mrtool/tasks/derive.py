@@ -113,15 +113,15 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
     if wrap:
-        from ..inspect import clear_seam
+        from ..inspect import seam_warning
 
-        seam = clear_seam(image.pixels[..., :3])
-        if seam is not None:
-            warnings.append(
-                f"{image.path} does not tile (seam score {seam:.1f}, as `mrtool info` measures it): derive "
-                "wraps its filters around the borders, so its maps get a ridge or groove along them; "
-                "`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too), "
-                "--no-wrap mirrors at the borders instead, for a photo not meant to tile")
+        not_tiling = seam_warning(
+            image.path, image.pixels[..., :3],
+            "derive wraps its filters around the borders, so its maps get a ridge or groove along them",
+            "`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too), "
+            "--no-wrap mirrors at the borders instead, for a photo not meant to tile")
+        if not_tiling is not None:
+            warnings.append(not_tiling)
     d, n = dv.derive(image.pixels, srgb=srgb, levels=_levels(image), depth_scale=depth_scale,
                      detail=weights, preset=preset, invert=invert, wrap=wrap, light=light, light_weight=light_weight,
                      plateau=plateaus, with_normals=normal is not None or relief is not None or sheet is not None)
@@ -237,12 +237,9 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
         raise UsageError(f"--kind {kind!r}: use one of {', '.join(TILEABLE_KINDS)}")
     io.check_outputs({"-o": out}, {"IMAGE": src})
     image = io.read_image(src)
-    recorded = image.metadata.get("kind")
-    if recorded is not None and recorded not in TILEABLE_KINDS:
-        raise InputError(
-            f"{image.path}: records mrtool:kind = {recorded} ({maps.KIND_WORDS.get(recorded, recorded)}), which is "
-            "computed from a depth map: make that depth map tile (mrtool make-tileable DEPTH) and compute "
-            "this again from it")
+    recorded = maps.check_kind(image, TILEABLE_KINDS, "a colour photo, a depth or a height map (a map computed "
+                               "from depth: make that depth map tile, mrtool make-tileable DEPTH, and compute it "
+                               "again from it)")
     if recorded is not None and kind is not None and kind != recorded:
         raise UsageError(f"--kind {kind}: {image.path} records mrtool:kind = {recorded}")
     io.check_finite(image.pixels, image.path)
