@@ -386,6 +386,7 @@ def _with(path, value):
     ("sources.a.depth", "b.png", r"sources\.a: give either depth .* or height"),
     ("sources.a.green", "y-", r"sources\.a\.green: 'y-' is not allowed; allowed: opengl, directx"),
     ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),
+    ("sources.a.make_tileable", "yes", r"sources\.a\.make_tileable: must be true or false"),
     ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),
     ("previews.p", {"material": "m", "mesh": "cone"}, r"previews\.p\.mesh: 'cone' is neither"),
     ("previews.p", {"material": "m", "size": [64]}, r"previews\.p\.size: must be a list of 2"),
@@ -400,6 +401,58 @@ def _with(path, value):
 def test_validation_errors_name_the_key_and_what_is_allowed(tmp_path, path, value, message):
     with pytest.raises(RecipeError, match=message):
         parse_recipe(_with(path, value), str(tmp_path / "scene.toml"))
+
+
+@pytest.mark.parametrize("source,message", [
+    ({"height": "a.png", "normal": "n.png"}, r"sources\.a\.make_tileable: make_tileable makes the colour and the "
+                                             r"depth tile, not a normal map: drop normal \(the normals are then"),
+    ({"height": "a.png", "ao": "ao.png"}, r"not a ao map: drop ao \(the AO is then computed"),
+    ({"synth": "pits"}, r"sources\.a\.make_tileable: a synthetic map tiles already; drop make_tileable"),
+    ({"relief": "r.png"}, r"a packed relief's normals cannot be made to tile .*mrtool make-tileable"),
+])
+def test_make_tileable_refuses_maps_it_cannot_make_tile(tmp_path, source, message):
+    data = {"sources": {"a": {**source, "make_tileable": True}},
+            "materials": {"m": {"layers": [{"source": "a"}]}}}
+    with pytest.raises(RecipeError, match=message):
+        parse_recipe(data, str(tmp_path / "scene.toml"))
+
+
+def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
+    scene.edit("[sources.fabric]\ncolor = \"tex/fabric.png\"",
+               "[sources.fabric]\ncolor = \"tex/fabric.png\"\nmake_tileable = true")
+    scene.edit("[sources.cob]\nheight = \"tex/cob.png\"",
+               "[sources.cob]\nheight = \"tex/cob.png\"\nmake_tileable = true")
+    scene.edit('[previews.flat]\nmaterial = "wall"', '[previews.flat]\nmaterial = "wall"\ncolor = "fabric"')
+    result = scene.build()
+    tiled = [s for s in result["steps"] if s["step"] == "make_tileable"]
+    # one per file: fabric's photo (read by derive and by both previews' colour) and cob's height
+    assert sorted(s["params"]["kind"] for s in tiled) == ["color", "height"]
+    assert all(s["params"]["bits"] == "float" for s in tiled)
+    photo = next(s for s in tiled if s["params"]["kind"] == "color")
+    assert photo["inputs"] == {"image": str(scene.root / "tex" / "fabric.png")}
+    made = {s["params"]["kind"]: s["outputs"] for s in tiled}
+    assert made == {"color": ["image"], "height": ["image"]}
+    derive = next(s for s in result["steps"] if s["step"] == "derive")
+    assert derive["inputs"]["color"].endswith("image.exr") and ".mrtool-cache" in derive["inputs"]["color"]
+    previews = [s for s in result["steps"] if s["step"] == "preview"]
+    assert len(previews) == 2 and all(s["inputs"]["color"] == derive["inputs"]["color"] for s in previews)
+    # cob's height is read from the tiled map by its normals and its pack (plain has no AO)
+    cob = [s for s in result["steps"] if s["step"] in ("normals", "pack") and s["params"].get("height")
+           and s["inputs"]["depth"].endswith("image.exr")]
+    assert sorted(s["step"] for s in cob) == ["normals", "pack"]
+    # turning it off goes back to the file itself, and rebuilds only what read the tiled maps
+    scene.edit("color = \"tex/fabric.png\"\nmake_tileable = true", "color = \"tex/fabric.png\"")
+    why = scene.build(dry_run=True)["summary"]
+    assert "would build fabric.derive (derive) [materials.stone.layers[1]]: new input tex/fabric.png; " \
+           "no longer reads fabric.color.tileable" in why
+    # the pack reads derive's depth and its normal: one product, named once
+    assert "would build fabric.relief (pack) [materials.stone.layers[1]]: fabric.ao changed; fabric.derive " \
+           "changed\n" in why
+    again = scene.build()
+    assert not [s for s in again["steps"] if s["step"] == "make_tileable"]
+    derive = next(s for s in again["steps"] if s["step"] == "derive")
+    assert derive["inputs"]["color"] == str(scene.root / "tex" / "fabric.png")
+    assert not [s for s in again["steps"] if s["step"] == "normals" and s["params"].get("height")]
 
 
 def test_fractional_tiles_pass_with_allow_seams(tmp_path):

@@ -188,3 +188,50 @@ def test_real_weight_change_rebuilds_only_the_combine_and_its_preview(tmp_path, 
     again = run_mrtool("build", "scene.toml", "-v", cwd=folder)
     assert [ln for ln in again.stderr.splitlines() if ln.startswith(("built ", "wrote "))] == \
         ["wrote out/plain.png"]
+
+
+TILEABLE = """
+[sources.brick]
+color = "brick.png"
+make_tileable = true
+[sources.raw]
+color = "brick.png"
+
+[materials.wall]
+layers = [ { source = "brick" } ]
+[materials.wall_raw]
+ao = "none"
+layers = [ { source = "raw" } ]
+"""
+
+
+def test_make_tileable_in_a_recipe_gives_the_commands_bytes(tmp_path):
+    """`make_tileable = true` is `mrtool make-tileable` before derive: the material's file is the
+    one the commands give by hand, and only the photo left as it is gets the seam warning."""
+    shutil.copy(FIXTURES / "skimage" / "brick.png", tmp_path / "brick.png")
+    (tmp_path / "scene.toml").write_text(TILEABLE)
+    r = run_mrtool("build", "scene.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    warned = [ln.strip() for ln in r.stderr.splitlines() if "does not tile" in ln]
+    assert len(warned) == 1 and warned[0].startswith("raw.derive: warning:"), r.stderr
+    assert "`make_tileable = true` on the source makes the photo tile first" in warned[0]
+    assert "derive.wrap = false mirrors" in warned[0] and "mrtool make-tileable" not in warned[0]
+    hand = tmp_path / "hand"
+    hand.mkdir()
+    # the cache's file names, since every mrtool file records the names of the files it read
+    for args in (("make-tileable", tmp_path / "brick.png", "--kind", "color", "-o", "image.exr", "--bits", "float"),
+                 ("derive", "image.exr", "--depth", "depth.exr", "--normal", "normal.exr", "--bits", "float",
+                  "--depth-scale", "0.05"),
+                 ("bake-ao", "depth.exr", "-o", "ao.exr", "--depth-scale", "0.05", "--bits", "float"),
+                 ("pack", "--normal", "normal.exr", "--depth", "depth.exr", "--ao", "ao.exr", "--depth-scale", "0.05",
+                  "-o", "wall.png", "--bits", "16")):
+        step = run_mrtool(*args, cwd=hand)
+        assert step.returncode == 0, (args, step.stderr)
+    assert (hand / "wall.png").read_bytes() == (tmp_path / "out" / "wall.png").read_bytes()
+    from mrtool import io
+    from mrtool.inspect import seam_score
+
+    # the tiled photo's depth tiles; the raw photo's keeps the seam the warning spoke of
+    tiled = seam_score(io.read_image(tmp_path / "out" / "wall.png").pixels[..., 3:])["score"]
+    raw = seam_score(io.read_image(tmp_path / "out" / "wall_raw.png").pixels[..., 3:])["score"]
+    assert tiled < 1.5 < raw

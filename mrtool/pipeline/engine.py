@@ -162,7 +162,8 @@ class _Builder:
                 reasons.append(f"{dep.name} changed")
         for role in sorted(set(old_deps) - set(p.deps)):
             reasons.append(f"no longer reads {old_deps[role][0]}")
-        return reasons or ["its key changed"]
+        # a product read twice (derive's depth and normal) is named once
+        return list(dict.fromkeys(reasons)) or ["its key changed"]
 
     def output_status(self, p: Product, out: str, path: str) -> str | None:
         """None if the output file is up to date, else why not."""
@@ -378,6 +379,9 @@ _FLAG_TO_KEY = (
     ("--depth-scale", "depth_scale"),
     ("--green", "green"),
     ("--no-wrap", "derive.wrap = false"),
+    ("`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too)",
+     "`make_tileable = true` on the source makes the photo tile first (previews then use the tiled colour too)"),
+    ("`mrtool make-tileable` makes it tile", "`make_tileable = true` on the source makes it tile"),
 )
 
 

@@ -12,6 +12,9 @@ For one layer of a material (source S, the material's depth scale):
                                          unless S.ao)
     S.relief: already a packed relief
 
+With `make_tileable`, S.depth and S.color first go through make_tileable (a float EXR each), and
+whatever read the file reads that (previews' colour too).
+
 A material with one layer tiled once is that layer packed straight into the output format; with
 several layers (or a tile factor) the layer reliefs go through combine (Eqs. 1-2). A preview renders
 its material's relief (built without AO when the preview does not show AO).
@@ -140,12 +143,27 @@ class _Planner:
         self.order.append(p)
         return p
 
+    # -- a source's inputs ---------------------------------------------------------------------
+
+    def source_file(self, src: Source, role: str):
+        """A source's colour photo ("color") or depth/height map ("depth") as a ref: the file
+        itself, or with `make_tileable` the product that makes it tile (mrtool make-tileable; one
+        per file, shared by every material that reads it)."""
+        path = getattr(src, role)
+        if not src.make_tileable:
+            return ("file", path)
+        kind = "color" if role == "color" else ("height" if src.height else "depth")
+        key = "height" if kind == "height" else role
+        p = self.product(f"{src.name}.{key}.tileable", "make_tileable", {"kind": kind, "bits": FLOAT},
+                         files={"image": path}, outputs=("image" + EXR,), where=f"sources.{src.name}.{key}")
+        return ("dep", (p, "image" + EXR))
+
     # -- a layer's relief ---------------------------------------------------------------------
 
     def depth_and_normal(self, src: Source, mat: Material, layer_derive: dict, where: str):
         """-> (depth ref, normal ref, height flag). A ref is ("file", path) or ("dep", (p, out))."""
         if src.provides == "depth":
-            depth = ("file", src.depth)
+            depth = self.source_file(src, "depth")
             height = src.height
         elif src.provides == "synth":
             p = self.product(f"{src.name}.synth", "synth",
@@ -157,8 +175,8 @@ class _Planner:
         else:  # colour photo: derive depth and normals (mrtool derive)
             params = {"depth_scale": mat.depth_scale, "bits": FLOAT,
                       **mat.derive, **layer_derive}
-            p = self.product(f"{src.name}.derive", "derive", params,
-                             files={"color": src.color},
+            files, deps = _split({"color": self.source_file(src, "color")})
+            p = self.product(f"{src.name}.derive", "derive", params, files=files, deps=deps,
                              outputs=("depth" + EXR, "normal" + EXR), where=where,
                              alt=f"{src.name}.derive@{mat.name}")
             return ("dep", (p, "depth" + EXR)), ("dep", (p, "normal" + EXR)), False
@@ -254,7 +272,7 @@ class _Planner:
         mat = self.recipe.materials[prev.material]
         mp = self.material(mat, need_ao=prev.ao, variant="" if prev.ao else "[no-ao]")
         mout = mp.outputs[0]
-        files = {}
+        refs = {"relief": ("dep", (mp, mout))}
         color = prev.color or mat.color
         if color is None:
             for layer in mat.active_layers:
@@ -262,7 +280,8 @@ class _Planner:
                     color = layer.path
                     break
         if color is not None and self.recipe.sources[color].color:
-            files["color"] = self.recipe.sources[color].color
+            refs["color"] = self.source_file(self.recipe.sources[color], "color")
+        files, deps = _split(refs)
         params = {k: getattr(prev, k) for k in kinds.PREVIEW_KEYS}
         params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()}
         if os.path.isabs(prev.mesh):
@@ -272,7 +291,7 @@ class _Planner:
             params["mesh"] = prev.mesh
         ext = os.path.splitext(prev.out)[1].lower()
         return self.product(prev.name, "preview", params, files=files,
-                            deps={"relief": (mp, mout)}, outputs=("image" + ext,),
+                            deps=deps, outputs=("image" + ext,),
                             where=prev.where)
 
 

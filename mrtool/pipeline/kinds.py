@@ -102,6 +102,12 @@ def _derive(inputs, outputs, p):
                   depth_scale=p["depth_scale"], bits=p["bits"], **kw)
 
 
+def _make_tileable(inputs, outputs, p):
+    from mrtool.tasks.derive import make_tileable
+
+    return make_tileable(inputs["image"], outputs["image"], kind=p["kind"], bits=p["bits"])
+
+
 def _pack(inputs, outputs, p):
     from mrtool.tasks.combine import pack
 
@@ -158,6 +164,7 @@ def _builtin():
     register("combine", _combine)
     register("preview", _preview)
     register("bake_extras", _bake_extras)
+    register("make_tileable", _make_tileable)
 
 
 _builtin()

@@ -73,6 +73,7 @@ class Source:
     synth: str | None = None      # a synthetic depth map kind (mrtool.synth)
     synth_size: int = 256
     synth_seed: int = 0
+    make_tileable: bool = False   # colour and depth/height pass through `mrtool make-tileable` first
 
     @property
     def provides(self) -> str:
@@ -391,6 +392,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             synth=synth,
             synth_size=size,
             synth_seed=seed,
+            make_tileable=t.get("make_tileable", "bool", False),
         )
         t.done()
         givers = [k for k in ("depth", "relief", "synth") if getattr(src, k)]
@@ -403,6 +405,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             raise t.error("a packed relief already holds normal and AO; drop normal/ao", None)
         if (src.synth is None) and (t.has("size") or t.has("seed")):
             raise t.error("size and seed only apply to synth sources", None)
+        if src.make_tileable:
+            _check_tileable(t, src)
         sources[sname] = src
 
     materials = {}
@@ -547,6 +551,23 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
                   materials=materials, previews=previews,
                   write_root="" if allow_outside else write_root)
+
+
+def _check_tileable(t: _Table, src: Source) -> None:
+    """`make_tileable = true` makes a colour photo and a depth or height map tile (mrtool
+    make-tileable works channel by channel); maps that cannot be made to tile that way are refused
+    with what to do instead."""
+    if src.synth:
+        raise t.error("a synthetic map tiles already; drop make_tileable", "make_tileable")
+    if src.relief:
+        raise t.error("a packed relief's normals cannot be made to tile channel by channel: make the depth it "
+                      "was packed from tile (mrtool make-tileable) and give that as depth", "make_tileable")
+    for key in ("normal", "ao"):
+        if getattr(src, key):
+            made = "normals are" if key == "normal" else "AO is"
+            raise t.error(f"make_tileable makes the colour and the depth tile, not a {key} map: drop {key} "
+                          f"(the {made} then computed from the tiled depth), or make the maps tile by hand",
+                          "make_tileable")
 
 
 def _shadows(t: _Table):
