@@ -213,7 +213,8 @@ def test_make_tileable_in_a_recipe_gives_the_commands_bytes(tmp_path):
     r = run_mrtool("build", "scene.toml", "-v", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     warned = [ln.strip() for ln in r.stderr.splitlines() if "does not tile" in ln]
-    assert len(warned) == 1 and warned[0].startswith("raw.derive: warning:"), r.stderr
+    # the photo as the recipe names it (relative to its folder), not its absolute path
+    assert len(warned) == 1 and warned[0].startswith("raw.derive: warning: brick.png does not tile"), r.stderr
     assert "`make_tileable = true` on the source makes the photo tile first" in warned[0]
     assert "derive.wrap = false mirrors" in warned[0] and "mrtool make-tileable" not in warned[0]
     hand = tmp_path / "hand"
