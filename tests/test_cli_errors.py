@@ -98,6 +98,22 @@ def test_usage_errors_exit_2(mrtool, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_two_values_for_a_one_value_option_say_what_it_takes(mrtool, tmp_path):
+    """`--size 512 512` (a habit from other tools): click's "unexpected extra argument" gets the
+    option's one value named."""
+    relief = tmp_path / "r.png"
+    assert mrtool("synth", "pits", "--size", "16", "-o", relief).returncode == 0
+    r = mrtool("preview", relief, "-o", tmp_path / "p.png", "--size", "64", "64")
+    assert_clean_error(r, 2, "Got unexpected extra argument (64): --size takes one value, WxH;",
+                       "see 'mrtool preview --help'")
+    r = mrtool("preview", relief, "-o", tmp_path / "p.png", "--eye", "0", "0", "3")
+    assert_clean_error(r, 2, "unexpected extra arguments (0 3): --eye takes one value, X,Y,Z;")
+    # an extra argument that follows no option's value gets no such hint
+    r = mrtool("synth", "pits", "bricks", "-o", tmp_path / "s.png")
+    assert_clean_error(r, 2, "Got unexpected extra argument (bricks); see 'mrtool synth --help'")
+    assert not (tmp_path / "p.png").exists()
+
+
 def test_every_required_option_is_reported_missing():
     """click 8.3+ takes an explicit default=None for a given value and then never says a required
     option is missing (the command ran on with None): a required option must have no default."""

@@ -88,7 +88,7 @@ def main(argv=None) -> None:
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
-        say(f"mrtool: error: {_click_message(exc)}")
+        say(f"mrtool: error: {_click_message(exc, sys.argv[1:] if argv is None else argv)}")
         sys.exit(exc.exit_code)
     except click.exceptions.Abort:
         say("mrtool: interrupted")
@@ -119,7 +119,7 @@ def main(argv=None) -> None:
     sys.exit(0)
 
 
-def _click_message(exc: click.ClickException) -> str:
+def _click_message(exc: click.ClickException, argv=()) -> str:
     """click's usage error as mrtool's one line (issue 13): its message, then where help is.
 
     click would print four lines (`Usage: ...`, `Try ... for help.`, a blank, `Error: ...`)."""
@@ -127,8 +127,28 @@ def _click_message(exc: click.ClickException) -> str:
     ctx = getattr(exc, "ctx", None)
     if isinstance(exc, click.UsageError):
         path = ctx.command_path if ctx is not None else "mrtool"
-        return f"{message}; see '{path} --help'"
+        return f"{message}{_one_value_hint(message, ctx, list(argv))}; see '{path} --help'"
     return message
+
+
+def _one_value_hint(message: str, ctx, argv: list) -> str:
+    """For "Got unexpected extra argument (512)" after `--size 512 512`: the option before it takes
+    one value, and which (": --size takes one value, WxH"); else ""."""
+    import re
+
+    m = re.match(r"Got unexpected extra arguments? \((.*)\)$", message)
+    if m is None or ctx is None or not m.group(1).split():
+        return ""
+    extra = m.group(1).split()[0]
+    for i in range(2, len(argv)):
+        if argv[i] != extra:
+            continue
+        for param in ctx.command.params:
+            if (isinstance(param, click.Option) and argv[i - 2] in param.opts and not param.is_flag
+                    and param.nargs == 1):
+                what = f", {param.metavar}" if param.metavar else ""
+                return f": {argv[i - 2]} takes one value{what}"
+    return ""
 
 
 def threading_main() -> bool:
