@@ -490,6 +490,22 @@ def test_depfile_lists_recipe_and_every_input_with_phony_rules(scene, monkeypatc
     assert "cob" not in text
 
 
+def test_depfile_of_a_material_with_extra_maps_lists_the_recipe(scene, monkeypatch):
+    """The recipe is the first prerequisite whatever the material writes: reading the extras'
+    paths once replaced the recipe's own path (the depfile then named out/c.png, the state file
+    was named after it, and make never reran a rule on a recipe edit)."""
+    monkeypatch.chdir(scene.root)
+    scene.edit('[materials.plain]\nao = "none"', '[materials.plain]\nao = "none"\ncurvature = "out/c.png"')
+    from mrtool.pipeline.recipe import load_recipe
+
+    assert load_recipe(str(scene.path)).path == str(scene.path)
+    scene.build("plain", depfile="plain.d")
+    head = (scene.root / "plain.d").read_text().partition("\n\n")[0]
+    assert head.splitlines()[:2] == ["out/c.png out/plain.png: \\", "  scene.toml \\"]
+    assert [os.path.basename(f).split("-")[0] for f in os.listdir(scene.root / ".mrtool-cache" / "state")
+            if f.endswith(".json")] == ["scene"]
+
+
 def test_depfile_escapes_for_make_and_is_relative_to_the_current_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path / "..")
     here = tmp_path.name

@@ -534,12 +534,13 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     outs: dict[str, str] = {}
     for target in list(materials.values()) + list(previews.values()):
         files = [("out", target.out)]
-        for key, path in (target.extras.items() if isinstance(target, Material) else ()):
-            root_, ext = os.path.splitext(path)
+        # (not `path`: that is the recipe's own, which the Recipe below records)
+        for key, extra in (target.extras.items() if isinstance(target, Material) else ()):
+            root_, ext = os.path.splitext(extra)
             if key == "horizons" and ext.lower() != ".exr":  # two RGBA files NAME_0, NAME_1
                 files += [(key, f"{root_}_{i}{ext}") for i in (0, 1)]
             else:
-                files.append((key, path))
+                files.append((key, extra))
         for key, out in files:
             if out in inputs:
                 raise RecipeError(f"recipe {name}: {target.where}.{key}: {out} is the input "
