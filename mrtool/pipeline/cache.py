@@ -7,6 +7,15 @@ Layout (under the cache folder, `.mrtool-cache/` beside the recipe by default)::
     locks/<key>.lock                                   one builder per key at a time
     state/<recipe>-<hash>.json                         what the last build of a recipe made (dry-run)
     filehashes.json                                    stat cache of input hashes
+    CACHEDIR.TAG                                       marks the folder as mrtool's cache
+
+Whose folder it is: a build creates, repairs and clears things inside the cache folder (stale
+temporary folders, a file where one of its subfolders belongs), so it works only in a folder that
+is mrtool's: a new or empty one, one that holds mrtool's tag, or one that holds an objects folder and
+nothing but the layout above (a cache made before the tag). Any other folder is refused before anything is
+written: `[build] cache = "~"` in a recipe from elsewhere must not clear the user's ~/tmp. The tag
+follows the Cache Directory Tagging Specification (https://bford.info/cachedir/), so backup tools
+that honour it skip the cache.
 
 Reliability rules (issue 7):
 - An entry is built in its own temporary folder and committed by one `os.rename` of that folder:
@@ -42,6 +51,16 @@ from mrtool.pipeline.hashing import sha256_file
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
 
+#: The Cache Directory Tagging Specification's file and the signature its first line must hold.
+TAG_NAME = "CACHEDIR.TAG"
+TAG_SIGNATURE = "Signature: 8a477f597d28d172789f06886806bc55"
+TAG_TEXT = (f"{TAG_SIGNATURE}\n# This file is a cache directory tag created by mrtool (mrtool build's cache).\n"
+            "# For information about cache directory tags, see https://bford.info/cachedir/\n")
+#: What a cache folder holds (the layout above): a folder holding nothing else is a cache made
+#: before the tag, and gets the tag.
+OWN_ENTRIES = frozenset({"objects", "tmp", "locks", "state", "filehashes.json", "filehashes.json.lock",
+                         TAG_NAME})
+
 
 def _make_dir(path: str) -> None:
     """`os.makedirs(path)`, first removing a file (or a dangling link) that sits where this folder
@@ -49,6 +68,11 @@ def _make_dir(path: str) -> None:
     if os.path.lexists(path) and not os.path.isdir(path):
         os.unlink(path)
     os.makedirs(path, exist_ok=True)
+
+
+def _own_temp(name: str) -> bool:
+    """A temporary file of `atomic_write_text` for one of the cache's own files."""
+    return name.endswith(".tmp") and any(name.startswith(f".{own}.") for own in OWN_ENTRIES)
 
 
 def _clear_folder_at(path: str) -> None:
@@ -71,12 +95,50 @@ class Cache:
         self.locks = os.path.join(self.root, "locks")
         self.state_dir = os.path.join(self.root, "state")
 
-    def ensure(self) -> None:
-        """Create the cache's folders, repairing what can be repaired (a file where one of its
-        subfolders belongs is removed). The error names the path that is in the way."""
+    def is_own(self) -> bool:
+        """Whether the cache folder is mrtool's to work in (module docstring): absent, empty,
+        tagged by mrtool, or holding only a cache's own entries (a cache made before the tag)."""
+        if not os.path.lexists(self.root):
+            return True
+        if not os.path.isdir(self.root):
+            return False
+        try:
+            with open(os.path.join(self.root, TAG_NAME), encoding="utf-8", errors="replace") as f:
+                head = f.read(4096)
+            if head.startswith(TAG_SIGNATURE) and "mrtool" in head:
+                return True
+        except OSError:
+            pass
+        try:
+            names = os.listdir(self.root)
+        except OSError:
+            return False
+        if not names:
+            return True
+        # a cache made before the tag: its objects folder, nothing but its own entries (folders
+        # where the layout has folders), and the temporary files of our own atomic writes
+        # (".filehashes.json.x1y2.tmp"), which a concurrent first build may hold for a moment
+        folders = ("objects", "tmp", "locks", "state")
+        return (os.path.isdir(self.objects)
+                and all(n in OWN_ENTRIES or _own_temp(n) for n in names)
+                and all(os.path.isdir(os.path.join(self.root, n)) for n in names if n in folders))
+
+    def check_own(self) -> None:
+        """OutputError unless the folder is mrtool's (`is_own`); the message says why it matters."""
         if os.path.lexists(self.root) and not os.path.isdir(self.root):
             raise OutputError(f"cache folder {self.root}: it is a file, not a folder; move it away, "
                               f"or choose another cache with --cache DIR or [build] cache")
+        if not self.is_own():
+            raise OutputError(f"cache folder {self.root} holds other files and is not an mrtool cache (no {TAG_NAME} "
+                              f"from mrtool): a build removes stale and damaged things in its cache folder, so it uses "
+                              f"only a new or empty folder, or one of its own; choose another with --cache DIR or "
+                              f"[build] cache")
+
+    def ensure(self) -> None:
+        """Create the cache's folders, repairing what can be repaired (a file where one of its
+        subfolders belongs is removed), in a folder that is mrtool's only (`check_own`; the tag is
+        written on first use). The error names the path that is in the way."""
+        self.check_own()
         for d in (self.root, self.objects, self.tmp, self.locks, self.state_dir):
             try:
                 _make_dir(d)
@@ -85,6 +147,13 @@ class Cache:
                 raise OutputError(f"cache folder {self.root}: cannot create {bad} "
                                   f"({exc.strerror}); choose another cache with --cache DIR or "
                                   f"[build] cache") from None
+        tag = os.path.join(self.root, TAG_NAME)
+        if not os.path.isfile(tag):
+            try:
+                _clear_folder_at(tag)
+                atomic_write_text(tag, TAG_TEXT)
+            except OSError as exc:
+                raise OutputError(f"cache folder {self.root}: cannot write {tag} ({exc.strerror})") from None
 
     # -- entries -------------------------------------------------------------------------------
 

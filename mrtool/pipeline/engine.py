@@ -28,7 +28,7 @@ from mrtool.pipeline.executor import Executor, Job, make_executor
 from mrtool.pipeline.graph import Plan, Product, plan
 from mrtool.pipeline.hashing import FileHasher, sha256_file
 from mrtool.pipeline.progress import Progress
-from mrtool.pipeline.recipe import Recipe, load_recipe
+from mrtool.pipeline.recipe import DEFAULT_CACHE, Recipe, load_recipe
 
 
 class BuildFailed(MrtoolError):
@@ -437,9 +437,18 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
     progress = Progress(stream, verbosity=verbosity)
-    if not dry_run:
-        store.ensure()
-        store.clean_stale()
+    try:
+        if dry_run:
+            store.check_own()   # a dry run writes nothing, and says now what the build would refuse
+        else:
+            store.ensure()
+            store.clean_stale()
+    except OutputError as exc:   # which setting chose that folder
+        if cache:
+            raise OutputError(f"--cache {cache}: {exc}") from None
+        if recipe.cache != os.path.join(os.path.dirname(recipe.path), DEFAULT_CACHE):
+            raise OutputError(f"recipe {os.path.basename(recipe.path)}: build.cache: {exc}") from None
+        raise
     b = _Builder(recipe, targets, cache=store, force=force, progress=progress)
     report = BuildReport(recipe=recipe_path,
                          targets=list(b.plan.targets), dry_run=dry_run)

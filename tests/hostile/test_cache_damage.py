@@ -66,3 +66,70 @@ def test_a_file_in_the_way_of_the_cache_names_that_file(mrtool, tmp_path):
     r = mrtool("build", recipe)
     assert_clean_error(r, 1, str(proj / "blocker"))
     assert "(Not a directory)" in r.stderr or "(File exists)" in r.stderr
+
+
+def _someones_folder(folder):
+    """A folder that is not a cache, holding names the cache's layout uses: a file `state` and a
+    `tmp` folder whose entry looks like a stale build's (name.<pid>.name, a pid long gone)."""
+    (folder / "tmp" / "thesis.2.final").mkdir(parents=True)
+    (folder / "tmp" / "thesis.2.final" / "chapter1.txt").write_text("years of work")
+    (folder / "state").write_text("my notes")
+    (folder / "photo.jpg").write_bytes(b"not ours")
+
+
+def _tree(folder):
+    return sorted((str(p.relative_to(folder)), p.read_bytes() if p.is_file() else None)
+                  for p in folder.rglob("*"))
+
+
+@pytest.mark.parametrize("how", ["recipe", "--cache", "--cache, dry run"])
+def test_a_cache_that_is_someone_elses_folder_is_refused_and_left_alone(mrtool, tmp_path, how):
+    """`[build] cache = "~"` in a recipe from elsewhere (or a mistyped --cache) once had the build
+    delete a file named state and the stale-looking folders of tmp/ there: a folder that holds
+    other things and no mrtool tag is refused before anything is written."""
+    proj, theirs = tmp_path / "proj", tmp_path / "home"
+    _someones_folder(theirs)
+    before = _tree(theirs)
+    if how == "recipe":
+        recipe = tiny_recipe(proj, build=f'cache = "{theirs}"')
+        r = mrtool("build", recipe)
+        said = f"recipe scene.toml: build.cache: cache folder {theirs} holds other files and is not an mrtool cache"
+    else:
+        recipe = tiny_recipe(proj)
+        r = mrtool("build", recipe, "--cache", theirs, *(["--dry-run"] if "dry" in how else []))
+        said = f"--cache {theirs}: cache folder {theirs} holds other files and is not an mrtool cache"
+    assert_clean_error(r, 1, said, "CACHEDIR.TAG", "--cache DIR or [build] cache")
+    assert _tree(theirs) == before
+    assert not (proj / "out").exists()
+
+
+def test_a_new_or_empty_or_old_cache_folder_is_taken_and_tagged(mrtool, tmp_path):
+    """A new folder, an empty one and a cache made before the tag (its layout only) are mrtool's:
+    the build tags them (the Cache Directory Tagging Specification, so backup tools skip them)
+    and a tagged cache is then repaired as before, whatever it holds."""
+    from mrtool.pipeline.cache import TAG_NAME, TAG_SIGNATURE
+
+    proj = tmp_path / "proj"
+    recipe = tiny_recipe(proj)
+    cache = proj / ".mrtool-cache"
+    assert mrtool("build", recipe, "-q").returncode == 0
+    tag = cache / TAG_NAME
+    assert tag.read_text().startswith(TAG_SIGNATURE + "\n")
+    good = (proj / "out" / "m.png").read_bytes()
+    # a cache of before the tag: the same layout without it
+    tag.unlink()
+    (proj / "out" / "m.png").unlink()
+    assert mrtool("build", recipe, "-q").returncode == 0 and tag.is_file()
+    assert (proj / "out" / "m.png").read_bytes() == good
+    # an empty folder
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert mrtool("build", recipe, "-q", "--cache", empty, "--force").returncode == 0
+    assert (empty / TAG_NAME).is_file() and (empty / "objects").is_dir()
+    # tagged, then damaged and holding someone's file: still ours, repaired
+    (cache / "notes.txt").write_text("x")
+    _file_for_folder(cache / "locks")
+    (proj / "out" / "m.png").unlink()
+    r = mrtool("build", recipe, "-q")
+    assert r.returncode == 0, r.stderr
+    assert (proj / "out" / "m.png").read_bytes() == good and (cache / "locks").is_dir()
