@@ -315,6 +315,8 @@ def _check_readable(path: str) -> None:
         raise InputError(f"{path}: no such file")
     if os.path.isdir(path):
         raise InputError(f"{path}: is a directory, not an image file")
+    if not os.path.isfile(path):   # a device, a pipe or a socket: reading it may never end
+        raise InputError(f"{path}: not a regular file (a device, pipe or socket), not an image file")
     if not os.access(path, os.R_OK):
         raise InputError(f"{path}: permission denied")
     if os.path.getsize(path) == 0:
@@ -1088,6 +1090,11 @@ def read_obj_mesh(path) -> dict:
 # Recipes (issue 7)
 
 
+#: A recipe larger than this is not a recipe (the example scene is 2 kB; ten thousand materials
+#: fit in a few MB): refused before reading it into memory.
+MAX_RECIPE_BYTES = 64 * 2**20
+
+
 def read_toml(path) -> dict:
     """Parse a TOML file (a build recipe). InputError naming the file, and the line, if it is bad.
 
@@ -1099,6 +1106,12 @@ def read_toml(path) -> dict:
         import tomli as tomllib
 
     path = os.fspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        if not os.path.isfile(path):   # /dev/zero would be read until memory runs out, a pipe forever
+            raise InputError(f"{path}: not a regular file (a device, pipe or socket), expected a TOML recipe file")
+        if os.path.getsize(path) > MAX_RECIPE_BYTES:
+            raise InputError(f"{path}: {os.path.getsize(path) / 2**20:.0f} MiB is too large for a recipe "
+                             f"(at most {MAX_RECIPE_BYTES // 2**20} MiB); is it a TOML recipe file?")
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)

@@ -226,6 +226,8 @@ def test_reads_dds(tmp_path):
     (lambda p: p.mkdir(), "is a directory"),
     (lambda p: p.write_bytes(b""), "empty file"),
     (lambda p: p.write_text("hello, I am not a PNG\n"), "not a readable image"),
+    # a named pipe would block the read until someone writes to it: refused before opening
+    (lambda p: os.mkfifo(p), "not a regular file"),
 ])
 def test_bad_inputs_raise_input_error(tmp_path, make, needle):
     path = tmp_path / "bad.png"

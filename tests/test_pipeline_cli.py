@@ -57,6 +57,22 @@ def test_invalid_toml_names_the_line(mrtool, tmp_path):
     assert_clean_error(r, 1, "bad.toml: not valid TOML", "line")
 
 
+def test_a_recipe_that_is_a_device_a_pipe_or_huge_is_refused_before_reading(mrtool, tmp_path):
+    """`mrtool build /dev/zero` read until the machine ran out of memory, and a named pipe blocked
+    for ever: a recipe must be a regular file of sensible size."""
+    import os
+
+    from mrtool.io import MAX_RECIPE_BYTES
+
+    r = mrtool("build", "/dev/zero", timeout=30)
+    assert_clean_error(r, 1, "/dev/zero: not a regular file")
+    os.mkfifo(tmp_path / "pipe.toml")
+    assert_clean_error(mrtool("build", tmp_path / "pipe.toml", timeout=30), 1, "pipe.toml: not a regular file")
+    with open(tmp_path / "huge.toml", "wb") as f:
+        f.truncate(MAX_RECIPE_BYTES + 1)   # sparse: no disk space used
+    assert_clean_error(mrtool("build", tmp_path / "huge.toml"), 1, "huge.toml: 64 MiB is too large for a recipe")
+
+
 def test_schema_error_names_the_key(mrtool, project):
     (project / "scene.toml").write_text(GOOD.replace('layers = [ { source = "rock" } ]',
                                                      'layers = [ { source = "rock", wd = -2 } ]'))

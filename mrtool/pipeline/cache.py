@@ -102,13 +102,15 @@ class Cache:
             return True
         if not os.path.isdir(self.root):
             return False
-        try:
-            with open(os.path.join(self.root, TAG_NAME), encoding="utf-8", errors="replace") as f:
-                head = f.read(4096)
-            if head.startswith(TAG_SIGNATURE) and "mrtool" in head:
-                return True
-        except OSError:
-            pass
+        tag = os.path.join(self.root, TAG_NAME)
+        if os.path.isfile(tag):   # a regular file only: a pipe named so would block the read
+            try:
+                with open(tag, encoding="utf-8", errors="replace") as f:
+                    head = f.read(4096)
+                if head.startswith(TAG_SIGNATURE) and "mrtool" in head:
+                    return True
+            except OSError:
+                pass
         try:
             names = os.listdir(self.root)
         except OSError:
