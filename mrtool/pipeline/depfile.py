@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 
-from mrtool.errors import OutputError
+from mrtool.errors import OutputError, UsageError
 
 
 def make_escape(path: str, target: bool = False) -> str:
@@ -67,3 +67,37 @@ def write_depfile(path: str, targets, deps) -> None:
         atomic_write_text(path, depfile_text(targets, deps))
     except OSError as exc:
         raise OutputError(f"--depfile {path}: cannot write it ({exc.strerror})") from None
+
+
+def looks_like_depfile(text: str) -> bool:
+    """Whether `text` has the shape `depfile_text` writes (a rule's first line, indented
+    prerequisites, empty rules): a file that does may be replaced by the next one."""
+    if not text.strip():   # an empty file (touched by a Makefile before the first build)
+        return True
+    lines = text.split("\n")
+    if not lines or ":" not in lines[0] or lines[0].startswith(("\t", " ")):
+        return False
+    return all(not ln or ln.startswith("  ") or ln.endswith(":") or ln.endswith(": \\") for ln in lines)
+
+
+def check_depfile(path: str, *, protected: dict, force: bool = False) -> None:
+    """Before any work: UsageError (the option's value) unless `path` may be written as the depfile. `protected`:
+    {path: what it is ("the recipe", "the input sources.rock.height", "the output materials.m.out")};
+    an existing file that is not a depfile is replaced only with `force`."""
+    from mrtool.io import same_file
+
+    for other, what in protected.items():
+        if same_file(path, other):
+            raise UsageError(f"--depfile {path}: that is {what}, which the depfile would overwrite; give the "
+                              f"depfile its own name (e.g. out/scene.d)")
+    if force or not os.path.isfile(path):
+        return
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 20)
+        ours = looks_like_depfile(head.decode("utf-8"))
+    except (OSError, UnicodeDecodeError):
+        ours = False
+    if not ours:
+        raise UsageError(f"--depfile {path}: exists and is not a make depfile; refusing to overwrite it (give "
+                          f"the depfile its own name, e.g. out/scene.d, or pass --force to replace it)")

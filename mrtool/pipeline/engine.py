@@ -237,6 +237,24 @@ class _Builder:
                 except OutputError as exc:
                     raise OutputError(f"{key}: {exc}") from None
 
+    def protected_files(self) -> dict:
+        """Every file the depfile must not be ({path: what it is, for the message}): the recipe,
+        the files its sources and previews read, and every output it declares."""
+        name = os.path.basename(self.recipe.path)
+        files = {self.recipe.path: f"the recipe {name}"}
+        for src in self.recipe.sources.values():
+            for k in ("depth", "normal", "ao", "color", "relief"):
+                if getattr(src, k):
+                    files.setdefault(getattr(src, k), f"the input sources.{src.name}.{k}")
+        for path in self.plan.files:
+            files.setdefault(path, f"the input {self.recipe.rel(path)}")
+        for p in self.plan.products:
+            for _out, path in p.target:
+                files.setdefault(path, f"the output {self.recipe.rel(path)} of {p.name}")
+        for t in (*self.recipe.materials.values(), *self.recipe.previews.values()):
+            files.setdefault(t.out, f"the output {t.where}.out")
+        return files
+
     def decide(self) -> None:
         for p in self.plan.targets.values():
             for out, path in p.target:
@@ -437,29 +455,36 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     store = Cache(recipe.cache)
     stream = stream if stream is not None else sys.stderr
     progress = Progress(stream, verbosity=verbosity)
-    try:
-        if dry_run:
-            store.check_own()   # a dry run writes nothing, and says now what the build would refuse
-        else:
-            store.ensure()
-            store.clean_stale()
-    except OutputError as exc:   # which setting chose that folder
+
+    def cache_error(exc):   # which setting chose that folder
         if cache:
-            raise OutputError(f"--cache {cache}: {exc}") from None
+            return OutputError(f"--cache {cache}: {exc}")
         if recipe.cache != os.path.join(os.path.dirname(recipe.path), DEFAULT_CACHE):
-            raise OutputError(f"recipe {os.path.basename(recipe.path)}: build.cache: {exc}") from None
-        raise
+            return OutputError(f"recipe {os.path.basename(recipe.path)}: build.cache: {exc}")
+        return exc
+
+    try:   # every check before anything is written, the cache folder included
+        store.check_own()
+    except OutputError as exc:
+        raise cache_error(exc) from None
     b = _Builder(recipe, targets, cache=store, force=force, progress=progress)
     report = BuildReport(recipe=recipe_path,
                          targets=list(b.plan.targets), dry_run=dry_run)
     b.check_outputs()
     b.decide()
     b.check_foreign()
-    if depfile:   # a name make cannot hold is refused now, not after the work
-        from mrtool.pipeline.depfile import depfile_text
+    if depfile:   # a name make cannot hold, or a file the depfile must not replace, is refused now
+        from mrtool.pipeline.depfile import check_depfile, depfile_text
 
         depfile_text([path for p in b.plan.targets.values() for _o, path in p.target],
                      [recipe.path] + b.plan.files)
+        check_depfile(depfile, protected=b.protected_files(), force=force)
+    if not dry_run:
+        try:
+            store.ensure()
+        except OutputError as exc:
+            raise cache_error(exc) from None
+        store.clean_stale()
     if dry_run:
         for p in b.plan.products:
             if p in b.to_build:

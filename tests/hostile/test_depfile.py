@@ -99,3 +99,59 @@ def test_build_refuses_an_unmakeable_name_before_any_work(mrtool, tmp_path):
     r = mrtool("build", "scene.toml", "--depfile", "out/scene.d", cwd=proj)
     assert_clean_error(r, 1, "make cannot name the file")
     assert not (proj / "out").exists()
+
+
+@pytest.mark.parametrize("depfile,said", [
+    ("scene.toml", "that is the recipe scene.toml"),
+    ("photo.png", "that is the input sources.p.color"),
+    ("out/m.png", "that is the output out/m.png of m"),
+    ("out/other.png", "that is the output materials.other.out"),   # declared, not built this time
+    ("Makefile", "exists and is not a make depfile; refusing to overwrite it"),
+])
+def test_a_depfile_never_replaces_the_recipe_an_input_an_output_or_a_file_of_yours(mrtool, tmp_path, depfile,
+                                                                                    said):
+    """`--depfile scene.toml` once replaced the recipe (and `--depfile photo.png` the photo) with
+    the depfile: refused before any work, everything left as it was."""
+    from tests.conftest import FIXTURES
+
+    proj = tmp_path / "proj"
+    (proj / "out").mkdir(parents=True)
+    shutil.copy(FIXTURES / "skimage" / "gravel.png", proj / "photo.png")
+    (proj / "scene.toml").write_text('[sources.p]\ncolor = "photo.png"\n[materials.m]\nao = "none"\n'
+                                     'layers = [ { source = "p" } ]\n[materials.other]\nao = "none"\n'
+                                     'layers = [ { source = "p" } ]\n')
+    (proj / "Makefile").write_text("all:\n\techo hi\n")
+    (proj / "out" / "other.png").write_bytes((proj / "photo.png").read_bytes())
+    before = {p: p.read_bytes() for p in proj.rglob("*") if p.is_file()}
+    r = mrtool("build", "scene.toml", "m", "--depfile", depfile, cwd=proj)
+    assert_clean_error(r, 2, f"--depfile {depfile}: {said}")
+    assert {p: p.read_bytes() for p in proj.rglob("*") if p.is_file()} == before
+    assert not (proj / ".mrtool-cache" / "objects").exists() or not any((proj / ".mrtool-cache" / "objects").iterdir())
+
+
+def test_a_depfile_replaces_its_own_last_version_and_an_empty_file(mrtool, tmp_path):
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    (proj / "scene.toml").write_text('[sources.s]\nsynth = "flat"\nsize = 8\n[materials.m]\n'
+                                     'ao = "none"\nlayers = [ { source = "s" } ]\n')
+    (proj / "m.d").write_text("")
+    for _ in range(2):
+        r = mrtool("build", "scene.toml", "--depfile", "m.d", "-q", cwd=proj)
+        assert r.returncode == 0, r.stderr
+    assert (proj / "m.d").read_text().startswith("out/m.png: \\\n  scene.toml\n")
+    # and --force replaces a file that is not a depfile, as it does an output mrtool did not make
+    (proj / "notes.txt").write_text("mine\n\tindented\n")
+    assert mrtool("build", "scene.toml", "--depfile", "notes.txt", "--force", "-q", cwd=proj).returncode == 0
+    assert (proj / "notes.txt").read_text().startswith("out/m.png:")
+
+
+def test_every_depfile_mrtool_writes_is_recognised_as_one():
+    """The next build must be able to replace it, whatever names it holds (the tricky ones
+    above), and a Makefile or a binary file must not pass."""
+    from mrtool.pipeline.depfile import looks_like_depfile
+
+    assert looks_like_depfile(depfile_text(["out/a b.png", "out/c.png"], NAMES))
+    assert looks_like_depfile(depfile_text(["o.png"], ["scene.toml"]))
+    assert not looks_like_depfile("all: x\n\techo hi\n")
+    assert not looks_like_depfile("CFLAGS = -O2\nall: x\n")
+    assert not looks_like_depfile("\x89PNG\r\n")
