@@ -29,6 +29,7 @@ def test_copies_match_their_owners():
     assert O.SYNTH_KINDS == synth.KINDS
     assert O.GREEN_CHOICES == maps.CONVENTIONS
     assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS
+    assert (recipe.MIN_AO_DIRECTIONS, recipe.MAX_AO_DIRECTIONS) == (ao.MIN_DIRECTIONS, ao.MAX_DIRECTIONS)
     assert O.HORIZON_MODES == ao.HORIZON_MODES
     from mrtool.cli import preview as cli_preview
     from mrtool.preview import sweep

@@ -393,7 +393,17 @@ def _with(path, value):
     # sizes past what the commands make are refused when the recipe is read, not mid-build
     ("previews.p", {"material": "m", "size": [16385, 8]}, r"previews\.p\.size: must be <= 16384, got \[16385, 8\]"),
     ("previews.p", {"material": "m", "size": [8, 0]}, r"previews\.p\.size: must be >= 1"),
+    # what the preview step would refuse after the material was built is refused when the recipe is read
+    ("previews.p", {"material": "m", "spp": 5}, r"previews\.p\.spp: 5 is not allowed; a square number of samples: 1, 4, 9"),
+    ("previews.p", {"material": "m", "fov": 175}, r"previews\.p\.fov: must be 0\.5 to 170 degrees, got 175"),
+    ("previews.p", {"material": "m", "light": [0, 0, 0]}, r"previews\.p\.light: must be a non-zero vector"),
+    ("previews.p", {"material": "m", "eye": [1, 1, 1], "target": [1, 1, 1]},
+     r"previews\.p\.target: eye and target are the same point"),
+    ("previews.p", {"material": "m", "eye": [0, 0, 3], "target": [0, 0, 0], "up": [0, 0, 2]},
+     r"previews\.p\.up: \[0\.0, 0\.0, 2\.0\] is parallel to the view direction"),
     ("materials.m.size", 20000, r"materials\.m\.size: must be <= 16384"),
+    ("materials.m.bake", {"directions": 2}, r"materials\.m\.bake\.directions: must be >= 3"),
+    ("materials.m.bake", {"directions": 5000}, r"materials\.m\.bake\.directions: must be <= 4096"),
     ("sources.b", {"synth": "pits", "size": 100000}, r"sources\.b\.size: must be <= 16384"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
     ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),

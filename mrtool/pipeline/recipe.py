@@ -26,6 +26,7 @@ from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.errors import MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS
 from mrtool.layers import LayerSpec
+from mrtool.preview import FOV_RANGE, SPP_VALUES
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -39,8 +40,10 @@ DEFAULT_DEPTH_SCALE = 0.05
 #: The one depth-scale rule's upper bound (mrtool.maps.MAX_DEPTH_SCALE; kept here as a copy because
 #: loading a recipe imports no numpy; tests/hostile/test_messages.py checks that they agree).
 MAX_DEPTH_SCALE = 1e6
-#: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart).
+#: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart), and
+#: the range a bake accepts (copies of mrtool.ao's, checked by tests/test_cli_lists.py).
 DEFAULT_AO_DIRECTIONS = 50
+MIN_AO_DIRECTIONS, MAX_AO_DIRECTIONS = 3, 4096
 
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
@@ -419,7 +422,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         ext = os.path.splitext(out)[1].lower()
         bits = t.get("bits", "bits", _default_bits(ext))
         bake = _Table(name, f"{where}.bake", t.get("bake", "table", {}))
-        directions = bake.get("directions", "int", DEFAULT_AO_DIRECTIONS, minimum=1)
+        directions = bake.get("directions", "int", DEFAULT_AO_DIRECTIONS, minimum=MIN_AO_DIRECTIONS,
+                              maximum=MAX_AO_DIRECTIONS)
         filtered = bake.get("filtered", "bool", True)
         bake.done()
         derive = _derive_table(name, f"{where}.derive", t.get("derive", "table", {}))
@@ -518,12 +522,14 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                               maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),
             shadows=_shadows(t),
-            spp=t.get("spp", "int", 1, minimum=1),
+            spp=t.get("spp", "int", 1, minimum=1),   # one of SPP_VALUES: checked below
             color=color, where=where,
         )
         t.done()
-        if prev.fov is not None and prev.fov >= 180.0:
-            raise t.error(f"must be below 180 degrees, got {prev.fov}", "fov")
+        if prev.spp not in SPP_VALUES:   # refused now, not by the preview step mid-build
+            raise t.error(f"{prev.spp} is not allowed; a square number of samples: "
+                          f"{', '.join(map(str, SPP_VALUES))}", "spp")
+        _check_camera(t, prev)
         previews[pname] = prev
 
     top.done()
@@ -569,6 +575,28 @@ def _check_tileable(t: _Table, src: Source) -> None:
             raise t.error(f"make_tileable makes the colour and the depth tile, not a {key} map: drop {key} "
                           f"(the {made} then computed from the tiled depth), or make the maps tile by hand",
                           "make_tileable")
+
+
+def _check_camera(t: _Table, prev: Preview) -> None:
+    """What the preview's camera would refuse mid-build, refused when the recipe is read: a field
+    of view outside FOV_RANGE, a zero light or up vector, an eye at the target, an up along the
+    view (only what the recipe gives is checked; the defaults depend on the mesh)."""
+    if prev.fov is not None and not FOV_RANGE[0] <= prev.fov <= FOV_RANGE[1]:
+        raise t.error(f"must be {FOV_RANGE[0]:g} to {FOV_RANGE[1]:g} degrees, got {prev.fov:g}", "fov")
+    for key in ("light", "up"):
+        v = getattr(prev, key)
+        if v is not None and not any(v):
+            raise t.error(f"must be a non-zero vector, got {list(v)}", key)
+    if prev.eye is not None and prev.target is not None:
+        view = [a - b for a, b in zip(prev.target, prev.eye, strict=True)]
+        if math.hypot(*view) < 1e-12:
+            raise t.error(f"eye and target are the same point {list(prev.eye)}; the camera needs a direction",
+                          "target")
+        if prev.up is not None:
+            u = prev.up
+            cross = (view[1] * u[2] - view[2] * u[1], view[2] * u[0] - view[0] * u[2], view[0] * u[1] - view[1] * u[0])
+            if math.hypot(*cross) < 1e-9 * math.hypot(*view) * math.hypot(*u):
+                raise t.error(f"{list(u)} is parallel to the view direction (target - eye); give another up", "up")
 
 
 def _shadows(t: _Table):

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.preview import FOV_RANGE
 
 #: Default vertical field of view, degrees: a normal lens (about 50 mm on full frame).
 DEFAULT_FOV = 40.0
@@ -90,8 +91,8 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
                 fov=None, plane=False) -> Camera:
     """A camera framing a bounding sphere, with any of eye / target / up / fov overridden."""
     fov = DEFAULT_FOV if fov is None else float(fov)
-    if not (0.5 <= fov <= 170.0):
-        raise UsageError(f"--fov {fov}: expected degrees between 0.5 and 170")
+    if not (FOV_RANGE[0] <= fov <= FOV_RANGE[1]):
+        raise UsageError(f"--fov {fov}: expected degrees between {FOV_RANGE[0]:g} and {FOV_RANGE[1]:g}")
     target = np.asarray(mesh_centre, float) if target is None else np.asarray(target, float)
     if eye is None:
         view = _unit(DEFAULT_PLANE_VIEW_DIR if plane else DEFAULT_VIEW_DIR, "view direction")

@@ -19,6 +19,7 @@ import numpy as np
 from mrtool.errors import UsageError
 from mrtool.layers import Layer  # noqa: F401  (render([Layer, ...]): the one layer type, importable here)
 from mrtool.maps import check_depth_scale
+from mrtool.preview import SPP_VALUES
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
@@ -29,8 +30,6 @@ from mrtool.preview import shading as S
 FALLBACK_DEPTH_SCALE = 0.05
 #: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB).
 MAX_SIDE = 16384
-#: Supersampling factors accepted by --spp (a k x k grid of samples per pixel, box filtered).
-SPP_VALUES = (1, 4, 9, 16, 25, 36, 49, 64)
 
 
 @dataclass
