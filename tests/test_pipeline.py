@@ -403,6 +403,12 @@ def _with(path, value):
      r"previews\.p\.up: \[0\.0, 0\.0, 2\.0\] is parallel to the view direction"),
     ("materials.m.size", 20000, r"materials\.m\.size: must be <= 16384"),
     ("materials.m.bake", {"directions": 2}, r"materials\.m\.bake\.directions: must be >= 3"),
+    ("materials.m.derive", {"preset": "nope"}, r"materials\.m\.derive\.preset: 'nope' is not allowed; allowed: "
+                                               r"default, stone"),
+    ("materials.m.derive", {"detail": {"tiny": 1}}, r"materials\.m\.derive\.detail: unknown key 'tiny'; allowed "
+                                                    r"here: fine, huge, large, medium$"),
+    ("materials.m.derive", {"detail": {"fine": 0, "medium": 0, "large": 0, "huge": 0}},
+     r"materials\.m\.derive\.detail: all band weights are 0"),
     ("materials.m.bake", {"directions": 5000}, r"materials\.m\.bake\.directions: must be <= 4096"),
     ("sources.b", {"synth": "pits", "size": 100000}, r"sources\.b\.size: must be <= 16384"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),

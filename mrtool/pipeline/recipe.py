@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from mrtool.combine import AO_MODES as COMBINE_AO_MODES
 from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
+from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS
 from mrtool.layers import LayerSpec
@@ -618,14 +619,19 @@ def _derive_table(name: str, where: str, data: dict) -> dict:
     t = _Table(name, where, data)
     out = {}
     for key, kind in (("preset", "str"), ("invert", "bool"), ("wrap", "bool"), ("plateaus", "bool")):
-        value = t.get(key, kind)
+        value = t.get(key, kind, choices=tuple(DERIVE_PRESETS) if key == "preset" else None)
         if value is not None:
             out[key] = value
     detail = t.get("detail", "table")
     if detail is not None:
         dt = _Table(name, f"{where}.detail", detail)
-        out["detail"] = {k: dt.get(k, "float", minimum=0.0) for k in DETAIL_BANDS if k in detail}
+        # every band asked for, so that an unknown key's message lists them all
+        weights = {k: dt.get(k, "float", minimum=0.0) for k in DETAIL_BANDS}
         dt.done()
+        out["detail"] = {k: v for k, v in weights.items() if v is not None}
+        if len(out["detail"]) == len(DETAIL_BANDS) and not any(out["detail"].values()):
+            # a band left out keeps weight 1 (mrtool derive --detail)
+            raise dt.error("all band weights are 0; at least one must be above 0", None)
     t.done()
     return out
 
