@@ -192,3 +192,26 @@ def test_bake_ao_batch_extra_outputs_take_patterns(mrtool, maps, tmp_path):
     single = tmp_path / "single_curv.png"
     assert mrtool("bake-ao", b, "-o", tmp_path / "s.png", "--depth-scale", "0.1", "--curvature", single).returncode == 0
     assert (tmp_path / "o" / "b_curv.png").read_bytes() == single.read_bytes()
+
+
+def test_a_failure_mid_batch_says_what_was_done_and_what_was_not_started(mrtool, maps, tmp_path):
+    """A damaged file among many stops the batch (exit 1): the one line also says which inputs
+    were done and which were never started, so the user reruns only those."""
+    good = []
+    for s in "abc":
+        good.append(tmp_path / f"{s}.png")
+        good[-1].write_bytes((maps / s / "m.png").read_bytes())
+    bad = tmp_path / "bad.png"
+    bad.write_text("not a png")
+    out = tmp_path / "out"
+    r = mrtool("normals", good[0], bad, good[1], good[2], "--out-dir", out, "--depth-scale", "0.1")
+    assert_clean_error(r, 1, f"{bad}: not a readable image",
+                       f"; batch of 4: done {good[0]}; stopped at {bad}; not started {good[1]}, {good[2]}")
+    # the first input's output was written before the failure, nothing after it
+    assert len(list(out.rglob("*.png"))) == 1
+    # one input: no batch note; a failure at the first of two: nothing done
+    r = mrtool("normals", bad, "-o", tmp_path / "x.png", "--depth-scale", "0.1")
+    assert_clean_error(r, 1, f"{bad}: not a readable image")
+    assert "; batch of" not in r.stderr
+    r = mrtool("normals", bad, good[0], "--out-dir", out, "--depth-scale", "0.1")
+    assert_clean_error(r, 1, f"; batch of 2: stopped at {bad}; not started {good[0]}")

@@ -96,6 +96,23 @@ def test_info_on_every_fixture(mrtool):
     assert "mrtool make-tileable makes it tile" in r.stdout
 
 
+def test_info_on_several_files_passes_over_a_bad_one_and_fails_at_the_end(mrtool, tmp_path):
+    """`mrtool info textures/*` with one damaged file describes the others (like `file`), names the
+    bad one where it stands and exits 1 with a count; --json stays one document or an error."""
+    good = [FIXTURES / "skimage" / "gravel.png", FIXTURES / "skimage" / "brick.png"]
+    bad = tmp_path / "bad.png"
+    bad.write_text("not a png")
+    r = mrtool("info", good[0], bad, good[1])
+    assert r.returncode == 1
+    described = [line.split(":")[0] for line in r.stdout.splitlines() if not line.startswith(" ")]
+    assert described == [str(good[0]), str(good[1])]
+    errors = r.stderr.strip().splitlines()
+    assert errors[0].startswith(f"mrtool: error: {bad}: not a readable image")
+    assert errors[-1] == f"mrtool: error: 1 of 3 files could not be described: {bad}"
+    r = mrtool("info", "--json", good[0], bad)
+    assert r.returncode == 1 and r.stdout == "" and f"{bad}: not a readable image" in r.stderr
+
+
 def test_info_text_mentions_metadata(mrtool, tmp_path):
     assert mrtool("synth", "pits", "--size", "32", "-o", tmp_path / "p.tif").returncode == 0
     r = mrtool("info", tmp_path / "p.tif")

@@ -15,7 +15,7 @@ import click
 
 from .. import __version__
 from ..errors import MrtoolError, MrtoolWarning, UsageError
-from .options import progress_on_terminal, say, warn
+from .options import batch_note, progress_on_terminal, say, warn
 
 _DEBUG = False
 
@@ -91,15 +91,15 @@ def main(argv=None) -> None:
         say(f"mrtool: error: {_click_message(exc, sys.argv[1:] if argv is None else argv)}")
         sys.exit(exc.exit_code)
     except click.exceptions.Abort:
-        say("mrtool: interrupted")
+        say(f"mrtool: interrupted{batch_note()}")
         sys.exit(130)
     except MrtoolError as exc:
         if _DEBUG:
             raise
-        say(f"mrtool: error: {exc}")
+        say(f"mrtool: error: {exc}{batch_note()}")
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        say("mrtool: interrupted")
+        say(f"mrtool: interrupted{batch_note()}")
         sys.exit(130)
     except BrokenPipeError:
         # Output piped into `head` and closed: not an error worth a traceback.

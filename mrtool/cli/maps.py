@@ -102,12 +102,29 @@ def info(files, as_json, against):
     """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
     from ..tasks import info as task
 
-    results = task.info(files, as_json=as_json, against=against)
-    if as_json:
-        click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
-    else:
-        for d in results:
-            _print_info(d)
+    if as_json or len(files) == 1:   # one JSON document: all of it or an error
+        results = task.info(files, as_json=as_json, against=against)
+        if as_json:
+            click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
+        else:
+            _print_info(results[0])
+        return
+    # several files in text: each described as it is read, a bad one named and passed over (like
+    # `file` or `oiiotool --info`), and the run fails at the end if any did
+    from ..errors import InputError, MrtoolError
+
+    failed = []
+    for path in files:
+        try:
+            d = task.info([path], against=against)[0]
+        except MrtoolError as exc:
+            say(f"mrtool: error: {exc}")
+            failed.append(path)
+            continue
+        _print_info(d)
+    if failed:
+        shown = ", ".join(failed[:3]) + (f" and {len(failed) - 3} more" if len(failed) > 3 else "")
+        raise InputError(f"{len(failed)} of {len(files)} files could not be described: {shown}")
 
 
 def _json_safe(value):

@@ -186,7 +186,41 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read, files_of=files_of)
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
-    return jobs
+    return _tracked(jobs)
+
+
+#: The batch this process is working through: its inputs and the index of the one being made
+#: (`batch_note` tells the user, when one fails or the run is interrupted, what was done and what
+#: was not started).
+_BATCH = {"inputs": [], "index": -1}
+
+
+def _tracked(jobs):
+    _BATCH.update(inputs=[job[0] for job in jobs], index=-1)
+    for i, job in enumerate(jobs):
+        _BATCH["index"] = i
+        yield job
+    # every input done: what fails after the loop is not part of the batch. (Not in a `finally`:
+    # a failure unwinding the loop closes this generator before the error is reported.)
+    _BATCH.update(inputs=[], index=-1)
+
+
+def batch_note() -> str:
+    """For an error or interruption in the middle of a batch of several inputs: which were done and
+    which not started ("; batch of 3: done a.png; stopped at b.png; not started c.jpg"); else ""."""
+    inputs, i = _BATCH["inputs"], _BATCH["index"]
+    if len(inputs) < 2 or not 0 <= i < len(inputs):
+        return ""
+
+    def few(paths):
+        shown = ", ".join(str(p) for p in paths[:3])
+        return shown + (f" and {len(paths) - 3} more" if len(paths) > 3 else "")
+
+    parts = [f"done {few(inputs[:i])}"] if i else []
+    parts.append(f"stopped at {inputs[i]}")
+    if inputs[i + 1:]:
+        parts.append(f"not started {few(inputs[i + 1:])}")
+    return f"; batch of {len(inputs)}: " + "; ".join(parts)
 
 
 def parse_vec3(text, option):

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
-    """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file.
+    """Read each file and describe it (:func:`mrtool.inspect.describe`). Stops at the first bad file
+    (the command describes several files one call each, passing over bad ones).
 
     The files are read as :class:`mrtool.io.ImageStats`: OpenImageIO computes the statistics, and
     numpy is imported only to guess the kind of a 3- or 4-channel file that records none."""
