@@ -215,3 +215,40 @@ def test_a_failure_mid_batch_says_what_was_done_and_what_was_not_started(mrtool,
     assert "; batch of" not in r.stderr
     r = mrtool("normals", bad, good[0], "--out-dir", out, "--depth-scale", "0.1")
     assert_clean_error(r, 1, f"; batch of 2: stopped at {bad}; not started {good[0]}")
+
+
+def test_keep_going_makes_every_good_input_and_fails_at_the_end(mrtool, maps, tmp_path):
+    """-k/--keep-going (like make -k): the bad inputs are named where they fail, every other one is
+    made, with the same bytes as alone, and the run exits 1 naming the failed ones."""
+    good = []
+    for s in "abc":
+        good.append(tmp_path / f"{s}.png")
+        good[-1].write_bytes((maps / s / "m.png").read_bytes())
+    bad1, bad2 = tmp_path / "bad1.png", tmp_path / "bad2.png"
+    bad1.write_text("not a png")
+    bad2.write_bytes(b"")
+    out = tmp_path / "out"
+    r = mrtool("normals", bad1, good[0], bad2, good[1], good[2], "--out-dir", out, "--depth-scale", "0.1", "-k")
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert lines[0].startswith(f"mrtool: error: {bad1}: not a readable image")
+    assert any(line.startswith(f"mrtool: error: {bad2}: empty file") for line in lines)
+    assert lines[-1] == f"mrtool: error: 2 of 5 inputs failed (--keep-going made the others): {bad1}, {bad2}"
+    assert "; batch of" not in r.stderr   # the run went on: no "not started"
+    assert sorted(p.name for p in out.iterdir()) == ["a.png", "b.png", "c.png"]
+    for g in good:
+        _same_as_single(mrtool, tmp_path, out / g.name, ["normals", g, "--depth-scale", "0.1"])
+    # pack's --normal and --ao are given per --depth: they are cut in step with it
+    pk = tmp_path / "pk"
+    r = mrtool("pack", "--depth", good[0], "--normal", out / "a.png", "--depth", bad1, "--normal", out / "b.png",
+               "--depth", good[2], "--normal", out / "c.png", "--depth-scale", "0.1", "--out-dir", pk, "--keep-going")
+    assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].endswith(f"inputs failed (--keep-going made "
+                                                                            f"the others): {bad1}")
+    single = tmp_path / "single_c.png"
+    assert mrtool("pack", "--depth", good[2], "--normal", out / "c.png", "--depth-scale", "0.1",
+                  "-o", single).returncode == 0
+    assert (pk / "c.png").read_bytes() == single.read_bytes()
+    # a failure that no input causes ends the run at once, as without the flag
+    r = mrtool("normals", good[0], good[1], "-o", tmp_path / "same.png", "--depth-scale", "0.1", "-k")
+    assert_clean_error(r, 2, "2 inputs would all write -o")
+    assert not (tmp_path / "same.png").exists()

@@ -16,6 +16,7 @@ from .options import (
     extra_output_options,
     given,
     green_option,
+    keep_going_option,
     output_option,
     say,
     scheduler_option,
@@ -47,6 +48,7 @@ from .options import (
 @green_option
 @click.option("--curvature-radius", "curvature_radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 or 1 (default 1 texel).")
+@keep_going_option("depths")
 def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height, channel, bits, side_by_side,
             scheduler, bent_normal, horizons, horizon_azimuths, green, curvature, curvature_radius):
     """Bake texture-space ambient occlusion (paper Section IV) from a depth map.
@@ -134,6 +136,7 @@ def curvature(depth, output, depth_scale, radius, height, channel, bits):
 @click.option("--depth-scale", type=float, default=None, metavar="S_NEW",
               help="The new depth scale (the AO file must record the one it was baked at).")
 @bits_option
+@keep_going_option("ao_maps")
 def rescale_ao(ao_maps, output, out_dir, scale, depth_scale, bits):
     """Update an AO map for a new relief depth with the paper's Eq. 6:
     AO' = AO / (K^2 (1 - AO) + AO). Several AO files: -o PATTERN or --out-dir DIR.

@@ -16,6 +16,7 @@ from .options import (
     depth_scale_option,
     extra_output_options,
     given,
+    keep_going_option,
     output_option,
     say,
     warn,
@@ -45,6 +46,7 @@ from .options import (
 @extra_output_options("the depth", "with --bake-ao from the sweep that fills B")
 @click.option("--bent-normal-green", "bent_normal_green", type=click.Choice(GREEN_CHOICES), default="opengl",
               show_default=True, help="Green convention of the written bent normal.")
+@keep_going_option("depths", aligned=('normals', 'aos'))
 def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits,
          bent_normal, bent_normal_green, horizons, curvature):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
@@ -146,6 +148,7 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 @click.option("--height", is_flag=True, help="Write height (white = high) instead of depth.")
 @extra_output_options("the texture's depth", "baked at its recorded depth scale")
 @bits_option
+@keep_going_option("reliefs")
 def unpack(reliefs, out_dir, normal, depth, ao, green, height, bent_normal, horizons, curvature, bits):
     """Write a relief texture's normal, depth (or height) and AO as separate maps for engines.
 

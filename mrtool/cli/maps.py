@@ -25,6 +25,7 @@ from .options import (
     bits_word,
     depth_scale_option,
     green_option,
+    keep_going_option,
     output_option,
     say,
     warn,
@@ -198,6 +199,7 @@ def synth(kind, output, size, seed, bits):
 @click.option("--no-wrap", "no_wrap", is_flag=True,
               help="The photo does not tile: filters mirror at the borders instead of wrapping.")
 @bits_option
+@keep_going_option("colors")
 def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, detail, preset, sheet_out, light,
            light_weight, invert, plateaus, green, no_wrap, bits):
     """Derive depth, normal and packed relief maps from a colour photo COLOR.
@@ -257,6 +259,7 @@ def _derive_one(task, color, outs, *, depth_scale, detail, preset, invert, green
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
 @green_option
 @bits_option
+@keep_going_option("depths")
 def normals(depths, output, out_dir, depth_scale, height, green, bits):
     """Normal map of a depth map (central differences, wrapped, scaled by the resolution).
     Several DEPTH files: -o PATTERN or --out-dir DIR."""
@@ -273,6 +276,7 @@ def normals(depths, output, out_dir, depth_scale, height, green, bits):
 @batch_output_options("{stem}_depth.png")
 @green_option
 @bits_option
+@keep_going_option("normal_maps")
 def integrate(normal_maps, output, out_dir, green, bits):
     """Depth map (in [0, 1], with the depth scale that reproduces the normals) of a normal map.
     Several NORMAL files: -o PATTERN or --out-dir DIR."""
@@ -292,6 +296,7 @@ def integrate(normal_maps, output, out_dir, green, bits):
               help="What a grey IMAGE that records no mrtool:kind holds (a photo, a depth or a height map); "
                    "colour photos and mrtool's own maps are recognised.")
 @bits_option
+@keep_going_option("images")
 def make_tileable(images, output, out_dir, kind, bits):
     """A photo, depth or height map that does not tile, made to tile: the jump across its
     wrap-around borders (and any lighting gradient across it) is taken away by a smooth correction,

@@ -189,6 +189,54 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     return _tracked(jobs)
 
 
+def keep_going_option(inputs: str, aligned=()):
+    """-k/--keep-going for a batch command (like make -k): an input that fails is named, the others
+    are made, and the command exits 1 at the end with the failed ones. ``inputs``: the parameter
+    holding the command's inputs; ``aligned``: parameters given once per input (pack's --normal and
+    --ao), cut in step. Put it right above the function (under the click options).
+
+    Without the flag the command runs as it always did. With it, the command runs on all inputs;
+    when one fails (the batch's index says which), the error is printed and the command runs again
+    on the inputs after it: every step before the loop (options, the batch plan) is checked again
+    on fewer inputs, so a failure there, which no input causes, still ends the run at once."""
+    import functools
+
+    def deco(f):
+        @functools.wraps(f)
+        def run(*args, keep_going=False, **kw):
+            if not keep_going:
+                return f(*args, **kw)
+            from ..errors import InputError, MrtoolError
+
+            every = list(kw[inputs])
+            failed, start = [], 0
+            while start < len(every):
+                sub = dict(kw, **{inputs: tuple(every[start:])})
+                for name in aligned:
+                    if kw.get(name):
+                        sub[name] = tuple(kw[name][start:])
+                try:
+                    f(*args, **sub)
+                    break
+                except MrtoolError as exc:
+                    i = _BATCH["index"]
+                    _BATCH.update(inputs=[], index=-1)
+                    if i < 0:   # not an input's failure
+                        raise
+                    say(f"mrtool: error: {exc}")
+                    failed.append(every[start + i])
+                    start += i + 1
+            if failed:
+                shown = ", ".join(map(str, failed[:3])) + (f" and {len(failed) - 3} more" if len(failed) > 3 else "")
+                raise InputError(f"{len(failed)} of {len(every)} inputs failed (--keep-going made the others): {shown}")
+
+        return click.option("-k", "--keep-going", "keep_going", is_flag=True,
+                            help="With several inputs: go on past one that fails, and exit 1 at the end naming "
+                                 "the failed ones.")(run)
+
+    return deco
+
+
 #: The batch this process is working through: its inputs and the index of the one being made
 #: (`batch_note` tells the user, when one fails or the run is interrupted, what was done and what
 #: was not started).
