@@ -340,6 +340,31 @@ def test_a_failing_step_names_product_and_key_and_keeps_finished_work(scene, mon
     assert sorted(again["written"]) == ["out/plain.png", "out/stone.png"]
 
 
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_keep_going_builds_everything_that_does_not_need_the_failed_step(scene, monkeypatch, jobs):
+    """make -k for recipes: fabric's photo fails; stone and its teapot need it, plain and wall and
+    flat do not. Without the flag the build stops starting steps at the failure."""
+    import io as _io
+
+    monkeypatch.setenv("MRTOOL_FAKE_FAIL", "fabric.png")
+    stream = _io.StringIO()
+    with pytest.raises(BuildFailed) as info:
+        build(str(scene.path), (), verbosity=0, keep_going=True, jobs=jobs, stream=stream)
+    message = str(info.value)
+    assert message.startswith("1 step failed (fabric.derive); not made: out/stone.png, out/teapot.png; "
+                              "the rest is done (3 written, 0 up to date)"), message
+    assert info.value.exit_code == 1
+    # the failure was said when it happened, whatever the verbosity, with the photo as the recipe names it
+    assert "mrtool: error: building fabric.derive (materials.stone.layers[1]) failed: tex/fabric.png: fake failure " \
+           "(going on: --keep-going)" in stream.getvalue()
+    assert sorted(p.name for p in (scene.root / "out").iterdir()) == ["flat.png", "plain.png", "wall.png"]
+    # the rest is kept: a build after the photo is fixed makes only what was missing
+    monkeypatch.delenv("MRTOOL_FAKE_FAIL")
+    again = scene.build()
+    assert sorted(again["written"]) == ["out/stone.png", "out/teapot.png"]
+    assert not [s for s in again["steps"] if s["step"] == "synth"]
+
+
 def test_missing_input_names_the_file_and_key(scene):
     os.unlink(scene.root / "tex/cob.png")
     # the recipe, the key that gives the file, the file, and what needs it

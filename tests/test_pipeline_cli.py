@@ -42,7 +42,7 @@ def test_help_names_the_options(mrtool):
     r = mrtool("build", "--help")
     assert r.returncode == 0
     for flag in ("-j, --jobs", "--dry-run", "--depfile", "--force", "-v, --verbose", "-q, --quiet",
-                 "--cache"):
+                 "--cache", "-k, --keep-going"):
         assert flag in r.stdout
 
 
@@ -71,6 +71,22 @@ def test_a_recipe_that_is_a_device_a_pipe_or_huge_is_refused_before_reading(mrto
     with open(tmp_path / "huge.toml", "wb") as f:
         f.truncate(MAX_RECIPE_BYTES + 1)   # sparse: no disk space used
     assert_clean_error(mrtool("build", tmp_path / "huge.toml"), 1, "huge.toml: 64 MiB is too large for a recipe")
+
+
+def test_keep_going_on_the_command_line(mrtool, project):
+    """`build -k` with a damaged photo: the other material is written, exit 1 naming what is not."""
+    (project / "tex" / "bad.png").write_text("damaged")
+    (project / "scene.toml").write_text(GOOD + '[sources.bad]\ncolor = "tex/bad.png"\n'
+                                               '[materials.broken]\nlayers = [ { source = "bad" } ]\n')
+    r = mrtool("build", "scene.toml", "-k", "-q", cwd=project)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines()[-1] == (
+        "mrtool: error: 1 step failed (bad.derive); not made: out/broken.png; the rest is done (2 written, "
+        "0 up to date)")
+    assert sorted(p.name for p in (project / "out").iterdir()) == ["stone.png", "tile.png"]
+    r = mrtool("build", "scene.toml", cwd=project)
+    assert_clean_error(r, 1, "building bad.derive (materials.broken.layers[0]) failed: tex/bad.png: not a readable "
+                             "image")
 
 
 def test_schema_error_names_the_key(mrtool, project):

@@ -30,10 +30,13 @@ from .options import say, scheduler_option
                    "default, see docs/recipes.md.")
 @click.option("--cache", "cache_dir", metavar="DIR",
               help="Cache folder (default: [build] cache in the recipe, else .mrtool-cache beside it).")
+@click.option("-k", "--keep-going", "keep_going", is_flag=True,
+              help="When a step fails, build everything that does not need it (as make -k), then fail "
+                   "naming the outputs not made.")
 @click.option("-v", "--verbose", is_flag=True, help="One line per product built and output written.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @scheduler_option
-def build_cmd(recipe, targets, jobs, dry_run, depfile, force, allow_outside, cache_dir, verbose,
+def build_cmd(recipe, targets, jobs, dry_run, depfile, force, allow_outside, cache_dir, keep_going, verbose,
               quiet, scheduler):
     """Build the materials and previews of a recipe, recomputing only what changed.
 
@@ -62,7 +65,7 @@ def build_cmd(recipe, targets, jobs, dry_run, depfile, force, allow_outside, cac
             r = task.build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                            verbosity=0 if quiet else 2 if verbose else 1, cache=cache_dir,
                            threads=current(), stream=sys.stderr, executor=executor,
-                           allow_outside=allow_outside)
+                           allow_outside=allow_outside, keep_going=keep_going)
     except MrtoolError as exc:
         if app._DEBUG and getattr(exc, "detail", ""):
             say(exc.detail.rstrip())

@@ -286,6 +286,11 @@ class _Builder:
             text = text.replace(os.fspath(path), self.recipe.rel(path))
         return text
 
+    def failure(self, p: Product, res) -> str:
+        """"building NAME (recipe key) failed: the step's message", its files named as in warnings."""
+        where = f" ({p.where})" if p.where else ""
+        return f"building {p.name}{where} failed: {self.named_inputs(p, str(res.error))}"
+
     def materialise(self, p: Product, report: BuildReport) -> None:
         for out, path, _why in self.restore.pop(p, []):
             src = self.cache.file(p.key, out)
@@ -298,7 +303,11 @@ class _Builder:
             report.written.append(path)
             self.progress.wrote(self.recipe.rel(path))
 
-    def run(self, executor_factory, report: BuildReport) -> None:
+    def run(self, executor_factory, report: BuildReport, keep_going: bool = False) -> None:
+        """Build what is out of date. On a step's failure nothing more is started (what runs
+        finishes); with ``keep_going`` (make -k) every product that does not need the failed one is
+        built and written, each failure is said as it happens, and the error at the end names the
+        outputs that could not be made."""
         todo = [p for p in self.plan.products if p in self.to_build]
         self.progress.start(len(todo), sum(len(v) for v in self.restore.values()))
         for p in list(self.restore):
@@ -318,7 +327,7 @@ class _Builder:
         cancel = True
         try:
             while ready or running:
-                while ready and len(running) < executor.slots and not failures:
+                while ready and len(running) < executor.slots and (keep_going or not failures):
                     p = ready.pop(0)
                     executor.submit(self.job(p))
                     running[p.key] = p
@@ -330,6 +339,8 @@ class _Builder:
                     if not res.ok:
                         failures.append((p, res))
                         self.progress.failed(p.name)
+                        if keep_going:
+                            self.progress.error(f"{self.failure(p, res)} (going on: --keep-going)")
                         continue
                     self.done.add(p)
                     (report.reused if res.reused else report.built).append(p.name)
@@ -348,9 +359,19 @@ class _Builder:
             executor.close(cancel=cancel)
         if failures:
             p, res = failures[0]
-            where = f" ({p.where})" if p.where else ""
-            more = f"; {len(failures) - 1} more failed" if len(failures) > 1 else ""
-            err = BuildFailed(f"building {p.name}{where} failed: {res.error}{more}")
+            if keep_going:
+                made = set(report.written) | set(self.up_to_date)
+                missing = [self.recipe.rel(path) for t in self.plan.targets.values() for _o, path in t.target
+                           if path not in made]
+                shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")
+                err = BuildFailed(f"{len(failures)} step{'s' if len(failures) > 1 else ''} failed "
+                                  f"({', '.join(f.name for f, _ in failures[:4])}"
+                                  f"{' ...' if len(failures) > 4 else ''}); not made: {shown or 'none'}; "
+                                  f"the rest is done ({len(report.written)} written, {len(self.up_to_date)} "
+                                  f"up to date)")
+            else:
+                more = f"; {len(failures) - 1} more failed" if len(failures) > 1 else ""
+                err = BuildFailed(f"{self.failure(p, res)}{more}")
             err.exit_code = res.exit_code
             err.detail = res.detail
             raise err
@@ -440,7 +461,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
           depfile: str | None = None, force: bool = False, verbosity: int = 1,
           cache: str | None = None, threads: int | None = None,
           executor: Executor | None = None, stream=None,
-          allow_outside: bool = False) -> BuildReport:
+          allow_outside: bool = False, keep_going: bool = False) -> BuildReport:
     """Build `targets` of a recipe (all when empty). See mrtool.tasks.build for the options."""
     t0 = time.perf_counter()
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -521,7 +542,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if _main_thread():
         old[signal.SIGTERM] = signal.signal(signal.SIGTERM, on_signal)
     try:
-        b.run(factory, report)
+        b.run(factory, report, keep_going=keep_going)
         b.touch_for_make()
     except BaseException as exc:
         progress.close()

@@ -62,6 +62,11 @@ class Progress:
             self.running.remove(name)
         self._draw()
 
+    def error(self, text: str) -> None:
+        """A failed step's message while the build goes on (--keep-going): shown at every verbosity."""
+        self._line(f"mrtool: error: {text}")
+        self._draw()
+
     def wrote(self, path: str) -> None:
         if self.verbosity >= 2:
             self._line(f"wrote {path}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=False,
           verbosity=1, cache=None, threads=None, stream=None, executor=None,
-          allow_outside=False) -> dict:
+          allow_outside=False, keep_going=False) -> dict:
     """Build `targets` (material or preview names; all when empty) of the recipe file `recipe`.
 
     jobs: independent products run in that many processes (threads per process: the thread rule's
@@ -18,7 +18,8 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
     `mrtool.farm.executor.executor_for(scheduler)` to run them on a Dask cluster (issue 8). Tasks
     do not import mrtool.farm; the environment (MRTOOL_SCHEDULER) is the command line's business.
     allow_outside: outputs may resolve outside the recipe's folder (or its [build] root); off by
-    default (docs/recipes.md).
+    default (docs/recipes.md). keep_going: on a step's failure, build everything that does not
+    need it (make -k), then fail naming the outputs not made.
 
     Returns the build report as a dict, with `summary`: the line (or dry-run listing) to print.
     """
@@ -27,7 +28,7 @@ def build(recipe, targets=(), *, jobs=1, dry_run=False, depfile=None, force=Fals
 
     report = run_build(recipe, targets, jobs=jobs, dry_run=dry_run, depfile=depfile, force=force,
                        verbosity=verbosity, cache=cache, threads=threads, stream=stream,
-                       executor=executor, allow_outside=allow_outside)
+                       executor=executor, allow_outside=allow_outside, keep_going=keep_going)
     out = report.as_dict()
     out["summary"] = summary(report)
     return out
