@@ -138,8 +138,8 @@ def test_a_failing_step_reports_product_input_and_message_like_a_local_build(tmp
     msg = str(there.value)
     assert str(here.value).replace(str(tmp_path / "local"), "X") == msg.replace(str(tmp_path / "farm"), "X")
     # the product, the recipe key it comes from, the input file, the step's message
-    bad = tmp_path / "farm" / "tex" / "rock_h.png"
-    assert msg == f"building rock.ao (materials.stone.layers[0]) failed: {bad}: fake failure"
+    # (as the recipe names it: inside the recipe's folder, relative to it)
+    assert msg == "building rock.ao (materials.stone.layers[0]) failed: tex/rock_h.png: fake failure"
     assert there.value.exit_code == InputError.exit_code == here.value.exit_code
     assert not (tmp_path / "farm" / "out" / "stone.png").exists()
 

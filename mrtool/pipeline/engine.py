@@ -278,12 +278,14 @@ class _Builder:
 
     def named_inputs(self, p: Product, text: str) -> str:
         """A step's message with the cache files it read named by the products that made them
-        ("wall.derive (depth.exr)") and its source files by their paths relative to the recipe's
-        folder: a recipe user never sees the cache's paths."""
+        ("wall.derive (depth.exr)") and its source files inside the recipe's folder by their paths
+        relative to it (others stay absolute): a recipe user never sees the cache's paths."""
         for dep, out in p.deps.values():
             text = text.replace(os.fspath(self.cache.file(dep.key, out)), f"{dep.name} ({out})")
-        for path in p.files.values():   # a source file as the recipe names it: relative to its folder
-            text = text.replace(os.fspath(path), self.recipe.rel(path))
+        for path in p.files.values():   # a source file in the recipe's folder: relative to it
+            rel = self.recipe.rel(path)
+            if not rel.startswith(".."):
+                text = text.replace(os.fspath(path), rel)
         return text
 
     def failure(self, p: Product, res) -> str:
