@@ -24,6 +24,7 @@ from .options import (
     bits_option,
     bits_word,
     depth_scale_option,
+    few,
     green_option,
     keep_going_option,
     output_option,
@@ -124,8 +125,7 @@ def info(files, as_json, against):
             continue
         _print_info(d)
     if failed:
-        shown = ", ".join(failed[:3]) + (f" and {len(failed) - 3} more" if len(failed) > 3 else "")
-        raise InputError(f"{len(failed)} of {len(files)} files could not be described: {shown}")
+        raise InputError(f"{len(failed)} of {len(files)} files could not be described: {few(failed)}")
 
 
 def _json_safe(value):

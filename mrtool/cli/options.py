@@ -189,6 +189,12 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     return _tracked(jobs)
 
 
+def few(paths, shown: int = 3) -> str:
+    """A list of files for a one-line message: "a.png, b.png, c.png and 9 more"."""
+    paths = [str(p) for p in paths]
+    return ", ".join(paths[:shown]) + (f" and {len(paths) - shown} more" if len(paths) > shown else "")
+
+
 def keep_going_option(inputs: str, aligned=()):
     """-k/--keep-going for a batch command (like make -k): an input that fails is named, the others
     are made, and the command exits 1 at the end with the failed ones. ``inputs``: the parameter
@@ -227,8 +233,8 @@ def keep_going_option(inputs: str, aligned=()):
                     failed.append(every[start + i])
                     start += i + 1
             if failed:
-                shown = ", ".join(map(str, failed[:3])) + (f" and {len(failed) - 3} more" if len(failed) > 3 else "")
-                raise InputError(f"{len(failed)} of {len(every)} inputs failed (--keep-going made the others): {shown}")
+                raise InputError(f"{len(failed)} of {len(every)} inputs failed (--keep-going made the others): "
+                                 f"{few(failed)}")
 
         return click.option("-k", "--keep-going", "keep_going", is_flag=True,
                             help="With several inputs: go on past one that fails, and exit 1 at the end naming "
@@ -259,10 +265,6 @@ def batch_note() -> str:
     inputs, i = _BATCH["inputs"], _BATCH["index"]
     if len(inputs) < 2 or not 0 <= i < len(inputs):
         return ""
-
-    def few(paths):
-        shown = ", ".join(str(p) for p in paths[:3])
-        return shown + (f" and {len(paths) - 3} more" if len(paths) > 3 else "")
 
     parts = [f"done {few(inputs[:i])}"] if i else []
     parts.append(f"stopped at {inputs[i]}")
