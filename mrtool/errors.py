@@ -32,6 +32,12 @@ class MrtoolWarning(UserWarning):
     once as ``mrtool: warning: ...`` on stderr."""
 
 
+def few(items, shown: int = 3) -> str:
+    """A list of files (or names) for a one-line message: "a.png, b.png, c.png and 9 more"."""
+    items = [str(x) for x in items]
+    return ", ".join(items[:shown]) + (f" and {len(items) - shown} more" if len(items) > shown else "")
+
+
 def check_number(value, name: str, *, low=None, low_open: bool = False, high=None, hint: str = "",
                  error=UsageError) -> float:
     """``value`` as a float when it is a finite number (not a bool) >= ``low`` (> ``low`` when

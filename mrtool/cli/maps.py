@@ -113,7 +113,7 @@ def info(files, as_json, against):
         return
     # several files in text: each described as it is read, a bad one named and passed over (like
     # `file` or `oiiotool --info`), and the run fails at the end if any did
-    from ..errors import InputError, MrtoolError
+    from ..errors import InputError, MrtoolError, few
 
     failed = []
     for path in files:

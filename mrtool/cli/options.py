@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from ..errors import UsageError
+from ..errors import UsageError, few
 from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
 
 #: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
@@ -187,12 +187,6 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
     return _tracked(jobs)
-
-
-def few(paths, shown: int = 3) -> str:
-    """A list of files for a one-line message: "a.png, b.png, c.png and 9 more"."""
-    paths = [str(p) for p in paths]
-    return ", ".join(paths[:shown]) + (f" and {len(paths) - shown} more" if len(paths) > shown else "")
 
 
 def keep_going_option(inputs: str, aligned=()):

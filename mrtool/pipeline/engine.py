@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 
 from mrtool import __version__
-from mrtool.errors import MrtoolError, OutputError, UsageError
+from mrtool.errors import MrtoolError, OutputError, UsageError, few
 from mrtool.fsutil import atomic_copy
 from mrtool.pipeline.cache import Cache
 from mrtool.pipeline.executor import Executor, Job, make_executor
@@ -365,10 +365,9 @@ class _Builder:
                 made = set(report.written) | set(self.up_to_date)
                 missing = [self.recipe.rel(path) for t in self.plan.targets.values() for _o, path in t.target
                            if path not in made]
-                shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")
                 err = BuildFailed(f"{len(failures)} step{'s' if len(failures) > 1 else ''} failed "
                                   f"({', '.join(f.name for f, _ in failures[:4])}"
-                                  f"{' ...' if len(failures) > 4 else ''}); not made: {shown or 'none'}; "
+                                  f"{' ...' if len(failures) > 4 else ''}); not made: {few(missing, 4) or 'none'}; "
                                   f"the rest is done ({len(report.written)} written, {len(self.up_to_date)} "
                                   f"up to date)")
             else:
