@@ -24,7 +24,6 @@ from .options import (
     bits_option,
     bits_word,
     depth_scale_option,
-    few,
     green_option,
     keep_going_option,
     output_option,
