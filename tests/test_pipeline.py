@@ -458,6 +458,19 @@ def test_make_tileable_refuses_maps_it_cannot_make_tile(tmp_path, source, messag
         parse_recipe(data, str(tmp_path / "scene.toml"))
 
 
+@pytest.mark.parametrize("where", ["material", "layer"])
+def test_make_tileable_with_derive_wrap_false_is_a_contradiction(tmp_path, where):
+    layer = {"source": "a"}
+    data = {"sources": {"a": {"color": "a.png", "make_tileable": True}}, "materials": {"m": {"layers": [layer]}}}
+    if where == "material":
+        data["materials"]["m"]["derive"] = {"wrap": False}
+    else:
+        layer["derive"] = {"wrap": False}
+    with pytest.raises(RecipeError, match=r"materials\.m\.layers\[0\].*: sources\.a sets make_tileable, so its "
+                                          r"photo tiles; derive\.wrap = false would mirror it"):
+        parse_recipe(data, str(tmp_path / "scene.toml"))
+
+
 def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
     scene.edit("[sources.fabric]\ncolor = \"tex/fabric.png\"",
                "[sources.fabric]\ncolor = \"tex/fabric.png\"\nmake_tileable = true")

@@ -448,6 +448,11 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 where=lw,
             ))
             lt.done()
+            wrap = {**derive, **layers[-1].derive}.get("wrap", True)
+            if sources[src].make_tileable and sources[src].provides == "color" and not wrap:
+                raise lt.error(f"sources.{src} sets make_tileable, so its photo tiles; derive.wrap = false "
+                               "would mirror it at the borders, and the maps would not tile: drop one of the two",
+                               "derive" if "wrap" in layers[-1].derive else None)
         extra_out = {}
         for key in ("bent_normal", "horizons", "curvature"):
             extra = _path(t, root, key, expand=False)
