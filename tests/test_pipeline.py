@@ -471,6 +471,19 @@ def test_make_tileable_with_derive_wrap_false_is_a_contradiction(tmp_path, where
         parse_recipe(data, str(tmp_path / "scene.toml"))
 
 
+def test_a_one_layer_material_with_a_size_is_resampled_to_it(scene):
+    """`size` on a material of one layer tiled once was ignored (the layer was packed straight into
+    the output at its own size): it now goes through combine, which resamples."""
+    scene.edit('[materials.plain]\nao = "none"', '[materials.plain]\nao = "none"\nsize = 32')
+    result = scene.build("plain")
+    combine = [s for s in result["steps"] if s["step"] == "combine"]
+    assert len(combine) == 1 and combine[0]["params"]["size"] == 32
+    assert combine[0]["params"]["layers"] == [{"wn": 1.0, "wd": 1.0, "tile": 1.0}]
+    scene.edit("size = 32\n", "")
+    again = scene.build("plain")
+    assert [s["step"] for s in again["steps"]] == ["pack"]   # no size: packed straight
+
+
 def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
     scene.edit("[sources.fabric]\ncolor = \"tex/fabric.png\"",
                "[sources.fabric]\ncolor = \"tex/fabric.png\"\nmake_tileable = true")

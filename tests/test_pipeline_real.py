@@ -236,3 +236,14 @@ def test_make_tileable_in_a_recipe_gives_the_commands_bytes(tmp_path):
     tiled = seam_score(io.read_image(tmp_path / "out" / "wall.png").pixels[..., 3:])["score"]
     raw = seam_score(io.read_image(tmp_path / "out" / "wall_raw.png").pixels[..., 3:])["score"]
     assert tiled < 1.5 < raw
+
+
+def test_a_material_size_resamples_a_single_layer(tmp_path):
+    from mrtool import io
+
+    (tmp_path / "scene.toml").write_text('[sources.s]\nsynth = "bricks"\nsize = 64\n'
+                                         '[materials.m]\nsize = 32\nlayers = [ { source = "s" } ]\n')
+    r = run_mrtool("build", "scene.toml", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = io.read_image(tmp_path / "out" / "m.png")
+    assert out.pixels.shape == (32, 32, 4) and out.metadata["kind"] == "meta-relief"

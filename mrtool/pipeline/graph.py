@@ -231,7 +231,9 @@ class _Planner:
         active = mat.active_layers
         need_ao = need_ao and mat.ao != "none"
         ext = os.path.splitext(mat.out)[1].lower()
-        single = len(active) == 1 and active[0].tile == 1.0
+        # one layer tiled once is packed straight into the output, unless the material asks for a
+        # size: combine resamples it then (the source's own size is not known before it is read)
+        single = len(active) == 1 and active[0].tile == 1.0 and mat.size is None
         # "rebake" bakes AO on the combined depth: the layers' own AO is then never read
         layer_ao = need_ao and (single or mat.ao != "rebake")
         if single:
