@@ -484,6 +484,20 @@ def test_a_one_layer_material_with_a_size_is_resampled_to_it(scene):
     assert [s["step"] for s in again["steps"]] == ["pack"]   # no size: packed straight
 
 
+def test_normals_from_depth_over_a_given_normal_map_is_not_ignored_for_one_layer(scene):
+    """rock gives an artist's normal map; `normals = "from-depth"` asks for the depth's own: the
+    one-layer material used to be packed straight with the artist's map."""
+    scene.edit("[previews.teapot]", '[materials.one]\nnormals = "from-depth"\nao = "none"\n'
+                                    'layers = [ { source = "rock" } ]\n[previews.teapot]')
+    result = scene.build("one")
+    combine = [s for s in result["steps"] if s["step"] == "combine"]
+    assert len(combine) == 1 and combine[0]["params"]["normals"] == "from-depth"
+    # a source without a normal map gets the depth's normals either way: packed straight
+    scene.edit('[materials.one]\nnormals = "from-depth"\nao = "none"\nlayers = [ { source = "rock" } ]',
+               '[materials.one]\nnormals = "from-depth"\nao = "none"\nlayers = [ { source = "cob" } ]')
+    assert "combine" not in [s["step"] for s in scene.build("one")["steps"]]
+
+
 def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
     scene.edit("[sources.fabric]\ncolor = \"tex/fabric.png\"",
                "[sources.fabric]\ncolor = \"tex/fabric.png\"\nmake_tileable = true")

@@ -231,9 +231,7 @@ class _Planner:
         active = mat.active_layers
         need_ao = need_ao and mat.ao != "none"
         ext = os.path.splitext(mat.out)[1].lower()
-        # one layer tiled once is packed straight into the output, unless the material asks for a
-        # size: combine resamples it then (the source's own size is not known before it is read)
-        single = len(active) == 1 and active[0].tile == 1.0 and mat.size is None
+        single = len(active) == 1 and active[0].tile == 1.0 and not self.needs_combine(mat, active[0])
         # "rebake" bakes AO on the combined depth: the layers' own AO is then never read
         layer_ao = need_ao and (single or mat.ao != "rebake")
         if single:
@@ -255,6 +253,14 @@ class _Planner:
              "ao_rescale": mat.ao_rescale and layer_ao, "normals": mat.normals,
              "allow_seams": mat.allow_seams, "bits": mat.bits},
             files=files, deps=deps, outputs=("relief" + ext,), where=mat.where)
+
+    def needs_combine(self, mat: Material, layer) -> bool:
+        """Whether a material of one layer tiled once still needs combine for what it asks, rather
+        than its layer packed straight into the output: a `size` (combine resamples; the source's
+        own size is not known before it is read) or normals "from-depth" over a given normal map.
+        Elsewhere the two ways give the same relief, and packing is the cheaper."""
+        src = self.recipe.sources[layer.path]
+        return mat.size is not None or (mat.normals == "from-depth" and src.normal is not None)
 
     def extras(self, mat: Material, relief: Product) -> tuple[Product, list[tuple[str, str]]]:
         """Issue 17: the bent normal, horizon map and curvature of a material. Returns the product
