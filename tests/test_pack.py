@@ -75,6 +75,26 @@ def test_missing_ao_is_one_with_a_warning(maps_dir):
     assert np.all(io.read_image(p / "r.exr").pixels[..., 2] == 1.0)
 
 
+def test_an_ao_map_baked_at_another_depth_scale_warns_or_is_rescaled_by_eq6(maps_dir):
+    """pack warns of an AO map that records another depth scale; with ao_rescale it applies Eq. 6
+    (K = packed / baked depth scale) and records that it did."""
+    from mrtool import ao as ao_lib
+
+    p, d, n, ao = maps_dir
+    io.write_image(p / "ao10.png", ao, bits="16", metadata={"kind": "ao", "depth_scale": 0.1})
+    r = task.pack(p / "as_is.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao10.png", depth_scale=S)
+    assert any("was baked at depth scale 0.1, packed at 0.05" in w and "--ao-rescale" in w for w in r["warnings"])
+    assert np.abs(io.read_image(p / "as_is.png").pixels[..., 2] - ao).max() < 1e-4
+    r = task.pack(p / "rescaled.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao10.png", depth_scale=S,
+                  ao_rescale=True)
+    assert not any("baked at" in w for w in r["warnings"])
+    out = io.read_image(p / "rescaled.png")
+    expected = ao_lib.rescale_ao(io.read_image(p / "ao10.png").pixels[..., 0], S / 0.1)
+    assert np.abs(out.pixels[..., 2] - expected).max() < 1e-4       # 16-bit rounding
+    assert (out.pixels[..., 2] > ao - 1e-4).all() and (out.pixels[..., 2] > ao + 1e-3).any()  # shallower: more open
+    assert out.metadata["params"]["ao"]["rescaled_from"] == 0.1
+
+
 def test_pack_bad_input(maps_dir):
     p, d, n, ao = maps_dir
     for s in (0, -0.1, float("nan"), "deep"):

@@ -484,6 +484,18 @@ def test_a_one_layer_material_with_a_size_is_resampled_to_it(scene):
     assert [s["step"] for s in again["steps"]] == ["pack"]   # no size: packed straight
 
 
+def test_ao_rescale_reaches_the_pack_of_a_source_with_an_ao_file(scene):
+    """An AO file may be baked at another depth scale than the material's: with ao_rescale the pack
+    applies Eq. 6 (pack --ao-rescale); a baked AO is at the material's scale already."""
+    (scene.root / "tex" / "rock_ao.png").write_bytes(b"ao")
+    scene.edit('green = "directx"', 'green = "directx"\nao = "tex/rock_ao.png"')
+    scene.edit("[materials.stone]", "[materials.stone]\nao_rescale = true")
+    packs = {s["inputs"]["depth"].split("/")[-1]: s["params"] for s in scene.build("stone")["steps"]
+             if s["step"] == "pack"}
+    assert packs["rock_h.png"]["ao_rescale"] is True
+    assert all("ao_rescale" not in p for name, p in packs.items() if name != "rock_h.png")
+
+
 def test_normals_from_depth_over_a_given_normal_map_is_not_ignored_for_one_layer(scene):
     """rock gives an artist's normal map; `normals = "from-depth"` asks for the depth's own: the
     one-layer material used to be packed straight with the artist's map."""

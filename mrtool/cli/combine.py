@@ -32,6 +32,9 @@ from .options import (
 @click.option("--ao", "aos", multiple=True, metavar="FILE",
               help="AO map (visibility, 1 = open), one per --depth. Default: --bake-ao, else 1.")
 @click.option("--bake-ao", is_flag=True, help=f"Bake the AO from the depth (paper Section IV, {AO_DIRECTIONS} directions).")
+@click.option("--ao-rescale", "ao_rescale", is_flag=True,
+              help="An --ao map baked at another depth scale (recorded in it) is brought to --depth-scale by "
+                   "the paper's Eq. 6, as rescale-ao would.")
 @depth_scale_option(required=True)
 @batch_output_options("{stem}_relief.png")
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
@@ -47,7 +50,7 @@ from .options import (
 @click.option("--bent-normal-green", "bent_normal_green", type=click.Choice(GREEN_CHOICES), default="opengl",
               show_default=True, help="Green convention of the written bent normal.")
 @keep_going_option("depths", aligned=('normals', 'aos'))
-def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, channel, green, sheet, bits,
+def pack(normals, depths, aos, bake_ao, ao_rescale, depth_scale, output, out_dir, height, channel, green, sheet, bits,
          bent_normal, bent_normal_green, horizons, curvature):
     """Pack a normal, depth and AO map into one relief texture (RG normal XY, B AO, A depth).
 
@@ -81,7 +84,7 @@ def pack(normals, depths, aos, bake_ao, depth_scale, output, out_dir, height, ch
         r = task.pack(out, normal=normals[k] if normals else None, depth=depth, ao=aos[k] if aos else None, bake_ao=bake_ao,
                       depth_scale=depth_scale, height=height, green=green, bits=bits, sheet=outs["--contact-sheet"],
                       channel=channel, bent_normal=outs["--bent-normal"], horizons=outs["--horizons"],
-                      curvature=outs["--curvature"], bent_normal_green=bent_normal_green)
+                      curvature=outs["--curvature"], bent_normal_green=bent_normal_green, ao_rescale=ao_rescale)
         warn(r["warnings"])
         w, h = r["size"]
         say(f"wrote {out} (relief, {w}x{h}, depth scale {r['depth_scale']:g}, AO {r['ao']}, {bits_word(r['bits'])})"

@@ -220,9 +220,11 @@ class _Planner:
         files, deps = _split(refs)
         ext = os.path.splitext(final_out)[1].lower() if final_out else EXR
         name = final_name if final_out else f"{src.name}.relief" + ("" if need_ao else "[no-ao]")
-        p = self.product(name, "pack",
-                         {"depth_scale": mat.depth_scale, "height": height,
-                          "green": src.green if src.normal else "opengl", "bits": bits},
+        params = {"depth_scale": mat.depth_scale, "height": height,
+                  "green": src.green if src.normal else "opengl", "bits": bits}
+        if mat.ao_rescale and "ao" in refs and refs["ao"][0] == "file":
+            params["ao_rescale"] = True   # an AO file baked at another depth scale: Eq. 6 in the pack
+        p = self.product(name, "pack", params,
                          files=files, deps=deps, outputs=("relief" + ext,), where=layer.where,
                          alt=f"{name}@{mat.name}")
         return ("dep", (p, "relief" + ext))

@@ -113,7 +113,7 @@ def _pack(inputs, outputs, p):
 
     return pack(outputs["relief"], normal=inputs["normal"], depth=inputs["depth"],
                 ao=inputs.get("ao"), depth_scale=p["depth_scale"], height=p["height"],
-                green=p["green"], bits=p["bits"])
+                green=p["green"], bits=p["bits"], ao_rescale=p.get("ao_rescale", False))
 
 
 def layer_specs(inputs: dict, p: dict) -> list[str]:

@@ -75,8 +75,11 @@ def _ao_from_image(img):
 
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
          green="opengl", bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
-         curvature=None, bent_normal_green="opengl") -> dict:
+         curvature=None, bent_normal_green="opengl", ao_rescale=False) -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
+
+    ``ao_rescale``: an ``ao`` file that records another depth scale than ``depth_scale`` is brought to
+    it by the paper's Eq. 6 (as ``mrtool rescale-ao`` would) instead of a warning.
 
     ``normal`` None: the depth's own normals (``mrtool.maps.normals_from_depth`` at ``depth_scale``,
     the same as ``mrtool normals`` writes). ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
@@ -144,10 +147,16 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         params["ao"] = {"file": os.path.basename(str(ao)), "hash": content_hash(aimg)}
         baked_at = aimg.metadata.get("depth_scale")
         if baked_at is not None and not math.isclose(float(baked_at), s, rel_tol=1e-6):
-            warnings.append(
-                f"{ao} was baked at depth scale {float(baked_at):g}, packed at {s:g}: rescale it "
-                f"first (mrtool rescale-ao --depth-scale {s:g}) or use --bake-ao"
-            )
+            if ao_rescale:   # Eq. 6, K = new / baked depth scale
+                from mrtool import ao as ao_lib
+
+                a = ao_lib.rescale_ao(a, s / float(baked_at))
+                params["ao"]["rescaled_from"] = float(baked_at)
+            else:
+                warnings.append(
+                    f"{ao} was baked at depth scale {float(baked_at):g}, packed at {s:g}: rescale it "
+                    f"first (mrtool rescale-ao --depth-scale {s:g}), pass --ao-rescale, or use --bake-ao"
+                )
     elif bake_ao:
         import numpy as np
 
