@@ -413,6 +413,9 @@ def _with(path, value):
     ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),
     ("sources.a.make_tileable", "yes", r"sources\.a\.make_tileable: must be true or false"),
     ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),
+    ("previews.p", {"material": "m", "color": "a"}, r"previews\.p\.color: source 'a' gives no colour photo "
+                                                    r"\(no color key\); sources with one: \(none\)"),
+    ("materials.m.color", "a", r"materials\.m\.color: source 'a' gives no colour photo"),
     ("previews.p", {"material": "m", "mesh": "cone"}, r"previews\.p\.mesh: 'cone' is neither"),
     ("previews.p", {"material": "m", "size": [64]}, r"previews\.p\.size: must be a list of 2"),
     # sizes past what the commands make are refused when the recipe is read, not mid-build

@@ -463,10 +463,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 check_out(extra, f"{where}.{key}", t.data.get(key))
                 extra_out[key] = extra
         bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
-        color = t.get("color", "str")
-        if color is not None and color not in sources:
-            raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
-                          "color")
+        color = _color_source(t, sources)
         mat = Material(
             name=mname, layers=tuple(layers), out=out, bits=bits,
             depth_scale=t.get("depth_scale", "float", DEFAULT_DEPTH_SCALE, above=0.0,
@@ -513,10 +510,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             mesh = os.path.normpath(os.path.join(root, os.path.expanduser(mesh)))
         out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{pname}.png")
         check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
-        color = t.get("color", "str")
-        if color is not None and color not in sources:
-            raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}",
-                          "color")
+        color = _color_source(t, sources)
         prev = Preview(
             name=pname, material=mat, out=out, mesh=mesh,
             size=t.get("size", "size", (512, 512), minimum=1, maximum=MAX_IMAGE_SIDE),
@@ -581,6 +575,21 @@ def _check_tileable(t: _Table, src: Source) -> None:
             raise t.error(f"make_tileable makes the colour and the depth tile, not a {key} map: drop {key} "
                           f"(the {made} then computed from the tiled depth), or make the maps tile by hand",
                           "make_tileable")
+
+
+def _color_source(t: _Table, sources: dict) -> str | None:
+    """A material's or preview's `color`: a declared source that gives a colour photo (one that
+    gives none would leave the preview grey without a word)."""
+    color = t.get("color", "str")
+    if color is None:
+        return None
+    if color not in sources:
+        raise t.error(f"unknown source {color!r}; declared sources: {', '.join(sources)}", "color")
+    if not sources[color].color:
+        with_photo = [n for n, src in sources.items() if src.color]
+        raise t.error(f"source {color!r} gives no colour photo (no color key); sources with one: "
+                      f"{', '.join(with_photo) or '(none)'}", "color")
+    return color
 
 
 def _check_camera(t: _Table, prev: Preview) -> None:
