@@ -410,6 +410,10 @@ def _with(path, value):
     ("materials.m.layers", [], r"needs at least one layer"),
     ("sources.a.depth", "b.png", r"sources\.a: give either depth .* or height"),
     ("sources.a.green", "y-", r"sources\.a\.green: 'y-' is not allowed; allowed: opengl, directx"),
+    ("sources.a.green", "directx", r"sources\.a\.green: green is the convention of the source's normal map, and "
+                                   r"it gives none"),
+    ("materials.m.bent_normal_green", "directx", r"materials\.m\.bent_normal_green: is the convention of the bent "
+                                                 r"normal map, and the material writes none"),
     ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),
     ("sources.a.make_tileable", "yes", r"sources\.a\.make_tileable: must be true or false"),
     ("previews.p", {"material": "x"}, r"previews\.p\.material: unknown material 'x'"),

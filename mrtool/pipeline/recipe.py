@@ -409,6 +409,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             raise t.error("a packed relief already holds normal and AO; drop normal/ao", None)
         if (src.synth is None) and (t.has("size") or t.has("seed")):
             raise t.error("size and seed only apply to synth sources", None)
+        if t.has("green") and not src.normal:   # as pack refuses --green without --normal
+            raise t.error("green is the convention of the source's normal map, and it gives none (its normals "
+                          "come from the depth); drop green or give normal", "green")
         if src.make_tileable:
             _check_tileable(t, src)
         sources[sname] = src
@@ -463,6 +466,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 check_out(extra, f"{where}.{key}", t.data.get(key))
                 extra_out[key] = extra
         bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
+        if t.has("bent_normal_green") and "bent_normal" not in extra_out:
+            raise t.error("is the convention of the bent normal map, and the material writes none: give "
+                          "bent_normal too, or drop it", "bent_normal_green")
         color = _color_source(t, sources)
         mat = Material(
             name=mname, layers=tuple(layers), out=out, bits=bits,
