@@ -412,6 +412,8 @@ def _with(path, value):
     ("sources.a.green", "y-", r"sources\.a\.green: 'y-' is not allowed; allowed: opengl, directx"),
     ("sources.a.green", "directx", r"sources\.a\.green: green is the convention of the source's normal map, and "
                                    r"it gives none"),
+    ("materials.m.layers.0.derive", {"preset": "stone"}, r"materials\.m\.layers\[0\]\.derive: source 'a' gives its "
+                                                         r"relief \(depth\), so nothing is derived"),
     ("materials.m.bent_normal_green", "directx", r"materials\.m\.bent_normal_green: is the convention of the bent "
                                                  r"normal map, and the material writes none"),
     ("sources.a.synth", "bricks", r"sources\.a: gives its relief twice \(depth and synth\)"),

@@ -451,6 +451,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 where=lw,
             ))
             lt.done()
+            if layers[-1].derive and sources[src].provides != "color":
+                raise lt.error(f"source {src!r} gives its relief ({sources[src].provides}), so nothing is derived "
+                               "from a photo for this layer; drop derive here", "derive")
             wrap = {**derive, **layers[-1].derive}.get("wrap", True)
             if sources[src].make_tileable and sources[src].provides == "color" and not wrap:
                 raise lt.error(f"sources.{src} sets make_tileable, so its photo tiles; derive.wrap = false "
