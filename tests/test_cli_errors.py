@@ -114,6 +114,32 @@ def test_two_values_for_a_one_value_option_say_what_it_takes(mrtool, tmp_path):
     assert not (tmp_path / "p.png").exists()
 
 
+@pytest.mark.parametrize("args,said", [
+    (["derive", "{photo}", "--depth", "{out}", "--green", "directx"], "--green directx is the convention of the "
+                                                                      "written normals: give --normal or --relief"),
+    (["derive", "{photo}", "--depth", "{out}", "--light-weight", "0.5"], "--light-weight weighs the key-light "
+                                                                         "relief: give --light DEG too"),
+    (["unpack", "{relief}", "--depth", "{out}", "--green", "directx"], "give --normal or --bent-normal too"),
+    (["unpack", "{relief}", "--normal", "{out}", "--height"], "--height writes the depth as a height map: give "
+                                                              "--depth FILE too"),
+    (["bake-ao", "{depth}", "-o", "{out}", "--depth-scale", "0.05", "--horizon-azimuths", "swept"],
+     "--horizon-azimuths swept chooses how the horizon map is made: give --horizons FILE too"),
+    (["pack", "--depth", "{depth}", "--depth-scale", "0.05", "-o", "{out}", "--bake-ao", "--ao-rescale"],
+     "--ao-rescale applies Eq. 6 to an --ao map baked at another depth scale: give --ao FILE"),
+    (["preview", "{relief}", "-o", "{out}", "--no-shadows", "--shadows", "horizon"],
+     "--no-shadows and --shadows horizon contradict each other"),
+])
+def test_an_option_that_means_nothing_without_another_is_refused_not_ignored(mrtool, tmp_path, args, said):
+    relief, depth = tmp_path / "r.png", tmp_path / "d.png"
+    assert mrtool("synth", "pits", "--size", "16", "-o", depth).returncode == 0
+    assert mrtool("pack", "--depth", depth, "--depth-scale", "0.05", "-o", relief).returncode == 0
+    out = tmp_path / "out.png"
+    names = {"photo": FIXTURES / "skimage" / "gravel.png", "relief": relief, "depth": depth, "out": out}
+    r = mrtool(*[a.format(**names) for a in args])
+    assert_clean_error(r, 2, said)
+    assert not out.exists()
+
+
 def test_every_required_option_is_reported_missing():
     """click 8.3+ takes an explicit default=None for a given value and then never says a required
     option is missing (the command ran on with None): a required option must have no default."""

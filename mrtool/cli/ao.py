@@ -69,6 +69,9 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
 
     if bent_normal is None and given("green"):
         raise UsageError(f"--green {green} is the bent normal's convention: give --bent-normal FILE too")
+    if horizons is None and given("horizon_azimuths"):
+        raise UsageError(f"--horizon-azimuths {horizon_azimuths} chooses how the horizon map is made: give "
+                         "--horizons FILE too")
 
     jobs = batch_plan(depths, {"-o": output, "--side-by-side": side_by_side, "--bent-normal": bent_normal,
                                "--horizons": horizons, "--curvature": curvature}, out_dir, main="-o",

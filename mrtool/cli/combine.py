@@ -70,6 +70,9 @@ def pack(normals, depths, aos, bake_ao, ao_rescale, depth_scale, output, out_dir
     if bent_normal is None and given("bent_normal_green"):
         raise UsageError(f"--bent-normal-green {bent_normal_green} applies to the bent normal: give --bent-normal "
                          "FILE too (--green is the input normal map's convention)")
+    if ao_rescale and not aos:
+        raise UsageError("--ao-rescale applies Eq. 6 to an --ao map baked at another depth scale: give --ao FILE "
+                         "(a --bake-ao is baked at --depth-scale already)")
     if not normals and given("green"):
         raise UsageError(f"--green {green} is the convention of the --normal input: give --normal FILE too "
                          "(without it the normals come from the depth, and the packed texture is always OpenGL)")
@@ -158,8 +161,13 @@ def unpack(reliefs, out_dir, normal, depth, ao, green, height, bent_normal, hori
     Several RELIEF files: give the outputs as patterns ({stem}, {name}, {dir} of each texture,
     e.g. --normal '{stem}_n.png'), relative to --out-dir DIR if given.
     """
+    from ..errors import UsageError
     from ..tasks import combine as task
 
+    if given("green") and normal is None and bent_normal is None:
+        raise UsageError(f"--green {green} is the convention of the written normals: give --normal or --bent-normal too")
+    if height and depth is None:
+        raise UsageError("--height writes the depth as a height map: give --depth FILE too")
     jobs = batch_plan(reliefs, {"--normal": normal, "--depth": depth, "--ao": ao, "--bent-normal": bent_normal,
                                 "--horizons": horizons, "--curvature": curvature}, out_dir,
                       example="{stem}_normal.png")

@@ -24,6 +24,7 @@ from .options import (
     bits_option,
     bits_word,
     depth_scale_option,
+    given,
     green_option,
     keep_going_option,
     output_option,
@@ -206,8 +207,14 @@ def derive(colors, out_dir, depth_out, normal_out, relief_out, depth_scale, deta
     Several COLOR files: give the outputs as patterns ({stem}, {name}, {dir} of each photo, e.g.
     --depth '{stem}_depth.png'), relative to --out-dir DIR if given.
     """
+    from ..errors import UsageError
     from ..tasks import derive as task
 
+    # options that describe an output or another option, given without it, are refused, not ignored
+    if given("green") and not (normal_out or relief_out):
+        raise UsageError(f"--green {green} is the convention of the written normals: give --normal or --relief too")
+    if given("light_weight") and light is None:
+        raise UsageError("--light-weight weighs the key-light relief: give --light DEG too")
     jobs = batch_plan(colors, {"--depth": depth_out, "--normal": normal_out, "--relief": relief_out,
                                "--sheet": sheet_out}, out_dir, example="{stem}_depth.png")
     for color, outs in jobs:

@@ -6,7 +6,7 @@ import click
 
 from ..errors import parse_size
 from .app import cli
-from .options import output_option, parse_vec3, say, warn
+from .options import given, output_option, parse_vec3, say, warn
 
 #: What --sweep can vary: a copy of mrtool.preview.sweep.SWEEPABLE's names (that module loads numpy,
 #: which --help must not); tests/test_cli_lists.py checks it.
@@ -48,8 +48,11 @@ SWEEP_NAMES = ("depth-scale", "tile", "fov", "light-azimuth", "steps", "refine",
 def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fov, light, depth_scale,
             no_ao, no_shadows, shadows, search, steps, refine, spp, aov, stats, sweep, light_azimuth):
     """Render a relief or meta-relief texture on a mesh (software renderer, no GPU)."""
+    from ..errors import UsageError
     from ..tasks import preview as task
 
+    if no_shadows and given("shadows") and shadows != "off":
+        raise UsageError(f"--no-shadows and --shadows {shadows} contradict each other: give one")
     r = task.preview(
         relief, output, color=color, layers=layers, mesh=mesh, size=parse_size(size, "--size"), tile=tile,
         eye=parse_vec3(eye, "--eye"), target=parse_vec3(target, "--target"), up=parse_vec3(up, "--up"),
