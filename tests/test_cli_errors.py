@@ -126,6 +126,8 @@ def test_two_values_for_a_one_value_option_say_what_it_takes(mrtool, tmp_path):
      "--horizon-azimuths swept chooses how the horizon map is made: give --horizons FILE too"),
     (["pack", "--depth", "{depth}", "--depth-scale", "0.05", "-o", "{out}", "--bake-ao", "--ao-rescale"],
      "--ao-rescale applies Eq. 6 to an --ao map baked at another depth scale: give --ao FILE"),
+    (["preview", "{relief}", "-o", "{out}", "--steps", "64"], "--steps sets the linear search; the exact search "
+                                                             "(the default) has no steps: add --search linear"),
     (["preview", "{relief}", "-o", "{out}", "--no-shadows", "--shadows", "horizon"],
      "--no-shadows and --shadows horizon contradict each other"),
 ])

@@ -51,6 +51,12 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
     from ..errors import UsageError
     from ..tasks import preview as task
 
+    # the exact search walks the maximum mipmap: no steps to set (unless a sweep tries the linear one)
+    linear_somewhere = search == "linear" or (sweep or "").replace(" ", "").startswith("search=")
+    for name in ("steps", "refine"):
+        if given(name) and not linear_somewhere:
+            raise UsageError(f"--{name} sets the linear search; the {search} search (the default) has no steps: "
+                             "add --search linear, or drop it")
     if no_shadows and given("shadows") and shadows != "off":
         raise UsageError(f"--no-shadows and --shadows {shadows} contradict each other: give one")
     r = task.preview(
