@@ -142,6 +142,15 @@ def test_an_option_that_means_nothing_without_another_is_refused_not_ignored(mrt
     assert not out.exists()
 
 
+def test_steps_are_taken_where_a_linear_search_uses_them(mrtool, tmp_path):
+    relief, depth = tmp_path / "r.png", tmp_path / "d.png"
+    assert mrtool("synth", "pits", "--size", "16", "-o", depth).returncode == 0
+    assert mrtool("pack", "--depth", depth, "--depth-scale", "0.05", "-o", relief).returncode == 0
+    for extra in (["--search", "linear"], ["--sweep", "search=exact,linear"]):
+        r = mrtool("preview", relief, "-o", tmp_path / "p.png", "--size", "16x16", "--steps", "8", *extra)
+        assert r.returncode == 0, r.stderr
+
+
 def test_every_required_option_is_reported_missing():
     """click 8.3+ takes an explicit default=None for a given value and then never says a required
     option is missing (the command ran on with None): a required option must have no default."""
