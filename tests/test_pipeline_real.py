@@ -247,3 +247,21 @@ def test_a_material_size_resamples_a_single_layer(tmp_path):
     assert r.returncode == 0, r.stderr
     out = io.read_image(tmp_path / "out" / "m.png")
     assert out.pixels.shape == (32, 32, 4) and out.metadata["kind"] == "meta-relief"
+
+
+def test_a_steps_warnings_are_shown_without_v_and_a_chosen_no_ao_is_not_one(tmp_path):
+    """A warning is news at the default verbosity (one line, naming the step), not only with -v;
+    -q hides it. ao = "none" is the recipe's own choice: pack's "AO set to 1" is not said."""
+    shutil.copy(FIXTURES / "skimage" / "brick.png", tmp_path / "brick.png")
+    (tmp_path / "scene.toml").write_text('[sources.raw]\ncolor = "brick.png"\n[materials.m]\nao = "none"\n'
+                                         'layers = [ { source = "raw" } ]\n')
+    r = run_mrtool("build", "scene.toml", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines[0].startswith("mrtool: warning: raw.derive: brick.png does not tile"), r.stderr
+    assert len(lines) == 2 and lines[1].startswith("mrtool build: built")
+    assert "AO set to 1" not in r.stderr
+    (tmp_path / "out" / "m.png").unlink()
+    shutil.rmtree(tmp_path / ".mrtool-cache")
+    assert run_mrtool("build", "scene.toml", "-q", cwd=tmp_path).stderr == ""
+    assert "AO set to 1" not in run_mrtool("build", "scene.toml", "-v", "--force", cwd=tmp_path).stderr

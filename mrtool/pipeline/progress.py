@@ -1,8 +1,9 @@
 """Progress display and the build's summary text.
 
 On a terminal (stderr is a TTY) one status line is redrawn in place: done/total, what is running,
-elapsed time. Otherwise (make, CI logs) nothing is printed while building and the command prints
-one summary line at the end; `-q` prints nothing; `-v` prints one line per product and output.
+elapsed time. Otherwise (make, CI logs) nothing is printed while building but the steps' warnings,
+and the command prints one summary line at the end; `-q` prints nothing; `-v` prints one line per
+product and output, each product's warnings under it.
 """
 
 from __future__ import annotations
@@ -53,8 +54,11 @@ class Progress:
             self.running.remove(name)
         if self.verbosity >= 2:
             self._line(f"built {name} ({seconds:.2f} s)" + (": " + "; ".join(why) if why else ""))
-            for w in warnings:   # the step's own warnings (e.g. pack: "AO set to 1")
+            for w in warnings:   # the step's own warnings (e.g. bake-ao: "does not tile")
                 self._line(f"  {name}: warning: {w}")
+        elif self.verbosity == 1:   # a warning is news at every verbosity but -q
+            for w in warnings:
+                self._line(f"mrtool: warning: {name}: {w}")
         self._draw()
 
     def failed(self, name: str) -> None:

@@ -13,6 +13,9 @@ import types
 
 from mrtool.errors import InputError, UsageError
 
+#: How pack's warning of a relief without AO begins (a recipe that asks for no AO drops it).
+NO_AO_WARNING = "no --ao and no --bake-ao"
+
 #: An 8-bit depth level taller than this many texels (S W / 255) draws a warning: the bench measures
 #: 1.8 degrees mean error in normals made from such a depth at 0.145 texels (docs/combine.md).
 BANDING_WARN_TEXELS = 0.1
@@ -175,7 +178,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         a = np.ones(d.shape, np.float32)
         ao_src = "none"
         params["ao"] = None
-        warnings.append("no --ao and no --bake-ao: AO set to 1 (unoccluded) everywhere")
+        warnings.append(f"{NO_AO_WARNING}: AO set to 1 (unoccluded) everywhere")
     if sweep and result is None:  # the AO came from a file (or is 1): the extras' own sweep
         from mrtool import ao as ao_lib
 
