@@ -221,9 +221,7 @@ class _Builder:
 
         keys = {t.out: f"{t.where}.out" for t in (*self.recipe.materials.values(),
                                                    *self.recipe.previews.values())}
-        inputs = {getattr(src, k): f"sources.{src.name}.{k}"
-                  for src in self.recipe.sources.values()
-                  for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
+        inputs = self.recipe.inputs
         for p in self.plan.targets.values():
             for _out, path in p.target:
                 key = keys.get(path, p.name)
@@ -242,10 +240,8 @@ class _Builder:
         the files its sources and previews read, and every output it declares."""
         name = os.path.basename(self.recipe.path)
         files = {self.recipe.path: f"the recipe {name}"}
-        for src in self.recipe.sources.values():
-            for k in ("depth", "normal", "ao", "color", "relief"):
-                if getattr(src, k):
-                    files.setdefault(getattr(src, k), f"the input sources.{src.name}.{k}")
+        for path, key in self.recipe.inputs.items():
+            files.setdefault(path, f"the input {key}")
         for path in self.plan.files:
             files.setdefault(path, f"the input {self.recipe.rel(path)}")
         for p in self.plan.products:

@@ -32,7 +32,7 @@ from mrtool import __version__
 from mrtool.errors import InputError, UsageError
 from mrtool.pipeline import kinds
 from mrtool.pipeline.hashing import FileHasher, key_of
-from mrtool.pipeline.recipe import Material, Preview, Recipe, Source
+from mrtool.pipeline.recipe import Material, Preview, Recipe, Source, source_inputs
 
 EXR = kinds.INTERMEDIATE_EXT
 FLOAT = kinds.INTERMEDIATE_BITS
@@ -83,13 +83,7 @@ class _Planner:
         self.files: dict[str, None] = {}
         self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
         # input file -> the recipe key that names it ("sources.rock.height"), for error messages
-        self.declared: dict[str, str] = {}
-        for src in recipe.sources.values():
-            for role in ("depth", "normal", "ao", "color", "relief"):
-                path = getattr(src, role)
-                if path:
-                    key = "height" if role == "depth" and src.height else role
-                    self.declared.setdefault(path, f"sources.{src.name}.{key}")
+        self.declared: dict[str, str] = source_inputs(recipe.sources, written=True)
 
     # -- products ------------------------------------------------------------------------------
 

@@ -160,6 +160,11 @@ class Recipe:
     def targets(self) -> list[str]:
         return list(self.materials) + list(self.previews)
 
+    @property
+    def inputs(self) -> dict[str, str]:
+        """Every file the sources name -> the recipe key that names it (`source_inputs`)."""
+        return source_inputs(self.sources)
+
     def rel(self, path: str) -> str:
         """A path as the user wrote it: relative to the recipe's folder."""
         try:
@@ -544,8 +549,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     top.done()
     if not materials and not previews:
         raise top.error("declares no [materials.NAME] or [previews.NAME]: nothing to build", None)
-    inputs = {getattr(src, k): f"sources.{src.name}.{k}" for src in sources.values()
-              for k in ("depth", "normal", "ao", "color", "relief") if getattr(src, k)}
+    inputs = source_inputs(sources)
     outs: dict[str, str] = {}
     for target in list(materials.values()) + list(previews.values()):
         files = [("out", target.out)]
@@ -567,6 +571,21 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     return Recipe(path=path, root=root, cache=cache_dir, out=out_dir, sources=sources,
                   materials=materials, previews=previews,
                   write_root="" if allow_outside else write_root)
+
+
+def source_inputs(sources: dict, *, written: bool = False) -> dict[str, str]:
+    """Every file the sources name -> where ("sources.rock.depth"), for messages and for the checks
+    that no output is an input; a file named twice (a normal map with the height in its alpha) by
+    its first role. ``written``: a height map by the key the recipe gives it ("sources.rock.height")
+    rather than by its role."""
+    inputs: dict[str, str] = {}
+    for src in sources.values():
+        for role in ("depth", "normal", "ao", "color", "relief"):
+            path = getattr(src, role)
+            if path:
+                key = "height" if written and role == "depth" and src.height else role
+                inputs.setdefault(path, f"sources.{src.name}.{key}")
+    return inputs
 
 
 def _check_tileable(t: _Table, src: Source) -> None:
