@@ -310,13 +310,19 @@ def memory_hint() -> str:
             f"lower --max-pixels / {ENV_MAX_PIXELS} to refuse such inputs up front")
 
 
+def _refuse_special(path: str, expected: str) -> None:
+    """InputError for a path that exists and is neither a folder nor a regular file: a device, a pipe
+    or a socket, whose read may never end (/dev/zero until memory runs out, a pipe for ever)."""
+    if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
+        raise InputError(f"{path}: not a regular file (a device, pipe or socket), {expected}")
+
+
 def _check_readable(path: str) -> None:
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file")
     if os.path.isdir(path):
         raise InputError(f"{path}: is a directory, not an image file")
-    if not os.path.isfile(path):   # a device, a pipe or a socket: reading it may never end
-        raise InputError(f"{path}: not a regular file (a device, pipe or socket), not an image file")
+    _refuse_special(path, "not an image file")
     if not os.access(path, os.R_OK):
         raise InputError(f"{path}: permission denied")
     if os.path.getsize(path) == 0:
@@ -1106,12 +1112,10 @@ def read_toml(path) -> dict:
         import tomli as tomllib
 
     path = os.fspath(path)
-    if os.path.exists(path) and not os.path.isdir(path):
-        if not os.path.isfile(path):   # /dev/zero would be read until memory runs out, a pipe forever
-            raise InputError(f"{path}: not a regular file (a device, pipe or socket), expected a TOML recipe file")
-        if os.path.getsize(path) > MAX_RECIPE_BYTES:
-            raise InputError(f"{path}: {os.path.getsize(path) / 2**20:.0f} MiB is too large for a recipe "
-                             f"(at most {MAX_RECIPE_BYTES // 2**20} MiB); is it a TOML recipe file?")
+    _refuse_special(path, "expected a TOML recipe file")
+    if os.path.isfile(path) and os.path.getsize(path) > MAX_RECIPE_BYTES:
+        raise InputError(f"{path}: {os.path.getsize(path) / 2**20:.0f} MiB is too large for a recipe "
+                         f"(at most {MAX_RECIPE_BYTES // 2**20} MiB); is it a TOML recipe file?")
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
