@@ -109,14 +109,12 @@ def _make_tileable(inputs, outputs, p):
 
 
 def _pack(inputs, outputs, p):
-    from mrtool.tasks.combine import NO_AO_WARNING, pack
+    from mrtool.tasks.combine import pack
 
-    r = pack(outputs["relief"], normal=inputs["normal"], depth=inputs["depth"],
-             ao=inputs.get("ao"), depth_scale=p["depth_scale"], height=p["height"],
-             green=p["green"], bits=p["bits"], ao_rescale=p.get("ao_rescale", False))
-    if "ao" not in inputs:   # the recipe asked for no AO (ao = "none", or a preview without AO): no news
-        r["warnings"] = [w for w in r.get("warnings", []) if not w.startswith(NO_AO_WARNING)]
-    return r
+    # a pack without AO is always asked for in a recipe (ao = "none", or a preview without AO): no news
+    return pack(outputs["relief"], normal=inputs["normal"], depth=inputs["depth"],
+                ao=inputs.get("ao"), depth_scale=p["depth_scale"], height=p["height"],
+                green=p["green"], bits=p["bits"], ao_rescale=p.get("ao_rescale", False), warn_no_ao=False)
 
 
 def layer_specs(inputs: dict, p: dict) -> list[str]:

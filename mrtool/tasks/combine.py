@@ -13,9 +13,6 @@ import types
 
 from mrtool.errors import InputError, UsageError
 
-#: How pack's warning of a relief without AO begins (a recipe that asks for no AO drops it).
-NO_AO_WARNING = "no --ao and no --bake-ao"
-
 #: An 8-bit depth level taller than this many texels (S W / 255) draws a warning: the bench measures
 #: 1.8 degrees mean error in normals made from such a depth at 0.145 texels (docs/combine.md).
 BANDING_WARN_TEXELS = 0.1
@@ -78,11 +75,12 @@ def _ao_from_image(img):
 
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
          green="opengl", bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
-         curvature=None, bent_normal_green="opengl", ao_rescale=False) -> dict:
+         curvature=None, bent_normal_green="opengl", ao_rescale=False, warn_no_ao=True) -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
     ``ao_rescale``: an ``ao`` file that records another depth scale than ``depth_scale`` is brought to
-    it by the paper's Eq. 6 (as ``mrtool rescale-ao`` would) instead of a warning.
+    it by the paper's Eq. 6 (as ``mrtool rescale-ao`` would) instead of a warning. ``warn_no_ao``
+    False: a relief without AO was asked for (a recipe's ``ao = "none"``), so it draws no warning.
 
     ``normal`` None: the depth's own normals (``mrtool.maps.normals_from_depth`` at ``depth_scale``,
     the same as ``mrtool normals`` writes). ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
@@ -178,7 +176,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         a = np.ones(d.shape, np.float32)
         ao_src = "none"
         params["ao"] = None
-        warnings.append(f"{NO_AO_WARNING}: AO set to 1 (unoccluded) everywhere")
+        if warn_no_ao:
+            warnings.append("no --ao and no --bake-ao: AO set to 1 (unoccluded) everywhere")
     if sweep and result is None:  # the AO came from a file (or is 1): the extras' own sweep
         from mrtool import ao as ao_lib
 
