@@ -220,7 +220,7 @@ def keep_going_option(inputs: str, aligned=()):
                     break
                 except MrtoolError as exc:
                     i = _BATCH["index"]
-                    _BATCH.update(inputs=[], index=-1)
+                    _batch_over()
                     if i < 0:   # not an input's failure
                         raise
                     say(f"mrtool: error: {exc}")
@@ -243,6 +243,10 @@ def keep_going_option(inputs: str, aligned=()):
 _BATCH = {"inputs": [], "index": -1}
 
 
+def _batch_over() -> None:
+    _BATCH.update(inputs=[], index=-1)
+
+
 def _tracked(jobs):
     _BATCH.update(inputs=[job[0] for job in jobs], index=-1)
     for i, job in enumerate(jobs):
@@ -250,7 +254,7 @@ def _tracked(jobs):
         yield job
     # every input done: what fails after the loop is not part of the batch. (Not in a `finally`:
     # a failure unwinding the loop closes this generator before the error is reported.)
-    _BATCH.update(inputs=[], index=-1)
+    _batch_over()
 
 
 def batch_note() -> str:

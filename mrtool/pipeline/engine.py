@@ -362,8 +362,7 @@ class _Builder:
                 missing = [self.recipe.rel(path) for t in self.plan.targets.values() for _o, path in t.target
                            if path not in made]
                 err = BuildFailed(f"{len(failures)} step{'s' if len(failures) > 1 else ''} failed "
-                                  f"({', '.join(f.name for f, _ in failures[:4])}"
-                                  f"{' ...' if len(failures) > 4 else ''}); not made: {few(missing, 4) or 'none'}; "
+                                  f"({few([f.name for f, _ in failures], 4)}); not made: {few(missing, 4) or 'none'}; "
                                   f"the rest is done ({len(report.written)} written, {len(self.up_to_date)} "
                                   f"up to date)")
             else:
