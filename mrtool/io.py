@@ -110,6 +110,20 @@ ORIENTATIONS = {
 #: OpenImageIO's names for the two colour spaces mrtool cares about.
 SRGB = "srgb_rec709_scene"
 LINEAR = "lin_rec709_scene"
+#: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
+LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
+
+
+def is_srgb_encoded(image) -> bool:
+    """Whether a colour image's values are sRGB codes rather than linear light: what the file
+    claims (its colour space), else by pixel type. Files without a colour-space tag read as ""
+    (OpenImageIO reports none for them): 8/16-bit ones are then taken as sRGB (what cameras and
+    paint programs write), half/float ones as linear (what renderers write). One rule for every
+    reader of colour: derive's photo, the preview's and the page's albedo."""
+    cs = (image.colorspace or "").lower()
+    if cs:
+        return not any(h in cs for h in LINEAR_HINTS)
+    return image.pixel_type in ("uint8", "uint16")
 
 
 # ----------------------------------------------------------------------------------------------

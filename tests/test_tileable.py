@@ -173,3 +173,21 @@ def test_make_tileable_batch_is_the_single_runs(mrtool, tmp_path):
     assert mrtool("make-tileable", a, "-o", tmp_path / "single.png").returncode == 0
     assert (tmp_path / "out" / "a.png").read_bytes() == (tmp_path / "single.png").read_bytes()
     assert (tmp_path / "out" / "b.png").exists()
+
+
+def test_a_tiled_photo_stays_srgb_for_every_reader(tmp_path):
+    """make-tileable's float EXR records the photo's sRGB colour space, and derive, the preview and
+    the page read it by one rule (mrtool.io.is_srgb_encoded): the preview once took every float file
+    for linear light and showed the tiled colour washed out."""
+    from mrtool.tasks.derive import make_tileable
+    from mrtool.tasks.preview import load_albedo
+
+    make_tileable(FIXTURES / "skimage" / "brick.png", tmp_path / "t.exr", kind="color", bits="float")
+    tiled = io.read_image(tmp_path / "t.exr")
+    assert tiled.pixel_type == "float" and io.is_srgb_encoded(tiled)
+    _, linear = load_albedo(tmp_path / "t.exr")
+    assert linear is False
+    _, linear = load_albedo(FIXTURES / "skimage" / "brick.png")
+    assert linear is False
+    io.write_image(tmp_path / "lin.exr", tiled.pixels, bits="half", colorspace=io.LINEAR)
+    assert load_albedo(tmp_path / "lin.exr")[1] is True

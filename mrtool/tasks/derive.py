@@ -9,21 +9,6 @@ from __future__ import annotations
 
 import os
 
-#: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
-_LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
-
-
-def photo_is_srgb(image) -> bool:
-    """Whether a photo's values are sRGB-encoded: what the file claims, else by pixel type.
-
-    Files without a colour-space tag read as "" (OpenImageIO reports no colour space for them): 8/16-bit photos are then taken as
-    sRGB (what cameras and paint programs write), half/float ones as linear (what renderers write).
-    """
-    cs = (image.colorspace or "").lower()
-    if cs:
-        return not any(h in cs for h in _LINEAR_HINTS)
-    return image.pixel_type in ("uint8", "uint16")
-
 
 def _levels(image):
     return {"uint8": 255, "uint16": 65535}.get(image.pixel_type)
@@ -107,7 +92,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detai
     for p in outs:
         io.check_writable(p)
 
-    srgb = photo_is_srgb(image)
+    srgb = io.is_srgb_encoded(image)
     warnings = []
     kind = _guess_kind(image)
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):

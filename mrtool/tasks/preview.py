@@ -50,14 +50,15 @@ def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
 
 def load_albedo(color):
     """The colour texture at path ``color`` (None: none): (pixels, linear) where linear says the
-    file holds linear light (half/float pixels or a lin_* colour space) rather than sRGB codes."""
+    file holds linear light rather than sRGB codes (``mrtool.io.is_srgb_encoded``: its colour space,
+    else half/float pixels)."""
     if color is None:
         return None, False
     from .. import io
 
     cimg = io.read_image(color)
     io.check_finite(cimg.pixels, color)
-    return cimg.pixels, cimg.pixel_type in ("half", "float") or cimg.colorspace.startswith("lin")
+    return cimg.pixels, not io.is_srgb_encoded(cimg)
 
 
 def load_mesh(name, cache):
