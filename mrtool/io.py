@@ -1068,6 +1068,8 @@ def read_obj_mesh(path) -> dict:
     try:
         with _captured_stderr():
             loaded = trimesh.load(path, process=False)
+    except IndexError:  # trimesh indexes its arrays with the faces' numbers as they stand
+        raise InputError(f"{path}: not a readable OBJ mesh (a face names a vertex the file does not have)") from None
     except Exception as exc:  # trimesh raises many kinds on bad files
         raise InputError(f"{path}: not a readable OBJ mesh ({type(exc).__name__}: {exc})") from None
     # An OBJ with groups / materials loads as a Scene: join its parts ourselves (trimesh's own
@@ -1103,6 +1105,8 @@ def read_obj_mesh(path) -> dict:
         normals = None
     if not np.all(np.isfinite(verts)):
         raise InputError(f"{path}: vertex positions hold NaN/Inf")
+    if uv is not None and not np.all(np.isfinite(uv)):
+        raise InputError(f"{path}: texture coordinates ('vt') hold NaN/Inf")
     return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}
 
 

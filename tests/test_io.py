@@ -237,6 +237,25 @@ def test_bad_inputs_raise_input_error(tmp_path, make, needle):
     assert str(path) in str(exc.value)
 
 
+_TRI = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\n"
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("", "empty file"),
+    ("garbage\n", "holds no triangles"),
+    (_TRI + "vt 0 0\nvt 1 0\nvt nan 1\nf 1/1 2/2 3/3\n", r"texture coordinates \('vt'\) hold NaN/Inf"),
+    ("v nan 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n", "vertex positions hold NaN/Inf"),
+    (_TRI + "vt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 9/3\n", "a face names a vertex the file does not have"),
+])
+def test_bad_obj_meshes_raise_input_error(tmp_path, text, needle):
+    # before: NaN texture coordinates reached the renderer, and the error named the output image
+    path = tmp_path / "bad.obj"
+    path.write_text(text)
+    with pytest.raises(InputError, match=needle) as exc:
+        io.read_obj_mesh(path)
+    assert str(path) in str(exc.value)
+
+
 def test_truncated_png(tmp_path):
     io.write_image(tmp_path / "full.png", _ramp(64, 64, 3), bits="8")
     data = (tmp_path / "full.png").read_bytes()

@@ -130,13 +130,22 @@ def test_obj_mesh(mrtool, relief, tmp_path):
                    "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
     r = mrtool("preview", relief, "-o", tmp_path / "q.png", "--mesh", obj, "--size", "32x32",
                "--aov", tmp_path / "q.exr")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
     a = io.read_image(tmp_path / "q.exr")
     hit = a.channel("hit") > 0
     assert hit.mean() > 0.2
     # the whole texture once on the quad (the ray may run a little past the edge under the polygon)
     assert a.channel("u")[hit].min() >= -0.1 and a.channel("u")[hit].max() <= 1.1
     assert a.channel("u")[hit].max() - a.channel("u")[hit].min() > 0.8
+    # one triangle unmapped (its three corners share one texture coordinate): drawn, and said
+    half = tmp_path / "half.obj"
+    half.write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0.5 0.5\n"
+                    "f 1/1 2/2 3/3\nf 1/4 3/4 4/4\n")
+    for cmd, out in (("preview", "h.png"), ("view", "h.html")):
+        r = mrtool(cmd, relief, "-o", tmp_path / out, "--mesh", half, *(("--size", "32x32") if cmd == "preview" else ()))
+        assert r.returncode == 0, r.stderr
+        assert (f"mrtool: warning: {half}: 1 of 2 triangles has texture coordinates that cover no area"
+                in r.stderr), r.stderr
     bad = tmp_path / "novt.obj"
     bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     r = mrtool("preview", relief, "-o", tmp_path / "n.png", "--mesh", bad)

@@ -215,6 +215,41 @@ def test_obj_tangents_from_texture_coordinates_are_exact_on_a_plane():
         M.from_arrays(p, None, [[0, 1, 3]])
 
 
+def test_triangles_with_collapsed_uvs_are_drawn_not_holes():
+    # A unit square at z = 0 split in two; the second triangle's texture coordinates all sit on one
+    # point (as an OBJ's unmapped faces often do). It had no texture frame, and the renderer drew
+    # the background there.
+    p = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [-0.5, 0.5, 0], [0.5, 0.5, 0]], float)
+    uv = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    good = M.from_arrays(p, uv, [[0, 1, 3], [0, 3, 2]])
+    assert good.flat_uv_triangles == 0
+    # vertex 2 is only in the second triangle; give it uv (0, 0) like vertex 0 and 3 -> collapsed
+    p2 = np.vstack([p, p[[0, 3]]])
+    uv2 = np.vstack([uv, [[0.3, 0.3], [0.3, 0.3]]])
+    uv2[2] = [0.3, 0.3]
+    mesh = M.from_arrays(p2, uv2, [[0, 1, 3], [4, 5, 2]])
+    assert mesh.flat_uv_triangles == 1
+    # the orphaned vertices get a right-handed frame in the surface at the other triangle's scale
+    for v in (2, 4, 5):
+        t, b, n = mesh.tangents[v], mesh.bitangents[v], mesh.normals[v]
+        assert abs(t @ n) < 1e-12 and abs(b @ n) < 1e-12 and abs(t @ b) < 1e-12
+        assert np.cross(t, b) @ n > 0
+        np.testing.assert_allclose([np.linalg.norm(t), np.linalg.norm(b)], 1.0)
+    depth = synth.synth("bricks", 32)
+    eye, target = (0.0, -0.6, 1.4), (0.0, 0.0, 0.0)
+    r = RR.render([_layer(depth)], mesh, size=(48, 48), eye=eye, target=target, aov=True)
+    ref = RR.render([_layer(depth)], good, size=(48, 48), eye=eye, target=target, aov=True)
+    covered = ref.aov[..., 3] > 0
+    assert covered.mean() > 0.2
+    np.testing.assert_array_equal(r.aov[..., 3] > 0, covered)  # no holes
+    assert np.all(np.isfinite(r.image))
+    # the collapsed triangle shows the texture at its one point, lit: not the background
+    background = r.image[0, 0]
+    upper_left = covered & (np.arange(48)[None, :] < 20) & (np.arange(48)[:, None] < 24)
+    assert upper_left.sum() > 20
+    assert np.all(np.abs(r.image[upper_left] - background).max(axis=-1) > 0.05)
+
+
 def test_supersampling_averages_and_keeps_centre_aovs():
     depth = synth.synth("noise", 16, seed=1)
     one = _render([_layer(depth)], size=(32, 24))

@@ -70,9 +70,7 @@ def preview(relief, output, color, layers, mesh, size, tile, eye, target, up, fo
     if "note" in st:
         say(f"note: {st['note']}")
     say(f"wrote {', '.join(r['written'])} ({r['size'][0]}x{r['size'][1]}, {st['pixels_covered']} pixels covered)")
-    if st["pixels_covered"] == 0:
-        warn(["the picture shows nothing of the mesh (no pixel covered): the camera looks away "
-              "from it (--eye, --target) or its triangles have no area"])
+    warn(r["warnings"])
     if stats:
         say(f"  {'stage':>8}  {'wall ms':>8}  {'cpu ms':>8}")
         for key in ("import", "read", "mesh", "prepare", "raster", "shade", "resolve", "write", "render", "total"):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import click
 
 from .app import cli
-from .options import parse_vec3, say
+from .options import parse_vec3, say, warn
 
 
 @cli.command()
@@ -45,6 +45,7 @@ def view(relief, output, color, layers, mesh, tile, eye, target, up, fov, light,
     )
     say(f"wrote {output} ({r['bytes'] / 1e6:.1f} MB, {r['layers']} layer{'s' if r['layers'] != 1 else ''}; "
         "open it in a browser with WebGL2)")
+    warn(r["warnings"])
 
 
 @cli.command()

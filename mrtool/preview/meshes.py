@@ -32,6 +32,9 @@ SPHERE_SEGMENTS = 96
 TORUS_SEGMENTS = (96, 48)
 #: Teapot: quads per Bezier patch side (32 patches, 16x16 quads each: 16384 triangles).
 TEAPOT_PATCH_STEPS = 16
+#: Twice the texture-space area below which a triangle has no texture frame (its dP/ds, dP/dt would
+#: divide by it): far below one texel of a 16384-texel map (3.7e-9), far above rounding.
+UV_AREA_EPS = 1e-14
 #: Torus radii (major, minor) so that the torus fits the unit cube like the other meshes.
 TORUS_RADII = (0.35, 0.15)
 
@@ -45,6 +48,9 @@ class Mesh:
     normals: np.ndarray
     triangles: np.ndarray
     name: str = ""
+    #: Triangles whose texture coordinates cover no area (all three on one point or one line): they
+    #: have no texture frame of their own (OBJ meshes only; see :func:`tangent_frames`).
+    flat_uv_triangles: int = 0
 
     def bounds(self) -> tuple[np.ndarray, float]:
         """Centre and radius of a bounding sphere (centre of the bounding box)."""
@@ -364,16 +370,20 @@ def tangent_frames(positions: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
     Each triangle's exact dP/ds, dP/dt (solving its edge equations) is averaged over the triangles
     sharing a vertex, weighted by their area; triangles with degenerate texture coordinates add
     nothing. Without ``normals``, area-weighted face normals are used.
+
+    A vertex that only such triangles share has no frame from its texture coordinates; it gets
+    one perpendicular to its normal, right-handed, at the mesh's median texture scale (world
+    units per texture unit over the triangles that have one; the bounding radius when none has).
+    Without it the renderer cannot map a view ray into the texture and draws the background
+    there: holes in the model where an OBJ has collapsed texture coordinates.
     """
     p = np.asarray(positions, float)
     uv = np.asarray(uv, float)
     f = np.asarray(triangles, np.int64)
     e1 = p[f[:, 1]] - p[f[:, 0]]
     e2 = p[f[:, 2]] - p[f[:, 0]]
-    d1 = uv[f[:, 1]] - uv[f[:, 0]]
-    d2 = uv[f[:, 2]] - uv[f[:, 0]]
-    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
-    ok = np.abs(det) > 1e-14
+    d1, d2, det = _uv_edges(uv, f)
+    ok = np.abs(det) > UV_AREA_EPS
     r = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
     t_face = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r
     b_face = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r
@@ -390,11 +400,36 @@ def tangent_frames(positions: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
         np.add.at(bit, f[:, k], b_face * w)
         np.add.at(wsum, f[:, k], w)
         np.add.at(nacc, f[:, k], fn)
+    orphan = wsum[:, 0] == 0
     wsum = np.where(wsum > 0, wsum, 1.0)
     tan /= wsum
     bit /= wsum
     nor = _normalise(nacc) if normals is None else _normalise(np.asarray(normals, float))
+    if orphan.any():
+        tan[orphan], bit[orphan] = _fallback_frames(nor[orphan], _texture_scale(p, t_face, b_face, ok))
     return tan, bit, nor
+
+
+def _texture_scale(p: np.ndarray, t_face: np.ndarray, b_face: np.ndarray, ok: np.ndarray) -> float:
+    """World units per texture unit: the median over the triangles with a texture frame of the
+    square root of the area that one texture unit covers there (|dP/ds x dP/dt|)."""
+    area = np.linalg.norm(np.cross(t_face[ok], b_face[ok]), axis=1)
+    area = area[np.isfinite(area) & (area > 0)]
+    if len(area):
+        return float(np.sqrt(np.median(area)))
+    return max(float(np.linalg.norm(p - p.mean(axis=0), axis=1).max()), 1e-9) if len(p) else 1.0
+
+
+def _fallback_frames(normals: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """dP/ds, dP/dt perpendicular to unit ``normals``, right-handed (T x B along N), length ``scale``."""
+    n = _normalise(normals)
+    # the world axis least aligned with the normal gives a well-conditioned perpendicular
+    axis = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+    t = _normalise(np.cross(axis, n))
+    b = np.cross(n, t)
+    zero = np.linalg.norm(n, axis=1) == 0  # no normal either: any frame will do
+    t[zero], b[zero] = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+    return t * scale, b * scale
 
 
 def from_arrays(positions, uv, triangles, normals=None, name: str = "obj") -> Mesh:
@@ -406,7 +441,20 @@ def from_arrays(positions, uv, triangles, normals=None, name: str = "obj") -> Me
     if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
         raise InputError(f"{name}: the mesh has no triangles")
     tan, bit, nor = tangent_frames(positions, uv, triangles, normals)
-    return Mesh(positions, np.asarray(uv, float), tan, bit, nor, triangles, name=name)
+    return Mesh(positions, np.asarray(uv, float), tan, bit, nor, triangles, name=name,
+                flat_uv_triangles=int((~uv_area_ok(uv, triangles)).sum()))
+
+
+def uv_area_ok(uv: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Per triangle: do its texture coordinates span an area (a texture frame exists)?"""
+    return np.abs(_uv_edges(np.asarray(uv, float), np.asarray(triangles, np.int64))[2]) > UV_AREA_EPS
+
+
+def _uv_edges(uv: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each triangle's two texture-space edges from its first corner, and their cross product."""
+    d1 = uv[f[:, 1]] - uv[f[:, 0]]
+    d2 = uv[f[:, 2]] - uv[f[:, 0]]
+    return d1, d2, d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
 
 
 def builtin(name: str, teapot_patches: np.ndarray | None = None) -> Mesh:

@@ -80,6 +80,20 @@ def load_mesh(name, cache):
     return m
 
 
+def mesh_warnings(meshes) -> list[str]:
+    """A warning for each mesh with triangles that have no texture frame (mrtool.preview.meshes:
+    their texture coordinates cover no area, so the texture is smeared across them)."""
+    out = []
+    for m in meshes:
+        k = m.flat_uv_triangles
+        if k:
+            out.append(f"{m.name}: {k} of {len(m.triangles)} triangle{'s' if len(m.triangles) != 1 else ''} "
+                       f"{'have' if k != 1 else 'has'} texture coordinates that cover no area (all three "
+                       "corners on one point or line): the texture is smeared across "
+                       f"{'them' if k != 1 else 'it'}, without relief; give the mesh a UV unwrap there")
+    return out
+
+
 def _shadows_param(shadows):
     """How the metadata records ``shadows``: True / False as before, "horizon" by name."""
     if shadows in ("ray", "off"):
@@ -191,5 +205,9 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     st.update(times)
     st["total_s"] = time.perf_counter() - t0
     st["total_cpu_s"] = time.process_time() - c0
+    warnings = mesh_warnings(cache.values())
+    if st["pixels_covered"] == 0:
+        warnings.append("the picture shows nothing of the mesh (no pixel covered): the camera looks away "
+                        "from it (--eye, --target) or its triangles have no area")
     return {"written": written, "read": read, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
-            "bits": bits, "stats": st}
+            "bits": bits, "stats": st, "warnings": warnings}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from .preview import TEAPOT_FILE, load_albedo, load_layer, load_mesh
+from .preview import TEAPOT_FILE, load_albedo, load_layer, load_mesh, mesh_warnings
 
 
 def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, target=None, up=None,
@@ -55,7 +55,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
                         title=f"{os.path.basename(str(src))} on {os.path.basename(str(mesh))}")
     io.write_text(out, page)
     return {"written": [str(out)], "read": read, "bytes": len(page.encode("utf-8")),
-            "layers": len(stack)}
+            "layers": len(stack), "warnings": mesh_warnings([m])}
 
 
 def shader(outdir) -> dict:
