@@ -313,6 +313,31 @@ def test_bad_scene_values_are_usage_errors():
             RR.render([_layer(a)], M.plane(), **opts)
 
 
+def test_directions_and_distances_of_any_finite_size_work_without_numpy_warnings():
+    # a light 1e-300 long was "not a non-zero vector" (its norm underflowed), a camera 1e200 away
+    # leaked numpy's overflow warning onto the terminal
+    import warnings
+
+    a = synth.synth("bricks", 16)
+    base = RR.render([_layer(a)], M.plane(), size=(16, 16), light=(1.0, 0.0, 1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for scale in (1e-300, 1e300):
+            r = RR.render([_layer(a)], M.plane(), size=(16, 16), light=(scale, 0.0, scale))
+            np.testing.assert_array_equal(r.image, base.image)
+        far = RR.render([_layer(a)], M.plane(), size=(16, 16), eye=(0.0, 0.0, 1e200), aov=True)
+        assert not (far.aov[..., 3] > 0).any()  # too far to cover a pixel, and said so by the task
+    assert C.length([3e300, 4e300, 0.0]) == pytest.approx(5e300)
+    assert C.length([3e-300, 4e-300, 0.0]) == pytest.approx(5e-300)
+
+
+def test_a_sweep_of_too_many_values_names_its_start_not_every_value():
+    spec = "tile=" + ",".join(str(k) for k in range(1, 501))
+    with pytest.raises(UsageError, match=r"^--sweep 'tile=1,2,3,\.\.\.': 500 values; a sweep takes at most 64$"):
+        SW.parse_sweep(spec)
+    assert len(SW.parse_sweep("tile=" + ",".join(["1"] * SW.MAX_VALUES))[2]) == SW.MAX_VALUES
+
+
 def test_sweep_grid_has_a_labelled_cell_per_value():
     a = synth.synth("bricks", 16)
     spec = SW.parse_sweep("depth-scale=0.02,0.05,0.1")

@@ -35,11 +35,27 @@ UP_PARALLEL_COS = 0.999
 
 
 def _unit(v, what: str) -> np.ndarray:
+    """``v`` normalised; UsageError naming ``what`` when it is zero or not finite. Divided by its
+    largest component first, so that any finite non-zero vector (1e-300 or 1e300 long) has a
+    direction: the plain norm would underflow to 0 or overflow to inf, with numpy's warning."""
     v = np.asarray(v, float)
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n == 0.0:
+    big = float(np.abs(v).max()) if v.size else 0.0
+    if not np.all(np.isfinite(v)) or big == 0.0:
         raise UsageError(f"{what} {tuple(v.tolist())}: must be a non-zero finite vector")
-    return v / n
+    v = v / big
+    return v / np.linalg.norm(v)
+
+
+def length(v) -> float:
+    """|v|, without overflow or underflow for any finite vector (see :func:`_unit`)."""
+    v = np.asarray(v, float)
+    big = float(np.abs(v).max()) if v.size else 0.0
+    return big * float(np.linalg.norm(v / big)) if big > 0.0 else 0.0
+
+
+def unit(v, what: str) -> np.ndarray:
+    """A direction given by the user (``--light``, ``--up``): ``v`` normalised, or UsageError."""
+    return _unit(v, what)
 
 
 @dataclass
@@ -104,7 +120,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
             dist *= PLANE_DIST_FACTOR
         eye = target + dist * view
     eye = np.asarray(eye, float)
-    if np.linalg.norm(eye - target) < 1e-12:
+    if np.abs(eye - target).max() < 1e-12:  # not the norm: it overflows for a far eye
         raise UsageError("--eye and --target are the same point")
     up = default_up(eye, target) if up is None else _unit(up, "--up")
     cam = Camera(eye, target, up, fov, int(width), int(height))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from mrtool import threads
+from mrtool.preview.camera import length
 
 #: Near clipping distance as a fraction of the eye-to-target distance: triangles are clipped there
 #: (nothing nearer than a thousandth of the viewing distance is drawn).
@@ -33,7 +34,7 @@ def rasterise(positions: np.ndarray, triangles: np.ndarray, cam) -> np.ndarray:
 
     xc, yc, zc = camera_coords(np.asarray(positions, float), cam)
     tx, ty = cam.tan_half()
-    near = NEAR_FRACTION * float(np.linalg.norm(cam.target - cam.eye))
+    near = NEAR_FRACTION * length(cam.target - cam.eye)
     tri_id = np.full((cam.height, cam.width), -1, np.int32)
     zbuf = np.zeros((cam.height, cam.width), np.float64)
     K.raster(np.ascontiguousarray(xc, np.float64), np.ascontiguousarray(yc, np.float64),

@@ -226,9 +226,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     centre, radius = mesh.bounds()
     cam = C.make_camera(centre, radius, width * k, height * k, eye=eye, target=target, up=up,
                         fov=fov, plane=(mesh.name == "plane"))
-    if light is not None and not np.linalg.norm(light) > 0:
-        raise UsageError(f"--light {','.join(f'{x:g}' for x in light)}: must be a non-zero vector")
-    ldir = C.default_light(cam) if light is None else light / np.linalg.norm(light)
+    ldir = C.default_light(cam) if light is None else C.unit(light, "--light")
     if light_azimuth:
         ldir = C.turn_about_up(ldir, light_azimuth)
 

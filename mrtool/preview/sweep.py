@@ -42,6 +42,8 @@ GAP = 4
 GRID_BACKGROUND = 0.12
 #: At most this many cells per row before the grid wraps.
 MAX_COLUMNS = 4
+#: Cells in one sweep image (each is a whole render).
+MAX_VALUES = 64
 
 
 def parse_sweep(text: str) -> tuple[str, str, list]:
@@ -82,8 +84,10 @@ def parse_sweep(text: str) -> tuple[str, str, list]:
                 raise UsageError(f"--sweep {text!r}: {name}={v!r} is not a whole number") from None
         else:
             values.append(v)
-    if len(values) > 64:
-        raise UsageError(f"--sweep {text!r}: at most 64 values")
+    if len(values) > MAX_VALUES:
+        # the spec itself can be thousands of characters: name its start and the count
+        raise UsageError(f"--sweep '{name}={','.join(raw[:3])},...': {len(values)} values; "
+                         f"a sweep takes at most {MAX_VALUES}")
     return name, key, values
 
 

@@ -208,6 +208,6 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     warnings = mesh_warnings(cache.values())
     if st["pixels_covered"] == 0:
         warnings.append("the picture shows nothing of the mesh (no pixel covered): the camera looks away "
-                        "from it (--eye, --target) or its triangles have no area")
+                        "from it or is too far from it (--eye, --target), or its triangles have no area")
     return {"written": written, "read": read, "size": [int(result.image.shape[1]), int(result.image.shape[0])],
             "bits": bits, "stats": st, "warnings": warnings}
