@@ -131,6 +131,21 @@ def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, 
     assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
 
 
+def test_a_preview_step_shows_its_warnings_in_recipe_words(mrtool, tmp_path):
+    # an OBJ with an unmapped triangle, and a camera too far to see anything: both said by the build
+    (tmp_path / "half.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n"
+                                       "vt 0.5 0.5\nf 1/1 2/2 3/3\nf 1/4 3/4 4/4\n")
+    (tmp_path / "scene.toml").write_text(
+        '[sources.pits]\nsynth = "pits"\nsize = 32\n[materials.m]\nlayers = [ { source = "pits" } ]\n'
+        '[previews.p]\nmaterial = "m"\nmesh = "half.obj"\nsize = [32, 32]\n'
+        '[previews.far]\nmaterial = "m"\neye = [0, 0, 1e200]\nsize = [16, 16]\n')
+    r = mrtool("build", tmp_path / "scene.toml")
+    assert r.returncode == 0, r.stderr
+    assert "mrtool: warning: p: half.obj: 1 of 2 triangles has texture coordinates that cover no area" in r.stderr
+    assert ("mrtool: warning: far: the picture shows nothing of the mesh (no pixel covered): the camera looks "
+            "away from it or is too far from it (eye, target)") in r.stderr, r.stderr
+
+
 def test_a_derived_photo_that_does_not_tile_is_reported_in_recipe_words(mrtool, tmp_path):
     import numpy as np
 

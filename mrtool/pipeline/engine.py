@@ -417,6 +417,7 @@ _FLAG_TO_KEY = (
     ("--depth-scale", "depth_scale"),
     ("--green", "green"),
     ("--no-wrap", "derive.wrap = false"),
+    ("(--eye, --target)", "(eye, target)"),
     ("`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too)",
      "`make_tileable = true` on the source makes the photo tile first (previews then use the tiled colour too)"),
     ("`mrtool make-tileable` makes it tile", "`make_tileable = true` on the source makes it tile"),
