@@ -93,6 +93,11 @@ def test_usage_errors_exit_2(mrtool, tmp_path):
     assert_clean_error(mrtool("--threads", "0", "info", "x"), 2, "--threads")
     assert_clean_error(mrtool("info", "x", env={"MRTOOL_THREADS": "many"}), 2, "MRTOOL_THREADS")
     assert_clean_error(mrtool("bench", "nosuch"), 2, "nosuch")
+    # bench --write found out that it could not write its figures only after minutes of timing
+    r = mrtool("bench", "startup", "--write", cwd=tmp_path)
+    assert_clean_error(r, 1, "--doc docs/benchmarks.md: folder", "run from the project's folder")
+    assert "mrtool bench startup ..." not in r.stderr   # refused before any benchmark ran
+    assert_clean_error(mrtool("bench", "startup", "--doc", tmp_path / "b.md"), 2, "--doc", "--write")
     depth = FIXTURES / "redeclipse_wicked_wickedstone5" / "wickedstone5z.jpg"
     assert_clean_error(mrtool("normals", depth, "-o", tmp_path / "n.png"), 2, "Missing option '--depth-scale'")
     assert not list(tmp_path.iterdir())

@@ -8,7 +8,7 @@ import click
 
 from ..errors import UsageError
 from .app import cli
-from .options import say
+from .options import given, say
 
 
 def _bench_names():
@@ -21,7 +21,8 @@ def _bench_names():
 @click.argument("names", nargs=-1, metavar="[NAME]...")
 @click.option("--quick", is_flag=True, help="Smaller inputs and fewer repeats (a smoke test).")
 @click.option("--write", is_flag=True, help="Also update the benchmark's section in the --doc file.")
-@click.option("--doc", default="docs/benchmarks.md", show_default=True, help="Markdown file --write updates.")
+@click.option("--doc", default="docs/benchmarks.md", show_default=True, metavar="FILE.md",
+              help="Markdown file --write updates.")
 def bench(names, quick, write, doc):
     """Benchmarks: time and error against a reference. NAME: one of the modules in mrtool/bench
     (default: all)."""
@@ -32,6 +33,18 @@ def bench(names, quick, write, doc):
     unknown = [n for n in names if n not in known]
     if unknown:
         raise UsageError(f"bench {', '.join(unknown)}: unknown; available: {', '.join(known)}")
+    if given("doc") and not write:
+        raise UsageError("--doc names the file that --write updates; add --write, or drop --doc")
+    if write:  # a benchmark can take minutes: find out now that its figures cannot be written
+        from .. import io
+        from ..errors import OutputError
+
+        try:
+            io.check_outputs({"--doc": doc})
+        except OutputError as exc:
+            hint = "" if given("doc") else (" (the default --doc is relative to the current folder: run "
+                                            "from the project's folder, or give --doc)")
+            raise OutputError(f"--doc {exc}{hint}") from None
     for name in names or known:
         say(f"mrtool bench {name} ...")
         # figures go beside the doc only when its sections are written
