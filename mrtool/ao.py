@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrtool.errors import UsageError, check_number
-from mrtool.maps import check_depth_scale
+from mrtool.maps import MAX_DEPTH_SCALE, check_depth_scale
 from mrtool.progress import report
 
 #: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
@@ -74,9 +74,10 @@ SAMPLINGS = ("bilinear", "nearest")
 #: costs more than it saves (measured in the benchmark's 64 x 64 rows).
 PARALLEL_MIN_TEXELS = 256 * 256
 
-#: Largest relief (depth scale x depth range, tile widths) accepted: far beyond any real
-#: texture, and it keeps float32 heights finite.
-MAX_RELIEF = 1e6
+#: Largest relief (depth scale x depth range, tile widths) accepted: that of a depth map in
+#: [0, 1] at the largest depth scale (mrtool.maps.MAX_DEPTH_SCALE), so every depth scale the one
+#: rule accepts bakes; far beyond any real texture, and it keeps float32 heights finite.
+MAX_RELIEF = MAX_DEPTH_SCALE
 
 #: First size of each thread's hull stack (entries); a line whose hull needs more
 #: is redone with room for all its points (bit-identical, tested).
@@ -390,8 +391,9 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
     # heights below the top, float32 (only differences matter; float32 halves the memory)
     dmax = float(d.max())
     zrange = s * (dmax - float(d.min()))
-    if not zrange < MAX_RELIEF:
-        raise UsageError(f"depth scale x depth range is {zrange:.3g} tile widths; use less than {MAX_RELIEF:g}")
+    if not zrange <= MAX_RELIEF:
+        raise UsageError(f"depth scale {s:g} x depth range {dmax - float(d.min()):g} is {zrange:.3g} tile widths "
+                         f"of relief; at most {MAX_RELIEF:g}")
     z = np.subtract(np.float32(dmax), d, dtype=np.float32)
     z *= np.float32(s)
     pad = near + 2  # the stencil reaches near + 1 cells along and across
