@@ -42,6 +42,10 @@ RELIEF_KINDS = (KIND_RELIEF, KIND_META_RELIEF)
 DEPTH_KINDS = (KIND_DEPTH, KIND_HEIGHT) + RELIEF_KINDS
 NORMAL_KINDS = (KIND_NORMAL,) + RELIEF_KINDS
 AO_KINDS = (KIND_AO,) + RELIEF_KINDS
+#: What a preview may show as its colour texture: a colour photo, or a grey mask shown as albedo
+#: (an AO or curvature mask on the model is a look artists ask for). A packed relief, a normal
+#: map or a horizon map holds vectors and angles, never a colour: given as one, it is a mistake.
+ALBEDO_KINDS = (KIND_COLOR, KIND_DEPTH, KIND_HEIGHT, KIND_AO, KIND_CURVATURE)
 
 
 def check_kind(image, accepted, role: str):

@@ -124,6 +124,25 @@ def test_wrong_inputs_are_clean_errors(mrtool, tmp_path):
     assert r.returncode != 0 and "Traceback" not in r.stderr
 
 
+def test_color_takes_a_colour_or_a_grey_mask_never_packed_vectors(mrtool, relief, tmp_path):
+    # before: the relief itself, or a normal map, given as --color was shown as the albedo, silently
+    depth = synth.synth("bricks", 64)
+    io.write_image(tmp_path / "n.png", maps.normals_from_depth(depth, 0.05) * 0.5 + 0.5, bits="8",
+                   metadata={"kind": "normal", "depth_scale": 0.05})
+    io.write_image(tmp_path / "ao.png", np.full((64, 64), 0.7, np.float32), bits="8", metadata={"kind": "ao"})
+    for cmd, out in (("preview", "o.png"), ("view", "o.html")):
+        for bad, kind in ((relief, "relief"), (tmp_path / "n.png", "normal")):
+            r = mrtool(cmd, relief, "-o", tmp_path / out, "--color", bad)
+            assert_clean_error(r, 1, f"{bad}: records mrtool:kind = {kind}", "--color")
+            assert not (tmp_path / out).exists()
+        # a grey mask (AO, curvature) as albedo is a look artists ask for, and a foreign file is
+        # taken at its word
+        colour = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
+        for good in (tmp_path / "ao.png", colour):
+            r = mrtool(cmd, relief, "-o", tmp_path / out, "--color", good, *(["--size", "16"] if cmd == "preview" else []))
+            assert r.returncode == 0, r.stderr
+
+
 def test_obj_mesh(mrtool, relief, tmp_path):
     obj = tmp_path / "quad.obj"
     obj.write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"

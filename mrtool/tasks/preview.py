@@ -54,9 +54,10 @@ def load_albedo(color):
     else half/float pixels)."""
     if color is None:
         return None, False
-    from .. import io
+    from .. import io, maps
 
     cimg = io.read_image(color)
+    maps.check_kind(cimg, maps.ALBEDO_KINDS, "a colour texture (or a grey mask: depth, height, AO, curvature) for --color")
     io.check_finite(cimg.pixels, color)
     return cimg.pixels, not io.is_srgb_encoded(cimg)
 
