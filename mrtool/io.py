@@ -614,6 +614,25 @@ def output_format(path) -> tuple[str, tuple[str, ...]]:
     return _WRITERS[ext]
 
 
+def channels_problem(path, nch: int) -> str | None:
+    """Why the output ``path``'s format cannot hold ``nch`` channels (what to use instead), or None.
+    The one rule: `write_image` applies it, and commands apply it before any work."""
+    fmt, _ = output_format(path)
+    if fmt != "openexr" and nch > 4:
+        return f"{fmt.upper()} holds at most 4 channels, not {nch}; use .exr"
+    if fmt == "jpeg" and nch not in (1, 3):
+        return f"JPEG holds 1 or 3 channels, not {nch}; use .png, .tif or .exr"
+    return None
+
+
+def check_channels(path, nch: int, option: str, what: str) -> None:
+    """Before any work: UsageError naming ``option`` when ``path``'s format cannot hold the ``nch``
+    channels of ``what`` (e.g. "a packed relief texture (RG normal, B AO, A depth)")."""
+    problem = channels_problem(path, nch)
+    if problem is not None:
+        raise UsageError(f"{option} {os.fspath(path)}: {what} has {nch} channels; {problem}")
+
+
 def resolve_bits(requested: str | None, like: Image | None, path, default: str = "16") -> str:
     """The pixel type to write ``path`` with.
 
@@ -939,10 +958,9 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
         raise OutputError(f"{path}: {nch} channels but {len(channels)} channel names")
     if len(set(channels)) != nch:
         raise OutputError(f"{path}: duplicate channel names {channels}")
-    if fmt != "openexr" and nch > 4:
-        raise OutputError(f"{path}: {fmt.upper()} holds at most 4 channels, not {nch}; use .exr")
-    if fmt == "jpeg" and nch not in (1, 3):
-        raise OutputError(f"{path}: JPEG holds 1 or 3 channels, not {nch}; use .png")
+    problem = channels_problem(path, nch)
+    if problem is not None:
+        raise OutputError(f"{path}: {problem}")
     data = _quantise(arr, bits, path)
     meta = _metadata_strings(metadata)
     with atomic_output(path) as tmp:

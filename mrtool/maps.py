@@ -68,6 +68,8 @@ CONVENTIONS = (OPENGL, DIRECTX)
 
 #: Channel names of a packed relief texture, in order (docs/conventions.md, Packed relief textures).
 RELIEF_CHANNELS = ("R", "G", "B", "A")
+#: What a packed relief texture is, in messages.
+RELIEF_WORDS = "a packed relief texture (RG normal XY, B AO, A depth)"
 
 
 #: A 3-channel image whose channels never differ by more than this is a grey map saved as RGB

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import OpenEXR
 import pytest
@@ -241,3 +243,28 @@ def test_wrong_kind_inputs_are_refused(mrtool, tmp_path):
     # a channel the user names is read whatever the file records
     r = mrtool("bake-ao", h0, "--channel", "A", "-o", out, "--depth-scale", "0.05")
     assert r.returncode == 0 and out.exists(), r.stderr
+
+
+def test_a_relief_to_jpeg_is_refused_before_any_work(mrtool, tmp_path):
+    # JPEG holds no alpha: pack baked its AO (5 s at 2048) and combine read every layer before the
+    # write failed, exit 1; a recipe failed mid-build naming a file in its cache
+    from mrtool import synth
+
+    depth = tmp_path / "d.png"
+    io.write_image(depth, synth.synth("pits", 32), bits="16")
+    runs = {
+        "pack": ["pack", "--depth", depth, "--bake-ao", "--depth-scale", "0.05", "-o", tmp_path / "r.jpg"],
+        "derive": ["derive", FIXTURES / "skimage" / "gravel.png", "--relief", tmp_path / "r.jpg"],
+    }
+    for args in runs.values():
+        r = mrtool(*args)
+        assert_clean_error(r, 2, "r.jpg: a packed relief texture (RG normal XY, B AO, A depth) has 4 channels; "
+                                 "JPEG holds 1 or 3 channels, not 4; use .png, .tif or .exr")
+    assert mrtool(*runs["pack"][:-1], tmp_path / "r.png").returncode == 0
+    assert_clean_error(mrtool("combine", tmp_path / "r.png", "-o", tmp_path / "m.jpeg"), 2, "-o", "m.jpeg", "4 channels")
+    assert sorted(os.listdir(tmp_path)) == ["d.png", "r.png"]
+    (tmp_path / "s.toml").write_text('[sources.p]\nsynth = "pits"\nsize = 16\n'
+                                     '[materials.m]\nout = "m.jpg"\nlayers = [ { source = "p" } ]\n')
+    r = mrtool("build", tmp_path / "s.toml")
+    assert_clean_error(r, 1, "recipe", "materials.m.out: m.jpg: a material is a packed RGBA relief texture; JPEG holds")
+    assert ".mrtool-cache" not in r.stderr and not (tmp_path / ".mrtool-cache").exists()

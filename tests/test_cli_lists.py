@@ -38,6 +38,7 @@ def test_copies_match_their_owners():
     assert recipe.SYNTH_KINDS == synth.KINDS
     assert recipe.GREEN == maps.CONVENTIONS
     assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES
+    assert recipe.RELIEF_CHANNEL_COUNT == len(maps.RELIEF_CHANNELS)
     assert recipe.BITS is io.BITS and recipe.DETAIL_BANDS is derive.BANDS
     assert recipe.NORMAL_MODES is combine.NORMAL_MODES and recipe.AO_MODES == combine.AO_MODES + ("none",)
 

@@ -25,7 +25,7 @@ from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import MAX_IMAGE_SIDE, InputError
-from mrtool.io import BITS
+from mrtool.io import BITS, channels_problem
 from mrtool.layers import LayerSpec
 from mrtool.preview import FOV_RANGE, SPP_VALUES
 
@@ -429,6 +429,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         out = _path(t, root, "out", expand=False) or os.path.join(out_dir, f"{mname}.png")
         check_out(out, f"{where}.out", t.data.get("out", os.path.relpath(out, root)))
         ext = os.path.splitext(out)[1].lower()
+        problem = channels_problem(out, RELIEF_CHANNEL_COUNT)
+        if problem is not None:   # found now, not by the step's write at the end of a bake
+            raise t.error(f"{t.data.get('out')}: a material is a packed RGBA relief texture; {problem}", "out")
         bits = t.get("bits", "bits", _default_bits(ext))
         bake = _Table(name, f"{where}.bake", t.get("bake", "table", {}))
         directions = bake.get("directions", "int", DEFAULT_AO_DIRECTIONS, minimum=MIN_AO_DIRECTIONS,
@@ -682,6 +685,11 @@ def _default_bits(ext: str) -> str:
     # Materials always get explicit bits: intermediates are float EXR, and "the first input's
     # pixel type" would otherwise ask a PNG to hold floats.
     return {".exr": "half", ".jpg": "8", ".jpeg": "8"}.get(ext, "16")
+
+
+#: A material's output holds R, G, B, A (mrtool.maps.RELIEF_CHANNELS; maps imports numpy, which
+#: reading a recipe does not need).
+RELIEF_CHANNEL_COUNT = 4
 
 
 def _check_bits(t: _Table, ext: str, bits: str) -> None:
