@@ -20,6 +20,7 @@ here is checked.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -926,9 +927,14 @@ def atomic_output(path):
 def write_text(path, text: str) -> Path:
     """Write a text file (UTF-8, ``\n`` line ends) atomically: the old file or the whole new one."""
     path = os.fspath(path)
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
+    try:
+        with atomic_output(path) as tmp:
+            with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+                f.write(text)
+    except OSError as exc:
+        if exc.errno == errno.ENOSPC:
+            raise _disk_full_error(path) from None
+        raise OutputError(f"{path}: cannot write it ({exc.strerror})") from None
     return Path(path)
 
 
@@ -963,12 +969,75 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
         raise OutputError(f"{path}: {problem}")
     data = _quantise(arr, bits, path)
     meta = _metadata_strings(metadata)
-    with atomic_output(path) as tmp:
-        if fmt == "openexr":
-            _write_exr(tmp, data, channels, meta, colorspace)
-        else:
-            _write_oiio(tmp, path, fmt, data, meta, colorspace)
+    if fmt == "jpeg":
+        _check_room(path, data.nbytes)
+    try:
+        with atomic_output(path) as tmp:
+            if fmt == "openexr":
+                _write_exr(tmp, path, data, channels, meta, colorspace)
+            else:
+                _write_oiio(tmp, path, fmt, data, meta, colorspace)
+                _check_complete(tmp, path, fmt)
+    except OutputError:
+        # the writers word a full disk each their own way (libtiff: "Write error at scanline 160")
+        free = _free_bytes(os.path.dirname(os.path.abspath(path)))
+        if free is not None and free < _FULL_BELOW:
+            raise _disk_full_error(path) from None
+        raise
     return Path(path)
+
+
+#: The last bytes of every complete file of these formats: PNG's IEND chunk (length 0, type, CRC)
+#: and JPEG's end-of-image marker. OpenImageIO's PNG writer reports no error when the disk fills
+#: up: the file just ends early, and without this check it would replace the old output.
+_TRAILERS = {"png": b"\x00\x00\x00\x00IEND\xaeB`\x82", "jpeg": b"\xff\xd9"}
+#: A failed write with less than this free on its device is called a full disk.
+_FULL_BELOW = 1 << 20
+#: Room kept free beyond the raw pixel bytes before a JPEG write (headers, metadata, entropy
+#: coding's worst case on noise).
+_JPEG_ROOM_MARGIN = 1 << 20
+
+
+def _free_bytes(folder: str) -> int | None:
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return None
+    # root may write into the blocks reserved for it; others only into the available ones
+    blocks = st.f_bfree if os.geteuid() == 0 else st.f_bavail
+    return blocks * st.f_frsize
+
+
+def _disk_full_error(path: str) -> OutputError:
+    folder = os.path.dirname(os.path.abspath(path))
+    free = _free_bytes(folder)
+    room = "" if free is None else f" ({free / 2**20:.1f} MiB free, too little for this file)"
+    return OutputError(f"{path}: the disk that holds {folder} is full{room}; nothing was written "
+                       "(an existing file is as it was)")
+
+
+def _check_room(path: str, raw_bytes: int) -> None:
+    """Before a JPEG write: refuse when the disk cannot hold even the raw pixels. libjpeg ends the
+    whole process when a write fails (OpenImageIO leaves its error handler in place), which would
+    leave the temporary file behind and say nothing mrtool could word."""
+    free = _free_bytes(os.path.dirname(os.path.abspath(path)))
+    if free is not None and free < raw_bytes + _JPEG_ROOM_MARGIN:
+        raise _disk_full_error(path)
+
+
+def _check_complete(tmp: str, path: str, fmt: str) -> None:
+    """OutputError when the file a writer left at ``tmp`` does not end as its format must (a write
+    cut short by a full disk or quota), before it replaces ``path``."""
+    trailer = _TRAILERS.get(fmt)
+    if trailer is None:
+        return  # TIFF: libtiff reports failed writes itself
+    with open(tmp, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        f.seek(max(0, size - len(trailer)))
+        if f.read() != trailer:
+            raise OutputError(f"{path}: the write was cut short (the file ends early: a full disk, a quota "
+                              "or a file-size limit); nothing was written (an existing file is as it was)")
 
 
 def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, colorspace) -> None:
@@ -1010,7 +1079,7 @@ def _write_oiio(tmp: str, path: str, fmt: str, data: np.ndarray, meta: dict, col
             raise OutputError(f"{path}: write failed on close ({_first_line(out.geterror())})")
 
 
-def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> None:
+def _write_exr(tmp: str, path: str, data: np.ndarray, channels, meta: dict, colorspace) -> None:
     import numpy as np
 
     OpenEXR = _openexr()
@@ -1028,7 +1097,7 @@ def _write_exr(tmp: str, data: np.ndarray, channels, meta: dict, colorspace) -> 
         with OpenEXR.File(header, planes) as exr:
             exr.write(tmp)
     except Exception as exc:  # OpenEXR raises plain RuntimeError/TypeError
-        raise OutputError(f"{tmp}: EXR write failed ({exc})") from None
+        raise OutputError(f"{path}: EXR write failed ({str(exc).replace(tmp, os.path.basename(path))})") from None
 
 
 def image_bytes_digest(path) -> str:

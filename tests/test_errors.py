@@ -79,3 +79,21 @@ def test_the_cli_prints_each_mrtool_warning_once_and_others_as_python_does(capsy
     assert f"mrtool: warning: {text}, another\n" in err
     assert "DeprecationWarning: old" in err and "mrtool: warning: old" not in err
     assert issubclass(MrtoolWarning, UserWarning)
+
+
+@pytest.mark.parametrize("err, expected", [
+    (OSError(28, "No space left on device", "out/depfile.d"),
+     "mrtool: error: out/depfile.d: No space left on device (the disk is full or over quota)\n"),
+    (OSError(13, "Permission denied", "x"), "mrtool: internal error: PermissionError"),
+])
+def test_a_full_disk_that_no_writer_worded_is_an_error_not_a_bug(monkeypatch, capsys, err, expected):
+    from mrtool.cli import app
+
+    def fail(*a, **k):
+        raise err
+
+    monkeypatch.setattr(app.cli, "main", fail)
+    with pytest.raises(SystemExit) as exc:
+        app.main(["info", "x.png"])
+    assert exc.value.code == 1
+    assert expected in capsys.readouterr().err

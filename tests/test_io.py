@@ -316,6 +316,57 @@ def test_output_folder_errors(tmp_path):
         ro.chmod(0o755)
 
 
+_CUT_SHORT = """
+import resource, signal, sys
+import numpy as np
+from mrtool import io
+from mrtool.errors import OutputError
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # writes past the limit fail with EFBIG instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+noise = np.random.default_rng(1).random((400, 400, 3)).astype(np.float32)
+try:
+    io.write_image(sys.argv[1], noise, bits="16" if sys.argv[1].endswith(".png") else "float")
+except OutputError as exc:
+    print(exc)
+    sys.exit(1)
+"""
+
+
+@pytest.mark.parametrize("ext", ["png", "tif", "exr"])
+def test_a_write_cut_short_fails_and_keeps_the_old_file(tmp_path, ext):
+    # A real short write, without root: a file-size limit (RLIMIT_FSIZE) under the 960 kB image.
+    # OpenImageIO's PNG writer said nothing and left a truncated PNG, which replaced the old file
+    # (found on a full tmpfs: `bake-ao ... -o full/ao.png` printed "wrote", exit 0).
+    import subprocess
+    import sys
+
+    out = tmp_path / f"o.{ext}"
+    out.write_bytes(b"the old output")
+    r = subprocess.run([sys.executable, "-c", _CUT_SHORT, str(out)], capture_output=True, text=True)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert str(out) in r.stdout and "Traceback" not in r.stderr
+    assert out.read_bytes() == b"the old output"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]   # no temporary file left
+
+
+def test_a_full_disk_is_named_as_such(tmp_path, monkeypatch):
+    monkeypatch.setattr(io, "_free_bytes", lambda folder: 1000)
+    # a JPEG is refused before libjpeg could end the process on its failed write
+    with pytest.raises(OutputError, match=r"o\.jpg: the disk that holds .* is full \(0\.0 MiB free"):
+        io.write_image(tmp_path / "o.jpg", np.zeros((8, 8)), bits="8")
+    # a writer's failure on a nearly full disk is worded as a full disk, whatever the writer said
+    monkeypatch.setattr(io, "_write_oiio", lambda tmp, *a: open(tmp, "wb").write(b"\x89PNG half"))
+    with pytest.raises(OutputError, match=r"o\.png: the disk that holds .* is full"):
+        io.write_image(tmp_path / "o.png", np.zeros((8, 8)), bits="8")
+    def no_space(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr("builtins.open", no_space)
+    with pytest.raises(OutputError, match=r"p\.html: the disk that holds .* is full"):
+        io.write_text(tmp_path / "p.html", "<p>")
+    monkeypatch.undo()
+    assert sorted(os.listdir(tmp_path)) == []
+
+
 def test_written_file_has_normal_permissions(tmp_path):
     io.write_image(tmp_path / "p.png", np.zeros((2, 2)), bits="8")
     mode = (tmp_path / "p.png").stat().st_mode & 0o777

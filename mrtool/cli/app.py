@@ -6,6 +6,7 @@ to :data:`cli`; ``mrtool/cli/__init__.py`` imports them all before :func:`main` 
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import sys
@@ -59,6 +60,9 @@ def _on_sigterm(signum, frame):
     # Unwind like Ctrl-C so that atomic writes remove their temporary files.
     raise SystemExit(128 + signum)
 
+
+#: errno values of "the disk is full" and "over quota".
+_DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 
 #: The texts of the mrtool warnings this process has printed (each is printed once).
 _WARNED: set[str] = set()
@@ -114,6 +118,11 @@ def main(argv=None) -> None:
     except Exception as exc:  # a bug: still one line, with a way to see more
         if _DEBUG:
             raise
+        if isinstance(exc, OSError) and exc.errno in _DISK_FULL_ERRNOS:
+            # a full disk or quota where no writer turned it into mrtool's own error: not a bug
+            where = f"{exc.filename}: " if exc.filename else ""
+            say(f"mrtool: error: {where}{exc.strerror} (the disk is full or over quota){batch_note()}")
+            sys.exit(1)
         say(f"mrtool: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)")
         sys.exit(1)
     sys.exit(0)
