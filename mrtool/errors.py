@@ -64,6 +64,26 @@ def check_number(value, name: str, *, low=None, low_open: bool = False, high=Non
     return v
 
 
+#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
+#: small enough that slopes times resolution (up to 16384 texels) never overflow float32.
+MAX_DEPTH_SCALE = 1e6
+
+
+def check_depth_scale(value, name: str = "depth scale", *, error=UsageError) -> float:
+    """The one depth-scale rule: a finite number with 0 < S <= ``MAX_DEPTH_SCALE``, in tile widths.
+
+    Every command and library function that takes or records a depth scale applies it, and so does
+    reading one from a file's metadata (mrtool.io): 0 would be a relief with no depth (its normals
+    flat, its AO 1, nothing to rescale or render), so it is refused like a negative one. Returns
+    the value as a float; otherwise raises ``error`` (a UsageError unless the value came from a
+    file) saying "NAME VALUE: ...". Library functions name the value ("depth scale"); the task
+    layer passes the option it came from ("--depth-scale"). Here, not in mrtool.maps, so that the
+    recipe reader and the file reader, which import no numpy, apply the same rule.
+    """
+    return check_number(value, name, low=0.0, low_open=True, high=MAX_DEPTH_SCALE, error=error,
+                        hint="the physical depth of d = 1 in tile widths, typically 0.02 to 0.2")
+
+
 #: Largest side (pixels or texels) of the images synth and preview make and of a recipe's sizes.
 #: A float32 RGBA map this size is 4 GiB; mrtool.io reads images up to this squared by default
 #: (``DEFAULT_MAX_PIXELS``), so what they make another command can read (combine may make larger,

@@ -320,6 +320,8 @@ def describe(image) -> dict:
         "quantisation_error": step / 2 if step else 0.0,
         "depth_quantisation": depth_quantisation(image, kind, stats),
         "metadata": image.metadata,
+        # why the file's mrtool metadata could not be read (mrtool.io.read_image_stats), or None
+        "metadata_problem": getattr(image, "metadata_problem", None),
         "note": kind_note(image, kind),
     }
 

@@ -31,7 +31,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import MAX_IMAGE_SIDE, InputError, MrtoolError, MrtoolWarning, OutputError, UsageError
+from .errors import (
+    MAX_IMAGE_SIDE,
+    InputError,
+    MrtoolError,
+    MrtoolWarning,
+    OutputError,
+    UsageError,
+    check_depth_scale,
+)
 
 if TYPE_CHECKING:  # numpy is imported where it is used: `mrtool build` with nothing to do needs none
     import numpy as np
@@ -253,9 +261,12 @@ def _parse_metadata(attribs: dict, path: str) -> dict:
             continue
         if key == "depth_scale":
             try:
-                meta[key] = float(value)
+                v = float(value)
             except (TypeError, ValueError):
                 raise InputError(f"{path}: mrtool:depth_scale is {value!r}, not a number") from None
+            # the one rule, at the one place files are read: before, a recorded 0, -5 or nan went on
+            # to each command, which blamed its own option for it (or took 0 for "none recorded")
+            meta[key] = check_depth_scale(v, f"{path}: mrtool:depth_scale", error=InputError)
         elif key == "params":
             if isinstance(value, dict):
                 meta[key] = value
@@ -422,17 +433,24 @@ def _read_failure(path, opened: bool, err: str, noise) -> None:
     raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
 
 
-def _header_fields(spec, path):
+def _header_fields(spec, path, problems=None):
     """(channels, pixel_type, colorspace, metadata) of an image's spec: its channel names (the
     usual ones for 1-4 unnamed channels, C0, C1, ... when they do not match the count), its stored
-    pixel type, OpenImageIO's colour space and mrtool's metadata."""
+    pixel type, OpenImageIO's colour space and mrtool's metadata. Damaged metadata is an InputError,
+    or, given a ``problems`` list, noted there and read as none."""
     attribs = {a.name: a.value for a in spec.extra_attribs}
     nch = spec.nchannels
     channels = tuple(spec.channelnames) or _DEFAULT_CHANNELS.get(nch, ())
     if len(channels) != nch:
         channels = tuple(f"C{i}" for i in range(nch))
-    return channels, _pixel_type(spec.format), str(attribs.get("oiio:ColorSpace", "") or ""), \
-        _parse_metadata(attribs, path)
+    try:
+        metadata = _parse_metadata(attribs, path)
+    except InputError as exc:
+        if problems is None:
+            raise
+        problems.append(str(exc))
+        metadata = {}
+    return channels, _pixel_type(spec.format), str(attribs.get("oiio:ColorSpace", "") or ""), metadata
 
 
 def _reserve(nbytes: int) -> None:
@@ -462,6 +480,7 @@ class ImageStats:
         self.colorspace = colorspace
         self.metadata = metadata
         self.path = path
+        self.metadata_problem: str | None = None
         self.orientation = orientation
         spec = buf.spec()
         self.width, self.height, self.nchannels = spec.width, spec.height, spec.nchannels
@@ -541,10 +560,12 @@ class ImageStats:
         return px.reshape(self.height, self.width, self.nchannels)
 
 
-def read_image_stats(path) -> ImageStats:
+def read_image_stats(path, *, damaged_metadata_ok: bool = False) -> ImageStats:
     """Read an image for :class:`ImageStats` (``mrtool info``) without numpy; the same checks and
     one-line InputErrors as :func:`read_image` (missing, directory, empty, not an image, too big,
-    truncated)."""
+    truncated). ``damaged_metadata_ok``: mrtool metadata that cannot be read (hand-edited, say)
+    leaves ``metadata`` empty and says why in ``metadata_problem``, so the pixels can still be
+    described; otherwise it is an InputError, as for every command that computes."""
     path = os.fspath(path)
     _check_readable(path)
     oiio = _oiio()
@@ -570,7 +591,10 @@ def read_image_stats(path) -> ImageStats:
             del buf
     if header_err or err:
         _read_failure(path, not header_err, header_err or err, noise)
-    return ImageStats(buf, *_header_fields(native, path), path, _orientation(native))
+    problems: list[str] | None = [] if damaged_metadata_ok else None
+    stats = ImageStats(buf, *_header_fields(native, path, problems), path, _orientation(native))
+    stats.metadata_problem = problems[0] if problems else None
+    return stats
 
 
 def made_by_mrtool(path) -> bool:

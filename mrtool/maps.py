@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError, UsageError, check_number
+from .errors import MAX_DEPTH_SCALE, InputError, UsageError, check_depth_scale, check_number  # noqa: F401 (the depth-scale rule, re-exported)
 
 KIND_COLOR = "color"
 KIND_DEPTH = "depth"
@@ -77,22 +77,6 @@ RELIEF_WORDS = "a packed relief texture (RG normal XY, B AO, A depth)"
 GREY_AS_RGB_TOLERANCE = 8 / 255
 
 
-#: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
-#: small enough that slopes times resolution (up to 16384 texels) never overflow float32.
-MAX_DEPTH_SCALE = 1e6
-
-
-def check_depth_scale(value, name: str = "depth scale", *, error=UsageError) -> float:
-    """The one depth-scale rule: a finite number with 0 < S <= ``MAX_DEPTH_SCALE``, in tile widths.
-
-    Every command and library function that takes or records a depth scale applies it: 0 would be
-    a relief with no depth (its normals flat, its AO 1, nothing to rescale or render), so it is
-    refused like a negative one. Returns the value as a float; otherwise raises ``error`` (a
-    UsageError unless the value came from a file) saying "NAME VALUE: ...". Library functions name
-    the value ("depth scale"); the task layer passes the option it came from ("--depth-scale").
-    """
-    return check_number(value, name, low=0.0, low_open=True, high=MAX_DEPTH_SCALE, error=error,
-                        hint="the physical depth of d = 1 in tile widths, typically 0.02 to 0.2")
 
 
 def check_convention(name: str, option: str = "--green") -> str:

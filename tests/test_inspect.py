@@ -9,7 +9,7 @@ import pytest
 
 from mrtool import inspect, io, maps, synth
 
-from .conftest import FIXTURES
+from .conftest import FIXTURES, assert_clean_error
 
 
 def test_stats_are_exact():
@@ -195,3 +195,38 @@ def test_info_colour_space_of_data_maps(mrtool, tmp_path):
     assert json.loads(mrtool("info", "--json", tmp_path / "c.png").stdout)[0]["colorspace"] == io.SRGB
     photo = FIXTURES / "cube2_castell_wall_gk_v03" / "castell_wall_gk_v03_cc.jpg"
     assert json.loads(mrtool("info", "--json", photo).stdout)[0]["colorspace"] == io.read_image(photo).colorspace != ""
+
+
+def test_info_describes_a_file_whose_mrtool_metadata_is_damaged_and_says_so(mrtool, tmp_path):
+    # A hand-edited file (depth_scale -5, params that are not JSON): every computing command refuses
+    # it, naming the key; info, the tool for looking at it, used to refuse it too and show nothing.
+    import OpenImageIO as oiio
+
+    files = {}
+    for name, key, value in (("neg.png", "mrtool:depth_scale", "-5"), ("params.png", "mrtool:params", "{not")):
+        path = str(tmp_path / name)
+        spec = oiio.ImageSpec(8, 8, 1, "uint8")
+        spec.attribute("mrtool:kind", "depth")
+        spec.attribute(key, value)
+        out = oiio.ImageOutput.create(path)
+        out.open(path, spec)
+        out.write_image(np.full((8, 8, 1), 100, np.uint8))
+        out.close()
+        files[name] = path
+    r = mrtool("info", files["params.png"])
+    assert r.returncode == 1
+    assert r.stdout.startswith(f"{files['params.png']}: 8x8, 1 channel (Y), uint8")
+    assert ("  mrtool metadata: damaged (mrtool:params is not JSON); the commands that compute refuse "
+            "this file") in r.stdout
+    assert r.stderr.strip() == f"mrtool: error: {files['params.png']}: mrtool:params is not JSON"
+    good = FIXTURES / "skimage" / "gravel.png"
+    r = mrtool("info", files["neg.png"], good)
+    assert r.returncode == 1 and f"{good}: " in r.stdout
+    assert "mrtool metadata: damaged (mrtool:depth_scale -5.0: must be a finite number > 0" in r.stdout
+    assert r.stderr.strip().endswith(f"1 of 2 hold damaged mrtool metadata: {files['neg.png']}")
+    r = mrtool("info", "--json", files["neg.png"])
+    assert r.returncode == 1
+    (d,) = json.loads(r.stdout)
+    assert d["metadata"] == {} and "mrtool:depth_scale -5.0" in d["metadata_problem"]
+    r = mrtool("bake-ao", files["neg.png"], "-o", tmp_path / "ao.png", "--depth-scale", "0.05")
+    assert_clean_error(r, 1, "neg.png: mrtool:depth_scale -5.0: must be")

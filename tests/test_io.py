@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -254,6 +255,31 @@ def test_bad_obj_meshes_raise_input_error(tmp_path, text, needle):
     with pytest.raises(InputError, match=needle) as exc:
         io.read_obj_mesh(path)
     assert str(path) in str(exc.value)
+
+
+@pytest.mark.parametrize("value, needle", [
+    ("abc", "mrtool:depth_scale is 'abc', not a number"),
+    ("nan", "mrtool:depth_scale nan: must be a finite number > 0"),
+    ("0", "mrtool:depth_scale 0.0: must be a finite number > 0"),
+    ("-5", "mrtool:depth_scale -5.0: must be"),
+    ("1e300", "mrtool:depth_scale 1e+300: must be"),
+])
+def test_a_recorded_depth_scale_follows_the_one_rule_when_read(tmp_path, value, needle):
+    # before: 0, -5 and nan were read as they stood, and each command blamed its own option for them
+    # ("--scale 2 gives the new depth scale nan x K") or took 0 for "none recorded"
+    import OpenImageIO as oiio
+
+    path = str(tmp_path / "hand_edited.png")
+    spec = oiio.ImageSpec(4, 4, 1, "uint8")
+    spec.attribute("mrtool:kind", "depth")
+    spec.attribute("mrtool:depth_scale", value)
+    out = oiio.ImageOutput.create(path)
+    out.open(path, spec)
+    out.write_image(np.zeros((4, 4, 1), np.uint8))
+    out.close()
+    for read in (io.read_image, io.read_image_stats):
+        with pytest.raises(InputError, match=re.escape(f"{path}: {needle}")):
+            read(path)
 
 
 def test_truncated_png(tmp_path):

@@ -86,7 +86,10 @@ def _print_info(d: dict) -> None:
         click.echo(f"    best depth scale {_fmt(a['depth_scale'])}: mean angle {a['mean_angle_deg']:.2f} deg, "
                    f"median {a['median_angle_deg']:.2f}, within 5 deg {100 * a['within_5deg']:.1f}%, "
                    f"within 10 deg {100 * a['within_10deg']:.1f}% (a flat map: {a['flat_mean_angle_deg']:.2f} deg)")
-    if d["metadata"]:
+    if d.get("metadata_problem"):
+        click.echo(f"  mrtool metadata: damaged ({d['metadata_problem'].removeprefix(d['path'] + ': ')}); "
+                   "the commands that compute refuse this file")
+    elif d["metadata"]:
         for key, value in d["metadata"].items():
             shown = json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
             click.echo(f"  mrtool:{key} = {shown}")
@@ -110,12 +113,15 @@ def info(files, as_json, against):
             click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
         else:
             _print_info(results[0])
+        damaged = [d for d in results if d.get("metadata_problem")]
+        if damaged:   # described, and still a file no other command takes: exit 1
+            raise damaged_error(damaged, len(results))
         return
     # several files in text: each described as it is read, a bad one named and passed over (like
     # `file` or `oiiotool --info`), and the run fails at the end if any did
     from ..errors import InputError, MrtoolError, few
 
-    failed = []
+    failed, damaged = [], []
     for path in files:
         try:
             d = task.info([path], against=against)[0]
@@ -124,8 +130,26 @@ def info(files, as_json, against):
             failed.append(path)
             continue
         _print_info(d)
+        if d.get("metadata_problem"):
+            damaged.append(path)
+    parts = []
     if failed:
-        raise InputError(f"{len(failed)} of {len(files)} files could not be described: {few(failed)}")
+        parts.append(f"{len(failed)} of {len(files)} files could not be described: {few(failed)}")
+    if damaged:
+        parts.append(f"{len(damaged)} of {len(files)} hold damaged mrtool metadata: {few(damaged)}")
+    if parts:
+        raise InputError("; ".join(parts))
+
+
+def damaged_error(damaged: list, total: int):
+    from ..errors import InputError
+
+    if len(damaged) == 1:
+        return InputError(damaged[0]["metadata_problem"])
+    from ..errors import few
+
+    return InputError(f"{len(damaged)} of {total} files hold damaged mrtool metadata: "
+                      f"{few(d['path'] for d in damaged)}")
 
 
 def _json_safe(value):

@@ -11,7 +11,7 @@ def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
     numpy is imported only to guess the kind of a 3- or 4-channel file that records none."""
     from .. import inspect, io
 
-    results = [inspect.describe(io.read_image_stats(p)) for p in paths]
+    results = [inspect.describe(io.read_image_stats(p, damaged_metadata_ok=True)) for p in paths]
     if against is not None:
         from .derive import against as compare  # issue 6
 
