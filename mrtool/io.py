@@ -55,6 +55,9 @@ META_KEYS = ("kind", "depth_scale", "normal_convention", "version", "params")
 #: and the extra outputs of bake-ao and curvature (issue 17, docs/ao.md).
 KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "aov", "bent-normal", "horizon",
          "curvature")
+#: Values of ``mrtool:normal_convention``: Y+ (OpenGL) and Y- (DirectX) green (docs/conventions.md;
+#: mrtool.maps.CONVENTIONS is this tuple).
+NORMAL_CONVENTIONS = ("opengl", "directx")
 
 #: ``--bits`` values and the pixel type each one means.
 BITS = ("8", "16", "half", "float")
@@ -275,6 +278,11 @@ def _parse_metadata(attribs: dict, path: str) -> dict:
                     meta[key] = json.loads(value)
                 except (TypeError, ValueError):
                     raise InputError(f"{path}: mrtool:params is not JSON") from None
+        elif key == "normal_convention" and str(value) not in NORMAL_CONVENTIONS:
+            # refused when read, as a bad depth scale is: before, integrate took the green of
+            # --green without a word and pack copied the bad value on
+            raise InputError(f"{path}: mrtool:normal_convention is {str(value)!r}; it is one of "
+                             f"{', '.join(NORMAL_CONVENTIONS)}")
         else:
             meta[key] = str(value)
     return meta

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from .errors import MAX_DEPTH_SCALE, InputError, UsageError, check_depth_scale, check_number  # noqa: F401 (the depth-scale rule, re-exported)
+from .io import NORMAL_CONVENTIONS
 
 KIND_COLOR = "color"
 KIND_DEPTH = "depth"
@@ -64,7 +65,7 @@ def check_kind(image, accepted, role: str):
 
 OPENGL = "opengl"
 DIRECTX = "directx"
-CONVENTIONS = (OPENGL, DIRECTX)
+CONVENTIONS = NORMAL_CONVENTIONS   # (OPENGL, DIRECTX): the values mrtool:normal_convention may hold
 
 #: Channel names of a packed relief texture, in order (docs/conventions.md, Packed relief textures).
 RELIEF_CHANNELS = ("R", "G", "B", "A")

@@ -14,7 +14,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from mrtool import io
+from mrtool import io, maps
 from mrtool.errors import InputError, MrtoolWarning, OutputError, UsageError
 
 from .conftest import write_dds_rgba, write_palette_png
@@ -280,6 +280,23 @@ def test_a_recorded_depth_scale_follows_the_one_rule_when_read(tmp_path, value, 
     for read in (io.read_image, io.read_image_stats):
         with pytest.raises(InputError, match=re.escape(f"{path}: {needle}")):
             read(path)
+
+
+def test_a_recorded_normal_convention_is_one_of_the_two(tmp_path):
+    import OpenImageIO as oiio
+
+    path = str(tmp_path / "n.png")
+    spec = oiio.ImageSpec(4, 4, 3, "uint8")
+    spec.attribute("mrtool:kind", "normal")
+    spec.attribute("mrtool:normal_convention", "sideways")
+    out = oiio.ImageOutput.create(path)
+    out.open(path, spec)
+    out.write_image(np.full((4, 4, 3), 128, np.uint8))
+    out.close()
+    with pytest.raises(InputError, match=re.escape(f"{path}: mrtool:normal_convention is 'sideways'; it is one "
+                                                   "of opengl, directx")):
+        io.read_image(path)
+    assert io.NORMAL_CONVENTIONS == maps.CONVENTIONS == (maps.OPENGL, maps.DIRECTX)
 
 
 def test_truncated_png(tmp_path):
