@@ -150,7 +150,7 @@ def test_cli_pack_errors(mrtool, tmp_path):
     base = ["pack", "--normal", stone / "wickedstone5n.jpg", "--depth", stone / "wickedstone5z.jpg"]
     assert_clean_error(mrtool(*base, "--depth-scale", "-1", "-o", tmp_path / "x.png"), 2, "--depth-scale", "-1")
     assert_clean_error(mrtool(*base, "-o", tmp_path / "x.png"), 2, "--depth-scale")
-    assert_clean_error(mrtool(*base, "--depth-scale", "0.05", "-o", tmp_path / "x.jpg"), 1, "x.jpg")
+    assert_clean_error(mrtool(*base, "--depth-scale", "0.05", "-o", tmp_path / "x.jpg"), 2, "x.jpg", "4 channels")
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.jpg").exists()
     assert_clean_error(mrtool("unpack", stone / "wickedstone5z.jpg", "--depth", tmp_path / "y.png"), 1,
                        "wickedstone5z.jpg", "packed relief")
