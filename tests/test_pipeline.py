@@ -430,6 +430,10 @@ def _with(path, value):
     # what the preview step would refuse after the material was built is refused when the recipe is read
     ("previews.p", {"material": "m", "spp": 5}, r"previews\.p\.spp: 5 is not allowed; a square number of samples: 1, 4, 9"),
     ("previews.p", {"material": "m", "fov": 175}, r"previews\.p\.fov: must be 0\.5 to 170 degrees, got 175"),
+    # 17 G samples (about 640 GiB): more than any machine this runs on has
+    ("previews.p", {"material": "m", "size": [16384, 16384], "spp": 64},
+     r"previews\.p\.size: size 16384x16384 at spp 64 \(17\.2 G samples, about 640 GiB\): more than this "
+     r"machine's \d+ GiB of memory; lower size or spp"),
     ("previews.p", {"material": "m", "light": [0, 0, 0]}, r"previews\.p\.light: must be a non-zero vector"),
     ("previews.p", {"material": "m", "eye": [1, 1, 1], "target": [1, 1, 1]},
      r"previews\.p\.target: eye and target are the same point"),

@@ -331,6 +331,28 @@ def test_directions_and_distances_of_any_finite_size_work_without_numpy_warnings
     assert C.length([3e-300, 4e-300, 0.0]) == pytest.approx(5e-300)
 
 
+def test_a_render_too_big_for_memory_is_refused_up_front_or_named_when_it_runs_out(monkeypatch):
+    # before: --size 16384 --spp 16 ran out of memory and the message blamed the 256 x 256 relief
+    # ("out of memory working on c.png ...; lower --max-pixels")
+    from mrtool.errors import MrtoolError
+    from mrtool.preview import raster
+
+    a = synth.synth("bricks", 16)
+    from mrtool import preview
+
+    monkeypatch.setattr(preview, "physical_memory", lambda: 2**30)
+    with pytest.raises(UsageError, match=r"^--size 8192x4096 at --spp 4 \(0\.134 G samples, about 5 GiB\): "
+                                         r"more than this machine's 1 GiB of memory; lower --size or --spp$"):
+        RR.render([_layer(a)], M.plane(), size=(8192, 4096), spp=4)
+    RR.render([_layer(a)], M.plane(), size=(16, 16), spp=4)   # a small one is not refused
+
+    def no_memory(*args):
+        raise MemoryError
+    monkeypatch.setattr(raster, "rasterise", no_memory)
+    with pytest.raises(MrtoolError, match=r"^out of memory rendering --size 16x16 at --spp 4 .*lower --size or --spp$"):
+        RR.render([_layer(a)], M.plane(), size=(16, 16), spp=4)
+
+
 def test_a_sweep_of_too_many_values_names_its_start_not_every_value():
     spec = "tile=" + ",".join(str(k) for k in range(1, 501))
     with pytest.raises(UsageError, match=r"^--sweep 'tile=1,2,3,\.\.\.': 500 values; a sweep takes at most 64$"):

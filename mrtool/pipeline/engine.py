@@ -287,7 +287,7 @@ class _Builder:
     def failure(self, p: Product, res) -> str:
         """"building NAME (recipe key) failed: the step's message", its files named as in warnings."""
         where = f" ({p.where})" if p.where else ""
-        return f"building {p.name}{where} failed: {self.named_inputs(p, str(res.error))}"
+        return f"building {p.name}{where} failed: {recipe_words(self.named_inputs(p, str(res.error)))}"
 
     def materialise(self, p: Product, report: BuildReport) -> None:
         for out, path, _why in self.restore.pop(p, []):

@@ -27,7 +27,7 @@ from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS, channels_problem
 from mrtool.layers import LayerSpec
-from mrtool.preview import FOV_RANGE, SPP_VALUES
+from mrtool.preview import FOV_RANGE, SPP_VALUES, render_memory_problem
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -543,6 +543,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         if prev.spp not in SPP_VALUES:   # refused now, not by the preview step mid-build
             raise t.error(f"{prev.spp} is not allowed; a square number of samples: "
                           f"{', '.join(map(str, SPP_VALUES))}", "spp")
+        problem = render_memory_problem(*prev.size, prev.spp, size="size", spp_name="spp")
+        if problem is not None:
+            raise t.error(problem, "size")
         _check_camera(t, prev)
         previews[pname] = prev
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mrtool.errors import UsageError
+from mrtool.errors import MAX_IMAGE_SIDE, MrtoolError, UsageError
 from mrtool.layers import Layer  # noqa: F401  (render([Layer, ...]): the one layer type, importable here)
 from mrtool.maps import check_depth_scale
-from mrtool.preview import SPP_VALUES
+from mrtool.preview import SPP_VALUES, render_memory_problem, render_size_words
 from mrtool.preview import camera as C
 from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
@@ -28,8 +28,9 @@ from mrtool.preview import shading as S
 #: Fallback depth scale when neither --depth-scale nor the texture gives one (docs/conventions.md's
 #: typical range is 0.02 to 0.2).
 FALLBACK_DEPTH_SCALE = 0.05
-#: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB).
-MAX_SIDE = 16384
+#: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB): the one limit of the
+#: images mrtool makes (mrtool.errors.MAX_IMAGE_SIDE).
+MAX_SIDE = MAX_IMAGE_SIDE
 
 
 @dataclass
@@ -192,6 +193,9 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     if spp not in SPP_VALUES:
         raise UsageError(f"--spp {spp}: expected a square number of samples, one of "
                          f"{', '.join(map(str, SPP_VALUES))}")
+    problem = render_memory_problem(width, height, spp)
+    if problem is not None:
+        raise UsageError(problem)
     if not layers:
         raise UsageError("no relief layer to render")
     eye, target, up, light = (_vec3(v, n) for v, n in
@@ -233,13 +237,16 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     from mrtool.preview import raster
 
     t, c = time.perf_counter(), time.process_time()
-    tri_id = raster.rasterise(mesh.positions, mesh.triangles, cam)
-    stats["raster_s"] = time.perf_counter() - t
-    stats["raster_cpu_s"] = time.process_time() - c
-
-    t, c = time.perf_counter(), time.process_time()
-    rgb = np.empty((cam.height, cam.width, 3), np.float32)
-    aovb = np.empty((cam.height, cam.width, 4), np.float32)
+    try:
+        tri_id = raster.rasterise(mesh.positions, mesh.triangles, cam)
+        stats["raster_s"] = time.perf_counter() - t
+        stats["raster_cpu_s"] = time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
+        rgb = np.empty((cam.height, cam.width, 3), np.float32)
+        aovb = np.empty((cam.height, cam.width, 4), np.float32)
+    except MemoryError:   # the input is not to blame (the CLI's generic message would name it)
+        raise MrtoolError(f"out of memory rendering {render_size_words(width, height, spp)}; "
+                          "lower --size or --spp") from None
     counters = np.zeros((cam.height, 2), np.int64)
     shader = R.ReliefShader(mesh, cam, ldir, stack, shade, cpyr, depth_scale=depth_scale, tile=tile,
                             search=search, steps=steps, refine=refine, horizons=hz)
