@@ -334,13 +334,35 @@ def _check_size(path: str, width: int, height: int, channels: int) -> None:
                             pixels=width * height)
 
 
+#: The largest result a command was asked to make by an option (combine's or synth's --size):
+#: when it is larger than any input, an out-of-memory error names the option, not an input.
+LARGEST_MADE: dict = {}
+
+
+def _channels_words(n: int) -> str:
+    return f"{n} channel{'s' if n != 1 else ''}"
+
+
+def note_result_size(width: int, height: int, channels: int, option: str) -> None:
+    """Record that ``option`` asks for a ``width`` x ``height`` result (for :func:`memory_hint`)."""
+    if width * height >= LARGEST_MADE.get("pixels", 0):
+        LARGEST_MADE.update(option=option, width=width, height=height, channels=channels,
+                            pixels=width * height)
+
+
 def memory_hint() -> str:
-    """What an out-of-memory error should say: the largest input and its size, when known."""
+    """What an out-of-memory error should say: the largest input and its size, when known, or the
+    option that asked for a result larger than every input."""
+    made = LARGEST_MADE
+    if made and made["pixels"] > LARGEST_READ.get("pixels", 0):
+        return (f"out of memory making the {made['width']}x{made['height']} result that {made['option']} asks "
+                f"for ({_channels_words(made['channels'])}, {_gib(made['width'], made['height'], made['channels'])} "
+                f"as float, and the work needs several such arrays); lower {made['option']}")
     if not LARGEST_READ:
         return "out of memory"
     d = LARGEST_READ
     return (f"out of memory working on {d['path']} ({d['width']}x{d['height']}, "
-            f"{d['channels']} channels, {_gib(d['width'], d['height'], d['channels'])} as float); "
+            f"{_channels_words(d['channels'])}, {_gib(d['width'], d['height'], d['channels'])} as float); "
             f"lower --max-pixels / {ENV_MAX_PIXELS} to refuse such inputs up front")
 
 

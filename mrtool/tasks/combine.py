@@ -280,7 +280,9 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
         raise UsageError(f"--ao must be one of {', '.join(lib.AO_MODES)}, got {ao!r}")
     if normals not in lib.NORMAL_MODES:
         raise UsageError(f"--normals must be one of {', '.join(lib.NORMAL_MODES)}, got {normals!r}")
-    shape = parse_size(size)
+    shape = parse_size(size)   # (H, W) or None
+    if shape is not None:
+        io.note_result_size(shape[1], shape[0], len(maps.RELIEF_CHANNELS), "--size")
     lib.check_weights(specs, normals)
     used = [sp for sp in specs if sp.wn > 0 or sp.wd > 0]
     lib.check_seams(used, allow_seams)

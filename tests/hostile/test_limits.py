@@ -98,5 +98,25 @@ def test_an_out_of_memory_in_the_work_names_the_largest_input(monkeypatch, capsy
         main(["info", str(BRICK)])
     assert e.value.code == 1
     err = capsys.readouterr().err
-    assert f"out of memory working on {BRICK} (256x256, 1 channels" in err
+    assert f"out of memory working on {BRICK} (256x256, 1 channel, " in err
     assert "--size" not in err
+
+
+@pytest.mark.parametrize("args", [["synth", "noise", "--size", "16384"], ["combine", "{relief}", "{relief}:tile=2", "--size", "16384"]])
+def test_an_out_of_memory_making_a_large_result_names_the_option_that_asked_for_it(tmp_path, args):
+    # before: combine --size 16384 of two 64 x 64 layers said "out of memory working on layer.png
+    # (64x64 ...); lower --max-pixels", and synth said only "out of memory"
+    from mrtool import io, maps, synth
+
+    relief = tmp_path / "r.png"
+    d = synth.synth("bricks", 64)
+    io.write_image(relief, maps.pack_relief(maps.normals_from_depth(d, 0.05), d * 0 + 1, d), bits="8",
+                   metadata={"kind": "relief", "depth_scale": 0.05})
+
+    def small_address_space():
+        resource.setrlimit(resource.RLIMIT_AS, (1_500_000_000, 1_500_000_000))
+
+    r = subprocess.run(mrtool_executable() + [a.format(relief=relief) for a in args] + ["-o", str(tmp_path / "o.png")],
+                       capture_output=True, text=True, timeout=120, preexec_fn=small_address_space)
+    assert_clean_error(r, 1, "out of memory making the 16384x16384 result that --size asks for", "lower --size")
+    assert "--max-pixels" not in r.stderr and not (tmp_path / "o.png").exists()
