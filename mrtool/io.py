@@ -451,7 +451,7 @@ def _read_config(oiio):
 
 def _out_of_memory(path, spec) -> MrtoolError:
     return MrtoolError(f"{path}: out of memory reading its {spec.width}x{spec.height} pixels "
-                       f"({spec.nchannels} channels, {_gib(spec.width, spec.height, spec.nchannels)} as float)")
+                       f"({_channels_words(spec.nchannels)}, {_gib(spec.width, spec.height, spec.nchannels)} as float)")
 
 
 def _read_failure(path, opened: bool, err: str, noise) -> None:
