@@ -108,6 +108,10 @@ def test_normals_integrate_rescale_batch_with_out_dir(mrtool, maps, tmp_path):
     assert r.returncode == 2  # --depth-scale missing: click's own usage error
     r = mrtool("normals", *srcs, "-o", "n_{stem}.png", "--out-dir", out, "--depth-scale", "0.05")
     assert r.returncode == 2  # both stems are "m"
+    # an --out-dir that is a file, or lies under one: one line (before: "internal error: FileExistsError")
+    for where in (srcs[0], srcs[0] / "sub"):
+        r = mrtool("normals", srcs[0], "--out-dir", where, "--depth-scale", "0.05")
+        assert_clean_error(r, 1, f"--out-dir {where}: ")
     (tmp_path / "x").mkdir()
     a, b = tmp_path / "x" / "a.png", tmp_path / "x" / "b.png"
     a.write_bytes(srcs[0].read_bytes())

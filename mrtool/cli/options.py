@@ -185,7 +185,14 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
         files_of["--horizons"] = horizon_paths
     jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read, files_of=files_of)
     if out_dir is not None:
-        os.makedirs(out_dir, exist_ok=True)
+        from ..errors import OutputError
+
+        if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+            raise OutputError(f"--out-dir {out_dir}: exists and is not a folder")
+        try:
+            os.makedirs(out_dir, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"--out-dir {out_dir}: cannot make the folder ({exc.strerror})") from None
     return _tracked(jobs)
 
 
