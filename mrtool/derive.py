@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from mrtool.errors import UsageError, check_number
+from mrtool.errors import DEFAULT_DEPTH_SCALE, UsageError, check_number
 
 #: Band names, finest first.
 BANDS = ("fine", "medium", "large", "huge")
@@ -703,7 +703,7 @@ def normals(depth, depth_scale, *, wrap=True):
     return normals_from_depth(depth, depth_scale, wrap=wrap)
 
 
-def derive(pixels, *, srgb=True, levels=None, depth_scale=0.05, detail=None, preset=None,
+def derive(pixels, *, srgb=True, levels=None, depth_scale=DEFAULT_DEPTH_SCALE, detail=None, preset=None,
            invert=False, wrap=True, light=None, light_weight=1.0, plateau=DEFAULT_PLATEAUS, with_normals=True):
     """Photo -> (depth (H, W) float32 in [0, 1], normals (H, W, 3) float32 unit OpenGL).
 

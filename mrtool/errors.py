@@ -64,6 +64,9 @@ def check_number(value, name: str, *, low=None, low_open: bool = False, high=Non
     return v
 
 
+#: The depth scale a command or recipe uses when none is given or recorded (tile widths; the
+#: conventions' typical values are 0.02 to 0.2; the paper's reliefs are of this order).
+DEFAULT_DEPTH_SCALE = 0.05
 #: Largest depth scale accepted (tile widths): far beyond any relief (typical 0.02 to 0.2), and
 #: small enough that slopes times resolution (up to 16384 texels) never overflow float32.
 MAX_DEPTH_SCALE = 1e6

@@ -32,11 +32,11 @@ Consequences, each checked by the tests:
 
 from __future__ import annotations
 
-from mrtool.errors import UsageError
+from mrtool.errors import DEFAULT_DEPTH_SCALE, UsageError
 
-#: The depth scale recorded for a flat result (every depth scale reproduces flat normals); the
-#: project's usual default (CONVENTIONS: typical values 0.02 to 0.2).
-FLAT_DEPTH_SCALE = 0.05
+#: The depth scale recorded for a flat result (every depth scale reproduces flat normals): the
+#: project's default.
+FLAT_DEPTH_SCALE = DEFAULT_DEPTH_SCALE
 
 
 def derivative_response(height, width):

@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from ..errors import UsageError, few
+from ..errors import DEFAULT_DEPTH_SCALE, UsageError, few
 from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
 
 #: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
@@ -151,7 +151,7 @@ def bits_word(bits: str) -> str:
 def depth_scale_option(required):
     # No default at all when required: click 8.3+ takes an explicit default=None for a value given,
     # and then never reports the option as missing (`normals` without it said "--depth-scale None").
-    extra = {} if required else {"default": 0.05, "show_default": True}
+    extra = {} if required else {"default": DEFAULT_DEPTH_SCALE, "show_default": True}
     return click.option(
         "--depth-scale", "depth_scale", type=float, required=required, metavar="S",
         help="Physical depth of depth 1 in tile widths (typically 0.02 to 0.2).", **extra)

@@ -24,7 +24,7 @@ from mrtool.combine import AO_MODES as COMBINE_AO_MODES
 from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
-from mrtool.errors import MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
+from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS, channels_problem
 from mrtool.layers import LayerSpec
 from mrtool.preview import FOV_RANGE, SPP_VALUES, render_memory_problem
@@ -36,8 +36,6 @@ SCHEMA_VERSION = 1
 DEFAULT_CACHE = ".mrtool-cache"
 #: Default output folder for materials and previews without an explicit ``out``.
 DEFAULT_OUT = "out"
-#: Default physical depth of d = 1 in tile widths (docs/conventions.md: typical 0.02 to 0.2).
-DEFAULT_DEPTH_SCALE = 0.05
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart), and
 #: the range a bake accepts (copies of mrtool.ao's, checked by tests/test_cli_lists.py).
 DEFAULT_AO_DIRECTIONS = 50

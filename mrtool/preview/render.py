@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mrtool.errors import MAX_IMAGE_SIDE, MrtoolError, UsageError
+from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_IMAGE_SIDE, MrtoolError, UsageError
 from mrtool.layers import Layer  # noqa: F401  (render([Layer, ...]): the one layer type, importable here)
 from mrtool.maps import check_depth_scale
 from mrtool.preview import SPP_VALUES, render_memory_problem, render_size_words
@@ -25,9 +25,8 @@ from mrtool.preview import meshes as M
 from mrtool.preview import relief as R
 from mrtool.preview import shading as S
 
-#: Fallback depth scale when neither --depth-scale nor the texture gives one (docs/conventions.md's
-#: typical range is 0.02 to 0.2).
-FALLBACK_DEPTH_SCALE = 0.05
+#: Fallback depth scale when neither --depth-scale nor the texture gives one: the project's default.
+FALLBACK_DEPTH_SCALE = DEFAULT_DEPTH_SCALE
 #: Largest image side accepted (a 16k x 16k float buffer is already 3 GiB): the one limit of the
 #: images mrtool makes (mrtool.errors.MAX_IMAGE_SIDE).
 MAX_SIDE = MAX_IMAGE_SIDE

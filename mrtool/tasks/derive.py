@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+from ..errors import DEFAULT_DEPTH_SCALE
+
 
 def _levels(image):
     return {"uint8": 255, "uint16": 65535}.get(image.pixel_type)
@@ -59,7 +61,7 @@ def contact_sheet(photo, depth, normal_enc, normals):
     return side_by_side([photo, 1.0 - depth, normal_enc, shaded(normals)])
 
 
-def derive(src, *, depth=None, normal=None, relief=None, depth_scale=0.05, detail=None, preset=None,
+def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEPTH_SCALE, detail=None, preset=None,
            invert=False, green="opengl", wrap=True, bits=None, sheet=None, light=None, light_weight=1.0,
            plateaus=None) -> dict:
     """Derive depth, normal and/or packed relief maps from the colour photo ``src``.
