@@ -100,6 +100,25 @@ def test_two_layer_stack_on_teapot(textures, teapot, tmp_path):
     _assert_match("stack", fig)
 
 
+def test_a_mesh_with_collapsed_texture_coordinates_matches_the_preview(textures, tmp_path):
+    """A quad of two triangles, the second with its three texture coordinates on one point (an OBJ's
+    unmapped faces): both renderers draw it with the fallback frame (mrtool.preview.meshes), no
+    holes and no NaN in the page."""
+    p = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0], [-0.5, -0.5, 0], [0.5, 0.5, 0]], float)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0.3, 0.3], [0.3, 0.3], [0.3, 0.3]], float)
+    mesh = M.from_arrays(p, uv, [[0, 1, 2], [4, 5, 3]], name="half")
+    assert mesh.flat_uv_triangles == 1
+    eye = (0.2, -1.1, 1.0)
+    fig = _check(tmp_path, "collapsed_uv", [textures["base"]], mesh, eye=eye, target=(0.0, 0.0, 0.0))
+    _assert_match("collapsed_uv", fig)
+    # the whole quad is drawn: the page covers what the same quad with ordinary coordinates covers
+    # (before, the collapsed triangle was a hole in both renderers alike)
+    whole = M.from_arrays(p[:4], [[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2], [0, 2, 3]])
+    ref = R.render([textures["base"]], whole, size=SIZE, aov=True, eye=eye, target=(0.0, 0.0, 0.0))
+    agree = np.mean(B.coverage(fig["shot"]) == (ref.aov[..., 3] > 0.5))
+    assert agree >= COVERAGE_MIN, f"the page covers {agree:.4%} of the whole quad's pixels"
+
+
 def test_linear_search_on_cube(textures, tmp_path):
     """The paper's linear + binary search, same steps. Shadows off: at 16 + 4 steps the shadow
     ray's error (about 1/256 of the depth) exceeds the shadow bias, so both renderers show shadow
