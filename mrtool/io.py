@@ -375,6 +375,9 @@ def _refuse_special(path: str, expected: str) -> None:
 
 def _check_readable(path: str) -> None:
     if not os.path.exists(path):
+        if os.path.islink(path):   # exists() follows the link: say which kind of missing
+            raise InputError(f"{path}: a symbolic link to nothing (its target {os.readlink(path)!r} is missing, "
+                             "or the links loop)")
         raise InputError(f"{path}: no such file")
     if os.path.isdir(path):
         raise InputError(f"{path}: is a directory, not an image file")

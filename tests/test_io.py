@@ -299,6 +299,16 @@ def test_a_recorded_normal_convention_is_one_of_the_two(tmp_path):
     assert io.NORMAL_CONVENTIONS == maps.CONVENTIONS == (maps.OPENGL, maps.DIRECTX)
 
 
+def test_a_link_to_nothing_says_so(tmp_path):
+    (tmp_path / "a.png").symlink_to("b.png")
+    (tmp_path / "b.png").symlink_to("a.png")
+    (tmp_path / "d.png").symlink_to("gone.png")
+    for name, target in (("a.png", "b.png"), ("d.png", "gone.png")):
+        with pytest.raises(InputError, match=re.escape(f"{name}: a symbolic link to nothing (its target "
+                                                       f"'{target}' is missing, or the links loop)")):
+            io.read_image(tmp_path / name)
+
+
 def test_truncated_png(tmp_path):
     io.write_image(tmp_path / "full.png", _ramp(64, 64, 3), bits="8")
     data = (tmp_path / "full.png").read_bytes()
