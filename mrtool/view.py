@@ -22,6 +22,7 @@ from importlib import resources
 import numpy as np
 
 from mrtool.errors import UsageError
+from mrtool.preview import FOV_RANGE
 
 #: Most layers the shader takes (the number of sampler pairs it declares).
 MAX_LAYERS = 4
@@ -161,8 +162,6 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     if not (np.isfinite(tile) and tile > 0):
         raise UsageError(f"--tile {tile}: expected a number > 0")
     fov = C.DEFAULT_FOV if fov is None else float(fov)
-    if not (0.5 <= fov <= 170.0):
-        raise UsageError(f"--fov {fov}: expected degrees between 0.5 and 170")
     steps, refine = R.check_steps(steps, refine)
     R.search_mode(search)
     if steps > 4096:
@@ -171,9 +170,17 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     for key, v in (("eye", eye), ("target", target), ("up", up), ("light", light)):
         if v is not None:
             a = np.asarray(v, float).ravel()
-            if a.shape != (3,) or not np.all(np.isfinite(a)) or not np.any(a != 0) and key != "target":
-                raise UsageError(f"--{key} {v!r}: expected three finite numbers X,Y,Z (not all 0)")
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise UsageError(f"--{key} {v!r}: expected three finite numbers X,Y,Z")
             initial[key] = [float(x) for x in a]
+    # the preview's camera, for its refusals in its words: the field of view's range, an eye at the
+    # target, an up along the view, a zero up or light (before, the page had its own copy of the
+    # range, refused an eye at the origin and took an up along the view, which it cannot draw)
+    centre_, radius_ = mesh.bounds()
+    C.make_camera(centre_, radius_, 1, 1, eye=initial.get("eye"), target=initial.get("target"),
+                  up=initial.get("up"), fov=fov, plane=mesh.name == "plane")
+    if "light" in initial:
+        C.unit(initial["light"], "--light")
     if depth_scale is not None:
         from mrtool.maps import check_depth_scale
 
@@ -192,6 +199,7 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
                     "shininess": S.SHININESS, "shadow_bias": S.SHADOW_BIAS, "min_cos": S.MIN_COS},
         "camera": {
             "centre": [float(x) for x in centre], "radius": float(radius), "fov": fov, "plane": plane,
+            "fov_range": list(FOV_RANGE),
             "view_dir": list(C.DEFAULT_PLANE_VIEW_DIR if plane else C.DEFAULT_VIEW_DIR),
             "frame_fill": C.FRAME_FILL, "plane_dist_factor": C.PLANE_DIST_FACTOR,
             "light_camera": list(C.DEFAULT_LIGHT_CAMERA), "up_parallel_cos": C.UP_PARALLEL_COS,

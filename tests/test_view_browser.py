@@ -119,6 +119,24 @@ def test_a_mesh_with_collapsed_texture_coordinates_matches_the_preview(textures,
     assert agree >= COVERAGE_MIN, f"the page covers {agree:.4%} of the whole quad's pixels"
 
 
+def test_a_fragment_of_values_the_command_refuses_leaves_the_default_view(textures, tmp_path):
+    """A hand-typed fragment with a zero up and light, an eye at the target, a field of view of 179
+    degrees: each is passed over (before, the page drew NaN: nothing, or garbage), so the picture is
+    the page's default view."""
+    page = tmp_path / "p.html"
+    page.write_text(view.build_page([textures["base"]], M.cube()), encoding="utf-8")
+    plain, _ = B.screenshot(page, "ui=0&bg=1,0,1", SIZE)
+    centre = M.cube().bounds()[0]
+    bad, _ = B.screenshot(page, f"ui=0&bg=1,0,1&up=0,0,0&light=0,0,0&fov=179&eye={B.vec(centre)}", SIZE)
+    assert np.any(B.coverage(plain))
+    np.testing.assert_array_equal(bad, plain)
+    # an up along the view is passed over too: the page falls back to its default up
+    along, _ = B.screenshot(page, "ui=0&bg=1,0,1&eye=0,0,3&up=0,0,1", SIZE)
+    default_up, _ = B.screenshot(page, "ui=0&bg=1,0,1&eye=0,0,3", SIZE)
+    assert np.any(B.coverage(default_up))
+    np.testing.assert_array_equal(along, default_up)
+
+
 def test_linear_search_on_cube(textures, tmp_path):
     """The paper's linear + binary search, same steps. Shadows off: at 16 + 4 steps the shadow
     ray's error (about 1/256 of the depth) exceeds the shadow bias, so both renderers show shadow

@@ -314,7 +314,15 @@
     if (q.has("cost")) st.cost = q.get("cost") !== "0";  // texel fetches per fragment instead of colour
     if (q.has("bg")) st.bg = vec(q.get("bg"));  // background colour, sRGB in [0, 1] (tests: a coverage mask)
     for (const k of ["eye", "target", "up", "light"]) if (q.has(k)) st[k] = vec(q.get(k)) || st[k];
+    // what the command refuses (mrtool.preview.camera), a typed fragment must not break the page
+    // with: a zero up or light, an eye at the target, an up along the view, a field of view outside
+    // the camera's range; such a value is passed over
+    for (const k of ["up", "light"]) if (st[k] && norm(st[k]) === 0) st[k] = null;
+    if (st.eye && norm(sub(st.eye, st.target)) < 1e-12) st.eye = null;
+    if (st.eye && st.up && norm(cross(unit(sub(st.target, st.eye)), unit(st.up))) < 1e-9) st.up = null;
     for (const k of ["fov", "ds", "tile"]) if (q.has(k) && isFinite(+q.get(k)) && +q.get(k) > 0) st[k] = +q.get(k);
+    const [fovLo, fovHi] = scene.camera.fov_range;
+    if (!(st.fov >= fovLo && st.fov <= fovHi)) st.fov = scene.camera.fov;
     for (const k of ["steps", "refine"]) if (q.has(k)) st[k] = Math.max(k === "steps" ? 1 : 0, Math.round(+q.get(k)) || 0);
     for (const k of ["ao", "shadows", "ui"]) if (q.has(k)) st[k] = q.get(k) !== "0";
     if (q.has("search")) st.search = q.get("search") === "linear" ? "linear" : "exact";
