@@ -1060,6 +1060,8 @@ def _free_bytes(folder: str) -> int | None:
         st = os.statvfs(folder)
     except OSError:
         return None
+    if st.f_blocks == 0:   # a file system that reports no sizes (some FUSE mounts): unknown, not full
+        return None
     # root may write into the blocks reserved for it; others only into the available ones
     blocks = st.f_bfree if os.geteuid() == 0 else st.f_bavail
     return blocks * st.f_frsize
