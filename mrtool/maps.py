@@ -188,6 +188,15 @@ def unpack_relief(rgba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return decode_normal(rgba[..., 0:2]), rgba[..., 2].copy(), rgba[..., 3].copy()
 
 
+def check_relief_image(image, needed_by: str, hint: str = "") -> None:
+    """InputError unless ``image`` can be read as a packed relief texture: a relief kind (or none)
+    and four channels. ``needed_by`` says who wants one ("a layer", "unpack")."""
+    check_kind(image, RELIEF_KINDS, f"{RELIEF_WORDS} for {needed_by}")
+    if image.pixels.shape[2] != len(RELIEF_CHANNELS):
+        raise InputError(f"{image.path}: has channels {', '.join(image.channels)}; {needed_by} needs "
+                         f"{RELIEF_WORDS}{hint}")
+
+
 def relief_from_image(image) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A packed relief texture read from a file -> (unit OpenGL normals, AO, depth).
 

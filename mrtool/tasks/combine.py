@@ -240,12 +240,7 @@ def _read_layer(spec):
     from mrtool.layers import Layer
 
     img = io.read_image(spec.path)
-    maps.check_kind(img, maps.RELIEF_KINDS, "a relief or meta-relief texture (a layer)")
-    if img.pixels.shape[2] != 4:
-        raise InputError(
-            f"{spec.path}: has channels {', '.join(img.channels)}; a layer must be a packed relief "
-            "texture (RGBA: normal x, normal y, AO, depth). Make one with mrtool pack"
-        )
+    maps.check_relief_image(img, "a layer", ". Make one with mrtool pack")
     scale = img.metadata.get("depth_scale")
     if scale is None:
         raise InputError(
@@ -345,12 +340,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
 
         check_extra_outputs(bent_normal, horizons, curvature, None, green, bits)
     img = io.read_image(src)
-    maps.check_kind(img, maps.RELIEF_KINDS, "a packed relief texture")
-    if img.pixels.shape[2] != 4:
-        raise InputError(
-            f"{img.path}: has channels {', '.join(img.channels)}; unpack needs a packed relief texture "
-            "(RGBA: normal x, normal y, AO, depth)"
-        )
+    maps.check_relief_image(img, "unpack")
     io.check_finite(img.pixels, img.path)
     if extras and not img.metadata.get("depth_scale"):
         raise InputError(f"{img.path}: records no mrtool:depth_scale, which --bent-normal, --horizons and "

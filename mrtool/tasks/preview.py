@@ -36,8 +36,8 @@ def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
         normal = maps.normals_from_depth(depth, ds) if wn > 0 else None
         ao = None
     else:
-        raise InputError(f"{path}: {nch} channels ({', '.join(img.channels)}); expected a packed relief "
-                         "texture (RGBA: normal XY, AO, depth) or a grey depth map")
+        raise InputError(f"{path}: {nch} channels ({', '.join(img.channels)}); expected {maps.RELIEF_WORDS} "
+                         "or a grey depth map")
     if depth is not None and (float(depth.min()) < 0.0 or float(depth.max()) > 1.0):
         raise InputError(f"{path}: depth values outside [0, 1]")
     return Layer(
