@@ -83,10 +83,11 @@ def validate_layer(layer: Layer) -> None:
     for what, arr in (("depth", d), ("AO", a), ("normal", n)):
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{name}: {what} holds NaN or infinite values")
-    for what, arr in (("depth", d), ("AO", a)):
-        lo, hi = float(arr.min()), float(arr.max())
-        if lo < 0.0 or hi > 1.0:
-            raise InputError(f"{name}: {what} must lie in [0, 1], found [{lo:.4g}, {hi:.4g}]")
+    # (mrtool.maps imports numpy: not at module level, the CLI imports this module)
+    from mrtool.maps import check_unit_range
+
+    check_unit_range(d, name, "depth", "depth (0 = top, 1 = deepest)")
+    check_unit_range(a, name, "AO", "AO (visibility)")
 
 
 def check_weights(specs, normals: str = "weighted") -> None:

@@ -188,6 +188,15 @@ def unpack_relief(rgba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return decode_normal(rgba[..., 0:2]), rgba[..., 2].copy(), rgba[..., 3].copy()
 
 
+def check_unit_range(values, where: str, what: str, meaning: str) -> None:
+    """InputError unless every value lies in [0, 1], the range of every map mrtool reads but
+    normals: "WHERE: WHAT values span [LO, HI]; MEANING lies in [0, 1]" (what is a depth map's,
+    an AO map's, a horizon map's?). The one wording of the check the readers share."""
+    lo, hi = float(np.min(values)), float(np.max(values))
+    if lo < 0.0 or hi > 1.0:
+        raise InputError(f"{where}: {what} values span [{lo:.4g}, {hi:.4g}]; {meaning} lies in [0, 1]")
+
+
 def check_relief_image(image, needed_by: str, hint: str = "") -> None:
     """InputError unless ``image`` can be read as a packed relief texture: a relief kind (or none)
     and four channels. ``needed_by`` says who wants one ("a layer", "unpack")."""
@@ -332,9 +341,7 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
             f"or a packed relief texture (depth in A); pick one with --channel"
         )
     check_finite(plane, image.path)
-    lo, hi = float(plane.min()), float(plane.max())
-    if lo < 0.0 or hi > 1.0:
-        raise InputError(f"{image.path}: depth values span [{lo:.4g}, {hi:.4g}]; a depth map holds values in [0, 1]")
+    check_unit_range(plane, image.path, "depth", "depth (0 = top, 1 = deepest)")
     plane = np.ascontiguousarray(plane, dtype=np.float32)
     if height or image.metadata.get("kind") == KIND_HEIGHT:
         plane = height_to_depth(plane)

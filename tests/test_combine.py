@@ -207,7 +207,7 @@ def test_bad_layer_arrays_name_the_layer():
     good = random_layer(4, 4, 20)
     bad = random_layer(4, 4, 21, name="cracked.png")
     bad.depth = bad.depth * 3
-    with pytest.raises(InputError, match=r"cracked.png: depth must lie in \[0, 1\]"):
+    with pytest.raises(InputError, match=r"cracked.png: depth values span \[.*\]; depth \(0 = top, 1 = deepest\) lies in \[0, 1\]"):
         combine([good, bad])
     bad = random_layer(4, 4, 22, name="odd.exr")
     bad.ao = np.zeros((4, 5), np.float32)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -173,3 +175,10 @@ def test_normals_from_slopes_is_the_same_in_any_block_size(monkeypatch, block):
                                                       np.zeros((~small).sum())], axis=-1), atol=1e-7)
     assert got.dtype == np.float32 and np.isfinite(got).all()
     assert maps.normals_from_slopes(np.zeros((0, 4)), np.zeros((0, 4))).shape == (0, 4, 3)
+
+
+def test_the_unit_range_check_has_one_wording():
+    maps.check_unit_range(np.array([0.0, 0.5, 1.0]), "a.png", "AO", "AO (visibility)")   # the ends pass
+    for bad, span in ((np.array([-0.25, 0.5]), "[-0.25, 0.5]"), (np.array([0.0, 1.5]), "[0, 1.5]")):
+        with pytest.raises(InputError, match=re.escape(f"a.png: AO values span {span}; AO (visibility) lies in [0, 1]")):
+            maps.check_unit_range(bad, "a.png", "AO", "AO (visibility)")

@@ -333,7 +333,7 @@ def _rescaled_metadata(img, kind, scale, new_depth_scale) -> dict:
 
 def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     """rescale-ao's horizon-map case: every channel through mrtool.ao.rescale_horizons."""
-    from .. import ao, io
+    from .. import ao, io, maps
 
     encoding = (img.metadata.get("params") or {}).get("encoding")
     if encoding != "sin(elevation)":
@@ -341,9 +341,7 @@ def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
                          "'sin(elevation)' only")
     px = img.pixels
     io.check_finite(px, img.path)
-    lo, hi = float(px.min()), float(px.max())
-    if lo < 0 or hi > 1:
-        raise InputError(f"{img.path}: horizon values span [{lo:.4g}, {hi:.4g}]; sin(elevation) lies in [0, 1]")
+    maps.check_unit_range(px, img.path, "horizon", "sin(elevation)")
     fmt, _ = io.output_format(out)
     if px.shape[2] > 4 and fmt != "openexr":
         raise UsageError(f"-o {os.fspath(out)}: {img.path} holds {px.shape[2]} horizon channels; write an .exr "
@@ -394,9 +392,7 @@ def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
         raise InputError(f"{img.path}: {img.pixels.shape[2]} channels ({', '.join(img.channels)}); "
                          "an AO map is grey (one channel)")
     io.check_finite(plane, img.path)
-    lo, hi = float(plane.min()), float(plane.max())
-    if lo < 0 or hi > 1:
-        raise InputError(f"{img.path}: AO values span [{lo:.4g}, {hi:.4g}]; AO is visibility in [0, 1]")
+    maps.check_unit_range(plane, img.path, "AO", "AO (visibility)")
     scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_ao(plane, scale)

@@ -67,9 +67,7 @@ def _ao_from_image(img):
         a = px[:, :, 2]
     else:
         a = px[:, :, 0]
-    lo, hi = float(a.min()), float(a.max())
-    if lo < 0 or hi > 1:
-        raise InputError(f"{img.path}: AO must lie in [0, 1] (visibility), found [{lo:.4g}, {hi:.4g}]")
+    maps.check_unit_range(a, img.path, "AO", "AO (visibility)")
     return np.asarray(a, np.float32)
 
 
@@ -121,9 +119,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
             f"{depth} is {d.shape[1]}x{d.shape[0]} but {normal} is {n.shape[1]}x{n.shape[0]}: a relief "
             "texture packs maps of one size (resample one first, or use mrtool combine to mix sizes)"
         )
-    lo, hi = float(d.min()), float(d.max())
-    if lo < 0 or hi > 1:
-        raise InputError(f"{depth}: depth must lie in [0, 1], found [{lo:.4g}, {hi:.4g}]")
+    maps.check_unit_range(d, depth, "depth", "depth (0 = top, 1 = deepest)")
     warnings = []
     if bake_ao or sweep:   # the AO or the extras come from toroidal horizons of this depth
         from .ao import seam_warnings

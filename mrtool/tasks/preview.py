@@ -38,8 +38,8 @@ def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
     else:
         raise InputError(f"{path}: {nch} channels ({', '.join(img.channels)}); expected {maps.RELIEF_WORDS} "
                          "or a grey depth map")
-    if depth is not None and (float(depth.min()) < 0.0 or float(depth.max()) > 1.0):
-        raise InputError(f"{path}: depth values outside [0, 1]")
+    if depth is not None:
+        maps.check_unit_range(depth, path, "depth", "depth (0 = top, 1 = deepest)")
     return Layer(
         normal=normal if wn > 0 else None,
         depth=depth if wd > 0 else None,
