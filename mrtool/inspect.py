@@ -196,7 +196,8 @@ def guess_kind(image) -> str:
     """The kind of map an image looks like: the recorded ``mrtool:kind`` if any, else a guess.
 
     Guesses: 4 channels whose RG decode to |xy| <= 1 and whose A varies -> ``relief``; 3 channels that
-    decode to unit vectors with z > 0 -> ``normal``; 1 channel -> ``grey`` (depth, height or AO: the
+    decode to unit vectors with z > 0, or whose RG do and whose B is 0 or 1 throughout (a two-channel
+    normal map saved as RGB) -> ``normal``; 1 channel -> ``grey`` (depth, height or AO: the
     pixels alone cannot tell); anything else -> ``color``.
     """
     known = kind_without_pixels(image.metadata, image.channels)
@@ -216,15 +217,21 @@ def guess_kind(image) -> str:
     if nch >= 3:
         x = p[..., 0] * 2 - 1
         y = p[..., 1] * 2 - 1
+        # x and y of a tangent-space normal: inside the unit disk, centred on 0 (the surface is mostly flat)
+        xy_like = (np.mean(x * x + y * y <= 1.0 + NORMAL_LENGTH_TOLERANCE) > NORMAL_UP_FRACTION
+                   and abs(float(median(x))) < 0.25 and abs(float(median(y))) < 0.25)
         if nch == 3:
             z = p[..., 2] * 2 - 1
             length = np.sqrt(x * x + y * y + z * z)
             if median(np.abs(length - 1)) < NORMAL_LENGTH_TOLERANCE and np.mean(z > 0) > NORMAL_UP_FRACTION:
                 return "normal"
+            # a two-channel normal map (BC5 / ATI2 exported as RGB) with B left at 0 or 1: mrtool reads
+            # it as one, recovering z from x and y (mrtool.maps.decode_normal), so say it is one
+            b = p[..., 2]
+            if xy_like and float(b.std()) < 1e-3 and min(abs(float(b.mean())), abs(float(b.mean()) - 1)) < 1e-3:
+                return "normal"
         if nch == 4:
-            xy = x * x + y * y
-            if np.mean(xy <= 1.0 + NORMAL_LENGTH_TOLERANCE) > NORMAL_UP_FRACTION and float(p[..., 3].std()) > 1e-3 \
-                    and abs(float(median(x))) < 0.25 and abs(float(median(y))) < 0.25:
+            if xy_like and float(p[..., 3].std()) > 1e-3:
                 return "relief"
     return "color"
 

@@ -66,6 +66,16 @@ def test_guess_kind():
     assert inspect.guess_kind(nm) == "normal"
     recorded = io.Image(np.zeros((2, 2, 1), np.float32), ("Y",), "uint8", "", metadata={"kind": "ao"})
     assert inspect.guess_kind(recorded) == "ao"
+    # a two-channel normal map (BC5) saved as RGB, B at 0 or 1: mrtool reads it as a normal map (z
+    # from x and y), and integrate warned that it "looks like color"
+    for b in (0.0, 1.0):
+        bc5 = maps.encode_normal(n)
+        bc5[..., 2] = b
+        assert inspect.guess_kind(io.Image(bc5, ("R", "G", "B"), "uint8", "")) == "normal"
+    # a colour image with a constant blue but red and green far from a normal's is still colour
+    flat_blue = colour.pixels.copy()
+    flat_blue[..., 2] = 0.0
+    assert inspect.guess_kind(io.Image(flat_blue, ("R", "G", "B"), "uint8", "")) == "color"
 
 
 def test_info_on_every_fixture(mrtool):
