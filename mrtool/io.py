@@ -630,25 +630,33 @@ def read_image_stats(path, *, damaged_metadata_ok: bool = False) -> ImageStats:
     return stats
 
 
-def made_by_mrtool(path) -> bool:
-    """True when ``path`` is an image whose header carries mrtool's metadata (``mrtool:version``,
-    written into every file mrtool makes). Reads the header only, never the pixels; False for
-    anything that is not a readable image."""
+def header_metadata(path) -> dict | None:
+    """mrtool's metadata of the image at ``path`` from its header only, never the pixels (a few
+    milliseconds): None when it is not a readable image (a command reading it says why);
+    InputError when the metadata is damaged, as :func:`read_image` would raise."""
     path = os.fspath(path)
     if not os.path.isfile(path):
-        return False
+        return None
     oiio = _oiio()
     with _captured_stderr():
         inp = oiio.ImageInput.open(path)
         if inp is None:
             oiio.geterror()
-            return False
+            return None
         attribs = {a.name: a.value for a in inp.spec().extra_attribs}
         inp.close()
+    return _parse_metadata(attribs, path)
+
+
+def made_by_mrtool(path) -> bool:
+    """True when ``path`` is an image whose header carries mrtool's metadata (``mrtool:version``,
+    written into every file mrtool makes). Reads the header only, never the pixels; False for
+    anything that is not a readable image."""
     try:
-        return "version" in _parse_metadata(attribs, path)
+        meta = header_metadata(path)
     except InputError:
         return False
+    return meta is not None and "version" in meta
 
 
 def _first_line(text: str) -> str:

@@ -131,6 +131,36 @@ def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, 
     assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
 
 
+def test_a_source_file_of_the_wrong_kind_is_refused_before_any_step_runs(mrtool, tmp_path):
+    # before: the derive step failed on it, after every step before it had run (and written the cache)
+    import numpy as np
+
+    from mrtool import io, maps, synth
+
+    d = synth.synth("pits", 32)
+    io.write_image(tmp_path / "d.png", d, bits="8", metadata={"kind": "depth"})
+    io.write_image(tmp_path / "n.png", maps.encode_normal(maps.normals_from_depth(d, 0.05)), bits="8",
+                   metadata={"kind": "normal", "depth_scale": 0.05})
+    io.write_image(tmp_path / "photo.png", np.repeat(d[..., None], 3, axis=2), bits="8")
+    scene = tmp_path / "scene.toml"
+    good = '[sources.ok]\ncolor = "photo.png"\n[materials.a]\nlayers = [ { source = "ok" } ]\n'
+    for source, needle in (('color = "d.png"', "sources.bad.color: d.png: records mrtool:kind = depth (a depth map), "
+                                               "but a colour photo is expected here"),
+                           ('height = "n.png"', "sources.bad.height: n.png: records mrtool:kind = normal (a normal map), "
+                                                "but a depth or height map (or a packed relief texture) is expected")):
+        scene.write_text(good + f"[sources.bad]\n{source}\n[materials.b]\nlayers = [ {{ source = \"bad\" }} ]\n")
+        for extra in ([], ["-n"]):
+            r = mrtool("build", scene, *extra)
+            assert_clean_error(r, 1, f"recipe scene.toml: {needle}")
+        assert not (tmp_path / ".mrtool-cache").exists() and not (tmp_path / "out").exists()
+        # the other material alone builds; with -k the bad one's steps fail and the rest is made
+        assert mrtool("build", scene, "a", "-q").returncode == 0
+        r = mrtool("build", scene, "-k")
+        assert r.returncode == 1 and "not made: out/b.png" in r.stderr, r.stderr
+        for leftover in (tmp_path / ".mrtool-cache", tmp_path / "out"):
+            shutil.rmtree(leftover)
+
+
 def test_a_preview_step_shows_its_warnings_in_recipe_words(mrtool, tmp_path):
     # an OBJ with an unmapped triangle, and a camera too far to see anything: both said by the build
     (tmp_path / "half.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n"

@@ -190,6 +190,40 @@ class _Builder:
             return None
         return f"{rel} is out of date"
 
+    def check_source_kinds(self) -> None:
+        """Before any step runs: each source file that a product to build reads records, in its
+        header, a kind its role in the recipe takes (a depth map given as a source's colour, a
+        normal map as its height), or records none. Before, such a file failed its step after the
+        others had run for as long as they took. Headers only (milliseconds), and only for what is
+        to be built: a build with nothing to do reads none."""
+        files = {path for p in self.to_build for path in p.files.values()}
+        if not files:
+            return
+        from types import SimpleNamespace
+
+        from mrtool import io, maps
+        from mrtool.errors import InputError
+
+        accepted = {"color": ((maps.KIND_COLOR,), "a colour photo"),
+                    "depth": (maps.DEPTH_KINDS, "a depth or height map (or a packed relief texture)"),
+                    "normal": (maps.NORMAL_KINDS, "a normal map (or a packed relief texture)"),
+                    "ao": (maps.AO_KINDS, "an AO map (or a packed relief texture)"),
+                    "relief": (maps.RELIEF_KINDS, "a packed relief texture")}
+        name = os.path.basename(self.recipe.path)
+        for src in self.recipe.sources.values():
+            for role, (kinds, words) in accepted.items():
+                path = getattr(src, role)
+                if not path or path not in files:
+                    continue
+                where = f"sources.{src.name}.{'height' if role == 'depth' and src.height else role}"
+                try:
+                    meta = io.header_metadata(path)
+                    if meta is not None:
+                        shown = SimpleNamespace(metadata=meta, path=self.recipe.rel(path))
+                        maps.check_kind(shown, kinds, words)
+                except InputError as exc:
+                    raise InputError(f"recipe {name}: {where}: {exc}") from None
+
     def check_foreign(self) -> None:
         """Refuse, before any work, to replace a file mrtool did not make (issue 13).
 
@@ -490,7 +524,9 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
                          targets=list(b.plan.targets), dry_run=dry_run)
     b.check_outputs()
     b.decide()
-    b.check_foreign()
+    b.check_foreign()   # at once: decide() has just seen which outputs exist
+    if not keep_going:   # with -k the steps those files feed fail, and the rest is built
+        b.check_source_kinds()
     if depfile:   # a name make cannot hold, or a file the depfile must not replace, is refused now
         from mrtool.pipeline.depfile import check_depfile, depfile_text
 
