@@ -215,6 +215,8 @@ class _Builder:
                 path = getattr(src, role)
                 if not path or path not in files:
                     continue
+                if role == "color" and src.provides != "color":   # only ever an albedo: as preview --color
+                    kinds, words = maps.ALBEDO_KINDS, "a colour texture (or a grey mask: depth, height, AO, curvature)"
                 where = f"sources.{src.name}.{'height' if role == 'depth' and src.height else role}"
                 try:
                     meta = io.header_metadata(path)
