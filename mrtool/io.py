@@ -20,6 +20,7 @@ here is checked.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import json
 import math
@@ -950,6 +951,59 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
         check_writable(out)
 
 
+#: The writes of the running output_group (per thread and task: a context variable), or None.
+_GROUP: contextvars.ContextVar = contextvars.ContextVar("mrtool_output_group", default=None)
+
+
+def _publish(tmp: str, path: str) -> None:
+    os.replace(tmp, path)
+    remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
+
+
+@contextlib.contextmanager
+def output_group():
+    """All the files written inside (by :func:`atomic_output`, so by every writer here) replace
+    their paths together at the end, or none does: a command with several outputs that fails on
+    its last one (a full disk) leaves every earlier output as it was, not a new depth map beside
+    the old normal map. Each file is complete in its temporary file before any is renamed; the
+    renames are all that remain. Nested groups join the outer one."""
+    if _GROUP.get() is not None:
+        yield
+        return
+    pending: list = []
+    token = _GROUP.set(pending)
+    try:
+        yield
+    except BaseException:
+        _GROUP.reset(token)
+        for tmp, _path in pending:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+    _GROUP.reset(token)
+    done = 0
+    try:
+        for tmp, path in pending:
+            _publish(tmp, path)
+            done += 1
+    except BaseException:   # the rename that failed and those not reached: no temporary file left
+        for tmp, _path in pending[done:]:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+
+
+def grouped_outputs(task):
+    """Decorator: ``task`` writes its outputs as one :func:`output_group`."""
+    import functools
+
+    @functools.wraps(task)
+    def run(*args, **kwargs):
+        with output_group():
+            return task(*args, **kwargs)
+    return run
+
+
 @contextlib.contextmanager
 def atomic_output(path):
     """Yield a temporary path beside ``path`` (same extension); rename it over ``path`` on success.
@@ -977,9 +1031,12 @@ def atomic_output(path):
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        group = _GROUP.get()
+        if group is not None:   # output_group: renamed with the others when all are written
+            group.append((tmp, path))
+        else:
+            _publish(tmp, path)
         tmp = None
-        remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
     except BaseException:
         if tmp is not None:
             with contextlib.suppress(OSError):

@@ -16,6 +16,7 @@ import pytest
 
 from mrtool import io, maps
 from mrtool.errors import InputError, MrtoolWarning, OutputError, UsageError
+from tests.conftest import FIXTURES
 
 from .conftest import write_dds_rgba, write_palette_png
 
@@ -418,6 +419,54 @@ def test_a_full_disk_is_named_as_such(tmp_path, monkeypatch):
         io.write_text(tmp_path / "p.html", "<p>")
     monkeypatch.undo()
     assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_an_output_group_replaces_all_its_files_or_none(tmp_path, monkeypatch):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    a.write_bytes(b"old a")
+    b.write_bytes(b"old b")
+    with io.output_group():
+        io.write_image(a, np.zeros((4, 4)), bits="8")
+        assert a.read_bytes() == b"old a"        # written, not yet in place
+        io.write_image(b, np.ones((4, 4)), bits="8")
+    assert io.read_image(a).pixels.max() == 0 and io.read_image(b).pixels.min() == 1
+    a.write_bytes(b"old a")
+    b.write_bytes(b"old b")
+    real = io._write_oiio
+
+    def second_fails(tmp, path, *rest):
+        if path == str(b):
+            raise OutputError(f"{path}: write failed (no space left)")
+        real(tmp, path, *rest)
+    monkeypatch.setattr(io, "_write_oiio", second_fails)
+    with pytest.raises(OutputError, match="b.png: write failed"), io.output_group():
+        io.write_image(a, np.zeros((4, 4)), bits="8")
+        io.write_image(b, np.ones((4, 4)), bits="8")
+    assert a.read_bytes() == b"old a" and b.read_bytes() == b"old b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]   # no temporary file left
+
+
+def test_a_command_that_fails_on_its_last_output_leaves_the_earlier_ones_as_they_were(tmp_path, monkeypatch):
+    # derive --depth d.png --normal n.png whose normal map cannot be written: before, d.png was the
+    # new depth beside the old normal map
+    from mrtool.tasks import derive as task
+
+    d, n = tmp_path / "d.png", tmp_path / "n.png"
+    d.write_bytes(b"old depth")
+    n.write_bytes(b"old normal")
+    real = io._write_oiio
+
+    def normal_fails(tmp, path, *rest):
+        if path == str(n):
+            raise OutputError(f"{path}: write failed (no space left)")
+        real(tmp, path, *rest)
+    monkeypatch.setattr(io, "_write_oiio", normal_fails)
+    with pytest.raises(OutputError, match="n.png"):
+        task.derive(FIXTURES / "skimage" / "gravel.png", depth=d, normal=n)
+    assert d.read_bytes() == b"old depth" and n.read_bytes() == b"old normal"
+    monkeypatch.undo()
+    task.derive(FIXTURES / "skimage" / "gravel.png", depth=d, normal=n)
+    assert io.read_image(d).metadata["kind"] == "depth" and io.read_image(n).metadata["kind"] == "normal"
 
 
 def test_written_file_has_normal_permissions(tmp_path):

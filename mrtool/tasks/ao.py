@@ -8,6 +8,7 @@ import types
 from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
 from ..inspect import seam_warning
+from ..io import grouped_outputs
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
@@ -57,6 +58,7 @@ def seam_warnings(src, depth) -> list[str]:
     return [] if warning is None else [warning]
 
 
+@grouped_outputs
 def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=True, height=False, channel=None,
             bits=None, side_by_side=None, bake=None, bent_normal=None, horizons=None, green="opengl",
             curvature=None, curvature_radius=None, horizon_azimuths="compass", bake_outputs=None,
@@ -264,6 +266,7 @@ def check_radius(radius, option="--radius"):
     return check_number(radius, option, low=0.0, low_open=True, hint="texels; default 1")
 
 
+@grouped_outputs
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
                 directions=DEFAULT_DIRECTIONS, curvature_radius=None, height=False, channel=None, bits=None) -> dict:
     """The bent normal, horizon map and/or curvature of the depth in ``src`` (a grey depth map, or
@@ -357,6 +360,7 @@ def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
             "min": float(result.min()), "mean": float(result.mean())}
 
 
+@grouped_outputs
 def rescale_ao(src, out, *, scale=None, depth_scale=None, bits=None) -> dict:
     """Apply Eq. 6 to the AO map ``src``: by ``scale`` = K, or to the new ``depth_scale`` (the file
     must then record the depth scale it was baked at).  A horizon map (kind ``horizon``: the EXR,

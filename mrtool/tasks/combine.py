@@ -12,6 +12,7 @@ import os
 import types
 
 from mrtool.errors import InputError, UsageError
+from mrtool.io import grouped_outputs
 
 #: An 8-bit depth level taller than this many texels (S W / 255) draws a warning: the bench measures
 #: 1.8 degrees mean error in normals made from such a depth at 0.145 texels (docs/combine.md).
@@ -71,6 +72,7 @@ def _ao_from_image(img):
     return np.asarray(a, np.float32)
 
 
+@grouped_outputs
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
          green="opengl", bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
          curvature=None, bent_normal_green="opengl", ao_rescale=False, warn_no_ao=True) -> dict:
@@ -252,6 +254,7 @@ def _read_layer(spec):
     return types.SimpleNamespace(path=img.path, bits=img.bits, size=[img.width, img.height]), layer
 
 
+@grouped_outputs
 def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_seams=False,
             bits=None, ao_rescale=False, sheet=None) -> dict:
     """Bake a meta-relief texture from LAYER specs ``PATH[:wn=W,wd=W,tile=T]`` (Eqs. 1 and 2).
@@ -307,6 +310,7 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
             "read": [sp.path for sp in used], "written": [str(out)] + ([str(sheet)] if sheet else [])}
 
 
+@grouped_outputs
 def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=False, bits=None,
            bent_normal=None, horizons=None, curvature=None) -> dict:
     """Write a relief texture's maps as separate files for engines.

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 
 from ..errors import DEFAULT_DEPTH_SCALE
+from ..io import grouped_outputs
 
 
 def _levels(image):
@@ -61,6 +62,7 @@ def contact_sheet(photo, depth, normal_enc, normals):
     return side_by_side([photo, 1.0 - depth, normal_enc, shaded(normals)])
 
 
+@grouped_outputs
 def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEPTH_SCALE, detail=None, preset=None,
            invert=False, green="opengl", wrap=True, bits=None, sheet=None, light=None, light_weight=1.0,
            plateaus=None) -> dict:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import time
 
+from ..io import grouped_outputs
+
 #: The teapot's Bezier patches, shipped in the package (see mrtool/data/LICENSES.md).
 TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
 
@@ -102,6 +104,7 @@ def _shadows_param(shadows):
     return shadows if shadows == "horizon" else bool(shadows)
 
 
+@grouped_outputs
 def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), tile=1.0, eye=None,
             target=None, up=None, fov=None, light=None, depth_scale=None, ao=True, shadows=True,
             search="exact", steps=None, refine=None, spp=1, aov=None, stats=False, sweep=None,

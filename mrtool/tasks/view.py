@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 
+from ..io import grouped_outputs
 from .preview import TEAPOT_FILE, load_albedo, load_layer, load_mesh, mesh_warnings
 
 
@@ -58,6 +59,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
             "layers": len(stack), "warnings": mesh_warnings([m])}
 
 
+@grouped_outputs
 def shader(outdir) -> dict:
     """Write the shader pair (``meta_relief.vert``, ``meta_relief.frag``) into ``outdir`` (created
     when missing, its parent must exist)."""
