@@ -421,6 +421,17 @@ def test_a_full_disk_is_named_as_such(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == []
 
 
+def _writer_failing_on(target):
+    """io's image writer, failing as on a full disk for the file ``target`` only."""
+    real = io._write_oiio
+
+    def write(tmp, path, *rest):
+        if path == str(target):
+            raise OutputError(f"{path}: write failed (no space left)")
+        real(tmp, path, *rest)
+    return write
+
+
 def test_an_output_group_replaces_all_its_files_or_none(tmp_path, monkeypatch):
     a, b = tmp_path / "a.png", tmp_path / "b.png"
     a.write_bytes(b"old a")
@@ -432,13 +443,7 @@ def test_an_output_group_replaces_all_its_files_or_none(tmp_path, monkeypatch):
     assert io.read_image(a).pixels.max() == 0 and io.read_image(b).pixels.min() == 1
     a.write_bytes(b"old a")
     b.write_bytes(b"old b")
-    real = io._write_oiio
-
-    def second_fails(tmp, path, *rest):
-        if path == str(b):
-            raise OutputError(f"{path}: write failed (no space left)")
-        real(tmp, path, *rest)
-    monkeypatch.setattr(io, "_write_oiio", second_fails)
+    monkeypatch.setattr(io, "_write_oiio", _writer_failing_on(b))
     with pytest.raises(OutputError, match="b.png: write failed"), io.output_group():
         io.write_image(a, np.zeros((4, 4)), bits="8")
         io.write_image(b, np.ones((4, 4)), bits="8")
@@ -454,13 +459,7 @@ def test_a_command_that_fails_on_its_last_output_leaves_the_earlier_ones_as_they
     d, n = tmp_path / "d.png", tmp_path / "n.png"
     d.write_bytes(b"old depth")
     n.write_bytes(b"old normal")
-    real = io._write_oiio
-
-    def normal_fails(tmp, path, *rest):
-        if path == str(n):
-            raise OutputError(f"{path}: write failed (no space left)")
-        real(tmp, path, *rest)
-    monkeypatch.setattr(io, "_write_oiio", normal_fails)
+    monkeypatch.setattr(io, "_write_oiio", _writer_failing_on(n))
     with pytest.raises(OutputError, match="n.png"):
         task.derive(FIXTURES / "skimage" / "gravel.png", depth=d, normal=n)
     assert d.read_bytes() == b"old depth" and n.read_bytes() == b"old normal"
