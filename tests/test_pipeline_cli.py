@@ -131,6 +131,12 @@ def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, 
     assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
 
 
+def test_a_source_that_is_a_folder_says_so(mrtool, tmp_path):
+    (tmp_path / "photo.png").mkdir()
+    (tmp_path / "scene.toml").write_text('[sources.s]\ncolor = "photo.png"\n[materials.m]\nlayers = [ { source = "s" } ]\n')
+    assert_clean_error(mrtool("build", tmp_path / "scene.toml"), 1, "sources.s.color", "photo.png: is a folder, not a file")
+
+
 def test_a_source_file_of_the_wrong_kind_is_refused_before_any_step_runs(mrtool, tmp_path):
     # before: the derive step failed on it, after every step before it had run (and written the cache)
     import numpy as np

@@ -74,8 +74,10 @@ class FileHasher:
             raise InputError(f"{what} {path}: no such file") from None
         except OSError as exc:
             raise InputError(f"{what} {path}: cannot read it ({exc.strerror})") from None
+        if os.path.isdir(path):
+            raise InputError(f"{what} {path}: is a folder, not a file")
         if not os.path.isfile(path):
-            raise InputError(f"{what} {path}: not a regular file")
+            raise InputError(f"{what} {path}: not a regular file (a device, pipe or socket)")
         sig = [st.st_size, st.st_mtime_ns, st.st_ino]
         cached = self.entries.get(path)
         if cached and cached[:3] == sig:
