@@ -1055,7 +1055,7 @@ def write_text(path, text: str) -> Path:
                 f.write(text)
     except OSError as exc:
         if exc.errno == errno.ENOSPC:
-            raise _disk_full_error(path) from None
+            raise _disk_full_error(path, _free_bytes(path)) from None
         raise OutputError(f"{path}: cannot write it ({exc.strerror})") from None
     return Path(path)
 
@@ -1102,9 +1102,9 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
                 _check_complete(tmp, path, fmt)
     except OutputError:
         # the writers word a full disk each their own way (libtiff: "Write error at scanline 160")
-        free = _free_bytes(os.path.dirname(os.path.abspath(path)))
+        free = _free_bytes(path)
         if free is not None and free < _FULL_BELOW:
-            raise _disk_full_error(path) from None
+            raise _disk_full_error(path, free) from None
         raise
     return Path(path)
 
@@ -1120,9 +1120,10 @@ _FULL_BELOW = 1 << 20
 _JPEG_ROOM_MARGIN = 1 << 20
 
 
-def _free_bytes(folder: str) -> int | None:
+def _free_bytes(path: str) -> int | None:
+    """Bytes free for a new file at ``path`` on its device, or None when the system cannot tell."""
     try:
-        st = os.statvfs(folder)
+        st = os.statvfs(os.path.dirname(os.path.abspath(path)))
     except OSError:
         return None
     if st.f_blocks == 0:   # a file system that reports no sizes (some FUSE mounts): unknown, not full
@@ -1132,9 +1133,8 @@ def _free_bytes(folder: str) -> int | None:
     return blocks * st.f_frsize
 
 
-def _disk_full_error(path: str) -> OutputError:
+def _disk_full_error(path: str, free: int | None) -> OutputError:
     folder = os.path.dirname(os.path.abspath(path))
-    free = _free_bytes(folder)
     room = "" if free is None else f" ({free / 2**20:.1f} MiB free, too little for this file)"
     return OutputError(f"{path}: the disk that holds {folder} is full{room}; nothing was written "
                        "(an existing file is as it was)")
@@ -1144,9 +1144,9 @@ def _check_room(path: str, raw_bytes: int) -> None:
     """Before a JPEG write: refuse when the disk cannot hold even the raw pixels. libjpeg ends the
     whole process when a write fails (OpenImageIO leaves its error handler in place), which would
     leave the temporary file behind and say nothing mrtool could word."""
-    free = _free_bytes(os.path.dirname(os.path.abspath(path)))
+    free = _free_bytes(path)
     if free is not None and free < raw_bytes + _JPEG_ROOM_MARGIN:
-        raise _disk_full_error(path)
+        raise _disk_full_error(path, free)
 
 
 def _check_complete(tmp: str, path: str, fmt: str) -> None:
