@@ -176,17 +176,16 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     # the preview's camera, for its refusals in its words: the field of view's range, an eye at the
     # target, an up along the view, a zero up or light (before, the page had its own copy of the
     # range, refused an eye at the origin and took an up along the view, which it cannot draw)
-    centre_, radius_ = mesh.bounds()
-    C.make_camera(centre_, radius_, 1, 1, eye=initial.get("eye"), target=initial.get("target"),
-                  up=initial.get("up"), fov=fov, plane=mesh.name == "plane")
+    centre, radius = mesh.bounds()
+    plane = mesh.name == "plane"
+    C.make_camera(centre, radius, 1, 1, eye=initial.get("eye"), target=initial.get("target"),
+                  up=initial.get("up"), fov=fov, plane=plane)
     if "light" in initial:
         C.unit(initial["light"], "--light")
     if depth_scale is not None:
         from mrtool.maps import check_depth_scale
 
         initial["ds"] = check_depth_scale(depth_scale, "--depth-scale")
-    centre, radius = mesh.bounds()
-    plane = mesh.name == "plane"
     scene = {
         "layers": [_layer_data(ly, i) for i, ly in enumerate(layers)],
         "color": _color_data(color, color_linear),

@@ -34,28 +34,22 @@ PLANE_DIST_FACTOR = 0.74
 UP_PARALLEL_COS = 0.999
 
 
-def _unit(v, what: str) -> np.ndarray:
-    """``v`` normalised; UsageError naming ``what`` when it is zero or not finite. Divided by its
-    largest component first, so that any finite non-zero vector (1e-300 or 1e300 long) has a
-    direction: the plain norm would underflow to 0 or overflow to inf, with numpy's warning."""
-    v = np.asarray(v, float)
-    big = float(np.abs(v).max()) if v.size else 0.0
-    if not np.all(np.isfinite(v)) or big == 0.0:
-        raise UsageError(f"{what} {tuple(v.tolist())}: must be a non-zero finite vector")
-    v = v / big
-    return v / np.linalg.norm(v)
-
-
 def length(v) -> float:
-    """|v|, without overflow or underflow for any finite vector (see :func:`_unit`)."""
+    """|v|, without overflow or underflow for any finite vector: divided by its largest component
+    first (the plain norm of a vector 1e-300 or 1e300 long underflows to 0 or overflows to inf,
+    with numpy's warning)."""
     v = np.asarray(v, float)
     big = float(np.abs(v).max()) if v.size else 0.0
     return big * float(np.linalg.norm(v / big)) if big > 0.0 else 0.0
 
 
 def unit(v, what: str) -> np.ndarray:
-    """A direction given by the user (``--light``, ``--up``): ``v`` normalised, or UsageError."""
-    return _unit(v, what)
+    """``v`` normalised (``--light``, ``--up``, a view direction); UsageError naming ``what`` when
+    it is zero or not finite. Any finite non-zero vector has a direction (:func:`length`)."""
+    v = np.asarray(v, float)
+    if not np.all(np.isfinite(v)) or not np.any(v):
+        raise UsageError(f"{what} {tuple(v.tolist())}: must be a non-zero finite vector")
+    return v / length(v)
 
 
 @dataclass
@@ -69,7 +63,7 @@ class Camera:
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(right, up, forward) unit vectors."""
-        f = _unit(self.target - self.eye, "--target minus --eye")
+        f = unit(self.target - self.eye, "--target minus --eye")
         r = np.cross(f, self.up)
         if np.linalg.norm(r) < 1e-9:
             raise UsageError(
@@ -99,7 +93,7 @@ class Camera:
 
 
 def default_up(eye, target) -> np.ndarray:
-    f = _unit(np.asarray(target, float) - np.asarray(eye, float), "--target minus --eye")
+    f = unit(np.asarray(target, float) - np.asarray(eye, float), "--target minus --eye")
     return np.array([0.0, 1.0, 0.0]) if abs(f[2]) > UP_PARALLEL_COS else np.array([0.0, 0.0, 1.0])
 
 
@@ -111,7 +105,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
         raise UsageError(f"--fov {fov}: expected degrees between {FOV_RANGE[0]:g} and {FOV_RANGE[1]:g}")
     target = np.asarray(mesh_centre, float) if target is None else np.asarray(target, float)
     if eye is None:
-        view = _unit(DEFAULT_PLANE_VIEW_DIR if plane else DEFAULT_VIEW_DIR, "view direction")
+        view = unit(DEFAULT_PLANE_VIEW_DIR if plane else DEFAULT_VIEW_DIR, "view direction")
         half = np.radians(fov) / 2.0
         # the bounding sphere must fit the narrower of the two half-angles
         half_min = min(half, np.arctan(np.tan(half) * width / height))
@@ -122,7 +116,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
     eye = np.asarray(eye, float)
     if np.abs(eye - target).max() < 1e-12:  # not the norm: it overflows for a far eye
         raise UsageError("--eye and --target are the same point")
-    up = default_up(eye, target) if up is None else _unit(up, "--up")
+    up = default_up(eye, target) if up is None else unit(up, "--up")
     cam = Camera(eye, target, up, fov, int(width), int(height))
     cam.basis()  # validates up against the view direction
     return cam
