@@ -59,6 +59,10 @@ KINDS = ("color", "depth", "height", "normal", "ao", "relief", "meta-relief", "a
 #: Values of ``mrtool:normal_convention``: Y+ (OpenGL) and Y- (DirectX) green (docs/conventions.md;
 #: mrtool.maps.CONVENTIONS is this tuple).
 NORMAL_CONVENTIONS = ("opengl", "directx")
+#: Channel names of a packed relief texture, in order (docs/conventions.md, Packed relief textures;
+#: mrtool.maps.RELIEF_CHANNELS is this tuple), and how messages describe the layout.
+RELIEF_CHANNELS = ("R", "G", "B", "A")
+RELIEF_WORDS = "a packed relief texture (RG normal XY, B AO, A depth)"
 
 #: ``--bits`` values and the pixel type each one means.
 BITS = ("8", "16", "half", "float")
@@ -692,12 +696,12 @@ def channels_problem(path, nch: int) -> str | None:
     return None
 
 
-def check_channels(path, nch: int, option: str, what: str) -> None:
-    """Before any work: UsageError naming ``option`` when ``path``'s format cannot hold the ``nch``
-    channels of ``what`` (e.g. "a packed relief texture (RG normal, B AO, A depth)")."""
-    problem = channels_problem(path, nch)
+def check_relief_output(path, option: str) -> None:
+    """Before any work: UsageError naming ``option`` when ``path``'s format cannot hold a packed
+    relief texture's four channels (a JPEG)."""
+    problem = channels_problem(path, len(RELIEF_CHANNELS))
     if problem is not None:
-        raise UsageError(f"{option} {os.fspath(path)}: {what} has {nch} channels; {problem}")
+        raise UsageError(f"{option} {os.fspath(path)}: {RELIEF_WORDS} has {len(RELIEF_CHANNELS)} channels; {problem}")
 
 
 def resolve_bits(requested: str | None, like: Image | None, path, default: str = "16") -> str:

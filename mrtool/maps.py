@@ -16,7 +16,10 @@ import math
 import numpy as np
 
 from .errors import MAX_DEPTH_SCALE, InputError, UsageError, check_depth_scale, check_number  # noqa: F401 (the depth-scale rule, re-exported)
-from .io import NORMAL_CONVENTIONS
+
+# the packed layout's channel names and words, and the conventions, live in mrtool.io (the recipe
+# reader uses them without numpy); mrtool.maps.RELIEF_CHANNELS etc. are the same objects
+from .io import NORMAL_CONVENTIONS, RELIEF_CHANNELS, RELIEF_WORDS
 
 KIND_COLOR = "color"
 KIND_DEPTH = "depth"
@@ -67,10 +70,6 @@ OPENGL = "opengl"
 DIRECTX = "directx"
 CONVENTIONS = NORMAL_CONVENTIONS   # (OPENGL, DIRECTX): the values mrtool:normal_convention may hold
 
-#: Channel names of a packed relief texture, in order (docs/conventions.md, Packed relief textures).
-RELIEF_CHANNELS = ("R", "G", "B", "A")
-#: What a packed relief texture is, in messages.
-RELIEF_WORDS = "a packed relief texture (RG normal XY, B AO, A depth)"
 
 
 #: A 3-channel image whose channels never differ by more than this is a grey map saved as RGB

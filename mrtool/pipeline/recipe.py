@@ -25,7 +25,7 @@ from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
-from mrtool.io import BITS, channels_problem
+from mrtool.io import BITS, RELIEF_CHANNELS, channels_problem
 from mrtool.layers import LayerSpec
 from mrtool.preview import FOV_RANGE, SPP_VALUES, render_memory_problem
 
@@ -685,9 +685,8 @@ def _default_bits(ext: str) -> str:
     return {".exr": "half", ".jpg": "8", ".jpeg": "8"}.get(ext, "16")
 
 
-#: A material's output holds R, G, B, A (mrtool.maps.RELIEF_CHANNELS; maps imports numpy, which
-#: reading a recipe does not need).
-RELIEF_CHANNEL_COUNT = 4
+#: A material's output holds R, G, B, A (mrtool.io.RELIEF_CHANNELS).
+RELIEF_CHANNEL_COUNT = len(RELIEF_CHANNELS)
 
 
 def _check_bits(t: _Table, ext: str, bits: str) -> None:

@@ -108,7 +108,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
                                                                                         "--bent-normal-green"), bits)
     io.check_outputs({"-o": out, "--contact-sheet": sheet, **extra_output_options(bent_normal, horizons, curvature)},
                      {"--normal": normal, "--depth": depth, "--ao": ao})
-    io.check_channels(out, len(maps.RELIEF_CHANNELS), "-o", maps.RELIEF_WORDS)
+    io.check_relief_output(out, "-o")
     nimg = io.read_image(normal) if normal is not None else None
     dimg = io.read_image(depth)
     if nimg is not None:
@@ -282,7 +282,7 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     lib.check_seams(used, allow_seams)
     io.check_outputs({"-o": out, "--contact-sheet": sheet},
                      {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
-    io.check_channels(out, len(maps.RELIEF_CHANNELS), "-o", maps.RELIEF_WORDS)
+    io.check_relief_output(out, "-o")
     read = [_read_layer(sp) for sp in used]
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)

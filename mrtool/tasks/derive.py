@@ -89,7 +89,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEP
     io.check_outputs({"--depth": depth, "--normal": normal, "--relief": relief, "--sheet": sheet},
                      {"COLOR": src})
     if relief is not None:
-        io.check_channels(relief, len(maps.RELIEF_CHANNELS), "--relief", maps.RELIEF_WORDS)
+        io.check_relief_output(relief, "--relief")
     # Resolve every output's pixel type before any work, so a bad --bits loses nothing.
     image = io.read_image(src)
     maps.check_kind(image, (maps.KIND_COLOR,), "a colour photo (a depth or height map's normals: mrtool normals)")
