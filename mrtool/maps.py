@@ -50,6 +50,7 @@ AO_KINDS = (KIND_AO,) + RELIEF_KINDS
 #: (an AO or curvature mask on the model is a look artists ask for). A packed relief, a normal
 #: map or a horizon map holds vectors and angles, never a colour: given as one, it is a mistake.
 ALBEDO_KINDS = (KIND_COLOR, KIND_DEPTH, KIND_HEIGHT, KIND_AO, KIND_CURVATURE)
+ALBEDO_WORDS = "a colour texture (or a grey mask: depth, height, AO, curvature)"
 
 
 def check_kind(image, accepted, role: str):

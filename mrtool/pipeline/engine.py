@@ -203,28 +203,28 @@ class _Builder:
 
         from mrtool import io, maps
         from mrtool.errors import InputError
+        from mrtool.pipeline.recipe import source_inputs
 
         accepted = {"color": ((maps.KIND_COLOR,), "a colour photo"),
                     "depth": (maps.DEPTH_KINDS, "a depth or height map (or a packed relief texture)"),
+                    "height": (maps.DEPTH_KINDS, "a depth or height map (or a packed relief texture)"),
                     "normal": (maps.NORMAL_KINDS, "a normal map (or a packed relief texture)"),
                     "ao": (maps.AO_KINDS, "an AO map (or a packed relief texture)"),
                     "relief": (maps.RELIEF_KINDS, "a packed relief texture")}
         name = os.path.basename(self.recipe.path)
-        for src in self.recipe.sources.values():
-            for role, (kinds, words) in accepted.items():
-                path = getattr(src, role)
-                if not path or path not in files:
-                    continue
-                if role == "color" and src.provides != "color":   # only ever an albedo: as preview --color
-                    kinds, words = maps.ALBEDO_KINDS, "a colour texture (or a grey mask: depth, height, AO, curvature)"
-                where = f"sources.{src.name}.{'height' if role == 'depth' and src.height else role}"
-                try:
-                    meta = io.header_metadata(path)
-                    if meta is not None:
-                        shown = SimpleNamespace(metadata=meta, path=self.recipe.rel(path))
-                        maps.check_kind(shown, kinds, words)
-                except InputError as exc:
-                    raise InputError(f"recipe {name}: {where}: {exc}") from None
+        for path, where in source_inputs(self.recipe.sources, written=True).items():
+            if path not in files:
+                continue
+            _, src, role = where.split(".")
+            kinds, words = accepted[role]
+            if role == "color" and self.recipe.sources[src].provides != "color":   # only ever an albedo
+                kinds, words = maps.ALBEDO_KINDS, maps.ALBEDO_WORDS
+            try:
+                meta = io.header_metadata(path)
+                if meta is not None:
+                    maps.check_kind(SimpleNamespace(metadata=meta, path=self.recipe.rel(path)), kinds, words)
+            except InputError as exc:
+                raise InputError(f"recipe {name}: {where}: {exc}") from None
 
     def check_foreign(self) -> None:
         """Refuse, before any work, to replace a file mrtool did not make (issue 13).

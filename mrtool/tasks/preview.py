@@ -59,7 +59,7 @@ def load_albedo(color):
     from .. import io, maps
 
     cimg = io.read_image(color)
-    maps.check_kind(cimg, maps.ALBEDO_KINDS, "a colour texture (or a grey mask: depth, height, AO, curvature) for --color")
+    maps.check_kind(cimg, maps.ALBEDO_KINDS, f"{maps.ALBEDO_WORDS} for --color")
     io.check_finite(cimg.pixels, color)
     return cimg.pixels, not io.is_srgb_encoded(cimg)
 
