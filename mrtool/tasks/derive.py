@@ -94,9 +94,7 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEP
     image = io.read_image(src)
     maps.check_kind(image, (maps.KIND_COLOR,), "a colour photo (a depth or height map's normals: mrtool normals)")
     io.check_finite(image.pixels, image.path)
-    out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}
-    for p in outs:
-        io.check_writable(p)
+    out_bits = {p: io.resolve_bits(bits, image, p) for p in outs}   # (check_outputs checked each is writable)
 
     srgb = io.is_srgb_encoded(image)
     warnings = []
