@@ -136,20 +136,25 @@ def info(files, as_json, against):
     if failed:
         parts.append(f"{len(failed)} of {len(files)} files could not be described: {few(failed)}")
     if damaged:
-        parts.append(f"{len(damaged)} of {len(files)} hold damaged mrtool metadata: {few(damaged)}")
+        parts.append(_damaged_words(damaged, len(files)))
     if parts:
         raise InputError("; ".join(parts))
 
 
+def _damaged_words(paths: list, total: int) -> str:
+    from ..errors import few
+
+    return f"{len(paths)} of {total} hold damaged mrtool metadata: {few(paths)}"
+
+
 def damaged_error(damaged: list, total: int):
+    """The error of an info run whose files (``damaged``: their descriptions) were described but
+    hold metadata that no other command takes: the one problem itself, or how many."""
     from ..errors import InputError
 
     if len(damaged) == 1:
         return InputError(damaged[0]["metadata_problem"])
-    from ..errors import few
-
-    return InputError(f"{len(damaged)} of {total} files hold damaged mrtool metadata: "
-                      f"{few(d['path'] for d in damaged)}")
+    return InputError(_damaged_words([d["path"] for d in damaged], total))
 
 
 def _json_safe(value):
