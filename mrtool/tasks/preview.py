@@ -93,7 +93,8 @@ def mesh_warnings(meshes) -> list[str]:
             out.append(f"{m.name}: {k} of {len(m.triangles)} triangle{'s' if len(m.triangles) != 1 else ''} "
                        f"{'have' if k != 1 else 'has'} texture coordinates that cover no area (all three "
                        "corners on one point or line): the texture is smeared across "
-                       f"{'them' if k != 1 else 'it'}, without relief; give the mesh a UV unwrap there")
+                       f"{'them' if k != 1 else 'it'} (the few texels at that point, stretched along the view); give "
+                       "the mesh a UV unwrap there")
     return out
 
 
