@@ -403,6 +403,9 @@ def _with(path, value):
     ("materials.m.bits", 32, r"materials\.m\.bits: 32 is not allowed; allowed: 8, 16"),
     ("materials.m.bits", "float", r"a \.png file cannot hold float pixels; allowed for "
                                   r"\.png: 8, 16"),
+    # the writer's own table: a TIFF holds 8, 16 and float, not half (accepted here once, refused at the write)
+    ("materials.m", {"layers": [{"source": "a"}], "out": "out/m.tif", "bits": "half"},
+     r"a \.tif file cannot hold half pixels; allowed for \.tif: 8, 16, float"),
     ("materials.m.ao", "max", r"materials\.m\.ao: 'max' is not allowed; allowed: multiply, min, "
                               r"rebake, none"),
     ("materials.m.depth_scale", "big", r"materials\.m\.depth_scale: must be a number"),

@@ -25,7 +25,7 @@ from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
-from mrtool.io import BITS, RELIEF_CHANNELS, channels_problem
+from mrtool.io import BITS, RELIEF_CHANNELS, channels_problem, output_format
 from mrtool.layers import LayerSpec
 from mrtool.preview import FOV_RANGE, SPP_VALUES, render_memory_problem
 
@@ -690,8 +690,8 @@ RELIEF_CHANNEL_COUNT = len(RELIEF_CHANNELS)
 
 
 def _check_bits(t: _Table, ext: str, bits: str) -> None:
-    ok = {".png": ("8", "16"), ".jpg": ("8",), ".jpeg": ("8",), ".exr": ("half", "float"),
-          ".tif": BITS, ".tiff": BITS}[ext]
+    """The writer's own table (mrtool.io.output_format): a TIFF holds no half floats."""
+    _, ok = output_format("out" + ext)
     if bits not in ok:
         shown = f"{bits}-bit" if bits in ("8", "16") else bits   # "float", never "float-bit"
         raise t.error(f"a {ext} file cannot hold {shown} pixels; allowed for {ext}: "
