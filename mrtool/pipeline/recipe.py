@@ -321,6 +321,23 @@ def confine(path: str, root: str, *, recipe: str, key: str, written: str) -> Non
             f"above it, or pass --allow-outside, to write elsewhere)")
 
 
+def _check_root_moved_by_the_user(build: _Table, written: str, write_root: str, recipe_dir: str) -> None:
+    """A recipe cannot widen its own fence: `[build] root` outside the recipe's folder (above it or
+    beside it) must lie inside the folder mrtool runs from, where the user chose to work. Without
+    this, a recipe from elsewhere could set `root = "/"` and replace mrtool-made files anywhere
+    (another project's textures: docs/recipes.md, Where a build may write)."""
+    if inside(write_root, recipe_dir):
+        return   # the fence narrowed or unchanged
+    cwd = os.path.realpath(os.getcwd())
+    if inside(write_root, cwd):
+        return
+    raise build.error(
+        f"{written!r} ({write_root}) lies outside the recipe's folder ({recipe_dir}) and outside the "
+        f"folder mrtool runs from ({cwd}); a recipe may move its fence only within the folder the "
+        f"build runs from: run it from {write_root}, or pass --allow-outside",
+        "root")
+
+
 def _name_ok(table: _Table, name: str) -> None:
     # names become product names, cache labels and make targets: keep them simple
     if not name or not all(c.isalnum() or c in "-_" for c in name):
@@ -366,6 +383,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     write_root = os.path.realpath(os.path.join(root, os.path.expanduser(root_raw or ".")))
     if root_raw is not None and not os.path.isdir(write_root):
         raise build.error(f"{root_raw!r} ({write_root}) is not an existing folder", "root")
+    if root_raw is not None and not allow_outside:
+        _check_root_moved_by_the_user(build, root_raw, write_root, os.path.realpath(root))
 
     def check_out(out: str, key: str, written: str) -> None:
         if not allow_outside:

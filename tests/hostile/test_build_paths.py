@@ -53,7 +53,8 @@ def test_a_symlinked_folder_pointing_outside_is_refused(mrtool, tmp_path):
     assert not list((tmp_path / "elsewhere").iterdir())
 
 
-def test_build_root_and_allow_outside_opt_in(tmp_path):
+def test_build_root_and_allow_outside_opt_in(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)   # the user works in the folder that holds both
     shared = tmp_path / "elsewhere"
     shared.mkdir()
     proj = tmp_path / "proj"
@@ -71,6 +72,44 @@ def test_build_root_and_allow_outside_opt_in(tmp_path):
         build(str(recipe), verbosity=0)
     with pytest.raises(RecipeError, match=r"build\.root: 'nope'"):
         build(str(tiny_recipe(proj, build='root = "nope"')), verbosity=0)
+
+
+@pytest.mark.parametrize("root", ["/", "~", "..", "../elsewhere"])
+def test_a_recipe_cannot_widen_its_fence_past_the_folder_it_is_run_from(mrtool, tmp_path, root):
+    """`root = "/"` in a recipe from elsewhere lifted the fence: the build then replaced mrtool-made
+    files anywhere (another project's textures). A root outside the recipe's folder must lie inside
+    the folder mrtool runs from."""
+    other = tmp_path / "home" / "other_project" / "out"
+    other.mkdir(parents=True)
+    (tmp_path / "home" / "elsewhere").mkdir()
+    proj = tmp_path / "home" / "downloads"
+    victim = other / "stone.png"
+    assert mrtool("synth", "bricks", "-o", victim, "--size", "8").returncode == 0   # mrtool-made
+    before = victim.read_bytes()
+    recipe = tiny_recipe(proj, extra=f'out = "{other / "stone.png"}"', build=f'root = "{root}"')
+    r = mrtool("build", recipe, cwd=proj, env={"HOME": str(tmp_path / "home")})
+    assert_clean_error(r, 1, "build.root", f"'{root}'", "outside the folder mrtool runs from", "--allow-outside")
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert victim.read_bytes() == before
+    assert not (proj / ".mrtool-cache").exists()   # refused before any work
+    # run from a folder that holds the root, the user has chosen it: the fence moves (and still confines)
+    r = mrtool("build", recipe, cwd=tmp_path / "home", env={"HOME": str(tmp_path / "home")})
+    if root in ("~", ".."):
+        assert r.returncode == 0, r.stderr
+        assert victim.read_bytes() != before
+    else:   # "/" is above the folder it runs from; "../elsewhere" does not hold the output
+        assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+        assert victim.read_bytes() == before
+
+
+def test_a_root_inside_the_recipes_folder_needs_no_permission(tmp_path, monkeypatch):
+    proj = tmp_path / "a" / "proj"
+    (proj / "textures").mkdir(parents=True)
+    (tmp_path / "b").mkdir()
+    monkeypatch.chdir(tmp_path / "b")   # holds neither the root nor the recipe: no matter, the root narrows
+    recipe = tiny_recipe(proj, extra='out = "textures/m.png"', build='root = "textures"\nout = "textures"')
+    build(str(recipe), verbosity=0)
+    assert (proj / "textures" / "m.png").is_file()
 
 
 def test_allow_outside_through_the_console_script(mrtool, tmp_path):
