@@ -147,3 +147,47 @@ def test_a_preview_can_shadow_with_the_horizon_map(tmp_path):
     (tmp_path / "k.toml").write_text(ONE_LAYER.replace(look, look + 'shadows = "soft"\n'))
     bad = run_mrtool("build", "k.toml", cwd=tmp_path)
     assert bad.returncode == 1 and "previews.look.shadows" in bad.stderr and "'soft'" in bad.stderr
+
+
+SHARED = ONE_LAYER.split("[previews.look]")[0] + """
+[materials.plain]
+layers = [{ source = "pits" }]
+out = "out/plain.png"
+depth_scale = 0.08
+"""
+
+
+def test_a_material_sharing_a_layer_with_extras_takes_its_ao_from_that_sweep(tmp_path):
+    """Two materials of one layer at one depth scale, one with extra maps: the layer's AO was baked
+    twice (once with the extras, once without). One sweep now gives both, whichever is planned
+    first, and the plain material's bytes are those it has when built alone."""
+    (tmp_path / "r.toml").write_text(SHARED)
+    for order in (("m", "plain"), ("plain", "m")):
+        bakes = [p for p in plan(load_recipe(str(tmp_path / "r.toml")), order).products if p.kind == "bake_ao"]
+        assert len(bakes) == 1 and "bent_normal.png" in bakes[0].outputs, order
+    r = run_mrtool("build", "r.toml", "plain", "m", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert _built(r.stderr).count("pits.ao") == 1 and not any("ao@" in b for b in _built(r.stderr))
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "r.toml").write_text(SHARED)
+    r = run_mrtool("build", "r.toml", "plain", cwd=alone)
+    assert r.returncode == 0, r.stderr
+    assert (alone / "out/plain.png").read_bytes() == (tmp_path / "out/plain.png").read_bytes()
+    [bake] = [p for p in plan(load_recipe(str(alone / "r.toml")), ["plain"]).products if p.kind == "bake_ao"]
+    assert bake.outputs == ("ao.exr",)   # built alone, it bakes no extras
+
+
+def test_two_identical_materials_are_one_product_written_once_to_each_path(tmp_path):
+    """They share one product, listed under both targets: each path was written (and reported)
+    twice."""
+    (tmp_path / "r.toml").write_text(SHARED.replace('bent_normal = "out/m_bent.png"\n', "")
+                                     .replace('bent_normal_green = "directx"\n', "")
+                                     .replace('horizons = "out/m_hz.png"\n', "")
+                                     .replace('curvature = "out/m_curv.exr"\n', ""))
+    r = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    wrote = [line.split()[1] for line in r.stderr.splitlines() if line.startswith("wrote ")]
+    assert sorted(wrote) == ["out/m.png", "out/plain.png"], r.stderr
+    assert "wrote 2 outputs" in r.stderr
+    assert (tmp_path / "out/m.png").read_bytes() == (tmp_path / "out/plain.png").read_bytes()

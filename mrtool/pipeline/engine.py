@@ -258,18 +258,17 @@ class _Builder:
         keys = {t.out: f"{t.where}.out" for t in (*self.recipe.materials.values(),
                                                    *self.recipe.previews.values())}
         inputs = self.recipe.inputs
-        for p in self.plan.targets.values():
-            for _out, path in p.target:
-                key = keys.get(path, p.name)
-                for inp, where in inputs.items():
-                    if same_file(path, inp):
-                        raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: "
-                                          f"{path} is the input {where}; an output must not "
-                                          f"overwrite an input")
-                try:
-                    check_creatable(path)
-                except OutputError as exc:
-                    raise OutputError(f"{key}: {exc}") from None
+        for p, _out, path in self.plan.target_outputs():
+            key = keys.get(path, p.name)
+            for inp, where in inputs.items():
+                if same_file(path, inp):
+                    raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: "
+                                      f"{path} is the input {where}; an output must not "
+                                      f"overwrite an input")
+            try:
+                check_creatable(path)
+            except OutputError as exc:
+                raise OutputError(f"{key}: {exc}") from None
 
     def protected_files(self) -> dict:
         """Every file the depfile must not be ({path: what it is, for the message}): the recipe,
@@ -288,16 +287,15 @@ class _Builder:
         return files
 
     def decide(self) -> None:
-        for p in self.plan.targets.values():
-            for out, path in p.target:
-                why = None if self.force else self.output_status(p, out, path)
-                if self.force:
-                    why = f"{self.recipe.rel(path)}: --force"
-                if why is None:
-                    self.up_to_date.append(path)
-                    continue
-                self.restore.setdefault(p, []).append((out, path, why))
-                self.require(p, why)
+        for p, out, path in self.plan.target_outputs():
+            why = None if self.force else self.output_status(p, out, path)
+            if self.force:
+                why = f"{self.recipe.rel(path)}: --force"
+            if why is None:
+                self.up_to_date.append(path)
+                continue
+            self.restore.setdefault(p, []).append((out, path, why))
+            self.require(p, why)
 
     # -- running -------------------------------------------------------------------------------
 
@@ -395,7 +393,7 @@ class _Builder:
             p, res = failures[0]
             if keep_going:
                 made = set(report.written) | set(self.up_to_date)
-                missing = [self.recipe.rel(path) for t in self.plan.targets.values() for _o, path in t.target
+                missing = [self.recipe.rel(path) for _p, _o, path in self.plan.target_outputs()
                            if path not in made]
                 err = BuildFailed(f"{len(failures)} step{'s' if len(failures) > 1 else ''} failed "
                                   f"({few([f.name for f, _ in failures], 4)}); not made: {few(missing, 4) or 'none'}; "
@@ -428,19 +426,18 @@ class _Builder:
                 newest = max(newest, os.stat(f).st_mtime_ns)
             except OSError:
                 pass
-        for p in self.plan.targets.values():
-            for _out, path in p.target:
-                rel = self.recipe.rel(path)
-                try:
-                    st = os.stat(path)
-                except OSError:
-                    continue
-                if st.st_mtime_ns < newest:
-                    os.utime(path)
-                    st = os.stat(path)
-                    if rel in self.out_records:
-                        self.out_records[rel] = {**self.out_records[rel],
-                                                 "mtime_ns": st.st_mtime_ns}
+        for _p, _out, path in self.plan.target_outputs():
+            rel = self.recipe.rel(path)
+            try:
+                st = os.stat(path)
+            except OSError:
+                continue
+            if st.st_mtime_ns < newest:
+                os.utime(path)
+                st = os.stat(path)
+                if rel in self.out_records:
+                    self.out_records[rel] = {**self.out_records[rel],
+                                             "mtime_ns": st.st_mtime_ns}
 
 
 #: The steps are the commands' tasks, whose warnings name command-line flags; a recipe user never
@@ -532,7 +529,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if depfile:   # a name make cannot hold, or a file the depfile must not replace, is refused now
         from mrtool.pipeline.depfile import check_depfile, depfile_text
 
-        depfile_text([path for p in b.plan.targets.values() for _o, path in p.target],
+        depfile_text([path for _p, _o, path in b.plan.target_outputs()],
                      [recipe.path] + b.plan.files)
         check_depfile(depfile, protected=b.protected_files(), force=force)
     if not dry_run:
@@ -597,7 +594,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if depfile:
         from mrtool.pipeline.depfile import write_depfile
 
-        outs = [path for p in b.plan.targets.values() for _o, path in p.target]
+        outs = [path for _p, _o, path in b.plan.target_outputs()]
         write_depfile(depfile, outs, [recipe.path] + b.plan.files)
         report.depfile = depfile
     report.up_to_date = [recipe.rel(x) for x in b.up_to_date]

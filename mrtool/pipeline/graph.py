@@ -25,6 +25,7 @@ products (dedup by key), so a shared layer is computed once per build and cached
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 
@@ -65,6 +66,12 @@ class Plan:
     targets: dict[str, Product]                # requested target name -> product
     files: list[str]                           # every input file the targets depend on
 
+    def target_outputs(self) -> list[tuple[Product, str, str]]:
+        """Each (product, its output, target path) once, in target order. Two identical materials
+        are one product written to two paths, listed under both targets: iterating `targets`
+        would write (and check) each of its paths twice."""
+        return [(p, out, path) for p in dict.fromkeys(self.targets.values()) for out, path in p.target]
+
     def dependents(self) -> dict[Product, list[Product]]:
         out: dict[Product, list[Product]] = {p: [] for p in self.products}
         for p in self.products:
@@ -82,6 +89,10 @@ class _Planner:
         self.order: list[Product] = []
         self.files: dict[str, None] = {}
         self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
+        # an AO bake's inputs and parameters without the extra maps -> the first sweep planned
+        # that gives that AO: a material whose layer needs only the AO takes it from a sweep that
+        # another material's extra maps need, instead of baking it twice (`plan` plans those first)
+        self.ao_sweeps: dict[str, Product] = {}
         # input file -> the recipe key that names it ("sources.rock.height"), for error messages
         self.declared: dict[str, str] = source_inputs(recipe.sources, written=True)
 
@@ -201,13 +212,19 @@ class _Planner:
                 params = {"depth_scale": mat.depth_scale, "directions": mat.directions,
                           "filtered": mat.filtered, "height": height, "bits": FLOAT}
                 outputs, pairs = ("ao" + EXR,), []
+                same_ao = json.dumps([params, files, {r: [d.key, o] for r, (d, o) in deps.items()}],
+                                     sort_keys=True)
                 if extras and mat.extras:  # one sweep: the AO and the material's extra maps
                     names, pairs = extra_outputs(mat)
                     outputs += tuple(names)
-                    params.update(green=mat.bent_normal_green, extra_bits=mat.bits)
-                p = self.product(f"{src.name}.ao", "bake_ao", params,
-                                 files=files, deps=deps, outputs=outputs,
-                                 where=layer.where, alt=f"{src.name}.ao@{mat.name}")
+                    params = {**params, "green": mat.bent_normal_green, "extra_bits": mat.bits}
+                if pairs or same_ao not in self.ao_sweeps:
+                    p = self.product(f"{src.name}.ao", "bake_ao", params,
+                                     files=files, deps=deps, outputs=outputs,
+                                     where=layer.where, alt=f"{src.name}.ao@{mat.name}")
+                    self.ao_sweeps.setdefault(same_ao, p)
+                else:   # another material's sweep bakes this AO already, with its extra maps
+                    p = self.ao_sweeps[same_ao]
                 if pairs:
                     self.extras_of[mat.name] = (p, pairs)
                 refs["ao"] = ("dep", (p, "ao" + EXR))
@@ -330,6 +347,13 @@ def plan(recipe: Recipe, targets=(), *, hasher: FileHasher | None = None) -> Pla
             raise UsageError(f"target {t!r} is not declared in {recipe.rel(recipe.path)}; "
                              f"targets: {', '.join(recipe.targets)}")
     planner = _Planner(recipe, hasher or FileHasher())
+    # the sweeps that make extra maps first, so that a material sharing such a layer's AO, planned
+    # before it or after, reuses the sweep (the plan's products are the same either way: keyed)
+    for t in dict.fromkeys(names):
+        prev = recipe.previews.get(t)
+        mat = recipe.materials[prev.material if prev else t]
+        if mat.extras and (prev is None or prev.ao):
+            planner.material(mat, need_ao=True)
     chosen: dict[str, Product] = {}
     for t in dict.fromkeys(names):
         if t in recipe.materials:
