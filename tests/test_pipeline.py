@@ -432,16 +432,16 @@ def _with(path, value):
     ("previews.p", {"material": "m", "size": [8, 0]}, r"previews\.p\.size: must be >= 1"),
     # what the preview step would refuse after the material was built is refused when the recipe is read
     ("previews.p", {"material": "m", "spp": 5}, r"previews\.p\.spp: 5 is not allowed; a square number of samples: 1, 4, 9"),
-    ("previews.p", {"material": "m", "fov": 175}, r"previews\.p\.fov: must be 0\.5 to 170 degrees, got 175"),
+    ("previews.p", {"material": "m", "fov": 175}, r"previews\.p\.fov: fov 175: must be 0\.5 to 170 degrees"),
     # 17 G samples (about 640 GiB): more than any machine this runs on has
     ("previews.p", {"material": "m", "size": [16384, 16384], "spp": 64},
      r"previews\.p\.size: size 16384x16384 at spp 64 \(17\.2 G samples, about 640 GiB\): more than this "
      r"machine's \d+ GiB of memory; lower size or spp"),
-    ("previews.p", {"material": "m", "light": [0, 0, 0]}, r"previews\.p\.light: must be a non-zero vector"),
+    ("previews.p", {"material": "m", "light": [0, 0, 0]}, r"previews\.p\.light: light \(0, 0, 0\): must be a non-zero finite vector"),
     ("previews.p", {"material": "m", "eye": [1, 1, 1], "target": [1, 1, 1]},
-     r"previews\.p\.target: eye and target are the same point"),
+     r"previews\.p\.target: eye and target are the same point \(1, 1, 1\); the camera needs a direction"),
     ("previews.p", {"material": "m", "eye": [0, 0, 3], "target": [0, 0, 0], "up": [0, 0, 2]},
-     r"previews\.p\.up: \[0\.0, 0\.0, 2\.0\] is parallel to the view direction"),
+     r"previews\.p\.up: up \(0, 0, 2\) is parallel to the view direction \(target - eye\); give another up"),
     ("materials.m.size", 20000, r"materials\.m\.size: must be <= 16384"),
     ("materials.m.bake", {"directions": 2}, r"materials\.m\.bake\.directions: must be >= 3"),
     ("materials.m.derive", {"preset": "nope"}, r"materials\.m\.derive\.preset: 'nope' is not allowed; allowed: "

@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrtool import maps, synth
 from mrtool.errors import InputError, UsageError
@@ -313,6 +315,40 @@ def test_bad_scene_values_are_usage_errors():
             RR.render([_layer(a)], M.plane(), **opts)
 
 
+def test_a_bad_camera_is_refused_before_the_horizon_map_is_baked(monkeypatch):
+    """The light was checked after the preview's preparation: `--shadows horizon --light 0,0,0`
+    baked the horizon map first and was refused after it."""
+    def never(*a, **k):
+        raise AssertionError("the horizon map was baked before the camera was checked")
+
+    monkeypatch.setattr(RR, "_horizon_map", never)
+    a = synth.synth("bricks", 16)
+    with pytest.raises(UsageError, match=r"^--light \(0, 0, 0\): must be a non-zero finite vector$"):
+        RR.render([_layer(a)], M.plane(), size=(8, 8), shadows="horizon", light=(0.0, 0.0, 0.0))
+
+
+_coord = st.floats(-4.0, 4.0, allow_nan=False).map(lambda x: round(x, 1))   # coarse: hits zeros and repeats
+_vec = st.tuples(_coord, _coord, _coord)
+
+
+@settings(max_examples=300, deadline=None)
+@given(eye=_vec, target=_vec, up=_vec)
+def test_the_camera_rules_are_one_statement_for_the_camera_and_the_recipe(eye, target, up):
+    """A recipe is checked without numpy (mrtool.preview.camera_problem); the camera refuses
+    exactly the settings that function names, with its message."""
+    from mrtool.preview import camera_problem
+
+    problem = camera_problem(eye=eye, target=target, up=up)
+    try:
+        cam = C.make_camera((0, 0, 0), 1.0, 8, 8, eye=eye, target=target, up=up)
+    except UsageError as exc:
+        assert problem is not None and str(exc) == problem[1]
+    else:
+        assert problem is None
+        r, u, f = cam.basis()
+        assert np.all(np.isfinite(r)) and abs(np.linalg.norm(r) - 1) < 1e-9
+
+
 def test_directions_and_distances_of_any_finite_size_work_without_numpy_warnings():
     # a light 1e-300 long was "not a non-zero vector" (its norm underflowed), a camera 1e200 away
     # leaked numpy's overflow warning onto the terminal
@@ -378,8 +414,6 @@ def test_sweep_grid_has_a_labelled_cell_per_value():
             SW.parse_sweep(bad)
 
 
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=15, deadline=None)

@@ -104,8 +104,8 @@ def test_errors_are_clean(mrtool, relief16, tmp_path):
     # was taken and could not be drawn, an eye at the origin was refused as "all 0")
     for args, needle in ((["--eye", "0,0,2", "--target", "0,0,0", "--up", "0,0,1"], "is parallel to the view"),
                          (["--eye", "1,1,1", "--target", "1,1,1"], "--eye and --target are the same point"),
-                         (["--light", "0,0,0"], "--light (0.0, 0.0, 0.0): must be a non-zero finite vector"),
-                         (["--fov", "175"], "--fov 175.0: expected degrees between 0.5 and 170")):
+                         (["--light", "0,0,0"], "--light (0, 0, 0): must be a non-zero finite vector"),
+                         (["--fov", "175"], "--fov 175: must be 0.5 to 170 degrees")):
         assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", *args), 2, needle)
     assert not list(tmp_path.glob("*.html"))  # nothing half-written
     r = mrtool("view", relief16, "-o", tmp_path / "origin.html", "--eye", "0,0,0", "--target", "0,0,-1")

@@ -27,7 +27,7 @@ from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
 from mrtool.io import BITS, RELIEF_CHANNELS, channels_problem, output_format
 from mrtool.layers import LayerSpec
-from mrtool.preview import FOV_RANGE, SPP_VALUES, render_memory_problem
+from mrtool.preview import CAMERA_FLAGS, SPP_VALUES, camera_problem, render_memory_problem
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -641,25 +641,13 @@ def _color_source(t: _Table, sources: dict) -> str | None:
 
 
 def _check_camera(t: _Table, prev: Preview) -> None:
-    """What the preview's camera would refuse mid-build, refused when the recipe is read: a field
-    of view outside FOV_RANGE, a zero light or up vector, an eye at the target, an up along the
-    view (only what the recipe gives is checked; the defaults depend on the mesh)."""
-    if prev.fov is not None and not FOV_RANGE[0] <= prev.fov <= FOV_RANGE[1]:
-        raise t.error(f"must be {FOV_RANGE[0]:g} to {FOV_RANGE[1]:g} degrees, got {prev.fov:g}", "fov")
-    for key in ("light", "up"):
-        v = getattr(prev, key)
-        if v is not None and not any(v):
-            raise t.error(f"must be a non-zero vector, got {list(v)}", key)
-    if prev.eye is not None and prev.target is not None:
-        view = [a - b for a, b in zip(prev.target, prev.eye, strict=True)]
-        if math.hypot(*view) < 1e-12:
-            raise t.error(f"eye and target are the same point {list(prev.eye)}; the camera needs a direction",
-                          "target")
-        if prev.up is not None:
-            u = prev.up
-            cross = (view[1] * u[2] - view[2] * u[1], view[2] * u[0] - view[0] * u[2], view[0] * u[1] - view[1] * u[0])
-            if math.hypot(*cross) < 1e-9 * math.hypot(*view) * math.hypot(*u):
-                raise t.error(f"{list(u)} is parallel to the view direction (target - eye); give another up", "up")
+    """What the preview's camera would refuse mid-build, refused when the recipe is read, by the
+    camera's own rules (mrtool.preview.camera_problem; only what the recipe gives is checked: the
+    defaults depend on the mesh)."""
+    problem = camera_problem(eye=prev.eye, target=prev.target, up=prev.up, fov=prev.fov, light=prev.light,
+                             names={key: key for key in CAMERA_FLAGS})
+    if problem is not None:
+        raise t.error(problem[1], problem[0])
 
 
 def _shadows(t: _Table):

@@ -34,3 +34,59 @@ def render_memory_problem(width: int, height: int, spp: int, size: str = "--size
         return (f"{render_size_words(width, height, spp, size, spp_name)}: more than this machine's "
                 f"{have / 2**30:.0f} GiB of memory; lower {size} or {spp_name}")
     return None
+
+
+#: An up vector is "along the view" when |view x up| is under this share of |view| |up|: the camera
+#: then has no right-hand direction (Camera.basis).
+PARALLEL_SINE = 1e-9
+#: How each camera setting is named: the command line's flags (a recipe passes its keys).
+CAMERA_FLAGS = {key: f"--{key}" for key in ("eye", "target", "up", "fov", "light")}
+
+
+def _direction(v):
+    """``v`` (three floats) scaled to length 1, or None when it is zero or not finite; without
+    overflow or underflow for any finite vector (divided by its largest component first)."""
+    import math
+
+    v = [float(x) for x in v]
+    if not all(math.isfinite(x) for x in v):
+        return None
+    big = max(abs(x) for x in v)
+    if big == 0.0:
+        return None
+    v = [x / big for x in v]
+    n = math.hypot(*v)
+    return [x / n for x in v]
+
+
+def camera_problem(*, eye=None, target=None, up=None, fov=None, light=None, names=CAMERA_FLAGS):
+    """The first camera setting the renderer refuses, as (setting, message), else None; for the
+    settings given (None: not given, the default applies). The one statement of the camera's
+    rules: a field of view in FOV_RANGE, a non-zero finite light and up, an eye that is not the
+    target, an up not along the view. ``names`` words the settings in the message (the command
+    line's ``--up``; a recipe's ``up``, whose key the recipe puts in front). Pure Python: a recipe
+    is checked without numpy."""
+    import math
+
+    if fov is not None and not FOV_RANGE[0] <= fov <= FOV_RANGE[1]:
+        return "fov", f"{names['fov']} {fov:g}: must be {FOV_RANGE[0]:g} to {FOV_RANGE[1]:g} degrees"
+    for key, v in (("light", light), ("up", up)):
+        if v is not None and _direction(v) is None:
+            return key, f"{names[key]} {_vector(v)}: must be a non-zero finite vector"
+    if eye is not None and target is not None:
+        if max(abs(float(a) - float(b)) for a, b in zip(eye, target, strict=True)) < 1e-12:
+            return "target", (f"{names['eye']} and {names['target']} are the same point {_vector(eye)}; "
+                              "the camera needs a direction")
+        view = _direction([float(b) - float(a) for a, b in zip(eye, target, strict=True)])
+        u = _direction(up) if up is not None else None
+        if view is not None and u is not None:
+            cross = (view[1] * u[2] - view[2] * u[1], view[2] * u[0] - view[0] * u[2],
+                     view[0] * u[1] - view[1] * u[0])
+            if math.hypot(*cross) < PARALLEL_SINE:
+                return "up", (f"{names['up']} {_vector(up)} is parallel to the view direction "
+                              f"({names['target']} - {names['eye']}); give another {names['up']}")
+    return None
+
+
+def _vector(v) -> str:
+    return "(" + ", ".join(f"{float(x):g}" for x in v) + ")"

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrtool.errors import UsageError
-from mrtool.preview import FOV_RANGE
+from mrtool.preview import PARALLEL_SINE, camera_problem
 
 #: Default vertical field of view, degrees: a normal lens (about 50 mm on full frame).
 DEFAULT_FOV = 40.0
@@ -48,7 +48,7 @@ def unit(v, what: str) -> np.ndarray:
     it is zero or not finite. Any finite non-zero vector has a direction (:func:`length`)."""
     v = np.asarray(v, float)
     if not np.all(np.isfinite(v)) or not np.any(v):
-        raise UsageError(f"{what} {tuple(v.tolist())}: must be a non-zero finite vector")
+        raise UsageError(f"{what} ({', '.join(f'{x:g}' for x in v.tolist())}): must be a non-zero finite vector")
     return v / length(v)
 
 
@@ -64,11 +64,9 @@ class Camera:
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(right, up, forward) unit vectors."""
         f = unit(self.target - self.eye, "--target minus --eye")
-        r = np.cross(f, self.up)
-        if np.linalg.norm(r) < 1e-9:
-            raise UsageError(
-                f"--up {tuple(self.up.tolist())} is parallel to the view direction; give another --up"
-            )
+        r = np.cross(f, unit(self.up, "--up"))
+        if np.linalg.norm(r) < PARALLEL_SINE:   # make_camera refuses this: a Camera made by hand
+            raise UsageError(camera_problem(eye=self.eye, target=self.target, up=self.up)[1])
         r = r / np.linalg.norm(r)
         u = np.cross(r, f)
         return r, u, f
@@ -101,8 +99,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
                 fov=None, plane=False) -> Camera:
     """A camera framing a bounding sphere, with any of eye / target / up / fov overridden."""
     fov = DEFAULT_FOV if fov is None else float(fov)
-    if not (FOV_RANGE[0] <= fov <= FOV_RANGE[1]):
-        raise UsageError(f"--fov {fov}: expected degrees between {FOV_RANGE[0]:g} and {FOV_RANGE[1]:g}")
+    refuse(fov=fov, up=up)
     target = np.asarray(mesh_centre, float) if target is None else np.asarray(target, float)
     if eye is None:
         view = unit(DEFAULT_PLANE_VIEW_DIR if plane else DEFAULT_VIEW_DIR, "view direction")
@@ -114,12 +111,19 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
             dist *= PLANE_DIST_FACTOR
         eye = target + dist * view
     eye = np.asarray(eye, float)
-    if np.abs(eye - target).max() < 1e-12:  # not the norm: it overflows for a far eye
-        raise UsageError("--eye and --target are the same point")
+    refuse(eye=eye, target=target, up=up)
     up = default_up(eye, target) if up is None else unit(up, "--up")
     cam = Camera(eye, target, up, fov, int(width), int(height))
     cam.basis()  # validates up against the view direction
     return cam
+
+
+def refuse(**settings) -> None:
+    """UsageError, in the command line's words, for a camera setting the renderer cannot use
+    (mrtool.preview.camera_problem: the rules, also the recipe's)."""
+    problem = camera_problem(**settings)
+    if problem is not None:
+        raise UsageError(problem[1])
 
 
 def turn_about_up(v, degrees) -> np.ndarray:

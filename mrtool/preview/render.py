@@ -199,6 +199,7 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
         raise UsageError("no relief layer to render")
     eye, target, up, light = (_vec3(v, n) for v, n in
                               ((eye, "--eye"), (target, "--target"), (up, "--up"), (light, "--light")))
+    C.refuse(eye=eye, target=target, up=up, fov=fov, light=light)   # before the work, not after it
     own_scale, own = _stack_depth(layers)
     if depth_scale is None:
         depth_scale = own_scale if own_scale else FALLBACK_DEPTH_SCALE
