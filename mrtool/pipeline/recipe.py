@@ -328,12 +328,15 @@ def _check_root_moved_by_the_user(build: _Table, written: str, write_root: str, 
     (another project's textures: docs/recipes.md, Where a build may write)."""
     if inside(write_root, recipe_dir):
         return   # the fence narrowed or unchanged
-    cwd = os.path.realpath(os.getcwd())
-    if inside(write_root, cwd):
+    try:
+        cwd = os.path.realpath(os.getcwd())
+    except OSError:   # the working directory was removed: no folder the user chose
+        cwd = None
+    if cwd is not None and inside(write_root, cwd):
         return
     raise build.error(
         f"{written!r} ({write_root}) lies outside the recipe's folder ({recipe_dir}) and outside the "
-        f"folder mrtool runs from ({cwd}); a recipe may move its fence only within the folder the "
+        f"folder mrtool runs from ({cwd or 'a folder that no longer exists'}); a recipe may move its fence only within the folder the "
         f"build runs from: run it from {write_root}, or pass --allow-outside",
         "root")
 
