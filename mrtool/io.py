@@ -704,6 +704,30 @@ def check_relief_output(path, option: str) -> None:
         raise UsageError(f"{option} {os.fspath(path)}: {RELIEF_WORDS} has {len(RELIEF_CHANNELS)} channels; {problem}")
 
 
+#: A horizon map's eight azimuths (docs/ao.md, Horizon maps): one EXR with a channel each, or two
+#: RGBA files of four, NAME_0 and NAME_1 beside the name given.
+HORIZON_FILES_WORDS = "a horizon map is an .exr (8 channels) or two RGBA files NAME_0, NAME_1"
+
+
+def horizon_problem(path) -> str | None:
+    """Why ``path``'s format cannot hold a horizon map (a JPEG has no alpha), or None."""
+    fmt, _ = output_format(path)
+    if fmt == "jpeg":
+        return f"{HORIZON_FILES_WORDS}; JPEG holds no alpha channel: use .exr, .png or .tif"
+    return None
+
+
+def horizon_files(path) -> list[str]:
+    """The files a horizon map named ``path`` is written to: ``path`` itself for EXR, else
+    ``NAME_0.ext`` and ``NAME_1.ext``. The one statement of the rule (the commands, recipes, the
+    build's cache names)."""
+    fmt, _ = output_format(path)
+    if fmt == "openexr":
+        return [os.fspath(path)]
+    root, ext = os.path.splitext(os.fspath(path))
+    return [f"{root}_{i}{ext}" for i in (0, 1)]
+
+
 def resolve_bits(requested: str | None, like: Image | None, path, default: str = "16") -> str:
     """The pixel type to write ``path`` with.
 

@@ -191,3 +191,17 @@ def test_two_identical_materials_are_one_product_written_once_to_each_path(tmp_p
     assert sorted(wrote) == ["out/m.png", "out/plain.png"], r.stderr
     assert "wrote 2 outputs" in r.stderr
     assert (tmp_path / "out/m.png").read_bytes() == (tmp_path / "out/plain.png").read_bytes()
+
+
+def test_a_horizon_map_in_two_files_is_named_as_the_command_names_it(tmp_path):
+    """One rule (mrtool.io.horizon_files) for `bake-ao --horizons` and a recipe: the build wrote
+    `out/H_0.png` for `horizons = "out/H.PNG"` (its extension lowered), the command `H_0.PNG`."""
+    (tmp_path / "r.toml").write_text(ONE_LAYER.replace('horizons = "out/m_hz.png"', 'horizons = "out/H.PNG"'))
+    r = run_mrtool("build", "r.toml", "m", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    names = sorted(os.listdir(tmp_path / "out"))
+    assert "H_0.PNG" in names and "H_1.PNG" in names, names
+    (tmp_path / "cli").mkdir()
+    assert run_mrtool("bake-ao", "out/m.png", "-o", "ao.png", "--depth-scale", "0.08", "--channel", "A",
+                      "--horizons", "cli/H.PNG", cwd=tmp_path).returncode == 0
+    assert sorted(os.listdir(tmp_path / "cli")) == ["H_0.PNG", "H_1.PNG"]

@@ -180,9 +180,9 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
 
     files_of = {}
     if outputs.get("--horizons"):
-        from ..tasks.ao import horizon_paths
+        from ..io import horizon_files
 
-        files_of["--horizons"] = horizon_paths
+        files_of["--horizons"] = horizon_files
     jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read, files_of=files_of)
     if out_dir is not None:
         from ..errors import OutputError

@@ -318,18 +318,16 @@ class _Planner:
 
 def extra_outputs(mat: Material) -> tuple[list[str], list[tuple[str, str]]]:
     """The cache output names of a material's extra maps and their (output, target path) pairs:
-    a horizon map in PNG/TIFF is two files NAME_0, NAME_1."""
+    a horizon map in PNG/TIFF is two files NAME_0, NAME_1 (mrtool.io.horizon_files), in the cache
+    horizons_0, horizons_1."""
+    from mrtool.io import horizon_files
+
     outputs, pairs = [], []
     for key, path in mat.extras.items():
         ext = os.path.splitext(path)[1].lower()
-        if key == "horizons" and ext != EXR:
-            root = os.path.splitext(path)[0]
-            for i in (0, 1):
-                outputs.append(f"horizons_{i}{ext}")
-                pairs.append((outputs[-1], f"{root}_{i}{ext}"))
-        else:
-            outputs.append(key + ext)
-            pairs.append((outputs[-1], path))
+        many = horizon_files(key + ext) if key == "horizons" else [key + ext]
+        outputs += many
+        pairs += zip(many, horizon_files(path) if key == "horizons" else [path], strict=True)
     return outputs, pairs
 
 

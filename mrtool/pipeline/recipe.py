@@ -25,7 +25,14 @@ from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
 from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
-from mrtool.io import BITS, RELIEF_CHANNELS, channels_problem, output_format
+from mrtool.io import (
+    BITS,
+    RELIEF_CHANNELS,
+    channels_problem,
+    horizon_files,
+    horizon_problem,
+    output_format,
+)
 from mrtool.layers import LayerSpec
 from mrtool.preview import CAMERA_FLAGS, SPP_VALUES, camera_problem, render_memory_problem
 
@@ -488,9 +495,9 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         for key in ("bent_normal", "horizons", "curvature"):
             extra = _path(t, root, key, expand=False)
             if extra is not None:
-                if key == "horizons" and os.path.splitext(extra)[1].lower() in (".jpg", ".jpeg"):
-                    raise t.error("a horizon map is an .exr (8 channels) or two RGBA files NAME_0, NAME_1; "
-                                  "JPEG holds no alpha channel: use .exr, .png or .tif", key)
+                problem = horizon_problem(extra) if key == "horizons" else None
+                if problem is not None:
+                    raise t.error(problem, key)
                 check_out(extra, f"{where}.{key}", t.data.get(key))
                 extra_out[key] = extra
         bent_green = t.get("bent_normal_green", "str", "opengl", choices=GREEN)
@@ -578,11 +585,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
         files = [("out", target.out)]
         # (not `path`: that is the recipe's own, which the Recipe below records)
         for key, extra in (target.extras.items() if isinstance(target, Material) else ()):
-            root_, ext = os.path.splitext(extra)
-            if key == "horizons" and ext.lower() != ".exr":  # two RGBA files NAME_0, NAME_1
-                files += [(key, f"{root_}_{i}{ext}") for i in (0, 1)]
-            else:
-                files.append((key, extra))
+            files += [(key, f) for f in (horizon_files(extra) if key == "horizons" else [extra])]
         for key, out in files:
             if out in inputs:
                 raise RecipeError(f"recipe {name}: {target.where}.{key}: {out} is the input "

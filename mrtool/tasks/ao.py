@@ -8,7 +8,7 @@ import types
 from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
 from ..inspect import seam_warning
-from ..io import grouped_outputs
+from ..io import grouped_outputs, horizon_files
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
 
@@ -23,23 +23,11 @@ def source_params(src, channel=None, height=False, **params) -> dict:
     return out
 
 
-def horizon_paths(out, count=2):
-    """The files a horizon map is written to: ``out`` itself for EXR (one channel per azimuth),
-    else ``NAME_0.ext``, ``NAME_1.ext`` (RGBA, four azimuths each)."""
-    from .. import io
-
-    fmt, _ = io.output_format(out)
-    if fmt == "openexr":
-        return [os.fspath(out)]
-    root, ext = os.path.splitext(os.fspath(out))
-    return [f"{root}_{i}{ext}" for i in range(count)]
-
-
 def extra_output_options(bent_normal=None, horizons=None, curvature=None) -> dict:
     """The extra outputs as :func:`mrtool.io.check_outputs` takes them, {option: path}: a PNG/TIFF
     horizon map as its two files, so that each is checked against the inputs and the others."""
     out = {"--bent-normal": bent_normal, "--curvature": curvature}
-    paths = horizon_paths(horizons) if horizons is not None else []
+    paths = horizon_files(horizons) if horizons is not None else []
     for p in paths:
         out["--horizons" if len(paths) == 1 else f"--horizons ({os.path.basename(p)})"] = p
     return out
@@ -169,7 +157,7 @@ def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=No
     Returns the paths written."""
     from .. import io
 
-    paths = horizon_paths(out)
+    paths = io.horizon_files(out)
     params = {k: v for k, v in params.items() if k != "filtered"}  # the filter is the AO's only
     meta = {"encoding": "sin(elevation)", "azimuths_deg": [round(a, 6) for a in azimuths]}
     written = []
@@ -245,11 +233,10 @@ def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, gree
         raise UsageError(f"{radius_option} needs --curvature FILE")
     paths = [p for p in [bent_normal, curvature] if p is not None]
     if horizons is not None:
-        fmt, _ = io.output_format(horizons)
-        if fmt == "jpeg":  # NAME_0, NAME_1 hold four azimuths each, in RGBA
-            raise UsageError(f"--horizons {os.fspath(horizons)}: a horizon map is an EXR (8 channels) or two RGBA "
-                             "files; JPEG holds no alpha channel: use .exr, .png or .tif")
-        paths += horizon_paths(horizons)
+        problem = io.horizon_problem(horizons)
+        if problem is not None:
+            raise UsageError(f"--horizons {os.fspath(horizons)}: {problem}")
+        paths += io.horizon_files(horizons)
     for p in paths:
         io.output_format(p)
         if bits is not None:
