@@ -36,19 +36,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mrtool.choices import AO_DIRECTIONS, MAX_AO_DIRECTIONS, MIN_AO_DIRECTIONS
+from mrtool.choices import HORIZON_MODES as _HORIZON_MODES
 from mrtool.errors import UsageError, check_number
 from mrtool.maps import MAX_DEPTH_SCALE, check_depth_scale
 from mrtool.progress import report
 
-#: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees").
-DEFAULT_DIRECTIONS = 50
+#: The paper's direction count and the range a bake accepts (mrtool.choices, where the command
+#: line and recipes read them).
+DEFAULT_DIRECTIONS, MIN_DIRECTIONS, MAX_DIRECTIONS = AO_DIRECTIONS, MIN_AO_DIRECTIONS, MAX_AO_DIRECTIONS
 #: What a bake's progress reports are called (mrtool.progress): their pieces are sweeps, one per
 #: azimuth computed (azimuth 0 twice on large maps, _order), plus the horizon map's own.
 PROGRESS_LABEL = "AO sweeps"
-#: Fewest azimuths that still enclose a polygon.
-MIN_DIRECTIONS = 3
-#: More directions than this buys nothing measurable (docs/ao.md) and costs linearly.
-MAX_DIRECTIONS = 4096
 #: Steps (texels along the major axis) read exactly on the texel's own line
 #: before the sweep's parallel line takes over; chosen by measurement (docs/ao.md).
 NEAR_STEPS = 3
@@ -589,10 +588,8 @@ def rescale_ao(ao, k):
 #: Horizon-map azimuths: 8, 45 degrees apart counter-clockwise from +s, as in Sloan and Cohen's
 #: horizon maps (2000); packed as two RGBA textures (azimuths 0-3, 4-7), or one EXR.
 HORIZON_AZIMUTHS = 8
-#: Where the horizon map's azimuths come from: "compass" = exactly 0, 45, ... 315 degrees (those
-#: the AO does not sweep are swept once more); "swept" = the AO's own azimuths nearest to them (no
-#: extra sweep; at D = 50 up to 3.6 degrees off, the angles recorded).  docs/ao.md, Cost.
-HORIZON_MODES = ("compass", "swept")
+#: Where the horizon map's azimuths come from: "compass" or "swept" (mrtool.choices.HORIZON_MODES).
+HORIZON_MODES = _HORIZON_MODES
 
 
 @dataclass(frozen=True)

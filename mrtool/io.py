@@ -78,6 +78,8 @@ _WRITERS = {
     ".jpg": ("jpeg", ("8",)),
     ".jpeg": ("jpeg", ("8",)),
 }
+#: The extensions of the formats mrtool writes (what a recipe's image paths may end in).
+IMAGE_EXTENSIONS = tuple(_WRITERS)
 #: When the pixel type is only implied by the input (no ``--bits``) and the output format cannot
 #: hold it, the closest type it can hold without losing precision the input had.
 _IMPLIED_FALLBACK = {

@@ -35,9 +35,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .choices import SYNTH_KINDS
 from .errors import MAX_IMAGE_SIDE, UsageError
 
-KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")
+#: The kinds ``synth`` makes (mrtool.choices, where the command line and recipes read them).
+KINDS = SYNTH_KINDS
 
 #: Largest map ``synth`` makes (keeps a typo from eating all memory).
 MAX_SIZE = MAX_IMAGE_SIDE

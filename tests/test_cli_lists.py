@@ -1,9 +1,10 @@
 """The command line's and the recipe reader's choice lists are their owners' lists.
 
 Where the owner imports nothing heavy the CLI imports the list (mrtool.io.BITS, mrtool.combine's
-modes, mrtool.derive.PRESETS); where it imports numpy (mrtool.synth, mrtool.maps) the CLI keeps a
-copy, since ``mrtool --help`` must stay instant (and pipeline/recipe.py too: a no-op build loads
-no numpy); this test keeps the copies honest.
+modes, mrtool.derive.PRESETS); where the module that uses it imports numpy (mrtool.synth,
+mrtool.ao, mrtool.preview.meshes), the list lives in mrtool.choices, which imports nothing, and
+every user takes it from there (``mrtool --help`` and a no-op build load no numpy). This test keeps
+each one list: the same object, not an equal copy.
 """
 
 from __future__ import annotations
@@ -25,22 +26,32 @@ def _choices(command: str, param: str) -> tuple:
     return tuple(p.type.choices)
 
 
-def test_copies_match_their_owners():
-    assert O.SYNTH_KINDS == synth.KINDS
-    assert O.GREEN_CHOICES == maps.CONVENTIONS
-    assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS
-    assert (recipe.MIN_AO_DIRECTIONS, recipe.MAX_AO_DIRECTIONS) == (ao.MIN_DIRECTIONS, ao.MAX_DIRECTIONS)
-    assert O.HORIZON_MODES == ao.HORIZON_MODES
+def test_each_list_is_one_object_for_all_its_users():
+    from mrtool import choices
     from mrtool.cli import preview as cli_preview
     from mrtool.preview import sweep
 
+    assert O.SYNTH_KINDS is synth.KINDS is recipe.SYNTH_KINDS is choices.SYNTH_KINDS
+    assert O.GREEN_CHOICES is maps.CONVENTIONS is recipe.GREEN is io.NORMAL_CONVENTIONS
+    assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS == choices.AO_DIRECTIONS
+    assert (recipe.MIN_AO_DIRECTIONS, recipe.MAX_AO_DIRECTIONS) == (ao.MIN_DIRECTIONS, ao.MAX_DIRECTIONS)
+    assert O.HORIZON_MODES is ao.HORIZON_MODES is choices.HORIZON_MODES
     assert cli_preview.SWEEP_NAMES == tuple(sweep.SWEEPABLE)
-    assert recipe.SYNTH_KINDS == synth.KINDS
-    assert recipe.GREEN == maps.CONVENTIONS
-    assert recipe.MESH_NAMES == meshes.BUILTIN_MESHES
+    assert recipe.MESH_NAMES is meshes.BUILTIN_MESHES is choices.BUILTIN_MESHES
     assert recipe.RELIEF_CHANNEL_COUNT == len(maps.RELIEF_CHANNELS)
     assert recipe.BITS is io.BITS and recipe.DETAIL_BANDS is derive.BANDS
     assert recipe.NORMAL_MODES is combine.NORMAL_MODES and recipe.AO_MODES == combine.AO_MODES + ("none",)
+
+
+def test_choices_imports_nothing():
+    import ast
+    import inspect
+
+    from mrtool import choices
+
+    tree = ast.parse(inspect.getsource(choices))
+    imports = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    assert [ast.unparse(n) for n in imports] == ["from __future__ import annotations"]
 
 
 def test_every_command_offers_the_owners_choices():

@@ -8,15 +8,12 @@ import sys
 
 import click
 
+# The command modules' choice lists, from where nothing heavy is imported (mrtool.choices,
+# mrtool.io): `mrtool --help` must not load numpy.
+from ..choices import AO_DIRECTIONS, HORIZON_MODES, SYNTH_KINDS  # noqa: F401  (for the command modules)
 from ..errors import DEFAULT_DEPTH_SCALE, UsageError, few
-from ..io import BITS as BITS_CHOICES  # mrtool.io imports nothing heavy at module level
-
-#: Copies of lists whose owners import numpy (which ``mrtool --help`` must not load); tests/
-#: test_cli_lists.py checks each against its owner.
-GREEN_CHOICES = ("opengl", "directx")                                       # mrtool.maps.CONVENTIONS
-SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
-AO_DIRECTIONS = 50                                                          # mrtool.ao.DEFAULT_DIRECTIONS
-HORIZON_MODES = ("compass", "swept")                                        # mrtool.ao.HORIZON_MODES
+from ..io import BITS as BITS_CHOICES
+from ..io import NORMAL_CONVENTIONS as GREEN_CHOICES
 
 
 def bits_option(f):

@@ -20,6 +20,13 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from mrtool.choices import (
+    AO_DIRECTIONS,
+    BUILTIN_MESHES,
+    MAX_AO_DIRECTIONS,
+    MIN_AO_DIRECTIONS,
+    SYNTH_KINDS,
+)
 from mrtool.combine import AO_MODES as COMBINE_AO_MODES
 from mrtool.combine import NORMAL_MODES, is_whole, seams_explained
 from mrtool.derive import BANDS as DETAIL_BANDS  # derive --detail
@@ -27,6 +34,8 @@ from mrtool.derive import PRESETS as DERIVE_PRESETS  # derive --preset
 from mrtool.errors import DEFAULT_DEPTH_SCALE, MAX_DEPTH_SCALE, MAX_IMAGE_SIDE, InputError
 from mrtool.io import (
     BITS,
+    IMAGE_EXTENSIONS,
+    NORMAL_CONVENTIONS,
     RELIEF_CHANNELS,
     channels_problem,
     horizon_files,
@@ -44,19 +53,17 @@ DEFAULT_CACHE = ".mrtool-cache"
 #: Default output folder for materials and previews without an explicit ``out``.
 DEFAULT_OUT = "out"
 #: The paper's number of horizon directions (Section IV.A: 50 directions, 7.2 degrees apart), and
-#: the range a bake accepts (copies of mrtool.ao's, checked by tests/test_cli_lists.py).
-DEFAULT_AO_DIRECTIONS = 50
-MIN_AO_DIRECTIONS, MAX_AO_DIRECTIONS = 3, 4096
+#: the range a bake accepts (mrtool.choices).
+DEFAULT_AO_DIRECTIONS = AO_DIRECTIONS
 
 # combine's modes (mrtool.combine): the paper's Section IV.A multiplies the layers' AO (used for its
 # images) or takes the minimum; "rebake" bakes AO again on the combined depth; "none": no AO at all.
 AO_MODES = COMBINE_AO_MODES + ("none",)
-# Copies of lists whose owners import numpy, which a no-op build must not load
-# (tests/test_pipeline_real.py); tests/test_cli_lists.py checks each against its owner.
-GREEN = ("opengl", "directx")                                               # mrtool.maps.CONVENTIONS
-SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")  # mrtool.synth.KINDS
-MESH_NAMES = ("plane", "cube", "sphere", "torus", "teapot")        # mrtool.preview.meshes.BUILTIN_MESHES
-IMAGE_EXTS = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
+# Lists whose users import numpy, which a no-op build must not load (tests/test_pipeline_real.py):
+# from where nothing is imported (mrtool.choices, mrtool.io).
+GREEN = NORMAL_CONVENTIONS
+MESH_NAMES = BUILTIN_MESHES
+IMAGE_EXTS = IMAGE_EXTENSIONS
 MESH_EXTS = (".obj",)
 
 

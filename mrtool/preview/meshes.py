@@ -21,10 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mrtool.choices import BUILTIN_MESHES as _BUILTIN_MESHES
 from mrtool.errors import InputError, UsageError
 
-#: Built-in mesh names accepted by ``--mesh`` (anything else must be an ``.obj`` path).
-BUILTIN_MESHES = ("plane", "cube", "sphere", "torus", "teapot")
+#: Built-in mesh names accepted by ``--mesh`` (anything else must be an ``.obj`` path; the list
+#: is mrtool.choices', where the command line and recipes read it).
+BUILTIN_MESHES = _BUILTIN_MESHES
 
 #: Grid resolution of the analytic meshes (quads per side / around). The relief is traced per pixel,
 #: so these only shape the silhouette; 96 segments keep the sphere's outline smooth at 1024 pixels.
