@@ -28,3 +28,20 @@ HORIZON_MODES = ("compass", "swept")
 #: Built-in mesh names accepted by ``--mesh`` and a preview's ``mesh`` (anything else must be an
 #: ``.obj`` path; mrtool.preview.meshes.BUILTIN_MESHES).
 BUILTIN_MESHES = ("plane", "cube", "sphere", "torus", "teapot")
+
+#: What ``preview --sweep NAME=V1,V2,...`` can vary: the name on the command line -> (the render
+#: keyword, how a value is read: a number type, bool = on | off, "shadows" = ray | horizon | off;
+#: mrtool.preview.sweep.SWEEPABLE).
+SWEEPABLE = {
+    "depth-scale": ("depth_scale", float),
+    "tile": ("tile", float),
+    "fov": ("fov", float),
+    "light-azimuth": ("light_azimuth", float),
+    "steps": ("steps", int),
+    "refine": ("refine", int),
+    "spp": ("spp", int),
+    "ao": ("ao", bool),
+    "shadows": ("shadows", "shadows"),
+    "search": ("search", str),
+    "mesh": ("mesh", str),
+}

@@ -36,7 +36,7 @@ def test_each_list_is_one_object_for_all_its_users():
     assert O.AO_DIRECTIONS == ao.DEFAULT_DIRECTIONS == recipe.DEFAULT_AO_DIRECTIONS == choices.AO_DIRECTIONS
     assert (recipe.MIN_AO_DIRECTIONS, recipe.MAX_AO_DIRECTIONS) == (ao.MIN_DIRECTIONS, ao.MAX_DIRECTIONS)
     assert O.HORIZON_MODES is ao.HORIZON_MODES is choices.HORIZON_MODES
-    assert cli_preview.SWEEP_NAMES == tuple(sweep.SWEEPABLE)
+    assert cli_preview.SWEEP_NAMES == tuple(sweep.SWEEPABLE) and sweep.SWEEPABLE is choices.SWEEPABLE
     assert recipe.MESH_NAMES is meshes.BUILTIN_MESHES is choices.BUILTIN_MESHES
     assert recipe.RELIEF_CHANNEL_COUNT == len(maps.RELIEF_CHANNELS)
     assert recipe.BITS is io.BITS and recipe.DETAIL_BANDS is derive.BANDS

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import click
 
+from ..choices import SWEEPABLE
 from ..errors import parse_size
 from .app import cli
 from .options import given, output_option, parse_vec3, say, warn
 
-#: What --sweep can vary: a copy of mrtool.preview.sweep.SWEEPABLE's names (that module loads numpy,
-#: which --help must not); tests/test_cli_lists.py checks it.
-SWEEP_NAMES = ("depth-scale", "tile", "fov", "light-azimuth", "steps", "refine", "spp", "ao", "shadows", "search",
-               "mesh")
+#: What --sweep can vary (mrtool.choices: mrtool.preview.sweep loads numpy, which --help must not).
+SWEEP_NAMES = tuple(SWEEPABLE)
 
 @cli.command()
 @click.argument("relief", metavar="RELIEF")

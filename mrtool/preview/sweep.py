@@ -12,22 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from mrtool.choices import SWEEPABLE as _SWEEPABLE
 from mrtool.errors import UsageError
 
-#: name -> (render keyword, value kind)
-SWEEPABLE = {
-    "depth-scale": ("depth_scale", float),
-    "tile": ("tile", float),
-    "fov": ("fov", float),
-    "light-azimuth": ("light_azimuth", float),
-    "steps": ("steps", int),
-    "refine": ("refine", int),
-    "spp": ("spp", int),
-    "ao": ("ao", bool),
-    "shadows": ("shadows", "shadows"),
-    "search": ("search", str),
-    "mesh": ("mesh", str),
-}
+#: What --sweep can vary, and how each value is read (mrtool.choices.SWEEPABLE).
+SWEEPABLE = _SWEEPABLE
 _ON = ("on", "yes", "true", "1")
 _OFF = ("off", "no", "false", "0")
 #: Label strip: the text's line height and the padding around it, in pixels. The text is Pillow's
