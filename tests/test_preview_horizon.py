@@ -70,3 +70,15 @@ def test_cli_shadows_option(tmp_path):
     assert io.read_image(out).metadata["params"]["shadows"] == "horizon"
     bad = run_mrtool("preview", relief, "-o", tmp_path / "q.png", "--shadows", "soft")
     assert_clean_error(bad, 2, "--shadows")
+
+
+@pytest.mark.parametrize("kind,shape", [("noise", (64, 64)), ("bricks", (48, 48)), ("pits", (40, 56)),
+                                        ("flat", (16, 16))])
+def test_the_previews_eight_sweeps_give_a_full_bakes_horizon_map(kind, shape):
+    """The preview bakes its horizon map at D = 8 (every compass azimuth one of the AO's sweeps)
+    instead of D = 50 plus six extra sweeps: the same bytes, on square and non-square maps."""
+    d = synth.synth(kind, max(shape))[: shape[0], : shape[1]].copy()
+    full = ao.bake_ao_outputs(d, 0.08, bent_normal=False).horizons
+    stats = {}
+    got = render._horizon_map([(layer(d, 0.08), 0.08)], 1.0, stats)
+    assert np.array_equal(got, full) and "horizon_bake_s" in stats
