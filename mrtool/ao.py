@@ -767,6 +767,14 @@ def bake_ao_outputs(depth, depth_scale, *, directions=DEFAULT_DIRECTIONS, filter
     return AOBake(occlusion, bent, hz, az)
 
 
+def bake_horizons(depth, depth_scale) -> AOBake:
+    """The compass horizon map alone (``horizons`` and ``horizon_azimuths`` of the result; its ``ao``
+    is a D = 8 bake's, not the paper's). At D = 8 every compass azimuth is one of the AO's own
+    sweeps, so these 8 sweeps give the bytes that :func:`bake_ao_outputs` gives at any D (D + 6
+    sweeps at D = 50: tests/test_ao_extras.py) for a sixth of the cost."""
+    return bake_ao_outputs(depth, depth_scale, directions=HORIZON_AZIMUTHS, bent_normal=False, horizons=True)
+
+
 # --- the same outputs from a share of the azimuths (the farm, mrtool.farm.ao) ------------------
 
 

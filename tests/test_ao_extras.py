@@ -227,6 +227,17 @@ def test_shared_and_extra_horizon_sweeps_give_the_same_bytes():
     assert a.tobytes() == b.tobytes() == c.tobytes()
 
 
+@pytest.mark.parametrize("name", SMOOTH + ROUGH)
+def test_the_horizon_map_alone_is_eight_sweeps_and_a_full_bakes_bytes(name):
+    """bake_horizons (the preview's, and unpack's and a recipe's when no bent normal is wanted)
+    bakes at D = 8: the same horizons and azimuths as a D = 50 bake."""
+    d, s = case(name)
+    full = ao.bake_ao_outputs(d, s, bent_normal=False)
+    alone = ao.bake_horizons(d, s)
+    assert alone.horizons.tobytes() == full.horizons.tobytes()
+    assert alone.horizon_azimuths == full.horizon_azimuths and alone.bent_normal is None
+
+
 def test_thread_count_and_sweep_kind_do_not_change_a_byte(monkeypatch):
     from mrtool import threads
 

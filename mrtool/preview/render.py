@@ -159,11 +159,7 @@ def _horizon_map(own, k, stats):
                          "belongs to one depth map); bake the stack with mrtool combine first")
     layer, scale = own[0]
     t = time.perf_counter()
-    # Only the horizons are wanted: at D = 8 every compass azimuth is one of the AO's own sweeps, so
-    # the 8 sweeps give the same bytes as a D = 50 bake's horizon map (tests/test_preview_horizon.py)
-    # for a sixth of its cost; the AO they also give is not used.
-    hz = ao_mod.bake_ao_outputs(layer.depth, scale * k, directions=ao_mod.HORIZON_AZIMUTHS,
-                                bent_normal=False).horizons
+    hz = ao_mod.bake_horizons(layer.depth, scale * k).horizons   # 8 sweeps, a D = 50 bake's bytes
     stats["horizon_bake_s"] = time.perf_counter() - t
     return np.ascontiguousarray(hz, np.float32)
 

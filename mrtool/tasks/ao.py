@@ -277,9 +277,10 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     like = types.SimpleNamespace(bits=img.bits)
     del img
     result = None
-    if bent_normal is not None or horizons is not None:
-        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, bent_normal=bent_normal is not None,
-                                    horizons=horizons is not None)
+    if bent_normal is not None:
+        result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, horizons=horizons is not None)
+    elif horizons is not None:   # no AO is written: the horizon map's 8 sweeps alone, the same bytes
+        result = ao.bake_horizons(depth, depth_scale)
     curv, radius = None, None
     if curvature is not None:
         from .. import curvature as curvature_mod
