@@ -180,7 +180,10 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if sweep and result is None:  # the AO came from a file (or is 1): the extras' own sweep
         from mrtool import ao as ao_lib
 
-        result = ao_lib.bake_ao_outputs(d, s, bent_normal=bent_normal is not None, horizons=horizons is not None)
+        if bent_normal is None:   # the horizon map alone: its 8 sweeps, the same bytes
+            result = ao_lib.bake_horizons(d, s)
+        else:
+            result = ao_lib.bake_ao_outputs(d, s, horizons=horizons is not None)
     curv = radius = None
     if curvature is not None:
         from mrtool import curvature as curvature_mod
