@@ -205,3 +205,18 @@ def test_a_horizon_map_in_two_files_is_named_as_the_command_names_it(tmp_path):
     assert run_mrtool("bake-ao", "out/m.png", "-o", "ao.png", "--depth-scale", "0.08", "--channel", "A",
                       "--horizons", "cli/H.PNG", cwd=tmp_path).returncode == 0
     assert sorted(os.listdir(tmp_path / "cli")) == ["H_0.PNG", "H_1.PNG"]
+
+
+def test_building_one_material_then_all_rebuilds_nothing_it_made(tmp_path):
+    """The plain material's AO comes from the extras sweep when both are built, from a plain bake
+    when it is built alone: the same bytes, so the same product key. Otherwise `build plain` then
+    `build` repacked and rewrote out/plain.png (a new mtime for make), and back and forth."""
+    (tmp_path / "r.toml").write_text(SHARED)
+    assert run_mrtool("build", "r.toml", "plain", cwd=tmp_path).returncode == 0
+    stamp = os.stat(tmp_path / "out/plain.png").st_mtime_ns
+    r = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "out/plain.png" not in [ln.split()[1] for ln in r.stderr.splitlines() if ln.startswith("wrote ")]
+    assert os.stat(tmp_path / "out/plain.png").st_mtime_ns == stamp
+    again = run_mrtool("build", "r.toml", "plain", "-v", cwd=tmp_path)
+    assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr

@@ -25,7 +25,6 @@ products (dedup by key), so a shared layer is computed once per build and cached
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 
@@ -51,6 +50,10 @@ class Product:
     target: list[tuple[str, str]] = field(default_factory=list)  # (output name, final path)
     key: str = ""
     file_hashes: dict[str, str] = field(default_factory=dict)
+    # output name -> the key of the product whose output of that name has the same bytes (an AO
+    # sweep that also makes extra maps: its ao.exr is the plain bake's). A product that reads the
+    # output is keyed by that key, so its key does not depend on which of the two made the file.
+    same_as: dict[str, str] = field(default_factory=dict)
 
     def __hash__(self):
         return id(self)
@@ -89,9 +92,10 @@ class _Planner:
         self.order: list[Product] = []
         self.files: dict[str, None] = {}
         self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
-        # an AO bake's inputs and parameters without the extra maps -> the first sweep planned
-        # that gives that AO: a material whose layer needs only the AO takes it from a sweep that
-        # another material's extra maps need, instead of baking it twice (`plan` plans those first)
+        # a plain AO bake's key -> the first sweep planned that gives that AO: a material whose
+        # layer needs only the AO takes it from a sweep that another material's extra maps need,
+        # instead of baking it twice (`plan` plans those first); keyed by the plain bake either way
+        # (Product.same_as), so building one material alone or with the other changes no key
         self.ao_sweeps: dict[str, Product] = {}
         # input file -> the recipe key that names it ("sources.rock.height"), for error messages
         self.declared: dict[str, str] = source_inputs(recipe.sources, written=True)
@@ -113,9 +117,28 @@ class _Planner:
             raise InputError(f"{exc} (needed by {need})") from None
 
     def product(self, name, kind, params, *, files=None, deps=None, outputs, where="",
-                alt=None) -> Product:
+                alt=None, same_as=None) -> Product:
         files = files or {}
         deps = deps or {}
+        key, file_hashes = self._key(kind, params, files, deps, outputs, where)
+        if key in self.by_key:
+            return self.by_key[key]
+        if name in self.names and alt:
+            name = alt
+        base, n = name, 2
+        while name in self.names:
+            name = f"{base}~{n}"
+            n += 1
+        self.names.add(name)
+        p = Product(name=name, kind=kind, params=params, files=dict(files), deps=dict(deps),
+                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes,
+                    same_as=dict(same_as or {}))
+        self.by_key[key] = p
+        self.order.append(p)
+        return p
+
+    def _key(self, kind, params, files, deps, outputs, where) -> tuple[str, dict]:
+        """(the product's key, its input files' hashes): what the product is made from and how."""
         file_hashes = {}
         for role, path in files.items():
             file_hashes[role] = self._hash(path, role, where)
@@ -129,24 +152,10 @@ class _Planner:
             # the file's name as well as its content: the tasks record input file names (never
             # folders) in the outputs' metadata; folders stay out so a moved project keeps its cache
             "files": {r: [os.path.basename(files[r]), file_hashes[r]] for r in sorted(files)},
-            "deps": {r: [d.key, out] for r, (d, out) in sorted(deps.items())},
+            "deps": {r: [d.same_as.get(out, d.key), out] for r, (d, out) in sorted(deps.items())},
             "outputs": list(outputs),
         }
-        key = key_of(doc)
-        if key in self.by_key:
-            return self.by_key[key]
-        if name in self.names and alt:
-            name = alt
-        base, n = name, 2
-        while name in self.names:
-            name = f"{base}~{n}"
-            n += 1
-        self.names.add(name)
-        p = Product(name=name, kind=kind, params=params, files=dict(files), deps=dict(deps),
-                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes)
-        self.by_key[key] = p
-        self.order.append(p)
-        return p
+        return key_of(doc), file_hashes
 
     # -- a source's inputs ---------------------------------------------------------------------
 
@@ -212,19 +221,19 @@ class _Planner:
                 params = {"depth_scale": mat.depth_scale, "directions": mat.directions,
                           "filtered": mat.filtered, "height": height, "bits": FLOAT}
                 outputs, pairs = ("ao" + EXR,), []
-                same_ao = json.dumps([params, files, {r: [d.key, o] for r, (d, o) in deps.items()}],
-                                     sort_keys=True)
+                plain = self._key("bake_ao", params, files, deps, outputs, layer.where)[0]
                 if extras and mat.extras:  # one sweep: the AO and the material's extra maps
                     names, pairs = extra_outputs(mat)
                     outputs += tuple(names)
                     params = {**params, "green": mat.bent_normal_green, "extra_bits": mat.bits}
-                if pairs or same_ao not in self.ao_sweeps:
+                if pairs or plain not in self.ao_sweeps:
                     p = self.product(f"{src.name}.ao", "bake_ao", params,
                                      files=files, deps=deps, outputs=outputs,
-                                     where=layer.where, alt=f"{src.name}.ao@{mat.name}")
-                    self.ao_sweeps.setdefault(same_ao, p)
+                                     where=layer.where, alt=f"{src.name}.ao@{mat.name}",
+                                     same_as={"ao" + EXR: plain})
+                    self.ao_sweeps.setdefault(plain, p)
                 else:   # another material's sweep bakes this AO already, with its extra maps
-                    p = self.ao_sweeps[same_ao]
+                    p = self.ao_sweeps[plain]
                 if pairs:
                     self.extras_of[mat.name] = (p, pairs)
                 refs["ao"] = ("dep", (p, "ao" + EXR))
