@@ -255,10 +255,12 @@ def check_radius(radius, option="--radius"):
 
 @grouped_outputs
 def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curvature=None, green="opengl",
-                directions=DEFAULT_DIRECTIONS, curvature_radius=None, height=False, channel=None, bits=None) -> dict:
+                directions=DEFAULT_DIRECTIONS, curvature_radius=None, height=False, channel=None, bits=None,
+                image=None) -> dict:
     """The bent normal, horizon map and/or curvature of the depth in ``src`` (a grey depth map, or
     a packed relief's A channel), without writing the AO: for ``unpack`` and recipes.  depth_scale
-    defaults to the one ``src`` records (required otherwise)."""
+    defaults to the one ``src`` records (required otherwise).  ``image``: ``src`` already read
+    (unpack's), so that it is not read twice."""
     from .. import ao, io, maps
 
     if bent_normal is None and horizons is None and curvature is None:
@@ -267,7 +269,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         depth_scale = maps.check_depth_scale(depth_scale, "--depth-scale")
     check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits)
     io.check_outputs(extra_output_options(bent_normal, horizons, curvature), {"RELIEF": src})
-    img = io.read_image(src)
+    img = io.read_image(src) if image is None else image
     if depth_scale is None:
         recorded = img.metadata.get("depth_scale")
         if recorded is None:

@@ -7,6 +7,7 @@ build and a hand-typed command give byte-identical files.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import types
@@ -286,7 +287,12 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     io.check_outputs({"-o": out, "--contact-sheet": sheet},
                      {f"LAYER {i + 1}": sp.path for i, sp in enumerate(used)})
     io.check_relief_output(out, "-o")
-    read = [_read_layer(sp) for sp in used]
+    read, by_path = [], {}
+    for sp in used:   # a file used as several layers (at other tile factors) is read once
+        if sp.path not in by_path:
+            by_path[sp.path] = _read_layer(sp)
+        info, ly = by_path[sp.path]
+        read.append((info, dataclasses.replace(ly, wn=sp.wn, wd=sp.wd, tile=sp.tile)))
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
     rgba = maps.pack_relief(result.normal, result.ao, result.depth)
@@ -373,5 +379,5 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
         from .ao import bake_extras
 
         written += bake_extras(src, bent_normal=bent_normal, horizons=horizons, curvature=curvature, green=green,
-                               bits=bits)["written"]
+                               bits=bits, image=img)["written"]
     return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values()))}
