@@ -437,6 +437,22 @@ def read_image(path) -> Image:
                  metadata=metadata, path=path, orientation=orientation)
 
 
+def read_once():
+    """A :func:`read_image` for one task that reads each file once: a file named twice (pack's
+    --normal and --depth of a normal map with its height in alpha, a preview's layer that is its
+    base at another tile factor) is decoded and held once. The caller must not change an Image's
+    pixels in place: both names get the same one."""
+    seen: dict[str, Image] = {}
+
+    def read(path) -> Image:
+        key = os.path.realpath(os.fspath(path))
+        if key not in seen:
+            seen[key] = read_image(path)
+        return seen[key]
+
+    return read
+
+
 def _orientation(spec) -> int:
     """The header's EXIF/TIFF orientation, 1 to 8; 1 when absent or out of range."""
     value = spec.get_int_attribute("Orientation", 1)

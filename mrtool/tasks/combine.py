@@ -110,8 +110,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     io.check_outputs({"-o": out, "--contact-sheet": sheet, **extra_output_options(bent_normal, horizons, curvature)},
                      {"--normal": normal, "--depth": depth, "--ao": ao})
     io.check_relief_output(out, "-o")
-    nimg = io.read_image(normal) if normal is not None else None
-    dimg = io.read_image(depth)
+    read = io.read_once()   # --normal and --depth may be one file (the height in a normal map's alpha)
+    nimg = read(normal) if normal is not None else None
+    dimg = read(depth)
     if nimg is not None:
         io.check_finite(nimg.pixels, nimg.path)
     io.check_finite(dimg.pixels, dimg.path)
@@ -136,7 +137,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
                   "channel": channel},
     }
     if ao is not None:
-        aimg = io.read_image(ao)
+        aimg = read(ao)
         io.check_finite(aimg.pixels, aimg.path)
         a = _ao_from_image(aimg)
         if a.shape != d.shape:

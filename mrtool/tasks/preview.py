@@ -11,17 +11,17 @@ from ..io import grouped_outputs
 TEAPOT_FILE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "teapot_bezier.json")
 
 
-def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None):
+def load_layer(path, *, wn, wd, tile, use_ao, name, depth_scale=None, read=None):
     """Read one packed relief texture (or a grey depth map) into a render Layer.
 
     Only what the render needs is kept: no normal when wn = 0, no depth when wd = 0, no AO when
-    AO is off.
+    AO is off. ``read``: the task's :func:`mrtool.io.read_once` (default: read the file).
     """
     from .. import io, maps
     from ..errors import InputError
     from ..layers import Layer
 
-    img = io.read_image(path)
+    img = (read or io.read_image)(path)
     io.check_finite(img.pixels, path)
     ds = img.metadata.get("depth_scale")
     maps.check_kind(img, maps.DEPTH_KINDS, "a packed relief texture or a grey depth map")
@@ -146,8 +146,9 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
     sweep_ao = sweep_spec is not None and sweep_spec[1] == "ao" and any(sweep_spec[2])
 
     t, c = time.perf_counter(), time.process_time()
+    once = io.read_once()   # a layer that is the base (or another layer) again is read once
     base = load_layer(src, wn=1.0, wd=1.0, tile=1.0, use_ao=ao or sweep_ao, name=str(src),
-                       depth_scale=depth_scale)
+                       depth_scale=depth_scale, read=once)
     stack = [base]
     read = [str(src)]
     for spec in specs:
@@ -155,7 +156,7 @@ def preview(src, out, *, color=None, layers=(), mesh="plane", size=(512, 512), t
             continue  # zero weights: never read
         read.append(str(spec.path))
         stack.append(load_layer(spec.path, wn=spec.wn, wd=spec.wd, tile=spec.tile,
-                                 use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale))
+                                 use_ao=ao or sweep_ao, name=spec.path, depth_scale=depth_scale, read=once))
     albedo, albedo_linear = load_albedo(color)
     if color is not None:
         read.append(str(color))

@@ -36,9 +36,11 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
         raise UsageError(f"{len(specs)} --layer options: the shader takes at most {V.MAX_LAYERS - 1} "
                          "besides the base")
 
+    once = io.read_once()   # a layer that is the base (or another layer) again is read once
+
     def load(path, wn, wd, layer_tile):
         ly = load_layer(path, wn=1.0, wd=1.0, tile=layer_tile, use_ao=True, name=str(path),
-                         depth_scale=depth_scale)
+                         depth_scale=depth_scale, read=once)
         ly.wn, ly.wd = wn, wd
         return ly
 
