@@ -290,9 +290,10 @@ def combine(layers, out, *, size=None, ao="multiply", normals="weighted", allow_
     io.check_relief_output(out, "-o")
     read, by_path = [], {}
     for sp in used:   # a file used as several layers (at other tile factors) is read once
-        if sp.path not in by_path:
-            by_path[sp.path] = _read_layer(sp)
-        info, ly = by_path[sp.path]
+        key = os.path.realpath(sp.path)   # as io.read_once: ./r.png and r.png are one file
+        if key not in by_path:
+            by_path[key] = _read_layer(sp)
+        info, ly = by_path[key]
         read.append((info, dataclasses.replace(ly, wn=sp.wn, wd=sp.wd, tile=sp.tile)))
     result = lib.combine([ly for _, ly in read], shape, ao=ao, normals=normals,
                          ao_rescale=ao_rescale, allow_seams=allow_seams)
