@@ -17,7 +17,7 @@ import time
 from mrtool.errors import InputError
 from mrtool.pipeline import kinds
 
-STEPS = ("synth", "normals", "bake_ao", "derive", "pack", "combine", "preview", "make_tileable", "bake_extras")
+STEPS = ("synth", "bake_ao", "derive", "pack", "combine", "preview", "make_tileable", "bake_extras")
 
 
 def _fake(step):

@@ -221,7 +221,7 @@ def test_shared_layer_is_computed_once(scene):
 def test_only_requested_targets_are_built(scene):
     result = scene.build("plain")
     assert result["written"] == ["out/plain.png"]
-    assert steps(result) == [("normals", ("normal",)), ("pack", ("relief",))]
+    assert steps(result) == [("pack", ("relief",))]   # the normals are the depth's own: the pack's
     assert not (scene.root / "out/stone.png").exists()
 
 
@@ -284,7 +284,7 @@ def _manifest(entry):
 def test_force_rebuilds_everything_needed(scene):
     scene.build("plain")
     result = scene.build("plain", force=True)
-    assert steps(result) == [("normals", ("normal",)), ("pack", ("relief",))]
+    assert steps(result) == [("pack", ("relief",))]
 
 
 def test_outputs_do_not_depend_on_where_the_project_lives_or_on_jobs(scene, tmp_path):
@@ -545,10 +545,10 @@ def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
     assert derive["inputs"]["color"].endswith("image.exr") and ".mrtool-cache" in derive["inputs"]["color"]
     previews = [s for s in result["steps"] if s["step"] == "preview"]
     assert len(previews) == 2 and all(s["inputs"]["color"] == derive["inputs"]["color"] for s in previews)
-    # cob's height is read from the tiled map by its normals and its pack (plain has no AO)
-    cob = [s for s in result["steps"] if s["step"] in ("normals", "pack") and s["params"].get("height")
+    # cob's height is read from the tiled map by its pack, which makes its normals (plain has no AO)
+    cob = [s for s in result["steps"] if s["step"] == "pack" and s["params"].get("height")
            and s["inputs"]["depth"].endswith("image.exr")]
-    assert sorted(s["step"] for s in cob) == ["normals", "pack"]
+    assert len(cob) == 1 and "normal" not in cob[0]["inputs"]
     # turning it off goes back to the file itself, and rebuilds only what read the tiled maps
     scene.edit("color = \"tex/fabric.png\"\nmake_tileable = true", "color = \"tex/fabric.png\"")
     why = scene.build(dry_run=True)["summary"]
@@ -561,7 +561,7 @@ def test_make_tileable_feeds_derive_and_the_preview_colour_once(scene):
     assert not [s for s in again["steps"] if s["step"] == "make_tileable"]
     derive = next(s for s in again["steps"] if s["step"] == "derive")
     assert derive["inputs"]["color"] == str(scene.root / "tex" / "fabric.png")
-    assert not [s for s in again["steps"] if s["step"] == "normals" and s["params"].get("height")]
+    assert not [s for s in again["steps"] if s["step"] == "pack" and s["params"].get("height")]  # cob: as it was
 
 
 def test_fractional_tiles_pass_with_allow_seams(tmp_path):

@@ -44,10 +44,10 @@ def _built(stderr):
 def test_a_one_layer_material_gets_its_extras_from_the_sweep_that_bakes_its_ao(tmp_path):
     (tmp_path / "r.toml").write_text(ONE_LAYER)
     # one AO bake for the relief, its extras and the preview; no second sweep of the relief
-    assert _kinds(tmp_path / "r.toml") == ["bake_ao", "normals", "pack", "preview", "synth"]
+    assert _kinds(tmp_path / "r.toml") == ["bake_ao", "pack", "preview", "synth"]
     r = run_mrtool("build", "r.toml", "-v", "--depfile", "out/r.d", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert _built(r.stderr) == ["look", "m", "pits.ao", "pits.normals", "pits.synth"]
+    assert _built(r.stderr) == ["look", "m", "pits.ao", "pits.synth"]
     out = tmp_path / "out"
     relief = io.read_image(out / "m.png")
     # the float depth the sweep read: the synth intermediate (the relief's A is its 16-bit copy)

@@ -175,7 +175,9 @@ class _Planner:
     # -- a layer's relief ---------------------------------------------------------------------
 
     def depth_and_normal(self, src: Source, mat: Material, layer_derive: dict, where: str):
-        """-> (depth ref, normal ref, height flag). A ref is ("file", path) or ("dep", (p, out))."""
+        """-> (depth ref, normal ref, height flag). A ref is ("file", path) or ("dep", (p, out));
+        the normal ref is None where the normals are the depth's own: the pack computes them (as
+        `mrtool pack` without --normal), which costs less than writing and reading them as a file."""
         if src.provides == "depth":
             depth = self.source_file(src, "depth")
             height = src.height
@@ -194,14 +196,7 @@ class _Planner:
                              outputs=("depth" + EXR, "normal" + EXR), where=where,
                              alt=f"{src.name}.derive@{mat.name}")
             return ("dep", (p, "depth" + EXR)), ("dep", (p, "normal" + EXR)), False
-        if src.normal:
-            return depth, ("file", src.normal), height
-        files, deps = _split({"depth": depth})
-        p = self.product(f"{src.name}.normals", "normals",
-                         {"depth_scale": mat.depth_scale, "height": height, "bits": FLOAT},
-                         files=files, deps=deps, outputs=("normal" + EXR,), where=where,
-                         alt=f"{src.name}.normals@{mat.name}")
-        return depth, ("dep", (p, "normal" + EXR)), height
+        return depth, (("file", src.normal) if src.normal else None), height
 
     def layer_relief(self, mat: Material, layer, need_ao: bool, *, final_out: str | None,
                      bits: str, final_name: str = "", extras: bool = False):
@@ -212,7 +207,7 @@ class _Planner:
         if src.provides == "relief":
             return ("file", src.relief)
         depth, normal, height = self.depth_and_normal(src, mat, layer.derive, layer.where)
-        refs = {"depth": depth, "normal": normal}
+        refs = {"depth": depth} if normal is None else {"depth": depth, "normal": normal}
         if need_ao:
             if src.ao:
                 refs["ao"] = ("file", src.ao)

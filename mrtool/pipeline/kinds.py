@@ -62,13 +62,6 @@ def _synth(inputs, outputs, p):
     return synth(p["kind"], outputs["depth"], size=p["size"], seed=p["seed"], bits=p["bits"])
 
 
-def _normals(inputs, outputs, p):
-    from mrtool.tasks.derive import normals
-
-    return normals(inputs["depth"], outputs["normal"], depth_scale=p["depth_scale"],
-                   height=p["height"], bits=p["bits"])
-
-
 def _bake_ao(inputs, outputs, p):
     """The AO of a depth map; with the outputs bent_normal / horizons(_0, _1) / curvature (a
     single-layer material's extra maps, issue 17) those too, from the same sweep."""
@@ -112,7 +105,7 @@ def _pack(inputs, outputs, p):
     from mrtool.tasks.combine import pack
 
     # a pack without AO is always asked for in a recipe (ao = "none", or a preview without AO): no news
-    return pack(outputs["relief"], normal=inputs["normal"], depth=inputs["depth"],
+    return pack(outputs["relief"], normal=inputs.get("normal"), depth=inputs["depth"],
                 ao=inputs.get("ao"), depth_scale=p["depth_scale"], height=p["height"],
                 green=p["green"], bits=p["bits"], ao_rescale=p.get("ao_rescale", False), warn_no_ao=False)
 
@@ -156,7 +149,6 @@ def _preview(inputs, outputs, p):
 
 def _builtin():
     register("synth", _synth)
-    register("normals", _normals)
     register("bake_ao", _bake_ao)
     # 2: the default weights were refitted polarity-free and the plateau step's eps changed
     # (docs/derive.md): a cached derive of version 1 is another relief.
