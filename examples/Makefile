@@ -50,18 +50,17 @@ hand/castle/relief.exr: $(NM) $(HM) hand/castle/ao.exr
 	$(MRTOOL) pack --normal $(NM) --green directx --depth $(HM) --height \
 	    --ao hand/castle/ao.exr --depth-scale $(DS) -o $@ --bits float
 
-# derive writes two files in one run: a grouped target (&:, GNU make 4.3)
-hand/gravel/depth.exr hand/gravel/normal.exr &: $(GRAVEL)
+# the depth alone: the normals are the depth's own, which pack computes without --normal
+hand/gravel/depth.exr: $(GRAVEL)
 	@mkdir -p $(@D)
-	$(MRTOOL) derive $< --depth hand/gravel/depth.exr --normal hand/gravel/normal.exr \
-	    --depth-scale $(DS) --preset stone --bits float
+	$(MRTOOL) derive $< --depth $@ --preset stone --bits float
 
 hand/gravel/ao.exr: hand/gravel/depth.exr
 	$(MRTOOL) bake-ao $< -o $@ --depth-scale $(DS) --bits float
 
-hand/gravel/relief.exr: hand/gravel/normal.exr hand/gravel/depth.exr hand/gravel/ao.exr
-	$(MRTOOL) pack --normal hand/gravel/normal.exr --depth hand/gravel/depth.exr \
-	    --ao hand/gravel/ao.exr --depth-scale $(DS) -o $@ --bits float
+hand/gravel/relief.exr: hand/gravel/depth.exr hand/gravel/ao.exr
+	$(MRTOOL) pack --depth hand/gravel/depth.exr --ao hand/gravel/ao.exr --depth-scale $(DS) \
+	    -o $@ --bits float
 
 hand/castle_wall.png: hand/castle/relief.exr hand/gravel/relief.exr
 	$(MRTOOL) combine hand/castle/relief.exr hand/gravel/relief.exr:wn=0.3,wd=0.3,tile=4 \

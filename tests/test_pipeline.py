@@ -864,3 +864,22 @@ def test_cache_option_is_relative_to_the_current_folder(scene, tmp_path, monkeyp
     assert (tmp_path / "shared-cache" / "objects").is_dir()
     assert not (scene.root / ".mrtool-cache").exists()
     assert scene.build("plain", cache=str(tmp_path / "shared-cache"))["nothing_to_do"]
+
+
+def test_materials_at_other_depth_scales_share_a_photos_derive(scene):
+    """The derived depth does not depend on the depth scale (the normals, which do, are the pack's):
+    two materials of one photo at 0.05 and 0.08 derive it once. With derive.wrap = false the
+    normals are derive's own (one-sided at the borders), made at the material's depth scale."""
+    scene.edit("[materials.plain]", '[materials.deep]\ndepth_scale = 0.08\nlayers = [ { source = "fabric" } ]\n'
+               "[materials.plain]")
+    result = scene.build("stone", "deep")
+    derives = [s for s in result["steps"] if s["step"] == "derive"]
+    assert len(derives) == 1 and "depth_scale" not in derives[0]["params"], derives
+    assert derives[0]["outputs"] == ["depth"]
+    [deep] = [s for s in result["steps"] if s["step"] == "pack" and s["params"]["depth_scale"] == 0.08]
+    assert "normal" not in deep["inputs"]   # the pack makes the normals at its own depth scale
+    scene.edit('layers = [ { source = "fabric" } ]\n[materials.plain]',
+               'layers = [ { source = "fabric", derive = { wrap = false } } ]\n[materials.plain]')
+    unwrapped = [s for s in scene.build("deep")["steps"] if s["step"] == "derive"]
+    assert len(unwrapped) == 1 and unwrapped[0]["params"]["depth_scale"] == 0.08
+    assert sorted(unwrapped[0]["outputs"]) == ["depth", "normal"]

@@ -221,10 +221,9 @@ def test_make_tileable_in_a_recipe_gives_the_commands_bytes(tmp_path):
     hand.mkdir()
     # the cache's file names, since every mrtool file records the names of the files it read
     for args in (("make-tileable", tmp_path / "brick.png", "--kind", "color", "-o", "image.exr", "--bits", "float"),
-                 ("derive", "image.exr", "--depth", "depth.exr", "--normal", "normal.exr", "--bits", "float",
-                  "--depth-scale", "0.05"),
+                 ("derive", "image.exr", "--depth", "depth.exr", "--bits", "float"),
                  ("bake-ao", "depth.exr", "-o", "ao.exr", "--depth-scale", "0.05", "--bits", "float"),
-                 ("pack", "--normal", "normal.exr", "--depth", "depth.exr", "--ao", "ao.exr", "--depth-scale", "0.05",
+                 ("pack", "--depth", "depth.exr", "--ao", "ao.exr", "--depth-scale", "0.05",
                   "-o", "wall.png", "--bits", "16")):
         step = run_mrtool(*args, cwd=hand)
         assert step.returncode == 0, (args, step.stderr)

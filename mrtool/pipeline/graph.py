@@ -188,14 +188,20 @@ class _Planner:
                              outputs=("depth" + EXR,), where=f"sources.{src.name}")
             depth = ("dep", (p, "depth" + EXR))
             height = False
-        else:  # colour photo: derive depth and normals (mrtool derive)
-            params = {"depth_scale": mat.depth_scale, "bits": FLOAT,
-                      **mat.derive, **layer_derive}
+        else:  # colour photo: derive its depth (mrtool derive)
+            how = {**mat.derive, **layer_derive}
+            params, outputs = {"bits": FLOAT, **how}, ("depth" + EXR,)
+            if how.get("wrap", True) is False:
+                # one-sided differences at the borders: derive's own normals, at this depth scale
+                params["depth_scale"] = mat.depth_scale
+                outputs += ("normal" + EXR,)
+            # else the normals are the depth's own, which the pack computes; the depth does not
+            # depend on the depth scale, so materials at other depth scales share the derive
             files, deps = _split({"color": self.source_file(src, "color")})
             p = self.product(f"{src.name}.derive", "derive", params, files=files, deps=deps,
-                             outputs=("depth" + EXR, "normal" + EXR), where=where,
-                             alt=f"{src.name}.derive@{mat.name}")
-            return ("dep", (p, "depth" + EXR)), ("dep", (p, "normal" + EXR)), False
+                             outputs=outputs, where=where, alt=f"{src.name}.derive@{mat.name}")
+            normal = ("dep", (p, "normal" + EXR)) if "normal" + EXR in outputs else None
+            return ("dep", (p, "depth" + EXR)), normal, False
         return depth, (("file", src.normal) if src.normal else None), height
 
     def layer_relief(self, mat: Material, layer, need_ao: bool, *, final_out: str | None,

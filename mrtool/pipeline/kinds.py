@@ -17,6 +17,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from mrtool.errors import DEFAULT_DEPTH_SCALE
+
 #: Intermediates are float EXR: no quantisation between steps, whatever the sources' bit depth.
 INTERMEDIATE_BITS = "float"
 INTERMEDIATE_EXT = ".exr"
@@ -91,8 +93,10 @@ def _derive(inputs, outputs, p):
     from mrtool.tasks.derive import derive
 
     kw = {k: p[k] for k in ("preset", "detail", "invert", "wrap", "plateaus") if k in p}
-    return derive(inputs["color"], depth=outputs["depth"], normal=outputs["normal"],
-                  depth_scale=p["depth_scale"], bits=p["bits"], **kw)
+    # without a normal output the depth scale changes nothing derive writes but the depth's
+    # recorded one: the default (the pack and the AO bake are given the material's)
+    return derive(inputs["color"], depth=outputs["depth"], normal=outputs.get("normal"),
+                  depth_scale=p.get("depth_scale", DEFAULT_DEPTH_SCALE), bits=p["bits"], **kw)
 
 
 def _make_tileable(inputs, outputs, p):
