@@ -220,3 +220,22 @@ def test_building_one_material_then_all_rebuilds_nothing_it_made(tmp_path):
     assert os.stat(tmp_path / "out/plain.png").st_mtime_ns == stamp
     again = run_mrtool("build", "r.toml", "plain", "-v", cwd=tmp_path)
     assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr
+
+
+def test_a_preview_alone_bakes_no_extra_maps_and_stays_built_when_the_material_comes(tmp_path):
+    """`build look` (a preview of a material with extra maps) baked the material's sweep with its
+    extras, which nothing it wrote needed. It bakes the plain AO now; its relief is the same product
+    as the material's (keyed by the plain bake), so building the material afterwards bakes the
+    extras and rebuilds nothing of the preview."""
+    (tmp_path / "r.toml").write_text(ONE_LAYER)
+    [bake] = [p for p in plan(load_recipe(str(tmp_path / "r.toml")), ["look"]).products if p.kind == "bake_ao"]
+    assert bake.outputs == ("ao.exr",)
+    r = run_mrtool("build", "r.toml", "look", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    stamp = os.stat(tmp_path / "out/look.png").st_mtime_ns
+    r = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    built = _built(r.stderr)
+    assert "pits.ao" in built and "look" not in built and "m" not in built, built
+    assert os.stat(tmp_path / "out/look.png").st_mtime_ns == stamp
+    assert (tmp_path / "out/m_bent.png").is_file()

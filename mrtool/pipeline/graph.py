@@ -97,6 +97,7 @@ class _Planner:
         # instead of baking it twice (`plan` plans those first); keyed by the plain bake either way
         # (Product.same_as), so building one material alone or with the other changes no key
         self.ao_sweeps: dict[str, Product] = {}
+        self.targets: set[str] = set()   # the material targets: only theirs make extra maps
         # input file -> the recipe key that names it ("sources.rock.height"), for error messages
         self.declared: dict[str, str] = source_inputs(recipe.sources, written=True)
 
@@ -250,7 +251,10 @@ class _Planner:
                          alt=f"{name}@{mat.name}")
         return ("dep", (p, "relief" + ext))
 
-    def material(self, mat: Material, *, need_ao: bool, variant: str = "") -> Product:
+    def material(self, mat: Material, *, need_ao: bool, variant: str = "", extras: bool = True) -> Product:
+        """The material's relief. ``extras``: its one layer's AO sweep also makes the material's
+        extra maps (when it is a target; a preview needs only the relief, which is the same product
+        either way: Product.same_as)."""
         active = mat.active_layers
         need_ao = need_ao and mat.ao != "none"
         ext = os.path.splitext(mat.out)[1].lower()
@@ -259,7 +263,7 @@ class _Planner:
         layer_ao = need_ao and (single or mat.ao != "rebake")
         if single:
             ref = self.layer_relief(mat, active[0], layer_ao, final_out=mat.out, bits=mat.bits,
-                                    final_name=mat.name + variant, extras=True)
+                                    final_name=mat.name + variant, extras=extras)
             if ref[0] == "dep":
                 return ref[1][0]
             # a packed relief used as it is still goes through combine, which writes the
@@ -301,7 +305,8 @@ class _Planner:
 
     def preview(self, prev: Preview) -> Product:
         mat = self.recipe.materials[prev.material]
-        mp = self.material(mat, need_ao=prev.ao, variant="" if prev.ao else "[no-ao]")
+        mp = self.material(mat, need_ao=prev.ao, variant="" if prev.ao else "[no-ao]",
+                           extras=prev.material in self.targets)
         mout = mp.outputs[0]
         refs = {"relief": ("dep", (mp, mout))}
         color = prev.color or mat.color
@@ -356,12 +361,11 @@ def plan(recipe: Recipe, targets=(), *, hasher: FileHasher | None = None) -> Pla
                              f"targets: {', '.join(recipe.targets)}")
     planner = _Planner(recipe, hasher or FileHasher())
     # the sweeps that make extra maps first, so that a material sharing such a layer's AO, planned
-    # before it or after, reuses the sweep (the plan's products are the same either way: keyed)
+    # before it or after, reuses the sweep (its own key is the same either way: Product.same_as)
+    planner.targets = {t for t in names if t in recipe.materials}
     for t in dict.fromkeys(names):
-        prev = recipe.previews.get(t)
-        mat = recipe.materials[prev.material if prev else t]
-        if mat.extras and (prev is None or prev.ao):
-            planner.material(mat, need_ao=True)
+        if t in recipe.materials and recipe.materials[t].extras:
+            planner.material(recipe.materials[t], need_ao=True)
     chosen: dict[str, Product] = {}
     for t in dict.fromkeys(names):
         if t in recipe.materials:
