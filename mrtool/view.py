@@ -106,6 +106,19 @@ def _layer_data(layer, index: int) -> dict:
     }
 
 
+def _once(layers: list[dict]) -> list[dict]:
+    """Each layer's pixels in the page once: a layer whose pixels are an earlier one's (its base
+    again at another tile factor) names that layer instead (``pixels_of``), which halves such a page."""
+    first: dict[tuple, int] = {}
+    for i, ly in enumerate(layers):
+        px = ly["pixels"]
+        j = first.setdefault((ly["width"], ly["height"], px["dtype"], px.get("scale"), px["b64"]), i)
+        if j != i:
+            ly["pixels"] = None
+            ly["pixels_of"] = j
+    return layers
+
+
 def _color_data(color, color_linear) -> dict:
     from mrtool.preview import shading as S
 
@@ -187,7 +200,7 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
 
         initial["ds"] = check_depth_scale(depth_scale, "--depth-scale")
     scene = {
-        "layers": [_layer_data(ly, i) for i, ly in enumerate(layers)],
+        "layers": _once([_layer_data(ly, i) for i, ly in enumerate(layers)]),
         "color": _color_data(color, color_linear),
         "mesh": _mesh_data(mesh),
         "initial": initial, "tile": float(tile), "ao": bool(ao), "shadows": bool(shadows), "search": search,

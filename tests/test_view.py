@@ -49,9 +49,12 @@ def test_page_embeds_16_bit_data_exactly_and_works_offline(mrtool, relief16, tmp
     assert "http://" not in html and "https://" not in html
     scene = _page_scene(html)
     stored = io.read_image(relief16).pixels  # the 16-bit file as read
+    # the layer is the base again: its pixels travel once, the second layer names the first
+    assert scene["layers"][1]["pixels"] is None and scene["layers"][1]["pixels_of"] == 0
     for ly in scene["layers"]:
-        assert ly["pixels"]["dtype"] == "u2"  # 16-bit data travels as 16-bit integers
-        got = _decode(ly["pixels"]).reshape(32, 32, 4)
+        pixels = scene["layers"][ly.get("pixels_of", 0)]["pixels"] if ly["pixels"] is None else ly["pixels"]
+        assert pixels["dtype"] == "u2"  # 16-bit data travels as 16-bit integers
+        got = _decode(pixels).reshape(32, 32, 4)
         np.testing.assert_array_equal(np.rint(got * 65535), np.rint(stored * 65535))
     assert [ly["tile"] for ly in scene["layers"]] == [1.0, 2.5]
     assert [ly["wn"] for ly in scene["layers"]] == [1.0, 0.3]

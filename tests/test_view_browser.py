@@ -239,3 +239,16 @@ def test_commands_end_to_end(mrtool, tmp_path):
     print(f"\ncommands (sphere, stack, DirectX file): coverage {fig['coverage']:.4%}, within 8/255 "
           f"{fig['within']:.4%} of {fig['covered']} px")
     _assert_match("commands", fig)
+
+
+def test_a_layer_that_is_its_base_again_travels_once_and_draws_the_same(textures, teapot, tmp_path):
+    """The base and itself at tile 2.5 as detail: the page holds its pixels once (the second layer
+    names the first) and draws the stack as the preview does."""
+    import dataclasses
+
+    again = dataclasses.replace(textures["base"], wn=0.3, wd=0.3, tile=2.5)
+    one = view.build_page([textures["base"]], teapot)
+    two = view.build_page([textures["base"], again], teapot)
+    assert len(two) < len(one) + 2000 and '"pixels_of"' in two
+    fig = _check(tmp_path, "self_stack", [textures["base"], again], teapot)
+    _assert_match("self_stack", fig)

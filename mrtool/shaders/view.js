@@ -134,7 +134,8 @@
   const t0 = performance.now();
   const layers = scene.layers.map((ly, i) => {
     const w = ly.width, h = ly.height;
-    const px = decode(ly.pixels);  // RGBA in [0, 1]: (n + 1) / 2, AO, depth
+    // RGBA in [0, 1]: (n + 1) / 2, AO, depth; a layer whose pixels are an earlier one's names it
+    const px = decode(ly.pixels_of === undefined ? ly.pixels : scene.layers[ly.pixels_of].pixels);
     const n = w * h;
     const shade = new Float32Array(n * 4), depth = new Float32Array(n);
     for (let p = 0; p < n; p++) {
