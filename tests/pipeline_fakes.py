@@ -36,7 +36,10 @@ def _fake(step):
         if delay:
             time.sleep(delay)
         for name, path in outputs.items():
-            body = json.dumps({"step": step, "out": name, "params": params, "read": read},
+            shown = params
+            if step == "bake_ao" and name == "ao":   # as the real sweep: its AO is the plain bake's bytes,
+                shown = {k: v for k, v in params.items() if k not in ("green", "extra_bits")}  # extras or not
+            body = json.dumps({"step": step, "out": name, "params": shown, "read": read},
                               sort_keys=True)
             with open(path, "w") as f:
                 f.write(body + "\n")

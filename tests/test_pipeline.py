@@ -809,6 +809,42 @@ def test_building_targets_in_any_order_gives_the_same_bytes(tmp_path_factory, fa
         assert (folder / o).read_bytes() == (ref_dir / o).read_bytes()
 
 
+SHARED_SWEEP = SCENE + """
+[materials.cobx]
+bent_normal = "out/cobx_bent.png"
+layers = [ { source = "cob" } ]
+[materials.cobp]
+layers = [ { source = "cob" } ]
+[previews.cobview]
+material = "cobx"
+"""
+SHARED_OUTS = {"stone": ["out/stone.png"], "wall": ["out/wall.png"], "plain": ["out/plain.png"],
+               "teapot": ["out/teapot.png"], "flat": ["out/flat.png"],
+               "cobx": ["out/cobx.png", "out/cobx_bent.png"], "cobp": ["out/cobp.png"],
+               "cobview": ["out/cobview.png"]}
+
+
+@settings(max_examples=10, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(order=st.permutations(sorted(SHARED_OUTS)), first=st.integers(1, 7))
+def test_a_products_key_does_not_depend_on_what_else_is_built(tmp_path_factory, fakes, order, first):
+    """Products shared between targets (one AO sweep for cobp and cobx's extra maps; the preview's
+    relief, made with or without the extras) are the same products whichever targets a build
+    names: building some, then the rest, then all, writes each output once and rebuilds nothing."""
+    ref_dir = tmp_path_factory.mktemp("ref")
+    build(str(make_scene(ref_dir, SHARED_SWEEP)), verbosity=0)
+    folder = tmp_path_factory.mktemp("parts")
+    recipe = make_scene(folder, SHARED_SWEEP)
+    build(str(recipe), order[:first], verbosity=0)
+    rest = build(str(recipe), order[first:], verbosity=0)
+    assert sorted(rest["written"]) == sorted(o for t in order[first:] for o in SHARED_OUTS[t]
+                                             if o not in {o2 for t2 in order[:first] for o2 in SHARED_OUTS[t2]})
+    assert build(str(recipe), verbosity=0)["nothing_to_do"]
+    for outs in SHARED_OUTS.values():
+        for o in outs:
+            assert (folder / o).read_bytes() == (ref_dir / o).read_bytes(), o
+
+
 def test_temporary_folders_of_dead_builds_are_removed_live_ones_kept(tmp_path):
     cache = Cache(str(tmp_path / "c"))
     cache.ensure()
