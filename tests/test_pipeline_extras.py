@@ -239,3 +239,17 @@ def test_a_preview_alone_bakes_no_extra_maps_and_stays_built_when_the_material_c
     assert "pits.ao" in built and "look" not in built and "m" not in built, built
     assert os.stat(tmp_path / "out/look.png").st_mtime_ns == stamp
     assert (tmp_path / "out/m_bent.png").is_file()
+
+
+def test_the_sweep_with_extras_writes_the_plain_bakes_ao_file_byte_for_byte(tmp_path):
+    """What Product.same_as rests on: the AO file of a sweep that also makes extra maps is the
+    plain bake's, metadata included (a product that reads it is keyed as if the plain bake made it)."""
+    got = {}
+    for target in ("m", "plain"):
+        (tmp_path / target).mkdir()
+        (tmp_path / target / "r.toml").write_text(SHARED)
+        assert run_mrtool("build", "r.toml", target, cwd=tmp_path / target).returncode == 0
+        [got[target]] = [os.path.join(dp, "ao.exr") for dp, _, fs in os.walk(tmp_path / target / ".mrtool-cache")
+                         if "ao.exr" in fs]
+    assert any(f.startswith("bent_normal") for f in os.listdir(os.path.dirname(got["m"])))
+    assert open(got["m"], "rb").read() == open(got["plain"], "rb").read()
