@@ -26,8 +26,9 @@ from .options import say, scheduler_option
               help="Rebuild everything the targets need, ignoring the cache; also replace an "
                    "existing output file that mrtool did not make.")
 @click.option("--allow-outside", "allow_outside", is_flag=True,
-              help="Let outputs resolve outside the recipe's folder (or its [build] root); off by "
-                   "default, see docs/recipes.md.")
+              help="Let outputs resolve outside the recipe's folder (or its [build] root), and a "
+                   "[build] root lie outside the folder mrtool runs from; off by default, see "
+                   "docs/recipes.md.")
 @click.option("--cache", "cache_dir", metavar="DIR",
               help="Cache folder (default: [build] cache in the recipe, else .mrtool-cache beside it).")
 @click.option("-k", "--keep-going", "keep_going", is_flag=True,
