@@ -191,10 +191,9 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     # range, refused an eye at the origin and took an up along the view, which it cannot draw)
     centre, radius = mesh.bounds()
     plane = mesh.name == "plane"
-    C.refuse(eye=initial.get("eye"), target=initial.get("target"), up=initial.get("up"), fov=fov,
-             light=initial.get("light"))
     C.make_camera(centre, radius, 1, 1, eye=initial.get("eye"), target=initial.get("target"),
                   up=initial.get("up"), fov=fov, plane=plane)
+    C.refuse(light=initial.get("light"))
     if depth_scale is not None:
         from mrtool.maps import check_depth_scale
 

@@ -99,7 +99,7 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
                 fov=None, plane=False) -> Camera:
     """A camera framing a bounding sphere, with any of eye / target / up / fov overridden."""
     fov = DEFAULT_FOV if fov is None else float(fov)
-    refuse(fov=fov, up=up)
+    refuse(fov=fov)   # before the default eye, which divides by sin(fov / 2)
     target = np.asarray(mesh_centre, float) if target is None else np.asarray(target, float)
     if eye is None:
         view = unit(DEFAULT_PLANE_VIEW_DIR if plane else DEFAULT_VIEW_DIR, "view direction")
@@ -111,11 +111,9 @@ def make_camera(mesh_centre, mesh_radius, width, height, *, eye=None, target=Non
             dist *= PLANE_DIST_FACTOR
         eye = target + dist * view
     eye = np.asarray(eye, float)
-    refuse(eye=eye, target=target, up=up)
+    refuse(eye=eye, target=target, up=up)   # a zero up, an eye at the target, an up along the view
     up = default_up(eye, target) if up is None else unit(up, "--up")
-    cam = Camera(eye, target, up, fov, int(width), int(height))
-    cam.basis()  # validates up against the view direction
-    return cam
+    return Camera(eye, target, up, fov, int(width), int(height))
 
 
 def refuse(**settings) -> None:
