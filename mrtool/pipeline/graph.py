@@ -84,7 +84,7 @@ class Plan:
 
 
 class _Planner:
-    def __init__(self, recipe: Recipe, hasher: FileHasher):
+    def __init__(self, recipe: Recipe, hasher: FileHasher, targets: set[str]):
         self.recipe = recipe
         self.hasher = hasher
         self.by_key: dict[str, Product] = {}
@@ -92,12 +92,12 @@ class _Planner:
         self.order: list[Product] = []
         self.files: dict[str, None] = {}
         self.extras_of: dict[str, tuple[Product, list]] = {}   # material -> its AO+extras bake
-        # a plain AO bake's key -> the first sweep planned that gives that AO: a material whose
+        # a plain AO bake's key -> the first sweep with extra maps that gives that AO: a material whose
         # layer needs only the AO takes it from a sweep that another material's extra maps need,
         # instead of baking it twice (`plan` plans those first); keyed by the plain bake either way
         # (Product.same_as), so building one material alone or with the other changes no key
         self.ao_sweeps: dict[str, Product] = {}
-        self.targets: set[str] = set()   # the material targets: only theirs make extra maps
+        self.targets = targets   # the material targets: only theirs make extra maps
         # input file -> the recipe key that names it ("sources.rock.height"), for error messages
         self.declared: dict[str, str] = source_inputs(recipe.sources, written=True)
 
@@ -228,16 +228,18 @@ class _Planner:
                     names, pairs = extra_outputs(mat)
                     outputs += tuple(names)
                     params = {**params, "green": mat.bent_normal_green, "extra_bits": mat.bits}
-                if pairs or plain not in self.ao_sweeps:
+                if pairs:
                     p = self.product(f"{src.name}.ao", "bake_ao", params,
                                      files=files, deps=deps, outputs=outputs,
                                      where=layer.where, alt=f"{src.name}.ao@{mat.name}",
                                      same_as={"ao" + EXR: plain})
                     self.ao_sweeps.setdefault(plain, p)
-                else:   # another material's sweep bakes this AO already, with its extra maps
-                    p = self.ao_sweeps[plain]
-                if pairs:
                     self.extras_of[mat.name] = (p, pairs)
+                elif plain in self.ao_sweeps:   # another material's sweep bakes this AO already
+                    p = self.ao_sweeps[plain]
+                else:
+                    p = self.product(f"{src.name}.ao", "bake_ao", params, files=files, deps=deps,
+                                     outputs=outputs, where=layer.where, alt=f"{src.name}.ao@{mat.name}")
                 refs["ao"] = ("dep", (p, "ao" + EXR))
         files, deps = _split(refs)
         ext = os.path.splitext(final_out)[1].lower() if final_out else EXR
@@ -359,10 +361,9 @@ def plan(recipe: Recipe, targets=(), *, hasher: FileHasher | None = None) -> Pla
         if t not in recipe.materials and t not in recipe.previews:
             raise UsageError(f"target {t!r} is not declared in {recipe.rel(recipe.path)}; "
                              f"targets: {', '.join(recipe.targets)}")
-    planner = _Planner(recipe, hasher or FileHasher())
+    planner = _Planner(recipe, hasher or FileHasher(), {t for t in names if t in recipe.materials})
     # the sweeps that make extra maps first, so that a material sharing such a layer's AO, planned
     # before it or after, reuses the sweep (its own key is the same either way: Product.same_as)
-    planner.targets = {t for t in names if t in recipe.materials}
     for t in dict.fromkeys(names):
         if t in recipe.materials and recipe.materials[t].extras:
             planner.material(recipe.materials[t], need_ao=True)
