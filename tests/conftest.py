@@ -80,3 +80,15 @@ def write_dds_rgba(path: Path, rgba: np.ndarray) -> None:
     pf = struct.pack("<II4sIIIII", 32, 0x41, b"\0\0\0\0", 32, 0x000000FF, 0x0000FF00, 0x00FF0000, 0xFF000000)
     header = struct.pack("<IIIIIII", 124, flags, h, w, w * 4, 0, 0) + b"\0" * 44 + pf + struct.pack("<IIIII", 0x1000, 0, 0, 0, 0)
     path.write_bytes(b"DDS " + header + rgba.astype(np.uint8).tobytes())
+
+
+@pytest.fixture
+def reads(monkeypatch):
+    """The paths ``mrtool.io.read_image`` is called with from now on, in order (a test of what a
+    task reads, and how often)."""
+    from mrtool import io
+
+    seen = []
+    read = io.read_image
+    monkeypatch.setattr(io, "read_image", lambda path, *a, **k: seen.append(str(path)) or read(path, *a, **k))
+    return seen

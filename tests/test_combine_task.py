@@ -148,15 +148,8 @@ def test_directx_layer_and_meta_relief_as_a_layer(layers):
     assert r["depth_scale"] == pytest.approx((0.05 + 0.5 * 0.05) + 0.2 * 0.05)
 
 
-def _count_reads(monkeypatch):
-    seen = []
-    read = io.read_image
-    monkeypatch.setattr(io, "read_image", lambda path, *a, **k: seen.append(str(path)) or read(path, *a, **k))
-    return seen
-
-
 @pytest.mark.parametrize("ao", ["multiply", "min"])
-def test_a_file_used_as_two_layers_is_read_once_with_the_same_bytes(layers, monkeypatch, ao):
+def test_a_file_used_as_two_layers_is_read_once_with_the_same_bytes(layers, reads, ao):
     """The base and its own detail at another tile factor: the file was read (and held) twice.
     A copy of it under the same name elsewhere is read as a second file: the same bytes come out."""
     import shutil
@@ -164,17 +157,15 @@ def test_a_file_used_as_two_layers_is_read_once_with_the_same_bytes(layers, monk
     base, _, tmp = layers
     (tmp / "copy").mkdir()
     shutil.copy(base, tmp / "copy" / base.name)
-    seen = _count_reads(monkeypatch)
     task.combine([str(base), f"{base}:wn=0.3,wd=0.3,tile=2"], str(tmp / "once.png"), ao=ao, ao_rescale=True)
-    assert seen == [str(base)]
+    assert reads == [str(base)]
     task.combine([str(base), f"{tmp / 'copy' / base.name}:wn=0.3,wd=0.3,tile=2"], str(tmp / "twice.png"), ao=ao,
                  ao_rescale=True)
     assert (tmp / "once.png").read_bytes() == (tmp / "twice.png").read_bytes()
 
 
-def test_unpack_reads_its_relief_once_also_for_the_extra_maps(layers, monkeypatch):
+def test_unpack_reads_its_relief_once_also_for_the_extra_maps(layers, reads):
     base, _, tmp = layers
-    seen = _count_reads(monkeypatch)
     task.unpack(str(base), depth=str(tmp / "d.png"), horizons=str(tmp / "h.exr"), bent_normal=str(tmp / "b.png"))
-    assert seen == [str(base)]
+    assert reads == [str(base)]
     assert (tmp / "h.exr").is_file() and (tmp / "b.png").is_file()

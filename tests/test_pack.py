@@ -236,7 +236,7 @@ def test_pack_unpack_round_trip_property(tmp_path, seed, h, w, green, height):
     np.testing.assert_allclose(io.read_image(tmp_path / "ua.exr").pixels[..., 0], a, atol=0)
 
 
-def test_a_normal_map_with_its_height_in_alpha_is_read_once(maps_dir, monkeypatch):
+def test_a_normal_map_with_its_height_in_alpha_is_read_once(maps_dir, reads):
     """--normal and --depth naming one file (the README's rock_norm.png): it was read twice. A copy
     of it under the same name elsewhere is a second file: the same bytes come out."""
     import shutil
@@ -246,12 +246,9 @@ def test_a_normal_map_with_its_height_in_alpha_is_read_once(maps_dir, monkeypatc
     io.write_image(p / "rock_norm.png", rgba, bits="16")
     (p / "copy").mkdir()
     shutil.copy(p / "rock_norm.png", p / "copy" / "rock_norm.png")
-    seen = []
-    read = io.read_image
-    monkeypatch.setattr(io, "read_image", lambda path, *a, **k: seen.append(str(path)) or read(path, *a, **k))
     task.pack(p / "once.png", normal=p / "rock_norm.png", depth=p / "rock_norm.png", channel="A", height=True,
               depth_scale=S, bake_ao=True)
-    assert seen == [str(p / "rock_norm.png")]
+    assert reads == [str(p / "rock_norm.png")]
     task.pack(p / "twice.png", normal=p / "rock_norm.png", depth=p / "copy" / "rock_norm.png", channel="A",
               height=True, depth_scale=S, bake_ao=True)
     assert (p / "once.png").read_bytes() == (p / "twice.png").read_bytes()

@@ -244,19 +244,16 @@ def test_a_preview_imports_only_what_it_needs(relief, tmp_path, mesh):
     assert "mrtool.ao" in horizon and "trimesh" not in horizon
 
 
-def test_a_layer_that_is_its_base_again_is_read_once_with_the_same_image(relief, tmp_path, monkeypatch):
+def test_a_layer_that_is_its_base_again_is_read_once_with_the_same_image(relief, tmp_path, reads):
     import shutil
 
     from mrtool.tasks import preview as task
 
     (tmp_path / "copy").mkdir()
     shutil.copy(relief, tmp_path / "copy" / relief.name)
-    seen = []
-    read = io.read_image
-    monkeypatch.setattr(io, "read_image", lambda path, *a, **k: seen.append(str(path)) or read(path, *a, **k))
     task.preview(str(relief), str(tmp_path / "once.png"), size=(32, 32),
                  layers=[f"{relief}:wn=0.5,wd=0.5,tile=2"])
-    assert seen == [str(relief)]
+    assert reads == [str(relief)]
     task.preview(str(relief), str(tmp_path / "twice.png"), size=(32, 32),
                  layers=[f"{tmp_path / 'copy' / relief.name}:wn=0.5,wd=0.5,tile=2"])
     assert (tmp_path / "once.png").read_bytes() == (tmp_path / "twice.png").read_bytes()
