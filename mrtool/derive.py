@@ -437,6 +437,13 @@ def height_bands(chans, *, wrap=True, period=None):
     return np.stack(out, axis=-1).astype(np.float32)
 
 
+#: Largest |weight| of the height estimate that is used as given; outside it (a ``--detail`` gain
+#: of 1e20 or 1e-300) the weights are scaled to a largest |weight| of 1 first, so that the float32
+#: filters neither overflow nor vanish. The depth is normalised, so the scale changes nothing else;
+#: inside the range the weights are used as they are (the same bytes as ever).
+WEIGHT_SCALE_SAFE = (1e-3, 1e3)
+
+
 def height_signal(chans, weights, *, wrap=True, period=None):
     """The linear height estimate (H, W) float32, high = high: the sum over channels c and bands b
     of weights[c, b] * band_cb (``height_bands``), i.e. one linear filter per channel.
@@ -453,6 +460,9 @@ def height_signal(chans, weights, *, wrap=True, period=None):
     shape = chans.shape[:2]
     if wts.shape != (chans.shape[2], len(HEIGHT_SIGMA_TILE)):
         raise UsageError(f"height weights must be ({chans.shape[2]}, {len(HEIGHT_SIGMA_TILE)}), got {wts.shape}")
+    top = float(np.abs(wts).max()) if wts.size else 0.0
+    if top > 0.0 and not WEIGHT_SCALE_SAFE[0] <= top <= WEIGHT_SCALE_SAFE[1]:
+        wts = wts / top   # a common factor only scales the estimate; in float32 1e20 would overflow
     ts = _height_transfers(shape, wrap, period if wrap else None)
     total = None
     for c in range(chans.shape[2]):
@@ -660,7 +670,11 @@ def derive_depth(photo, *, weights=None, preset=None, invert=False, wrap=True, l
         shade = shading_signal(luminance(photo, srgb=srgb, levels=levels), light, wrap=wrap, period=period)
         s0, s1 = float(signal.std()), float(shade.std())
         if s1 > 0:
-            signal = (signal / s0 if s0 > 0 else signal) + np.float32(light_weight / s1) * shade
+            # both scaled to unit spread, then weighted; past a weight of 1 the estimate's share
+            # shrinks instead of the shading's growing (the same ratio; no float32 overflow)
+            if s0 > 0:
+                signal = signal / s0 if light_weight <= 1.0 else signal * np.float32(1.0 / (s0 * light_weight))
+            signal = signal + np.float32(min(light_weight, 1.0) / s1) * shade
     return normalize_depth(signal, invert=invert, period=period)
 
 

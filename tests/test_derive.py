@@ -189,6 +189,28 @@ def test_detail_parsing_and_presets():
             dv.derive(np.zeros((4, 4)), depth_scale=bad)
 
 
+def test_extreme_gains_and_light_weights_give_the_relief_of_their_ratios():
+    """Only the ratios of the gains matter (the depth is normalised): fine=1e20 is "the fine bands
+    alone", 1e-300 with the rest off the same, and a light weight of 1e38 "the shading alone" -- no
+    float32 overflow into a flat map, no NaN (found by trying silly values)."""
+    rng = np.random.default_rng(21)
+    photo = ndimage.gaussian_filter(rng.random((64, 80)), 1.5, mode="grid-wrap").astype(np.float32)
+    alone = dv.derive_depth(photo, weights=dv.band_weights("medium=0,large=0,huge=0"))
+    assert float(np.ptp(alone)) == 1.0
+    for gains in ("fine=1e20", "fine=1e300", "fine=1e-300,medium=0,large=0,huge=0"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")   # a numpy overflow warning fails the test
+            d = dv.derive_depth(photo, weights=dv.band_weights(gains))
+        assert np.abs(d - alone).max() < 2e-3, gains
+    shade_only = dv.derive_depth(photo, light=30.0, light_weight=1e6)
+    for lw in (1e30, 1e38, 1e300):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            d = dv.derive_depth(photo, light=30.0, light_weight=lw)
+        assert np.all(np.isfinite(d)) and float(np.ptp(d)) == 1.0
+        assert np.abs(d - shade_only).max() < 2e-3, lw
+
+
 # ------------------------------------------------------------------ stability and invariants
 
 @pytest.mark.parametrize("wrap", [True, False])
