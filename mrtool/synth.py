@@ -159,6 +159,8 @@ def _noise_modes(size: int, seed: int, params: dict):
     kmax = int(params.pop("max_frequency", max(1, min(32, size // 4))))
     if kmax < 1:
         raise UsageError(f"synth noise: max_frequency={kmax} must be >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UsageError(f"synth noise: seed {seed!r} must be a whole number >= 0")
     rng = np.random.default_rng(seed)
     kx, ky = np.meshgrid(np.arange(-kmax, kmax + 1), np.arange(0, kmax + 1))
     keep = ((ky > 0) | (kx > 0)) & (kx * kx + ky * ky <= kmax * kmax)

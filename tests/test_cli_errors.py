@@ -88,6 +88,10 @@ def test_usage_errors_exit_2(mrtool, tmp_path):
     assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--size", "64x32"), 2,
                        "--size 64x32", "square", "--size 64")
     assert_clean_error(mrtool("synth", "flat", "-o", tmp_path / "x.png", "--size", "0"), 2, "--size", "1 to 16384")
+    # a negative seed was numpy's ValueError, "internal error", exit 1; a seed of a kind that has no
+    # randomness was ignored without a word
+    assert_clean_error(mrtool("synth", "noise", "-o", tmp_path / "x.png", "--seed", "-1"), 2, "--seed", "-1", ">=0")
+    assert_clean_error(mrtool("synth", "sine", "-o", tmp_path / "x.png", "--seed", "3"), 2, "--seed", "sine has no seed")
     assert not (tmp_path / "x.png").exists()
     square = tmp_path.parent / f"{tmp_path.name}_sq.png"   # (the folder itself must stay empty)
     assert mrtool("synth", "flat", "-o", square, "--size", "8x8").returncode == 0

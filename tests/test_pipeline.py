@@ -452,6 +452,8 @@ def _with(path, value):
      r"materials\.m\.derive\.detail: all band weights are 0"),
     ("materials.m.bake", {"directions": 5000}, r"materials\.m\.bake\.directions: must be <= 4096"),
     ("sources.b", {"synth": "pits", "size": 100000}, r"sources\.b\.size: must be <= 16384"),
+    ("sources.b", {"synth": "pits", "seed": 3}, r"sources\.b\.seed: only noise is random; synth 'pits' has no seed"),
+    ("sources.b", {"synth": "noise", "seed": -1}, r"sources\.b\.seed: must be >= 0"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
     ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),
 ])

@@ -175,7 +175,8 @@ def _json_safe(value):
 @output_option
 @click.option("--size", default="256", show_default=True, metavar="N",
               help=f"Width and height in texels, 1 to {MAX_IMAGE_SIDE} (the maps are square; NxN is taken too).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (noise).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Random seed, a whole number >= 0 (noise only).")
 @bits_option
 def synth(kind, output, size, seed, bits):
     """Write a tileable synthetic depth map with exactly known depth."""
@@ -187,6 +188,8 @@ def synth(kind, output, size, seed, bits):
         raise UsageError(f"--size {size}: synth makes square maps (its patterns tile the unit square); "
                          f"give one number, e.g. --size {max(w, h)}")
     size = w
+    if given("seed") and kind != "noise":   # an option that means nothing is refused, not ignored
+        raise UsageError(f"--seed: only noise is random; {kind} has no seed (drop --seed)")
     r = task.synth(kind, output, size=size, seed=seed, bits=bits)
     say(f"wrote {output} ({kind}, {size}x{size}, {bits_word(r['bits'])} depth)")
 

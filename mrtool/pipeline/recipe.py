@@ -445,6 +445,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             raise t.error("a packed relief already holds normal and AO; drop normal/ao", None)
         if (src.synth is None) and (t.has("size") or t.has("seed")):
             raise t.error("size and seed only apply to synth sources", None)
+        if src.synth not in (None, "noise") and t.has("seed"):   # as `mrtool synth` refuses --seed
+            raise t.error(f"only noise is random; synth {src.synth!r} has no seed (drop seed)", "seed")
         if t.has("green") and not src.normal:   # as pack refuses --green without --normal
             raise t.error("green is the convention of the source's normal map, and it gives none (its normals "
                           "come from the depth); drop green or give normal", "green")
