@@ -144,6 +144,22 @@ def test_make_tileable_asks_what_a_grey_image_holds(mrtool, tmp_path):
     assert json.loads(r.stdout)[0]["seam"]["tiles"]
 
 
+@pytest.mark.parametrize("kind,words", [("depth", "depth (0 = top, 1 = deepest) lies in [0, 1]"),
+                                        ("height", "height (0 = lowest, 1 = highest) lies in [0, 1]")])
+def test_make_tileable_refuses_a_depth_map_out_of_range(mrtool, tmp_path, kind, words):
+    """A float depth spanning [-2, 3] was written as "depth, 1.4 % of values clipped" (clipped to its
+    own range) into a file that every reader of depth maps then refused; an HDR photo may go past 1."""
+    src, out = tmp_path / "wide.exr", tmp_path / "t.exr"
+    wide = np.random.default_rng(4).random((16, 16), dtype=np.float32) * 5 - 2
+    io.write_image(src, wide, bits="float")
+    out.write_bytes(b"before")
+    assert_clean_error(mrtool("make-tileable", src, "-o", out, "--kind", kind), 1, "wide.exr", words)
+    assert out.read_bytes() == b"before"
+    bright = np.repeat(wide[..., None], 3, axis=2) + 2.0   # an HDR photo: [0, 5]
+    io.write_image(src, bright, bits="float")
+    assert mrtool("make-tileable", src, "-o", out, "--kind", "color").returncode == 0
+
+
 def test_make_tileable_refuses_what_is_computed_from_depth(mrtool, tmp_path):
     d = np.random.default_rng(2).random((16, 16)).astype(np.float32)
     n = maps.encode_normal(maps.normals_from_depth(d, 0.1))

@@ -211,7 +211,8 @@ TILEABLE_KINDS = ("color", "depth", "height")
 
 def make_tileable(src, out, *, kind=None, bits=None) -> dict:
     """``mrtool make-tileable``: the periodic component of ``src`` (mrtool.maps.periodic_component),
-    clipped to [0, 1] (or to the input's own range where that is wider: an HDR photo).
+    clipped to [0, 1] (a colour photo to its own range where that is wider: an HDR photo; a depth or
+    height map outside [0, 1] is refused, InputError, as its readers refuse it).
 
     ``kind``: what the file holds ("color", "depth" or "height") where it records no mrtool:kind; a
     colour photo is recognised, a grey image must be told. Returns the seam scores before and after
@@ -246,6 +247,10 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
                              "--kind color (a photo), depth or height")
         kind = maps.KIND_COLOR
     pixels = image.pixels
+    if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT):   # as every reader of a depth map refuses it (an HDR
+        # photo may go past 1; a depth map may not, or the file written would be one no command reads)
+        maps.check_unit_range(pixels, image.path, kind, "depth (0 = top, 1 = deepest)" if kind == maps.KIND_DEPTH
+                              else "height (0 = lowest, 1 = highest)")
     before = seam_score(pixels)["score"]
     tiled = maps.periodic_component(pixels)
     lo, hi = min(0.0, float(pixels.min())), max(1.0, float(pixels.max()))
