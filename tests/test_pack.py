@@ -93,6 +93,12 @@ def test_an_ao_map_baked_at_another_depth_scale_warns_or_is_rescaled_by_eq6(maps
     assert np.abs(out.pixels[..., 2] - expected).max() < 1e-4       # 16-bit rounding
     assert (out.pixels[..., 2] > ao - 1e-4).all() and (out.pixels[..., 2] > ao + 1e-3).any()  # shallower: more open
     assert out.metadata["params"]["ao"]["rescaled_from"] == 0.1
+    # an AO map that records no depth scale gave no Eq. 6 and no word (the B channel as without it)
+    io.write_image(p / "plain_ao.png", ao, bits="16")
+    with pytest.raises(InputError, match=r"plain_ao.png: records no mrtool:depth_scale, so --ao-rescale"):
+        task.pack(p / "x.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "plain_ao.png", depth_scale=S,
+                  ao_rescale=True)
+    assert not (p / "x.png").exists()
 
 
 def test_pack_bad_input(maps_dir):

@@ -148,6 +148,10 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         ao_src = "file"
         params["ao"] = {"file": os.path.basename(str(ao)), "hash": content_hash(aimg)}
         baked_at = aimg.metadata.get("depth_scale")
+        if ao_rescale and baked_at is None:   # as rescale-ao refuses it: no scale to start Eq. 6 from
+            raise InputError(f"{aimg.path}: records no mrtool:depth_scale, so --ao-rescale cannot tell the depth "
+                             "scale it was baked at (Eq. 6 needs it); drop --ao-rescale if it was baked at "
+                             f"{s:g}, or use --bake-ao")
         if baked_at is not None and not math.isclose(float(baked_at), s, rel_tol=1e-6):
             if ao_rescale:   # Eq. 6, K = new / baked depth scale
                 from mrtool import ao as ao_lib
