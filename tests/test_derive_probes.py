@@ -72,3 +72,19 @@ def test_sobel_slopes_of_a_wrapped_sine():
     np.testing.assert_allclose(p, np.broadcast_to(-np.pi * np.cos(2 * np.pi * s) * np.sin(k) / k, (h, w)),
                                atol=1e-12)
     np.testing.assert_allclose(q, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("mortar,sign", [(+1.0, +1.0), (-1.0, -1.0)])
+def test_key_light_margin_tells_the_mortars_polarity_on_a_clean_lit_wall(mortar, sign):
+    """The key-light sign probe on the case it is built for: bricks lit from the top (40 degrees up)
+    over an albedo whose mortar is dark (the photo the right way up for "dark is deep": keep, > 0)
+    or light (upside down: flip, < 0). On the corpus it flips right and wrong sets alike
+    (docs/derive.md); here the cue is clean."""
+    from mrtool import synth
+    from tests.test_derive import lit_photo
+
+    height = 1.0 - synth.synth("bricks", 128)
+    albedo = 0.5 + 0.3 * mortar * (height - 0.5)
+    grey = np.clip(0.5 * lit_photo(height, 90.0, 40.0) + 0.5 * albedo, 0, 1)
+    margin = dp.key_light_margin(np.repeat(grey[..., None], 3, axis=2).astype(np.float32))
+    assert sign * margin > 0.002

@@ -35,6 +35,9 @@ docs/derive.md ("Also measured") gives the numbers and what they mean.
   percentiles, with a median filter before, after or instead of the guided filter, and with the
   guided filter's radius following the photo's feature scale (the power-weighted mean frequency of
   its log luminance, relative to the validation median).
+- **key light sign**: does a key light baked into the photo tell which way up its relief is? The
+  photo deconvolved as lit from above, once with dark = deep and once with dark = high; flip the
+  estimate where the second has the sparser gradient by a margin fitted on train.
 - **compressed slopes**: the normals of derive's depth with their slopes compressed (steep plateau
   edges less steep against the rest; scale-free: relative to the median slope), against the
   artists' normal maps at each method's best depth scale, as ``mrtool bench derive`` scores normals;
@@ -76,6 +79,12 @@ COMPRESS_K = (1.0, 2.0, 4.0, 8.0)
 COMPRESS_GAMMA = (0.3, 0.5)
 #: Multiples of the shipped guided-filter radius at the median feature frequency.
 RADIUS_SCALES = (0.5, 1.0, 2.0)
+#: Key-light sign probe: light azimuths (degrees, the upper half: the prior says light comes from
+#: above) and shading strengths (beta / alpha, texels) of the two deconvolutions compared.
+SIGN_AZIMUTHS = (45.0, 90.0, 135.0)
+SIGN_STRENGTHS = (0.25, 0.5, 1.0, 2.0, 4.0)
+#: Margins tried for "flip when the flipped deconvolution is sparser by more than this".
+SIGN_MARGINS = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
 
 
 def _grad_sq(x):
@@ -357,6 +366,82 @@ def probe_light(train, validate, log=print):
     return {"fits": rows}
 
 
+def _gradient_sparsity(h):
+    """Mean over root-mean-square of |grad h| (wrapped forward differences): lower is sparser."""
+    import numpy as np
+
+    g = np.hypot(np.roll(h, -1, 1) - h, np.roll(h, -1, 0) - h)
+    return float(g.mean() / max(float(np.sqrt((g * g).mean())), 1e-30))
+
+
+def key_light_margin(photo):
+    """How much sparser (gradient L1/L2) the photo's relief comes out when it is read as lit from
+    above with dark = deep than with dark = high: min over SIGN_AZIMUTHS and SIGN_STRENGTHS of the
+    second deconvolution minus the first; negative says "upside down".
+
+    Model: log luminance L = alpha h - beta dh/dl (AO-like darkening plus the key light's shading,
+    l the light's direction), so H = K L / (s - i rho k.l) with K the shipped band weights, s = +1
+    or -1 and rho = beta / |alpha|. Linear second-order statistics cannot tell s (the photo's
+    power spectrum is the same for both, and an even and an odd filter of one photo are exactly
+    uncorrelated, which is why the fixed key lights as extra channels added nothing); a sparse
+    gradient (plateaus with clean steps) is the higher-order prior that might.
+    """
+    import math
+
+    import numpy as np
+
+    from mrtool import derive as dv
+
+    chans = dv.colour_channels(photo, levels=255, channels=("log",))
+    sig = dv.height_signal(chans, np.asarray(dv.FITTED_LOG_WEIGHTS["default"])[None, :]).astype(np.float64)
+    spec = np.fft.fft2(sig - sig.mean())
+    ky = np.fft.fftfreq(sig.shape[0])[:, None]
+    kx = np.fft.fftfreq(sig.shape[1])[None, :]
+    best = {1: math.inf, -1: math.inf}
+    for az in SIGN_AZIMUTHS:
+        a = math.radians(az)
+        kl = 2.0 * np.pi * (kx * math.cos(a) - ky * math.sin(a))  # t grows towards row 0
+        for s in best:
+            for rho in SIGN_STRENGTHS:
+                best[s] = min(best[s], _gradient_sparsity(np.real(np.fft.ifft2(spec / (s - 1j * rho * kl)))))
+    return best[-1] - best[1]
+
+
+def probe_key_light_sign(train, validate, log=print):
+    import math
+
+    import numpy as np
+
+    from mrtool import derive as dv
+    from mrtool.bench.derive import pearson
+
+    def rows(items):
+        return np.array([(pearson(1.0 - dv.derive_depth(photo, levels=255), height), key_light_margin(photo))
+                         for _rec, photo, height in items])
+
+    tr, va = rows(train), rows(validate)
+
+    def flipped_mean(r, margin):
+        return float(np.where(r[:, 1] < -margin, -r[:, 0], r[:, 0]).mean())
+
+    # "never flip" (an infinite margin) is a candidate too: the fit may say the cue does not pay
+    fitted = max((*SIGN_MARGINS, math.inf), key=lambda m: flipped_mean(tr, m))
+    out = {"train_mean_r": float(tr[:, 0].mean()), "validate_mean_r": float(va[:, 0].mean()),
+           "fitted_margin": None if math.isinf(fitted) else fitted, "margins": {}}
+    for m in SIGN_MARGINS:
+        flip = va[:, 1] < -m
+        out["margins"][f"{m:g}"] = {"train": flipped_mean(tr, m), "validate": flipped_mean(va, m),
+                                    "validate_flips": int(flip.sum()),
+                                    "validate_right_flips": int((flip & (va[:, 0] < 0)).sum())}
+    out["validate_corr_margin_r"] = float(np.corrcoef(va[:, 1], va[:, 0])[0, 1])
+    log(f"  margin fitted on train: {'never flip' if math.isinf(fitted) else f'{fitted:g}'}; validate mean r {flipped_mean(va, fitted):.4f} "
+        f"against {va[:, 0].mean():.4f}")
+    for m, row in out["margins"].items():
+        log(f"  margin {m}: train {row['train']:.4f}, validate {row['validate']:.4f} "
+            f"({row['validate_flips']} flips, {row['validate_right_flips']} of them upside-down sets)")
+    return out
+
+
 def probe_pipeline(validate, log=print):
     import numpy as np
     import scipy.ndimage as ndi
@@ -454,6 +539,7 @@ PROBES = {
     "top_light": "fixed key lights",
     "pipeline": "pipeline variants",
     "slopes": "compressed slopes (and Sobel) for the normals",
+    "key_light_sign": "polarity from a key light (the sparser of two deconvolutions)",
 }
 
 
@@ -489,6 +575,7 @@ def main(argv=None):
         "top_light": lambda: probe_light(split("train"), split("validate")),
         "pipeline": lambda: probe_pipeline(split("validate")),
         "slopes": lambda: probe_slopes(a.root),
+        "key_light_sign": lambda: probe_key_light_sign(split("train"), split("validate")),
     }
     for name in names:
         print(PROBES[name] + ":")
