@@ -72,6 +72,20 @@ def test_the_limit_is_configurable_both_ways(mrtool):
     assert mrtool("--max-pixels", "0", "info", BRICK).returncode == 2
 
 
+def test_combine_makes_nothing_the_limit_would_not_read_back(mrtool, tmp_path):
+    """combine --size 16385 wrote a file that info, preview and bake-ao then refused (the default
+    limit is 16384 x 16384); the --size is held to the limit that reading it back takes."""
+    relief, out = tmp_path / "r.png", tmp_path / "big.png"
+    assert mrtool("pack", "--depth", BRICK, "--depth-scale", "0.05", "-o", relief).returncode == 0
+    assert_clean_error(mrtool("combine", relief, "-o", out, "--size", "16385"), 2, "--size 16385x16385",
+                       "pixel limit (268435456", "--max-pixels")
+    assert_clean_error(mrtool("--max-pixels", "5000", "combine", relief, "-o", out, "--size", "128"), 2,
+                       "--size 128x128: 16384 pixels", "pixel limit (5000")
+    assert not out.exists()
+    assert mrtool("--max-pixels", "65536", "combine", relief, "-o", out, "--size", "256").returncode == 0
+    assert mrtool("--max-pixels", "65536", "info", out).returncode == 0
+
+
 def test_out_of_memory_names_the_file_and_its_size(big):
     """A limit raised past what the machine holds: the error says which file and how big."""
     def small_address_space():
