@@ -108,7 +108,8 @@ def test_info_on_every_fixture(mrtool):
 
 def test_info_on_several_files_passes_over_a_bad_one_and_fails_at_the_end(mrtool, tmp_path):
     """`mrtool info textures/*` with one damaged file describes the others (like `file`), names the
-    bad one where it stands and exits 1 with a count; --json stays one document or an error."""
+    bad one where it stands and exits 1 with a count; --json prints one document all the same, the
+    bad file's entry its path and error (it printed nothing at all: a script lost the good files)."""
     good = [FIXTURES / "skimage" / "gravel.png", FIXTURES / "skimage" / "brick.png"]
     bad = tmp_path / "bad.png"
     bad.write_text("not a png")
@@ -120,7 +121,33 @@ def test_info_on_several_files_passes_over_a_bad_one_and_fails_at_the_end(mrtool
     assert errors[0].startswith(f"mrtool: error: {bad}: not a readable image")
     assert errors[-1] == f"mrtool: error: 1 of 3 files could not be described: {bad}"
     r = mrtool("info", "--json", good[0], bad)
-    assert r.returncode == 1 and r.stdout == "" and f"{bad}: not a readable image" in r.stderr
+    assert r.returncode == 1
+    first, second = json.loads(r.stdout)
+    assert first["path"] == str(good[0]) and first["width"] == 256 and "error" not in first
+    assert second["path"] == str(bad) and second["error"].startswith(f"{bad}: not a readable image")
+    assert r.stderr.strip() == f"mrtool: error: 1 of 2 files could not be described: {bad}"
+    r = mrtool("info", "--json", bad)   # one file: its own error, and its entry
+    assert r.returncode == 1 and json.loads(r.stdout)[0]["path"] == str(bad)
+    assert r.stderr.startswith(f"mrtool: error: {bad}: not a readable image")
+
+
+def test_info_against_describes_a_file_it_cannot_compare(mrtool, tmp_path):
+    """`info d.png n.png --against h.png` where d.png is no normal map printed nothing for d.png and
+    said it "could not be described"; it is described, and the comparison's own error is named."""
+    depth = tmp_path / "d.png"
+    assert mrtool("synth", "pits", "--size", "32", "-o", depth).returncode == 0
+    normal = tmp_path / "n.png"
+    assert mrtool("normals", depth, "-o", normal, "--depth-scale", "0.05").returncode == 0
+    r = mrtool("info", depth, normal, "--against", depth)
+    assert r.returncode == 1
+    assert f"{depth}: 32x32" in r.stdout and "against" in r.stdout   # both described, n.png compared
+    errors = r.stderr.strip().splitlines()
+    assert len(errors) == 2 and str(depth) in errors[0]
+    assert errors[-1] == f"mrtool: error: 1 of 2 could not be compared with {depth}: {depth}"
+    r = mrtool("info", "--json", depth, "--against", depth)
+    (d,) = json.loads(r.stdout)
+    assert r.returncode == 1 and d["width"] == 32 and d["against_error"] and "against" not in d
+    assert r.stderr.strip() == f"mrtool: error: {d['against_error']}"
 
 
 def test_info_text_mentions_metadata(mrtool, tmp_path):

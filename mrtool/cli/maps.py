@@ -105,38 +105,48 @@ def _print_info(d: dict) -> None:
                    "(Y+ / Y-) and agreement.")
 def info(files, as_json, against):
     """Describe image files: size, channels, pixel type, statistics, NaN/Inf, seams, metadata."""
+    from ..errors import InputError, MrtoolError, few
     from ..tasks import info as task
 
-    if as_json or len(files) == 1:   # one JSON document: all of it or an error
-        results = task.info(files, as_json=as_json, against=against)
-        if as_json:
-            click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
-        else:
-            _print_info(results[0])
-        damaged = [d for d in results if d.get("metadata_problem")]
-        if damaged:   # described, and still a file no other command takes: exit 1
-            raise damaged_error(damaged, len(results))
-        return
-    # several files in text: each described as it is read, a bad one named and passed over (like
-    # `file` or `oiiotool --info`), and the run fails at the end if any did
-    from ..errors import InputError, MrtoolError, few
-
-    failed, damaged = [], []
+    # Each file described as it is read, a bad one named and passed over (like `file` or `oiiotool
+    # --info`), and the run fails at the end if any did. --json prints one document all the same:
+    # a bad file's entry is its path and error, so a script reads what could be described.
+    results, failed, damaged, uncompared = [], [], [], []
     for path in files:
         try:
-            d = task.info([path], against=against)[0]
+            d = task.info([path], as_json=as_json, against=against)[0]
         except MrtoolError as exc:
-            say(f"mrtool: error: {exc}")
-            failed.append(path)
+            if len(files) == 1 and not as_json:
+                raise
+            if not as_json:
+                say(f"mrtool: error: {exc}")
+            results.append({"path": str(path), "error": str(exc)})
+            failed.append((path, exc))
             continue
-        _print_info(d)
+        results.append(d)
+        if not as_json:
+            _print_info(d)
+        if d.get("against_error"):
+            if not as_json:
+                say(f"mrtool: error: {d['against_error']}")
+            uncompared.append((path, d["against_error"]))
         if d.get("metadata_problem"):
-            damaged.append(path)
+            damaged.append(d)
+    if as_json:
+        click.echo(json.dumps(_json_safe(results), indent=2, sort_keys=True, allow_nan=False))
+    problems = len(failed) + len(damaged) + len(uncompared)
+    if problems == 1 and len(files) == 1:   # one file: its one problem, in its own words
+        if failed:
+            raise failed[0][1]
+        raise InputError(uncompared[0][1] if uncompared else damaged[0]["metadata_problem"])
     parts = []
     if failed:
-        parts.append(f"{len(failed)} of {len(files)} files could not be described: {few(failed)}")
+        parts.append(f"{len(failed)} of {len(files)} files could not be described: {few([p for p, _ in failed])}")
+    if uncompared:
+        parts.append(f"{len(uncompared)} of {len(files)} could not be compared with {against}: "
+                     f"{few([p for p, _ in uncompared])}")
     if damaged:
-        parts.append(_damaged_words(damaged, len(files)))
+        parts.append(_damaged_words([d["path"] for d in damaged], len(files)))
     if parts:
         raise InputError("; ".join(parts))
 
@@ -145,16 +155,6 @@ def _damaged_words(paths: list, total: int) -> str:
     from ..errors import few
 
     return f"{len(paths)} of {total} hold damaged mrtool metadata: {few(paths)}"
-
-
-def damaged_error(damaged: list, total: int):
-    """The error of an info run whose files (``damaged``: their descriptions) were described but
-    hold metadata that no other command takes: the one problem itself, or how many."""
-    from ..errors import InputError
-
-    if len(damaged) == 1:
-        return InputError(damaged[0]["metadata_problem"])
-    return InputError(_damaged_words([d["path"] for d in damaged], total))
 
 
 def _json_safe(value):
