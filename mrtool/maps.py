@@ -316,7 +316,8 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
     """The (H, W) float32 depth in [0, 1] an image holds.
 
     A grey map gives its one channel; a packed relief texture (4 channels) its A channel; ``channel``
-    names another. ``height=True``, or metadata kind ``height``, converts h -> 1 - h. Values are
+    names another. ``height=True``, or metadata kind ``height``, converts h -> 1 - h (``height=True``
+    on a file that records a depth kind is a UsageError: it would turn the relief over). Values are
     checked for NaN/Inf and for the [0, 1] range float files may violate; without ``channel``, a
     file that records another kind (an AO map, a horizon map...) is refused (``check_kind``).
     """
@@ -325,6 +326,11 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
     if channel is None:  # a channel named by the user is read whatever the file holds
         check_kind(image, DEPTH_KINDS, "a depth map (grey, or the A of a packed relief texture; "
                                        "--channel reads any channel where a command has it)")
+        recorded = image.metadata.get("kind")
+        if height and recorded in (KIND_DEPTH, KIND_RELIEF, KIND_META_RELIEF):   # it was turned over silently
+            raise UsageError(f"{image.path}: records mrtool:kind = {recorded} ({KIND_WORDS[recorded]}, white = "
+                             "deep), but it was given as a height map (white = high: --height, or a recipe's "
+                             "height key); give it as a depth map")
     if channel is not None:
         plane = image.channel(channel)
     elif image.pixels.shape[2] == 1:

@@ -193,7 +193,14 @@ def test_normals_command_writes_normals_and_metadata(mrtool, tmp_path):
     assert r.returncode == 0, r.stderr
     nd = maps.decode_normal(io.read_image(tmp_path / "nd.tif").pixels)
     assert np.allclose(nd[..., 1], -n[..., 1], atol=1e-5) and np.allclose(nd[..., 0], n[..., 0], atol=1e-5)
+    # a file that records it is depth is refused --height (it was turned over without a word); the
+    # same pixels with no recorded kind are taken as a height map
     r = mrtool("normals", tmp_path / "d.tif", "-o", tmp_path / "nh.tif", "--depth-scale", "0.1", "--height",
+               "--bits", "float")
+    assert_clean_error(r, 2, "d.tif: records mrtool:kind = depth", "given as a height map")
+    assert not (tmp_path / "nh.tif").exists()
+    io.write_image(tmp_path / "h.tif", d, bits="float")
+    r = mrtool("normals", tmp_path / "h.tif", "-o", tmp_path / "nh.tif", "--depth-scale", "0.1", "--height",
                "--bits", "float")
     assert r.returncode == 0, r.stderr
     nh = maps.decode_normal(io.read_image(tmp_path / "nh.tif").pixels)
