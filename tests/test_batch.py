@@ -122,6 +122,11 @@ def test_normals_integrate_rescale_batch_with_out_dir(mrtool, maps, tmp_path):
     r = mrtool("integrate", out / "a_n.png", out / "b_n.png", "-o", "{dir}/{stem}_z.tif", "--bits", "float")
     assert r.returncode == 0, r.stderr
     _same_as_single(mrtool, tmp_path, out / "a_n_z.tif", ["integrate", out / "a_n.png", "--bits", "float"])
+    # curvature took one DEPTH, and -o '{stem}_c.png' wrote a file of that very name
+    r = mrtool("curvature", a, b, "-o", "{dir}/{stem}_c.png", "--depth-scale", "0.05")
+    assert r.returncode == 0, r.stderr
+    _same_as_single(mrtool, tmp_path, tmp_path / "x" / "b_c.png", ["curvature", b, "--depth-scale", "0.05"])
+    assert not list(tmp_path.rglob("{stem}*"))
 
 
 def test_rescale_unpack_pack_derive_batch(mrtool, maps, tmp_path):

@@ -17,7 +17,6 @@ from .options import (
     given,
     green_option,
     keep_going_option,
-    output_option,
     say,
     scheduler_option,
     warn,
@@ -109,24 +108,28 @@ def bake_ao(depths, output, out_dir, depth_scale, directions, no_filter, height,
 
 
 @cli.command("curvature")
-@click.argument("depth", metavar="DEPTH")
-@output_option
+@click.argument("depths", nargs=-1, required=True, metavar="DEPTH...")
+@batch_output_options("{stem}_curvature.png")
 @depth_scale_option(required=True)
 @click.option("--radius", type=float, default=None, metavar="TEXELS",
               help="Radius of curvature that saturates the mask to 0 (concave) or 1 (convex); default 1 texel.")
 @click.option("--height", is_flag=True, help="DEPTH is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
 @bits_option
-def curvature(depth, output, depth_scale, radius, height, channel, bits):
+@keep_going_option("depths")
+def curvature(depths, output, out_dir, depth_scale, radius, height, channel, bits):
     """Write the curvature mask of a depth map: signed mean curvature of the relief at its depth
-    scale, 0.5 = flat, brighter where convex (edges, bumps), darker where concave (cavities)."""
+    scale, 0.5 = flat, brighter where convex (edges, bumps), darker where concave (cavities).
+    Several DEPTH files: -o PATTERN or --out-dir DIR."""
     from ..tasks import ao as task
 
-    r = task.curvature(depth, output, depth_scale=depth_scale, radius=radius, height=height, channel=channel,
-                       bits=bits)
-    w, h = r["size"]
-    say(f"wrote {output} (curvature {w}x{h}, depth scale {r['depth_scale']:g}, radius {r['radius']:g} texels, "
-        f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
+    for depth, outs in batch_plan(depths, {"-o": output}, out_dir, main="-o", example="{stem}_curvature.png"):
+        out = outs["-o"]
+        r = task.curvature(depth, out, depth_scale=depth_scale, radius=radius, height=height, channel=channel,
+                           bits=bits)
+        w, h = r["size"]
+        say(f"wrote {out} (curvature {w}x{h}, depth scale {r['depth_scale']:g}, radius {r['radius']:g} texels, "
+            f"{bits_word(r['bits'])}; range {r['min']:.3f} to {r['max']:.3f})")
 
 
 
