@@ -131,14 +131,12 @@ def combine(layers, output, size, ao, ao_rescale, normals, allow_seams, sheet, b
 
     r = task.combine(list(layers), output, size=size, ao=ao, normals=normals, allow_seams=allow_seams,
                      bits=bits, ao_rescale=ao_rescale, sheet=sheet)
-    warn(r["warnings"])
+    warn(r["warnings"] + ([] if r["seamless"] else ["fractional tile factor: the result does not tile (--allow-seams)"]))
     w, h = r["size"]
     extra = f", skipped {', '.join(r['skipped'])}" if r["skipped"] else ""
     say(f"wrote {output} (meta-relief, {w}x{h}, {r['layers']} layer{'s' if r['layers'] != 1 else ''}{extra}, "
          f"depth scale {r['depth_scale']:g}, normals {normals}, AO {ao}{' + Eq. 6' if ao_rescale else ''}, "
          f"{bits_word(r['bits'])})" + (f" and {sheet}" if sheet else ""))
-    if not r["seamless"]:
-        warn(["fractional tile factor: the result does not tile (--allow-seams)"])
 
 
 @cli.command()

@@ -45,7 +45,7 @@ def extra_output_options(of: str, how: str):
                               "convex brighter).")(f)
         f = click.option("--horizons", default=None, metavar="FILE",
                          help=f"Also write the horizon map of {of}: sin(horizon elevation) at 8 azimuths (0, 45, "
-                              "... 315 degrees from +s), as one EXR (channels az000 ... az315) or two RGBA files "
+                              "... 315 degrees from +s), as one EXR (channels named by azimuth in degrees: az000 ... az315) or two RGBA files "
                               f"FILE_0, FILE_1 (PNG, TIFF); {how}.")(f)
         f = click.option("--bent-normal", "bent_normal", default=None, metavar="FILE",
                          help=f"Also write the bent normal of {of} (mean unoccluded direction, cosine-weighted; "

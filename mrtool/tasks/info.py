@@ -12,7 +12,6 @@ def info(paths, *, as_json: bool = False, against=None) -> list[dict]:
     The files are read as :class:`mrtool.io.ImageStats`: OpenImageIO computes the statistics, and
     numpy is imported only to guess the kind of a 3- or 4-channel file that records none."""
     from .. import inspect, io
-
     from ..errors import MrtoolError
 
     results = [inspect.describe(io.read_image_stats(p, damaged_metadata_ok=True)) for p in paths]
