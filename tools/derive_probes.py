@@ -83,6 +83,9 @@ RADIUS_SCALES = (0.5, 1.0, 2.0)
 #: above) and shading strengths (beta / alpha, texels) of the two deconvolutions compared.
 SIGN_AZIMUTHS = (45.0, 90.0, 135.0)
 SIGN_STRENGTHS = (0.25, 0.5, 1.0, 2.0, 4.0)
+#: A set "has a key light" when its log luminance correlates with the artist's relief's shading
+#: (its slopes along s and t, as one vector) by more than this.
+LIT_CORRELATION = 0.2
 #: Margins tried for "flip when the flipped deconvolution is sparser by more than this".
 SIGN_MARGINS = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
 
@@ -415,11 +418,21 @@ def probe_key_light_sign(train, validate, log=print):
     from mrtool import derive as dv
     from mrtool.bench.derive import pearson
 
+    def lit(photo, height):
+        """(along s, along t): the photo's log luminance against the shading of the artist's relief
+        under a light from +s and from +t (minus its central-difference slopes): > 0, lit from there."""
+        log_l = dv.colour_channels(photo, levels=255, channels=("log",))[..., 0]
+        h = np.asarray(height, np.float64)
+        return (pearson(log_l, -(np.roll(h, -1, 1) - np.roll(h, 1, 1))),
+                pearson(log_l, -(np.roll(h, 1, 0) - np.roll(h, -1, 0))))
+
     def rows(items):
-        return np.array([(pearson(1.0 - dv.derive_depth(photo, levels=255), height), key_light_margin(photo))
-                         for _rec, photo, height in items])
+        return np.array([(pearson(1.0 - dv.derive_depth(photo, levels=255), height), key_light_margin(photo),
+                          *lit(photo, height)) for _rec, photo, height in items])
 
     tr, va = rows(train), rows(validate)
+    upside_down = va[va[:, 0] < 0]
+    strong = np.hypot(upside_down[:, 2], upside_down[:, 3]) > LIT_CORRELATION
 
     def flipped_mean(r, margin):
         return float(np.where(r[:, 1] < -margin, -r[:, 0], r[:, 0]).mean())
@@ -434,6 +447,11 @@ def probe_key_light_sign(train, validate, log=print):
                                     "validate_flips": int(flip.sum()),
                                     "validate_right_flips": int((flip & (va[:, 0] < 0)).sum())}
     out["validate_corr_margin_r"] = float(np.corrcoef(va[:, 1], va[:, 0])[0, 1])
+    out["validate_upside_down"] = int(len(upside_down))
+    out["validate_upside_down_lit"] = int(strong.sum())
+    out["validate_upside_down_lit_from_above"] = int((strong & (upside_down[:, 3] > 0)).sum())
+    log(f"  validation sets upside down: {len(upside_down)}; with a key light (|corr| > {LIT_CORRELATION:g}): "
+        f"{int(strong.sum())}, {out['validate_upside_down_lit_from_above']} of them lit from above")
     log(f"  margin fitted on train: {'never flip' if math.isinf(fitted) else f'{fitted:g}'}; validate mean r {flipped_mean(va, fitted):.4f} "
         f"against {va[:, 0].mean():.4f}")
     for m, row in out["margins"].items():
