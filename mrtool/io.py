@@ -230,6 +230,21 @@ def _oiio():
     return oiio
 
 
+def release_codec_threads() -> None:
+    """Stop the image libraries' worker threads in this process (OIIO's pool down to the calling
+    thread, OpenEXR's pool off), where they were started; the next read or write starts them again.
+
+    Call it before forking workers: a forked child inherits the pools' bookkeeping but not their
+    threads, and its first ``threads`` setting then waits forever to join threads that do not exist
+    in it (``mrtool build -j 2`` hung so, at 0 % CPU, once the parent had read an image)."""
+    import sys
+
+    if "OpenImageIO" in sys.modules:
+        sys.modules["OpenImageIO"].attribute("threads", 1)
+    if "OpenEXR" in sys.modules:
+        sys.modules["OpenEXR"].set_global_thread_count(0)
+
+
 def _openexr():
     """The OpenEXR binding (the EXR writer), compressing on the command's threads like OIIO: its
     pool is off by default (0); a 4096 x 4096 8-channel float horizon map took 8.0 s to write,

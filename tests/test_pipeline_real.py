@@ -85,6 +85,17 @@ def test_noop_build_imports_no_heavy_module(clean_small):
     assert heavy_modules_loaded(["build", str(clean_small / "scene.toml"), "-q"]) == []
 
 
+def test_a_parallel_build_finishes_with_the_clean_bytes(tmp_path, clean_small):
+    """`build -j 2` hung at 0 % CPU whenever the parent had read an image before forking its
+    workers (the castle's maps are read while planning): a forked worker's first OIIO thread
+    setting waited to join pool threads that only the parent had. Each run hung; now it finishes."""
+    folder = small_project(tmp_path / "parallel")
+    r = run_mrtool("build", "scene.toml", "-j", "2", "-q", cwd=folder, timeout=120)
+    assert r.returncode == 0, r.stderr
+    for name in ("wall.png", "plain.png", "look.png"):
+        assert (folder / "out" / name).read_bytes() == (clean_small / "out" / name).read_bytes(), name
+
+
 def test_sigterm_then_rerun_gives_the_clean_bytes(tmp_path, clean_small):
     folder = small_project(tmp_path / "killed")
     proc = subprocess.Popen(mrtool_executable() + ["build", "scene.toml", "-j", "2"], cwd=folder,

@@ -159,6 +159,14 @@ def _configure_threads(threads: int | None) -> None:
     thread_rule.configure(threads)
 
 
+def _release_codec_threads() -> None:
+    try:
+        from mrtool import io
+    except ImportError:   # pragma: no cover - before the foundation
+        return
+    io.release_codec_threads()
+
+
 def _worker_init(threads: int | None) -> None:
     # Ctrl-C reaches the whole process group: the parent decides (it cancels the build and
     # terminates us); SIGTERM keeps its default (die at once: entries are committed atomically).
@@ -175,16 +183,21 @@ class ProcessExecutor(Executor):
         import multiprocessing as mp
 
         self.slots = jobs
-        # fork: workers start in milliseconds and see kinds registered at run time (tests);
-        # the parent has not started OpenMP (native kernel) or OIIO threads (it only plans and copies files).
+        # fork: workers start in milliseconds and see kinds registered at run time (tests). The
+        # parent runs no native kernel (no OpenMP threads); the image libraries' threads it may have
+        # started reading maps while planning are stopped before the first submit forks the workers.
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._cf = cf
         self.pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                            initializer=_worker_init, initargs=(threads,))
         self.futures: dict = {}
+        self._forked = False
 
     def submit(self, job: Job) -> None:
+        if not self._forked:   # the first submit forks every worker: no image-library threads then
+            _release_codec_threads()
+            self._forked = True
         fut = self.pool.submit(run_job, job)
         self.futures[fut] = job
 
