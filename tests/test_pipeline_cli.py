@@ -129,6 +129,13 @@ def test_dry_run_lists_everything_on_a_fresh_project_and_writes_nothing(mrtool, 
     assert "would write out/tile.png after building: out/tile.png is missing" in lines
     assert lines[-1].startswith("mrtool build --dry-run: 3 products to build, 2 outputs")
     assert sorted(os.listdir(project)) == ["scene.toml", "tex"]
+    # an empty cache folder made for the build stays empty: the dry run's hashes in it left a
+    # folder that every later build refused as "not an mrtool cache"
+    (project / ".mrtool-cache").mkdir()
+    assert mrtool("build", "scene.toml", "-n", cwd=project).returncode == 0
+    assert os.listdir(project / ".mrtool-cache") == []
+    r = mrtool("build", "scene.toml", "-q", cwd=project)
+    assert r.returncode == 0, r.stderr
 
 
 def test_a_source_that_is_a_folder_says_so(mrtool, tmp_path):

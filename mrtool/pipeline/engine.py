@@ -551,7 +551,10 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
                                     "why": [why, how]})
         report.up_to_date = [recipe.rel(x) for x in b.up_to_date]
         report.seconds = time.perf_counter() - t0
-        if os.path.isdir(store.root):   # a dry run creates nothing, but may refresh hashes
+        # a dry run creates nothing, but may refresh the hashes of a cache that is one already: in
+        # an empty folder (made by the user for it) they left a cache without its objects and tag,
+        # which every later build then refused as "not an mrtool cache"
+        if os.path.isdir(store.objects):
             b.hasher.save()
         return report
 
