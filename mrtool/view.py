@@ -163,6 +163,9 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     stack's own by default); the camera, light and settings also come from the URL fragment
     (docs/runtime.md). The defaults frame the mesh and light it as ``mrtool preview`` does.
     """
+    import html
+    import re
+
     from mrtool.preview import camera as C
     from mrtool.preview import relief as R
     from mrtool.preview import render as PR
@@ -216,10 +219,10 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
             "light_camera": list(C.DEFAULT_LIGHT_CAMERA), "up_parallel_cos": C.UP_PARALLEL_COS,
         },
     }
-    data = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")
-    page = shader_source("view.html")
-    esc = (title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;"))
-    for key, text in (("__TITLE__", esc), ("__VERT__", shader_source("meta_relief.vert")),
-                      ("__FRAG__", shader_source("meta_relief.frag")), ("__JS__", shader_source("view.js"))):
-        page = page.replace(key, text)
-    return page.replace("__DATA__", data)
+    # "<" as its JSON escape: no "</script>" or "<!--" can end or bend the script the data sits in
+    data = json.dumps(scene, separators=(",", ":")).replace("<", "\\u003c")
+    # one pass over the template: a file name that reads "__DATA__<img ...>" was filled into the
+    # title and then had the scene (and so its own raw markup) put in its place
+    fills = {"__TITLE__": html.escape(title, quote=True), "__VERT__": shader_source("meta_relief.vert"),
+             "__FRAG__": shader_source("meta_relief.frag"), "__JS__": shader_source("view.js"), "__DATA__": data}
+    return re.sub("|".join(fills), lambda m: fills[m.group(0)], shader_source("view.html"))

@@ -19,7 +19,8 @@ from tests.conftest import assert_clean_error
 def _page_scene(html: str) -> dict:
     m = re.search(r'<script id="mr-data" type="application/json">(.*?)</script>', html, re.S)
     assert m, "no embedded scene"
-    return json.loads(m.group(1).replace("<\\/", "</"))
+    assert "<" not in m.group(1)   # the data's "<" are JSON escapes: nothing in it can end the script
+    return json.loads(m.group(1))
 
 
 def _decode(blob) -> np.ndarray:
@@ -63,6 +64,23 @@ def test_page_embeds_16_bit_data_exactly_and_works_offline(mrtool, relief16, tmp
     # the page carries the packaged shaders verbatim
     for name in ("meta_relief.vert", "meta_relief.frag", "view.js"):
         assert view.shader_source(name).strip() in html
+
+
+def test_a_file_name_is_shown_as_text_and_fills_no_placeholder(mrtool, relief16, tmp_path):
+    """A relief named '__DATA__<img src=x onerror=alert(1)>.png': the title was filled in first,
+    then the scene replaced the placeholder inside it, and the name's markup went into the page raw.
+    The name is escaped text now, each placeholder filled once, and the page holds one scene."""
+    name = '__DATA__<img src=x onerror=alert(1)>"__VERT__.png'
+    hostile = tmp_path / name
+    hostile.write_bytes(relief16.read_bytes())
+    out = tmp_path / "page.html"
+    r = mrtool("view", hostile, "-o", out, "--mesh", "plane")
+    assert r.returncode == 0, r.stderr
+    page = out.read_text(encoding="utf-8")
+    assert "<img" not in page and "onerror=alert(1)&gt;" in page
+    assert page.count('<script id="mr-data"') == 1 and page.count("void main") == 2   # one of each shader
+    scene = _page_scene(page)
+    assert scene["layers"][0]["name"] == name and "__DATA__&lt;img" in page
 
 
 @settings(max_examples=40, deadline=None)
