@@ -160,7 +160,11 @@ def test_a_source_file_of_the_wrong_kind_is_refused_before_any_step_runs(mrtool,
     for source, needle in (('color = "d.png"', "sources.bad.color: d.png: records mrtool:kind = depth (a depth map), "
                                                "but a colour photo is expected here"),
                            ('height = "n.png"', "sources.bad.height: n.png: records mrtool:kind = normal (a normal map), "
-                                                "but a depth or height map (or a packed relief texture) is expected")):
+                                                "but a depth or height map (or a packed relief texture) is expected"),
+                           # one file in two roles: each is checked (the second was found by the pack,
+                           # after the AO had been baked)
+                           ('depth = "d.png"\nnormal = "d.png"', "sources.bad.normal: d.png: records mrtool:kind = "
+                                                                 "depth (a depth map), but a normal map")):
         scene.write_text(good + f"[sources.bad]\n{source}\n[materials.b]\nlayers = [ {{ source = \"bad\" }} ]\n")
         for extra in ([], ["-n"]):
             r = mrtool("build", scene, *extra)

@@ -203,7 +203,6 @@ class _Builder:
 
         from mrtool import io, maps
         from mrtool.errors import InputError
-        from mrtool.pipeline.recipe import source_inputs
 
         accepted = {"color": ((maps.KIND_COLOR,), "a colour photo"),
                     "depth": (maps.DEPTH_KINDS, "a depth or height map (or a packed relief texture)"),
@@ -212,19 +211,27 @@ class _Builder:
                     "ao": (maps.AO_KINDS, "an AO map (or a packed relief texture)"),
                     "relief": (maps.RELIEF_KINDS, "a packed relief texture")}
         name = os.path.basename(self.recipe.path)
-        for path, where in source_inputs(self.recipe.sources, written=True).items():
-            if path not in files:
-                continue
-            _, src, role = where.split(".")
-            kinds, words = accepted[role]
-            if role == "color" and self.recipe.sources[src].provides != "color":   # only ever an albedo
-                kinds, words = maps.ALBEDO_KINDS, maps.ALBEDO_WORDS
-            try:
-                meta = io.header_metadata(path)
-                if meta is not None:
-                    maps.check_kind(SimpleNamespace(metadata=meta, path=self.recipe.rel(path)), kinds, words)
-            except InputError as exc:
-                raise InputError(f"recipe {name}: {where}: {exc}") from None
+        headers: dict[str, dict | None] = {}
+        # every role of every file: one file may be named twice (depth and normal), and each role
+        # must take what it records (a depth map given as a source's normal map too was found only
+        # by the pack, after the AO had been baked)
+        for src in self.recipe.sources.values():
+            for role in ("depth", "normal", "ao", "color", "relief"):
+                path = getattr(src, role)
+                if not path or path not in files:
+                    continue
+                key = "height" if role == "depth" and src.height else role
+                kinds, words = accepted[key]
+                if role == "color" and src.provides != "color":   # only ever an albedo
+                    kinds, words = maps.ALBEDO_KINDS, maps.ALBEDO_WORDS
+                try:
+                    if path not in headers:
+                        headers[path] = io.header_metadata(path)
+                    if headers[path] is not None:
+                        maps.check_kind(SimpleNamespace(metadata=headers[path], path=self.recipe.rel(path)),
+                                        kinds, words)
+                except InputError as exc:
+                    raise InputError(f"recipe {name}: sources.{src.name}.{key}: {exc}") from None
 
     def check_foreign(self) -> None:
         """Refuse, before any work, to replace a file mrtool did not make (issue 13).
