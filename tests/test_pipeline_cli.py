@@ -215,3 +215,19 @@ def test_a_derived_photo_that_does_not_tile_is_reported_in_recipe_words(mrtool, 
     # the derived depth does not tile either, and the AO's horizons wrap: that step says so, naming
     # the product it read rather than a file in the cache
     assert "wall.ao: warning: wall.derive (depth.exr) does not tile" in text and ".mrtool-cache" not in text, text
+
+
+def test_a_value_the_recipe_gave_that_a_step_refuses_fails_the_build_with_exit_1_in_recipe_words(mrtool, tmp_path):
+    """A preview camera whose eye is the mesh's default target, or a tile factor beyond the
+    result's texels, can only be refused by the step (the defaults and sizes come from the mesh and
+    the maps): that was exit 2, reserved for the build's own options, with the flags' names."""
+    base = '[sources.pits]\nsynth = "pits"\nsize = 16\n'
+    for body, said in (
+            ('[materials.m]\nlayers = [ { source = "pits" } ]\n[previews.p]\nmaterial = "m"\nsize = [16, 16]\n'
+             'eye = [0, 0, 0]\n', "building p (previews.p) failed: eye and target are the same point (0, 0, 0)"),
+            ('[materials.m]\nlayers = [ { source = "pits", tile = 100000 } ]\n',
+             "building m (materials.m) failed: layer pits.relief (relief.exr): tile=100000 repeats it more often")):
+        (tmp_path / "scene.toml").write_text(base + body)
+        r = mrtool("build", tmp_path / "scene.toml", "-q")
+        assert_clean_error(r, 1, said)
+        assert "--eye" not in r.stderr and "--target" not in r.stderr

@@ -409,7 +409,9 @@ class _Builder:
             else:
                 more = f"; {len(failures) - 1} more failed" if len(failures) > 1 else ""
                 err = BuildFailed(f"{self.failure(p, res)}{more}")
-            err.exit_code = res.exit_code
+            # a step's usage error is a value the recipe gave (its camera, a tile factor): bad input
+            # to the build, exit 1 like a recipe error; exit 2 stays for the build's own options
+            err.exit_code = 1 if res.exit_code == 2 else res.exit_code
             err.detail = res.detail
             raise err
 
@@ -458,6 +460,9 @@ _FLAG_TO_KEY = (
     ("--green", "green"),
     ("--no-wrap", "derive.wrap = false"),
     ("(--eye, --target)", "(eye, target)"),
+    # the camera's rules as the preview step words them (mrtool.preview.camera_problem's flags)
+    ("--eye", "eye"), ("--target", "target"), ("--up ", "up "), ("--fov", "fov"),
+    ("--light-weight", "light_weight"), ("--light", "light"),
     ("`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too)",
      "`make_tileable = true` on the source makes the photo tile first (previews then use the tiled colour too)"),
     ("`mrtool make-tileable` makes it tile", "`make_tileable = true` on the source makes it tile"),
