@@ -56,8 +56,9 @@ class Combined:
 
 
 def is_whole(tile: float) -> bool:
-    """True when a tile factor is a whole number (the baked texture then tiles)."""
-    return abs(tile - round(tile)) <= WHOLE_TILE_TOL
+    """True when a tile factor is a whole number >= 1 (the baked texture then tiles); 1e-9 is within
+    the tolerance of 0, which repeats nothing (it passed, and gave a flat result)."""
+    return round(tile) >= 1 and abs(tile - round(tile)) <= WHOLE_TILE_TOL
 
 
 def validate_layer(layer: Layer) -> None:

@@ -175,8 +175,10 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
         raise UsageError("no relief layer to view")
     if len(layers) > MAX_LAYERS:
         raise UsageError(f"{len(layers)} layers: the shader takes at most {MAX_LAYERS} (base + 3 --layer)")
-    if not (np.isfinite(tile) and tile > 0):
-        raise UsageError(f"--tile {tile}: expected a number > 0")
+    from mrtool.preview import tile_problem
+
+    if (problem := tile_problem(tile)) is not None:
+        raise UsageError(problem)
     fov = C.DEFAULT_FOV if fov is None else float(fov)
     steps, refine = R.check_steps(steps, refine)
     R.search_mode(search)

@@ -183,6 +183,8 @@ def test_fractional_tile_refused_unless_seams_allowed():
     out = combine([a, b], allow_seams=True)
     assert out.info["seamless"] is False
     assert is_whole(3.0) and not is_whole(14.5)
+    # within the tolerance of 0 is not whole: 1e-9 repeats nothing (it passed, and baked a flat relief)
+    assert is_whole(1.0) and not is_whole(1e-9) and not is_whole(0.0) and not is_whole(-2.0)
 
 
 def test_bad_weights_and_tiles():

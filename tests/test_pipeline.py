@@ -431,6 +431,7 @@ def _with(path, value):
     ("previews.p", {"material": "m", "size": [16385, 8]}, r"previews\.p\.size: must be <= 16384, got \[16385, 8\]"),
     ("previews.p", {"material": "m", "size": [8, 0]}, r"previews\.p\.size: must be >= 1"),
     # what the preview step would refuse after the material was built is refused when the recipe is read
+    ("previews.p", {"material": "m", "tile": 1e-100}, r"previews\.p\.tile: must be >= 0\.0001"),
     ("previews.p", {"material": "m", "spp": 5}, r"previews\.p\.spp: 5 is not allowed; a square number of samples: 1, 4, 9"),
     ("previews.p", {"material": "m", "fov": 175}, r"previews\.p\.fov: fov 175: must be 0\.5 to 170 degrees"),
     # 17 G samples (about 640 GiB): more than any machine this runs on has

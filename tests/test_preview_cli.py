@@ -104,6 +104,9 @@ def test_a_light_sweep_from_the_command_line(mrtool, relief, tmp_path):
     (["--sweep", "colour=1,2"], 2, "--sweep"),
     (["--layer", "x.png:weight=2"], 2, "weight"),
     (["--depth-scale", "-0.1"], 2, "--depth-scale"),
+    # 1e-100 underflowed float32 to 0 and was refused only as NaN in the output file
+    (["--tile", "1e-100"], 2, "--tile 1e-100: must be 0.0001 to 10000 repeats"),
+    (["--tile", "1e5"], 2, "--tile 100000: must be"),
     (["--mesh", "missing.obj"], 1, "missing.obj"),
     (["--color", "nope.jpg"], 1, "nope.jpg"),
 ])

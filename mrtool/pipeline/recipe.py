@@ -43,7 +43,13 @@ from mrtool.io import (
     output_format,
 )
 from mrtool.layers import LayerSpec
-from mrtool.preview import CAMERA_FLAGS, SPP_VALUES, camera_problem, render_memory_problem
+from mrtool.preview import (
+    CAMERA_FLAGS,
+    SPP_VALUES,
+    TILE_RANGE,
+    camera_problem,
+    render_memory_problem,
+)
 
 #: Recipe schema version this module reads (``[build] schema = 1``).
 SCHEMA_VERSION = 1
@@ -567,7 +573,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             eye=t.get("eye", "vec3"), target=t.get("target", "vec3"), up=t.get("up", "vec3"),
             fov=t.get("fov", "float", None, above=0.0),
             light=t.get("light", "vec3"),
-            tile=t.get("tile", "float", 1.0, above=0.0),
+            tile=t.get("tile", "float", 1.0, minimum=TILE_RANGE[0], maximum=TILE_RANGE[1]),
             depth_scale=t.get("depth_scale", "float", None, above=0.0,
                               maximum=MAX_DEPTH_SCALE),
             ao=t.get("ao", "bool", True),

@@ -4,6 +4,26 @@ SPP_VALUES = (1, 4, 9, 16, 25, 36, 49, 64)
 #: The vertical fields of view the camera accepts, in degrees (narrower is a telescope, wider
 #: than 170 distorts beyond use and 180 is no perspective at all).
 FOV_RANGE = (0.5, 170.0)
+#: Texture repeats per unit of a mesh's texture coordinates that ``--tile`` takes (preview, view,
+#: a recipe's preview). Below 1e-4 the mesh shows less than a texel of a 16384 texture, and at
+#: 1e-100 the factor underflowed float32 to 0 and the picture came out NaN; above 1e4, float32
+#: coordinates (24-bit mantissa) resolve one repeat into fewer than about 1000 positions.
+TILE_RANGE = (1e-4, 1e4)
+
+
+def tile_problem(tile, name: str = "--tile"):
+    """The message refusing a global tile factor outside ``TILE_RANGE`` (or not a finite number),
+    or None."""
+    import math
+
+    try:
+        t = float(tile)
+    except (TypeError, ValueError):
+        return f"{name} {tile!r}: expected a number"
+    if not (math.isfinite(t) and TILE_RANGE[0] <= t <= TILE_RANGE[1]):
+        return (f"{name} {t:g}: must be {TILE_RANGE[0]:g} to {TILE_RANGE[1]:g} repeats per unit of the mesh's "
+                "texture coordinates")
+    return None
 #: Memory one sample holds while it is rendered (--size x --spp samples): the triangle index
 #: (int32) and the rasteriser's depth (float64), linear RGB (3 float32) and the AOVs (4 float32).
 BYTES_PER_SAMPLE = 4 + 8 + 12 + 16

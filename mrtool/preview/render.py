@@ -185,8 +185,10 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     width, height = (int(x) for x in size)
     if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE):
         raise UsageError(f"--size {width}x{height}: each side must be 1 to {MAX_SIDE} pixels")
-    if not (np.isfinite(tile) and tile > 0):
-        raise UsageError(f"--tile {tile}: expected a number > 0")
+    from mrtool.preview import tile_problem
+
+    if (problem := tile_problem(tile)) is not None:
+        raise UsageError(problem)
     if not np.isfinite(light_azimuth):
         raise UsageError(f"--light-azimuth {light_azimuth}: expected a finite number of degrees")
     if spp not in SPP_VALUES:
