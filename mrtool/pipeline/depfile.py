@@ -75,7 +75,10 @@ def looks_like_depfile(text: str) -> bool:
     if not text.strip():   # an empty file (touched by a Makefile before the first build)
         return True
     lines = text.split("\n")
-    if not lines or ":" not in lines[0] or lines[0].startswith(("\t", " ")):
+    # its first rule always has prerequisites (the recipe at least), on the lines after it: a
+    # Makefile's bare "all:" has the shape of the empty rules below and is not one
+    if not lines[0].endswith(": \\") or lines[0].startswith(("\t", " ")) or len(lines) < 2 \
+            or not lines[1].startswith("  "):
         return False
     return all(not ln or ln.startswith("  ") or ln.endswith(":") or ln.endswith(": \\") for ln in lines)
 

@@ -155,3 +155,6 @@ def test_every_depfile_mrtool_writes_is_recognised_as_one():
     assert not looks_like_depfile("all: x\n\techo hi\n")
     assert not looks_like_depfile("CFLAGS = -O2\nall: x\n")
     assert not looks_like_depfile("\x89PNG\r\n")
+    # a Makefile of bare rules has the shape of a depfile's empty rules: it was replaced without --force
+    assert not looks_like_depfile("all:\n")
+    assert not looks_like_depfile("all:\nclean:\n")
