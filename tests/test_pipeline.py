@@ -456,6 +456,9 @@ def _with(path, value):
     ("sources.b", {"synth": "pits", "seed": 3}, r"sources\.b\.seed: only noise is random; synth 'pits' has no seed"),
     ("sources.b", {"synth": "noise", "seed": -1}, r"sources\.b\.seed: must be >= 0"),
     ("build.schema", 2, r"build\.schema: schema 2 is not supported"),
+    # outputs in the cache folder (tagged for backup tools to skip, and clearable) were accepted
+    ("build.cache", "out", r"build\.out: 'out' lies in the cache folder .*backup tools skip it"),
+    ("materials.m.out", ".mrtool-cache/m.png", r"materials\.m\.out: '\.mrtool-cache/m\.png' lies in the cache"),
     ("colour", 1, r"unknown key 'colour'; allowed here: build, materials, previews, sources"),
 ])
 def test_validation_errors_name_the_key_and_what_is_allowed(tmp_path, path, value, message):

@@ -412,6 +412,11 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
     def check_out(out: str, key: str, written: str) -> None:
         if not allow_outside:
             confine(out, write_root, recipe=name, key=key, written=written)
+        if inside(out, os.path.realpath(cache_dir)):   # the cache is tagged for backup tools to skip, and may be cleared
+            raise RecipeError(
+                f"recipe {name}: {key}: {written!r} lies in the cache folder {resolved(cache_dir)} ([build] cache "
+                f"or --cache): the cache is mrtool's own, tagged so that backup tools skip it, and removing it "
+                f"must lose nothing; write outputs elsewhere (or move the cache)")
 
     check_out(out_dir, "build.out", out_raw)
 
