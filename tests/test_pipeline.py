@@ -392,6 +392,13 @@ def _with(path, value):
     return data
 
 
+def test_an_output_folder_that_is_a_file_is_blamed_on_build_out(tmp_path):
+    # it was found by the first material's output and named materials.m.out, without the recipe
+    (tmp_path / "in.png").write_bytes(b"x")
+    with pytest.raises(RecipeError, match=r"recipe scene\.toml: build\.out: 'in\.png' is a file, not a folder"):
+        parse_recipe(_with("build.out", "in.png"), str(tmp_path / "scene.toml"))
+
+
 @pytest.mark.parametrize("path,value,message", [
     ("materials.m.layers.0.wd", -1, r"materials\.m\.layers\[0\]\.wd: must be >= 0"),
     ("materials.m.layers.0.tile", 0, r"materials\.m\.layers\[0\]\.tile: must be > 0"),

@@ -275,7 +275,7 @@ class _Builder:
             try:
                 check_creatable(path)
             except OutputError as exc:
-                raise OutputError(f"{key}: {exc}") from None
+                raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: {exc}") from None
 
     def protected_files(self) -> dict:
         """Every file the depfile must not be ({path: what it is, for the message}): the recipe,

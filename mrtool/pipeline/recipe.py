@@ -403,6 +403,8 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                           f"'~' is not expanded in it; write the path out (and see [build] root)",
                           "out")
     out_dir = os.path.normpath(os.path.join(root, out_raw))
+    if os.path.isfile(out_dir):   # found by the first material's output, and blamed on its out key
+        raise build.error(f"{out_raw!r} is a file, not a folder; give the folder the outputs go to", "out")
     write_root = os.path.realpath(os.path.join(root, os.path.expanduser(root_raw or ".")))
     if root_raw is not None and not os.path.isdir(write_root):
         raise build.error(f"{root_raw!r} ({write_root}) is not an existing folder", "root")
