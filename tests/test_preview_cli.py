@@ -107,6 +107,7 @@ def test_a_light_sweep_from_the_command_line(mrtool, relief, tmp_path):
     # 1e-100 underflowed float32 to 0 and was refused only as NaN in the output file
     (["--tile", "1e-100"], 2, "--tile 1e-100: must be 0.0001 to 10000 repeats"),
     (["--tile", "1e5"], 2, "--tile 100000: must be"),
+    (["--sweep", "tile=0,1"], 2, "--sweep 'tile=0,1': tile 0: must be 0.0001 to 10000"),   # was "--tile 0"
     (["--mesh", "missing.obj"], 1, "missing.obj"),
     (["--color", "nope.jpg"], 1, "nope.jpg"),
 ])

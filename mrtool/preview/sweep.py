@@ -66,6 +66,11 @@ def parse_sweep(text: str) -> tuple[str, str, list]:
                 values.append(float(v))
             except ValueError:
                 raise UsageError(f"--sweep {text!r}: {name}={v!r} is not a number") from None
+            if name == "tile":   # refused here, naming the sweep, not by the render as "--tile 0"
+                from mrtool.preview import tile_problem
+
+                if (problem := tile_problem(values[-1], name="tile")) is not None:
+                    raise UsageError(f"--sweep {text!r}: {problem}")
         elif kind is int:
             try:
                 values.append(int(v))
