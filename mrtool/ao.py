@@ -48,6 +48,13 @@ DEFAULT_DIRECTIONS, MIN_DIRECTIONS, MAX_DIRECTIONS = AO_DIRECTIONS, MIN_AO_DIREC
 #: What a bake's progress reports are called (mrtool.progress): their pieces are sweeps, one per
 #: azimuth computed (azimuth 0 twice on large maps, _order), plus the horizon map's own.
 PROGRESS_LABEL = "AO sweeps"
+#: The low-pass filter acts "only where there is occlusion" (the paper): at AO a < 1 it is blended
+#: in by min(1, (1 - a) / FILTER_RAMP), full below 1 - FILTER_RAMP. A hard gate at 1 made the
+#: result jump with the last bit of the estimate: a local maximum at 0.9999996 became its
+#: neighbours' mean (0.556) where the same texel at 1.0, the map shifted by a row, stayed 1. 0.02
+#: is the estimate's own p99 error at D = 50 on smooth maps (docs/ao.md, Accuracy): closer to 1
+#: than that, a texel is not told from an unoccluded one.
+FILTER_RAMP = 0.02
 #: Steps (texels along the major axis) read exactly on the texel's own line
 #: before the sweep's parallel line takes over; chosen by measurement (docs/ao.md).
 NEAR_STEPS = 3
@@ -134,8 +141,9 @@ def _finish(acc, norm, out):
 
 
 def _lowpass_occluded(a, out):
-    """out = the 3x3 binomial of a (wrapped) where a < 1, else exactly 1; float32 (h, w)."""
-    _native().lowpass_occluded(a, out, _threads_for(a.size))
+    """out = a + min(1, (1 - a) / FILTER_RAMP) (binomial(a) - a) where a < 1 (binomial: 3x3, wrapped),
+    else exactly 1; float32 (h, w)."""
+    _native().lowpass_occluded(a, out, FILTER_RAMP, _threads_for(a.size))
 
 
 def _accumulate_bent(ax, ay, az, coef, src, slots):

@@ -287,15 +287,44 @@ def test_stack_regrowth_gives_the_same_result(monkeypatch):
 # the low-pass filter
 
 
-def test_filter_is_the_binomial_at_occluded_texels_only():
-    d = synth.synth("bricks", 32)
-    raw = ao.bake_ao(d, 0.1, filtered=False).astype(np.float64)
+def _filter_reference(raw):
+    """The paper's filter, written out: the 3x3 binomial (wrapped) at occluded texels, blended in by
+    min(1, (1 - a) / FILTER_RAMP); unoccluded texels exactly 1."""
+    raw = raw.astype(np.float64)
     k = np.array([1.0, 2.0, 1.0])
     blur = sum(k[i] * k[j] * np.roll(raw, (1 - i, 1 - j), axis=(0, 1)) for i in range(3) for j in range(3)) / 16
-    expect = np.where(raw < 1.0, blur, 1.0)
+    share = np.minimum(1.0, (1.0 - raw) / ao.FILTER_RAMP)
+    return np.where(raw < 1.0, raw + share * (blur - raw), 1.0)
+
+
+@pytest.mark.parametrize("kind", ["bricks", "noise"])
+def test_filter_is_the_binomial_at_occluded_texels_only(kind):
+    d = synth.synth(kind, 32)
+    raw = ao.bake_ao(d, 0.1, filtered=False)
     got = ao.bake_ao(d, 0.1)
-    assert np.allclose(got, expect, atol=1e-6)
+    assert np.allclose(got, _filter_reference(raw), atol=1e-6)
     assert np.all(got[raw == 1.0] == 1.0)
+    deep = raw < 1.0 - ao.FILTER_RAMP   # where the ramp is full: the paper's binomial itself
+    r64 = raw.astype(np.float64)
+    binomial = (4 * r64 + 2 * sum(np.roll(r64, s, a) for s in (1, -1) for a in (0, 1))
+                + sum(np.roll(r64, (i, j), (0, 1)) for i in (1, -1) for j in (1, -1))) / 16
+    assert deep.any() and np.allclose(got[deep], binomial[deep], atol=1e-6)
+
+
+def test_the_filter_does_not_jump_with_the_last_bit_of_the_estimate():
+    """A texel at 0.9999996 (a local maximum a line grazes) became its neighbours' mean, 0.556, and
+    the same texel at 1.0 (the map shifted a row) stayed 1: the filter's gate at exactly 1 turned
+    1e-7 into 0.44. Blended in, the filtered map moves as little as the raw one near 1."""
+    rng = np.random.default_rng(0)
+    raw = np.clip(rng.random((24, 24)) * 0.6 + 0.3, 0, 1).astype(np.float32)
+    raw[5, 7] = 1.0
+    nudged = raw.copy()
+    nudged[5, 7] = np.nextafter(np.float32(1.0), np.float32(0.0)) - np.float32(3e-7)
+    a, b = (np.empty_like(raw) for _ in range(2))
+    ao._lowpass_occluded(raw, a)
+    ao._lowpass_occluded(nudged, b)
+    assert a[5, 7] == 1.0 and abs(float(b[5, 7]) - 1.0) < 1e-4
+    assert np.abs(a - b).max() < 1e-4
 
 
 # ----------------------------------------------------------------------------------------------

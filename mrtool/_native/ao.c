@@ -1057,19 +1057,26 @@ fail:
     return mr_return(a, MR_NARGS(FINISH_ARGS), 0);
 }
 
-/* lowpass_occluded(ao, out, nthreads): 3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped, only where
- * ao < 1 (elsewhere exactly 1); float32 (h, w), summed in float64. */
+/* lowpass_occluded(ao, out, ramp, nthreads): the 3x3 binomial ([1 2 1] x [1 2 1] / 16), wrapped,
+ * where ao < 1, blended in by min(1, (1 - ao) / ramp) (elsewhere exactly 1): a texel a hair under 1
+ * keeps its value, as an unoccluded one does, instead of jumping to its neighbours' mean; float32
+ * (h, w), summed in float64. */
 static const mr_ArgSpec LOWPASS_OCCLUDED_ARGS[] = {
-    {"ao", 'a', "f", 2, 0}, {"out", 'a', "f", 2, 1}, {"nthreads", 'i', NULL, 0, 0},
+    {"ao", 'a', "f", 2, 0}, {"out", 'a', "f", 2, 1}, {"ramp", 'd', NULL, 0, 0}, {"nthreads", 'i', NULL, 0, 0},
 };
 static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
 {
     mr_Arg a[MR_NARGS(LOWPASS_OCCLUDED_ARGS)];
     if (mr_parse_args(args, LOWPASS_OCCLUDED_ARGS, MR_NARGS(LOWPASS_OCCLUDED_ARGS), a) != 0) return NULL;
-    const int nthreads = (int)a[2].i;
+    const double ramp = a[2].d;
+    const int nthreads = (int)a[3].i;
     {
         if (a[1].view.shape[0] != a[0].view.shape[0] || a[1].view.shape[1] != a[0].view.shape[1]) {
             PyErr_SetString(PyExc_ValueError, "lowpass_occluded: shapes disagree");
+            goto fail;
+        }
+        if (!(ramp > 0.0)) {
+            PyErr_SetString(PyExc_ValueError, "lowpass_occluded: ramp must be > 0");
             goto fail;
         }
         const i64 h = a[0].view.shape[0], w = a[0].view.shape[1];
@@ -1090,7 +1097,9 @@ static PyObject *py_lowpass_occluded(PyObject *self, PyObject *args)
                 const i64 xm = x > 0 ? x - 1 : w - 1, xp = x < w - 1 ? x + 1 : 0;
                 double s = 4.0 * c + 2.0 * ((double)rm[x] + rp[x] + r0[xm] + r0[xp]) + (double)rm[xm] + rm[xp] +
                            rp[xm] + rp[xp];
-                out[y * w + x] = (float)(s / 16.0);
+                double share = (1.0 - (double)c) / ramp;
+                if (share > 1.0) share = 1.0;
+                out[y * w + x] = (float)((double)c + share * (s / 16.0 - (double)c));
             }
         }
         Py_END_ALLOW_THREADS
@@ -1288,7 +1297,7 @@ static PyMethodDef methods[] = {
     {"sweep_batch", py_sweep_batch, METH_VARARGS, "cos(horizon elevation) for a batch of azimuths of one frame"},
     {"accumulate", py_accumulate, METH_VARARGS, "acc += round(wt * ra * rb * FIXED_SCALE) (int32)"},
     {"finish", py_finish, METH_VARARGS, "out = clip(acc / norm, 0, 1)"},
-    {"lowpass_occluded", py_lowpass_occluded, METH_VARARGS, "3x3 binomial, wrapped, where ao < 1"},
+    {"lowpass_occluded", py_lowpass_occluded, METH_VARARGS, "3x3 binomial, wrapped, blended in where ao < 1"},
     {"accumulate_bent", py_accumulate_bent, METH_VARARGS, "bent-normal quadrature sums of a batch"},
     {"finish_bent", py_finish_bent, METH_VARARGS, "unit vectors from the bent-normal sums"},
     {"horizon_sines", py_horizon_sines, METH_VARARGS, "sin(elevation) from cos(elevation)"},
