@@ -395,13 +395,16 @@ def bake_ao_partial(depth, depth_scale, directions, azimuth_indices, *, near_ste
         return AOPartial(sums, n, (), s)
     plan = _plan(h, w, n)
     wts = _weights(plan)
-    # heights below the top, float32 (only differences matter; float32 halves the memory)
+    # float32 heights (only differences matter; float32 halves the memory)
     dmax = float(d.max())
     zrange = s * (dmax - float(d.min()))
     if not zrange <= MAX_RELIEF:
         raise UsageError(f"depth scale {s:g} x depth range {dmax - float(d.min()):g} is {zrange:.3g} tile widths "
                          f"of relief; at most {MAX_RELIEF:g}")
-    z = np.subtract(np.float32(dmax), d, dtype=np.float32)
+    # heights from the top (0) down: the top plateaus, where every horizon is 0 and AO exactly 1, are
+    # exact zeros (as heights above the deepest point, 1e6 at depth scale 1e6, their rounding read
+    # as horizons: AO 0.58 on a plateau with one pit)
+    z = np.subtract(np.float32(d.min()), d, dtype=np.float32)
     z *= np.float32(s)
     pad = near + 2  # the stencil reaches near + 1 cells along and across
     # the sweeps read the padded copies' interiors: one copy per frame

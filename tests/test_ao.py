@@ -287,6 +287,20 @@ def test_stack_regrowth_gives_the_same_result(monkeypatch):
 # the low-pass filter
 
 
+@pytest.mark.parametrize("directions", [6, 50])
+def test_a_plateau_with_one_pit_stays_unoccluded_at_any_depth_scale(directions):
+    """Heights were measured up from the deepest point: at depth scale 1e6 a plateau with one pit sat
+    at 1e6, and its rounding read as horizons (AO 0.58 at D = 6, 0.85 at D = 50, on every plateau
+    texel). From the top down the plateau is exactly 0 and nothing on it is occluded."""
+    d = np.zeros((64, 64), np.float32)
+    d[20, 30] = 1.0
+    for scale in (1e6, 3e4, 1e3, 0.1):
+        a = ao.bake_ao(d, scale, directions=directions, filtered=False)
+        plateau = np.ones_like(a, bool)
+        plateau[20, 30] = False
+        assert np.all(a[plateau] == 1.0), (scale, float(a[plateau].min()))
+
+
 def _filter_reference(raw):
     """The paper's filter, written out: the 3x3 binomial (wrapped) at occluded texels, blended in by
     min(1, (1 - a) / FILTER_RAMP); unoccluded texels exactly 1."""
