@@ -33,7 +33,7 @@ def green_option(f):
 
 def output_option(f):
     return click.option("-o", "--output", "output", required=True, metavar="FILE",
-                        help="Output file; its extension chooses the format (.png .tif .exr).")(f)
+                        help="Output file; its extension chooses the format (.png .tif .exr; .jpg for 8-bit grey or RGB).")(f)
 
 
 def extra_output_options(of: str, how: str):
@@ -162,7 +162,7 @@ def batch_output_options(example: str):
                          help="Write the outputs into DIR (made if missing); -o defaults to {name} there.")(f)
         return click.option(
             "-o", "--output", "output", default=None, metavar="FILE|PATTERN",
-            help="Output file; its extension chooses the format (.png .tif .exr). For several inputs a "
+            help="Output file; its extension chooses the format (.png .tif .exr; .jpg for 8-bit grey or RGB). For several inputs a "
                  f"pattern: {{stem}}, {{name}}, {{dir}} of each input (e.g. '{example}').")(f)
 
     return deco

@@ -254,8 +254,8 @@ class _Builder:
                 if os.path.islink(path) or not made_by_mrtool(path):
                     what = "a symlink" if os.path.islink(path) else "a file mrtool did not make"
                     raise OutputError(
-                        f"{keys.get(path, p.name)}: {path} exists and is {what}; refusing to "
-                        f"overwrite it (move it away, or pass --force to replace it)")
+                        f"recipe {os.path.basename(self.recipe.path)}: {keys.get(path, p.name)}: {rel} exists "
+                        f"and is {what}; refusing to overwrite it (move it away, or pass --force to replace it)")
 
     def check_outputs(self) -> None:
         """Before any work: every output of the requested targets can be written (its missing

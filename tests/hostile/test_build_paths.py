@@ -128,7 +128,8 @@ def test_a_file_mrtool_did_not_make_is_not_overwritten_without_force(mrtool, tmp
     recipe = tiny_recipe(proj)
     mine = _victim(proj / "out" / "m.png")
     r = mrtool("build", recipe)
-    assert_clean_error(r, 1, "materials.m.out", str(mine), "did not make", "--force")
+    # named as the recipe names it: its key and its path relative to the recipe's folder
+    assert_clean_error(r, 1, f"recipe {recipe.name}: materials.m.out: out/m.png exists", "did not make", "--force")
     assert mine.read_text() == "the user's own file\n"
     r = mrtool("build", recipe, "--force")
     assert r.returncode == 0, r.stderr
