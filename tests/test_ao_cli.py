@@ -111,6 +111,12 @@ def test_rescale_by_factor_and_to_depth_scale(depth_png, tmp_path):
     s2 = tmp_path / "s2.exr"
     assert run_mrtool("rescale-ao", base, "-o", s2, "--depth-scale", "0.1").returncode == 0
     assert np.array_equal(io.read_image(s2).pixels, got.pixels)
+    # the recorded depth scale is the one asked for, not old x K in binary (0.7000000000000001)
+    k7, back = tmp_path / "k7.exr", tmp_path / "back.exr"
+    assert run_mrtool("rescale-ao", s2, "-o", k7, "--scale", "7").returncode == 0
+    assert io.read_image(k7).metadata["depth_scale"] == 0.7
+    assert run_mrtool("rescale-ao", k7, "-o", back, "--depth-scale", "0.05").returncode == 0
+    assert io.read_image(back).metadata["depth_scale"] == 0.05
     # a factor whose depth scale no command would read back (over 1e6 tile widths) writes nothing
     big = tmp_path / "big.exr"
     assert_clean_error(run_mrtool("rescale-ao", base, "-o", big, "--scale", "1e8"), 2, "--scale 1e+08", "<= 1e+06")

@@ -308,9 +308,10 @@ def _rescale_factor(img, scale, depth_scale):
                              "factor; give --scale K (new depth scale / baked depth scale) instead")
         old = maps.check_depth_scale(old, f"{img.path}: records mrtool:depth_scale", error=InputError)
         scale = depth_scale / old
+        return scale, float(depth_scale)   # recorded as asked (old x (new / old) drifts: 0.0999...)
     if not isinstance(old, (int, float)):
         return scale, None
-    new = old * scale
+    new = float(f"{old * scale:.15g}")   # 0.1 x 7 is 0.7000000000000001 in binary; 15 digits say 0.7
     maps.check_depth_scale(new, f"--scale {scale:g} gives the new depth scale {old:g} x K =")
     return scale, new
 
