@@ -555,6 +555,7 @@ def check_light(light, light_weight):
     """(azimuth degrees or None, weight): UsageError unless finite (weight >= 0)."""
     if light is not None:
         light = check_number(light, "--light", hint="an azimuth in degrees: 0 = from the right, 90 = from the top")
+        light = light % 360.0   # 400 is 40 (said and recorded so); the shading is periodic anyway
     return light, check_number(light_weight, "--light-weight", low=0.0)
 
 

@@ -156,6 +156,26 @@ def test_derive_warns_of_a_photo_that_does_not_tile_unless_told_no_wrap(mrtool, 
     # a photo that tiles: no word of it
     r = mrtool("derive", WICKED / "wickedstone5.jpg", "--depth", tmp_path / "w.png")
     assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    # a grey photo: make-tileable must be told it is one, and the advice says so (it failed as given)
+    io.write_image(tmp_path / "grey wall.png", photo[..., :1], bits="8")
+    r = mrtool("derive", tmp_path / "grey wall.png", "--depth", tmp_path / "d.png")
+    assert f"`mrtool make-tileable {tmp_path / 'grey wall.png'} --kind color` makes the photo tile" in r.stderr
+    assert mrtool("make-tileable", tmp_path / "grey wall.png", "--kind", "color", "-o", tmp_path / "t.png").returncode == 0
+
+
+def test_derive_says_it_ignores_a_cut_out_photos_alpha_and_turns_a_light_azimuth_into_0_to_360(mrtool, tmp_path):
+    rgba = np.random.default_rng(2).random((32, 32, 4)).astype(np.float32)
+    rgba[..., 3] = 1.0
+    io.write_image(tmp_path / "opaque.png", rgba, bits="8")
+    r = mrtool("derive", tmp_path / "opaque.png", "--depth", tmp_path / "d.png", "--no-wrap")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    rgba[:8, :, 3] = 0.0
+    io.write_image(tmp_path / "cut.png", rgba, bits="8")
+    r = mrtool("derive", tmp_path / "cut.png", "--depth", tmp_path / "d.png", "--no-wrap", "--light", "400")
+    assert r.returncode == 0, r.stderr
+    assert f"mrtool: warning: {tmp_path / 'cut.png'}: its alpha channel is not used" in r.stderr
+    assert "key light from 40 deg" in r.stderr
+    assert io.read_image(tmp_path / "d.png").metadata["params"]["derive"]["light"]["azimuth_deg"] == 40.0
 
 
 def test_no_wrap_keeps_a_non_tiling_photo_free_of_seam_artefacts(mrtool, tmp_path):

@@ -471,6 +471,11 @@ _FLAG_TO_KEY = (
 
 def recipe_words(warning: str) -> str:
     """A step's warning with the flags it names turned into the recipe keys that set them."""
+    import re
+
+    # derive names the photo when make-tileable must be told it is one (a grey photo)
+    warning = re.sub(r"`mrtool make-tileable .+? --kind color` makes the photo", "`mrtool make-tileable` makes the photo",
+                     warning)
     for flag, key in _FLAG_TO_KEY:
         warning = warning.replace(flag, key)
     return warning

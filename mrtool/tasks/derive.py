@@ -101,13 +101,20 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEP
     kind = _guess_kind(image)
     if kind in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF, maps.KIND_DEPTH, maps.KIND_AO):
         warnings.append(f"{image.path} looks like a {kind} map, not a colour photo; deriving from it anyway")
+    alpha = image.channel("A") if "A" in image.channels else None
+    if alpha is not None and float(alpha.min()) < 1.0:
+        warnings.append(f"{image.path}: its alpha channel is not used (derive reads the colour only): where "
+                        "the photo is cut out, whatever colour lies under alpha 0 is derived as relief")
     if wrap:
         from ..inspect import seam_warning
 
+        # a grey photo must be told to make-tileable (the pixels cannot tell it from a height map)
+        tileable = "`mrtool make-tileable`" if kind == maps.KIND_COLOR else \
+            f"`mrtool make-tileable {image.path} --kind color`"
         not_tiling = seam_warning(
             image.path, image.pixels[..., :3],
             "derive wraps its filters around the borders, so its maps get a ridge or groove along them",
-            "`mrtool make-tileable` makes the photo tile first (use its result as the colour texture too), "
+            f"{tileable} makes the photo tile first (use its result as the colour texture too), "
             "--no-wrap mirrors at the borders instead, for a photo not meant to tile")
         if not_tiling is not None:
             warnings.append(not_tiling)
