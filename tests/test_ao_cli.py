@@ -49,6 +49,16 @@ def test_a_depth_map_that_does_not_tile_is_baked_with_a_warning(depth_png, tmp_p
     assert r.returncode == 0 and "ramp.png does not tile" in r.stderr, r.stderr
     r = run_mrtool("pack", "--depth", tmp_path / "ramp.png", "--depth-scale", "0.1", "-o", tmp_path / "q.png")
     assert r.returncode == 0 and "does not tile" not in r.stderr, r.stderr
+    # the advice works as given: a map that records no kind must be told to make-tileable what it
+    # holds (plain `mrtool make-tileable` refused it), and a packed relief is not made to tile itself
+    io.write_image(tmp_path / "untagged.png", 1.0 - ramp, bits="16")
+    r = run_mrtool("bake-ao", tmp_path / "untagged.png", "--height", "-o", tmp_path / "u_ao.png", "--depth-scale", "0.1")
+    advice = f"`mrtool make-tileable {tmp_path / 'untagged.png'} --kind height` makes it tile"
+    assert advice in r.stderr, r.stderr
+    r = run_mrtool("make-tileable", tmp_path / "untagged.png", "--kind", "height", "-o", tmp_path / "t.png")
+    assert r.returncode == 0, r.stderr
+    r = run_mrtool("bake-ao", tmp_path / "p.png", "-o", tmp_path / "p_ao.png", "--depth-scale", "0.1")
+    assert "make the depth map it came from tile" in r.stderr, r.stderr
 
 
 def test_side_by_side_picture(depth_png, tmp_path):

@@ -473,9 +473,9 @@ def recipe_words(warning: str) -> str:
     """A step's warning with the flags it names turned into the recipe keys that set them."""
     import re
 
-    # derive names the photo when make-tileable must be told it is one (a grey photo)
-    warning = re.sub(r"`mrtool make-tileable .+? --kind color` makes the photo", "`mrtool make-tileable` makes the photo",
-                     warning)
+    # derive and bake-ao name the file when make-tileable must be told what it holds (it records no
+    # kind); the recipe's make_tileable knows
+    warning = re.sub(r"`mrtool make-tileable .+? --kind \w+` makes", "`mrtool make-tileable` makes", warning)
     for flag, key in _FLAG_TO_KEY:
         warning = warning.replace(flag, key)
     return warning

@@ -38,11 +38,23 @@ def horizon_channel(azimuth_deg):
     return f"az{round(azimuth_deg) % 360:03d}"
 
 
-def seam_warnings(src, depth) -> list[str]:
+def seam_warnings(src, depth, image=None, *, height=False, channel=None) -> list[str]:
     """The warning of a bake from a depth map that clearly does not tile (mrtool.inspect.seam_warning),
-    as a list: empty, or its one line."""
+    as a list: empty, or its one line. ``image`` (the file as read): its recorded kind says how
+    make-tileable takes it (a file that records none must be told; a packed relief it refuses)."""
+    from .. import maps
+
+    kind = None if image is None else image.metadata.get("kind")
+    if channel is not None or kind in maps.RELIEF_KINDS or kind is None and image is not None \
+            and image.pixels.shape[2] == 4:
+        remedy = "make the depth map it came from tile (`mrtool make-tileable`) and compute it again"
+    elif image is not None and kind is None:
+        remedy = f"`mrtool make-tileable {src} --kind {'height' if height else 'depth'}` makes it tile"
+    else:
+        remedy = "`mrtool make-tileable` makes it tile"
     warning = seam_warning(src, depth, "the horizon search wraps around the borders (the paper's AO is "
-                           "toroidal), so texels near them are shaded by the relief beyond the opposite border")
+                           "toroidal), so texels near them are shaded by the relief beyond the opposite border",
+                           remedy)
     return [] if warning is None else [warning]
 
 
@@ -93,7 +105,7 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
                       **extra_output_options(bent_normal, horizons, curvature)}, {"DEPTH": src})
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
-    warnings = seam_warnings(src, depth)
+    warnings = seam_warnings(src, depth, img, height=height, channel=channel)
     requested_bits = bits if extra_bits is None else None
     like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)

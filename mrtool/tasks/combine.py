@@ -128,7 +128,7 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     if bake_ao or sweep:   # the AO or the extras come from toroidal horizons of this depth
         from .ao import seam_warnings
 
-        warnings += seam_warnings(depth, d)
+        warnings += seam_warnings(depth, d, dimg, height=height, channel=channel)
     result = None
     params = {
         "normal": ({"file": os.path.basename(str(normal)), "hash": content_hash(nimg), "green": green}
