@@ -932,3 +932,58 @@ def test_materials_at_other_depth_scales_share_a_photos_derive(scene):
     unwrapped = [s for s in scene.build("deep")["steps"] if s["step"] == "derive"]
     assert len(unwrapped) == 1 and unwrapped[0]["params"]["depth_scale"] == 0.08
     assert sorted(unwrapped[0]["outputs"]) == ["depth", "normal"]
+
+
+def test_a_source_rewritten_while_a_step_reads_it_never_enters_the_cache_under_its_old_key(scene, tmp_path):
+    """A source was hashed when the build was planned and read later by its step, unchecked: a file
+    rewritten in between was baked into the entry of the old content's key, and once the file was
+    put back, `build` said "nothing to do" with the other content's bytes (found by swapping a
+    photo mid-build). The step now checks its sources before and after it runs."""
+    from mrtool.pipeline import kinds
+
+    rock = scene.root / "tex" / "rock_h.png"
+    original = rock.read_bytes()
+    edited = original + b" edited"
+    real = kinds.registered()["bake_ao"]
+    calls = []
+
+    def rewrite_midway(inputs, outputs, params):
+        if not calls and str(rock) in inputs.values():
+            calls.append(1)
+            rock.write_bytes(edited)   # the user saves the photo while it is being baked
+        return real.run(inputs, outputs, params)
+
+    kinds.register("bake_ao", rewrite_midway, replace=True)
+    with pytest.raises(BuildFailed, match=r"rock_h\.png: changed while the build was reading it"):
+        scene.build()
+    kinds.register("bake_ao", real.run, replace=True)
+    rock.write_bytes(original)          # put back: the build must make the original's bytes
+    scene.build()
+    got = scene.outputs()
+    clean = make_scene(tmp_path / "clean")
+    build(str(clean), (), verbosity=0)
+    assert got == {o: (tmp_path / "clean" / o).read_bytes() for o in OUTS if (tmp_path / "clean" / o).exists()}
+
+
+def test_a_same_size_rewrite_with_its_old_modification_time_is_hashed_again(tmp_path):
+    """The stat cache compared size, modification time and inode: a file rewritten in place with
+    other pixels of the same size, its modification time put back (`touch -d`), kept its old hash
+    and `build -n` said "nothing to do". The change time, which no one can set, is compared too."""
+    from mrtool.pipeline.hashing import FileHasher, unchanged
+
+    f = tmp_path / "photo.png"
+    f.write_bytes(b"A" * 64)
+    old = os.stat(f)
+    past = old.st_mtime_ns - 10 * 10**9   # old enough for the stat cache to keep it (not racy)
+    os.utime(f, ns=(past, past))
+    hasher = FileHasher(str(tmp_path / "hashes.json"))
+    first = hasher.hash(str(f))
+    signature = hasher.signatures[str(f)]
+    time.sleep(0.01)
+    with open(f, "r+b") as fh:
+        fh.write(b"B" * 64)
+    os.utime(f, ns=(past, past))
+    assert os.stat(f).st_size == old.st_size and os.stat(f).st_mtime_ns == past
+    second = hasher.hash(str(f))
+    assert second != first and hasher.read_count == 2
+    assert not unchanged(str(f), signature, first) and unchanged(str(f), None, second)

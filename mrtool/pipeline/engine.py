@@ -310,8 +310,9 @@ class _Builder:
         inputs = dict(p.files)
         for role, (dep, out) in p.deps.items():
             inputs[role] = self.cache.file(dep.key, out)
+        sources = {role: [path, p.file_stats.get(role), p.file_hashes[role]] for role, path in p.files.items()}
         return Job(key=p.key, name=p.name, kind=p.kind, params=p.params, inputs=inputs,
-                   outputs=p.outputs, cache_root=self.cache.root, force=self.force)
+                   outputs=p.outputs, cache_root=self.cache.root, force=self.force, sources=sources)
 
     def named_inputs(self, p: Product, text: str) -> str:
         """A step's message with the cache files it read named by the products that made them

@@ -36,6 +36,10 @@ class Job:
     outputs: tuple          # output names, written into the entry
     cache_root: str
     force: bool = False     # rebuild even if another build committed the key meanwhile
+    # role -> [source file, its stat signature, its content hash] as the build was keyed on: the
+    # step checks them before and after it runs, so a file changed meanwhile never lands in the
+    # cache under the old content's key
+    sources: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -50,6 +54,17 @@ class JobResult:
     error: str = ""
     exit_code: int = 1
     detail: str = ""         # traceback of an unexpected error (shown with --debug)
+
+
+def _check_sources(job: Job) -> None:
+    """InputError unless every source file of the job still holds the content it was keyed on."""
+    from mrtool.errors import InputError
+    from mrtool.pipeline.hashing import unchanged
+
+    for path, signature, digest in job.sources.values():
+        if not unchanged(path, signature, digest):
+            raise InputError(f"{path}: changed while the build was reading it (after the build hashed it); "
+                             "nothing of it was kept: run the build again")
 
 
 def run_job(job: Job) -> JobResult:
@@ -73,7 +88,9 @@ def run_job(job: Job) -> JobResult:
                 cache.remove(job.key)    # damaged: nobody can use it (a good one stays, see commit)
             tmp = cache.new_temp(job.key)
             outs = {name.rsplit(".", 1)[0]: os.path.join(tmp, name) for name in job.outputs}
+            _check_sources(job)
             info = kinds.get(job.kind).run(dict(job.inputs), outs, dict(job.params)) or {}
+            _check_sources(job)   # read as it was keyed: else its result would pass for the old content's
             cache.commit(job.key, tmp, job.outputs, extra={"name": job.name, "kind": job.kind})
             tmp = None
         return JobResult(job.key, job.name, True, info=_plain(info),

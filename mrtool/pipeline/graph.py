@@ -50,6 +50,9 @@ class Product:
     target: list[tuple[str, str]] = field(default_factory=list)  # (output name, final path)
     key: str = ""
     file_hashes: dict[str, str] = field(default_factory=dict)
+    # role -> the input file's stat signature when it was hashed: the step checks the file still
+    # holds that content before it reads it and after (mrtool.pipeline.hashing.unchanged)
+    file_stats: dict[str, list] = field(default_factory=dict)
     # output name -> the key of the product whose output of that name has the same bytes (an AO
     # sweep that also makes extra maps: its ao.exr is the plain bake's). A product that reads the
     # output is keyed by that key, so its key does not depend on which of the two made the file.
@@ -122,6 +125,8 @@ class _Planner:
         files = files or {}
         deps = deps or {}
         key, file_hashes = self._key(kind, params, files, deps, outputs, where)
+        signatures = getattr(self.hasher, "signatures", {})
+        file_stats = {role: signatures.get(path) for role, path in (files or {}).items()}
         if key in self.by_key:
             return self.by_key[key]
         if name in self.names and alt:
@@ -132,7 +137,7 @@ class _Planner:
             n += 1
         self.names.add(name)
         p = Product(name=name, kind=kind, params=params, files=dict(files), deps=dict(deps),
-                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes,
+                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes, file_stats=file_stats,
                     same_as=dict(same_as or {}))
         self.by_key[key] = p
         self.order.append(p)

@@ -28,6 +28,23 @@ CHUNK = 1 << 20
 RACY_NS = 2_000_000_000
 
 
+def file_signature(st: os.stat_result) -> list:
+    """What the stat cache compares: size, modification time, inode and change time. The change time
+    cannot be set by hand: a same-size rewrite whose modification time was put back is still seen."""
+    return [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
+
+
+def unchanged(path: str, signature, digest: str) -> bool:
+    """Whether `path` still holds the content `digest` (its hash when `signature` was taken): the
+    same signature, or else (a file system whose attributes lag, a touch) the same content."""
+    try:
+        if signature is not None and file_signature(os.stat(path)) == list(signature):
+            return True
+        return sha256_file(path) == digest
+    except OSError:
+        return False
+
+
 def sha256_file(path: str) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -55,6 +72,7 @@ class FileHasher:
     def __init__(self, store: str | None = None):
         self.store = store
         self.entries: dict[str, list] = {}
+        self.signatures: dict[str, list] = {}   # path -> the signature its last hash() was taken at
         self.dirty = False
         self.read_count = 0          # files actually read (tests and bench look at this)
         if store and os.path.exists(store):
@@ -78,10 +96,11 @@ class FileHasher:
             raise InputError(f"{what} {path}: is a folder, not a file")
         if not os.path.isfile(path):
             raise InputError(f"{what} {path}: not a regular file (a device, pipe or socket)")
-        sig = [st.st_size, st.st_mtime_ns, st.st_ino]
+        sig = file_signature(st)
+        self.signatures[path] = sig
         cached = self.entries.get(path)
-        if cached and cached[:3] == sig:
-            return cached[3]
+        if cached and cached[:-1] == sig:   # (an entry of an older layout, without ctime, misses once)
+            return cached[-1]
         try:
             digest = sha256_file(path)
         except OSError as exc:
@@ -102,7 +121,7 @@ class FileHasher:
         except OSError:
             return
         if time.time_ns() - st.st_mtime_ns > RACY_NS:
-            self.entries[path] = [st.st_size, st.st_mtime_ns, st.st_ino, digest]
+            self.entries[path] = file_signature(st) + [digest]
             self.dirty = True
 
     def save(self) -> None:
