@@ -96,6 +96,44 @@ def test_a_parallel_build_finishes_with_the_clean_bytes(tmp_path, clean_small):
         assert (folder / "out" / name).read_bytes() == (clean_small / "out" / name).read_bytes(), name
 
 
+def test_the_workers_of_a_build_killed_with_kill_9_go_with_it(tmp_path):
+    """kill -9 of `build -j 2` alone (the OOM killer, `kill -9 PID`) left both workers running,
+    reparented to init, then waiting on their pipe for good (minutes later, one holding a lock)."""
+    folder = small_project(tmp_path / "orphans")
+    proc = subprocess.Popen(mrtool_executable() + ["build", "scene.toml", "-j", "2", "-q"], cwd=folder,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+    def children():
+        try:
+            with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+                return [int(x) for x in f.read().split()]
+        except OSError:
+            return []
+
+    def alive(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+        except OSError:
+            return False
+
+    deadline = time.time() + 60
+    workers = []
+    while time.time() < deadline and proc.poll() is None and len(workers) < 2:
+        workers = children()
+        time.sleep(0.01)
+    assert len(workers) == 2, "the build ended before its workers could be seen"
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(alive(w) for w in workers):
+        time.sleep(0.05)
+    left = [w for w in workers if alive(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    assert not left
+
+
 def test_sigterm_then_rerun_gives_the_clean_bytes(tmp_path, clean_small):
     folder = small_project(tmp_path / "killed")
     proc = subprocess.Popen(mrtool_executable() + ["build", "scene.toml", "-j", "2"], cwd=folder,

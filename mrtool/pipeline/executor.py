@@ -184,11 +184,32 @@ def _release_codec_threads() -> None:
     io.release_codec_threads()
 
 
-def _worker_init(threads: int | None) -> None:
+#: prctl(2) option: the signal the kernel sends this process when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker whose build was killed (kill -9, the OOM killer) goes with it: before, both workers
+    of a `build -j 2` ran on, reparented to init, and then waited on their pipe for good (found
+    alive after minutes, one holding a cache lock). Linux's parent-death signal; elsewhere nothing."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):   # not Linux: the pool's own pipe ends the idle ones
+        return
+    if os.getppid() != parent:   # died before the signal was armed
+        os._exit(1)
+
+
+def _worker_init(threads: int | None, parent: int | None = None) -> None:
     # Ctrl-C reaches the whole process group: the parent decides (it cancels the build and
     # terminates us); SIGTERM keeps its default (die at once: entries are committed atomically).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if parent is not None:
+        _die_with_parent(parent)
     _configure_threads(threads)
 
 
@@ -207,7 +228,7 @@ class ProcessExecutor(Executor):
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._cf = cf
         self.pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                           initializer=_worker_init, initargs=(threads,))
+                                           initializer=_worker_init, initargs=(threads, os.getpid()))
         self.futures: dict = {}
         self._forked = False
 
