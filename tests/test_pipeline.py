@@ -623,7 +623,9 @@ def test_depfile_of_a_material_with_extra_maps_lists_the_recipe(scene, monkeypat
     assert load_recipe(str(scene.path)).path == str(scene.path)
     scene.build("plain", depfile="plain.d")
     head = (scene.root / "plain.d").read_text().partition("\n\n")[0]
-    assert head.splitlines()[:2] == ["out/c.png out/plain.png: \\", "  scene.toml \\"]
+    # one rule per output (make reruns only what an input feeds), the recipe first in each
+    assert head.splitlines()[:2] == ["out/c.png: \\", "  scene.toml \\"]
+    assert "out/plain.png: \\" in head.splitlines()
     assert [os.path.basename(f).split("-")[0] for f in os.listdir(scene.root / ".mrtool-cache" / "state")
             if f.endswith(".json")] == ["scene"]
 
@@ -987,3 +989,26 @@ def test_a_same_size_rewrite_with_its_old_modification_time_is_hashed_again(tmp_
     second = hasher.hash(str(f))
     assert second != first and hasher.read_count == 2
     assert not unchanged(str(f), signature, first) and unchanged(str(f), None, second)
+
+
+def test_a_touched_texture_moves_only_the_outputs_made_from_it(scene, monkeypatch):
+    """Every output's modification time was bumped when any texture was touched (one rule listed
+    every input for every output), so make reran every rule that depended on any of them. Each
+    output has its own depfile rule now, and only those that read the texture are touched."""
+    monkeypatch.chdir(scene.root)
+    scene.build(depfile="scene.d")
+    rules = {line[:-3]: [] for line in (scene.root / "scene.d").read_text().splitlines() if line.endswith(": \\")}
+    assert set(rules) == set(OUTS)
+    text = (scene.root / "scene.d").read_text()
+    assert "tex/cob.png" in text.split("out/plain.png: \\", 1)[1].split(":", 1)[0]
+    assert "tex/cob.png" not in text.split("out/stone.png: \\", 1)[1].split(":", 1)[0]
+    before = {o: os.stat(scene.root / o).st_mtime_ns for o in OUTS}
+    cob = scene.root / "tex" / "cob.png"
+    later = max(before.values()) + 1000   # newer than every output, and not in the future
+    time.sleep(0.01)
+    os.utime(cob, ns=(later, later))
+    scene.build(depfile="scene.d")
+    after = {o: os.stat(scene.root / o).st_mtime_ns for o in OUTS}
+    assert after["out/plain.png"] >= later
+    assert {o: t for o, t in after.items() if o != "out/plain.png"} == \
+        {o: t for o, t in before.items() if o != "out/plain.png"}

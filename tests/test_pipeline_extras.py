@@ -70,9 +70,9 @@ def test_a_one_layer_material_gets_its_extras_from_the_sweep_that_bakes_its_ao(t
     assert c.metadata["kind"] == "curvature"
     assert np.abs(c.pixels[:, :, 0] - curvature.curvature(d, 0.08)).max() < 1e-3  # half float
     dep = (out / "r.d").read_text()
-    head = dep.split(":", 1)[0].split()
-    assert sorted(head) == sorted(f"out/{n}" for n in ("m.png", "m_bent.png", "m_hz_0.png", "m_hz_1.png",
-                                                        "m_curv.exr", "look.png"))
+    rules = [line[:-len(": \\")] for line in dep.partition("\n\n")[0].splitlines() if line.endswith(": \\")]
+    assert sorted(rules) == sorted(f"out/{n}" for n in ("m.png", "m_bent.png", "m_hz_0.png", "m_hz_1.png",
+                                                         "m_curv.exr", "look.png"))   # a rule each
 
     # a second build does nothing; a deleted extra comes back from the cache without a bake
     again = run_mrtool("build", "r.toml", "-v", cwd=tmp_path)

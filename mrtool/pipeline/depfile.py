@@ -50,15 +50,23 @@ def _rel(path: str) -> str:
         return path
 
 
-def depfile_text(targets, deps) -> str:
-    targets = [make_escape(_rel(t), target=True) for t in dict.fromkeys(targets)]
-    deps = list(dict.fromkeys(_rel(d) for d in deps))
-    lines = [" ".join(targets) + ":" + "".join(f" \\\n  {make_escape(d)}" for d in deps), ""]
-    lines += [f"{make_escape(d, target=True)}:" for d in deps]   # each one a target here
+def depfile_text(targets, deps=None) -> str:
+    """The depfile: ``targets`` and ``deps`` (one rule for all), or ``targets`` as [(target,
+    its deps)], one rule each, so that make reruns only the outputs an input feeds. Then an empty
+    rule for every dep (``gcc -MP``)."""
+    rules = [(list(targets), deps)] if deps is not None else [([t], d) for t, d in targets]
+    lines, every = [], {}
+    for ts, ds in rules:
+        ts = [make_escape(_rel(t), target=True) for t in dict.fromkeys(ts)]
+        ds = list(dict.fromkeys(_rel(d) for d in ds))
+        every.update(dict.fromkeys(ds))
+        lines += [" ".join(ts) + ":" + "".join(f" \\\n  {make_escape(d)}" for d in ds)]
+    lines.append("")
+    lines += [f"{make_escape(d, target=True)}:" for d in every]   # each one a target here
     return "\n".join(lines) + "\n"
 
 
-def write_depfile(path: str, targets, deps) -> None:
+def write_depfile(path: str, targets, deps=None) -> None:
     from mrtool.fsutil import atomic_write_text
 
     folder = os.path.dirname(os.path.abspath(path))

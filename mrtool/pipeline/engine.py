@@ -428,15 +428,27 @@ class _Builder:
             }
         return recs
 
+    def depfile_rules(self) -> list[tuple[str, list[str]]]:
+        """(output, the recipe and the input files it is made from), one per target output: make
+        then reruns only the outputs an edited input feeds."""
+        return [(path, [self.recipe.path] + self.plan.files_of(p)) for p, _out, path in self.plan.target_outputs()]
+
     def touch_for_make(self) -> None:
-        """An up-to-date output older than an input would make `make` rerun us every time."""
-        newest = 0
-        for f in [self.recipe.path] + self.plan.files:
-            try:
-                newest = max(newest, os.stat(f).st_mtime_ns)
-            except OSError:
-                pass
-        for _p, _out, path in self.plan.target_outputs():
+        """An up-to-date output older than one of its own inputs (its depfile rule's) would make
+        `make` rerun us every time; one older than inputs it does not read is left alone (every
+        output was touched when any texture was, and make reran what depended on them)."""
+        mtimes: dict[str, int] = {}
+
+        def mtime(f):
+            if f not in mtimes:
+                try:
+                    mtimes[f] = os.stat(f).st_mtime_ns
+                except OSError:
+                    mtimes[f] = 0
+            return mtimes[f]
+
+        for path, inputs in self.depfile_rules():
+            newest = max(mtime(f) for f in inputs)
             rel = self.recipe.rel(path)
             try:
                 st = os.stat(path)
@@ -547,8 +559,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if depfile:   # a name make cannot hold, or a file the depfile must not replace, is refused now
         from mrtool.pipeline.depfile import check_depfile, depfile_text
 
-        depfile_text([path for _p, _o, path in b.plan.target_outputs()],
-                     [recipe.path] + b.plan.files)
+        depfile_text(b.depfile_rules())
         check_depfile(depfile, protected=b.protected_files(), force=force)
     if not dry_run:
         try:
@@ -615,8 +626,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
     if depfile:
         from mrtool.pipeline.depfile import write_depfile
 
-        outs = [path for _p, _o, path in b.plan.target_outputs()]
-        write_depfile(depfile, outs, [recipe.path] + b.plan.files)
+        write_depfile(depfile, b.depfile_rules())
         report.depfile = depfile
     report.up_to_date = [recipe.rel(x) for x in b.up_to_date]
     report.written = [recipe.rel(x) for x in report.written]

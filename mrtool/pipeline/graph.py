@@ -78,6 +78,21 @@ class Plan:
         would write (and check) each of its paths twice."""
         return [(p, out, path) for p in dict.fromkeys(self.targets.values()) for out, path in p.target]
 
+    def files_of(self, product: Product) -> list[str]:
+        """The input files `product` is made from, its dependencies' included (first seen first)."""
+        seen: dict[str, None] = {}
+        done: set[int] = set()
+        stack = [product]
+        while stack:
+            p = stack.pop()
+            if id(p) in done:
+                continue
+            done.add(id(p))
+            for path in p.files.values():
+                seen.setdefault(path, None)
+            stack.extend(dep for dep, _ in reversed(list(p.deps.values())))
+        return list(seen)
+
     def dependents(self) -> dict[Product, list[Product]]:
         out: dict[Product, list[Product]] = {p: [] for p in self.products}
         for p in self.products:
