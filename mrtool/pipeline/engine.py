@@ -616,7 +616,7 @@ def build(recipe_path: str, targets=(), *, jobs: int = 1, dry_run: bool = False,
             signal.SIGINT if isinstance(exc, KeyboardInterrupt) else None)
         if signum:
             raise BuildInterrupted(signum, f"build interrupted by {signal.Signals(signum).name}: "
-                                   f"{len(report.built)} products finished and kept; run the "
+                                   f"{len(report.built)} product{'' if len(report.built) == 1 else 's'} finished and kept; run the "
                                    f"same command again to finish") from None
         raise
     finally:
