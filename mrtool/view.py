@@ -30,6 +30,8 @@ MAX_LAYERS = 4
 SHADER_FILES = ("meta_relief.vert", "meta_relief.frag")
 #: Largest texture side the page accepts: its atlases are 1.5 x 2 times a layer's size, and
 #: WebGL2 guarantees 2048 texels only (desktop GPUs take 16384; SwiftShader 8192).
+#: Most linear-search steps the WebGL shader's loop takes (its cap, meta_relief.frag).
+SHADER_MAX_STEPS = 4096
 MAX_TEXTURE_SIDE = 4096
 
 
@@ -180,10 +182,8 @@ def build_page(layers, mesh, *, color=None, color_linear=False, tile=1.0, eye=No
     if (problem := tile_problem(tile)) is not None:
         raise UsageError(problem)
     fov = C.DEFAULT_FOV if fov is None else float(fov)
-    steps, refine = R.check_steps(steps, refine)
+    steps, refine = R.check_steps(steps, refine, max_steps=SHADER_MAX_STEPS)   # one stated range
     R.search_mode(search)
-    if steps > 4096:
-        raise UsageError(f"--steps {steps}: the shader takes at most 4096")
     initial = {}
     for key, v in (("eye", eye), ("target", target), ("up", up), ("light", light)):
         if v is not None:

@@ -272,3 +272,17 @@ def test_a_relief_to_jpeg_is_refused_before_any_work(mrtool, tmp_path):
     r = mrtool("build", tmp_path / "s.toml")
     assert_clean_error(r, 1, "recipe", "materials.m.out: m.jpg: a material is a packed RGBA relief texture; JPEG holds")
     assert ".mrtool-cache" not in r.stderr and not (tmp_path / ".mrtool-cache").exists()
+
+
+def test_bare_mrtool_shows_its_help_and_debug_keeps_the_exit_code(mrtool, tmp_path):
+    """Bare `mrtool` printed its whole help as one 1,500-character error line; `--debug` turned a
+    usage error's exit 2 into 1 (the error escaped with its traceback)."""
+    r = mrtool()
+    assert r.returncode == 2 and r.stderr.startswith("Usage: mrtool [OPTIONS] COMMAND")
+    assert len(r.stderr.splitlines()) > 10 and "mrtool: error" not in r.stderr
+    depth = tmp_path / "d.png"
+    assert mrtool("synth", "pits", "--size", "16", "-o", depth).returncode == 0
+    plain = mrtool("pack", "--depth", depth, "--depth-scale", "0", "-o", tmp_path / "x.png")
+    debug = mrtool("--debug", "pack", "--depth", depth, "--depth-scale", "0", "-o", tmp_path / "x.png")
+    assert plain.returncode == debug.returncode == 2
+    assert "Traceback" in debug.stderr and debug.stderr.strip().splitlines()[-1] == plain.stderr.strip()

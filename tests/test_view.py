@@ -118,6 +118,10 @@ def test_errors_are_clean(mrtool, relief16, tmp_path):
     four = [a for _ in range(4) for a in ("--layer", str(relief16))]
     assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", *four), 2, "at most 3")
     assert_clean_error(mrtool("view", tmp_path / "missing.png", "-o", tmp_path / "x.html"), 1, "missing.png")
+    # one stated range, the shader's (it said 1 to 100000 for 0, then refused 100000)
+    for steps in ("0", "100000"):
+        assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", "--search", "linear", "--steps", steps),
+                           2, f"--steps {steps}: expected an integer from 1 to 4096")
     assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "x.html", "--depth-scale", "-1"), 2,
                        "--depth-scale")
     assert_clean_error(mrtool("view", relief16, "-o", tmp_path / "nodir" / "x.html"), 1, "nodir")

@@ -91,6 +91,9 @@ def main(argv=None) -> None:
             cli.main(args=argv, prog_name="mrtool", standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except click.exceptions.NoArgsIsHelpError as exc:   # bare `mrtool`: the help as help, not one line
+        click.echo(exc.format_message(), err=True)
+        sys.exit(exc.exit_code)
     except click.ClickException as exc:  # usage errors (exit 2) and click's own failures
         say(f"mrtool: error: {_click_message(exc, sys.argv[1:] if argv is None else argv)}")
         sys.exit(exc.exit_code)
@@ -98,8 +101,10 @@ def main(argv=None) -> None:
         say(f"mrtool: interrupted{batch_note()}")
         sys.exit(130)
     except MrtoolError as exc:
-        if _DEBUG:
-            raise
+        if _DEBUG:   # the traceback, and the exit code a script sees without --debug (2 stays 2)
+            import traceback
+
+            traceback.print_exc()
         say(f"mrtool: error: {exc}{batch_note()}")
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:

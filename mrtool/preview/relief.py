@@ -181,11 +181,17 @@ def search_mode(search: str) -> int:
     return SEARCH_MODES.index(search)
 
 
-def check_steps(steps, refine) -> tuple[int, int]:
+#: Most linear-search steps the CPU preview takes.
+MAX_STEPS = 100000
+
+
+def check_steps(steps, refine, *, max_steps=MAX_STEPS) -> tuple[int, int]:
+    """(steps, refine) with their defaults; UsageError naming the range (``max_steps``: the
+    caller's own bound, the WebGL shader's for ``view``)."""
     steps = DEFAULT_STEPS if steps is None else int(steps)
     refine = DEFAULT_REFINE if refine is None else int(refine)
-    if not 1 <= steps <= 100000:
-        raise UsageError(f"--steps {steps}: expected an integer from 1 to 100000")
+    if not 1 <= steps <= max_steps:
+        raise UsageError(f"--steps {steps}: expected an integer from 1 to {max_steps}")
     if not 0 <= refine <= 64:
         raise UsageError(f"--refine {refine}: expected an integer from 0 to 64")
     return steps, refine
