@@ -365,6 +365,16 @@ def _channels_words(n: int) -> str:
     return f"{n} channel{'s' if n != 1 else ''}"
 
 
+def check_readable_size(width: int, height: int, option: str) -> None:
+    """UsageError when a ``width`` x ``height`` result is over the pixel limit (:func:`max_pixels`):
+    no command, the one making it included, would read it back (``option``: what asked for it)."""
+    limit = max_pixels()
+    if width * height > limit:
+        raise UsageError(f"{option} {width}x{height}: {width * height} pixels, more than the pixel limit ({limit}; "
+                         f"mrtool --max-pixels N or ${ENV_MAX_PIXELS}) under which the result is read back; lower "
+                         f"{option}, or raise the limit on a machine with the memory")
+
+
 def note_result_size(width: int, height: int, channels: int, option: str) -> None:
     """Record that ``option`` asks for a ``width`` x ``height`` result (for :func:`memory_hint`)."""
     if width * height >= LARGEST_MADE.get("pixels", 0):

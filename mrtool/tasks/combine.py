@@ -234,17 +234,12 @@ def parse_size(size):
     """(H, W) from "WxH", "N", N, (W, H) or None (``mrtool.errors.parse_size``). UsageError otherwise."""
     from mrtool import io
     from mrtool.combine import MAX_SIDE
-    from mrtool.errors import UsageError
     from mrtool.errors import parse_size as parse
 
     if size is None:
         return None
     w, h = parse(size, "--size", max_side=MAX_SIDE)
-    limit = io.max_pixels()
-    if w * h > limit:   # a result that no command (this one included) would read back
-        raise UsageError(f"--size {w}x{h}: {w * h} pixels, more than the pixel limit ({limit}; mrtool "
-                         f"--max-pixels N or ${io.ENV_MAX_PIXELS}) under which the result is read back; lower "
-                         "--size, or raise the limit on a machine with the memory")
+    io.check_readable_size(w, h, "--size")   # a result that no command (this one included) would read back
     return h, w
 
 

@@ -10,6 +10,7 @@ def synth(kind: str, out, *, size: int = 256, seed: int = 0, bits: str | None = 
 
     bits = io.resolve_bits(bits, None, out, default="16")
     io.check_outputs({"-o": out})
+    io.check_readable_size(size, size, "--size")   # as combine: nothing no command reads back
     io.note_result_size(size, size, 1, "--size")
     depth = synthesis.synth(kind, size, seed=seed)
     io.write_image(out, depth, bits=bits, metadata={

@@ -84,6 +84,10 @@ def test_combine_makes_nothing_the_limit_would_not_read_back(mrtool, tmp_path):
     assert not out.exists()
     assert mrtool("--max-pixels", "65536", "combine", relief, "-o", out, "--size", "256").returncode == 0
     assert mrtool("--max-pixels", "65536", "info", out).returncode == 0
+    # synth likewise (it wrote a 64 x 64 map under a limit of 10 pixels, which its reader then refused)
+    assert_clean_error(mrtool("--max-pixels", "10", "synth", "flat", "--size", "64", "-o", tmp_path / "s.png"), 2,
+                       "--size 64x64: 4096 pixels", "pixel limit (10")
+    assert not (tmp_path / "s.png").exists()
 
 
 def test_out_of_memory_names_the_file_and_its_size(big):
