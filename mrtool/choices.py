@@ -11,6 +11,8 @@ from __future__ import annotations
 
 #: ``mrtool synth`` kinds, a recipe source's ``synth`` (mrtool.synth.KINDS).
 SYNTH_KINDS = ("flat", "sine", "bricks", "pits", "grooves", "weave", "noise")
+#: The synth kinds that take a seed (the random ones): `mrtool synth --seed`, a recipe's `seed`.
+SEEDED_SYNTH_KINDS = ("noise",)
 
 #: The paper's direction count (Section IV-A: "50 directions ... 7.2 degrees"): bake-ao's
 #: --directions and a recipe's bake.directions (mrtool.ao.DEFAULT_DIRECTIONS).

@@ -144,6 +144,12 @@ def clear_seam(pixels) -> float | None:
     return seam["score"] if seam["clearly_not"] else None
 
 
+def make_tileable_command(path, kind=None) -> str:
+    """The make-tileable command a seam warning advises: plain, or naming the file and ``--kind``
+    where make-tileable must be told what it holds (a grey file that records no kind)."""
+    return "`mrtool make-tileable`" if kind is None else f"`mrtool make-tileable {path} --kind {kind}`"
+
+
 def seam_warning(what: str, pixels, consequence: str, remedy: str = "`mrtool make-tileable` makes it tile"):
     """The one wording of "this map does not tile" (derive of a photo, bake-ao and pack of a depth):
     None when :func:`clear_seam` finds no clear seam, else "WHAT does not tile (seam score S, ...):

@@ -633,8 +633,8 @@ def test_depfile_of_a_material_with_extra_maps_lists_the_recipe(scene, monkeypat
 def test_depfile_escapes_for_make_and_is_relative_to_the_current_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path / "..")
     here = tmp_path.name
-    text = depfile_text([str(tmp_path / "o" / "a b.png")],
-                        [str(tmp_path / "c$d.png"), str(tmp_path.parent.parent / "e#f.png")])
+    text = depfile_text([(str(tmp_path / "o" / "a b.png"),
+                          [str(tmp_path / "c$d.png"), str(tmp_path.parent.parent / "e#f.png")])])
     assert text.splitlines()[0] == f"{here}/o/a\\ b.png: \\"
     assert f"  {here}/c$$d.png" in text and "  ../e\\#f.png" in text
 

@@ -7,6 +7,7 @@ import math
 
 import click
 
+from ..choices import SEEDED_SYNTH_KINDS
 from ..derive import (  # mrtool.derive imports nothing heavy at module level
     DEFAULT_ALIASES,
     MIN_SLOPE_CORRELATION,
@@ -188,7 +189,7 @@ def synth(kind, output, size, seed, bits):
         raise UsageError(f"--size {size}: synth makes square maps (its patterns tile the unit square); "
                          f"give one number, e.g. --size {max(w, h)}")
     size = w
-    if given("seed") and kind != "noise":   # an option that means nothing is refused, not ignored
+    if given("seed") and kind not in SEEDED_SYNTH_KINDS:   # an option that means nothing is refused, not ignored
         raise UsageError(f"--seed: only noise is random; {kind} has no seed (drop --seed)")
     r = task.synth(kind, output, size=size, seed=seed, bits=bits)
     say(f"wrote {output} ({kind}, {size}x{size}, {bits_word(r['bits'])} depth)")

@@ -50,29 +50,27 @@ def _rel(path: str) -> str:
         return path
 
 
-def depfile_text(targets, deps=None) -> str:
-    """The depfile: ``targets`` and ``deps`` (one rule for all), or ``targets`` as [(target,
-    its deps)], one rule each, so that make reruns only the outputs an input feeds. Then an empty
-    rule for every dep (``gcc -MP``)."""
-    rules = [(list(targets), deps)] if deps is not None else [([t], d) for t, d in targets]
+def depfile_text(rules) -> str:
+    """The depfile of ``rules``, [(target, its deps)]: one rule each, so that make reruns only the
+    outputs an input feeds; then an empty rule for every dep (``gcc -MP``)."""
     lines, every = [], {}
-    for ts, ds in rules:
-        ts = [make_escape(_rel(t), target=True) for t in dict.fromkeys(ts)]
-        ds = list(dict.fromkeys(_rel(d) for d in ds))
-        every.update(dict.fromkeys(ds))
-        lines += [" ".join(ts) + ":" + "".join(f" \\\n  {make_escape(d)}" for d in ds)]
+    for target, deps in rules:
+        deps = list(dict.fromkeys(_rel(d) for d in deps))
+        every.update(dict.fromkeys(deps))
+        lines.append(make_escape(_rel(target), target=True) + ":"
+                     + "".join(f" \\\n  {make_escape(d)}" for d in deps))
     lines.append("")
     lines += [f"{make_escape(d, target=True)}:" for d in every]   # each one a target here
     return "\n".join(lines) + "\n"
 
 
-def write_depfile(path: str, targets, deps=None) -> None:
+def write_depfile(path: str, rules) -> None:
     from mrtool.fsutil import atomic_write_text
 
     folder = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(folder, exist_ok=True)   # like the outputs' folders (out/NAME.d beside them)
-        atomic_write_text(path, depfile_text(targets, deps))
+        atomic_write_text(path, depfile_text(rules))
     except OSError as exc:
         raise OutputError(f"--depfile {path}: cannot write it ({exc.strerror})") from None
 

@@ -203,6 +203,7 @@ class _Builder:
 
         from mrtool import io, maps
         from mrtool.errors import InputError
+        from mrtool.pipeline.recipe import SOURCE_FILE_ROLES
 
         accepted = {"color": ((maps.KIND_COLOR,), "a colour photo"),
                     "depth": (maps.DEPTH_KINDS, "a depth or height map (or a packed relief texture)"),
@@ -210,13 +211,12 @@ class _Builder:
                     "normal": (maps.NORMAL_KINDS, "a normal map (or a packed relief texture)"),
                     "ao": (maps.AO_KINDS, "an AO map (or a packed relief texture)"),
                     "relief": (maps.RELIEF_KINDS, "a packed relief texture")}
-        name = os.path.basename(self.recipe.path)
         headers: dict[str, dict | None] = {}
         # every role of every file: one file may be named twice (depth and normal), and each role
         # must take what it records (a depth map given as a source's normal map too was found only
         # by the pack, after the AO had been baked)
         for src in self.recipe.sources.values():
-            for role in ("depth", "normal", "ao", "color", "relief"):
+            for role in SOURCE_FILE_ROLES:
                 path = getattr(src, role)
                 if not path or path not in files:
                     continue
@@ -231,7 +231,12 @@ class _Builder:
                         maps.check_kind(SimpleNamespace(metadata=headers[path], path=self.recipe.rel(path)),
                                         kinds, words)
                 except InputError as exc:
-                    raise InputError(f"recipe {name}: sources.{src.name}.{key}: {exc}") from None
+                    raise InputError(f"{self.recipe_label}: sources.{src.name}.{key}: {exc}") from None
+
+    @property
+    def recipe_label(self) -> str:
+        """How messages name the recipe: "recipe scene.toml"."""
+        return f"recipe {os.path.basename(self.recipe.path)}"
 
     def check_foreign(self) -> None:
         """Refuse, before any work, to replace a file mrtool did not make (issue 13).
@@ -254,7 +259,7 @@ class _Builder:
                 if os.path.islink(path) or not made_by_mrtool(path):
                     what = "a symlink" if os.path.islink(path) else "a file mrtool did not make"
                     raise OutputError(
-                        f"recipe {os.path.basename(self.recipe.path)}: {keys.get(path, p.name)}: {rel} exists "
+                        f"{self.recipe_label}: {keys.get(path, p.name)}: {rel} exists "
                         f"and is {what}; refusing to overwrite it (move it away, or pass --force to replace it)")
 
     def check_outputs(self) -> None:
@@ -269,19 +274,18 @@ class _Builder:
             key = keys.get(path, p.name)
             for inp, where in inputs.items():
                 if same_file(path, inp):
-                    raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: "
+                    raise OutputError(f"{self.recipe_label}: {key}: "
                                       f"{path} is the input {where}; an output must not "
                                       f"overwrite an input")
             try:
                 check_creatable(path)
             except OutputError as exc:
-                raise OutputError(f"recipe {os.path.basename(self.recipe.path)}: {key}: {exc}") from None
+                raise OutputError(f"{self.recipe_label}: {key}: {exc}") from None
 
     def protected_files(self) -> dict:
         """Every file the depfile must not be ({path: what it is, for the message}): the recipe,
         the files its sources and previews read, and every output it declares."""
-        name = os.path.basename(self.recipe.path)
-        files = {self.recipe.path: f"the recipe {name}"}
+        files = {self.recipe.path: f"the {self.recipe_label}"}
         for path, key in self.recipe.inputs.items():
             files.setdefault(path, f"the input {key}")
         for path in self.plan.files:

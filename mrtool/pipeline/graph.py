@@ -140,8 +140,6 @@ class _Planner:
         files = files or {}
         deps = deps or {}
         key, file_hashes = self._key(kind, params, files, deps, outputs, where)
-        signatures = getattr(self.hasher, "signatures", {})
-        file_stats = {role: signatures.get(path) for role, path in (files or {}).items()}
         if key in self.by_key:
             return self.by_key[key]
         if name in self.names and alt:
@@ -152,7 +150,8 @@ class _Planner:
             n += 1
         self.names.add(name)
         p = Product(name=name, kind=kind, params=params, files=dict(files), deps=dict(deps),
-                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes, file_stats=file_stats,
+                    outputs=tuple(outputs), where=where, key=key, file_hashes=file_hashes,
+                    file_stats={role: self.hasher.signatures.get(path) for role, path in files.items()},
                     same_as=dict(same_as or {}))
         self.by_key[key] = p
         self.order.append(p)

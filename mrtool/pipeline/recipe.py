@@ -25,6 +25,7 @@ from mrtool.choices import (
     BUILTIN_MESHES,
     MAX_AO_DIRECTIONS,
     MIN_AO_DIRECTIONS,
+    SEEDED_SYNTH_KINDS,
     SYNTH_KINDS,
 )
 from mrtool.combine import AO_MODES as COMBINE_AO_MODES
@@ -458,7 +459,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             raise t.error("a packed relief already holds normal and AO; drop normal/ao", None)
         if (src.synth is None) and (t.has("size") or t.has("seed")):
             raise t.error("size and seed only apply to synth sources", None)
-        if src.synth not in (None, "noise") and t.has("seed"):   # as `mrtool synth` refuses --seed
+        if src.synth is not None and src.synth not in SEEDED_SYNTH_KINDS and t.has("seed"):   # as synth --seed
             raise t.error(f"only noise is random; synth {src.synth!r} has no seed (drop seed)", "seed")
         if t.has("green") and not src.normal:   # as pack refuses --green without --normal
             raise t.error("green is the convention of the source's normal map, and it gives none (its normals "
@@ -621,6 +622,10 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                   write_root="" if allow_outside else write_root)
 
 
+#: The keys of a source that name files, in the order messages list them.
+SOURCE_FILE_ROLES = ("depth", "normal", "ao", "color", "relief")
+
+
 def source_inputs(sources: dict, *, written: bool = False) -> dict[str, str]:
     """Every file the sources name -> where ("sources.rock.depth"), for messages and for the checks
     that no output is an input; a file named twice (a normal map with the height in its alpha) by
@@ -628,7 +633,7 @@ def source_inputs(sources: dict, *, written: bool = False) -> dict[str, str]:
     rather than by its role."""
     inputs: dict[str, str] = {}
     for src in sources.values():
-        for role in ("depth", "normal", "ao", "color", "relief"):
+        for role in SOURCE_FILE_ROLES:
             path = getattr(src, role)
             if path:
                 key = "height" if written and role == "depth" and src.height else role

@@ -7,7 +7,7 @@ import types
 
 from ..ao import DEFAULT_DIRECTIONS
 from ..errors import InputError, UsageError, check_number
-from ..inspect import seam_warning
+from ..inspect import make_tileable_command, seam_warning
 from ..io import grouped_outputs, horizon_files
 from ..maps import KIND_BENT_NORMAL, KIND_CURVATURE, KIND_HORIZON
 
@@ -38,20 +38,16 @@ def horizon_channel(azimuth_deg):
     return f"az{round(azimuth_deg) % 360:03d}"
 
 
-def seam_warnings(src, depth, image=None, *, height=False, channel=None) -> list[str]:
+def seam_warnings(src, depth, image, *, height=False, channel=None) -> list[str]:
     """The warning of a bake from a depth map that clearly does not tile (mrtool.inspect.seam_warning),
-    as a list: empty, or its one line. ``image`` (the file as read): its recorded kind says how
-    make-tileable takes it (a file that records none must be told; a packed relief it refuses)."""
-    from .. import maps
-
-    kind = None if image is None else image.metadata.get("kind")
-    if channel is not None or kind in maps.RELIEF_KINDS or kind is None and image is not None \
-            and image.pixels.shape[2] == 4:
+    as a list: empty, or its one line. ``image`` (the file as read) says how make-tileable takes
+    it: a channel of a 4-channel file (a packed relief) it refuses; a file that records no kind
+    must be told what it holds."""
+    if channel is not None or image.pixels.shape[2] == 4:
         remedy = "make the depth map it came from tile (`mrtool make-tileable`) and compute it again"
-    elif image is not None and kind is None:
-        remedy = f"`mrtool make-tileable {src} --kind {'height' if height else 'depth'}` makes it tile"
     else:
-        remedy = "`mrtool make-tileable` makes it tile"
+        told = None if image.metadata.get("kind") else ("height" if height else "depth")
+        remedy = f"{make_tileable_command(src, told)} makes it tile"
     warning = seam_warning(src, depth, "the horizon search wraps around the borders (the paper's AO is "
                            "toroidal), so texels near them are shaded by the relief beyond the opposite border",
                            remedy)

@@ -106,11 +106,10 @@ def derive(src, *, depth=None, normal=None, relief=None, depth_scale=DEFAULT_DEP
         warnings.append(f"{image.path}: its alpha channel is not used (derive reads the colour only): where "
                         "the photo is cut out, whatever colour lies under alpha 0 is derived as relief")
     if wrap:
-        from ..inspect import seam_warning
+        from ..inspect import make_tileable_command, seam_warning
 
         # a grey photo must be told to make-tileable (the pixels cannot tell it from a height map)
-        tileable = "`mrtool make-tileable`" if kind == maps.KIND_COLOR else \
-            f"`mrtool make-tileable {image.path} --kind color`"
+        tileable = make_tileable_command(image.path, None if kind == maps.KIND_COLOR else "color")
         not_tiling = seam_warning(
             image.path, image.pixels[..., :3],
             "derive wraps its filters around the borders, so its maps get a ridge or groove along them",

@@ -35,7 +35,7 @@ def test_make_reads_every_tricky_prerequisite(tmp_path):
     cwd = os.getcwd()
     os.chdir(tmp_path)   # depfiles are written relative to where make runs
     try:
-        (tmp_path / "t.d").write_text(depfile_text(["tgt"], [str(tmp_path / n) for n in NAMES]))
+        (tmp_path / "t.d").write_text(depfile_text([("tgt", [str(tmp_path / n) for n in NAMES])]))
     finally:
         os.chdir(cwd)
     (tmp_path / "Makefile").write_text("tgt: ; @echo REBUILD\ninclude t.d\n")
@@ -56,7 +56,7 @@ def test_a_name_make_cannot_hold_is_refused(name):
     from mrtool.errors import OutputError
 
     with pytest.raises(OutputError, match="make cannot name the file"):
-        depfile_text(["out/x.png"], [name])
+        depfile_text([("out/x.png", [name])])
 
 
 def test_build_depfile_with_special_names_through_the_console_script(mrtool, tmp_path):
@@ -150,8 +150,8 @@ def test_every_depfile_mrtool_writes_is_recognised_as_one():
     above), and a Makefile or a binary file must not pass."""
     from mrtool.pipeline.depfile import looks_like_depfile
 
-    assert looks_like_depfile(depfile_text(["out/a b.png", "out/c.png"], NAMES))
-    assert looks_like_depfile(depfile_text(["o.png"], ["scene.toml"]))
+    assert looks_like_depfile(depfile_text([(t, NAMES) for t in ("out/a b.png", "out/c.png")]))
+    assert looks_like_depfile(depfile_text([("o.png", ["scene.toml"])]))
     assert not looks_like_depfile("all: x\n\techo hi\n")
     assert not looks_like_depfile("CFLAGS = -O2\nall: x\n")
     assert not looks_like_depfile("\x89PNG\r\n")
