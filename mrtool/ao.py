@@ -51,10 +51,11 @@ PROGRESS_LABEL = "AO sweeps"
 #: The low-pass filter acts "only where there is occlusion" (the paper): at AO a < 1 it is blended
 #: in by min(1, (1 - a) / FILTER_RAMP), full below 1 - FILTER_RAMP. A hard gate at 1 made the
 #: result jump with the last bit of the estimate: a local maximum at 0.9999996 became its
-#: neighbours' mean (0.556) where the same texel at 1.0, the map shifted by a row, stayed 1. 0.02
-#: is the estimate's own p99 error at D = 50 on smooth maps (docs/ao.md, Accuracy): closer to 1
-#: than that, a texel is not told from an unoccluded one.
-FILTER_RAMP = 0.02
+#: neighbours' mean (0.556) where the same texel at 1.0, the map shifted by a row, stayed 1.
+#: Looked at, a wide ramp (0.02) left the crests of a noise map unfiltered, bright specks on 6 % of
+#: its texels; at 1e-3 it differs from the paper's gate on 0.4 % of them, invisibly, and the
+#: shifted bakes differ by 0.12 instead of 0.44 (docs/ao.md, "The low-pass filter").
+FILTER_RAMP = 1e-3
 #: Steps (texels along the major axis) read exactly on the texel's own line
 #: before the sweep's parallel line takes over; chosen by measurement (docs/ao.md).
 NEAR_STEPS = 3

@@ -337,8 +337,8 @@ def test_the_filter_does_not_jump_with_the_last_bit_of_the_estimate():
     a, b = (np.empty_like(raw) for _ in range(2))
     ao._lowpass_occluded(raw, a)
     ao._lowpass_occluded(nudged, b)
-    assert a[5, 7] == 1.0 and abs(float(b[5, 7]) - 1.0) < 1e-4
-    assert np.abs(a - b).max() < 1e-4
+    assert a[5, 7] == 1.0 and abs(float(b[5, 7]) - 1.0) < 1e-3   # (was 0.44)
+    assert np.abs(a - b).max() < 1e-3
 
 
 # ----------------------------------------------------------------------------------------------
