@@ -153,14 +153,17 @@ def _preview(inputs, outputs, p):
 
 def _builtin():
     register("synth", _synth)
-    register("bake_ao", _bake_ao)
+    # 2 (bake_ao, bake_extras, combine's rebake, preview's horizon shadows): the AO's filter is
+    # blended in near 1 and the sweep measures heights from the top (docs/ao.md): a cached bake of
+    # version 1 is another AO, and a recipe build gave other bytes than the same commands by hand.
+    register("bake_ao", _bake_ao, version="2")
     # 2: the default weights were refitted polarity-free and the plateau step's eps changed
     # (docs/derive.md): a cached derive of version 1 is another relief.
     register("derive", _derive, version="2")
     register("pack", _pack)
-    register("combine", _combine)
-    register("preview", _preview)
-    register("bake_extras", _bake_extras)
+    register("combine", _combine, version="2")
+    register("preview", _preview, version="2")
+    register("bake_extras", _bake_extras, version="2")
     register("make_tileable", _make_tileable)
 
 
