@@ -129,6 +129,12 @@ ORIENTATIONS = {
 #: OpenImageIO's names for the two colour spaces mrtool cares about.
 SRGB = "srgb_rec709_scene"
 LINEAR = "lin_rec709_scene"
+#: What a data map (normal, depth, AO, relief, horizons, curvature) is written as: plain numbers.
+#: OpenImageIO's PNG writer adds sRGB, gAMA and cHRM chunks for every other name, "none given"
+#: included, and a colour-managed importer then decodes a flat normal's 0.5 to 0.214; under this
+#: name it writes no colour chunk (OpenImageIO reads such a PNG back as srgb_rec709_scene, its
+#: default for any untagged PNG, which is why `mrtool info` shows no colour space for data maps).
+DATA_COLORSPACE = "Raw"
 #: Colour-space names (OpenImageIO's, lower-cased substrings) that mean linear light.
 LINEAR_HINTS = ("lin_", "linear", "acescg", "aces2065")
 
@@ -1138,8 +1144,9 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
     ``bits``: "8" | "16" | "half" | "float" (see :func:`resolve_bits`). ``channels``: names (EXR keeps
     them; PNG/TIFF/JPEG store 1-4 channels as Y, YA, RGB, RGBA). ``metadata``: mrtool's keys without
     prefix (``kind``, ``depth_scale``, ``normal_convention``, ``params``; ``version`` is added).
-    ``colorspace``: OpenImageIO's name to record; default none for data (8/16-bit data are stored as
-    plain numbers, as every engine expects), linear for EXR.
+    ``colorspace``: OpenImageIO's name to record; default: sRGB for a PNG, TIFF or JPEG whose
+    ``kind`` is ``color`` (contact sheets), else none for data (8/16-bit data are stored as plain
+    numbers, with no colour chunk: :data:`DATA_COLORSPACE`), linear for EXR.
     Raises OutputError when the format cannot hold ``bits`` or the file cannot be written.
     """
     path = os.fspath(path)
@@ -1161,6 +1168,8 @@ def write_image(path, pixels, *, bits: str, channels=None, metadata: dict | None
     if problem is not None:
         raise OutputError(f"{path}: {problem}")
     data = _quantise(arr, bits, path)
+    if colorspace is None and fmt != "openexr":
+        colorspace = SRGB if (metadata or {}).get("kind") == "color" else DATA_COLORSPACE
     meta = _metadata_strings(metadata)
     if fmt == "jpeg":
         _check_room(path, data.nbytes)

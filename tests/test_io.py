@@ -468,6 +468,39 @@ def test_a_command_that_fails_on_its_last_output_leaves_the_earlier_ones_as_they
     assert io.read_image(d).metadata["kind"] == "depth" and io.read_image(n).metadata["kind"] == "normal"
 
 
+def _png_chunks(path) -> list[str]:
+    """The chunk types of a PNG file, in order, read from its bytes (no image library)."""
+    b = Path(path).read_bytes()
+    assert b[:8] == b"\x89PNG\r\n\x1a\n"
+    out, i = [], 8
+    while i < len(b):
+        n = int.from_bytes(b[i:i + 4], "big")
+        out.append(b[i + 4:i + 8].decode("ascii"))
+        i += 12 + n
+    return out
+
+
+COLOUR_CHUNKS = {"sRGB", "gAMA", "cHRM", "iCCP"}
+
+
+@pytest.mark.parametrize("bits", ["8", "16"])
+def test_data_maps_carry_no_colour_chunk_and_colour_images_do(tmp_path, bits):
+    # A colour-managed importer decodes a PNG tagged sRGB to linear: a flat normal's 0.5 becomes
+    # 0.214. OpenImageIO tags every PNG so unless told otherwise; data maps must not be.
+    io.write_image(tmp_path / "d.png", np.full((4, 4), 0.5), bits=bits, metadata={"kind": "depth"})
+    io.write_image(tmp_path / "n.png", np.full((4, 4, 3), 0.5), bits=bits)   # no kind: data
+    io.write_image(tmp_path / "s.png", np.full((4, 4, 3), 0.5), bits=bits, metadata={"kind": "color"})
+    io.write_image(tmp_path / "l.png", np.full((4, 4, 3), 0.5), bits=bits, colorspace=io.LINEAR)
+    assert not COLOUR_CHUNKS & set(_png_chunks(tmp_path / "d.png"))
+    assert not COLOUR_CHUNKS & set(_png_chunks(tmp_path / "n.png"))
+    assert "sRGB" in _png_chunks(tmp_path / "s.png")
+    assert "sRGB" not in _png_chunks(tmp_path / "l.png")
+    # the values are untouched, and info shows no colour space for the data map
+    assert io.read_image(tmp_path / "d.png").pixels[0, 0, 0] == pytest.approx(0.5, abs=1 / 255)
+    from mrtool import inspect
+    assert inspect.shown_colorspace(io.read_image(tmp_path / "d.png")) == ""
+
+
 def test_written_file_has_normal_permissions(tmp_path):
     io.write_image(tmp_path / "p.png", np.zeros((2, 2)), bits="8")
     mode = (tmp_path / "p.png").stat().st_mode & 0o777
