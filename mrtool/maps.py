@@ -152,6 +152,44 @@ def convert_convention(n: np.ndarray, src: str, dst: str) -> np.ndarray:
     return n
 
 
+def input_convention(image, given: str | None = None, option: str = "--green") -> tuple[str, str | None]:
+    """The green convention to read a normal map (or packed relief) ``image`` with, and a warning
+    or None.
+
+    ``given``: what the user said (``option``), None when nothing was. As a recorded kind is
+    believed (conventions, Metadata), so is a recorded ``mrtool:normal_convention`` when nothing is
+    given; a file that records none is OpenGL. A given convention that contradicts the record is
+    used, with a warning that names both (the user may know better: a file edited elsewhere)."""
+    recorded = image.metadata.get("normal_convention")
+    recorded = recorded if recorded in CONVENTIONS else None
+    if given is None:
+        return recorded or OPENGL, None
+    check_convention(given, option)
+    if recorded is not None and recorded != given:
+        return given, (f"{image.path} records mrtool:normal_convention {recorded} but {option} {given} was given; "
+                       f"the relief may come out wrong (pass {option} {recorded}, or leave it out)")
+    return given, None
+
+
+def normal_pixels(image) -> np.ndarray:
+    """(H, W, 3) unit normals, in the file's own convention, of a normal map file (RGB, or RGBA
+    whose A is not normal data, or RG with z recovered) or a packed relief (RG; B is AO there).
+    InputError for another recorded kind, fewer than 2 channels, or NaN/Inf."""
+    from .io import check_finite
+
+    check_kind(image, NORMAL_KINDS, "a normal map (or a packed relief texture, whose RG it reads)")
+    px = image.pixels
+    if px.shape[2] < 2:
+        raise InputError(f"{image.path}: has {px.shape[2]} channel ({', '.join(image.channels)}); a normal map "
+                         "needs at least R and G (encoded x and y)")
+    if image.metadata.get("kind") in RELIEF_KINDS or px.shape[2] == 2:
+        enc = px[..., :2]  # packed: B is AO, z is recovered from x and y
+    else:
+        enc = px[..., :3]  # RGB normal; a fourth channel (often height, as in nexuiz) is not normal data
+    check_finite(enc, image.path)
+    return decode_normal(enc)
+
+
 def height_to_depth(h: np.ndarray) -> np.ndarray:
     """Height (white = high) -> depth (0 = top): d = 1 - h."""
     return (1.0 - np.asarray(h, dtype=np.float32)).astype(np.float32)

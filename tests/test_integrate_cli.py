@@ -35,6 +35,10 @@ def test_normals_integrate_normals_round_trip_through_files(mrtool, tmp_path, gr
     other = "opengl" if green == "directx" else "directx"
     r = mrtool("integrate", tmp_path / "n.exr", "-o", tmp_path / "wrong.exr", "--green", other)
     assert r.returncode == 0 and f"records mrtool:normal_convention {green}" in r.stderr
+    # Without --green the recorded convention is believed: the same depth, no warning.
+    r = mrtool("integrate", tmp_path / "n.exr", "-o", tmp_path / "rec.exr")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    np.testing.assert_array_equal(io.read_image(tmp_path / "rec.exr").pixels, img.pixels)
     # The recorded depth scale is what `mrtool normals` needs to give the normals back.
     r = mrtool("normals", tmp_path / "d.exr", "-o", tmp_path / "n2.exr", "--depth-scale", repr(ds), "--green", green)
     assert r.returncode == 0, r.stderr

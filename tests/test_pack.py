@@ -68,6 +68,29 @@ def test_green_and_height_conventions(maps_dir):
     np.testing.assert_allclose(hh.pixels[..., 0], 1 - d, atol=2 / 65535)
 
 
+def test_a_recorded_green_convention_is_believed_and_a_contradiction_warned(maps_dir):
+    # A normal map that says it is DirectX (derive --green directx writes one) packs to the same
+    # relief as the OpenGL one without --green; with a --green against its record it warns.
+    p, d, n, ao = maps_dir
+    dx = maps.encode_normal(maps.convert_convention(n, "opengl", "directx"))
+    io.write_image(p / "dx_rec.png", dx, bits="16", metadata={"kind": "normal", "normal_convention": "directx"})
+    ref = task.pack(p / "ref.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S)
+    r = task.pack(p / "rec.png", normal=p / "dx_rec.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S)
+    assert ref["warnings"] == [] and r["warnings"] == []
+    np.testing.assert_array_equal(io.read_image(p / "rec.png").pixels, io.read_image(p / "ref.png").pixels)
+    assert io.read_image(p / "rec.png").metadata["params"]["normal"]["green"] == "directx"
+    r = task.pack(p / "bad.png", normal=p / "dx_rec.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S,
+                  green="opengl")
+    assert len(r["warnings"]) == 1
+    assert "records mrtool:normal_convention directx but --green opengl was given" in r["warnings"][0]
+    # the user's word is taken: y comes out flipped against the reference
+    bad = io.read_image(p / "bad.png").pixels
+    np.testing.assert_allclose(bad[..., 1], 1 - io.read_image(p / "ref.png").pixels[..., 1], atol=2 / 65535)
+    # a file that records nothing is OpenGL, as before
+    r = task.pack(p / "plain.png", normal=p / "n_dx.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S)
+    assert r["warnings"] == [] and io.read_image(p / "plain.png").metadata["params"]["normal"]["green"] == "opengl"
+
+
 def test_missing_ao_is_one_with_a_warning(maps_dir):
     p, d, n, ao = maps_dir
     r = task.pack(p / "r.exr", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S, bits="float")

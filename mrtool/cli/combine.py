@@ -40,9 +40,10 @@ from .options import (
 @click.option("--height", is_flag=True, help="--depth is a height map (white = high).")
 @click.option("--channel", default=None, metavar="NAME",
               help="Channel of --depth that holds the depth or height (default: its grey channel, or A).")
-@click.option("--green", type=click.Choice(GREEN_CHOICES), default="opengl", show_default=True,
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default=None,
               help="Green convention of the --normal input: opengl = Y+, directx = Y- (Unreal, most game "
-                   "assets). The packed texture is always OpenGL.")
+                   "assets). Default: the one the file records, else opengl. The packed texture is always "
+                   "OpenGL.")
 @click.option("--contact-sheet", "sheet", default=None, metavar="FILE",
               help="Also write a PNG of the channels: normal | AO | height | shaded.")
 @bits_option

@@ -19,6 +19,7 @@ from ..tasks.derive import TILEABLE_KINDS  # the task module imports nothing hea
 from .app import cli
 from .options import (
     AO_DIRECTIONS,
+    GREEN_CHOICES,
     SYNTH_KINDS,
     batch_output_options,
     batch_plan,
@@ -313,7 +314,9 @@ def normals(depths, output, out_dir, depth_scale, height, green, bits):
 @cli.command()
 @click.argument("normal_maps", nargs=-1, required=True, metavar="NORMAL...")
 @batch_output_options("{stem}_depth.png")
-@green_option
+@click.option("--green", type=click.Choice(GREEN_CHOICES), default=None,
+              help="Green convention of NORMAL: opengl = Y+ (Blender, Godot, Unity), directx = Y- (Unreal). "
+                   "Default: the one the file records, else opengl.")
 @bits_option
 @keep_going_option("normal_maps")
 def integrate(normal_maps, output, out_dir, green, bits):

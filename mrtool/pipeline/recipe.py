@@ -86,7 +86,7 @@ class Source:
     depth: str | None = None      # depth or height map (absolute path)
     height: bool = False          # the depth file is a height map (white = high)
     normal: str | None = None     # normal map; derived from depth when absent
-    green: str = "opengl"         # the normal map's convention
+    green: str | None = None      # the normal map's convention; None: the one it records, else opengl
     ao: str | None = None         # pre-baked AO map; baked from depth when absent and needed
     color: str | None = None      # colour (albedo) texture; the derive input when nothing else is given
     relief: str | None = None     # an already packed relief texture (RGBA = nx, ny, AO, depth)
@@ -439,7 +439,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
             depth=depth or height,
             height=height is not None,
             normal=_path(t, root, "normal"),
-            green=t.get("green", "str", "opengl", choices=GREEN),
+            green=t.get("green", "str", None, choices=GREEN),
             ao=_path(t, root, "ao"),
             color=_path(t, root, "color"),
             relief=_path(t, root, "relief"),

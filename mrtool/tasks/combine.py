@@ -38,25 +38,6 @@ def _banding_warning(bits: str, depth_scale: float, width: int) -> list[str]:
             f"{width} texels / 255), which bands; use --bits 16 (docs/combine.md)"]
 
 
-def _normal_from_image(img, green: str):
-    """Unit OpenGL normals from an encoded normal map file (RGB or RGBA, or a packed relief)."""
-    import numpy as np
-
-    from mrtool import maps
-
-    maps.check_kind(img, maps.NORMAL_KINDS, "a normal map (or a packed relief texture, whose RG it reads)")
-    if img.pixels.shape[2] < 2:
-        raise InputError(
-            f"{img.path}: has {img.pixels.shape[2]} channel ({', '.join(img.channels)}); a normal map "
-            "needs at least R and G (encoded x and y)"
-        )
-    enc = img.pixels[:, :, :3] if img.pixels.shape[2] >= 3 else img.pixels[:, :, :2]
-    if img.metadata.get("kind") in ("relief", "meta-relief"):
-        enc = img.pixels[:, :, :2]  # B is AO there, not z
-    n = maps.decode_normal(enc)
-    return np.asarray(maps.convert_convention(n, green, "opengl"), np.float32)
-
-
 def _ao_from_image(img):
     """AO (H, W) from a grey AO map, an RGB(A) one (R), or a packed relief (B)."""
     import numpy as np
@@ -75,7 +56,7 @@ def _ao_from_image(img):
 
 @grouped_outputs
 def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=False,
-         green="opengl", bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
+         green=None, bits=None, sheet=None, channel=None, bent_normal=None, horizons=None,
          curvature=None, bent_normal_green="opengl", ao_rescale=False, warn_no_ao=True) -> dict:
     """Pack a normal map, a depth (or height) map and an AO map into one RGBA relief texture.
 
@@ -84,8 +65,9 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     False: a relief without AO was asked for (a recipe's ``ao = "none"``), so it draws no warning.
 
     ``normal`` None: the depth's own normals (``mrtool.maps.normals_from_depth`` at ``depth_scale``,
-    the same as ``mrtool normals`` writes). ``green`` is the input normal map's convention (the packed file is always OpenGL, recorded in
-    its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
+    the same as ``mrtool normals`` writes). ``green`` is the input normal map's convention, None: the
+    one it records, else OpenGL (:func:`mrtool.maps.input_convention`; the packed file is always
+    OpenGL, recorded in its metadata). Without ``ao`` and ``bake_ao`` the AO is 1 everywhere and a warning says so.
     ``channel``: the channel of the depth file that holds depth (default: grey, or A of a 4-channel
     file). ``sheet``: also write a contact sheet PNG (normal | AO | height | shaded).
 
@@ -95,12 +77,15 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     (the same bytes as without them). The packed RGBA holds none of them (docs/conventions.md).
     Returns {"out", "size", "depth_scale", "ao", "bits", "warnings", "read", "written"}.
     """
+    import numpy as np
+
     from mrtool import io, maps
 
     from .ao import check_extra_outputs, extra_output_options
 
     s = maps.check_depth_scale(depth_scale, "--depth-scale")
-    maps.check_convention(green)
+    if green is not None:
+        maps.check_convention(green)
     if ao is not None and bake_ao:
         raise UsageError("give either --ao FILE or --bake-ao, not both")
     sweep = bent_normal is not None or horizons is not None
@@ -117,14 +102,19 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         io.check_finite(nimg.pixels, nimg.path)
     io.check_finite(dimg.pixels, dimg.path)
     d = maps.depth_from_image(dimg, channel=channel, height=height)
-    n = _normal_from_image(nimg, green) if nimg is not None else maps.normals_from_depth(d, s)
+    warnings = []
+    if nimg is not None:
+        green, mismatch = maps.input_convention(nimg, green)
+        warnings += [mismatch] if mismatch else []
+        n = np.asarray(maps.convert_convention(maps.normal_pixels(nimg), green, maps.OPENGL), np.float32)
+    else:
+        n = maps.normals_from_depth(d, s)
     if d.shape != n.shape[:2]:
         raise InputError(
             f"{depth} is {d.shape[1]}x{d.shape[0]} but {normal} is {n.shape[1]}x{n.shape[0]}: a relief "
             "texture packs maps of one size (resample one first, or use mrtool combine to mix sizes)"
         )
     maps.check_unit_range(d, depth, "depth", "depth (0 = top, 1 = deepest)")
-    warnings = []
     if bake_ao or sweep:   # the AO or the extras come from toroidal horizons of this depth
         from .ao import seam_warnings
 

@@ -29,25 +29,6 @@ def _guess_kind(image):
     return guess_kind(dataclasses.replace(image, pixels=image.pixels[::step, ::step]))
 
 
-def _normal_pixels(image):
-    """(H, W, 3) unit normals, in the file's convention, of a normal map or packed texture."""
-    from .. import maps
-    from ..errors import InputError
-
-    maps.check_kind(image, maps.NORMAL_KINDS, "a normal map (or a packed relief texture)")
-    px = image.pixels
-    if px.shape[2] < 2:
-        raise InputError(f"{image.path}: {px.shape[2]} channel ({', '.join(image.channels)}); a normal map has RGB")
-    if image.metadata.get("kind") in (maps.KIND_RELIEF, maps.KIND_META_RELIEF) or px.shape[2] == 2:
-        enc = px[..., :2]  # packed: B is AO, z is recovered from x and y
-    else:
-        enc = px[..., :3]  # RGB normal; a fourth channel (often height, as in nexuiz) is not normal data
-    from ..io import check_finite
-
-    check_finite(enc, image.path)
-    return maps.decode_normal(enc)
-
-
 def contact_sheet(photo, depth, normal_enc, normals):
     """photo | depth | normal | shaded side by side (``mrtool.sheets``), (H, 4 W + 3 gaps, 3) in
     [0, 1], for looking at.
@@ -182,24 +163,26 @@ def normals(src, out, *, depth_scale, height=False, green="opengl", bits=None) -
     return {"written": [os.fspath(out)], "depth_scale": depth_scale, "green": green, "bits": out_bits}
 
 
-def integrate(src, out, *, green="opengl", bits=None) -> dict:
-    """Depth map in [0, 1] (and the depth scale recorded with it) whose normals are ``src``'s."""
+def integrate(src, out, *, green=None, bits=None) -> dict:
+    """Depth map in [0, 1] (and the depth scale recorded with it) whose normals are ``src``'s.
+    ``green``: the file's convention; None: the one it records, else OpenGL
+    (:func:`mrtool.maps.input_convention`)."""
     from .. import io, maps
     from ..integrate import integrate_normals
 
-    green = maps.check_convention(green)
+    if green is not None:
+        maps.check_convention(green)
     io.check_outputs({"-o": out}, {"NORMAL": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
-    n = maps.convert_convention(_normal_pixels(image), green, maps.OPENGL)
+    green, mismatch = maps.input_convention(image, green)
+    n = maps.convert_convention(maps.normal_pixels(image), green, maps.OPENGL)
     kind = _guess_kind(image)
     warnings = []
     if kind not in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
         warnings.append(f"{image.path} does not look like a normal map (it looks like {kind}); integrating it anyway")
-    recorded = image.metadata.get("normal_convention")
-    if recorded in maps.CONVENTIONS and recorded != green:
-        warnings.append(f"{image.path} records mrtool:normal_convention {recorded} but --green {green} was given; "
-                        f"the relief may come out wrong (pass --green {recorded})")
+    if mismatch:
+        warnings.append(mismatch)
     d, depth_scale = integrate_normals(n)
     io.write_image(out, d, bits=out_bits,
                    metadata={"kind": maps.KIND_DEPTH, "depth_scale": depth_scale,
@@ -285,7 +268,7 @@ def against(normal_path, depth_path) -> dict:
 
     nimg = io.read_image(normal_path)
     dimg = io.read_image(depth_path)
-    n = _normal_pixels(nimg)
+    n = maps.normal_pixels(nimg)
     d = maps.depth_from_image(dimg)
     if d.shape != n.shape[:2]:
         raise InputError(
