@@ -128,6 +128,14 @@ def test_make_tileable_keeps_a_depth_maps_kind_and_depth_scale(mrtool, tmp_path)
     assert r.returncode == 0 and "does not tile" not in r.stderr, r.stderr
     r = mrtool("bake-ao", tmp_path / "d.png", "-o", tmp_path / "ao.png", "--depth-scale", "0.07")
     assert "does not tile" in r.stderr and "mrtool make-tileable" in r.stderr
+    # written as data, with no colour chunk (tests/test_io.py), like every data map; a photo keeps its tag
+    from tests.test_io import COLOUR_CHUNKS, _png_chunks
+    r = mrtool("make-tileable", tmp_path / "d.png", "-o", tmp_path / "t.png")
+    assert r.returncode == 0, r.stderr
+    assert not COLOUR_CHUNKS & set(_png_chunks(tmp_path / "t.png"))
+    wall = _wall(tmp_path)
+    assert mrtool("make-tileable", wall, "-o", tmp_path / "w.png").returncode == 0
+    assert "sRGB" in _png_chunks(tmp_path / "w.png")
 
 
 def test_make_tileable_asks_what_a_grey_image_holds(mrtool, tmp_path):

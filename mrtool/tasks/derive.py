@@ -254,8 +254,9 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
     for key in ("depth_scale", "normal_convention"):
         if key in image.metadata:
             metadata[key] = image.metadata[key]
+    # a photo keeps its colour space; a depth or height map is data, written untagged (io.write_image)
     io.write_image(out, tiled, bits=out_bits, channels=image.channels, metadata=metadata,
-                   colorspace=image.colorspace or None)
+                   colorspace=(image.colorspace or None) if kind == maps.KIND_COLOR else None)
     return {"written": [os.fspath(out)], "kind": kind, "seam_before": before, "seam_after": after,
             "clipped": clipped, "bits": out_bits}
 
