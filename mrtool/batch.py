@@ -4,7 +4,7 @@ Every per-map command takes several inputs, like texconv and oiiotool: ``mrtool 
 '{stem}_ao.png' --depth-scale 0.05`` pays the start-up once for the whole folder. :func:`plan` turns
 the inputs and the command's output options into one output path per input and option, and
 refuses, before anything is read, a plan in which two outputs are the same file or an output is
-another input of the batch (it would be overwritten before it is read).
+an input of the batch, its own or another (it would be overwritten before it is read).
 
 Placeholders in an output option, from each input's path:
 
@@ -121,12 +121,14 @@ def _check_collisions(result, also_read=(), files_of=None) -> None:
 
 
 def _check_one(seen, inputs, src, option, path) -> None:
-    """One file of the batch: no other output writes it, and it is no other input."""
+    """One file of the batch: no other output writes it, and it is no input (its own or another)."""
     k = _key(path)
     if k in seen:
         other_src, other_option = seen[k]
         raise UsageError(f"{other_src} ({other_option}) and {src} ({option}) would both write {path}: "
                          "make the pattern tell them apart (e.g. add {dir} or {stem})")
     seen[k] = (src, option)
-    if k in inputs and inputs[k] != src:
-        raise UsageError(f"{option} for {src} would write {path}, which is another input of this run")
+    if k in inputs:
+        # its own input too: refused here, before any input's work, not when its turn comes
+        which = "its own input" if inputs[k] == src else "another input of this run"
+        raise UsageError(f"{option} for {src} would write {path}, which is {which}")

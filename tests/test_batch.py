@@ -40,9 +40,11 @@ def test_plan_patterns_and_out_dir():
     (["a.png", "b.png"], {"-o": "same.png"}, None, "would all write -o same.png"),
     (["x/a.png", "y/a.png"], {"-o": "{stem}_ao.png"}, None, "would both write a_ao.png"),
     (["x/a.png", "y/a.png"], {"-o": None}, "out", "would both write"),
-    (["a.png", "b.png"], {"-o": "{stem}_x.png", "--depth": "{stem}.png", "--normal": "{stem}.png"}, None,
+    (["a.jpg", "b.jpg"], {"-o": "{stem}_x.png", "--depth": "{stem}.png", "--normal": "{stem}.png"}, None,
      "would both write"),
     (["a.png", "a_ao.png"], {"-o": "{stem}_ao.png"}, None, "another input of this run"),
+    # the second input's output is itself: refused before the first input is made
+    (["x.png", "self/y.png"], {"-o": None}, "self", "-o for self/y.png would write self/y.png, which is its own input"),
     (["a.png", "b.png"], {"-o": "{sterm}.png"}, None, "unknown placeholder {sterm}"),
     (["a.png"], {"-o": None}, None, "give -o FILE"),
     ([], {"-o": "x.png"}, None, "no input files"),
@@ -59,9 +61,12 @@ def test_plan_refuses_overwriting_other_inputs():
 
 
 @given(st.lists(st.from_regex(r"[a-z]{1,6}", fullmatch=True), min_size=1, max_size=8, unique=True),
-       st.sampled_from(["{stem}_ao.png", "{dir}/{name}", "o/{stem}.{stem}.exr"]))
+       st.sampled_from(["{stem}_ao.png", "{dir}/{stem}_r.{name}", "o/{stem}.{stem}.exr"]))
 def test_plan_distinct_stems_give_distinct_outputs(stems, pattern):
     inputs = [f"in/{s}.png" for s in stems]
+    if len(inputs) > 1:   # a pattern that gives each input back is refused, whatever the inputs
+        with pytest.raises(UsageError, match="which is its own input"):
+            plan(inputs, {"-o": "{dir}/{name}"}, main="-o")
     jobs = plan(inputs, {"-o": pattern}, main="-o")
     outs = [o["-o"] for _, o in jobs]
     assert [src for src, _ in jobs] == inputs
