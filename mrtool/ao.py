@@ -314,6 +314,25 @@ def _fine_families(k, w, h):
     return q if q <= FINE_MAX_FAMILIES or q * h * w <= FINE_MAX_TEXEL_SWEEPS else 1
 
 
+def inexact_horizons(shape, horizon_azimuths="compass") -> tuple[tuple[float, ...], int]:
+    """The compass horizon azimuths (degrees, as swept) of an (H, W) map that come out inexact,
+    and how many line offsets an exact sweep of them would need (0 when none): sloped lines (a
+    non-square map's 45-degree azimuths) over both FINE_MAX_FAMILIES and FINE_MAX_TEXEL_SWEEPS,
+    where each texel takes the horizon of the nearest line, as the AO's sweeps do (docs/ao.md,
+    Horizon maps; 255 x 257 needs 255). "swept" horizons are never exact, as their mode says:
+    ((), 0)."""
+    h, w = shape
+    if horizon_azimuths == "swept" or min(h, w) < 2:
+        return (), 0
+    out, need = [], 0
+    for a in _plan(h, w, HORIZON_AZIMUTHS):
+        fh, fw = (h, w) if a.frame == "x" else (w, h)
+        if a.k != 0 and abs(a.k) != fw and _fine_families(a.k, fw, fh) == 1:
+            out.append(math.degrees(a.phi))
+            need = max(need, fw // math.gcd(a.k, fw))
+    return tuple(out), need
+
+
 def _radii(frames, scratch, items, near, nearest, pool, fine=False):
     """cos(horizon elevation) for the azimuths ``items`` [(_Azimuth, slot)] of one frame, written
     into pool[slot] ((h, w) in that frame).  fine: sloped lines also read what lies between their

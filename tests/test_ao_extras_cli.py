@@ -289,3 +289,38 @@ def test_rescale_ao_updates_a_horizon_map_exactly_as_a_rebake(depth_png, tmp_pat
     r = run_mrtool("rescale-ao", tmp_path / "h.exr", "-o", tmp_path / "x.png", "--scale", "2")
     assert_clean_error(r, 2, "8 horizon channels", ".exr")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_inexact_horizon_azimuths_are_the_sloped_lines_over_the_fine_budget():
+    for shape in [(256, 256), (128, 256), (256, 128), (768, 1024), (20, 27), (64, 2), (1, 50)]:
+        assert ao.inexact_horizons(shape) == ((), 0), shape
+    az, need = ao.inexact_horizons((1080, 1920))
+    assert [round(a) for a in az] == [45, 135, 225, 315] and need == 16
+    assert ao.inexact_horizons((1080, 1920), "swept") == ((), 0)   # never exact, and its mode says so
+
+
+def test_a_map_whose_diagonals_cannot_be_swept_exactly_says_so(tmp_path):
+    # 255 x 257: the 45-degree lines pass through texel centres only every 257 steps; an exact sweep
+    # would take 257 sweeps per azimuth, so each texel takes the nearest line's horizon (docs/ao.md)
+    rng = np.random.default_rng(3)
+    from scipy import ndimage
+    d = ndimage.gaussian_filter(rng.random((257, 255)), 4.0, mode="grid-wrap")
+    io.write_image(tmp_path / "odd.exr", ((d - d.min()) / np.ptp(d)).astype(np.float32), bits="float")
+    r = run_mrtool("bake-ao", tmp_path / "odd.exr", "-o", tmp_path / "ao.exr", "--depth-scale", "0.1",
+                   "--horizons", tmp_path / "h.exr")
+    assert r.returncode == 0, r.stderr
+    assert "h.exr: the horizons at 45, 135, 225, 315 degrees of this 255 x 257 map" in r.stderr
+    assert "not exact" in r.stderr
+    assert io.read_image(tmp_path / "h.exr").metadata["params"]["nearest_line_deg"] == [45.0, 135.0, 225.0, 315.0]
+    r = run_mrtool("pack", "--depth", tmp_path / "odd.exr", "--depth-scale", "0.1", "--bake-ao", "-o",
+                   tmp_path / "r.png", "--horizons", tmp_path / "hp.png")
+    assert r.returncode == 0 and "hp.png: the horizons at 45" in r.stderr, r.stderr
+    r = run_mrtool("unpack", tmp_path / "r.png", "--horizons", tmp_path / "hu.exr")
+    assert r.returncode == 0 and "hu.exr: the horizons at 45" in r.stderr, r.stderr
+    # a 2:1 map is swept exactly: no warning, no key
+    sq = ndimage.gaussian_filter(rng.random((128, 128)), 4.0, mode="grid-wrap")
+    io.write_image(tmp_path / "wide.exr", np.tile((sq - sq.min()) / np.ptp(sq), (1, 2)).astype(np.float32), bits="float")
+    r = run_mrtool("bake-ao", tmp_path / "wide.exr", "-o", tmp_path / "aw.exr", "--depth-scale", "0.1",
+                   "--horizons", tmp_path / "hw.exr")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    assert "nearest_line_deg" not in io.read_image(tmp_path / "hw.exr").metadata["params"]

@@ -174,4 +174,5 @@ def unpack(reliefs, out_dir, normal, depth, ao, green, height, bent_normal, hori
         r = task.unpack(relief, normal=outs["--normal"], depth=outs["--depth"], ao=outs["--ao"], green=green,
                         height=height, bits=bits, bent_normal=outs["--bent-normal"], horizons=outs["--horizons"],
                         curvature=outs["--curvature"])
+        warn(r["warnings"])
         say(f"wrote {', '.join(r['written'])}")

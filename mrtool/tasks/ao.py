@@ -102,6 +102,8 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     warnings = seam_warnings(src, depth, img, height=height, channel=channel)
+    if horizons is not None:
+        warnings += horizon_warnings(horizons, depth.shape, horizon_azimuths)
     requested_bits = bits if extra_bits is None else None
     like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)
@@ -130,7 +132,7 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
     written = [os.fspath(out)]
     written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                              green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
-                             radius=radius if curv is not None else None)
+                             radius=radius if curv is not None else None, horizon_mode=horizon_azimuths)
     if side_by_side is not None:
         from ..sheets import side_by_side as lay_out
 
@@ -160,14 +162,33 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
             "min": float(occlusion.min()), "mean": float(occlusion.mean()), "warnings": warnings}
 
 
-def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=None):
+def horizon_warnings(out, shape, mode="compass") -> list[str]:
+    """The warning for a horizon map ``out`` of an (H, W) map whose compass diagonals cannot be
+    swept exactly (:func:`mrtool.ao.inexact_horizons`), or none."""
+    from .. import ao
+
+    inexact, need = ao.inexact_horizons(shape, mode)
+    if not inexact:
+        return []
+    h, w = shape
+    return [f"{out}: the horizons at {', '.join(f'{a:g}' for a in inexact)} degrees of this {w} x {h} map are "
+            f"each texel's nearest line's, not exact (those sloped lines pass through texel centres only every "
+            f"{need} steps, and an exact sweep would take {need} sweeps each): single texels can be a few degrees "
+            "off; map sides with a larger common divisor (square, 2:1, 4:3) are swept exactly"]
+
+
+def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=None, mode="compass"):
     """Write the (H, W, 8) horizon sines: EXR channels az000 ... az315, or RGBA NAME_0, NAME_1.
-    Returns the paths written."""
-    from .. import io
+    ``mode``: the bake's horizon_azimuths; the azimuths it could not sweep exactly are recorded
+    as ``params.nearest_line_deg`` (:func:`horizon_warnings`). Returns the paths written."""
+    from .. import ao, io
 
     paths = io.horizon_files(out)
     params = {k: v for k, v in params.items() if k != "filtered"}  # the filter is the AO's only
     meta = {"encoding": "sin(elevation)", "azimuths_deg": [round(a, 6) for a in azimuths]}
+    inexact = ao.inexact_horizons(hz.shape[:2], mode)[0]
+    if inexact:
+        meta["nearest_line_deg"] = [round(a, 6) for a in inexact]
     written = []
     if len(paths) == 1:
         io.write_image(paths[0], hz, bits=io.resolve_bits(bits, like, paths[0]),
@@ -204,7 +225,7 @@ def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None,
 
 
 def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth_scale, params, bits, like,
-                 radius):
+                 radius, horizon_mode="compass"):
     """Write the bent normal (from ``result``, a :class:`mrtool.ao.AOBake`, in convention
     ``green``), horizon map and curvature mask (``curv``, made at ``radius`` texels) that were
     asked for, each recording its kind, ``depth_scale`` and ``params``; pixel types: ``bits``
@@ -220,7 +241,7 @@ def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth
         written.append(os.fspath(bent_normal))
     if result is not None and horizons is not None:
         written += write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
-                                  params=params, bits=bits, like=like)
+                                  params=params, bits=bits, like=like, mode=horizon_mode)
     if curv is not None:
         cparams = {k: v for k, v in params.items() if k not in ("directions", "filtered")}
         io.write_image(curvature, curv, bits=io.resolve_bits(bits, like, curvature),
@@ -286,6 +307,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     depth = maps.depth_from_image(img, channel=channel, height=height)
     like = types.SimpleNamespace(bits=img.bits)
     del img
+    warnings = horizon_warnings(horizons, depth.shape) if horizons is not None else []
     result = None
     if bent_normal is not None:
         result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, horizons=horizons is not None)
@@ -300,7 +322,7 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     params = source_params(src, channel, height, directions=directions)
     written = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
                             green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
-    return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale}
+    return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale, "warnings": warnings}
 
 
 def _rescale_factor(img, scale, depth_scale):

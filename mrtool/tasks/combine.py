@@ -190,6 +190,10 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     requested_bits = bits
     bits = io.resolve_bits(bits, nimg if nimg is not None else dimg, out)
     warnings += _banding_warning(bits, s, d.shape[1])
+    if horizons is not None:
+        from .ao import horizon_warnings
+
+        warnings += horizon_warnings(horizons, d.shape)
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
@@ -326,7 +330,7 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     Blender, Unity, Godot); depth: grey depth map, or height (white = high) with ``height``;
     ao: grey AO map. bent_normal, horizons, curvature (issue 17): baked from the texture's depth at
     the depth scale it records (:func:`mrtool.tasks.ao.bake_extras`; a packed texture holds no
-    bent normal). At least one output is needed. Returns {"src", "read", "written", "bits"}.
+    bent normal). At least one output is needed. Returns {"src", "read", "written", "bits", "warnings"}.
     """
     import numpy as np
 
@@ -376,6 +380,8 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     if extras:
         from .ao import bake_extras
 
-        written += bake_extras(src, bent_normal=bent_normal, horizons=horizons, curvature=curvature, green=green,
-                               bits=bits, image=img)["written"]
-    return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values()))}
+        made = bake_extras(src, bent_normal=bent_normal, horizons=horizons, curvature=curvature, green=green,
+                           bits=bits, image=img)
+        written += made["written"]
+    return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values())),
+            "warnings": made["warnings"] if extras else []}
