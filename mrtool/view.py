@@ -1,7 +1,7 @@
 """The paper's runtime on a GPU: the meta-relief shader pair and the self-contained ``mrtool view`` page.
 
 The shaders (``mrtool/shaders/meta_relief.vert`` and ``.frag``, WebGL2 / GLSL ES 3.00) implement the
-same contract as ``mrtool preview`` (``mrtool/preview/_relief_kernels.py``): tangent frame, camera,
+same contract as ``mrtool preview`` (``mrtool/preview/relief.py``, kernels in ``mrtool/_native/relief.c``): tangent frame, camera,
 intersection (exact maximum-mipmap walk or linear + binary search), Eq. 1 normals, Eq. 2 depth by
 combine's weights, AO with Eq. 6 for the current depth scale, self-shadows, Lambert + Blinn-Phong.
 docs/runtime.md describes the inputs.

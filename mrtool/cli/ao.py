@@ -35,7 +35,8 @@ from .options import (
 @click.option("--channel", default=None, metavar="NAME", help="Read depth from this channel.")
 @bits_option
 @click.option("--side-by-side", "side_by_side", default=None, metavar="FILE",
-              help="Also write an 8-bit picture of depth (black = top) | AO, for looking at.")
+              help="Also write an 8-bit picture of depth (black = top) | AO, for looking at (with the bent "
+                   "normal and curvature asked for: those panels too).")
 @scheduler_option
 @extra_output_options("the depth", "from the same sweep as the AO")
 @click.option("--horizon-azimuths", "horizon_azimuths", type=click.Choice(HORIZON_MODES), default="compass",

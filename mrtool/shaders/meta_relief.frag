@@ -5,7 +5,7 @@
 // the layer stack's depth field (Eq. 2 per sample: exact maximum-mipmap walk, or linear + binary
 // search), shaded with the Eq. 1 normal, AO from B rescaled by Eq. 6 for the current depth scale,
 // an optional albedo, and a self-shadow ray towards the light. The same contract as `mrtool preview`
-// (mrtool/preview/_relief_kernels.py), so both render the same picture.
+// (mrtool/preview/relief.py, its kernels in mrtool/_native/relief.c), so both render the same picture.
 //
 // Conventions (docs/conventions.md): texture space s right, t up, texel (row, col) centred at
 // ((col + 0.5) / W, 1 - (row + 0.5) / H), row 0 the image's top row; every map tiles (wraps).
