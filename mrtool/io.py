@@ -411,15 +411,15 @@ def _refuse_special(path: str, expected: str) -> None:
         raise InputError(f"{path}: not a regular file (a device, pipe or socket), {expected}")
 
 
-def _check_readable(path: str) -> None:
+def _check_readable(path: str, what: str = "an image file") -> None:
     if not os.path.exists(path):
         if os.path.islink(path):   # exists() follows the link: say which kind of missing
             raise InputError(f"{path}: a symbolic link to nothing (its target {os.readlink(path)!r} is missing, "
                              "or the links loop)")
         raise InputError(f"{path}: no such file")
     if os.path.isdir(path):
-        raise InputError(f"{path}: is a directory, not an image file")
-    _refuse_special(path, "not an image file")
+        raise InputError(f"{path}: is a directory, not {what}")
+    _refuse_special(path, f"not {what}")
     if not os.access(path, os.R_OK):
         raise InputError(f"{path}: permission denied")
     if os.path.getsize(path) == 0:
@@ -1324,7 +1324,7 @@ def read_bezier_patches(path) -> np.ndarray:
     points per patch, row-major), as a float64 (P, 16, 3) array. InputError naming the file."""
     import numpy as np
     path = os.fspath(path)
-    _check_readable(path)
+    _check_readable(path, "a JSON file of Bezier patches")
     try:
         with open(path, encoding="utf-8") as f:
             doc = json.load(f)
@@ -1349,7 +1349,7 @@ def read_obj_mesh(path) -> dict:
     """
     import numpy as np
     path = os.fspath(path)
-    _check_readable(path)
+    _check_readable(path, "an OBJ mesh")
     if Path(path).suffix.lower() != ".obj":
         raise InputError(f"{path}: not an .obj file (meshes are read from Wavefront OBJ)")
     try:
@@ -1396,9 +1396,30 @@ def read_obj_mesh(path) -> dict:
         normals = None
     if not np.all(np.isfinite(verts)):
         raise InputError(f"{path}: vertex positions hold NaN/Inf")
+    # the renderers (preview's rasteriser, view's vertex buffer) hold positions in float32
+    big = float(np.abs(verts).max())
+    if big > MAX_MESH_COORDINATE:
+        raise InputError(f"{path}: a vertex position is {big:.3g} from the origin; mrtool takes meshes within "
+                         f"{MAX_MESH_COORDINATE:g} (they are drawn in float32): scale the mesh down")
     if uv is not None and not np.all(np.isfinite(uv)):
         raise InputError(f"{path}: texture coordinates ('vt') hold NaN/Inf")
+    if uv is None and _has_vt_lines(path):
+        raise InputError(f"{path}: its 'vt' texture coordinates do not cover its faces (a face names a 'vt' the "
+                         "file does not have, or some faces give none): every face needs its f v/vt indices")
     return {"positions": verts, "uv": uv, "triangles": faces.astype(np.int32), "normals": normals}
+
+
+#: Largest |coordinate| of an OBJ mesh's vertices. The renderers hold positions in float32, whose
+#: squared lengths (the camera's distances, triangle areas) overflow above about 1.8e19; 1e15 leaves
+#: room for the camera's distance of a few mesh sizes. (A vertex at 1e39 used to become Inf in
+#: view's page, with exit 0.)
+MAX_MESH_COORDINATE = 1e15
+
+
+def _has_vt_lines(path: str) -> bool:
+    """Whether the OBJ file gives texture coordinates at all (a line starting 'vt ')."""
+    with open(path, "rb") as f:
+        return any(line.lstrip().startswith(b"vt ") or line.lstrip().startswith(b"vt\t") for line in f)
 
 
 # ----------------------------------------------------------------------------------------------

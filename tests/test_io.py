@@ -248,6 +248,10 @@ _TRI = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\n"
     (_TRI + "vt 0 0\nvt 1 0\nvt nan 1\nf 1/1 2/2 3/3\n", r"texture coordinates \('vt'\) hold NaN/Inf"),
     ("v nan 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n", "vertex positions hold NaN/Inf"),
     (_TRI + "vt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 9/3\n", "a face names a vertex the file does not have"),
+    # a texture index out of range, and UVs on some faces only: not "no texture coordinates"
+    (_TRI + "vt 0 0\nf 1/1 2/5 3/1\n", "'vt' texture coordinates do not cover its faces"),
+    (_TRI + "v 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\nf 1 3 4\n", "do not cover its faces"),
+    ("v 1e39 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n", "within 1e\\+15"),
 ])
 def test_bad_obj_meshes_raise_input_error(tmp_path, text, needle):
     # before: NaN texture coordinates reached the renderer, and the error named the output image
@@ -256,6 +260,18 @@ def test_bad_obj_meshes_raise_input_error(tmp_path, text, needle):
     with pytest.raises(InputError, match=needle) as exc:
         io.read_obj_mesh(path)
     assert str(path) in str(exc.value)
+
+
+def test_obj_meshes_that_are_not_utf8_or_not_files(tmp_path):
+    # a Latin-1 comment: trimesh decodes it with charset-normalizer (once a missing module, named
+    # as if the file were broken)
+    path = tmp_path / "latin1.obj"
+    path.write_bytes(b"v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n# caf\xe9\nf 1/1 2/2 3/3\n")
+    mesh = io.read_obj_mesh(path)
+    assert mesh["triangles"].shape == (1, 3) and mesh["uv"].shape == (3, 2)
+    (tmp_path / "dir.obj").mkdir()
+    with pytest.raises(InputError, match="dir.obj: is a directory, not an OBJ mesh"):
+        io.read_obj_mesh(tmp_path / "dir.obj")
 
 
 @pytest.mark.parametrize("value, needle", [
