@@ -970,7 +970,9 @@ def remove_stale_temps(path) -> list[str]:
             continue
         full = os.path.join(folder, name)
         try:
-            mtime = os.lstat(full).st_mtime
+            st = os.lstat(full)
+            # ctime too: an output group's link to an old output (_keep_old) keeps that file's mtime
+            mtime = max(st.st_mtime, st.st_ctime)
             if _temp_is_stale(int(m[1]) if m[1] else None, mtime):
                 os.unlink(full)
                 removed.append(name)
@@ -1033,8 +1035,28 @@ _GROUP: contextvars.ContextVar = contextvars.ContextVar("mrtool_output_group", d
 
 
 def _publish(tmp: str, path: str) -> None:
-    os.replace(tmp, path)
+    try:
+        os.replace(tmp, path)
+    except OSError as exc:   # an existing output another user owns in a sticky folder, an immutable file
+        raise OutputError(f"{path}: cannot replace it ({exc.strerror})") from None
     remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
+
+
+def _keep_old(path: str) -> str | None:
+    """A hard link to what is at ``path`` now, beside it under a temporary file's name (so that
+    :func:`remove_stale_temps` clears it if this process dies), for putting it back; None when
+    there is nothing there or the link cannot be made (a file system without hard links)."""
+    import secrets
+
+    if not os.path.lexists(path):
+        return None
+    prefix, suffix = temp_prefix(path)
+    keep = os.path.join(os.path.dirname(os.path.abspath(path)), f"{prefix}{secrets.token_hex(4)}old{suffix}")
+    try:
+        os.link(path, keep, follow_symlinks=False)
+    except OSError:
+        return None
+    return keep
 
 
 @contextlib.contextmanager
@@ -1058,16 +1080,36 @@ def output_group():
                 os.unlink(tmp)
         raise
     _GROUP.reset(token)
-    done = 0
+    # A rename can still fail (an output another user owns in a sticky folder): then the ones made
+    # are undone from hard links to the old files, and new files that had none are removed.
+    done = []   # (path, its old file's link or None, whether it existed)
     try:
         for tmp, path in pending:
-            _publish(tmp, path)
-            done += 1
+            existed = os.path.lexists(path)
+            keep = _keep_old(path) if existed and len(pending) > 1 else None
+            try:
+                _publish(tmp, path)
+            except BaseException:
+                if keep is not None:
+                    with contextlib.suppress(OSError):
+                        os.unlink(keep)
+                raise
+            done.append((path, keep, existed))
     except BaseException:   # the rename that failed and those not reached: no temporary file left
-        for tmp, _path in pending[done:]:
+        for tmp, _path in pending[len(done):]:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+        for path, keep, existed in reversed(done):
+            with contextlib.suppress(OSError):
+                if keep is not None:
+                    os.replace(keep, path)
+                elif not existed:
+                    os.unlink(path)
         raise
+    for _path, keep, _existed in done:
+        if keep is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(keep)
 
 
 def grouped_outputs(task):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import signal
@@ -465,6 +466,45 @@ def test_an_output_group_replaces_all_its_files_or_none(tmp_path, monkeypatch):
         io.write_image(b, np.ones((4, 4)), bits="8")
     assert a.read_bytes() == b"old a" and b.read_bytes() == b"old b"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]   # no temporary file left
+
+
+def test_a_rename_that_fails_undoes_the_groups_other_renames(tmp_path, monkeypatch):
+    # an output that cannot be replaced (another user's file in a sticky folder, chattr +i): before,
+    # an internal error (PermissionError) after the earlier outputs of the group had replaced theirs
+    a, b, c = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "c.png"
+    a.write_bytes(b"old a")
+    b.write_bytes(b"old b")
+    os.utime(a, (946684800, 946684800))   # an old output: its link's mtime is old too, its ctime is not
+    real = os.replace
+
+    def replace(src, dst):
+        if str(dst) == str(b) and ".mrtool-tmp" in str(src):
+            raise PermissionError(errno.EPERM, "Operation not permitted")
+        real(src, dst)
+    monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises(OutputError, match=r"b.png: cannot replace it \(Operation not permitted\)"), io.output_group():
+        io.write_image(a, np.zeros((4, 4)), bits="8")
+        io.write_image(c, np.zeros((4, 4)), bits="8")   # new: removed again
+        io.write_image(b, np.ones((4, 4)), bits="8")
+    assert a.read_bytes() == b"old a" and b.read_bytes() == b"old b" and a.stat().st_mtime == 946684800
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]   # no temporary file or link left
+    # alone (no group) the same failure is a clean OutputError too
+    with pytest.raises(OutputError, match="b.png: cannot replace it"):
+        io.write_image(b, np.ones((4, 4)), bits="8")
+    assert b.read_bytes() == b"old b" and sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]
+
+
+def test_another_writers_link_to_an_old_output_is_not_taken_for_stale(tmp_path):
+    # a live process's output group holds a hard link to the old output (its mtime is the old
+    # file's): a concurrent write of the same output must not remove it as left over by a kill
+    out = tmp_path / "o.png"
+    out.write_bytes(b"old")
+    os.utime(out, (946684800, 946684800))
+    live = os.getppid()   # alive, and started long after the old file's mtime: by mtime the link looks stale
+    prefix, suffix = io.temp_prefix(out)
+    keep = tmp_path / f"{prefix.replace(str(os.getpid()), str(live))}abcd1234old{suffix}"
+    os.link(out, keep)
+    assert io.remove_stale_temps(out) == [] and keep.exists()
 
 
 def test_a_command_that_fails_on_its_last_output_leaves_the_earlier_ones_as_they_were(tmp_path, monkeypatch):
