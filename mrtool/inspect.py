@@ -6,6 +6,7 @@ All functions take arrays (and the :class:`mrtool.io.Image` record) and return p
 from __future__ import annotations
 
 import math
+import os
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -145,9 +146,17 @@ def clear_seam(pixels) -> float | None:
 
 
 def make_tileable_command(path, kind=None) -> str:
-    """The make-tileable command a seam warning advises: plain, or naming the file and ``--kind``
-    where make-tileable must be told what it holds (a grey file that records no kind)."""
-    return "`mrtool make-tileable`" if kind is None else f"`mrtool make-tileable {path} --kind {kind}`"
+    """The make-tileable command a seam warning advises, whole, so that it runs as written: the
+    file, an output beside it (``NAME_tiled`` with the file's extension; PNG for a JPEG, which
+    would be compressed again) and ``--kind`` where make-tileable must be told what the file holds
+    (a grey file that records no kind). Paths are quoted for a POSIX shell where they need it."""
+    import shlex
+
+    path = os.fspath(path)
+    stem, ext = os.path.splitext(path)
+    out = f"{stem}_tiled{'.png' if ext.lower() in ('.jpg', '.jpeg') else ext}"
+    kind_arg = "" if kind is None else f" --kind {kind}"
+    return f"`mrtool make-tileable {shlex.quote(path)} -o {shlex.quote(out)}{kind_arg}`"
 
 
 def seam_warning(what: str, pixels, consequence: str, remedy: str = "`mrtool make-tileable` makes it tile"):

@@ -393,26 +393,33 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
 
 
 def periodic_component(image: np.ndarray) -> np.ndarray:
-    """The periodic part p of the periodic-plus-smooth decomposition u = p + s of an image that does
-    not tile (L. Moisan, "Periodic plus smooth image decomposition", J. Math. Imaging Vis. 39(2),
-    2011): what ``mrtool make-tileable`` writes.
+    """What ``mrtool make-tileable`` writes: the periodic part p of the periodic-plus-smooth
+    decomposition u = p + s of an image that does not tile (L. Moisan, "Periodic plus smooth
+    image decomposition", J. Math. Imaging Vis. 39(2), 2011), with the borders' mean jumps taken
+    away by a plane.
 
-    ``image``: (H, W) or (H, W, C) float, any range; every channel is treated alike. p is the one
-    image whose wrapped (periodic) discrete Laplacian equals the *free* Laplacian of u, the one that
-    uses only the neighbours inside the image, and whose mean is u's. So p keeps every difference
-    between neighbouring texels inside the image and drops the jump across the wrap-around border;
-    s = u - p is smooth (harmonic inside the image) and largest at the borders, which is where it
-    takes the jump away. A lighting gradient across the photo goes with it: a linear ramp of slope g
-    becomes one of slope g / N (N texels along it). A map that already tiles changes near its borders
-    too (their ordinary jump is taken away as well), so use it only on maps that do not tile.
+    ``image``: (H, W) or (H, W, C) float, any range; every channel is treated alike. Moisan's p is
+    the one image whose wrapped (periodic) discrete Laplacian equals the *free* Laplacian of u, the
+    one that uses only the neighbours inside the image, and whose mean is u's: s = u - p is smooth
+    (harmonic inside the image) and largest at the borders, which is where it takes the jump away.
+    But the part of the jump that is the same all along a border (a lighting gradient, a slope)
+    it only spreads: a ramp of slope g comes out a sawtooth of slope g / N that still jumps by
+    (1 - 1/N) of the old jump at the border (N texels along it), and its seam score stays what it
+    was (a pure ramp's stays N - 1). So here s takes that mean part away as a plane instead, the
+    ramp across the map that jumps by the mean of the border's jump (harmonic too): a ramp comes
+    out flat, and the rest of the jump is spread as in Moisan's. Equivalently p = P(u) - P(R) +
+    mean(R), with P Moisan's periodic component and R that plane (tests/naive/tileable.py). A map
+    that already tiles changes near its borders too (their ordinary jump is taken away as well), so
+    use it only on maps that do not tile.
 
     Solved exactly in the Fourier domain: s's transform is that of the border image v (the jump
     across each border, on both sides of it) over the periodic Laplacian's eigenvalues
-    2 cos(2 pi q / H) + 2 cos(2 pi r / W) - 4, with s's mean 0. v lives on the four border lines
-    only, so its transform is two outer products of 1-D transforms, and one inverse 2-D transform per
-    channel is the whole cost (2.5 s CPU for a 4096 x 4096 RGB photo). Returns float32 of
-    ``image``'s shape; its values may leave u's range by up to the border's jump (the caller
-    decides whether to clip).
+    2 cos(2 pi q / H) + 2 cos(2 pi r / W) - 4, with s's mean 0 and without the frequencies along
+    each border's mean (row q = 0, column r = 0 of the spectrum: the plane's part). v lives on the
+    four border lines only, so its transform is two outer products of 1-D transforms, and one
+    inverse 2-D transform per channel is the whole cost (2.5 s CPU for a 4096 x 4096 RGB photo).
+    Returns float32 of ``image``'s shape; its values may leave u's range by up to the border's jump
+    (the caller decides whether to clip).
     """
     u = np.asarray(image)
     if u.ndim not in (2, 3) or u.shape[0] < 1 or u.shape[1] < 1:
@@ -425,16 +432,24 @@ def periodic_component(image: np.ndarray) -> np.ndarray:
     eigen[0, 0] = 1.0  # the mean: s has none (set to 0 below), so p keeps u's
     # v = a(col) on row 0 and -a on row H-1 (a = the jump down across the top/bottom border), plus
     # b(row) on column 0 and -b on column W-1: its transform is A(r) (1 - e^(2 pi i q / H)) +
-    # B(q) (1 - e^(2 pi i r / W)), A and B the 1-D transforms of a and b.
+    # B(q) (1 - e^(2 pi i r / W)), A and B the 1-D transforms of a and b. Column r = 0 of it is
+    # A(0)'s alone (the top/bottom jump's mean), row q = 0 B(0)'s: the plane takes those.
     row_factor = (1.0 - np.exp(2j * np.pi * q / h))
     col_factor = (1.0 - np.exp(2j * np.pi * r / w))
+    # the plane, centred (mean 0): rises by 1 from the first row to the last, and column likewise
+    down = (np.arange(h, dtype=np.float64) - (h - 1) / 2.0) / max(h - 1, 1)
+    across = (np.arange(w, dtype=np.float64) - (w - 1) / 2.0) / max(w - 1, 1)
     out = np.empty(planes.shape, dtype=np.float32)
     for c in range(planes.shape[2]):  # one channel at a time: float64 scratch of a plane, not of all
         x = planes[:, :, c]
-        a = np.fft.rfft(x[-1, :].astype(np.float64) - x[0, :])
-        b = np.fft.fft(x[:, -1].astype(np.float64) - x[:, 0])
-        spectrum = a[None, :] * row_factor + b[:, None] * col_factor
+        jump_t = x[-1, :].astype(np.float64) - x[0, :]
+        jump_s = x[:, -1].astype(np.float64) - x[:, 0]
+        spectrum = np.fft.rfft(jump_t)[None, :] * row_factor + np.fft.fft(jump_s)[:, None] * col_factor
         spectrum /= eigen
-        spectrum[0, 0] = 0.0
-        out[:, :, c] = x - np.fft.irfft2(spectrum, s=(h, w))
+        spectrum[:, 0] = 0.0
+        spectrum[0, :] = 0.0
+        smooth = np.fft.irfft2(spectrum, s=(h, w))
+        smooth += jump_t.mean() * down[:, None]
+        smooth += jump_s.mean() * across[None, :]
+        out[:, :, c] = x - smooth
     return out[:, :, 0] if u.ndim == 2 else out

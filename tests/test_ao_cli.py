@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+import shlex
+
 import numpy as np
 import pytest
 
@@ -53,10 +56,17 @@ def test_a_depth_map_that_does_not_tile_is_baked_with_a_warning(depth_png, tmp_p
     # holds (plain `mrtool make-tileable` refused it), and a packed relief is not made to tile itself
     io.write_image(tmp_path / "untagged.png", 1.0 - ramp, bits="16")
     r = run_mrtool("bake-ao", tmp_path / "untagged.png", "--height", "-o", tmp_path / "u_ao.png", "--depth-scale", "0.1")
-    advice = f"`mrtool make-tileable {tmp_path / 'untagged.png'} --kind height` makes it tile"
+    advice = (f"`mrtool make-tileable {tmp_path / 'untagged.png'} -o {tmp_path / 'untagged_tiled.png'} --kind height`"
+              " makes it tile")
     assert advice in r.stderr, r.stderr
-    r = run_mrtool("make-tileable", tmp_path / "untagged.png", "--kind", "height", "-o", tmp_path / "t.png")
-    assert r.returncode == 0, r.stderr
+    for warned in (r.stderr, run_mrtool("bake-ao", tmp_path / "ramp.png", "-o", tmp_path / "r2.png",
+                                        "--depth-scale", "0.1").stderr):
+        # the command as the warning gives it, typed as it stands (it lacked -o: a usage error)
+        command = shlex.split(re.search(r"`(mrtool make-tileable [^`]+)`", warned)[1])
+        r = run_mrtool(*command[1:])
+        assert r.returncode == 0, r.stderr
+        out = command[command.index("-o") + 1]
+        assert inspect.clear_seam(io.read_image(out).pixels) is None   # bake-ao would not warn again
     r = run_mrtool("bake-ao", tmp_path / "p.png", "-o", tmp_path / "p_ao.png", "--depth-scale", "0.1")
     assert "make the depth map it came from tile" in r.stderr, r.stderr
 

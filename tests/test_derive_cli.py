@@ -1,5 +1,8 @@
 """`mrtool derive` and `mrtool info --against` through the installed console script."""
 
+import re
+import shlex
+
 import numpy as np
 import pytest
 
@@ -159,8 +162,15 @@ def test_derive_warns_of_a_photo_that_does_not_tile_unless_told_no_wrap(mrtool, 
     # a grey photo: make-tileable must be told it is one, and the advice says so (it failed as given)
     io.write_image(tmp_path / "grey wall.png", photo[..., :1], bits="8")
     r = mrtool("derive", tmp_path / "grey wall.png", "--depth", tmp_path / "d.png")
-    assert f"`mrtool make-tileable {tmp_path / 'grey wall.png'} --kind color` makes the photo tile" in r.stderr
-    assert mrtool("make-tileable", tmp_path / "grey wall.png", "--kind", "color", "-o", tmp_path / "t.png").returncode == 0
+    quoted = shlex.quote(str(tmp_path / "grey wall.png"))
+    assert f"`mrtool make-tileable {quoted} -o " in r.stderr and "--kind color` makes the photo tile" in r.stderr
+    # the command runs as given (shell-quoted: the name has a space), for the grey photo and a colour one
+    colour = mrtool("derive", tmp_path / "wall.png", "--depth", tmp_path / "d.png").stderr
+    for warned in (r.stderr, colour):
+        command = shlex.split(re.search(r"`(mrtool make-tileable [^`]+)`", warned)[1])
+        assert mrtool(*command[1:]).returncode == 0
+        again = mrtool("derive", command[command.index("-o") + 1], "--depth", tmp_path / "d2.png")
+        assert again.returncode == 0 and "does not tile" not in again.stderr, again.stderr
 
 
 def test_derive_says_it_ignores_a_cut_out_photos_alpha_and_turns_a_light_azimuth_into_0_to_360(mrtool, tmp_path):

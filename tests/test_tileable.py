@@ -14,24 +14,32 @@ from hypothesis.extra.numpy import arrays
 
 from mrtool import inspect, io, maps
 from tests.conftest import FIXTURES, assert_clean_error
-from tests.naive.tileable import periodic_reference
+from tests.naive.tileable import periodic_reference, tileable_reference
 
 
 @pytest.mark.parametrize("shape", [(5, 7), (4, 4), (1, 6), (6, 1), (3, 2), (1, 1)])
 def test_periodic_component_solves_its_definition(shape):
     u = np.random.default_rng(sum(shape)).random(shape)
-    np.testing.assert_allclose(maps.periodic_component(u), periodic_reference(u), atol=1e-5)
+    np.testing.assert_allclose(maps.periodic_component(u), tileable_reference(u), atol=1e-5)
 
 
-def test_a_ramp_keeps_one_nth_of_its_slope():
+def test_moisans_component_of_a_ramp_is_a_sawtooth_and_ours_is_flat():
     # Worked out by hand: the free Laplacian of c -> c is +1 at the first column and -1 at the last;
-    # the periodic p with that Laplacian rises by 1/W a texel and falls by 1 - 1/W across the border.
+    # Moisan's periodic p with that Laplacian rises by 1/W a texel and falls by 1 - 1/W across the
+    # border: a seam as sharp, against its inside, as the ramp's (seam score W - 1). The plane
+    # takes the whole ramp: flat, at the ramp's mean.
     w = 8
     u = np.tile(np.arange(w, dtype=np.float64), (5, 1))
+    moisan = periodic_reference(u)
+    np.testing.assert_allclose(np.diff(moisan, axis=1), 1 / w, atol=1e-9)
     p = maps.periodic_component(u)
-    np.testing.assert_allclose(np.diff(p, axis=1), 1 / w, atol=1e-6)
-    np.testing.assert_allclose(p.mean(), u.mean(), atol=1e-6)
-    np.testing.assert_allclose(np.diff(p, axis=0), 0, atol=1e-6)
+    np.testing.assert_allclose(p, u.mean(), atol=1e-5)
+    # a ramp plus detail: the detail is kept, the ramp goes, and the result tiles
+    detail = np.random.default_rng(4).random((5, w)) * 0.1
+    detail -= detail.mean()
+    q = maps.periodic_component(u + detail)
+    assert inspect.seam_score(q[:, :, None])["score"] < inspect.SEAM_TILES_BELOW
+    assert inspect.seam_score((u + detail)[:, :, None])["score"] > inspect.SEAM_WARNING_SCORE
 
 
 def test_a_flat_map_and_a_smooth_periodic_one_barely_change():
@@ -50,7 +58,7 @@ def test_colour_channels_are_made_periodic_one_by_one():
     p = maps.periodic_component(u)
     assert p.shape == u.shape and p.dtype == np.float32
     for c in range(3):
-        np.testing.assert_allclose(p[..., c], periodic_reference(u[..., c].astype(np.float64)), atol=1e-5)
+        np.testing.assert_allclose(p[..., c], tileable_reference(u[..., c].astype(np.float64)), atol=1e-5)
 
 
 @settings(max_examples=40, deadline=None)

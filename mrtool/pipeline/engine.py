@@ -490,9 +490,9 @@ def recipe_words(warning: str) -> str:
     """A step's warning with the flags it names turned into the recipe keys that set them."""
     import re
 
-    # derive and bake-ao name the file when make-tileable must be told what it holds (it records no
-    # kind); the recipe's make_tileable knows
-    warning = re.sub(r"`mrtool make-tileable .+? --kind \w+` makes", "`mrtool make-tileable` makes", warning)
+    # derive and bake-ao give the whole make-tileable command (the file, an output, what it holds);
+    # the recipe's make_tileable needs none of it
+    warning = re.sub(r"`mrtool make-tileable [^`]+` makes", "`mrtool make-tileable` makes", warning)
     for flag, key in _FLAG_TO_KEY:
         warning = warning.replace(flag, key)
     return warning

@@ -164,7 +164,8 @@ def _builtin():
     register("combine", _combine, version="2")
     register("preview", _preview, version="2")
     register("bake_extras", _bake_extras, version="2")
-    register("make_tileable", _make_tileable)
+    # 2: the borders' mean jump is taken away by a plane, not left as Moisan's sawtooth (docs/derive.md)
+    register("make_tileable", _make_tileable, version="2")
 
 
 _builtin()

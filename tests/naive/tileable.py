@@ -40,3 +40,15 @@ def periodic_reference(u):
     b = np.concatenate([free @ u.ravel(), [u.mean()]])
     p, *_ = np.linalg.lstsq(a, b, rcond=None)
     return p.reshape(h, w)
+
+
+def tileable_reference(u):
+    """What mrtool.maps.periodic_component returns, from its definition: Moisan's periodic component
+    of u less that of the plane R whose jumps across the borders are u's mean jumps, plus R's mean
+    (R(row, col) = J_t row / (H - 1) + J_s col / (W - 1); P is linear, so this is P(u - R) + mean(R)).
+    A ramp is its own R and comes out flat."""
+    h, w = u.shape
+    jt = (u[-1, :] - u[0, :]).mean() if h > 1 else 0.0
+    js = (u[:, -1] - u[:, 0]).mean() if w > 1 else 0.0
+    plane = (jt * np.arange(h)[:, None] / max(h - 1, 1) + js * np.arange(w)[None, :] / max(w - 1, 1)) * np.ones((h, w))
+    return periodic_reference(u - plane) + plane.mean()
