@@ -356,7 +356,8 @@ def _check_size(path: str, width: int, height: int, channels: int) -> None:
         raise InputError(
             f"{path}: {width}x{height} pixels ({width * height / 1e6:.3g} Mpixels, "
             f"{_gib(width, height, channels)} as float) is above the limit of {limit} pixels; "
-            f"raise it with --max-pixels or {ENV_MAX_PIXELS} if this machine has the memory")
+            f"raise it with `mrtool --max-pixels N COMMAND ...` (before the command) or ${ENV_MAX_PIXELS} "
+            "if this machine has the memory")
     if width * height >= LARGEST_READ.get("pixels", 0):
         LARGEST_READ.update(path=path, width=width, height=height, channels=channels,
                             pixels=width * height)

@@ -158,6 +158,18 @@ def test_make_tileable_asks_what_a_grey_image_holds(mrtool, tmp_path):
     assert t.metadata["kind"] == "height" and t.channels == ("Y",)
     r = mrtool("info", out, "--json")
     assert json.loads(r.stdout)[0]["seam"]["tiles"]
+    # a colour photo given as a depth map: refused (it wrote an RGB "depth" map no command reads)
+    brick = FIXTURES / "skimage" / "brick.png"
+    wall = _wall(tmp_path)
+    for kind in ("depth", "height"):
+        assert_clean_error(mrtool("make-tileable", wall, "-o", tmp_path / "w.png", "--kind", kind), 2,
+                           f"--kind {kind}", "3 channels (R, G, B) in colour", "--kind color")
+        assert not (tmp_path / "w.png").exists()
+    # grey saved as RGB is grey: taken, and its result is read as a depth map
+    rgb = np.repeat(io.read_image(brick).pixels[..., :1], 3, axis=2)
+    io.write_image(tmp_path / "grey_rgb.png", rgb, bits="8")
+    assert mrtool("make-tileable", tmp_path / "grey_rgb.png", "-o", tmp_path / "d.png", "--kind", "depth").returncode == 0
+    assert mrtool("bake-ao", tmp_path / "d.png", "-o", tmp_path / "ao.png", "--depth-scale", "0.05").returncode == 0
 
 
 @pytest.mark.parametrize("kind,words", [("depth", "depth (0 = top, 1 = deepest) lies in [0, 1]"),

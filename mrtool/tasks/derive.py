@@ -198,6 +198,19 @@ def integrate(src, out, *, green=None, bits=None) -> dict:
 TILEABLE_KINDS = ("color", "depth", "height")
 
 
+def _reads_as_grey(pixels, channels) -> bool:
+    """Whether a depth or height map of these channels reads as one without --channel
+    (mrtool.maps.depth_from_image): grey, grey + alpha, or grey saved as RGB."""
+    import numpy as np
+
+    from .. import maps
+
+    n = pixels.shape[2]
+    if n == 1 or (n == 2 and channels[1] == "A"):
+        return True
+    return n == 3 and float(np.ptp(pixels, axis=2).max()) <= maps.GREY_AS_RGB_TOLERANCE
+
+
 def make_tileable(src, out, *, kind=None, bits=None) -> dict:
     """``mrtool make-tileable``: the periodic component of ``src`` (mrtool.maps.periodic_component),
     clipped to [0, 1] (a colour photo to its own range where that is wider: an HDR photo; a depth or
@@ -236,6 +249,11 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
                              "--kind color (a photo), depth or height")
         kind = maps.KIND_COLOR
     pixels = image.pixels
+    if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT) and not _reads_as_grey(pixels, image.channels):
+        # the file written would record a depth map that no command reads as one
+        raise UsageError(f"--kind {kind}: {image.path} has {pixels.shape[2]} channels ({', '.join(image.channels)}) "
+                         f"in colour; a {kind} map is grey (one channel, or grey saved as RGB): give --kind color "
+                         "for a photo")
     if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT):   # as every reader of a depth map refuses it (an HDR
         # photo may go past 1; a depth map may not, or the file written would be one no command reads)
         maps.check_unit_range(pixels, image.path, kind, "depth (0 = top, 1 = deepest)" if kind == maps.KIND_DEPTH

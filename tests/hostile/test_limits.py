@@ -36,7 +36,7 @@ def big(tmp_path_factory):
 def test_a_huge_image_is_refused_from_its_header(mrtool, big):
     r = mrtool("info", big)
     assert_clean_error(r, 1, str(big), "20000x20000 pixels", "above the limit of 268435456",
-                       "--max-pixels", "MRTOOL_MAX_PIXELS")
+                       "`mrtool --max-pixels N COMMAND ...` (before the command)", "MRTOOL_MAX_PIXELS")
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
