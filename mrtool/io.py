@@ -521,6 +521,24 @@ def _read_failure(path, opened: bool, err: str, noise) -> None:
     raise InputError(f"{path}: not a readable image ({detail or 'unknown format'})")
 
 
+def read_header(path) -> dict:
+    """What a file's header says, without decoding a pixel: ``{"width", "height", "channels",
+    "metadata"}`` (channels and metadata as :class:`Image` gives them). For checks a batch makes of
+    every input before it writes anything. InputError as :func:`read_image` for a missing, empty or
+    unreadable file, or damaged metadata."""
+    path = os.fspath(path)
+    _check_readable(path)
+    oiio = _oiio()
+    with _captured_stderr() as noise:
+        inp = oiio.ImageInput.open(path, _read_config(oiio))
+        if inp is None:
+            _read_failure(path, False, oiio.geterror(), noise)
+        spec = inp.spec()
+        inp.close()
+    channels, _pixel_type_, _colorspace, metadata = _header_fields(spec, path)
+    return {"width": spec.width, "height": spec.height, "channels": channels, "metadata": metadata}
+
+
 def _header_fields(spec, path, problems=None):
     """(channels, pixel_type, colorspace, metadata) of an image's spec: its channel names (the
     usual ones for 1-4 unnamed channels, C0, C1, ... when they do not match the count), its stored

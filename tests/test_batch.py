@@ -145,6 +145,16 @@ def test_rescale_unpack_pack_derive_batch(mrtool, maps, tmp_path):
     r = mrtool("rescale-ao", *aos, "-o", "{dir}/{stem}_x2.png", "--scale", "2")
     assert r.returncode == 0, r.stderr
     _same_as_single(mrtool, tmp_path, tmp_path / "ao1_x2.png", ["rescale-ao", aos[1], "--scale", "2"])
+    # an 8-channel horizon map cannot go to PNG: refused with the plan, before ao0 is rescaled (it
+    # was written first, then the batch stopped with exit 2); a missing input still fails in its
+    # turn, so that -k goes past it
+    r = mrtool("bake-ao", srcs[0], "-o", tmp_path / "ao_h.png", "--depth-scale", "0.1", "--horizons", tmp_path / "h.exr")
+    assert r.returncode == 0, r.stderr
+    r = mrtool("rescale-ao", aos[0], tmp_path / "h.exr", "--scale", "2", "--out-dir", tmp_path / "ex", "-o", "{stem}.png")
+    assert_clean_error(r, 2, "h.exr holds 8 horizon channels")
+    assert not (tmp_path / "ex").exists()
+    r = mrtool("rescale-ao", tmp_path / "gone.png", aos[0], "--scale", "2", "-o", "{dir}/{stem}_k.png", "-k")
+    assert r.returncode == 1 and (tmp_path / "ao0_k.png").exists(), r.stderr
 
     # pack: the k-th --normal and --ao go with the k-th --depth; outputs named after the depth file
     d0, d1 = tmp_path / "d0.png", tmp_path / "d1.png"

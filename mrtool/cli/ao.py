@@ -152,7 +152,10 @@ def rescale_ao(ao_maps, output, out_dir, scale, depth_scale, bits):
     tan(elevation) -> K tan(elevation). A bent normal cannot be: re-bake it."""
     from ..tasks import ao as task
 
-    for ao_map, outs in batch_plan(ao_maps, {"-o": output}, out_dir, main="-o", example="{stem}_rescaled.png"):
+    # an output that cannot hold its input (an 8-channel horizon map as PNG) is a usage error: found
+    # for every input before any is made
+    for ao_map, outs in batch_plan(ao_maps, {"-o": output}, out_dir, main="-o", example="{stem}_rescaled.png",
+                                   check=lambda src, outs: task.rescale_output_problem(src, outs["-o"])):
         out = outs["-o"]
         r = task.rescale_ao(ao_map, out, scale=scale, depth_scale=depth_scale, bits=bits)
         new = f", depth scale now {r['depth_scale']:g}" if r["depth_scale"] is not None else ""

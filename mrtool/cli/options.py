@@ -168,9 +168,11 @@ def batch_output_options(example: str):
     return deco
 
 
-def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out.png", also_read=()):
+def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out.png", also_read=(), check=None):
     """mrtool.batch.plan, and --out-dir made: [(input, {option: path})]. A PNG/TIFF --horizons map
-    is checked as the two files it writes."""
+    is checked as the two files it writes. ``check(input, outputs)``: a usage problem of one job
+    that its input's header shows (a message, or None), asked of every job of a batch before the
+    first is made."""
     import os
 
     from ..batch import plan
@@ -181,6 +183,16 @@ def batch_plan(inputs, outputs: dict, out_dir, *, main=None, example="{stem}_out
 
         files_of["--horizons"] = horizon_files
     jobs = plan(inputs, outputs, out_dir, main=main, example=example, also_read=also_read, files_of=files_of)
+    if check is not None and len(jobs) > 1:
+        from ..errors import InputError, UsageError
+
+        for src, outs in jobs:
+            try:
+                problem = check(src, outs)
+            except InputError:   # an unreadable input fails in its turn (and -k goes past it)
+                continue
+            if problem:
+                raise UsageError(problem)
     if out_dir is not None:
         from ..errors import OutputError
 

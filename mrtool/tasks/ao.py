@@ -355,6 +355,26 @@ def _rescaled_metadata(img, kind, scale, new_depth_scale) -> dict:
     return meta
 
 
+def rescale_output_problem(src, out, metadata=None, nchannels=None) -> str | None:
+    """Why ``out`` cannot hold ``src`` rescaled (a usage error's message), or None: an 8-channel
+    horizon map needs an EXR, a horizon map's alpha rules out JPEG. From the header alone when the
+    file is not given read (``metadata``, ``nchannels``), so that a batch refuses before it writes."""
+    from .. import io
+
+    if metadata is None:
+        header = io.read_header(src)
+        metadata, nchannels = header["metadata"], len(header["channels"])
+    if metadata.get("kind") != KIND_HORIZON:
+        return None
+    fmt, _ = io.output_format(out)
+    if nchannels > 4 and fmt != "openexr":
+        return (f"-o {os.fspath(out)}: {os.fspath(src)} holds {nchannels} horizon channels; write an .exr "
+                "(PNG and TIFF hold 4: bake-ao --horizons NAME.png writes two files)")
+    if fmt == "jpeg":
+        return f"-o {os.fspath(out)}: JPEG holds no alpha channel; write .png, .tif or .exr"
+    return None
+
+
 def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     """rescale-ao's horizon-map case: every channel through mrtool.ao.rescale_horizons."""
     from .. import ao, io, maps
@@ -366,12 +386,9 @@ def _rescale_horizon_file(img, out, *, scale, depth_scale, bits) -> dict:
     px = img.pixels
     io.check_finite(px, img.path)
     maps.check_unit_range(px, img.path, "horizon", "sin(elevation)")
-    fmt, _ = io.output_format(out)
-    if px.shape[2] > 4 and fmt != "openexr":
-        raise UsageError(f"-o {os.fspath(out)}: {img.path} holds {px.shape[2]} horizon channels; write an .exr "
-                         "(PNG and TIFF hold 4: bake-ao --horizons NAME.png writes two files)")
-    if fmt == "jpeg":
-        raise UsageError(f"-o {os.fspath(out)}: JPEG holds no alpha channel; write .png, .tif or .exr")
+    problem = rescale_output_problem(img.path, out, img.metadata, px.shape[2])
+    if problem:
+        raise UsageError(problem)
     scale, new = _rescale_factor(img, scale, depth_scale)
     bits = io.resolve_bits(bits, img, out)
     result = ao.rescale_horizons(px, scale)
