@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass, field
 
 from .errors import UsageError
+from .preview import TILE_RANGE  # constants only: mrtool.preview imports nothing heavy
 
 _KEYS = ("wn", "wd", "tile")
 
@@ -94,7 +95,9 @@ def parse_layer_spec(text: str) -> LayerSpec:
             raise UsageError(f"layer {text!r}: {key}={raw} must be finite")
         if key in ("wn", "wd") and value < 0:
             raise UsageError(f"layer {text!r}: {key}={raw}: weights must be >= 0")
-        if key == "tile" and value <= 0:
-            raise UsageError(f"layer {text!r}: tile={raw}: the tile factor must be > 0")
+        if key == "tile" and not TILE_RANGE[0] <= value <= TILE_RANGE[1]:
+            # as preview's --tile, and for the same reason (the renderers' float32 coordinates)
+            raise UsageError(f"layer {text!r}: tile={raw}: the tile factor must be {TILE_RANGE[0]:g} to "
+                             f"{TILE_RANGE[1]:g}")
         values[key] = value
     return LayerSpec(path=os.fspath(path), **values)

@@ -17,7 +17,8 @@ def test_defaults_and_values():
 
 
 @pytest.mark.parametrize("spec,needle", [
-    ("a.png:wn=-1", "weights must be >= 0"), ("a.png:tile=0", "tile factor must be > 0"),
+    ("a.png:wn=-1", "weights must be >= 0"), ("a.png:tile=0", "tile factor must be 0.0001 to 10000"),
+    ("a.png:tile=1e9", "tile factor must be 0.0001 to 10000"), ("a.png:tile=1e-9", "must be 0.0001 to 10000"),
     ("a.png:tile=x", "not a number"), ("a.png:size=2", "unknown key"), ("a.png:wn=1,wn=2", "given twice"),
     (":wn=1", "no file path"), ("a.png:wd=nan", "finite"),
 ])

@@ -401,7 +401,8 @@ def test_an_output_folder_that_is_a_file_is_blamed_on_build_out(tmp_path):
 
 @pytest.mark.parametrize("path,value,message", [
     ("materials.m.layers.0.wd", -1, r"materials\.m\.layers\[0\]\.wd: must be >= 0"),
-    ("materials.m.layers.0.tile", 0, r"materials\.m\.layers\[0\]\.tile: must be > 0"),
+    ("materials.m.layers.0.tile", 0, r"materials\.m\.layers\[0\]\.tile: must be >= 0\.0001"),
+    ("materials.m.layers.0.tile", 1e9, r"materials\.m\.layers\[0\]\.tile: must be <= 10000"),
     ("materials.m.layers.0.tile", 2.5, r"materials\.m\.layers\[0\]\.tile: 2\.5 is not a whole number.*"
                                        r"allow_seams = true in \[materials\.m\]"),
     ("materials.m.layers.0.source", "b", r"unknown source 'b'; declared sources: a"),

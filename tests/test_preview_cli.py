@@ -261,3 +261,16 @@ def test_a_layer_that_is_its_base_again_is_read_once_with_the_same_image(relief,
     task.preview(str(relief), str(tmp_path / "twice.png"), size=(32, 32),
                  layers=[f"{tmp_path / 'copy' / relief.name}:wn=0.5,wd=0.5,tile=2"])
     assert (tmp_path / "once.png").read_bytes() == (tmp_path / "twice.png").read_bytes()
+
+
+def test_pixels_covered_counts_pixels_whatever_the_supersampling(mrtool, relief, tmp_path):
+    # with --spp 64 a 32 x 32 picture said "36688 pixels covered": samples, not pixels
+    import re
+
+    counts = []
+    for spp in ("1", "64"):
+        r = mrtool("preview", relief, "-o", tmp_path / f"p{spp}.png", "--size", "32x32", "--spp", spp)
+        assert r.returncode == 0, r.stderr
+        counts.append(int(re.search(r"(\d+) pixels covered", r.stderr)[1]))
+    assert 0 < counts[0] <= counts[1] <= 32 * 32
+    assert counts[1] - counts[0] <= 4 * 32   # only edge pixels, partly covered, can differ

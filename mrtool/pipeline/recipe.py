@@ -501,7 +501,7 @@ def parse_recipe(data: dict, path: str, *, cache: str | None = None,
                 path=src,
                 wn=lt.get("wn", "float", 1.0, minimum=0.0),
                 wd=lt.get("wd", "float", 1.0, minimum=0.0),
-                tile=lt.get("tile", "float", 1.0, above=0.0),
+                tile=lt.get("tile", "float", 1.0, minimum=TILE_RANGE[0], maximum=TILE_RANGE[1]),
                 derive=_derive_table(name, f"{lw}.derive", lt.get("derive", "table", {})),
                 where=lw,
             ))

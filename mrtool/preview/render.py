@@ -277,7 +277,13 @@ def render(layers, mesh, *, color=None, color_linear=False, size=(512, 512), til
     stats["resolve_cpu_s"] = time.process_time() - c
     stats["render_s"] = time.perf_counter() - t_all
     stats["render_cpu_s"] = time.process_time() - c_all
-    stats["pixels_covered"] = int(counters[:, 1].sum())
+    stats["samples_covered"] = int(counters[:, 1].sum())
+    # pixels, not samples: a pixel counts when one of its k x k samples lies on the mesh (with --spp
+    # the count was of samples, and a 32 x 32 picture "covered" 36688 pixels)
+    covered = tri_id >= 0
+    if k > 1:
+        covered = covered.reshape(height, k, width, k).any(axis=(1, 3))
+    stats["pixels_covered"] = int(np.count_nonzero(covered))
     stats["shadow_rays"] = int(counters[:, 0].sum())
     stats["samples"] = int(cam.width * cam.height)
     stats["depth_scale"] = depth_scale
@@ -314,7 +320,7 @@ def render_preview(layers, mesh, *, sweep=None, meshes=None, **options) -> Resul
         images.append(r.image)
         labels.append(SW.label_for(name, v))
         for k2, val in r.stats.items():
-            if k2.endswith("_s") or k2 in ("pixels_covered", "shadow_rays", "samples"):
+            if k2.endswith("_s") or k2 in ("pixels_covered", "samples_covered", "shadow_rays", "samples"):
                 stats[k2] = stats.get(k2, 0) + val
             else:
                 stats.setdefault(k2, val)
