@@ -25,6 +25,8 @@ from mrtool.errors import UsageError
 
 PLACEHOLDERS = ("stem", "name", "dir")
 _FIELD = re.compile(r"\{([A-Za-z_][A-Za-z0-9_]*)\}")
+#: A brace that starts a placeholder's name but is never closed ('{stem.png'): a typo, refused
+_UNCLOSED = re.compile(r"\{[A-Za-z_][A-Za-z0-9_]*(?![A-Za-z0-9_}])")
 
 
 def fields(path: str) -> dict:
@@ -81,6 +83,9 @@ def plan(inputs, outputs: dict, out_dir: str | None = None, *, main: str | None 
         for m in _FIELD.finditer(value or ""):
             if m.group(1) not in PLACEHOLDERS:
                 expand(value, inputs[0], option)  # raises, naming the placeholder
+        if value and _UNCLOSED.search(value):   # '{stem.png' wrote a file of that name
+            raise UsageError(f"{option} {value!r}: a '{{' opens no placeholder (it is not closed): use "
+                             f"{', '.join('{' + k + '}' for k in PLACEHOLDERS)}")
     many = len(inputs) > 1
     if many:
         for option, value in outputs.items():

@@ -749,6 +749,9 @@ def output_format(path) -> tuple[str, tuple[str, ...]]:
     ext = Path(os.fspath(path)).suffix.lower()
     if ext not in _WRITERS:
         allowed = ", ".join(sorted(set(_WRITERS)))
+        if not ext and (os.fspath(path).endswith(os.sep) or os.path.isdir(path)):
+            raise UsageError(f"{os.fspath(path)}: is a folder; an output is a file whose extension chooses its "
+                             f"format ({allowed}; a batch's folder is --out-dir)")
         raise UsageError(f"{os.fspath(path)}: cannot write '{ext or '(no extension)'}' files; use {allowed}")
     return _WRITERS[ext]
 

@@ -46,6 +46,8 @@ def test_plan_patterns_and_out_dir():
     # the second input's output is itself: refused before the first input is made
     (["x.png", "self/y.png"], {"-o": None}, "self", "-o for self/y.png would write self/y.png, which is its own input"),
     (["a.png", "b.png"], {"-o": "{sterm}.png"}, None, "unknown placeholder {sterm}"),
+    (["a.png"], {"-o": "{stem.png"}, None, "a '{' opens no placeholder"),
+    (["a.png", "b.png"], {"-o": "x_{stem}_{dir.png"}, None, "a '{' opens no placeholder"),
     (["a.png"], {"-o": None}, None, "give -o FILE"),
     ([], {"-o": "x.png"}, None, "no input files"),
 ])

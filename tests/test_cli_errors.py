@@ -286,3 +286,12 @@ def test_bare_mrtool_shows_its_help_and_debug_keeps_the_exit_code(mrtool, tmp_pa
     debug = mrtool("--debug", "pack", "--depth", depth, "--depth-scale", "0", "-o", tmp_path / "x.png")
     assert plain.returncode == debug.returncode == 2
     assert "Traceback" in debug.stderr and debug.stderr.strip().splitlines()[-1] == plain.stderr.strip()
+
+
+def test_an_option_without_its_value_points_at_its_commands_help(mrtool, tmp_path):
+    # click reports it with no context, and the pointer said 'mrtool --help', where the option is not
+    for args, where in [(("bake-ao", "d.png", "-o", "x.png", "--depth-scale"), "mrtool bake-ao --help"),
+                        (("bench", "--doc"), "mrtool bench --help"),
+                        (("--max-pixels", "5", "preview", "r.png", "--size"), "mrtool preview --help"),
+                        (("--threads",), "mrtool --help")]:
+        assert_clean_error(mrtool(*args, cwd=tmp_path), 2, "requires an argument", f"see '{where}'")

@@ -252,6 +252,9 @@ def test_info_against_reports_green_and_agreement(mrtool):
     assert a["mean_angle_deg"] < 0.5 * a["flat_mean_angle_deg"]
     assert_clean_error(mrtool("info", ROCK / "rock02b_norm.png", "--against", WICKED / "wickedstone5.jpg"), 1,
                        "wickedstone5.jpg")
+    # one file: its error once (it was printed, then raised again)
+    r = mrtool("info", ROCK / "rock02b_norm.png", "--against", ROCK / "missing.png")
+    assert r.returncode == 1 and r.stderr.count("missing.png: no such file") == 1, r.stderr
 
 
 def test_info_against_unrelated_maps_claims_no_orientation(mrtool, tmp_path):

@@ -267,3 +267,17 @@ def test_info_describes_a_file_whose_mrtool_metadata_is_damaged_and_says_so(mrto
     assert d["metadata"] == {} and "mrtool:depth_scale -5.0" in d["metadata_problem"]
     r = mrtool("bake-ao", files["neg.png"], "-o", tmp_path / "ao.png", "--depth-scale", "0.05")
     assert_clean_error(r, 1, "neg.png: mrtool:depth_scale -5.0: must be")
+
+
+def test_info_says_its_seam_verdict_says_little_of_a_file_with_nan(mrtool, tmp_path):
+    # a flat map with NaN: the NaN texels, read as 0, made it "roughly" tile, as if a fact
+    px = np.full((16, 16), 0.5, np.float32)
+    px[3, 0] = px[9, 15] = np.nan
+    import OpenImageIO as oiio
+    buf = oiio.ImageBuf(oiio.ImageSpec(16, 16, 1, oiio.FLOAT))
+    buf.set_pixels(oiio.ROI(), px[:, :, None])
+    buf.write(str(tmp_path / "nan.exr"))
+    r = mrtool("info", tmp_path / "nan.exr")
+    assert r.returncode == 0 and "NaN: 2" in r.stdout
+    assert "NaN and Inf counted as 0 in the score: it says little about this file" in r.stdout
+    assert "border jumps more than the inside" not in r.stdout

@@ -137,6 +137,10 @@ def test_errors_are_clean(mrtool, relief16, tmp_path):
     assert r.returncode == 0, r.stderr
     (tmp_path / "file").write_text("x")
     assert_clean_error(mrtool("shader", "-o", tmp_path / "file"), 1, "not a folder")
+    assert_clean_error(mrtool("shader", "-o", tmp_path / "file" / "x"), 1, "file is a file, not a folder")
+    # missing parents are made, as --out-dir makes them (the help said "created if missing")
+    r = mrtool("shader", "-o", tmp_path / "a" / "b" / "c")
+    assert r.returncode == 0 and (tmp_path / "a" / "b" / "c" / "meta_relief.frag").exists(), r.stderr
 
 
 def test_a_missing_browser_fails_the_browser_tests_not_skips(monkeypatch):

@@ -141,6 +141,14 @@ def _click_message(exc: click.ClickException, argv=()) -> str:
     ctx = getattr(exc, "ctx", None)
     if isinstance(exc, click.UsageError):
         path = ctx.command_path if ctx is not None else "mrtool"
+        # an option that lacks its value fails while the group still parses (click's context is the
+        # group's then): the help to see is the command's, the first command name on the line
+        # (click gives some of those errors no context at all: then the group is mrtool's own)
+        commands = getattr(ctx.command, "commands", None) if ctx is not None else cli.commands
+        if commands and (ctx is None or ctx.parent is None):
+            named = next((a for a in argv if a in commands), None)
+            if named is not None:
+                path = f"{path} {named}"
         return f"{message}{_one_value_hint(message, ctx, list(argv))}; see '{path} --help'"
     return message
 

@@ -61,7 +61,9 @@ def _print_info(d: dict) -> None:
     verdict = "yes" if seam["tiles"] else "no" if seam["clearly_not"] else "roughly"
     click.echo(f"  tiles: {verdict} (seam score {_fmt(seam['score'])}: "
                f"border jump / interior jump, s {_fmt(seam['horizontal'])}, t {_fmt(seam['vertical'])})")
-    if verdict == "roughly":
+    if d["nan"] or d["inf"]:   # counted as 0, they make jumps of their own: the verdict says little
+        click.echo("    (NaN and Inf counted as 0 in the score: it says little about this file)")
+    elif verdict == "roughly":
         click.echo(f"    (the border jumps more than the inside, but less than the {_fmt(SEAM_WARNING_SCORE)} at which "
                    "derive and bake-ao warn)")
     elif verdict == "no":
@@ -129,7 +131,7 @@ def info(files, as_json, against):
         if not as_json:
             _print_info(d)
         if d.get("against_error"):
-            if not as_json:
+            if not as_json and len(files) > 1:   # one file: the error that ends the run says it (once)
                 say(f"mrtool: error: {d['against_error']}")
             uncompared.append((path, d["against_error"]))
         if d.get("metadata_problem"):

@@ -64,7 +64,7 @@ def view(src, out, *, color=None, layers=(), mesh="plane", tile=1.0, eye=None, t
 @grouped_outputs
 def shader(outdir) -> dict:
     """Write the shader pair (``meta_relief.vert``, ``meta_relief.frag``) into ``outdir`` (created
-    when missing, its parent must exist)."""
+    when missing, with its missing parents, as a batch's --out-dir is)."""
     from .. import io
     from .. import view as V
     from ..errors import OutputError
@@ -73,11 +73,13 @@ def shader(outdir) -> dict:
     if os.path.exists(outdir) and not os.path.isdir(outdir):
         raise OutputError(f"-o {outdir}: exists and is not a folder")
     if not os.path.isdir(outdir):
-        parent = os.path.dirname(os.path.abspath(outdir))
-        if not os.path.isdir(parent):
-            raise OutputError(f"-o {outdir}: folder {parent} does not exist")
+        above = os.path.dirname(os.path.abspath(outdir))
+        while not os.path.exists(above):
+            above = os.path.dirname(above)
+        if not os.path.isdir(above):
+            raise OutputError(f"-o {outdir}: {above} is a file, not a folder")
         try:
-            os.mkdir(outdir)
+            os.makedirs(outdir, exist_ok=True)
         except OSError as exc:
             raise OutputError(f"-o {outdir}: cannot create the folder ({exc.strerror})") from None
     files = V.shader_files()
