@@ -412,6 +412,10 @@ def _refuse_special(path: str, expected: str) -> None:
         raise InputError(f"{path}: not a regular file (a device, pipe or socket), {expected}")
 
 
+#: Values per block when ImageStats sums line jumps (three float32 copies of a block: 12 MiB).
+STATS_BLOCK_VALUES = 1 << 20
+
+
 def _check_readable(path: str, what: str = "an image file") -> None:
     if not os.path.exists(path):
         if os.path.islink(path):   # exists() follows the link: say which kind of missing
@@ -644,10 +648,18 @@ class ImageStats:
         oiio = _oiio()
         iba = oiio.ImageBufAlgo
         line = self.width if axis == 0 else self.height
-        _reserve(3 * 4 * count * line * self.nchannels)   # two cuts and their difference
-        diff = iba.absdiff(self._lines(axis, a0, a0 + count), self._lines(axis, b0, b0 + count))
-        st = iba.computePixelStats(diff)
-        return sum(st.sum) / max(1, sum(st.finitecount))
+        # a block of lines at a time: two cuts of the whole image and their difference were three
+        # float copies of it (an 8192 x 8192 RGBA relief's info peaked at 4.1 GB)
+        lines = max(1, STATS_BLOCK_VALUES // max(1, line * self.nchannels))
+        total, finite = 0.0, 0
+        for k in range(0, count, lines):
+            n = min(lines, count - k)
+            _reserve(3 * 4 * n * line * self.nchannels)   # two cuts and their difference
+            diff = iba.absdiff(self._lines(axis, a0 + k, a0 + k + n), self._lines(axis, b0 + k, b0 + k + n))
+            st = iba.computePixelStats(diff)
+            total += sum(st.sum)
+            finite += sum(st.finitecount)
+        return total / max(1, finite)
 
     def levels_used(self, channel: int, levels: int) -> int:
         """How many distinct values of ``round(v * levels)`` channel ``channel`` holds, for an

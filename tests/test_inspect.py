@@ -205,6 +205,20 @@ def test_openimageio_statistics_match_numpy(tmp_path):
             assert mean_a == pytest.approx(mean_b, rel=1e-12, nan_ok=True), f.name
 
 
+@pytest.mark.parametrize("block", [1, 7, 1 << 20])
+def test_openimageio_jumps_in_blocks_equal_the_whole(tmp_path, monkeypatch, block):
+    # the jumps are summed a block of lines at a time (an 8192 relief's info held three float
+    # copies of it); any block size gives the mean of the whole
+    rng = np.random.default_rng(5)
+    px = rng.random((23, 17, 3)).astype(np.float32)
+    io.write_image(tmp_path / "r.exr", px, bits="float")
+    monkeypatch.setattr(io, "STATS_BLOCK_VALUES", block)
+    st = io.read_image_stats(tmp_path / "r.exr")
+    for axis, n in ((0, 23), (1, 17)):
+        want = np.abs(np.diff(px.astype(np.float64), axis=axis)).mean()
+        assert st.mean_abs_diff(axis, 0, 1, n - 1) == pytest.approx(want, rel=1e-6)
+
+
 def test_openimageio_jumps_and_levels_hand_worked(tmp_path):
     """Jumps and levels on a 3x4 16-bit map worked by hand."""
     levels = np.array([[0, 10, 20, 30], [5, 10, 65535, 30], [0, 0, 0, 1]], np.float64)
