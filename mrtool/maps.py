@@ -244,16 +244,22 @@ def check_relief_image(image, needed_by: str, hint: str = "") -> None:
                          f"{RELIEF_WORDS}{hint}")
 
 
-def relief_from_image(image) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def relief_from_image(image, *, normals: bool = True) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
     """A packed relief texture read from a file -> (unit OpenGL normals, AO, depth).
 
     The normals are brought from the convention the file records (``mrtool:normal_convention``,
     OpenGL when absent) to OpenGL, the one every computation uses. InputError for an unknown one.
+    ``normals`` False: None for them, not decoded (38 % of ``unpack --depth``'s time at 4096).
     """
-    normal, ao, depth = unpack_relief(image.pixels)
     conv = image.metadata.get("normal_convention", OPENGL)
     if conv not in CONVENTIONS:
         raise InputError(f"{image.path}: unknown normal convention {conv!r} in its metadata")
+    if not normals:
+        rgba = np.asarray(image.pixels, dtype=np.float32)
+        if rgba.ndim != 3 or rgba.shape[2] != 4:
+            raise InputError(f"a packed relief texture has 4 channels (RGBA), got shape {rgba.shape}")
+        return None, rgba[..., 2].copy(), rgba[..., 3].copy()
+    normal, ao, depth = unpack_relief(image.pixels)
     return convert_convention(normal, conv, OPENGL), ao, depth
 
 

@@ -282,3 +282,20 @@ def test_a_normal_map_with_its_height_in_alpha_is_read_once(maps_dir, reads):
               height=True, depth_scale=S, bake_ao=True)
     assert (p / "once.png").read_bytes() == (p / "twice.png").read_bytes()
     assert np.abs(maps.depth_from_image(io.read_image(p / "once.png")) - d).max() < 1e-4
+
+
+def test_unpack_of_a_relief_packed_without_ao_says_its_ao_is_1(maps_dir):
+    p, d, n, ao = maps_dir
+    task.pack(p / "noao.png", normal=p / "n_gl.png", depth=p / "d.png", depth_scale=S)
+    r = task.unpack(p / "noao.png", ao=p / "a.png", depth=p / "dd.png")
+    assert len(r["warnings"]) == 1 and "packed without AO (B is 1 everywhere)" in r["warnings"][0]
+    assert io.read_image(p / "a.png").pixels.min() == 1.0
+    # with AO: no word; depth alone decodes no normals and gives the same depth and AO
+    task.pack(p / "r.png", normal=p / "n_gl.png", depth=p / "d.png", ao=p / "ao.png", depth_scale=S)
+    assert task.unpack(p / "r.png", ao=p / "a2.png")["warnings"] == []
+    img = io.read_image(p / "r.png")
+    none, a1, d1 = maps.relief_from_image(img, normals=False)
+    n2, a2, d2 = maps.relief_from_image(img)
+    assert none is None and n2.shape == (32, 32, 3)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(d1, d2)

@@ -356,8 +356,14 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
     if extras and not img.metadata.get("depth_scale"):
         raise InputError(f"{img.path}: records no mrtool:depth_scale, which --bent-normal, --horizons and "
                          "--curvature need; use bake-ao on its depth with --depth-scale S instead")
-    n, a, d = maps.relief_from_image(img)
+    n, a, d = maps.relief_from_image(img, normals=normal is not None)
     bits_for = {p: io.resolve_bits(bits, img, p) for p in outs}
+    warnings = []
+    recorded = img.metadata.get("params") or {}
+    if ao is not None and isinstance(recorded, dict) and "ao" in recorded and recorded["ao"] is None \
+            and float(a.min()) == 1.0:   # pack without --ao or --bake-ao: its B is 1, not an AO
+        warnings.append(f"{img.path} was packed without AO (B is 1 everywhere): {ao} is 1 everywhere; bake one "
+                        "with bake-ao on its depth (or unpack --depth and bake that)")
     base = {"depth_scale": img.metadata.get("depth_scale")} if img.metadata.get("depth_scale") else {}
     params = {"command": "unpack", "src": os.path.basename(str(src)), "hash": content_hash(img)}
     written = []
@@ -384,4 +390,4 @@ def unpack(src, *, normal=None, depth=None, ao=None, green="opengl", height=Fals
                            bits=bits, image=img)
         written += made["written"]
     return {"src": str(src), "read": [str(src)], "written": written, "bits": sorted(set(bits_for.values())),
-            "warnings": made["warnings"] if extras else []}
+            "warnings": warnings + (made["warnings"] if extras else [])}
