@@ -607,11 +607,22 @@ def rescale_ao(ao, k):
     everywhere (no relief).  Returns float32 of ao's shape, in [0, 1].
     """
     kk = check_number(k, "scale", low=0.0)
-    a = _unit_values(ao, "AO holds", "AO values")
-    den = kk * kk * (1.0 - a) + a
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
-    return np.clip(out, 0.0, 1.0).astype(np.float32)
+    src = np.asarray(ao)
+    flat = src.reshape(-1)
+    out = np.empty(flat.shape, np.float32)
+    # in float64, a block at a time: six whole-map float64 temporaries made an 8192 x 8192 map's
+    # rescale peak at 2.6 GB
+    for i in range(0, flat.size, RESCALE_BLOCK):
+        a = _unit_values(flat[i:i + RESCALE_BLOCK], "AO holds", "AO values")
+        den = kk * kk * (1.0 - a) + a
+        with np.errstate(invalid="ignore", divide="ignore"):
+            block = np.where(den > 0.0, a / np.where(den > 0.0, den, 1.0), 1.0)
+        out[i:i + RESCALE_BLOCK] = np.clip(block, 0.0, 1.0)
+    return out.reshape(src.shape)
+
+
+#: Values per block of :func:`rescale_ao` (a few float64 temporaries of 8 MiB each).
+RESCALE_BLOCK = 1 << 20
 
 
 # --- bent normals and horizon maps from the same sweep (issue 17) -------------------------------

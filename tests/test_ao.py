@@ -358,6 +358,17 @@ def test_rescale_matches_formula_and_limits():
     assert np.all(np.diff(r) >= 0) and np.all(r <= a)  # deeper relief: darker, order kept
 
 
+def test_rescale_in_blocks_gives_the_same_bytes(monkeypatch):
+    a = np.random.default_rng(8).random((13, 11)).astype(np.float32)
+    whole = ao.rescale_ao(a, 2.5)
+    monkeypatch.setattr(ao, "RESCALE_BLOCK", 7)
+    blocks = ao.rescale_ao(a, 2.5)
+    assert blocks.shape == a.shape and blocks.dtype == np.float32
+    np.testing.assert_array_equal(blocks, whole)
+    with pytest.raises(UsageError, match="AO values must be in"):
+        ao.rescale_ao(np.r_[a.ravel(), 1.5], 2.0)
+
+
 def test_rescale_approximates_rebaking():
     d = synth.synth("noise", 48, seed=2)
     base = ao.bake_ao(d, 0.05, filtered=False)
