@@ -1479,6 +1479,10 @@ def read_obj_mesh(path) -> dict:
                          f"{MAX_MESH_COORDINATE:g} (they are drawn in float32): scale the mesh down")
     if uv is not None and not np.all(np.isfinite(uv)):
         raise InputError(f"{path}: texture coordinates ('vt') hold NaN/Inf")
+    tri = verts[faces]
+    if not np.any(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).any(axis=1)):
+        raise InputError(f"{path}: every triangle of the OBJ has its corners on one point or line (no area): "
+                         "there is nothing to draw")
     if uv is None and _has_vt_lines(path):
         raise InputError(f"{path}: its 'vt' texture coordinates do not cover its faces (a face names a 'vt' the "
                          "file does not have, or some faces give none): every face needs its f v/vt indices")

@@ -253,6 +253,9 @@ _TRI = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\n"
     (_TRI + "vt 0 0\nf 1/1 2/5 3/1\n", "'vt' texture coordinates do not cover its faces"),
     (_TRI + "v 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\nf 1 3 4\n", "do not cover its faces"),
     ("v 1e39 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n", "within 1e\\+15"),
+    # view wrote a page that showed nothing, without a word
+    ("v 0 0 0\nv 0 0 0\nv 0 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n", "no area.*nothing to draw"),
+    ("v 0 0 0\nv 1 1 1\nv 2 2 2\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n", "one point or line"),
 ])
 def test_bad_obj_meshes_raise_input_error(tmp_path, text, needle):
     # before: NaN texture coordinates reached the renderer, and the error named the output image
