@@ -186,7 +186,9 @@ def test_a_picture_of_nothing_says_so(mrtool, relief, tmp_path):
     flat = tmp_path / "line.obj"
     flat.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\n")
     r = mrtool("preview", relief, "-o", tmp_path / "line.png", "--size", "32", "--mesh", flat)
-    assert r.returncode == 0 and "mrtool: warning: the picture shows nothing" in r.stderr, r.stderr
+    # refused as it is read (it drew an empty picture with a warning, and view an empty page)
+    assert_clean_error(r, 1, "line.obj: every triangle of the OBJ has its corners on one point or line")
+    assert not (tmp_path / "line.png").exists()
 
 
 def test_bezier_reader_errors(tmp_path):
