@@ -225,8 +225,8 @@ def test_a_value_the_recipe_gave_that_a_step_refuses_fails_the_build_with_exit_1
     for body, said in (
             ('[materials.m]\nlayers = [ { source = "pits" } ]\n[previews.p]\nmaterial = "m"\nsize = [16, 16]\n'
              'eye = [0, 0, 0]\n', "building p (previews.p) failed: eye and target are the same point (0, 0, 0)"),
-            ('[materials.m]\nlayers = [ { source = "pits", tile = 100000 } ]\n',
-             "building m (materials.m) failed: layer pits.relief (relief.exr): tile=100000 repeats it more often")):
+            ('[materials.m]\nlayers = [ { source = "pits", tile = 5000 } ]\n',
+             "building m (materials.m) failed: layer pits.relief (relief.exr): tile=5000 repeats it more often")):
         (tmp_path / "scene.toml").write_text(base + body)
         r = mrtool("build", tmp_path / "scene.toml", "-q")
         assert_clean_error(r, 1, said)
