@@ -295,3 +295,11 @@ def test_an_option_without_its_value_points_at_its_commands_help(mrtool, tmp_pat
                         (("--max-pixels", "5", "preview", "r.png", "--size"), "mrtool preview --help"),
                         (("--threads",), "mrtool --help")]:
         assert_clean_error(mrtool(*args, cwd=tmp_path), 2, "requires an argument", f"see '{where}'")
+
+
+def test_a_file_whose_name_starts_with_a_dash_gets_told_how_to_name_it(mrtool, tmp_path):
+    assert mrtool("synth", "pits", "--size", "8", "-o", tmp_path / "-rel.png").returncode == 0
+    r = mrtool("info", "-rel.png", cwd=tmp_path)
+    assert_clean_error(r, 2, "No such option '-r' (-rel.png is a file: name it ./-rel.png, or put -- before the files)")
+    assert mrtool("info", "--", "-rel.png", cwd=tmp_path).returncode == 0
+    assert "is a file" not in mrtool("info", "-zzz", cwd=tmp_path).stderr

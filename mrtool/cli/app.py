@@ -149,8 +149,23 @@ def _click_message(exc: click.ClickException, argv=()) -> str:
             named = next((a for a in argv if a in commands), None)
             if named is not None:
                 path = f"{path} {named}"
-        return f"{message}{_one_value_hint(message, ctx, list(argv))}; see '{path} --help'"
+        return f"{message}{_one_value_hint(message, ctx, list(argv))}{_dash_file_hint(exc, list(argv))}; " \
+               f"see '{path} --help'"
     return message
+
+
+def _dash_file_hint(exc, argv: list) -> str:
+    """For "No such option '-r'" where the word was a file named -rel.png: how to name such a
+    file (./-rel.png, or after --); else ""."""
+    import os
+
+    name = getattr(exc, "option_name", None)
+    if not isinstance(exc, click.NoSuchOption) or not name:
+        return ""
+    for word in argv:
+        if word.startswith(name) and os.path.exists(word):
+            return f" ({word} is a file: name it ./{word}, or put -- before the files)"
+    return ""
 
 
 def _one_value_hint(message: str, ctx, argv: list) -> str:
