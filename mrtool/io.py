@@ -930,6 +930,9 @@ def check_writable(path) -> None:
 #: beside it (hidden, same folder so that the rename is atomic). The pid lets a later write of the
 #: same output remove what a killed writer left (`remove_stale_temps`).
 TEMP_MARK = ".mrtool-tmp"
+#: The mark of an output group's hard link to an output it is replacing (_keep_old), kept to put it
+#: back if a later rename fails; cleared like a temporary file when its process is gone.
+KEEP_MARK = ".mrtool-old"
 #: A temporary file from before temp names carried a pid is stale when older than this (a temp
 #: file only lives during one file write, seconds even for the largest outputs).
 UNTAGGED_TEMP_AGE_S = 3600.0
@@ -991,8 +994,8 @@ def remove_stale_temps(path) -> list[str]:
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     stem, ext = os.path.splitext(os.path.basename(path))
-    pattern = re.compile(r"^\." + re.escape(stem) + r"\.(?:(\d+)\.)?[A-Za-z0-9_]{6,}"
-                         + re.escape(TEMP_MARK + ext) + "$")
+    pattern = re.compile(r"^\." + re.escape(stem) + r"\.(?:(\d+)\.)?[A-Za-z0-9_]{6,}("
+                         + re.escape(TEMP_MARK) + "|" + re.escape(KEEP_MARK) + ")" + re.escape(ext) + "$")
     removed = []
     try:
         names = os.listdir(folder)
@@ -1004,10 +1007,14 @@ def remove_stale_temps(path) -> list[str]:
             continue
         full = os.path.join(folder, name)
         try:
-            st = os.lstat(full)
-            # ctime too: an output group's link to an old output (_keep_old) keeps that file's mtime
-            mtime = max(st.st_mtime, st.st_ctime)
-            if _temp_is_stale(int(m[1]) if m[1] else None, mtime):
+            pid = int(m[1]) if m[1] else None
+            if m[2] == KEEP_MARK:
+                # a link to an old output has that file's mtime, which says nothing of its writer:
+                # stale only when the writer is gone
+                stale = pid is not None and pid != os.getpid() and not pid_alive(pid)
+            else:
+                stale = _temp_is_stale(pid, os.lstat(full).st_mtime)
+            if stale:
                 os.unlink(full)
                 removed.append(name)
         except OSError:
@@ -1079,13 +1086,15 @@ def _publish(tmp: str, path: str) -> None:
 def _keep_old(path: str) -> str | None:
     """A hard link to what is at ``path`` now, beside it under a temporary file's name (so that
     :func:`remove_stale_temps` clears it if this process dies), for putting it back; None when
-    there is nothing there or the link cannot be made (a file system without hard links)."""
+    there is nothing there or the link cannot be made (a file system without hard links). Named
+    with :data:`KEEP_MARK`, so that :func:`remove_stale_temps` clears it once this process is gone."""
     import secrets
 
     if not os.path.lexists(path):
         return None
-    prefix, suffix = temp_prefix(path)
-    keep = os.path.join(os.path.dirname(os.path.abspath(path)), f"{prefix}{secrets.token_hex(4)}old{suffix}")
+    prefix, _suffix = temp_prefix(path)
+    ext = os.path.splitext(path)[1]
+    keep = os.path.join(os.path.dirname(os.path.abspath(path)), f"{prefix}{secrets.token_hex(4)}{KEEP_MARK}{ext}")
     try:
         os.link(path, keep, follow_symlinks=False)
     except OSError:

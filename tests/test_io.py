@@ -504,10 +504,14 @@ def test_another_writers_link_to_an_old_output_is_not_taken_for_stale(tmp_path):
     out.write_bytes(b"old")
     os.utime(out, (946684800, 946684800))
     live = os.getppid()   # alive, and started long after the old file's mtime: by mtime the link looks stale
-    prefix, suffix = io.temp_prefix(out)
-    keep = tmp_path / f"{prefix.replace(str(os.getpid()), str(live))}abcd1234old{suffix}"
+    prefix, _suffix = io.temp_prefix(out)
+    keep = tmp_path / f"{prefix.replace(str(os.getpid()), str(live))}abcd1234{io.KEEP_MARK}.png"
     os.link(out, keep)
     assert io.remove_stale_temps(out) == [] and keep.exists()
+    # once its writer is gone it is cleared like any temporary file
+    gone = tmp_path / f"{prefix.replace(str(os.getpid()), '999999999')}abcd1234{io.KEEP_MARK}.png"
+    os.link(out, gone)
+    assert io.remove_stale_temps(out) == [gone.name] and not gone.exists() and out.read_bytes() == b"old"
 
 
 def test_a_command_that_fails_on_its_last_output_leaves_the_earlier_ones_as_they_were(tmp_path, monkeypatch):

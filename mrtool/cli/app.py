@@ -145,7 +145,10 @@ def _click_message(exc: click.ClickException, argv=()) -> str:
         # group's then): the help to see is the command's, the first command name on the line
         # (click gives some of those errors no context at all: then the group is mrtool's own)
         commands = getattr(ctx.command, "commands", None) if ctx is not None else cli.commands
-        if commands and (ctx is None or ctx.parent is None):
+        param = getattr(exc, "param", None)
+        option = getattr(exc, "option_name", None) or (param.opts[0] if getattr(param, "opts", None) else None)
+        own = {o for p in cli.params for o in getattr(p, "opts", ())}   # --threads, --max-pixels ...
+        if commands and (ctx is None or ctx.parent is None) and option not in own:
             named = next((a for a in argv if a in commands), None)
             if named is not None:
                 path = f"{path} {named}"

@@ -96,7 +96,11 @@ def test_a_tile_factor_beyond_the_texels_is_refused(mrtool, tmp_path, depth):
     rgba = maps.pack_relief(maps.normals_from_depth(d, 0.1), d * 0 + 1, d)
     io.write_image(tmp_path / "r.png", rgba, bits="16", metadata={"kind": "relief",
                                                                    "depth_scale": 0.1})
-    r = mrtool("combine", tmp_path / "r.png", f"{tmp_path / 'r.png'}:tile=1e9", "-o",
+    r = mrtool("combine", tmp_path / "r.png", f"{tmp_path / 'r.png'}:tile=5000", "-o",
                tmp_path / "c.png")
-    assert_clean_error(r, 2, "tile=1e+09 repeats it more often than the 64x64 result has texels")
+    assert_clean_error(r, 2, "tile=5000 repeats it more often than the 64x64 result has texels")
+    assert not (tmp_path / "c.png").exists()
+    # past the renderers' range any command refuses a layer's tile as it reads the spec
+    r = mrtool("combine", tmp_path / "r.png", f"{tmp_path / 'r.png'}:tile=1e9", "-o", tmp_path / "c.png")
+    assert_clean_error(r, 2, "tile=1e9: the tile factor must be 0.0001 to 10000")
     assert not (tmp_path / "c.png").exists()
