@@ -25,8 +25,9 @@ from mrtool.errors import UsageError
 
 PLACEHOLDERS = ("stem", "name", "dir")
 _FIELD = re.compile(r"\{([A-Za-z_][A-Za-z0-9_]*)\}")
-#: A brace that starts a placeholder's name but is never closed ('{stem.png'): a typo, refused
-_UNCLOSED = re.compile(r"\{[A-Za-z_][A-Za-z0-9_]*(?![A-Za-z0-9_}])")
+#: A brace that starts a placeholder's name and is never closed ('{stem.png': no '}' before the
+#: next '{' or the end): a typo, refused. 'x{draft-1}.png' is a name, and written as one.
+_UNCLOSED = re.compile(r"\{[A-Za-z_][^{}]*(?:\{|$)")
 
 
 def fields(path: str) -> dict:
@@ -84,7 +85,7 @@ def plan(inputs, outputs: dict, out_dir: str | None = None, *, main: str | None 
             if m.group(1) not in PLACEHOLDERS:
                 expand(value, inputs[0], option)  # raises, naming the placeholder
         if value and _UNCLOSED.search(value):   # '{stem.png' wrote a file of that name
-            raise UsageError(f"{option} {value!r}: a '{{' opens no placeholder (it is not closed): use "
+            raise UsageError(f"{option} {value!r}: a '{{' with no '}}' after it opens no placeholder: use "
                              f"{', '.join('{' + k + '}' for k in PLACEHOLDERS)}")
     many = len(inputs) > 1
     if many:

@@ -148,15 +148,26 @@ def clear_seam(pixels) -> float | None:
 def make_tileable_command(path, kind=None) -> str:
     """The make-tileable command a seam warning advises, whole, so that it runs as written: the
     file, an output beside it (``NAME_tiled`` with the file's extension; PNG for a JPEG, which
-    would be compressed again) and ``--kind`` where make-tileable must be told what the file holds
+    would be compressed again, or for a format mrtool does not write, EXR for .hdr) and ``--kind`` where make-tileable must be told what the file holds
     (a grey file that records no kind). Paths are quoted for a POSIX shell where they need it."""
     import shlex
 
+    from .errors import UsageError
+    from .io import output_format
+
     path = os.fspath(path)
     stem, ext = os.path.splitext(path)
-    out = f"{stem}_tiled{'.png' if ext.lower() in ('.jpg', '.jpeg') else ext}"
+    try:   # a format mrtool reads but does not write (.tga, .hdr, .webp): PNG, or EXR for HDR
+        writable = bool(output_format("x" + ext)) and ext.lower() not in (".jpg", ".jpeg")
+    except UsageError:
+        writable = False
+    out = f"{stem}_tiled{ext if writable else ('.exr' if ext.lower() == '.hdr' else '.png')}"
+
+    def word(p):   # a name that starts with '-' would be read as an option
+        return shlex.quote(p if not p.startswith("-") else os.path.join(".", p))
+
     kind_arg = "" if kind is None else f" --kind {kind}"
-    return f"`mrtool make-tileable {shlex.quote(path)} -o {shlex.quote(out)}{kind_arg}`"
+    return f"`mrtool make-tileable {word(path)} -o {word(out)}{kind_arg}`"
 
 
 def seam_warning(what: str, pixels, consequence: str, remedy: str = "`mrtool make-tileable` makes it tile"):

@@ -1075,11 +1075,15 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
 _GROUP: contextvars.ContextVar = contextvars.ContextVar("mrtool_output_group", default=None)
 
 
-def _publish(tmp: str, path: str) -> None:
+def _replace(tmp: str, path: str) -> None:
     try:
         os.replace(tmp, path)
     except OSError as exc:   # an existing output another user owns in a sticky folder, an immutable file
         raise OutputError(f"{path}: cannot replace it ({exc.strerror})") from None
+
+
+def _publish(tmp: str, path: str) -> None:
+    _replace(tmp, path)
     remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
 
 
@@ -1124,35 +1128,53 @@ def output_group():
         raise
     _GROUP.reset(token)
     # A rename can still fail (an output another user owns in a sticky folder): then the ones made
-    # are undone from hard links to the old files, and new files that had none are removed.
+    # are undone from hard links to the old files, and new files that had none are removed. Ctrl-C
+    # and SIGTERM wait for the renames (a moment), so that none lands between a rename and its
+    # record and leaves a group half old, half new.
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
     done = []   # (path, its old file's link or None, whether it existed)
     try:
-        for tmp, path in pending:
-            existed = os.path.lexists(path)
-            keep = _keep_old(path) if existed and len(pending) > 1 else None
-            try:
-                _publish(tmp, path)
-            except BaseException:
-                if keep is not None:
-                    with contextlib.suppress(OSError):
-                        os.unlink(keep)
-                raise
-            done.append((path, keep, existed))
-    except BaseException:   # the rename that failed and those not reached: no temporary file left
-        for tmp, _path in pending[len(done):]:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        for path, keep, existed in reversed(done):
-            with contextlib.suppress(OSError):
-                if keep is not None:
-                    os.replace(keep, path)
-                elif not existed:
-                    os.unlink(path)
-        raise
-    for _path, keep, _existed in done:
+        try:
+            for tmp, path in pending:
+                existed = os.path.lexists(path)
+                keep = _keep_old(path) if existed and len(pending) > 1 else None
+                try:
+                    _replace(tmp, path)
+                except BaseException:
+                    if keep is not None:
+                        with contextlib.suppress(OSError):
+                            os.unlink(keep)
+                    raise
+                done.append((path, keep, existed))
+        except BaseException as exc:   # the rename that failed and those not reached: no temporary file left
+            for tmp, _path in pending[len(done):]:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+            lost = []
+            for path, keep, existed in reversed(done):
+                try:
+                    if keep is not None:
+                        os.replace(keep, path)
+                    elif not existed:
+                        os.unlink(path)
+                    else:
+                        lost.append(path)   # no link to put back (a file system without hard links)
+                except OSError:
+                    lost.append(path)
+            if lost and isinstance(exc, OutputError):
+                from .errors import few
+
+                raise OutputError(f"{exc}; {few(sorted(lost))} had been replaced already and could not be put "
+                                  "back") from None
+            raise
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    for path, keep, _existed in done:
         if keep is not None:
             with contextlib.suppress(OSError):
                 os.unlink(keep)
+        remove_stale_temps(path)   # what a killed earlier write of this output left (issue 13)
 
 
 def grouped_outputs(task):

@@ -46,8 +46,8 @@ def test_plan_patterns_and_out_dir():
     # the second input's output is itself: refused before the first input is made
     (["x.png", "self/y.png"], {"-o": None}, "self", "-o for self/y.png would write self/y.png, which is its own input"),
     (["a.png", "b.png"], {"-o": "{sterm}.png"}, None, "unknown placeholder {sterm}"),
-    (["a.png"], {"-o": "{stem.png"}, None, "a '{' opens no placeholder"),
-    (["a.png", "b.png"], {"-o": "x_{stem}_{dir.png"}, None, "a '{' opens no placeholder"),
+    (["a.png"], {"-o": "{stem.png"}, None, "a '{' with no '}' after it opens no placeholder"),
+    (["a.png", "b.png"], {"-o": "x_{stem}_{dir.png"}, None, "a '{' with no '}' after it"),
     (["a.png"], {"-o": None}, None, "give -o FILE"),
     ([], {"-o": "x.png"}, None, "no input files"),
 ])
@@ -55,6 +55,12 @@ def test_plan_refuses(inputs, outputs, out_dir, needle):
     with pytest.raises(UsageError) as e:
         plan(inputs, outputs, out_dir, main="-o")
     assert needle in str(e.value)
+
+
+def test_braces_that_close_are_names_not_typos():
+    # 'x{draft-1}.png' is a file name (the unclosed-brace check refused it for a while)
+    for name in ("x{draft-1}.png", "x{a b}.png", "{draft-1}/x.png"):
+        assert plan(["a.png"], {"-o": name}, main="-o")[0][1]["-o"] == name
 
 
 def test_plan_refuses_overwriting_other_inputs():

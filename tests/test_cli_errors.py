@@ -295,6 +295,11 @@ def test_an_option_without_its_value_points_at_its_commands_help(mrtool, tmp_pat
                         (("--max-pixels", "5", "preview", "r.png", "--size"), "mrtool preview --help"),
                         (("--threads",), "mrtool --help")]:
         assert_clean_error(mrtool(*args, cwd=tmp_path), 2, "requires an argument", f"see '{where}'")
+    # a global option at fault, even misspelled, before the command: mrtool's help, where it is
+    for args, needle in [(("--thread", "2", "info", "x.png"), "No such option '--thread'"),
+                         (("--threads", "0", "info", "x.png"), "Invalid value for '--threads'")]:
+        assert_clean_error(mrtool(*args, cwd=tmp_path), 2, needle, "see 'mrtool --help'")
+    assert_clean_error(mrtool("bake-ao", "--bogus", cwd=tmp_path), 2, "see 'mrtool bake-ao --help'")
 
 
 def test_a_file_whose_name_starts_with_a_dash_gets_told_how_to_name_it(mrtool, tmp_path):

@@ -295,3 +295,25 @@ def test_info_says_its_seam_verdict_says_little_of_a_file_with_nan(mrtool, tmp_p
     assert r.returncode == 0 and "NaN: 2" in r.stdout
     assert "NaN and Inf counted as 0 in the score: it says little about this file" in r.stdout
     assert "border jumps more than the inside" not in r.stdout
+
+
+def test_the_make_tileable_advice_names_an_output_mrtool_can_write_and_a_file_a_shell_takes(mrtool, tmp_path):
+    m = inspect.make_tileable_command
+    assert m("d.exr") == "`mrtool make-tileable d.exr -o d_tiled.exr`"
+    assert m("wall.jpg", "color") == "`mrtool make-tileable wall.jpg -o wall_tiled.png --kind color`"
+    assert m("a.hdr") == "`mrtool make-tileable a.hdr -o a_tiled.exr`"   # read, not written: EXR
+    assert m("-crop.png") == "`mrtool make-tileable ./-crop.png -o ./-crop_tiled.png`"
+    # a TGA (read, not written) that does not tile: derive's advice runs as given
+    import re
+    import shlex
+
+    import OpenImageIO as oiio
+    ramp = np.repeat(np.linspace(0.1, 0.9, 48, dtype=np.float32)[None, :, None], 32, 0)
+    photo = np.clip(np.repeat(ramp, 3, axis=2) + np.random.default_rng(1).normal(0, 0.03, (32, 48, 3)), 0, 1)
+    buf = oiio.ImageBuf(oiio.ImageSpec(48, 32, 3, oiio.UINT8))
+    buf.set_pixels(oiio.ROI(), (photo * 255 + 0.5).astype(np.uint8))
+    assert buf.write(str(tmp_path / "-crop.tga"))
+    r = mrtool("derive", "--depth", "d.png", "--", "-crop.tga", cwd=tmp_path)
+    command = shlex.split(re.search(r"`(mrtool make-tileable [^`]+)`", r.stderr)[1])
+    assert command[-2:] == ["-o", "./-crop_tiled.png"]
+    assert mrtool(*command[1:], cwd=tmp_path).returncode == 0

@@ -497,6 +497,28 @@ def test_a_rename_that_fails_undoes_the_groups_other_renames(tmp_path, monkeypat
     assert b.read_bytes() == b"old b" and sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]
 
 
+def test_without_hard_links_a_failed_group_names_what_it_could_not_put_back(tmp_path, monkeypatch):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    a.write_bytes(b"old a")
+    b.write_bytes(b"old b")
+    real = os.replace
+
+    def replace(src, dst):
+        if str(dst) == str(b) and ".mrtool-tmp" in str(src):
+            raise PermissionError(errno.EPERM, "Operation not permitted")
+        real(src, dst)
+
+    def no_link(*_a, **_k):
+        raise OSError(errno.EPERM, "Operation not permitted")
+    monkeypatch.setattr(io.os, "replace", replace)
+    monkeypatch.setattr(io.os, "link", no_link)
+    with pytest.raises(OutputError, match=r"b.png: cannot replace it .*; .*a.png had been replaced already and "
+                                          r"could not be put back"), io.output_group():
+        io.write_image(a, np.zeros((4, 4)), bits="8")
+        io.write_image(b, np.ones((4, 4)), bits="8")
+    assert b.read_bytes() == b"old b" and sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]
+
+
 def test_another_writers_link_to_an_old_output_is_not_taken_for_stale(tmp_path):
     # a live process's output group holds a hard link to the old output (its mtime is the old
     # file's): a concurrent write of the same output must not remove it as left over by a kill

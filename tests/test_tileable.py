@@ -165,6 +165,10 @@ def test_make_tileable_asks_what_a_grey_image_holds(mrtool, tmp_path):
         assert_clean_error(mrtool("make-tileable", wall, "-o", tmp_path / "w.png", "--kind", kind), 2,
                            f"--kind {kind}", "3 channels (R, G, B) in colour", "--kind color")
         assert not (tmp_path / "w.png").exists()
+    # a normal map keeping its height in alpha (a recipe's height source) is taken, as before
+    rock = FIXTURES / "nexuiz_terraintex_rock02b" / "rock02b_norm.png"
+    assert mrtool("make-tileable", rock, "-o", tmp_path / "h4.png", "--kind", "height").returncode == 0
+    assert mrtool("bake-ao", tmp_path / "h4.png", "-o", tmp_path / "h4ao.png", "--depth-scale", "0.05").returncode == 0
     # grey saved as RGB is grey: taken, and its result is read as a depth map
     rgb = np.repeat(io.read_image(brick).pixels[..., :1], 3, axis=2)
     io.write_image(tmp_path / "grey_rgb.png", rgb, bits="8")

@@ -145,16 +145,27 @@ def _click_message(exc: click.ClickException, argv=()) -> str:
         # group's then): the help to see is the command's, the first command name on the line
         # (click gives some of those errors no context at all: then the group is mrtool's own)
         commands = getattr(ctx.command, "commands", None) if ctx is not None else cli.commands
-        param = getattr(exc, "param", None)
-        option = getattr(exc, "option_name", None) or (param.opts[0] if getattr(param, "opts", None) else None)
-        own = {o for p in cli.params for o in getattr(p, "opts", ())}   # --threads, --max-pixels ...
-        if commands and (ctx is None or ctx.parent is None) and option not in own:
-            named = next((a for a in argv if a in commands), None)
-            if named is not None:
-                path = f"{path} {named}"
+        if commands and (ctx is None or ctx.parent is None):
+            path = _help_path(exc, list(argv), commands, path)
         return f"{message}{_one_value_hint(message, ctx, list(argv))}{_dash_file_hint(exc, list(argv))}; " \
                f"see '{path} --help'"
     return message
+
+
+def _help_path(exc, argv: list, commands, path: str) -> str:
+    """The command whose help the error points at: the command named on the line when the option
+    at fault comes after it, else mrtool's own (a global option, even misspelled: --thread)."""
+    at = next((i for i, a in enumerate(argv) if a in commands), None)
+    if at is None:
+        return path
+    param = getattr(exc, "param", None)
+    option = getattr(exc, "option_name", None) or (param.opts[0] if getattr(param, "opts", None) else None)
+    if option:
+        where = next((i for i, a in enumerate(argv) if a == option or a.startswith(option + "=")
+                      or (not option.startswith("--") and a.startswith(option))), None)
+        if where is not None and where < at:
+            return path
+    return f"{path} {argv[at]}"
 
 
 def _dash_file_hint(exc, argv: list) -> str:

@@ -264,7 +264,7 @@ class _Planner:
         ext = os.path.splitext(final_out)[1].lower() if final_out else EXR
         name = final_name if final_out else f"{src.name}.relief" + ("" if need_ao else "[no-ao]")
         params = {"depth_scale": mat.depth_scale, "height": height,
-                  "green": src.green if src.normal else None, "bits": bits}
+                  "green": src.green if src.normal else "opengl", "bits": bits}
         if mat.ao_rescale and "ao" in refs and refs["ao"][0] == "file":
             params["ao_rescale"] = True   # an AO file baked at another depth scale: Eq. 6 in the pack
         p = self.product(name, "pack", params,

@@ -200,13 +200,14 @@ TILEABLE_KINDS = ("color", "depth", "height")
 
 def _reads_as_grey(pixels, channels) -> bool:
     """Whether a depth or height map of these channels reads as one without --channel
-    (mrtool.maps.depth_from_image): grey, grey + alpha, or grey saved as RGB."""
+    (mrtool.maps.depth_from_image): grey, grey + alpha, grey saved as RGB, or four channels (the
+    depth in A: a normal map that keeps its height in alpha)."""
     import numpy as np
 
     from .. import maps
 
     n = pixels.shape[2]
-    if n == 1 or (n == 2 and channels[1] == "A"):
+    if n in (1, 4) or (n == 2 and channels[1] == "A"):
         return True
     return n == 3 and float(np.ptp(pixels, axis=2).max()) <= maps.GREY_AS_RGB_TOLERANCE
 
@@ -252,8 +253,8 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
     if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT) and not _reads_as_grey(pixels, image.channels):
         # the file written would record a depth map that no command reads as one
         raise UsageError(f"--kind {kind}: {image.path} has {pixels.shape[2]} channels ({', '.join(image.channels)}) "
-                         f"in colour; a {kind} map is grey (one channel, or grey saved as RGB): give --kind color "
-                         "for a photo")
+                         f"in colour; a {kind} map is grey (one channel, grey saved as RGB, or the A of four "
+                         "channels): is it a photo (--kind color)?")
     if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT):   # as every reader of a depth map refuses it (an HDR
         # photo may go past 1; a depth map may not, or the file written would be one no command reads)
         maps.check_unit_range(pixels, image.path, kind, "depth (0 = top, 1 = deepest)" if kind == maps.KIND_DEPTH
