@@ -383,6 +383,14 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
         plane = image.channel("A") if "A" in image.channels else image.pixels[:, :, -1]
     elif image.pixels.shape[2] == 2 and image.channels[1] == "A":
         plane = image.pixels[:, :, 0]
+        if float(image.pixels[:, :, 1].min()) < 1.0:   # a cut-out mask: say that it goes unused
+            import warnings
+
+            from .errors import MrtoolWarning
+
+            warnings.warn(MrtoolWarning(
+                f"{image.path}: its alpha channel is not used (the depth is its grey channel): where it is "
+                "cut out, whatever grey lies under alpha 0 is read as depth"), stacklevel=2)
     elif image.pixels.shape[2] == 3 and float(np.ptp(image.pixels, axis=2).max()) <= GREY_AS_RGB_TOLERANCE:
         plane = image.pixels.mean(axis=2)  # a grey map saved as RGB (common for JPEG height maps)
     else:

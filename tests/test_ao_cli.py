@@ -200,3 +200,16 @@ def test_output_is_deterministic(depth_png, tmp_path):
     for p in (a, b):
         assert run_mrtool("bake-ao", depth_png, "-o", p, "--depth-scale", "0.1").returncode == 0
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_depth_maps_alpha_that_cuts_it_out_is_said_to_go_unused(depth_png, tmp_path):
+    d = maps.depth_from_image(io.read_image(depth_png))
+    alpha = np.ones_like(d)
+    alpha[:5] = 0.0
+    io.write_image(tmp_path / "ya.png", np.stack([d, alpha], -1), bits="16")
+    io.write_image(tmp_path / "opaque.png", np.stack([d, np.ones_like(d)], -1), bits="16")
+    r = run_mrtool("bake-ao", tmp_path / "ya.png", "-o", tmp_path / "a.png", "--depth-scale", "0.1")
+    assert r.returncode == 0 and "ya.png: its alpha channel is not used" in r.stderr, r.stderr
+    assert r.stderr.count("alpha channel is not used") == 1
+    r = run_mrtool("bake-ao", tmp_path / "opaque.png", "-o", tmp_path / "b.png", "--depth-scale", "0.1")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
