@@ -148,8 +148,9 @@ def clear_seam(pixels) -> float | None:
 def make_tileable_command(path, kind=None) -> str:
     """The make-tileable command a seam warning advises, whole, so that it runs as written: the
     file, an output beside it (``NAME_tiled`` with the file's extension; PNG for a JPEG, which
-    would be compressed again, or for a format mrtool does not write, EXR for .hdr) and ``--kind`` where make-tileable must be told what the file holds
-    (a grey file that records no kind). Paths are quoted for a POSIX shell where they need it."""
+    would be compressed again, or for a format mrtool does not write, EXR for .hdr) and ``--kind``
+    where make-tileable must be told what the file holds (a grey file that records no kind).
+    Paths are quoted for a POSIX shell where they need it."""
     import shlex
 
     from .errors import UsageError

@@ -1088,10 +1088,10 @@ def _publish(tmp: str, path: str) -> None:
 
 
 def _keep_old(path: str) -> str | None:
-    """A hard link to what is at ``path`` now, beside it under a temporary file's name (so that
-    :func:`remove_stale_temps` clears it if this process dies), for putting it back; None when
-    there is nothing there or the link cannot be made (a file system without hard links). Named
-    with :data:`KEEP_MARK`, so that :func:`remove_stale_temps` clears it once this process is gone."""
+    """A hard link to what is at ``path`` now, beside it, for putting it back; None when there is
+    nothing there or the link cannot be made (a file system without hard links). Named like a
+    temporary file but with :data:`KEEP_MARK`, so that :func:`remove_stale_temps` clears it once
+    this process is gone."""
     import secrets
 
     if not os.path.lexists(path):
@@ -1530,7 +1530,7 @@ MAX_MESH_COORDINATE = 1e15
 def _has_vt_lines(path: str) -> bool:
     """Whether the OBJ file gives texture coordinates at all (a line starting 'vt ')."""
     with open(path, "rb") as f:
-        return any(line.lstrip().startswith(b"vt ") or line.lstrip().startswith(b"vt\t") for line in f)
+        return any(line.lstrip().startswith((b"vt ", b"vt\t")) for line in f)
 
 
 # ----------------------------------------------------------------------------------------------

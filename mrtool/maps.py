@@ -190,6 +190,14 @@ def normal_pixels(image) -> np.ndarray:
     return decode_normal(enc)
 
 
+def normals_from_image(image, given: str | None = None, option: str = "--green") -> tuple[np.ndarray, str, str | None]:
+    """A normal map file read for computing: (unit OpenGL normals (H, W, 3) float32, the convention
+    it was read in, a warning or None), by :func:`input_convention` and :func:`normal_pixels`."""
+    convention, warning = input_convention(image, given, option)
+    n = np.asarray(convert_convention(normal_pixels(image), convention, OPENGL), np.float32)
+    return n, convention, warning
+
+
 def height_to_depth(h: np.ndarray) -> np.ndarray:
     """Height (white = high) -> depth (0 = top): d = 1 - h."""
     return (1.0 - np.asarray(h, dtype=np.float32)).astype(np.float32)
@@ -218,12 +226,13 @@ def pack_relief(normal: np.ndarray, ao: np.ndarray, depth: np.ndarray) -> np.nda
     return out
 
 
-def unpack_relief(rgba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(H, W, 4) packed texture -> (unit OpenGL normals (H, W, 3), AO (H, W), depth (H, W))."""
+def unpack_relief(rgba: np.ndarray, *, normals: bool = True) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """(H, W, 4) packed texture -> (unit OpenGL normals (H, W, 3), AO (H, W), depth (H, W)).
+    ``normals`` False: None for them, not decoded (38 % of ``unpack --depth``'s time at 4096)."""
     rgba = np.asarray(rgba, dtype=np.float32)
     if rgba.ndim != 3 or rgba.shape[2] != 4:
         raise InputError(f"a packed relief texture has 4 channels (RGBA), got shape {rgba.shape}")
-    return decode_normal(rgba[..., 0:2]), rgba[..., 2].copy(), rgba[..., 3].copy()
+    return decode_normal(rgba[..., 0:2]) if normals else None, rgba[..., 2].copy(), rgba[..., 3].copy()
 
 
 def check_unit_range(values, where: str, what: str, meaning: str) -> None:
@@ -249,18 +258,13 @@ def relief_from_image(image, *, normals: bool = True) -> tuple[np.ndarray | None
 
     The normals are brought from the convention the file records (``mrtool:normal_convention``,
     OpenGL when absent) to OpenGL, the one every computation uses. InputError for an unknown one.
-    ``normals`` False: None for them, not decoded (38 % of ``unpack --depth``'s time at 4096).
+    ``normals`` False: None for them, not decoded (:func:`unpack_relief`).
     """
     conv = image.metadata.get("normal_convention", OPENGL)
     if conv not in CONVENTIONS:
         raise InputError(f"{image.path}: unknown normal convention {conv!r} in its metadata")
-    if not normals:
-        rgba = np.asarray(image.pixels, dtype=np.float32)
-        if rgba.ndim != 3 or rgba.shape[2] != 4:
-            raise InputError(f"a packed relief texture has 4 channels (RGBA), got shape {rgba.shape}")
-        return None, rgba[..., 2].copy(), rgba[..., 3].copy()
-    normal, ao, depth = unpack_relief(image.pixels)
-    return convert_convention(normal, conv, OPENGL), ao, depth
+    normal, ao, depth = unpack_relief(image.pixels, normals=normals)
+    return (convert_convention(normal, conv, OPENGL) if normals else None), ao, depth
 
 
 def texel_centres(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -356,6 +360,23 @@ def normals_from_depth(depth: np.ndarray, depth_scale: float, *, wrap: bool = Tr
     return normals_from_slopes(*depth_slopes(depth, depth_scale, wrap=wrap))
 
 
+def depth_layout(image) -> str | None:
+    """Where a depth (or height) map file keeps its depth without --channel: "grey" (one channel),
+    "alpha" (A of four channels, or of a packed relief), "grey+alpha" (the grey of two), "grey as RGB"
+    (three equal channels, as JPEG height maps are saved), or None (colour: no depth to read)."""
+    px = image.pixels
+    n = px.shape[2]
+    if n == 1:
+        return "grey"
+    if n == 4 or image.metadata.get("kind") in (KIND_RELIEF, KIND_META_RELIEF):
+        return "alpha"
+    if n == 2 and image.channels[1] == "A":
+        return "grey+alpha"
+    if n == 3 and float(np.ptp(px, axis=2).max()) <= GREY_AS_RGB_TOLERANCE:
+        return "grey as RGB"
+    return None
+
+
 def depth_from_image(image, *, channel: str | None = None, height: bool = False) -> np.ndarray:
     """The (H, W) float32 depth in [0, 1] an image holds.
 
@@ -375,13 +396,14 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
             raise UsageError(f"{image.path}: records mrtool:kind = {recorded} ({KIND_WORDS[recorded]}, white = "
                              "deep), but it was given as a height map (white = high: --height, or a recipe's "
                              "height key); give it as a depth map")
+    layout = None if channel is not None else depth_layout(image)
     if channel is not None:
         plane = image.channel(channel)
-    elif image.pixels.shape[2] == 1:
+    elif layout == "grey":
         plane = image.pixels[:, :, 0]
-    elif image.pixels.shape[2] == 4 or image.metadata.get("kind") in (KIND_RELIEF, KIND_META_RELIEF):
+    elif layout == "alpha":
         plane = image.channel("A") if "A" in image.channels else image.pixels[:, :, -1]
-    elif image.pixels.shape[2] == 2 and image.channels[1] == "A":
+    elif layout == "grey+alpha":
         plane = image.pixels[:, :, 0]
         if float(image.pixels[:, :, 1].min()) < 1.0:   # a cut-out mask: say that it goes unused
             import warnings
@@ -391,7 +413,7 @@ def depth_from_image(image, *, channel: str | None = None, height: bool = False)
             warnings.warn(MrtoolWarning(
                 f"{image.path}: its alpha channel is not used (the depth is its grey channel): where it is "
                 "cut out, whatever grey lies under alpha 0 is read as depth"), stacklevel=2)
-    elif image.pixels.shape[2] == 3 and float(np.ptp(image.pixels, axis=2).max()) <= GREY_AS_RGB_TOLERANCE:
+    elif layout == "grey as RGB":
         plane = image.pixels.mean(axis=2)  # a grey map saved as RGB (common for JPEG height maps)
     else:
         raise InputError(

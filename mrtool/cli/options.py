@@ -31,9 +31,12 @@ def green_option(f):
     )(f)
 
 
+#: What every -o says of formats (output_option, batch_output_options).
+OUTPUT_HELP = "Output file; its extension chooses the format (.png .tif .exr; .jpg for 8-bit grey or RGB)."
+
+
 def output_option(f):
-    return click.option("-o", "--output", "output", required=True, metavar="FILE",
-                        help="Output file; its extension chooses the format (.png .tif .exr; .jpg for 8-bit grey or RGB).")(f)
+    return click.option("-o", "--output", "output", required=True, metavar="FILE", help=OUTPUT_HELP)(f)
 
 
 def extra_output_options(of: str, how: str):
@@ -162,8 +165,8 @@ def batch_output_options(example: str):
                          help="Write the outputs into DIR (made if missing); -o defaults to {name} there.")(f)
         return click.option(
             "-o", "--output", "output", default=None, metavar="FILE|PATTERN",
-            help="Output file; its extension chooses the format (.png .tif .exr; .jpg for 8-bit grey or RGB). For several inputs a "
-                 f"pattern: {{stem}}, {{name}}, {{dir}} of each input (e.g. '{example}').")(f)
+            help=f"{OUTPUT_HELP} For several inputs a pattern: {{stem}}, {{name}}, {{dir}} of each input "
+                 f"(e.g. '{example}').")(f)
 
     return deco
 

@@ -102,8 +102,6 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
     img = io.read_image(src)
     depth = maps.depth_from_image(img, channel=channel, height=height)
     warnings = seam_warnings(src, depth, img, height=height, channel=channel)
-    if horizons is not None:
-        warnings += horizon_warnings(horizons, depth.shape, horizon_azimuths)
     requested_bits = bits if extra_bits is None else None
     like = types.SimpleNamespace(bits=img.bits if extra_bits is None else extra_bits)  # the extras follow it
     bits = io.resolve_bits(bits, img, out)
@@ -130,9 +128,11 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
         "kind": "ao", "depth_scale": depth_scale, "params": params,
     })
     written = [os.fspath(out)]
-    written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
-                             green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
-                             radius=radius if curv is not None else None, horizon_mode=horizon_azimuths)
+    made, said = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                              green=green, depth_scale=depth_scale, params=params, bits=requested_bits, like=like,
+                              radius=radius if curv is not None else None, horizon_mode=horizon_azimuths)
+    written += made
+    warnings += said
     if side_by_side is not None:
         from ..sheets import side_by_side as lay_out
 
@@ -162,12 +162,9 @@ def bake_ao(src, out, *, depth_scale, directions=DEFAULT_DIRECTIONS, filtered=Tr
             "min": float(occlusion.min()), "mean": float(occlusion.mean()), "warnings": warnings}
 
 
-def horizon_warnings(out, shape, mode="compass") -> list[str]:
-    """The warning for a horizon map ``out`` of an (H, W) map whose compass diagonals cannot be
-    swept exactly (:func:`mrtool.ao.inexact_horizons`), or none."""
-    from .. import ao
-
-    inexact, need = ao.inexact_horizons(shape, mode)
+def _horizon_warnings(out, shape, inexact, need) -> list[str]:
+    """The warning for a horizon map ``out`` of an (H, W) map whose compass diagonals ``inexact``
+    could not be swept exactly (:func:`mrtool.ao.inexact_horizons`: ``need`` line offsets), or none."""
     if not inexact:
         return []
     h, w = shape
@@ -180,27 +177,29 @@ def horizon_warnings(out, shape, mode="compass") -> list[str]:
 def write_horizons(out, hz, azimuths, *, depth_scale, params, bits=None, like=None, mode="compass"):
     """Write the (H, W, 8) horizon sines: EXR channels az000 ... az315, or RGBA NAME_0, NAME_1.
     ``mode``: the bake's horizon_azimuths; the azimuths it could not sweep exactly are recorded
-    as ``params.nearest_line_deg`` (:func:`horizon_warnings`). Returns the paths written."""
+    as ``params.nearest_line_deg`` and said in a warning. Returns
+    (the paths written, the warnings)."""
     from .. import ao, io
 
     paths = io.horizon_files(out)
     params = {k: v for k, v in params.items() if k != "filtered"}  # the filter is the AO's only
     meta = {"encoding": "sin(elevation)", "azimuths_deg": [round(a, 6) for a in azimuths]}
-    inexact = ao.inexact_horizons(hz.shape[:2], mode)[0]
+    inexact, need = ao.inexact_horizons(hz.shape[:2], mode)
     if inexact:
         meta["nearest_line_deg"] = [round(a, 6) for a in inexact]
+    warnings = _horizon_warnings(out, hz.shape[:2], inexact, need)
     written = []
     if len(paths) == 1:
         io.write_image(paths[0], hz, bits=io.resolve_bits(bits, like, paths[0]),
                        channels=[horizon_channel(a) for a in azimuths],
                        metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": dict(params, **meta)})
-        return paths
+        return paths, warnings
     for i, p in enumerate(paths):
         part = dict(params, **meta, part=i, channels_deg=[round(a) % 360 for a in azimuths[4 * i:4 * i + 4]])
         io.write_image(p, hz[:, :, 4 * i:4 * i + 4], bits=io.resolve_bits(bits, like, p),
                        metadata={"kind": KIND_HORIZON, "depth_scale": depth_scale, "params": part})
         written.append(p)
-    return written
+    return written, warnings
 
 
 def curvature(src, out, *, depth_scale, radius=None, height=False, channel=None, bits=None) -> dict:
@@ -229,10 +228,11 @@ def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth
     """Write the bent normal (from ``result``, a :class:`mrtool.ao.AOBake`, in convention
     ``green``), horizon map and curvature mask (``curv``, made at ``radius`` texels) that were
     asked for, each recording its kind, ``depth_scale`` and ``params``; pixel types: ``bits``
-    (--bits) else ``like``'s where the format holds it.  Returns the paths written."""
+    (--bits) else ``like``'s where the format holds it.  Returns (the paths written, warnings: a
+    horizon map whose diagonals could not be swept exactly says so)."""
     from .. import io, maps
 
-    written = []
+    written, warnings = [], []
     if result is not None and bent_normal is not None:
         n = maps.convert_convention(result.bent_normal, "opengl", green)
         io.write_image(bent_normal, maps.encode_normal(n), bits=io.resolve_bits(bits, like, bent_normal),
@@ -240,15 +240,17 @@ def write_extras(result, curv, *, bent_normal, horizons, curvature, green, depth
                                  "params": dict(params, filtered=False)})
         written.append(os.fspath(bent_normal))
     if result is not None and horizons is not None:
-        written += write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
-                                  params=params, bits=bits, like=like, mode=horizon_mode)
+        paths, said = write_horizons(horizons, result.horizons, result.horizon_azimuths, depth_scale=depth_scale,
+                                     params=params, bits=bits, like=like, mode=horizon_mode)
+        written += paths
+        warnings += said
     if curv is not None:
         cparams = {k: v for k, v in params.items() if k not in ("directions", "filtered")}
         io.write_image(curvature, curv, bits=io.resolve_bits(bits, like, curvature),
                        metadata={"kind": KIND_CURVATURE, "depth_scale": depth_scale,
                                  "params": dict(cparams, radius=float(radius))})
         written.append(os.fspath(curvature))
-    return written
+    return written, warnings
 
 
 def check_extra_outputs(bent_normal, horizons, curvature, curvature_radius, green, bits,
@@ -307,7 +309,6 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
     depth = maps.depth_from_image(img, channel=channel, height=height)
     like = types.SimpleNamespace(bits=img.bits)
     del img
-    warnings = horizon_warnings(horizons, depth.shape) if horizons is not None else []
     result = None
     if bent_normal is not None:
         result = ao.bake_ao_outputs(depth, depth_scale, directions=directions, horizons=horizons is not None)
@@ -320,8 +321,9 @@ def bake_extras(src, *, depth_scale=None, bent_normal=None, horizons=None, curva
         radius = curvature_mod.DEFAULT_RADIUS if curvature_radius is None else curvature_radius
         curv = curvature_mod.curvature(depth, depth_scale, radius=radius)
     params = source_params(src, channel, height, directions=directions)
-    written = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
-                            green=green, depth_scale=depth_scale, params=params, bits=bits, like=like, radius=radius)
+    written, warnings = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                                     green=green, depth_scale=depth_scale, params=params, bits=bits, like=like,
+                                     radius=radius)
     return {"written": written, "read": [os.fspath(src)], "depth_scale": depth_scale, "warnings": warnings}
 
 

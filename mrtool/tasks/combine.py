@@ -77,8 +77,6 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     (the same bytes as without them). The packed RGBA holds none of them (docs/conventions.md).
     Returns {"out", "size", "depth_scale", "ao", "bits", "warnings", "read", "written"}.
     """
-    import numpy as np
-
     from mrtool import io, maps
 
     from .ao import check_extra_outputs, extra_output_options
@@ -104,9 +102,8 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     d = maps.depth_from_image(dimg, channel=channel, height=height)
     warnings = []
     if nimg is not None:
-        green, mismatch = maps.input_convention(nimg, green)
+        n, green, mismatch = maps.normals_from_image(nimg, green)
         warnings += [mismatch] if mismatch else []
-        n = np.asarray(maps.convert_convention(maps.normal_pixels(nimg), green, maps.OPENGL), np.float32)
     else:
         n = maps.normals_from_depth(d, s)
     if d.shape != n.shape[:2]:
@@ -190,10 +187,6 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
     requested_bits = bits
     bits = io.resolve_bits(bits, nimg if nimg is not None else dimg, out)
     warnings += _banding_warning(bits, s, d.shape[1])
-    if horizons is not None:
-        from .ao import horizon_warnings
-
-        warnings += horizon_warnings(horizons, d.shape)
     meta = {"kind": "relief", "depth_scale": s, "normal_convention": "opengl",
             "params": {"command": "pack", **params}}
     io.write_image(out, rgba, bits=bits, channels=("R", "G", "B", "A"), metadata=meta)
@@ -205,9 +198,11 @@ def pack(out, *, normal, depth, ao=None, bake_ao=False, depth_scale, height=Fals
         from .ao import DEFAULT_DIRECTIONS, source_params, write_extras
 
         xparams = source_params(depth, channel, height, directions=DEFAULT_DIRECTIONS)
-        written += write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
-                                green=bent_normal_green, depth_scale=s, params=xparams, bits=requested_bits,
-                                like=types.SimpleNamespace(bits=bits), radius=radius)
+        made, said = write_extras(result, curv, bent_normal=bent_normal, horizons=horizons, curvature=curvature,
+                                  green=bent_normal_green, depth_scale=s, params=xparams, bits=requested_bits,
+                                  like=types.SimpleNamespace(bits=bits), radius=radius)
+        written += made
+        warnings += said
     return {"out": str(out), "size": [d.shape[1], d.shape[0]], "depth_scale": s, "ao": ao_src,
             "bits": bits, "warnings": warnings,
             "read": [str(p) for p in (normal, depth, ao) if p is not None],

@@ -175,8 +175,7 @@ def integrate(src, out, *, green=None, bits=None) -> dict:
     io.check_outputs({"-o": out}, {"NORMAL": src})
     image = io.read_image(src)
     out_bits = io.resolve_bits(bits, image, out)
-    green, mismatch = maps.input_convention(image, green)
-    n = maps.convert_convention(maps.normal_pixels(image), green, maps.OPENGL)
+    n, green, mismatch = maps.normals_from_image(image, green)
     kind = _guess_kind(image)
     warnings = []
     if kind not in (maps.KIND_NORMAL, maps.KIND_RELIEF, maps.KIND_META_RELIEF):
@@ -196,20 +195,6 @@ def integrate(src, out, *, green=None, bits=None) -> dict:
 #: depth gives (normals would not even stay unit vectors), so they are made again from a depth map
 #: that was made to tile.
 TILEABLE_KINDS = ("color", "depth", "height")
-
-
-def _reads_as_grey(pixels, channels) -> bool:
-    """Whether a depth or height map of these channels reads as one without --channel
-    (mrtool.maps.depth_from_image): grey, grey + alpha, grey saved as RGB, or four channels (the
-    depth in A: a normal map that keeps its height in alpha)."""
-    import numpy as np
-
-    from .. import maps
-
-    n = pixels.shape[2]
-    if n in (1, 4) or (n == 2 and channels[1] == "A"):
-        return True
-    return n == 3 and float(np.ptp(pixels, axis=2).max()) <= maps.GREY_AS_RGB_TOLERANCE
 
 
 def make_tileable(src, out, *, kind=None, bits=None) -> dict:
@@ -250,7 +235,7 @@ def make_tileable(src, out, *, kind=None, bits=None) -> dict:
                              "--kind color (a photo), depth or height")
         kind = maps.KIND_COLOR
     pixels = image.pixels
-    if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT) and not _reads_as_grey(pixels, image.channels):
+    if kind in (maps.KIND_DEPTH, maps.KIND_HEIGHT) and maps.depth_layout(image) is None:
         # the file written would record a depth map that no command reads as one
         raise UsageError(f"--kind {kind}: {image.path} has {pixels.shape[2]} channels ({', '.join(image.channels)}) "
                          f"in colour; a {kind} map is grey (one channel, grey saved as RGB, or the A of four "
