@@ -176,14 +176,6 @@ def _configure_threads(threads: int | None) -> None:
     thread_rule.configure(threads)
 
 
-def _release_codec_threads() -> None:
-    try:
-        from mrtool import io
-    except ImportError:   # pragma: no cover - before the foundation
-        return
-    io.release_codec_threads()
-
-
 #: prctl(2) option: the signal the kernel sends this process when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
 
@@ -234,7 +226,9 @@ class ProcessExecutor(Executor):
 
     def submit(self, job: Job) -> None:
         if not self._forked:   # the first submit forks every worker: no image-library threads then
-            _release_codec_threads()
+            from mrtool import io
+
+            io.release_codec_threads()
             self._forked = True
         fut = self.pool.submit(run_job, job)
         self.futures[fut] = job
